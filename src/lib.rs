@@ -1,0 +1,27 @@
+//! flexid identifies, online, the flexible dynamics of machine-tool feed axes and keeps a
+//! state observer of the tool centre point (TCP) tuned to them.
+//!
+//! The axis is the two-mass model of `MODEL.md` ([`model`]): a slide measured by the
+//! linear scale, a headstock carrying the tool, a spring and a damper between them. The
+//! modal parameters `wn, xi, M1, mu` are what flexid identifies.
+//!
+//! - [`model`]: the validated modal parameters, their physical form and the continuous
+//!   matrices of the paper's equation (3).
+//! - [`sim`]: a simulated axis whose resonance follows the slide position, with sensors,
+//!   a cascade controller, set-points and excitation, driven by [`sim::Scenario`]s.
+//! - [`exchange`]: the `t,u,f,ddy,y` CSV exchange format.
+//!
+//! ```
+//! use flexid::model::ModalParams;
+//! let p = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+//! assert!((p.resonance_rad_s() / p.wn() - 1.6f64.sqrt()).abs() < 1e-12);
+//! assert!(ModalParams::from_fn_hz(40.0, 1.2, 50.0, 0.6).is_err());
+//! ```
+
+pub mod exchange;
+pub mod model;
+pub mod sample;
+pub mod sim;
+
+pub use model::{ModalParams, ParamError, PhysicalParams};
+pub use sample::Sample;

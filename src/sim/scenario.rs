@@ -1,0 +1,779 @@
+//! Scenario descriptions: what the simulated axis is, what it does and how it is measured.
+//!
+//! A [`Scenario`] is plain data (serde, TOML or JSON). [`Scenario::validate`] checks every
+//! value once and names the offending field; the simulator only ever runs validated
+//! scenarios.
+
+use crate::model::{ParamError, check_damping_ratio, check_non_negative, check_positive};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Why a scenario could not be loaded or run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScenarioError {
+    /// A value is not acceptable; `field` is its path in the scenario (`plant.xi`).
+    #[error("invalid scenario: {0}")]
+    Invalid(#[from] ParamError),
+    /// A structural problem that is not a single number.
+    #[error("invalid scenario: {field}: {reason}")]
+    Inconsistent {
+        /// The path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The name is neither a built-in scenario nor an existing file.
+    #[error("unknown scenario '{name}': not a built-in one ({known}) and not a file")]
+    Unknown {
+        /// What was asked for.
+        name: String,
+        /// The built-in names, comma separated.
+        known: String,
+    },
+    /// The file could not be read.
+    #[error("cannot read scenario file {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a valid TOML or JSON scenario.
+    #[error("cannot parse scenario file {path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parser's message (it names the field).
+        message: String,
+    },
+}
+
+/// A complete simulated experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name.
+    pub name: String,
+    /// One line saying what it shows.
+    #[serde(default)]
+    pub description: String,
+    /// Length of the run [s].
+    pub duration_s: f64,
+    /// Sensor sample period `T` [s] (default 100 µs).
+    #[serde(default = "default_period")]
+    pub sample_period_s: f64,
+    /// Integration steps per sample (fixed-step RK4; default 2: with `wr T <= 0.05`
+    /// the TCP trace is then within 1e-8 of its range of the exact solution).
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+    /// Seed of every noise source.
+    #[serde(default)]
+    pub seed: u64,
+    /// The mechanics.
+    pub plant: PlantConfig,
+    /// Amplifier / current loop.
+    #[serde(default)]
+    pub drive: DriveConfig,
+    /// The sensors.
+    #[serde(default)]
+    pub sensors: SensorConfig,
+    /// Cascade controller; absent means open loop (force = excitation only).
+    #[serde(default)]
+    pub controller: Option<ControllerConfig>,
+    /// Position set-point sequence.
+    #[serde(default)]
+    pub setpoint: SetpointConfig,
+    /// Excitation signals added to the force command.
+    #[serde(default)]
+    pub excitation: Vec<Excitation>,
+    /// External forces on the TCP.
+    #[serde(default)]
+    pub tcp_forces: Vec<TcpForce>,
+    /// Initial deflection `y - u` [m] (both masses at rest).
+    #[serde(default)]
+    pub initial_deflection_m: f64,
+}
+
+fn default_period() -> f64 {
+    1e-4
+}
+fn default_substeps() -> u32 {
+    2
+}
+
+/// The two-mass mechanics and how they change along the travel and over time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Slide mass `M1` [kg].
+    pub m1_kg: f64,
+    /// Mass ratio `mu = M2/M1` (before any load change).
+    pub mu: f64,
+    /// Natural frequency `fn = wn/2π` at the start of the travel [Hz].
+    pub fn_hz: f64,
+    /// Damping ratio at the start of the travel.
+    pub xi: f64,
+    /// The travel `[min, max]` [m]; the profile's normalised position is
+    /// `s = (u - min) / (max - min)`, clamped to `[0, 1]`.
+    #[serde(default = "default_travel")]
+    pub travel_m: [f64; 2],
+    /// How the stiffness depends on the slide position.
+    #[serde(default)]
+    pub profile: StiffnessProfile,
+    /// How the damping follows the stiffness along the travel.
+    #[serde(default)]
+    pub damping: DampingLaw,
+    /// Slide friction (none by default).
+    #[serde(default)]
+    pub friction: Option<Friction>,
+    /// Changes over time: load steps, ageing.
+    #[serde(default)]
+    pub changes: Vec<Change>,
+}
+
+fn default_travel() -> [f64; 2] {
+    [0.0, 0.8]
+}
+
+/// Stiffness against normalised slide position `s` in `[0, 1]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum StiffnessProfile {
+    /// The same stiffness everywhere.
+    #[default]
+    Constant,
+    /// `fn` linear from `plant.fn_hz` at `s = 0` to `fn_end_hz` at `s = 1`.
+    LinearFn {
+        /// `fn` at the end of the travel [Hz].
+        fn_end_hz: f64,
+    },
+    /// A cantilever whose free length grows with the position: `K ∝ 1/(1 + a s)^3`.
+    Cantilever {
+        /// Growth of the free length over the travel.
+        a: f64,
+    },
+    /// `fn` interpolated linearly in a table of `[position_m, fn_hz]` points (sorted by
+    /// position, held constant beyond the ends). `plant.fn_hz` is only the reference for
+    /// damping.
+    Table {
+        /// `[position_m, fn_hz]` pairs.
+        points: Vec<[f64; 2]>,
+    },
+}
+
+/// How the damping coefficient `C` follows the stiffness along the travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DampingLaw {
+    /// `C = 2 xi sqrt(K M2)`: the damping ratio stays `plant.xi` along the travel.
+    #[default]
+    ConstantRatio,
+    /// `C` stays at its value at `s = 0`: the damping ratio falls where the axis stiffens.
+    ConstantCoefficient,
+}
+
+/// Slide friction: viscous plus a smoothed Coulomb term `Fc tanh(u' / v_s)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Viscous coefficient [N s/m].
+    pub viscous_n_s_per_m: f64,
+    /// Coulomb level [N].
+    pub coulomb_n: f64,
+    /// Velocity over which the Coulomb term changes sign [m/s].
+    #[serde(default = "default_friction_smoothing")]
+    pub smoothing_m_per_s: f64,
+}
+
+fn default_friction_smoothing() -> f64 {
+    1e-3
+}
+
+/// A change of the mechanics over time (applied at sample boundaries).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Change {
+    /// `M2` multiplied by `m2_factor` from `t_s` on (a load clamped to the headstock).
+    LoadStep {
+        /// When [s].
+        t_s: f64,
+        /// Factor on `M2` (1.3 = +30 %).
+        m2_factor: f64,
+    },
+    /// Stiffness drifting linearly from `start_s`: `K` times `1 + rate (t - start)`,
+    /// never below 10 % of its initial value (ageing, compressed in time).
+    Ageing {
+        /// When the drift starts [s].
+        start_s: f64,
+        /// Relative stiffness change per second (negative: softening).
+        stiffness_rate_per_s: f64,
+    },
+}
+
+/// The current loop and amplifier.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveConfig {
+    /// Time constant of the current loop, a first-order lag [s] (0: ideal).
+    pub current_loop_time_constant_s: f64,
+    /// Limit on the force command [N].
+    pub force_limit_n: f64,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            current_loop_time_constant_s: 2e-4,
+            force_limit_n: 5000.0,
+        }
+    }
+}
+
+/// The sensors and their imperfections. All noise is white, Gaussian, seeded.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Linear-scale quantisation step [m] (0: none).
+    pub scale_resolution_m: f64,
+    /// Linear-scale noise, standard deviation [m].
+    pub scale_noise_m: f64,
+    /// Accelerometer noise, standard deviation per sample [m/s²].
+    pub acc_noise_m_s2: f64,
+    /// Accelerometer bias [m/s²].
+    pub acc_bias_m_s2: f64,
+    /// Accelerometer bandwidth, a first-order low-pass [Hz] (absent: ideal).
+    pub acc_bandwidth_hz: Option<f64>,
+    /// Motor-force noise, standard deviation [N].
+    pub force_noise_n: f64,
+    /// TCP reference encoder quantisation step [m] (0: none).
+    pub tcp_encoder_resolution_m: f64,
+    /// TCP reference encoder noise, standard deviation [m].
+    pub tcp_encoder_noise_m: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            scale_resolution_m: 5e-9,
+            scale_noise_m: 0.0,
+            acc_noise_m_s2: 0.1,
+            acc_bias_m_s2: 0.0,
+            acc_bandwidth_hz: None,
+            force_noise_n: 1.0,
+            tcp_encoder_resolution_m: 5e-9,
+            tcp_encoder_noise_m: 0.0,
+        }
+    }
+}
+
+impl SensorConfig {
+    /// Ideal sensors: no noise, no quantisation, no bias, no bandwidth limit.
+    pub fn ideal() -> Self {
+        Self {
+            scale_resolution_m: 0.0,
+            scale_noise_m: 0.0,
+            acc_noise_m_s2: 0.0,
+            acc_bias_m_s2: 0.0,
+            acc_bandwidth_hz: None,
+            force_noise_n: 0.0,
+            tcp_encoder_resolution_m: 0.0,
+            tcp_encoder_noise_m: 0.0,
+        }
+    }
+}
+
+/// The cascade controller: position P, velocity PI on the scale, feed-forward.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Position-loop gain `Kv` [1/s].
+    pub position_gain_per_s: f64,
+    /// Velocity-loop proportional gain `Kp` [N s/m].
+    pub velocity_gain_n_s_per_m: f64,
+    /// Velocity-loop integral time `Ti` [s].
+    pub velocity_integral_time_s: f64,
+    /// Velocity feed-forward factor (1: full).
+    pub velocity_feedforward: f64,
+    /// Acceleration feed-forward mass [kg] (typically `M1 + M2`).
+    pub acceleration_feedforward_kg: f64,
+    /// Acceleration feedback gain `Ka` [kg], applied to whatever acceleration the
+    /// feedback source gives (none with the plain scale feedback).
+    pub acceleration_feedback_kg: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            position_gain_per_s: 40.0,
+            velocity_gain_n_s_per_m: 8000.0,
+            velocity_integral_time_s: 0.03,
+            velocity_feedforward: 1.0,
+            acceleration_feedforward_kg: 80.0,
+            acceleration_feedback_kg: 0.0,
+        }
+    }
+}
+
+/// A position set-point sequence, starting at `start_m`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SetpointConfig {
+    /// Where the slide starts [m].
+    #[serde(default)]
+    pub start_m: f64,
+    /// Played in order; after the last the set-point holds.
+    #[serde(default)]
+    pub segments: Vec<Segment>,
+    /// Play the sequence again and again (it must end at `start_m`).
+    #[serde(default)]
+    pub repeat: bool,
+}
+
+/// One piece of a set-point sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Segment {
+    /// Hold the position.
+    Dwell {
+        /// How long [s].
+        duration_s: f64,
+    },
+    /// Jump to a position (an ideal step).
+    Step {
+        /// Target [m].
+        to_m: f64,
+    },
+    /// A point-to-point move: trapezoidal velocity, or jerk-limited when `max_jerk_m_s3`
+    /// is given (the trapezoid through a moving average of length `max_acc / max_jerk`).
+    Move {
+        /// Target [m].
+        to_m: f64,
+        /// Velocity limit [m/s].
+        max_velocity_m_s: f64,
+        /// Acceleration limit [m/s²].
+        max_acceleration_m_s2: f64,
+        /// Jerk limit [m/s³] (absent: trapezoidal).
+        #[serde(default)]
+        max_jerk_m_s3: Option<f64>,
+    },
+}
+
+/// An excitation signal added to the force command during `[start_s, start_s + duration_s)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Excitation {
+    /// Pseudo-random binary sequence `±amplitude_n` from a maximal-length shift register.
+    Prbs {
+        /// Level [N].
+        amplitude_n: f64,
+        /// Length of one bit [s] (rounded to whole samples, at least one).
+        bit_period_s: f64,
+        /// Shift-register length (2..=31; default 15).
+        #[serde(default = "default_prbs_order")]
+        order: u32,
+        /// Start [s].
+        #[serde(default)]
+        start_s: f64,
+        /// Length [s] (absent: to the end of the run).
+        #[serde(default)]
+        duration_s: Option<f64>,
+    },
+    /// Sine sweep from `f_start_hz` to `f_end_hz`, linear or logarithmic in frequency.
+    Sweep {
+        /// Amplitude [N].
+        amplitude_n: f64,
+        /// Start frequency [Hz].
+        f_start_hz: f64,
+        /// End frequency [Hz].
+        f_end_hz: f64,
+        /// Start [s].
+        #[serde(default)]
+        start_s: f64,
+        /// Length of the sweep [s].
+        duration_s: f64,
+        /// Logarithmic (exponential) sweep instead of linear.
+        #[serde(default)]
+        logarithmic: bool,
+    },
+    /// Sum of `lines` sines evenly spaced over `[f_min_hz, f_max_hz]`, Schroeder phases
+    /// (low crest factor), total RMS `rms_n`.
+    Multisine {
+        /// Total RMS [N].
+        rms_n: f64,
+        /// Lowest line [Hz].
+        f_min_hz: f64,
+        /// Highest line [Hz].
+        f_max_hz: f64,
+        /// Number of lines.
+        lines: u32,
+        /// Start [s].
+        #[serde(default)]
+        start_s: f64,
+        /// Length [s] (absent: to the end of the run).
+        #[serde(default)]
+        duration_s: Option<f64>,
+    },
+}
+
+fn default_prbs_order() -> u32 {
+    15
+}
+
+/// An external force on the TCP (the disturbance `P` of `MODEL.md` section 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TcpForce {
+    /// A half-sine impact (a hammer blow).
+    Impact {
+        /// When it starts [s].
+        t_s: f64,
+        /// Peak force [N].
+        peak_n: f64,
+        /// Length of the pulse [s].
+        duration_s: f64,
+    },
+    /// A constant force from `t_s` on.
+    Step {
+        /// When [s].
+        t_s: f64,
+        /// Level [N].
+        force_n: f64,
+    },
+    /// A periodic cutting force `mean + amplitude sin(2π f t)` during a window.
+    Cutting {
+        /// Start [s].
+        start_s: f64,
+        /// Length [s].
+        duration_s: f64,
+        /// Mean force [N].
+        mean_n: f64,
+        /// Amplitude of the tooth-passing component [N].
+        amplitude_n: f64,
+        /// Tooth-passing frequency [Hz].
+        frequency_hz: f64,
+    },
+}
+
+impl Scenario {
+    /// Loads a scenario from a `.toml` or `.json` file (by extension; TOML otherwise)
+    /// and validates it.
+    pub fn from_path(path: &Path) -> Result<Self, ScenarioError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: shown.clone(),
+            source,
+        })?;
+        let is_json = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+        let scenario: Scenario = if is_json {
+            serde_json::from_str(&text).map_err(|e| ScenarioError::Parse {
+                path: shown.clone(),
+                message: e.to_string(),
+            })?
+        } else {
+            toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+                path: shown.clone(),
+                message: e.to_string(),
+            })?
+        };
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// A built-in scenario by name, or a scenario file.
+    pub fn resolve(name_or_path: &str) -> Result<Self, ScenarioError> {
+        if let Some(s) = super::builtin::by_name(name_or_path) {
+            return Ok(s);
+        }
+        let path = Path::new(name_or_path);
+        if path.is_file() {
+            return Self::from_path(path);
+        }
+        Err(ScenarioError::Unknown {
+            name: name_or_path.to_string(),
+            known: super::builtin::NAMES.join(", "),
+        })
+    }
+
+    /// Checks every value; the error names the first offending field.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        check_positive("duration_s", self.duration_s)?;
+        check_positive("sample_period_s", self.sample_period_s)?;
+        if self.substeps == 0 || self.substeps > 1000 {
+            return Err(
+                ParamError::new("substeps", self.substeps as f64, "must be in 1..=1000").into(),
+            );
+        }
+        let p = &self.plant;
+        check_positive("plant.m1_kg", p.m1_kg)?;
+        check_positive("plant.mu", p.mu)?;
+        check_positive("plant.fn_hz", p.fn_hz)?;
+        check_damping_ratio("plant.xi", p.xi)?;
+        finite("plant.travel_m[0]", p.travel_m[0])?;
+        finite("plant.travel_m[1]", p.travel_m[1])?;
+        if p.travel_m[1] <= p.travel_m[0] {
+            return Err(inconsistent(
+                "plant.travel_m",
+                "max must be greater than min",
+            ));
+        }
+        match &p.profile {
+            StiffnessProfile::Constant => {}
+            StiffnessProfile::LinearFn { fn_end_hz } => {
+                check_positive("plant.profile.fn_end_hz", *fn_end_hz)?;
+            }
+            StiffnessProfile::Cantilever { a } => {
+                check_non_negative("plant.profile.a", *a)?;
+            }
+            StiffnessProfile::Table { points } => {
+                if points.is_empty() {
+                    return Err(inconsistent(
+                        "plant.profile.points",
+                        "needs at least one point",
+                    ));
+                }
+                for (i, [x, f]) in points.iter().enumerate() {
+                    finite(&format!("plant.profile.points[{i}][0]"), *x)?;
+                    check_positive(&format!("plant.profile.points[{i}][1]"), *f)?;
+                    if i > 0 && *x <= points[i - 1][0] {
+                        return Err(inconsistent(
+                            "plant.profile.points",
+                            "positions must increase strictly",
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(fr) = &p.friction {
+            check_non_negative("plant.friction.viscous_n_s_per_m", fr.viscous_n_s_per_m)?;
+            check_non_negative("plant.friction.coulomb_n", fr.coulomb_n)?;
+            check_positive("plant.friction.smoothing_m_per_s", fr.smoothing_m_per_s)?;
+        }
+        for (i, c) in p.changes.iter().enumerate() {
+            match c {
+                Change::LoadStep { t_s, m2_factor } => {
+                    check_non_negative(&format!("plant.changes[{i}].t_s"), *t_s)?;
+                    check_positive(&format!("plant.changes[{i}].m2_factor"), *m2_factor)?;
+                }
+                Change::Ageing {
+                    start_s,
+                    stiffness_rate_per_s,
+                } => {
+                    check_non_negative(&format!("plant.changes[{i}].start_s"), *start_s)?;
+                    finite(
+                        &format!("plant.changes[{i}].stiffness_rate_per_s"),
+                        *stiffness_rate_per_s,
+                    )?;
+                }
+            }
+        }
+        check_non_negative(
+            "drive.current_loop_time_constant_s",
+            self.drive.current_loop_time_constant_s,
+        )?;
+        check_positive("drive.force_limit_n", self.drive.force_limit_n)?;
+        let s = &self.sensors;
+        check_non_negative("sensors.scale_resolution_m", s.scale_resolution_m)?;
+        check_non_negative("sensors.scale_noise_m", s.scale_noise_m)?;
+        check_non_negative("sensors.acc_noise_m_s2", s.acc_noise_m_s2)?;
+        finite("sensors.acc_bias_m_s2", s.acc_bias_m_s2)?;
+        if let Some(bw) = s.acc_bandwidth_hz {
+            check_positive("sensors.acc_bandwidth_hz", bw)?;
+        }
+        check_non_negative("sensors.force_noise_n", s.force_noise_n)?;
+        check_non_negative(
+            "sensors.tcp_encoder_resolution_m",
+            s.tcp_encoder_resolution_m,
+        )?;
+        check_non_negative("sensors.tcp_encoder_noise_m", s.tcp_encoder_noise_m)?;
+        if let Some(c) = &self.controller {
+            check_non_negative("controller.position_gain_per_s", c.position_gain_per_s)?;
+            check_non_negative(
+                "controller.velocity_gain_n_s_per_m",
+                c.velocity_gain_n_s_per_m,
+            )?;
+            check_positive(
+                "controller.velocity_integral_time_s",
+                c.velocity_integral_time_s,
+            )?;
+            finite("controller.velocity_feedforward", c.velocity_feedforward)?;
+            check_non_negative(
+                "controller.acceleration_feedforward_kg",
+                c.acceleration_feedforward_kg,
+            )?;
+            check_non_negative(
+                "controller.acceleration_feedback_kg",
+                c.acceleration_feedback_kg,
+            )?;
+        }
+        self.validate_setpoint()?;
+        for (i, e) in self.excitation.iter().enumerate() {
+            let f = |name: &str| format!("excitation[{i}].{name}");
+            match e {
+                Excitation::Prbs {
+                    amplitude_n,
+                    bit_period_s,
+                    order,
+                    start_s,
+                    duration_s,
+                } => {
+                    finite(&f("amplitude_n"), *amplitude_n)?;
+                    check_positive(&f("bit_period_s"), *bit_period_s)?;
+                    if !(2..=31).contains(order) {
+                        return Err(ParamError::new(
+                            f("order"),
+                            *order as f64,
+                            "must be in 2..=31",
+                        )
+                        .into());
+                    }
+                    check_non_negative(&f("start_s"), *start_s)?;
+                    if let Some(d) = duration_s {
+                        check_positive(&f("duration_s"), *d)?;
+                    }
+                }
+                Excitation::Sweep {
+                    amplitude_n,
+                    f_start_hz,
+                    f_end_hz,
+                    start_s,
+                    duration_s,
+                    ..
+                } => {
+                    finite(&f("amplitude_n"), *amplitude_n)?;
+                    check_positive(&f("f_start_hz"), *f_start_hz)?;
+                    check_positive(&f("f_end_hz"), *f_end_hz)?;
+                    check_non_negative(&f("start_s"), *start_s)?;
+                    check_positive(&f("duration_s"), *duration_s)?;
+                }
+                Excitation::Multisine {
+                    rms_n,
+                    f_min_hz,
+                    f_max_hz,
+                    lines,
+                    start_s,
+                    duration_s,
+                } => {
+                    check_non_negative(&f("rms_n"), *rms_n)?;
+                    check_positive(&f("f_min_hz"), *f_min_hz)?;
+                    check_positive(&f("f_max_hz"), *f_max_hz)?;
+                    if f_max_hz < f_min_hz {
+                        return Err(inconsistent(&f("f_max_hz"), "must be >= f_min_hz"));
+                    }
+                    if *lines == 0 || *lines > 10_000 {
+                        return Err(ParamError::new(
+                            f("lines"),
+                            *lines as f64,
+                            "must be in 1..=10000",
+                        )
+                        .into());
+                    }
+                    check_non_negative(&f("start_s"), *start_s)?;
+                    if let Some(d) = duration_s {
+                        check_positive(&f("duration_s"), *d)?;
+                    }
+                }
+            }
+        }
+        for (i, force) in self.tcp_forces.iter().enumerate() {
+            let f = |name: &str| format!("tcp_forces[{i}].{name}");
+            match force {
+                TcpForce::Impact {
+                    t_s,
+                    peak_n,
+                    duration_s,
+                } => {
+                    check_non_negative(&f("t_s"), *t_s)?;
+                    finite(&f("peak_n"), *peak_n)?;
+                    check_positive(&f("duration_s"), *duration_s)?;
+                }
+                TcpForce::Step { t_s, force_n } => {
+                    check_non_negative(&f("t_s"), *t_s)?;
+                    finite(&f("force_n"), *force_n)?;
+                }
+                TcpForce::Cutting {
+                    start_s,
+                    duration_s,
+                    mean_n,
+                    amplitude_n,
+                    frequency_hz,
+                } => {
+                    check_non_negative(&f("start_s"), *start_s)?;
+                    check_positive(&f("duration_s"), *duration_s)?;
+                    finite(&f("mean_n"), *mean_n)?;
+                    finite(&f("amplitude_n"), *amplitude_n)?;
+                    check_positive(&f("frequency_hz"), *frequency_hz)?;
+                }
+            }
+        }
+        finite("initial_deflection_m", self.initial_deflection_m)?;
+        Ok(())
+    }
+
+    fn validate_setpoint(&self) -> Result<(), ScenarioError> {
+        let sp = &self.setpoint;
+        finite("setpoint.start_m", sp.start_m)?;
+        let mut end = sp.start_m;
+        let mut cycle_s = 0.0;
+        for (i, seg) in sp.segments.iter().enumerate() {
+            let f = |name: &str| format!("setpoint.segments[{i}].{name}");
+            match seg {
+                Segment::Dwell { duration_s } => {
+                    check_positive(&f("duration_s"), *duration_s)?;
+                    cycle_s += duration_s;
+                }
+                Segment::Step { to_m } => {
+                    finite(&f("to_m"), *to_m)?;
+                    end = *to_m;
+                }
+                Segment::Move {
+                    to_m,
+                    max_velocity_m_s,
+                    max_acceleration_m_s2,
+                    max_jerk_m_s3,
+                } => {
+                    finite(&f("to_m"), *to_m)?;
+                    check_positive(&f("max_velocity_m_s"), *max_velocity_m_s)?;
+                    check_positive(&f("max_acceleration_m_s2"), *max_acceleration_m_s2)?;
+                    if let Some(j) = max_jerk_m_s3 {
+                        check_positive(&f("max_jerk_m_s3"), *j)?;
+                    }
+                    end = *to_m;
+                    cycle_s += 1.0; // any move takes time
+                }
+            }
+        }
+        if sp.repeat {
+            if end != sp.start_m {
+                return Err(inconsistent(
+                    "setpoint.repeat",
+                    "a repeating sequence must end at setpoint.start_m",
+                ));
+            }
+            if cycle_s <= 0.0 {
+                return Err(inconsistent(
+                    "setpoint.repeat",
+                    "a repeating sequence must take time (add a dwell or a move)",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn finite(field: &str, value: f64) -> Result<f64, ParamError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(ParamError::new(field, value, "must be finite"))
+    }
+}
+
+fn inconsistent(field: &str, reason: &str) -> ScenarioError {
+    ScenarioError::Inconsistent {
+        field: field.to_string(),
+        reason: reason.to_string(),
+    }
+}
