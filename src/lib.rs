@@ -20,6 +20,7 @@
 
 pub mod exchange;
 pub mod model;
+pub mod observer;
 pub mod sample;
 pub mod sim;
 
