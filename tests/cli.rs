@@ -86,3 +86,100 @@ fn scenarios_lists_every_builtin_and_shows_a_loadable_file() {
         toml::from_str(&String::from_utf8(out.stdout).unwrap()).unwrap();
     assert_eq!(shown, flexid::sim::builtin::by_name("traverse").unwrap());
 }
+
+#[test]
+fn discretise_prints_the_matrices_as_json() {
+    let out = flexid()
+        .args([
+            "discretise",
+            "--wn-hz",
+            "40",
+            "--xi",
+            "0.05",
+            "--m1",
+            "50",
+            "--mu",
+            "0.6",
+        ])
+        .args(["--period", "1e-4", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let shape = |k: &str| {
+        let m = doc[k].as_array().unwrap_or_else(|| panic!("{k} missing"));
+        (m.len(), m[0].as_array().unwrap().len())
+    };
+    assert_eq!(shape("G"), (4, 4));
+    assert_eq!(shape("H"), (4, 2));
+    assert_eq!(shape("C"), (2, 4));
+    assert_eq!(shape("K_I"), (4, 2));
+    assert_eq!(shape("Q"), (4, 4));
+    assert_eq!(shape("R"), (2, 2));
+    // G[1][3] = T for the TCP position row (y' integrates exactly).
+    assert_eq!(doc["G"][1][3].as_f64().unwrap(), 1e-4);
+    let poles = doc["poles"].as_array().unwrap();
+    assert_eq!(poles.len(), 4);
+    assert!(poles.iter().all(|p| p["abs"].as_f64().unwrap() < 1.0));
+    let bad = flexid()
+        .args([
+            "discretise",
+            "--wn-hz",
+            "40",
+            "--xi",
+            "1.5",
+            "--m1",
+            "50",
+            "--mu",
+            "0.6",
+        ])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("xi = 1.5: must be < 1"));
+}
+
+#[test]
+fn observe_runs_the_observer_over_a_recording() {
+    let dir = std::env::temp_dir().join(format!("flexid-observe-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (samples, estimates) = (dir.join("s.csv"), dir.join("e.csv"));
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "step_impact", "--duration", "0.3"])
+            .arg("--out")
+            .arg(&samples)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let out = flexid()
+        .arg("observe")
+        .arg("--input")
+        .arg(&samples)
+        .args([
+            "--wn-hz", "40", "--xi", "0.05", "--m1", "50", "--mu", "0.6", "--out",
+        ])
+        .arg(&estimates)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&estimates).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,y_hat,dy_hat,ddy_hat,u_hat"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 3000);
+    // The slide is parked at 0.1 m before the step at 0.2 s: so is the estimate.
+    assert!((rows[1000][1] - 0.1).abs() < 1e-6 && (rows[1000][4] - 0.1).abs() < 1e-6);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

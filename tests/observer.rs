@@ -148,18 +148,24 @@ fn one_observer_step_matches_the_reference() {
             want[i]
         );
     }
-    // The running observer does the same when its input and accelerometer reading agree
-    // (equation (6) uses y''_meas both as input and as measurement).
-    if (input[1] - z[1]).abs() < 1e-15 {
-        let mut obs = TcpObserver::new(set, 0.0);
-        let _ = obs.step(&Sample {
-            t: 0.0,
-            u: z[0],
-            f: input[0],
-            ddy: Some(z[1]),
-            y: None,
-        });
-    }
+    // The running observer applies the same formula, with y''_meas as both the
+    // accelerometer input and measurement.
+    let mut obs = TcpObserver::new(set.clone(), 0.0);
+    let sample = Sample {
+        t: 0.0,
+        u: z[0],
+        f: input[0],
+        ddy: Some(z[1]),
+        y: None,
+    };
+    let x0 = obs.state();
+    let estimate = obs.step(&sample);
+    let e = Vector2::new(z[0], z[1]) - set.C * x0;
+    let want = set.G * x0 + set.H * Vector2::new(input[0], z[1]) + set.K * e;
+    assert!((obs.state() - want).amax() <= 1e-15 * want.amax().max(1e-3));
+    assert_eq!(estimate.innovation, [e[0], e[1]]);
+    let filtered = x0 + set.Kf * e;
+    assert_eq!(estimate.y, filtered[1]);
 }
 
 #[test]

@@ -16,13 +16,17 @@
 //! ([`TcpObserver::step`]) allocates nothing and takes no lock.
 
 pub mod discretise;
+mod feedback;
 pub mod linalg;
 pub mod place;
 pub mod riccati;
+pub mod sensitivity;
 mod set;
 mod tcp;
+pub mod variants;
 
 pub use discretise::{DiscretiseError, zoh};
+pub use feedback::ObserverFeedback;
 pub use riccati::{Dare, GainError, solve_dare, spectral_radius};
 pub use set::{GainDesign, ObserverError, ObserverSet, SensorNoise};
 pub use tcp::{ObserverSlot, TcpEstimate, TcpObserver, TcpState};

@@ -18,6 +18,11 @@ pub struct SensorNoise {
     pub force_noise_n: f64,
     /// Linear-scale resolution (quantisation step) [m] (default 5 nm).
     pub scale_resolution_m: f64,
+    /// Forces on the slide that the model leaves out (friction, cogging, force ripple),
+    /// standard deviation per sample [N] (default 2). They enter like force noise. The
+    /// default is a compromise, measured in `BENCHMARKS.md`: smaller trusts the force
+    /// model more (quieter, sees more static deflection, more sensitive to `M1`, `M2`).
+    pub unmodelled_force_n: f64,
 }
 
 impl Default for SensorNoise {
@@ -26,6 +31,7 @@ impl Default for SensorNoise {
             acc_noise_m_s2: 0.1,
             force_noise_n: 1.0,
             scale_resolution_m: 5e-9,
+            unmodelled_force_n: 2.0,
         }
     }
 }
@@ -36,6 +42,7 @@ impl SensorNoise {
     pub fn validate(&self) -> Result<(), ParamError> {
         check_positive("acc_noise_m_s2", self.acc_noise_m_s2)?;
         check_non_negative("force_noise_n", self.force_noise_n)?;
+        check_non_negative("unmodelled_force_n", self.unmodelled_force_n)?;
         check_positive("scale_resolution_m", self.scale_resolution_m)?;
         Ok(())
     }
@@ -43,14 +50,15 @@ impl SensorNoise {
     /// The default noise covariances for the equation (3) observer.
     ///
     /// Math note: the inputs `v = [F, y''_meas]` are measured with noise
-    /// `Σv = diag(σF², σa²)`, which enters the state through the held-input matrix:
+    /// `Σv = diag(σF² + σd², σa²)` (`σd`: the unmodelled slide forces), which enters the
+    /// state through the held-input matrix:
     /// `Q = H Σv Hᵀ`. The outputs `z = [u, y'']` are the scale, whose quantisation is a
     /// uniform error of variance `q²/12`, and the accelerometer: `R = diag(q²/12, σa²)`.
     /// The accelerometer appears twice (input and output); the cross-correlation this
     /// creates is neglected.
     pub fn covariances(&self, H: &Matrix4x2<f64>) -> (Matrix4<f64>, Matrix2<f64>) {
         let sv = Matrix2::new(
-            self.force_noise_n.powi(2),
+            self.force_noise_n.powi(2) + self.unmodelled_force_n.powi(2),
             0.0,
             0.0,
             self.acc_noise_m_s2.powi(2),
