@@ -419,3 +419,46 @@ fn estimated_tcp_position_feedback_cuts_the_tcp_error_after_the_impact() {
     );
     assert!(estimated < scale);
 }
+
+#[test]
+fn estimated_acceleration_feedback_is_far_quieter_than_the_raw_accelerometer() {
+    // Parked under a constant TCP force, Ka = 2 (M1 + M2): three-fold by table 1, with the
+    // velocity gain raised by the same factor to keep the loop's bandwidth.
+    let mut s = builtin::by_name("step_impact").unwrap();
+    s.setpoint.segments.clear();
+    s.tcp_forces = vec![TcpForce::Step {
+        t_s: 0.5,
+        force_n: 100.0,
+    }];
+    s.duration_s = 1.0;
+    let p = true_params(
+        &run(&Scenario {
+            duration_s: 1e-3,
+            ..s.clone()
+        })[0],
+    );
+    let ka = 2.0 * p.total_mass();
+    let c = s.controller.as_mut().unwrap();
+    c.acceleration_feedback_kg = ka;
+    c.velocity_gain_n_s_per_m *= 1.0 + ka / p.total_mass();
+    let command_noise = |fb: &mut dyn flexid::sim::FeedbackSource| {
+        let mut sim = Simulator::new(&s).unwrap();
+        let mut cmd = vec![];
+        while sim.position() < sim.len() {
+            let r = sim.step_with(fb);
+            if (0.1..0.5).contains(&r.truth.t) {
+                cmd.push(r.command_n);
+            }
+        }
+        std(&cmd)
+    };
+    let mut estimated = ObserverFeedback::new(observer(p, s.setpoint.start_m), false, true);
+    let (est, raw) = (
+        command_noise(&mut estimated),
+        command_noise(&mut flexid::sim::AccelerometerFeedback),
+    );
+    println!(
+        "force command noise with Ka = {ka} kg: estimated TCP acceleration {est:.2} N, raw accelerometer {raw:.2} N"
+    );
+    assert!(raw > 5.0 * est, "raw {raw} vs estimated {est}");
+}
