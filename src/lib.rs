@@ -19,6 +19,7 @@
 //! ```
 
 pub mod exchange;
+pub mod ident;
 pub mod model;
 pub mod observer;
 pub mod sample;

@@ -9,10 +9,11 @@
 use super::scenario::*;
 
 /// The names of the built-in scenarios, in the order `flexid scenarios` lists them.
-pub const NAMES: [&str; 7] = [
+pub const NAMES: [&str; 8] = [
     "step_impact",
     "sweep",
     "parked_prbs",
+    "parked_quiet",
     "traverse",
     "load_change",
     "ageing",
@@ -28,6 +29,7 @@ pub fn by_name(name: &str) -> Option<Scenario> {
         "step_impact" => step_impact(),
         "sweep" => sweep(),
         "parked_prbs" => parked_prbs(),
+        "parked_quiet" => parked_quiet(),
         "traverse" => traverse(),
         "load_change" => load_change(),
         "ageing" => ageing(),
@@ -140,6 +142,15 @@ fn parked_prbs() -> Scenario {
     );
     s.excitation = vec![prbs(50.0)];
     s
+}
+
+fn parked_quiet() -> Scenario {
+    base(
+        "parked_quiet",
+        "axis parked mid-travel with no excitation at all: the data carry no information",
+        10.0,
+        machine(),
+    )
 }
 
 fn traverse() -> Scenario {

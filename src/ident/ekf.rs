@@ -1,0 +1,578 @@
+//! The 8-state extended Kalman filter of `MODEL.md` section 4a (the paper's equations
+//! (4)–(5), corrected).
+//!
+//! State `X = [u, y, u', y', ln wn, ln xi, ln M1, ln mu]`; positions are kept relative to
+//! the first scale reading, the parameters in logarithms so that they stay positive
+//! (`xi` is also kept below 1). Inputs `F` and `y''_meas`; measurements `z = [u, y'']` with
+//! `y'' = wn² (u - y) + 2 xi wn (u' - y')`.
+//!
+//! Math notes:
+//! - Mean propagation: fourth-order Runge-Kutta over the sample interval with the inputs
+//!   interpolated linearly between consecutive samples (first-order hold). Forward Euler
+//!   with held inputs biases `xi` by some 20 % (`MODEL.md` 4a); this does not.
+//! - Covariance: `P ← Φ P Φᵀ + Qd`, `Φ = I + Fc T + (Fc T)²/2` from the continuous
+//!   Jacobian `Fc` (the Jacobian only feeds the gain). The two measurements are applied
+//!   one at a time (their noises are independent), each in Joseph form
+//!   `P ← (I - k h) P (I - k h)ᵀ + k r kᵀ`, expanded to `O(n²)` for a row `h`.
+//! - Process noise: force noise and unmodelled slide forces `σF² + σd²` act on the slide
+//!   acceleration, accelerometer noise on the TCP acceleration, each held over a sample;
+//!   each parameter is a random walk with `σ` per square-root second on its logarithm.
+#![allow(non_snake_case)]
+
+use super::{Estimate, Figures, Identifier, ParamStd, Status};
+use crate::model::ModalParams;
+use crate::observer::SensorNoise;
+use crate::sample::Sample;
+use nalgebra::{SMatrix, SVector};
+
+type Vector8 = SVector<f64, 8>;
+type Matrix8 = SMatrix<f64, 8, 8>;
+
+const U: usize = 0;
+const Y: usize = 1;
+const DU: usize = 2;
+const DY: usize = 3;
+const WN: usize = 4;
+const XI: usize = 5;
+const M1: usize = 6;
+const MU: usize = 7;
+
+/// Largest damping ratio the filter will hold.
+const XI_MAX: f64 = 0.99;
+
+/// Settings of the EKF. The defaults suit a resonance that moves a few percent per second
+/// at 10 kHz with the simulator's default sensors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EkfConfig {
+    /// Initial guess of the parameters.
+    pub initial: ModalParams,
+    /// Relative standard deviation of the initial guess, `[wn, xi, M1, mu]`.
+    pub initial_rel_std: [f64; 4],
+    /// Random walk of each parameter's logarithm [1/√s], `[wn, xi, M1, mu]`: how fast the
+    /// filter follows a change (0.05: about 5 % in one second).
+    pub random_walk_per_sqrt_s: [f64; 4],
+    /// The sensor figures (accelerometer, force, scale, unmodelled slide forces).
+    pub noise: SensorNoise,
+    /// Relative standard deviations under which the estimate is `converged`.
+    pub converged_rel_std: [f64; 4],
+    /// Window of the innovation statistics [s].
+    pub nis_window_s: f64,
+    /// Mean normalised innovation squared above which the filter is reset.
+    pub nis_limit: f64,
+    /// RMS TCP acceleration, in accelerometer-noise units, below which the data are called
+    /// uninformative and the parameters are held.
+    pub excitation_threshold: f64,
+    /// Time constant of the drive's current loop [s], when known. The motor force between
+    /// two samples is then the first-order response to a held command through both
+    /// samples; otherwise it is interpolated linearly (first-order hold).
+    pub current_loop_time_constant_s: Option<f64>,
+    /// Bandwidth of the slide-disturbance estimate [Hz] (absent: none). Friction and force
+    /// offsets are not in the model; below this frequency they are estimated from the force
+    /// balance `d = F - M1 u'' - M2 y''` (each signal through the same low-pass, `u''` from
+    /// the filter's states) and taken off the motor force. The resonance, well above it,
+    /// keeps all its information.
+    pub disturbance_bandwidth_hz: Option<f64>,
+}
+
+impl EkfConfig {
+    /// The defaults around an initial guess.
+    pub fn new(initial: ModalParams) -> Self {
+        Self {
+            initial,
+            initial_rel_std: [0.3, 1.0, 0.3, 0.5],
+            random_walk_per_sqrt_s: [0.02, 0.02, 0.0125, 0.05],
+            // Unmodelled slide forces: 20 N, an order above the observer's, covers friction
+            // transients and the error of interpolating the force inside a sample (which
+            // otherwise biases xi).
+            noise: SensorNoise {
+                unmodelled_force_n: 20.0,
+                ..SensorNoise::default()
+            },
+            converged_rel_std: [0.005, 0.1, 0.01, 0.02],
+            nis_window_s: 0.05,
+            nis_limit: 30.0,
+            excitation_threshold: 2.0,
+            current_loop_time_constant_s: None,
+            disturbance_bandwidth_hz: Some(2.0),
+        }
+    }
+}
+
+/// A critically damped second-order low-pass `ω²/(s + ω)²` with its states, stepped with
+/// the input held (exact discretisation of the 2x2 system).
+#[derive(Debug, Clone, Copy)]
+struct LowPass2 {
+    /// `[x, x']` of the filtered signal.
+    x: [f64; 2],
+    omega: f64,
+    /// Transition and input matrices for the current step.
+    g: [[f64; 2]; 2],
+    h: [f64; 2],
+    dt: f64,
+}
+
+impl LowPass2 {
+    fn new(omega: f64) -> Self {
+        Self {
+            x: [0.0; 2],
+            omega,
+            g: [[1.0, 0.0], [0.0, 1.0]],
+            h: [0.0; 2],
+            dt: 0.0,
+        }
+    }
+
+    fn start(&mut self, v: f64) {
+        self.x = [v, 0.0];
+    }
+
+    fn step(&mut self, v: f64, dt: f64) {
+        if dt != self.dt {
+            // exp([[0, 1], [-w², -2w]] dt) in closed form (double pole at -w).
+            let w = self.omega;
+            let e = (-w * dt).exp();
+            self.g = [
+                [e * (1.0 + w * dt), e * dt],
+                [-w * w * dt * e, e * (1.0 - w * dt)],
+            ];
+            self.h = [1.0 - e * (1.0 + w * dt), w * w * dt * e];
+            self.dt = dt;
+        }
+        let [x0, x1] = self.x;
+        self.x = [
+            self.g[0][0] * x0 + self.g[0][1] * x1 + self.h[0] * v,
+            self.g[1][0] * x0 + self.g[1][1] * x1 + self.h[1] * v,
+        ];
+    }
+
+    /// The second derivative of the filtered signal for the current input `v`.
+    fn second_derivative(&self, v: f64) -> f64 {
+        let w = self.omega;
+        w * w * (v - self.x[0]) - 2.0 * w * self.x[1]
+    }
+}
+
+/// The low-passed force balance, giving the slow slide disturbance.
+#[derive(Debug, Clone, Copy)]
+struct Disturbance {
+    f: LowPass2,
+    u: LowPass2,
+    a: LowPass2,
+    value: f64,
+}
+
+/// The extended Kalman filter.
+#[derive(Debug, Clone)]
+pub struct Ekf {
+    disturbance: Option<Disturbance>,
+    cfg: EkfConfig,
+    x: Vector8,
+    P: Matrix8,
+    origin: f64,
+    previous: Option<Sample>,
+    samples: u64,
+    t: f64,
+    /// The last sample interval [s].
+    dt: f64,
+    nis: f64,
+    excitation_power: f64,
+    resets: u64,
+    /// Samples since the last reset (for the `diverged` status hold).
+    since_reset: u64,
+    last_good: Option<(Vector8, Matrix8)>,
+}
+
+fn sq(v: f64) -> f64 {
+    v * v
+}
+
+impl Ekf {
+    /// A filter that starts from `cfg.initial`.
+    pub fn new(cfg: EkfConfig) -> Self {
+        let disturbance = cfg.disturbance_bandwidth_hz.map(|hz| {
+            let w = 2.0 * std::f64::consts::PI * hz;
+            Disturbance {
+                f: LowPass2::new(w),
+                u: LowPass2::new(w),
+                a: LowPass2::new(w),
+                value: 0.0,
+            }
+        });
+        let mut ekf = Self {
+            disturbance,
+            x: Vector8::zeros(),
+            P: Matrix8::zeros(),
+            origin: 0.0,
+            previous: None,
+            samples: 0,
+            t: 0.0,
+            dt: 1e-4,
+            nis: 1.0,
+            excitation_power: 0.0,
+            resets: 0,
+            since_reset: u64::MAX,
+            last_good: None,
+            cfg,
+        };
+        ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
+        ekf
+    }
+
+    fn set_parameters(&mut self, p: ModalParams, rel_std: [f64; 4]) {
+        self.x[WN] = p.wn().ln();
+        self.x[XI] = p.xi().max(1e-4).ln();
+        self.x[M1] = p.m1().ln();
+        self.x[MU] = p.mu().ln();
+        for i in 0..4 {
+            for j in 0..8 {
+                self.P[(4 + i, j)] = 0.0;
+                self.P[(j, 4 + i)] = 0.0;
+            }
+            // Relative std s on θ is about s on ln θ for small s; ln(1 + s) otherwise.
+            self.P[(4 + i, 4 + i)] = sq((1.0 + rel_std[i]).ln());
+        }
+    }
+
+    fn motion_reset(&mut self, s: &Sample) {
+        if let Some(d) = &mut self.disturbance {
+            d.f.start(s.f);
+            d.u.start(s.u);
+            d.a.start(s.ddy.unwrap_or(0.0));
+            d.value = 0.0;
+        }
+        self.origin = s.u;
+        self.x[U] = 0.0;
+        self.x[Y] = 0.0;
+        self.x[DU] = 0.0;
+        self.x[DY] = 0.0;
+        let noise = &self.cfg.noise;
+        let var = [sq(noise.scale_resolution_m).max(1e-18), 1e-8, 1e-4, 1e-4];
+        for i in 0..4 {
+            for j in 0..8 {
+                self.P[(i, j)] = 0.0;
+                self.P[(j, i)] = 0.0;
+            }
+            self.P[(i, i)] = var[i];
+        }
+    }
+
+    fn params(&self) -> (f64, f64, f64, f64) {
+        (
+            self.x[WN].exp(),
+            self.x[XI].exp(),
+            self.x[M1].exp(),
+            self.x[MU].exp(),
+        )
+    }
+
+    /// The first four state derivatives for inputs `f`, `a`.
+    #[inline]
+    fn motion(&self, m: &[f64; 4], f: f64, a: f64, k: (f64, f64, f64, f64)) -> [f64; 4] {
+        let (wn, xi, m1, mu) = k;
+        let spring = wn * wn * (m[U] - m[Y]) + 2.0 * xi * wn * (m[DU] - m[DY]);
+        [m[DU], m[DY], f / m1 - mu * spring, a]
+    }
+
+    /// Propagates the mean and the covariance from the previous sample to `s`.
+    fn predict(&mut self, prev: &Sample, s: &Sample, dt: f64, excited: bool) {
+        let k = self.params();
+        let (wn, xi, m1, mu) = k;
+        let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
+        let a0 = prev.ddy.unwrap_or_else(|| model_acc(&self.x));
+        let a1 = s.ddy.unwrap_or(a0);
+        let (f0, f1) = (prev.f, s.f);
+        // RK4 with first-order-hold inputs; substeps keep wr h <= 0.2.
+        let wr = wn * (1.0 + mu).sqrt();
+        let n = ((wr * dt / 0.2).ceil() as usize).clamp(1, 64);
+        let h = dt / n as f64;
+        let mut m = [self.x[U], self.x[Y], self.x[DU], self.x[DY]];
+        // The motor force inside the interval: linear, or the current loop's exponential.
+        let lag = self
+            .cfg
+            .current_loop_time_constant_s
+            .filter(|&tau| tau > 0.0);
+        let (beta, f_cmd) = match lag {
+            Some(tau) => {
+                let beta = (-dt / tau).exp();
+                (Some(tau), (f1 - f0 * beta) / (1.0 - beta))
+            }
+            None => (None, 0.0),
+        };
+        for i in 0..n {
+            let at = |t: f64| {
+                let w = t / dt;
+                let f = match beta {
+                    Some(tau) => f_cmd + (f0 - f_cmd) * (-t / tau).exp(),
+                    None => f0 + (f1 - f0) * w,
+                };
+                (f, a0 + (a1 - a0) * w)
+            };
+            let t0 = i as f64 * h;
+            let add = |m: &[f64; 4], d: &[f64; 4], c: f64| -> [f64; 4] {
+                [
+                    m[0] + c * d[0],
+                    m[1] + c * d[1],
+                    m[2] + c * d[2],
+                    m[3] + c * d[3],
+                ]
+            };
+            let (fa, aa) = at(t0);
+            let (fb, ab) = at(t0 + 0.5 * h);
+            let (fc, ac) = at(t0 + h);
+            let k1 = self.motion(&m, fa, aa, k);
+            let k2 = self.motion(&add(&m, &k1, 0.5 * h), fb, ab, k);
+            let k3 = self.motion(&add(&m, &k2, 0.5 * h), fb, ab, k);
+            let k4 = self.motion(&add(&m, &k3, h), fc, ac, k);
+            for j in 0..4 {
+                m[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+            }
+        }
+        // Jacobian of the continuous dynamics at the start of the step.
+        let x = &self.x;
+        let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
+        let spring = wn * wn * d + 2.0 * xi * wn * v;
+        let f_mid = 0.5 * (f0 + f1);
+        let mut Fc = Matrix8::zeros();
+        Fc[(U, DU)] = 1.0;
+        Fc[(Y, DY)] = 1.0;
+        Fc[(DU, U)] = -mu * wn * wn;
+        Fc[(DU, Y)] = mu * wn * wn;
+        Fc[(DU, DU)] = -2.0 * mu * xi * wn;
+        Fc[(DU, DY)] = 2.0 * mu * xi * wn;
+        Fc[(DU, WN)] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v);
+        Fc[(DU, XI)] = -mu * 2.0 * xi * wn * v;
+        Fc[(DU, M1)] = -f_mid / m1;
+        Fc[(DU, MU)] = -mu * spring;
+        let Fdt = Fc * dt;
+        let Phi = Matrix8::identity() + Fdt + Fdt * Fdt * 0.5;
+        let mut P = Phi * self.P * Phi.transpose();
+        // Process noise, each acceleration held over the sample.
+        let noise = &self.cfg.noise;
+        let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
+        let q_tcp = sq(noise.acc_noise_m_s2);
+        let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
+        for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
+            P[(p, p)] += q * d4;
+            P[(p, v)] += q * d3;
+            P[(v, p)] += q * d3;
+            P[(v, v)] += q * d2;
+        }
+        if excited {
+            for i in 0..4 {
+                P[(4 + i, 4 + i)] += sq(self.cfg.random_walk_per_sqrt_s[i]) * dt;
+            }
+        }
+        self.P = (P + P.transpose()) * 0.5;
+        self.x[U] = m[0];
+        self.x[Y] = m[1];
+        self.x[DU] = m[2];
+        self.x[DY] = m[3];
+    }
+
+    /// One scalar measurement `z = h x + ...` with row `h`, innovation `e`, variance `r`,
+    /// in Joseph form. With `hold`, the parameters are not corrected. Returns `e²/S`.
+    fn correct(&mut self, h: &SMatrix<f64, 1, 8>, e: f64, r: f64, hold: bool) -> f64 {
+        let ph = self.P * h.transpose(); // P hᵀ
+        let s = (h * ph)[0] + r;
+        if !(s > 0.0) {
+            return 0.0;
+        }
+        let mut k = ph / s;
+        if hold {
+            for i in 4..8 {
+                k[i] = 0.0;
+            }
+        }
+        self.x += k * e;
+        // (I - k h) P (I - k h)ᵀ + k r kᵀ = P - k (hP) - (P hᵀ) kᵀ + k (h P hᵀ + r) kᵀ.
+        let hp = ph.transpose();
+        let P = self.P - k * hp - ph * k.transpose() + k * k.transpose() * s;
+        self.P = (P + P.transpose()) * 0.5;
+        e * e / s
+    }
+
+    fn keep_physical(&mut self) {
+        self.x[XI] = self.x[XI].min(XI_MAX.ln());
+        for i in 0..8 {
+            if self.P[(i, i)] < 1e-30 {
+                self.P[(i, i)] = 1e-30;
+            }
+        }
+    }
+
+    fn healthy(&self) -> bool {
+        self.x.iter().all(|v| v.is_finite()) && self.P.iter().all(|v| v.is_finite())
+    }
+
+    /// Back to the last good estimate (or the initial guess), motion restarted at `s`.
+    fn reset(&mut self, s: &Sample) {
+        self.resets += 1;
+        self.since_reset = 0;
+        match self.last_good {
+            Some((x, P)) => {
+                self.x = x;
+                self.P = P;
+                // Widen the parameter uncertainty: whatever went wrong may have been a change.
+                for i in 4..8 {
+                    self.P[(i, i)] *= 4.0;
+                }
+            }
+            None => {
+                let initial = self.cfg.initial;
+                self.set_parameters(initial, self.cfg.initial_rel_std);
+            }
+        }
+        self.motion_reset(s);
+        self.nis = 1.0;
+    }
+
+    fn rel_std(&self) -> [f64; 4] {
+        std::array::from_fn(|i| self.P[(4 + i, 4 + i)].sqrt())
+    }
+
+    /// The a-posteriori state, positions in absolute coordinates: `[u, y, u', y']`.
+    pub fn motion_state(&self) -> [f64; 4] {
+        [
+            self.x[U] + self.origin,
+            self.x[Y] + self.origin,
+            self.x[DU],
+            self.x[DY],
+        ]
+    }
+
+    /// The covariance of the state (for checks: symmetric positive definite).
+    pub fn covariance(&self) -> Matrix8 {
+        self.P
+    }
+}
+
+impl Identifier for Ekf {
+    fn update(&mut self, s: &Sample) {
+        let finite = s.t.is_finite()
+            && s.u.is_finite()
+            && s.f.is_finite()
+            && s.ddy.is_none_or(f64::is_finite);
+        if !finite {
+            return;
+        }
+        let Some(prev) = self.previous else {
+            self.motion_reset(s);
+            self.previous = Some(*s);
+            self.samples = 1;
+            self.t = s.t;
+            return;
+        };
+        let dt = s.t - prev.t;
+        if !(dt > 0.0 && dt < 1.0) {
+            // Out of order, repeated, or a long gap: restart the motion states here.
+            self.motion_reset(s);
+            self.previous = Some(*s);
+            return;
+        }
+        self.samples += 1;
+        self.t = s.t;
+        self.dt = dt;
+        self.since_reset = self.since_reset.saturating_add(1);
+        let noise = self.cfg.noise;
+        let alpha = (dt / self.cfg.nis_window_s).min(1.0);
+        if let Some(a) = s.ddy {
+            self.excitation_power += alpha * (a * a - self.excitation_power);
+        }
+        let excited =
+            self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
+        let d_prev = self.disturbance.map_or(0.0, |d| d.value);
+        if let Some(d) = &mut self.disturbance {
+            let (_, _, m1, mu) = (self.x[WN], self.x[XI], self.x[M1].exp(), self.x[MU].exp());
+            let a = s.ddy.unwrap_or(0.0);
+            d.f.step(s.f, dt);
+            d.u.step(s.u, dt);
+            d.a.step(a, dt);
+            d.value = d.f.x[0] - m1 * d.u.second_derivative(s.u) - m1 * mu * d.a.x[0];
+        }
+        let d_now = self.disturbance.map_or(0.0, |d| d.value);
+        let prev_eff = Sample {
+            f: prev.f - d_prev,
+            ..prev
+        };
+        let now_eff = Sample {
+            f: s.f - d_now,
+            ..*s
+        };
+        self.predict(&prev_eff, &now_eff, dt, excited);
+        // Scale.
+        let mut h = SMatrix::<f64, 1, 8>::zeros();
+        h[U] = 1.0;
+        let e = (s.u - self.origin) - self.x[U];
+        let r_scale = sq(noise.scale_resolution_m) / 12.0;
+        let mut nis = self.correct(&h, e, r_scale, !excited);
+        let mut count = 1.0;
+        // Accelerometer, as a measurement of the spring acceleration.
+        if let Some(a) = s.ddy {
+            let (wn, xi, _, _) = self.params();
+            let x = &self.x;
+            let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
+            let predicted = wn * wn * d + 2.0 * xi * wn * v;
+            let mut h = SMatrix::<f64, 1, 8>::zeros();
+            h[U] = wn * wn;
+            h[Y] = -wn * wn;
+            h[DU] = 2.0 * xi * wn;
+            h[DY] = -2.0 * xi * wn;
+            h[WN] = 2.0 * wn * wn * d + 2.0 * xi * wn * v;
+            h[XI] = 2.0 * xi * wn * v;
+            nis += self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), !excited);
+            count += 1.0;
+        }
+        self.keep_physical();
+        self.previous = Some(*s);
+        if !self.healthy() {
+            self.reset(s);
+            return;
+        }
+        self.nis += alpha * (nis / count - self.nis);
+        if self.nis > self.cfg.nis_limit {
+            self.reset(s);
+            return;
+        }
+        // Remember a good state every 0.1 s of consistent innovations.
+        let every = ((0.1 / dt) as u64).max(1);
+        if self.nis < 3.0 && self.samples % every == 0 {
+            self.last_good = Some((self.x, self.P));
+        }
+    }
+
+    fn estimate(&self) -> Estimate {
+        let (wn, xi, m1, mu) = self.params();
+        let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
+        let rel = self.rel_std();
+        let excitation = self.excitation_power.sqrt() / self.cfg.noise.acc_noise_m_s2;
+        // A reset is reported for 0.1 s.
+        let hold = (0.1 / self.dt) as u64;
+        let status = if self.since_reset < hold {
+            Status::Diverged
+        } else if excitation < self.cfg.excitation_threshold {
+            Status::InsufficientExcitation
+        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std[i]) {
+            Status::Converged
+        } else {
+            Status::Converging
+        };
+        Estimate {
+            t: self.t,
+            samples: self.samples,
+            status,
+            params,
+            std: ParamStd {
+                wn_rad_s: wn * rel[0],
+                xi: xi * rel[1],
+                m1_kg: m1 * rel[2],
+                mu: mu * rel[3],
+            },
+            figures: Figures {
+                nis: self.nis,
+                excitation,
+                excitation_threshold: self.cfg.excitation_threshold,
+                resets: self.resets,
+            },
+        }
+    }
+}

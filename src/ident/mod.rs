@@ -1,0 +1,89 @@
+//! Online identification of the modal parameters `wn, xi, M1, mu` (`MODEL.md` section 4):
+//! the 8-state extended Kalman filter, recursive least squares, and modal analysis, behind
+//! one interface.
+//!
+//! Architecture invariant: no IO, no async, no JSON here. Identifiers take [`Sample`]s and
+//! give [`Estimate`]s; what to do with them (swap observers, store, serve) is decided
+//! elsewhere.
+
+pub mod ekf;
+
+use crate::model::ModalParams;
+use crate::sample::Sample;
+
+/// What an identifier says about its own estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Still learning: the uncertainty is above the convergence thresholds.
+    Converging,
+    /// The uncertainty is below the thresholds.
+    Converged,
+    /// The data carry too little information; the estimate is held, not updated.
+    InsufficientExcitation,
+    /// The innovations were inconsistent with the model; the estimator was reset to its
+    /// last good estimate.
+    Diverged,
+}
+
+impl Status {
+    /// The wire name (`converging`, `converged`, `insufficient_excitation`, `diverged`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Converging => "converging",
+            Status::Converged => "converged",
+            Status::InsufficientExcitation => "insufficient_excitation",
+            Status::Diverged => "diverged",
+        }
+    }
+}
+
+/// Standard deviations of the four modal parameters, in their own units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ParamStd {
+    /// [rad/s]
+    pub wn_rad_s: f64,
+    /// [-]
+    pub xi: f64,
+    /// [kg]
+    pub m1_kg: f64,
+    /// [-]
+    pub mu: f64,
+}
+
+/// The figures behind a status.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Figures {
+    /// Mean normalised innovation squared over the recent window (1 when consistent).
+    pub nis: f64,
+    /// Excitation measure (identifier-specific; compared with `excitation_threshold`).
+    pub excitation: f64,
+    /// The threshold below which the excitation is called insufficient.
+    pub excitation_threshold: f64,
+    /// Times the identifier was reset after a divergence.
+    pub resets: u64,
+}
+
+/// An identifier's estimate at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Time of the last sample used [s].
+    pub t: f64,
+    /// Samples used so far.
+    pub samples: u64,
+    /// Status.
+    pub status: Status,
+    /// The parameters.
+    pub params: ModalParams,
+    /// Their standard deviations.
+    pub std: ParamStd,
+    /// The figures behind the status.
+    pub figures: Figures,
+}
+
+/// The one interface over the identifiers: feed samples, read the estimate.
+pub trait Identifier {
+    /// Uses one more sample (in time order).
+    fn update(&mut self, sample: &Sample);
+    /// The current estimate.
+    fn estimate(&self) -> Estimate;
+}

@@ -1,0 +1,293 @@
+//! The extended Kalman filter against simulation truth (default sensor noise, seeded).
+
+use flexid::Sample;
+use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::{Estimate, Identifier, Status};
+use flexid::model::ModalParams;
+use flexid::sim::{Record, Scenario, Simulator, builtin};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn run(s: &Scenario) -> Vec<Record> {
+    Simulator::new(s).unwrap().collect()
+}
+
+/// Initial guesses 30 % off the truth of the first sample.
+fn off_by_30_percent(r: &Record) -> ModalParams {
+    let t = r.truth;
+    ModalParams::new(t.wn_rad_s * 1.3, t.xi * 1.3, t.m1_kg * 0.7, t.mu * 1.3).unwrap()
+}
+
+/// Relative errors `[wn, xi, M1, mu]` of an estimate against the truth of a record.
+fn rel_errors(e: &Estimate, r: &Record) -> [f64; 4] {
+    let t = r.truth;
+    [
+        e.params.wn() / t.wn_rad_s - 1.0,
+        e.params.xi() / t.xi - 1.0,
+        e.params.m1() / t.m1_kg - 1.0,
+        e.params.mu() / t.mu - 1.0,
+    ]
+}
+
+fn feed(ekf: &mut Ekf, records: &[Record]) -> Estimate {
+    for r in records {
+        ekf.update(&r.sample);
+    }
+    ekf.estimate()
+}
+
+#[test]
+fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s() {
+    let s = Scenario {
+        duration_s: 3.0,
+        ..builtin::by_name("parked_prbs").unwrap()
+    };
+    let records = run(&s);
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let e = feed(&mut ekf, &records);
+    let err = rel_errors(&e, records.last().unwrap());
+    println!(
+        "EKF parked_prbs at 3 s: wn {:+.3} %, xi {:+.2} %, M1 {:+.3} %, mu {:+.3} % ({:?})",
+        100.0 * err[0],
+        100.0 * err[1],
+        100.0 * err[2],
+        100.0 * err[3],
+        e.status
+    );
+    for (i, floor) in [0.003, 0.05, 0.01, 0.02].iter().enumerate() {
+        assert!(
+            err[i].abs() <= *floor,
+            "parameter {i}: {} > {floor}",
+            err[i]
+        );
+    }
+}
+
+#[test]
+fn xi_is_not_biased_by_the_discretisation() {
+    // Quiet sensors and a long run: what is left is the filter's own bias. Forward Euler
+    // with held inputs is off by some 20 % here (MODEL.md 4a).
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.sensors.acc_noise_m_s2 = 0.01;
+    s.sensors.force_noise_n = 0.1;
+    let records = run(&s);
+    let mut cfg = EkfConfig::new(off_by_30_percent(&records[0]));
+    cfg.noise.acc_noise_m_s2 = 0.01;
+    cfg.noise.force_noise_n = 0.1;
+    let mut ekf = Ekf::new(cfg);
+    let e = feed(&mut ekf, &records);
+    let err = rel_errors(&e, records.last().unwrap());
+    println!(
+        "EKF xi bias with quiet sensors over 10 s: {:+.3} % (std {:.3} %)",
+        100.0 * err[1],
+        100.0 * e.std.xi / e.params.xi()
+    );
+    assert!(err[1].abs() < 0.015, "xi off by {}", err[1]);
+}
+
+#[test]
+fn reported_standard_deviations_are_honest_over_20_seeds() {
+    let mut inside = [0usize; 2];
+    let seeds = 20;
+    for seed in 0..seeds {
+        let s = Scenario {
+            duration_s: 3.0,
+            seed: 100 + seed,
+            ..builtin::by_name("parked_prbs").unwrap()
+        };
+        let records = run(&s);
+        let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+        let e = feed(&mut ekf, &records);
+        let t = records.last().unwrap().truth;
+        if (e.params.wn() - t.wn_rad_s).abs() <= 2.0 * e.std.wn_rad_s {
+            inside[0] += 1;
+        }
+        if (e.params.xi() - t.xi).abs() <= 2.0 * e.std.xi {
+            inside[1] += 1;
+        }
+    }
+    println!(
+        "true value within ±2 std in {}/{seeds} runs (wn) and {}/{seeds} (xi)",
+        inside[0], inside[1]
+    );
+    assert!(inside[0] * 100 >= 85 * seeds as usize && inside[1] * 100 >= 85 * seeds as usize);
+}
+
+#[test]
+fn traverse_tracks_the_moving_resonance() {
+    let s = builtin::by_name("traverse").unwrap();
+    let records = run(&s);
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let (mut sum, mut n) = (0.0, 0);
+    for r in &records {
+        ekf.update(&r.sample);
+        if r.truth.t >= 1.0 {
+            sum += (ekf.estimate().params.wn() / r.truth.wn_rad_s - 1.0).powi(2);
+            n += 1;
+        }
+    }
+    let rms = (sum / n as f64).sqrt();
+    println!(
+        "EKF traverse: RMS relative wn error after 1 s {:.3} %",
+        100.0 * rms
+    );
+    assert!(rms <= 0.02);
+}
+
+#[test]
+fn load_change_mu_recovers_within_a_second() {
+    let records = run(&builtin::by_name("load_change").unwrap());
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let mut back_at = None;
+    for r in &records {
+        ekf.update(&r.sample);
+        if r.truth.t >= 5.0 && back_at.is_none() {
+            let err = ekf.estimate().params.mu() / r.truth.mu - 1.0;
+            if err.abs() <= 0.05 {
+                back_at = Some(r.truth.t - 5.0);
+            }
+        }
+    }
+    let back = back_at.expect("mu never came back");
+    println!("EKF load_change: mu within 5 % of the new truth {back:.3} s after the step");
+    assert!(back < 1.0);
+}
+
+#[test]
+fn without_excitation_the_estimate_is_held_and_says_so() {
+    // Converge on PRBS, then the excitation stops (parked_quiet's data).
+    let mut prbs = builtin::by_name("parked_prbs").unwrap();
+    prbs.duration_s = 3.0;
+    let records = run(&prbs);
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let good = feed(&mut ekf, &records);
+    let quiet = run(&builtin::by_name("parked_quiet").unwrap());
+    let t_end = records.last().unwrap().sample.t;
+    let mut statuses = vec![];
+    for r in &quiet {
+        ekf.update(&Sample {
+            t: r.sample.t + t_end + 1e-4,
+            ..r.sample
+        });
+        statuses.push(ekf.estimate().status);
+    }
+    let e = ekf.estimate();
+    let held = statuses[statuses.len() / 2..]
+        .iter()
+        .all(|s| *s == Status::InsufficientExcitation);
+    println!(
+        "after 10 s without excitation: {:?}, wn moved {:+.4} %, excitation {:.2} (threshold {})",
+        e.status,
+        100.0 * (e.params.wn() / good.params.wn() - 1.0),
+        e.figures.excitation,
+        e.figures.excitation_threshold
+    );
+    assert!(held);
+    assert!((e.params.wn() / good.params.wn() - 1.0).abs() < 0.002);
+    assert!((e.params.mu() / good.params.mu() - 1.0).abs() < 0.01);
+    assert!((e.params.m1() / good.params.m1() - 1.0).abs() < 0.01);
+}
+
+fn assert_spd(ekf: &Ekf, context: &str) {
+    let p = ekf.covariance();
+    assert!(
+        p.iter().all(|v| v.is_finite()),
+        "{context}: non-finite covariance"
+    );
+    assert!(
+        (p - p.transpose()).amax() <= 1e-12 * p.amax(),
+        "{context}: asymmetric"
+    );
+    assert!(p.cholesky().is_some(), "{context}: not positive definite");
+}
+
+#[test]
+fn covariance_stays_spd_and_state_finite_on_hostile_input() {
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let mut ekf = Ekf::new(EkfConfig::new(p));
+    let mut t = 0.0;
+    for k in 0..200_000 {
+        t += 1e-4;
+        let phase = k / 20_000;
+        let sample = match phase % 5 {
+            // Plain noise.
+            0 => Sample {
+                t,
+                u: rng.random_range(-1e-6..1e-6),
+                f: rng.random_range(-50.0..50.0),
+                ddy: Some(rng.random_range(-1.0..1.0)),
+                y: None,
+            },
+            // A stuck sensor and no excitation.
+            1 => Sample {
+                t,
+                u: 0.1,
+                f: 0.0,
+                ddy: Some(0.0),
+                y: None,
+            },
+            // Extreme but finite values.
+            2 => Sample {
+                t,
+                u: rng.random_range(-1e3..1e3),
+                f: rng.random_range(-1e12..1e12),
+                ddy: Some(rng.random_range(-1e9..1e9)),
+                y: None,
+            },
+            // Non-finite values, to be ignored.
+            3 => Sample {
+                t,
+                u: f64::NAN,
+                f: f64::INFINITY,
+                ddy: Some(f64::NAN),
+                y: None,
+            },
+            // A missing accelerometer.
+            _ => Sample {
+                t,
+                u: rng.random_range(-1e-6..1e-6),
+                f: rng.random_range(-50.0..50.0),
+                ddy: None,
+                y: None,
+            },
+        };
+        ekf.update(&sample);
+        let e = ekf.estimate();
+        assert!(
+            e.params.wn().is_finite() && e.std.wn_rad_s.is_finite(),
+            "k={k}"
+        );
+        if k % 5000 == 4999 {
+            assert_spd(&ekf, &format!("k={k}"));
+        }
+    }
+    assert!(
+        ekf.estimate().figures.resets > 0,
+        "the extreme phase must have forced a reset"
+    );
+}
+
+#[test]
+fn a_flipped_accelerometer_is_detected_as_divergence_and_recovered_from() {
+    let records = run(&builtin::by_name("parked_prbs").unwrap());
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let mut saw_diverged = false;
+    for (k, r) in records.iter().enumerate() {
+        let mut s = r.sample;
+        if (30_000..30_500).contains(&k) {
+            s.ddy = s.ddy.map(|a| -50.0 * a);
+        }
+        ekf.update(&s);
+        saw_diverged |= ekf.estimate().status == Status::Diverged;
+    }
+    let e = ekf.estimate();
+    let err = rel_errors(&e, records.last().unwrap());
+    println!(
+        "after a 50 ms flipped, amplified accelerometer: {} resets, wn {:+.3} % at the end",
+        e.figures.resets,
+        100.0 * err[0]
+    );
+    assert!(saw_diverged && e.figures.resets >= 1);
+    assert!(err[0].abs() < 0.01 && e.status != Status::Diverged);
+}
