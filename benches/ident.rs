@@ -5,6 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use flexid::ident::Identifier;
 use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::rls::{Rls, RlsConfig};
 use flexid::sim::{Simulator, builtin};
 use std::hint::black_box;
 
@@ -19,11 +20,16 @@ fn ident(c: &mut Criterion) {
         ekf.update(&r.sample);
     }
     let samples: Vec<_> = records[10_000..].iter().map(|r| r.sample).collect();
-    let mut k = 0;
     let period = scenario.sample_period_s;
-    let mut offset = 0.0;
-    c.bench_function("ekf_step", |b| {
-        b.iter(|| {
+    let mut rls = Rls::new(RlsConfig::new(p), period);
+    for r in &records[..10_000] {
+        rls.update(&r.sample);
+    }
+    // The recording replayed in a loop, time kept increasing.
+    let next = {
+        let mut k = 0;
+        let mut offset = 0.0;
+        move || {
             k += 1;
             if k == samples.len() {
                 k = 0;
@@ -31,8 +37,16 @@ fn ident(c: &mut Criterion) {
             }
             let mut s = samples[k];
             s.t += offset;
-            ekf.update(black_box(&s));
-        })
+            s
+        }
+    };
+    let mut next_ekf = next.clone();
+    c.bench_function("ekf_step", |b| {
+        b.iter(|| ekf.update(black_box(&next_ekf())))
+    });
+    let mut next_rls = next;
+    c.bench_function("rls_step", |b| {
+        b.iter(|| rls.update(black_box(&next_rls())))
     });
 }
 

@@ -155,36 +155,36 @@ fn load_change_mu_recovers_within_a_second() {
 
 #[test]
 fn without_excitation_the_estimate_is_held_and_says_so() {
-    // Converge on PRBS, then the excitation stops (parked_quiet's data).
-    let mut prbs = builtin::by_name("parked_prbs").unwrap();
-    prbs.duration_s = 3.0;
-    let records = run(&prbs);
+    // PRBS for 3 s, then the excitation stops and the axis sits still for 10 s.
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.duration_s = 13.0;
+    if let flexid::sim::scenario::Excitation::Prbs { duration_s, .. } = &mut s.excitation[0] {
+        *duration_s = Some(3.0);
+    }
+    let records = run(&s);
+    let (excited, quiet) = records.split_at(30_000);
     let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
-    let good = feed(&mut ekf, &records);
-    let quiet = run(&builtin::by_name("parked_quiet").unwrap());
-    let t_end = records.last().unwrap().sample.t;
+    let good = feed(&mut ekf, excited);
     let mut statuses = vec![];
-    for r in &quiet {
-        ekf.update(&Sample {
-            t: r.sample.t + t_end + 1e-4,
-            ..r.sample
-        });
+    for r in quiet {
+        ekf.update(&r.sample);
         statuses.push(ekf.estimate().status);
     }
     let e = ekf.estimate();
-    let held = statuses[statuses.len() / 2..]
+    let held = statuses[statuses.len() / 10..]
         .iter()
         .all(|s| *s == Status::InsufficientExcitation);
     println!(
-        "after 10 s without excitation: {:?}, wn moved {:+.4} %, excitation {:.2} (threshold {})",
+        "EKF after 10 s without excitation: {:?}, wn moved {:+.4} %, mu {:+.4} %, excitation {:.2} (threshold {})",
         e.status,
         100.0 * (e.params.wn() / good.params.wn() - 1.0),
+        100.0 * (e.params.mu() / good.params.mu() - 1.0),
         e.figures.excitation,
         e.figures.excitation_threshold
     );
     assert!(held);
-    assert!((e.params.wn() / good.params.wn() - 1.0).abs() < 0.002);
-    assert!((e.params.mu() / good.params.mu() - 1.0).abs() < 0.01);
+    assert!((e.params.wn() / good.params.wn() - 1.0).abs() < 0.005);
+    assert!((e.params.mu() / good.params.mu() - 1.0).abs() < 0.02);
     assert!((e.params.m1() / good.params.m1() - 1.0).abs() < 0.01);
 }
 

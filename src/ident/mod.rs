@@ -7,6 +7,8 @@
 //! elsewhere.
 
 pub mod ekf;
+pub mod rls;
+pub mod svf;
 
 use crate::model::ModalParams;
 use crate::sample::Sample;

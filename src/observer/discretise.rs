@@ -53,6 +53,50 @@ pub fn zoh<const N: usize, const M: usize>(
     Ok((G, H))
 }
 
+/// First-order-hold discretisation of `x' = A x + B v` with `v` linear between samples:
+/// `x(k+1) = G x(k) + H0 v(k) + H1 (v(k+1) - v(k))`.
+///
+/// Math note: `exp([[A T, B T, 0], [0, 0, I], [0, 0, 0]]) = [[G, H0, H1], [0, I, I], [0, 0, I]]`
+/// with `H0 = ∫_0^T exp(A s) ds B` and `H1 = (1/T) ∫_0^T exp(A s) (T - s) ds B`.
+#[allow(clippy::type_complexity)]
+pub fn foh<const N: usize, const M: usize>(
+    A: &SMatrix<f64, N, N>,
+    B: &SMatrix<f64, N, M>,
+    T: f64,
+) -> Result<(SMatrix<f64, N, N>, SMatrix<f64, N, M>, SMatrix<f64, N, M>), DiscretiseError> {
+    if !(T.is_finite() && T > 0.0) {
+        return Err(DiscretiseError::BadPeriod(T));
+    }
+    if A.iter().chain(B.iter()).any(|v| !v.is_finite()) {
+        return Err(DiscretiseError::NonFinite);
+    }
+    let n = N + 2 * M;
+    let mut block = DMatrix::<f64>::zeros(n, n);
+    block.view_mut((0, 0), (N, N)).copy_from(&(A * T));
+    block.view_mut((0, N), (N, M)).copy_from(&(B * T));
+    for i in 0..M {
+        block[(N + i, N + M + i)] = 1.0;
+    }
+    let scale = balance(&mut block);
+    let mut e = block.exp();
+    for i in 0..n {
+        for j in 0..n {
+            e[(i, j)] *= scale[i] / scale[j];
+        }
+    }
+    let G = SMatrix::<f64, N, N>::from_fn(|i, j| e[(i, j)]);
+    let H0 = SMatrix::<f64, N, M>::from_fn(|i, j| e[(i, N + j)]);
+    let H1 = SMatrix::<f64, N, M>::from_fn(|i, j| e[(i, N + M + j)]);
+    if G.iter()
+        .chain(H0.iter())
+        .chain(H1.iter())
+        .any(|v| !v.is_finite())
+    {
+        return Err(DiscretiseError::NonFinite);
+    }
+    Ok((G, H0, H1))
+}
+
 /// Balances `m` in place by `m ← D⁻¹ m D`, `D` diagonal with powers of two, so that
 /// each row and column have comparable norms; returns the diagonal of `D`.
 fn balance(m: &mut DMatrix<f64>) -> Vec<f64> {
@@ -130,6 +174,20 @@ mod tests {
             assert!((H[0] - (1.0 - c) / (w * w)).abs() <= 4e-15 / (w * w));
             assert!((H[1] - s / w).abs() <= 4e-15 / w);
         }
+    }
+
+    #[test]
+    fn first_order_hold_is_exact_for_a_ramp() {
+        // x'' = v with v = t (a ramp): x(T) = T³/6, x'(T) = T²/2 from rest.
+        let A = Matrix2::new(0.0, 1.0, 0.0, 0.0);
+        let B = Vector2::new(0.0, 1.0);
+        let T = 0.3;
+        let (G, H0, H1) = foh(&A, &B, T).unwrap();
+        let x = G * Vector2::zeros() + H0 * 0.0 + H1 * T;
+        assert!((x[0] - T.powi(3) / 6.0).abs() < 1e-15 && (x[1] - T * T / 2.0).abs() < 1e-15);
+        let (Gz, Hz) = zoh(&A, &B, T).unwrap();
+        assert_eq!(G, Gz);
+        assert!((H0 - Hz).amax() < 1e-16);
     }
 
     #[test]

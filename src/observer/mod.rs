@@ -25,7 +25,7 @@ mod set;
 mod tcp;
 pub mod variants;
 
-pub use discretise::{DiscretiseError, zoh};
+pub use discretise::{DiscretiseError, foh, zoh};
 pub use feedback::ObserverFeedback;
 pub use riccati::{Dare, GainError, solve_dare, spectral_radius};
 pub use set::{GainDesign, ObserverError, ObserverSet, SensorNoise};

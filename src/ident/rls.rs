@@ -1,0 +1,486 @@
+//! Recursive least squares on state-variable-filtered signals (`MODEL.md` section 4b).
+//!
+//! Two regressions, linear in physical parameters, neither needing the TCP position:
+//!
+//! - force balance `F = M1 u'' + M2 y'' + Fv u' + Fc sgn(u') + c` (the friction terms are
+//!   optional) gives `M1` and `M2`, hence `mu`;
+//! - flexible mode `s² Y'' = wn² (s² U - Y'') + 2 xi wn s (s² U - Y'')` gives `wn²` and
+//!   `2 xi wn`.
+//!
+//! Every signal passes through the same filter `λ⁴/(s + λ)⁴` ([`super::svf`]). Each
+//! regression has exponential forgetting, a bound on its covariance (no wind-up) and an
+//! excitation gate: when its regressors are not clearly above the noise floor that the
+//! sensor figures give through the filter, the update is skipped — no forgetting either —
+//! and the status says `insufficient_excitation`.
+//!
+//! [`RigidRls`] is the force balance of an axis without accelerometer:
+//! `F = Mt u'' + Fv u' + Fc sgn(u') + offset` (what load-adaptive control identifies).
+#![allow(non_snake_case)]
+
+use super::svf::{Svf, SvfDesign};
+use super::{Estimate, Figures, Identifier, ParamStd, Status};
+use crate::model::ModalParams;
+use crate::observer::SensorNoise;
+use crate::sample::Sample;
+use nalgebra::{SMatrix, SVector};
+
+/// One exponentially weighted least-squares problem in `N` scaled parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct RlsCore<const N: usize> {
+    /// Estimate, in units of `scale`.
+    theta: SVector<f64, N>,
+    scale: SVector<f64, N>,
+    P: SMatrix<f64, N, N>,
+    lambda: f64,
+    trace_max: f64,
+    /// Exponentially weighted mean of the squared a-priori residual.
+    residual_power: f64,
+    updates: u64,
+}
+
+impl<const N: usize> RlsCore<N> {
+    /// Starts from `theta0` (physical units), each with relative uncertainty about 1,
+    /// forgetting factor `lambda`.
+    pub fn new(theta0: SVector<f64, N>, scale: SVector<f64, N>, lambda: f64) -> Self {
+        Self {
+            theta: theta0.component_div(&scale),
+            scale,
+            P: SMatrix::identity(),
+            lambda,
+            trace_max: 100.0 * N as f64,
+            residual_power: 0.0,
+            updates: 0,
+        }
+    }
+
+    /// The estimate in physical units.
+    pub fn theta(&self) -> SVector<f64, N> {
+        self.theta.component_mul(&self.scale)
+    }
+
+    /// One observation `y = φᵀ θ + e` (physical regressors). Returns the a-priori residual.
+    #[inline]
+    pub fn update(&mut self, phi: &SVector<f64, N>, y: f64) -> f64 {
+        let phi = phi.component_mul(&self.scale);
+        let e = y - phi.dot(&self.theta);
+        let p_phi = self.P * phi;
+        let s = self.lambda + phi.dot(&p_phi);
+        if !(s > 0.0 && s.is_finite() && e.is_finite()) {
+            return 0.0;
+        }
+        let k = p_phi / s;
+        self.theta += k * e;
+        let P = (self.P - k * p_phi.transpose()) / self.lambda;
+        self.P = (P + P.transpose()) * 0.5;
+        let trace = self.P.trace();
+        if trace > self.trace_max {
+            self.P *= self.trace_max / trace;
+        }
+        let a = 1.0 - self.lambda;
+        self.residual_power +=
+            a.max(1.0 / (self.updates + 1) as f64) * (e * e - self.residual_power);
+        self.updates += 1;
+        e
+    }
+
+    /// Standard deviations of the estimate (physical units), for residuals correlated over
+    /// about `correlation` samples.
+    pub fn std(&self, correlation: f64) -> SVector<f64, N> {
+        // Exponentially weighted LS: Cov θ ≈ σ² P / (1 + λ).
+        let var = self.residual_power * correlation.max(1.0) / (1.0 + self.lambda);
+        SVector::from_fn(|i, _| (var * self.P[(i, i)].max(0.0)).sqrt() * self.scale[i].abs())
+    }
+
+    /// The covariance of the scaled estimate (for checks).
+    pub fn covariance(&self) -> SMatrix<f64, N, N> {
+        self.P
+    }
+
+    /// Updates so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+}
+
+/// Settings of the two-mass RLS.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RlsConfig {
+    /// Initial guess.
+    pub initial: ModalParams,
+    /// Memory of the forgetting, `T / (1 - λ)` [s].
+    pub forgetting_time_s: f64,
+    /// Corner of the state-variable filter [Hz] (absent: three times the initial
+    /// resonance, at least 50 Hz).
+    pub svf_corner_hz: Option<f64>,
+    /// Sensor figures (for the noise floors of the excitation gates).
+    pub noise: SensorNoise,
+    /// Regressor RMS over its noise floor below which updates stop. Near the floor the
+    /// regressors' own noise biases least squares (errors in variables), so the gate asks
+    /// for a clear margin.
+    pub excitation_threshold: f64,
+    /// Averaging window of the excitation measure [s]: short, so that the gate closes as
+    /// soon as the excitation stops.
+    pub excitation_window_s: f64,
+    /// Estimate slide friction and a force offset in the force balance.
+    pub friction: bool,
+    /// Velocity over which `sgn` changes sign [m/s].
+    pub coulomb_smoothing_m_s: f64,
+    /// Relative standard deviations under which the estimate is `converged`.
+    pub converged_rel_std: [f64; 4],
+}
+
+impl RlsConfig {
+    /// The defaults around an initial guess.
+    pub fn new(initial: ModalParams) -> Self {
+        Self {
+            initial,
+            forgetting_time_s: 0.25,
+            svf_corner_hz: None,
+            noise: SensorNoise::default(),
+            excitation_threshold: 10.0,
+            excitation_window_s: 0.05,
+            friction: true,
+            coulomb_smoothing_m_s: 1e-3,
+            converged_rel_std: [0.005, 0.1, 0.01, 0.02],
+        }
+    }
+}
+
+/// The signals of one recording through the filter.
+#[derive(Debug, Clone)]
+struct Filtered {
+    design: SvfDesign,
+    u: Svf,
+    f: Svf,
+    a: Svf,
+    sgn: Svf,
+    origin: f64,
+    previous: Option<Sample>,
+    smoothing: f64,
+}
+
+impl Filtered {
+    fn new(lambda: f64, period: f64, smoothing: f64) -> Self {
+        Self {
+            design: SvfDesign::new(lambda, period),
+            u: Svf::default(),
+            f: Svf::default(),
+            a: Svf::default(),
+            sgn: Svf::default(),
+            origin: 0.0,
+            previous: None,
+            smoothing,
+        }
+    }
+
+    /// Steps every filter; `false` for the first sample (filters starting).
+    fn step(&mut self, s: &Sample, period: f64) -> bool {
+        let a = s.ddy.unwrap_or(0.0);
+        let Some(prev) = self.previous else {
+            self.origin = s.u;
+            self.u.start(0.0);
+            self.f.start(s.f);
+            self.a.start(a);
+            self.sgn.start(0.0);
+            self.previous = Some(*s);
+            return false;
+        };
+        let v = (s.u - prev.u) / period;
+        let d = &self.design;
+        self.u.step(d, s.u - self.origin);
+        self.f.step(d, s.f);
+        self.a.step(d, a);
+        self.sgn.step(d, (v / self.smoothing).tanh());
+        self.previous = Some(*s);
+        true
+    }
+}
+
+/// The two-mass RLS identifier.
+#[derive(Debug, Clone)]
+pub struct Rls {
+    cfg: RlsConfig,
+    period: f64,
+    filtered: Filtered,
+    force: RlsCore<5>,
+    mode: RlsCore<2>,
+    /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
+    floor: [f64; 3],
+    power: [f64; 3],
+    samples: u64,
+    t: f64,
+    correlation: f64,
+    last_valid: ModalParams,
+}
+
+fn sq(v: f64) -> f64 {
+    v * v
+}
+
+impl Rls {
+    /// A two-mass RLS for samples at period `period_s`.
+    pub fn new(cfg: RlsConfig, period_s: f64) -> Self {
+        let p = cfg.initial;
+        let corner = cfg
+            .svf_corner_hz
+            .unwrap_or((3.0 * p.resonance_rad_s() / (2.0 * std::f64::consts::PI)).max(50.0));
+        let lambda_svf = 2.0 * std::f64::consts::PI * corner;
+        let filtered = Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s);
+        let forget = (-period_s / cfg.forgetting_time_s).exp();
+        let force = RlsCore::new(
+            SVector::from([p.m1(), p.m2(), 0.0, 0.0, 0.0]),
+            SVector::from([p.m1(), p.m2(), 100.0, 20.0, 10.0]),
+            forget,
+        );
+        let mode = RlsCore::new(
+            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
+            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
+            forget,
+        );
+        let d = &filtered.design;
+        let su = (sq(cfg.noise.scale_resolution_m) / 12.0).sqrt();
+        let sa = cfg.noise.acc_noise_m_s2;
+        let floor = [
+            su * d.noise_gain(2),
+            sa * d.noise_gain(0),
+            (sq(su * d.noise_gain(2)) + sq(sa * d.noise_gain(0))).sqrt(),
+        ];
+        Self {
+            period: period_s,
+            correlation: 1.0 / (lambda_svf * period_s),
+            filtered,
+            force,
+            mode,
+            floor,
+            power: [0.0; 3],
+            samples: 0,
+            t: 0.0,
+            last_valid: p,
+            cfg,
+        }
+    }
+
+    /// The excitation of each regressor over its noise floor: `[u''_f, y''_f, u''_f - y''_f]`.
+    pub fn excitations(&self) -> [f64; 3] {
+        self.excitation()
+    }
+
+    fn excitation(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.power[i].sqrt() / self.floor[i].max(f64::MIN_POSITIVE))
+    }
+
+    /// Friction and offset from the force balance: `[Fv, Fc, offset]`.
+    pub fn friction(&self) -> [f64; 3] {
+        let th = self.force.theta();
+        [th[2], th[3], th[4]]
+    }
+
+    /// The covariances of both regressions (scaled units; for checks).
+    pub fn covariances(&self) -> (SMatrix<f64, 5, 5>, SMatrix<f64, 2, 2>) {
+        (self.force.covariance(), self.mode.covariance())
+    }
+}
+
+impl Identifier for Rls {
+    fn update(&mut self, s: &Sample) {
+        let finite = s.t.is_finite()
+            && s.u.is_finite()
+            && s.f.is_finite()
+            && s.ddy.is_none_or(f64::is_finite);
+        if !finite || s.ddy.is_none() {
+            return;
+        }
+        if !self.filtered.step(s, self.period) {
+            return;
+        }
+        self.samples += 1;
+        self.t = s.t;
+        let fl = &self.filtered;
+        let (u2, u3) = (fl.u.d(2), fl.u.d(3));
+        let (a0, a1, a2) = (fl.a.d(0), fl.a.d(1), fl.a.d(2));
+        let rel = (u2 - a0, u3 - a1);
+        let alpha = (self.period / self.cfg.excitation_window_s).min(1.0);
+        for (p, v) in self.power.iter_mut().zip([u2, a0, rel.0]) {
+            *p += alpha * (v * v - *p);
+        }
+        let exc = self.excitation();
+        let threshold = self.cfg.excitation_threshold;
+        // Wait for the filters to settle (four time constants) before learning.
+        if self.samples < (4.0 * self.correlation) as u64 + 1 {
+            return;
+        }
+        if exc[0] >= threshold && exc[1] >= threshold {
+            let friction = if self.cfg.friction { 1.0 } else { 0.0 };
+            let phi = SVector::from([
+                u2,
+                a0,
+                friction * fl.u.d(1),
+                friction * fl.sgn.d(0),
+                friction,
+            ]);
+            self.force.update(&phi, fl.f.d(0));
+        }
+        if exc[2] >= threshold {
+            self.mode.update(&SVector::from([rel.0, rel.1]), a2);
+        }
+        let th_f = self.force.theta();
+        let th_m = self.mode.theta();
+        if th_m[0] > 0.0 {
+            let wn = th_m[0].sqrt();
+            if let Ok(p) = ModalParams::new(
+                wn,
+                (th_m[1] / (2.0 * wn)).clamp(1e-4, 0.99),
+                th_f[0],
+                th_f[1] / th_f[0],
+            ) {
+                self.last_valid = p;
+            }
+        }
+    }
+
+    fn estimate(&self) -> Estimate {
+        let p = self.last_valid;
+        let sf = self.force.std(self.correlation);
+        let sm = self.mode.std(self.correlation);
+        let (wn, m1, m2) = (p.wn(), p.m1(), p.m2());
+        let std_wn = sm[0] / (2.0 * wn);
+        let std_xi = ((sq(sm[1] / (2.0 * wn))) + sq(p.xi() * std_wn / wn)).sqrt();
+        let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
+        let std = ParamStd {
+            wn_rad_s: std_wn,
+            xi: std_xi,
+            m1_kg: sf[0],
+            mu: std_mu,
+        };
+        let exc = self.excitation();
+        let threshold = self.cfg.excitation_threshold;
+        let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
+        let rel = [std_wn / wn, std_xi / p.xi(), sf[0] / m1, std_mu / p.mu()];
+        let status = if min_exc < threshold {
+            Status::InsufficientExcitation
+        } else if self.mode.updates() > 0 && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std[i])
+        {
+            Status::Converged
+        } else {
+            Status::Converging
+        };
+        Estimate {
+            t: self.t,
+            samples: self.samples,
+            status,
+            params: p,
+            std,
+            figures: Figures {
+                nis: 1.0,
+                excitation: min_exc,
+                excitation_threshold: threshold,
+                resets: 0,
+            },
+        }
+    }
+}
+
+/// Settings of the rigid-axis RLS.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigidConfig {
+    /// Initial guess of the total mass [kg].
+    pub initial_mass_kg: f64,
+    /// Memory of the forgetting [s] (infinite: plain least squares).
+    pub forgetting_time_s: f64,
+    /// Corner of the state-variable filter [Hz].
+    pub svf_corner_hz: f64,
+    /// Velocity over which `sgn` changes sign [m/s].
+    pub coulomb_smoothing_m_s: f64,
+}
+
+impl Default for RigidConfig {
+    fn default() -> Self {
+        Self {
+            initial_mass_kg: 100.0,
+            forgetting_time_s: f64::INFINITY,
+            svf_corner_hz: 20.0,
+            coulomb_smoothing_m_s: 1e-3,
+        }
+    }
+}
+
+/// The rigid-axis estimate: `F = Mt u'' + Fv u' + Fc sgn(u') + offset`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidEstimate {
+    /// Samples used.
+    pub samples: u64,
+    /// Total moving mass [kg].
+    pub mt_kg: f64,
+    /// Viscous friction [N s/m].
+    pub fv_n_s_per_m: f64,
+    /// Coulomb friction [N].
+    pub fc_n: f64,
+    /// Force offset [N].
+    pub offset_n: f64,
+    /// Standard deviations, in the same order.
+    pub std: [f64; 4],
+}
+
+/// The rigid-axis RLS identifier (no accelerometer needed).
+#[derive(Debug, Clone)]
+pub struct RigidRls {
+    period: f64,
+    filtered: Filtered,
+    core: RlsCore<4>,
+    samples: u64,
+    correlation: f64,
+}
+
+impl RigidRls {
+    /// A rigid-axis RLS for samples at period `period_s`.
+    pub fn new(cfg: RigidConfig, period_s: f64) -> Self {
+        let lambda_svf = 2.0 * std::f64::consts::PI * cfg.svf_corner_hz;
+        let forget = if cfg.forgetting_time_s.is_finite() {
+            (-period_s / cfg.forgetting_time_s).exp()
+        } else {
+            1.0
+        };
+        Self {
+            period: period_s,
+            filtered: Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s),
+            core: RlsCore::new(
+                SVector::from([cfg.initial_mass_kg, 0.0, 0.0, 0.0]),
+                SVector::from([cfg.initial_mass_kg, 100.0, 20.0, 10.0]),
+                forget,
+            ),
+            samples: 0,
+            correlation: 1.0 / (lambda_svf * period_s),
+        }
+    }
+
+    /// Uses one more sample (the accelerometer, if any, is ignored).
+    pub fn update(&mut self, s: &Sample) {
+        if !(s.t.is_finite() && s.u.is_finite() && s.f.is_finite()) {
+            return;
+        }
+        if !self.filtered.step(s, self.period) {
+            return;
+        }
+        self.samples += 1;
+        if self.samples < (4.0 * self.correlation) as u64 + 1 {
+            return;
+        }
+        let fl = &self.filtered;
+        let phi = SVector::from([fl.u.d(2), fl.u.d(1), fl.sgn.d(0), 1.0]);
+        self.core.update(&phi, fl.f.d(0));
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> RigidEstimate {
+        let th = self.core.theta();
+        let sd = self.core.std(self.correlation);
+        RigidEstimate {
+            samples: self.samples,
+            mt_kg: th[0],
+            fv_n_s_per_m: th[1],
+            fc_n: th[2],
+            offset_n: th[3],
+            std: [sd[0], sd[1], sd[2], sd[3]],
+        }
+    }
+}

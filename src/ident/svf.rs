@@ -1,0 +1,133 @@
+//! The state-variable filter `L(s) = λ⁴ / (s + λ)⁴` of `MODEL.md` section 4b: a low-pass
+//! whose states are the filtered signal and its first three derivatives, so that
+//! regressions can use derivatives of noisy measurements without differentiating them.
+//!
+//! Math note: companion form `ż = A z + b x`, `z = [x_f, x_f', x_f'', x_f''']`, the last row
+//! of `A` the coefficients of `(s + λ)⁴`; discretised with the input interpolated linearly
+//! between samples (first-order hold, one matrix exponential at construction). A
+//! zero-order hold would make the third derivative at the sample instants carry the
+//! images of the hold's staircase (some tens of percent at low frequency); the linear
+//! hold leaves only its curvature. The same filter applied to every signal keeps linear
+//! relations between them (`F = M1 u'' + M2 y''` holds between the filtered signals).
+#![allow(non_snake_case)]
+
+use crate::observer::foh;
+use nalgebra::{Matrix4, Vector4};
+
+/// The discretised filter, shared by all the signals of one identifier.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SvfDesign {
+    G: Matrix4<f64>,
+    H0: Vector4<f64>,
+    H1: Vector4<f64>,
+    /// Standard deviation of each output for unit white noise at the input.
+    noise_gain: [f64; 4],
+}
+
+impl SvfDesign {
+    /// The filter with corner `lambda` [rad/s] at sample period `T` [s].
+    pub fn new(lambda: f64, T: f64) -> Self {
+        let l = lambda;
+        #[rustfmt::skip]
+        let A = Matrix4::new(
+            0.0, 1.0, 0.0, 0.0,
+            0.0, 0.0, 1.0, 0.0,
+            0.0, 0.0, 0.0, 1.0,
+            -l.powi(4), -4.0 * l.powi(3), -6.0 * l * l, -4.0 * l,
+        );
+        let B = Vector4::new(0.0, 0.0, 0.0, l.powi(4));
+        let (G, H0, H1) = foh(&A, &B, T).expect("a valid filter and period");
+        // Noise gain: the response to a unit sample (input 1 at k = 0, then 0), its energy
+        // summed until it has died out.
+        let mut z = H1;
+        let mut first = Some(G * z + H0 - H1);
+        let mut energy = [0.0; 4];
+        let n = ((20.0 / (l * T)).ceil() as usize).clamp(100, 1_000_000);
+        for _ in 0..n {
+            for i in 0..4 {
+                energy[i] += z[i] * z[i];
+            }
+            z = first.take().unwrap_or(G * z);
+        }
+        Self {
+            G,
+            H0,
+            H1,
+            noise_gain: energy.map(f64::sqrt),
+        }
+    }
+
+    /// The standard deviation of derivative `k` (0..=3) of the output for white noise of
+    /// unit standard deviation per sample at the input.
+    pub fn noise_gain(&self, k: usize) -> f64 {
+        self.noise_gain[k]
+    }
+}
+
+/// One signal through the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Svf {
+    z: Vector4<f64>,
+    last: f64,
+}
+
+impl Svf {
+    /// Starts the filter at rest on the constant `x` (all derivatives zero).
+    pub fn start(&mut self, x: f64) {
+        self.z = Vector4::new(x, 0.0, 0.0, 0.0);
+        self.last = x;
+    }
+
+    /// Advances to the next sample, whose input is `x` (the input is taken as linear
+    /// between the previous sample and this one).
+    #[inline]
+    pub fn step(&mut self, d: &SvfDesign, x: f64) {
+        self.z = d.G * self.z + d.H0 * self.last + d.H1 * (x - self.last);
+        self.last = x;
+    }
+
+    /// Derivative `k` (0..=3) of the filtered signal.
+    #[inline]
+    pub fn d(&self, k: usize) -> f64 {
+        self.z[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derivatives_of_a_filtered_sine_match_closed_form() {
+        // Far below the corner the filter passes x and its derivatives with phase ~ 4w/λ.
+        let (lambda, t, w) = (
+            2.0 * std::f64::consts::PI * 200.0,
+            1e-4,
+            2.0 * std::f64::consts::PI * 5.0,
+        );
+        let d = SvfDesign::new(lambda, t);
+        let mut f = Svf::default();
+        f.start(0.0);
+        let mut worst = [0.0f64; 4];
+        for k in 0..40_000 {
+            let time = k as f64 * t;
+            f.step(&d, (w * time).sin());
+            // The state is at `time` (first-order hold: no half-sample delay).
+            if k > 20_000 {
+                // Exact steady state of L(jw) applied to sin, derivative by derivative.
+                let l = nalgebra::Complex::new(lambda, w);
+                let gain = nalgebra::Complex::new(lambda, 0.0).powi(4) / l.powi(4);
+                let shifted = time;
+                for (order, worst) in worst.iter_mut().enumerate() {
+                    let jw = nalgebra::Complex::new(0.0, w).powi(order as i32);
+                    let h = gain * jw;
+                    let want = h.norm() * (w * shifted + h.arg()).sin();
+                    *worst = worst.max((f.d(order) - want).abs() / w.powi(order as i32));
+                }
+            }
+        }
+        for (order, e) in worst.iter().enumerate() {
+            assert!(*e < 1e-4, "derivative {order}: relative error {e}");
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! Recursive least squares against simulation truth, closed forms and real data.
+
+use flexid::Sample;
+use flexid::ident::rls::{RigidConfig, RigidRls, Rls, RlsConfig, RlsCore};
+use flexid::ident::{Identifier, Status};
+use flexid::model::ModalParams;
+use flexid::sim::{Record, Scenario, Simulator, builtin};
+use nalgebra::SVector;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn run(s: &Scenario) -> Vec<Record> {
+    Simulator::new(s).unwrap().collect()
+}
+
+fn off_by_30_percent(r: &Record) -> ModalParams {
+    let t = r.truth;
+    ModalParams::new(t.wn_rad_s * 1.3, t.xi * 1.3, t.m1_kg * 0.7, t.mu * 1.3).unwrap()
+}
+
+#[test]
+fn rls_recovers_theta_exactly_from_noise_free_data() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let truth = SVector::from([2.5, -40.0, 1e3]);
+    let mut core = RlsCore::new(
+        SVector::from([1.0, 1.0, 1.0]),
+        SVector::from([1.0, 10.0, 100.0]),
+        0.999,
+    );
+    for _ in 0..20_000 {
+        let phi = SVector::from([
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ]);
+        core.update(&phi, phi.dot(&truth));
+    }
+    let err = (core.theta() - truth).component_div(&truth).amax();
+    assert!(err < 1e-9, "relative error {err:e}");
+}
+
+#[test]
+fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s() {
+    let s = Scenario {
+        duration_s: 3.0,
+        ..builtin::by_name("parked_prbs").unwrap()
+    };
+    let records = run(&s);
+    let mut rls = Rls::new(
+        RlsConfig::new(off_by_30_percent(&records[0])),
+        s.sample_period_s,
+    );
+    for r in &records {
+        rls.update(&r.sample);
+    }
+    let e = rls.estimate();
+    let t = records.last().unwrap().truth;
+    let err = [
+        e.params.wn() / t.wn_rad_s - 1.0,
+        e.params.xi() / t.xi - 1.0,
+        e.params.m1() / t.m1_kg - 1.0,
+        e.params.mu() / t.mu - 1.0,
+    ];
+    println!(
+        "RLS parked_prbs at 3 s: wn {:+.3} %, xi {:+.2} %, M1 {:+.3} %, mu {:+.3} % ({:?})",
+        100.0 * err[0],
+        100.0 * err[1],
+        100.0 * err[2],
+        100.0 * err[3],
+        e.status
+    );
+    for (i, floor) in [0.01, 0.15, 0.03, 0.05].iter().enumerate() {
+        assert!(
+            err[i].abs() <= *floor,
+            "parameter {i}: {} > {floor}",
+            err[i]
+        );
+    }
+}
+
+#[test]
+fn traverse_tracks_the_moving_resonance() {
+    let s = builtin::by_name("traverse").unwrap();
+    let records = run(&s);
+    let mut rls = Rls::new(
+        RlsConfig::new(off_by_30_percent(&records[0])),
+        s.sample_period_s,
+    );
+    let (mut sum, mut n) = (0.0, 0);
+    for r in &records {
+        rls.update(&r.sample);
+        if r.truth.t >= 1.0 {
+            sum += (rls.estimate().params.wn() / r.truth.wn_rad_s - 1.0).powi(2);
+            n += 1;
+        }
+    }
+    let rms = (sum / n as f64).sqrt();
+    println!(
+        "RLS traverse: RMS relative wn error after 1 s {:.3} %",
+        100.0 * rms
+    );
+    assert!(rms <= 0.03);
+}
+
+#[test]
+fn without_excitation_rls_freezes_reports_it_and_stays_bounded() {
+    // PRBS for 3 s, then the excitation stops and the axis sits still for 10 s.
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.duration_s = 13.0;
+    if let flexid::sim::scenario::Excitation::Prbs { duration_s, .. } = &mut s.excitation[0] {
+        *duration_s = Some(3.0);
+    }
+    let records = run(&s);
+    let mut rls = Rls::new(
+        RlsConfig::new(off_by_30_percent(&records[0])),
+        s.sample_period_s,
+    );
+    let (excited, quiet) = records.split_at(30_000);
+    for r in excited {
+        rls.update(&r.sample);
+    }
+    let good = rls.estimate();
+    let (p_force, p_mode) = rls.covariances();
+    let mut statuses = vec![];
+    for r in quiet {
+        rls.update(&r.sample);
+        statuses.push(rls.estimate().status);
+    }
+    let e = rls.estimate();
+    let (q_force, q_mode) = rls.covariances();
+    println!(
+        "RLS after 10 s without excitation: {:?}, excitation {:.2} (threshold {}), wn moved {:+.4} %, mu {:+.4} %, covariance trace {:.3e} -> {:.3e}",
+        e.status,
+        e.figures.excitation,
+        e.figures.excitation_threshold,
+        100.0 * (e.params.wn() / good.params.wn() - 1.0),
+        100.0 * (e.params.mu() / good.params.mu() - 1.0),
+        p_mode.trace(),
+        q_mode.trace()
+    );
+    // After the excitation has died out of the averaging window, the gate is closed.
+    assert!(
+        statuses[10_000..]
+            .iter()
+            .all(|s| *s == Status::InsufficientExcitation)
+    );
+    assert!((e.params.wn() / good.params.wn() - 1.0).abs() < 0.01);
+    assert!((e.params.mu() / good.params.mu() - 1.0).abs() < 0.02);
+    for (before, after) in [
+        (p_force.trace(), q_force.trace()),
+        (p_mode.trace(), q_mode.trace()),
+    ] {
+        assert!(
+            after <= 10.0 * before,
+            "covariance wound up: {before:e} -> {after:e}"
+        );
+    }
+}
+
+#[test]
+fn covariance_stays_bounded_and_spd_on_hostile_input() {
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+    let mut rls = Rls::new(RlsConfig::new(p), 1e-4);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut t = 0.0;
+    for k in 0..200_000 {
+        t += 1e-4;
+        let s = match (k / 20_000) % 4 {
+            0 => Sample {
+                t,
+                u: rng.random_range(-1e-5..1e-5),
+                f: rng.random_range(-100.0..100.0),
+                ddy: Some(rng.random_range(-5.0..5.0)),
+                y: None,
+            },
+            1 => Sample {
+                t,
+                u: 0.2,
+                f: 3.0,
+                ddy: Some(0.0),
+                y: None,
+            },
+            2 => Sample {
+                t,
+                u: rng.random_range(-1e2..1e2),
+                f: rng.random_range(-1e12..1e12),
+                ddy: Some(rng.random_range(-1e8..1e8)),
+                y: None,
+            },
+            _ => Sample {
+                t,
+                u: f64::NAN,
+                f: 1.0,
+                ddy: Some(f64::INFINITY),
+                y: None,
+            },
+        };
+        rls.update(&s);
+        if k % 10_000 == 9_999 {
+            let (a, b) = rls.covariances();
+            for (name, trace, ok) in [
+                ("force", a.trace(), a.cholesky().is_some()),
+                ("mode", b.trace(), b.cholesky().is_some()),
+            ] {
+                assert!(
+                    trace.is_finite() && trace <= 1e3 && ok,
+                    "k={k}: {name} covariance trace {trace}"
+                );
+            }
+            let e = rls.estimate();
+            assert!(e.params.wn().is_finite() && e.std.wn_rad_s.is_finite());
+        }
+    }
+}
+
+#[test]
+fn real_emps_axis_rigid_fit_reproduces_the_published_values() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/emps/emps_estimation.csv"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut rigid = RigidRls::new(RigidConfig::default(), 1e-3);
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        // Columns t_s, qm_m, qg_m, vir_V; force = 35.15 N/V * vir (the README's gtau).
+        rigid.update(&Sample {
+            t: v[0],
+            u: v[1],
+            f: 35.15 * v[3],
+            ddy: None,
+            y: None,
+        });
+    }
+    let e = rigid.estimate();
+    println!(
+        "EMPS (real data): M = {:.2} kg (published 95.11), Fv = {:.1} N s/m (203.5), Fc = {:.2} N (20.39), offset = {:.2} N (-3.16)",
+        e.mt_kg, e.fv_n_s_per_m, e.fc_n, e.offset_n
+    );
+    assert!((e.mt_kg / 95.1089 - 1.0).abs() < 0.02);
+    assert!((e.fv_n_s_per_m / 203.5034 - 1.0).abs() < 0.10);
+    assert!((e.fc_n / 20.3935 - 1.0).abs() < 0.10);
+}
