@@ -7,6 +7,7 @@
 //! elsewhere.
 
 pub mod ekf;
+pub mod modal;
 pub mod rls;
 pub mod svf;
 

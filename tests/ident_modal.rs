@@ -1,0 +1,79 @@
+//! Modal analysis against simulation truth and closed forms.
+
+use flexid::Sample;
+use flexid::ident::modal::{ModalConfig, ModalError, fit_two_mass, welch_frf};
+use flexid::model::ModalParams;
+use flexid::sim::{Simulator, builtin};
+
+#[test]
+fn sweep_fit_gives_all_four_parameters_within_the_floors() {
+    let s = builtin::by_name("sweep").unwrap();
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
+    let frf = welch_frf(&samples, s.sample_period_s, 16_384).unwrap();
+    let fit = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / s.sample_period_s).unwrap();
+    let t = records[0].truth;
+    let err = [
+        fit.params.wn() / t.wn_rad_s - 1.0,
+        fit.params.xi() / t.xi - 1.0,
+        fit.params.m1() / t.m1_kg - 1.0,
+        fit.params.mu() / t.mu - 1.0,
+    ];
+    println!(
+        "modal fit of sweep ({} segments, {} bins, {:.1}-{:.1} Hz, fit error {:.4}): wn {:+.3} %, xi {:+.2} %, M1 {:+.3} %, mu {:+.3} %",
+        frf.segments,
+        fit.bins,
+        fit.band_hz.0,
+        fit.band_hz.1,
+        fit.fit_error,
+        100.0 * err[0],
+        100.0 * err[1],
+        100.0 * err[2],
+        100.0 * err[3]
+    );
+    for (i, floor) in [0.01, 0.15, 0.03, 0.05].iter().enumerate() {
+        assert!(
+            err[i].abs() <= *floor,
+            "parameter {i}: {} > {floor}",
+            err[i]
+        );
+    }
+    assert!(fit.fit_error < 0.1);
+}
+
+#[test]
+fn fit_recovers_exact_parameters_from_exact_responses() {
+    // Closed-form responses of a known axis in place of measured ones.
+    let p = ModalParams::from_fn_hz(57.0, 0.03, 120.0, 0.35).unwrap();
+    let df = 0.25;
+    let freq: Vec<f64> = (1..2000).map(|k| k as f64 * df).collect();
+    let w = |f: f64| 2.0 * std::f64::consts::PI * f;
+    let frf = flexid::ident::modal::Frf {
+        u_over_f: freq.iter().map(|&f| p.u_over_f(w(f))).collect(),
+        ddy_over_f: freq.iter().map(|&f| p.ddy_over_f(w(f))).collect(),
+        coherence_u: vec![1.0; freq.len()],
+        coherence_ddy: vec![1.0; freq.len()],
+        freq_hz: freq,
+        segments: 1,
+    };
+    let fit = fit_two_mass(&frf, &ModalConfig::default(), 4000.0).unwrap();
+    for (got, want) in [
+        (fit.params.wn(), p.wn()),
+        (fit.params.xi(), p.xi()),
+        (fit.params.m1(), p.m1()),
+        (fit.params.mu(), p.mu()),
+    ] {
+        assert!((got / want - 1.0).abs() < 1e-8, "{got} vs {want}");
+    }
+}
+
+#[test]
+fn no_excitation_is_an_error_not_a_guess() {
+    let s = builtin::by_name("parked_quiet").unwrap();
+    let samples: Vec<Sample> = Simulator::new(&s).unwrap().map(|r| r.sample).collect();
+    let frf = welch_frf(&samples, s.sample_period_s, 16_384).unwrap();
+    let e = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / s.sample_period_s).unwrap_err();
+    assert!(matches!(e, ModalError::NoBand { .. }), "{e}");
+    let short = welch_frf(&samples[..100], s.sample_period_s, 16_384).unwrap_err();
+    assert!(matches!(short, ModalError::TooShort { .. }));
+}
