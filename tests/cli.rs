@@ -183,3 +183,119 @@ fn observe_runs_the_observer_over_a_recording() {
     assert!((rows[1000][1] - 0.1).abs() < 1e-6 && (rows[1000][4] - 0.1).abs() < 1e-6);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_ddy() {
+    let dir = std::env::temp_dir().join(format!("flexid-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let samples = dir.join("s.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "parked_prbs", "--duration", "3"])
+            .arg("--out")
+            .arg(&samples)
+            .status()
+            .unwrap()
+            .success()
+    );
+    for method in ["ekf", "rls", "modal"] {
+        let out = flexid()
+            .args(["identify", "--method", method, "--json", "--input"])
+            .arg(&samples)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{method}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(doc["method"], method);
+        assert_eq!(doc["model"], "two_mass");
+        for key in [
+            "samples", "status", "wn_rad_s", "fn_hz", "xi", "m1_kg", "mu", "m2_kg",
+        ] {
+            assert!(!doc[key].is_null(), "{method}: {key} missing");
+        }
+        for key in ["wn_rad_s", "xi", "m1_kg", "mu"] {
+            assert!(
+                doc["std"][key].as_f64().unwrap() >= 0.0,
+                "{method}: std.{key}"
+            );
+        }
+        // Simulated truth at mid-travel: fn = 45 Hz (1.2)^-1.5 = 34.23 Hz, M1 = 50 kg.
+        let fn_hz = doc["fn_hz"].as_f64().unwrap();
+        assert!((fn_hz / 34.23 - 1.0).abs() < 0.01, "{method}: fn {fn_hz}");
+        assert!(
+            doc["initial"]["source"]
+                .as_str()
+                .unwrap()
+                .starts_with("automatic")
+        );
+    }
+    // With an initial guess and a trace.
+    let trace = dir.join("trace.csv");
+    let out = flexid()
+        .args([
+            "identify",
+            "--method",
+            "ekf",
+            "--init-wn-hz",
+            "30",
+            "--init-xi",
+            "0.08",
+            "--init-m1",
+            "40",
+            "--init-mu",
+            "0.8",
+            "--input",
+        ])
+        .arg(&samples)
+        .arg("--trace")
+        .arg(&trace)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&trace).unwrap();
+    assert!(text.starts_with("t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu\n"));
+    assert_eq!(text.lines().count(), 30_001);
+    // No accelerometer column: the rigid-axis fit.
+    let csv = std::fs::read_to_string(&samples).unwrap();
+    let no_ddy: String = csv
+        .lines()
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    let rigid = dir.join("rigid.csv");
+    std::fs::write(&rigid, no_ddy).unwrap();
+    let out = flexid()
+        .args(["identify", "--method", "rls", "--json", "--input"])
+        .arg(&rigid)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["model"], "rigid");
+    for key in [
+        "samples",
+        "status",
+        "mt_kg",
+        "fv_n_s_per_m",
+        "fc_n",
+        "offset_n",
+    ] {
+        assert!(!doc[key].is_null(), "rigid: {key} missing");
+    }
+    // Half an initial guess is refused.
+    let out = flexid()
+        .args(["identify", "--method", "ekf", "--init-xi", "0.1", "--input"])
+        .arg(&samples)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("give all four"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,300 @@
+//! `flexid identify`: the identifiers over a whole recording.
+
+use super::{BoxError, create, period_of, read_recording};
+use clap::{Args, ValueEnum};
+use flexid::Sample;
+use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::modal::{ModalConfig, fit_two_mass, welch_frf};
+use flexid::ident::rls::{RigidConfig, RigidRls, Rls, RlsConfig};
+use flexid::ident::{Estimate, Identifier, Status};
+use flexid::model::ModalParams;
+use serde_json::{Value, json};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Which identifier.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// The 8-state extended Kalman filter.
+    Ekf,
+    /// Recursive least squares.
+    Rls,
+    /// Modal analysis (frequency responses and a two-mass fit).
+    Modal,
+}
+
+impl Method {
+    fn name(self) -> &'static str {
+        match self {
+            Method::Ekf => "ekf",
+            Method::Rls => "rls",
+            Method::Modal => "modal",
+        }
+    }
+}
+
+/// Arguments of `flexid identify`.
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// The recording (`t,u,f,ddy[,y]` CSV, columns in any order).
+    #[arg(long)]
+    input: PathBuf,
+    /// The identifier.
+    #[arg(long, value_enum)]
+    method: Method,
+    /// Sample period [s] (default: the median time step of the recording).
+    #[arg(long)]
+    period: Option<f64>,
+    /// Initial natural frequency [Hz].
+    #[arg(long = "init-wn-hz")]
+    init_fn_hz: Option<f64>,
+    /// Initial damping ratio.
+    #[arg(long)]
+    init_xi: Option<f64>,
+    /// Initial slide mass [kg].
+    #[arg(long)]
+    init_m1: Option<f64>,
+    /// Initial mass ratio.
+    #[arg(long)]
+    init_mu: Option<f64>,
+    /// Write the estimate over time: `t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu`.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Print the result as one JSON object (the default output is the same object).
+    #[arg(long)]
+    json: bool,
+}
+
+/// Where the initial guess came from.
+struct Initial {
+    params: ModalParams,
+    source: &'static str,
+}
+
+/// The initial guess: the user's, else a modal fit of the recording, else a rough one from
+/// the rigid mass and the accelerance peak.
+fn initial_guess(
+    args: &IdentifyArgs,
+    samples: &[Sample],
+    period: f64,
+) -> Result<Initial, BoxError> {
+    let given = [args.init_fn_hz, args.init_xi, args.init_m1, args.init_mu];
+    if given.iter().all(Option::is_some) {
+        let p = ModalParams::from_fn_hz(
+            given[0].unwrap_or(0.0),
+            given[1].unwrap_or(0.0),
+            given[2].unwrap_or(0.0),
+            given[3].unwrap_or(0.0),
+        )?;
+        return Ok(Initial {
+            params: p,
+            source: "user",
+        });
+    }
+    if given.iter().any(Option::is_some) {
+        return Err(
+            "give all four of --init-wn-hz, --init-xi, --init-m1, --init-mu, or none".into(),
+        );
+    }
+    let window = &samples[..samples.len().min((30.0 / period) as usize)];
+    let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);
+    if let Ok(frf) = welch_frf(
+        window,
+        period,
+        seg.min(window.len().next_power_of_two() / 2).max(16),
+    ) {
+        if let Ok(fit) = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period) {
+            return Ok(Initial {
+                params: fit.params,
+                source: "automatic (modal fit of the recording)",
+            });
+        }
+        // Rough: the accelerance peak for the resonance, the rigid mass for M1 + M2.
+        let peak = (0..frf.freq_hz.len())
+            .filter(|&i| frf.freq_hz[i] >= 2.0)
+            .max_by(|&a, &b| {
+                frf.ddy_over_f[a]
+                    .norm()
+                    .total_cmp(&frf.ddy_over_f[b].norm())
+            });
+        let mut rigid = RigidRls::new(RigidConfig::default(), period);
+        for s in samples {
+            rigid.update(s);
+        }
+        let mt = rigid.estimate().mt_kg;
+        if let Some(i) = peak
+            && mt.is_finite()
+            && mt > 0.0
+        {
+            let mu = 0.5;
+            let fr = frf.freq_hz[i];
+            let p = ModalParams::from_fn_hz(fr / (1.0f64 + mu).sqrt(), 0.05, mt / (1.0 + mu), mu)?;
+            return Ok(Initial {
+                params: p,
+                source: "automatic (rough: accelerance peak and rigid mass)",
+            });
+        }
+    }
+    Err("no initial guess could be made from the recording: give --init-wn-hz, --init-xi, --init-m1, --init-mu".into())
+}
+
+fn two_mass_json(method: Method, e: &Estimate, initial: &Initial) -> Value {
+    let p = e.params;
+    json!({
+        "method": method.name(),
+        "model": "two_mass",
+        "samples": e.samples,
+        "status": e.status.as_str(),
+        "wn_rad_s": p.wn(),
+        "fn_hz": p.fn_hz(),
+        "xi": p.xi(),
+        "m1_kg": p.m1(),
+        "mu": p.mu(),
+        "m2_kg": p.m2(),
+        "std": {"wn_rad_s": e.std.wn_rad_s, "xi": e.std.xi, "m1_kg": e.std.m1_kg, "mu": e.std.mu},
+        "figures": {
+            "nis": e.figures.nis,
+            "excitation": e.figures.excitation,
+            "excitation_threshold": e.figures.excitation_threshold,
+            "resets": e.figures.resets,
+        },
+        "initial": {
+            "source": initial.source,
+            "wn_rad_s": initial.params.wn(),
+            "xi": initial.params.xi(),
+            "m1_kg": initial.params.m1(),
+            "mu": initial.params.mu(),
+        },
+    })
+}
+
+/// Runs `flexid identify`.
+pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
+    let (samples, has_ddy) = read_recording(&args.input)?;
+    let period = period_of(&samples, args.period)?;
+    let mut trace = match &args.trace {
+        Some(path) => {
+            let mut w = create(path)?;
+            writeln!(
+                w,
+                "t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let doc = if !has_ddy {
+        rigid(args.method, &samples, period, trace.as_mut())?
+    } else {
+        let initial = initial_guess(args, &samples, period)?;
+        let estimate = match args.method {
+            Method::Ekf => run(
+                &mut Ekf::new(EkfConfig::new(initial.params)),
+                &samples,
+                trace.as_mut(),
+            )?,
+            Method::Rls => run(
+                &mut Rls::new(RlsConfig::new(initial.params), period),
+                &samples,
+                trace.as_mut(),
+            )?,
+            Method::Modal => modal(&samples, period)?,
+        };
+        two_mass_json(args.method, &estimate, &initial)
+    };
+    if let Some(mut w) = trace {
+        w.flush()?;
+    }
+    println!(
+        "{}",
+        if args.json {
+            serde_json::to_string(&doc)?
+        } else {
+            serde_json::to_string_pretty(&doc)?
+        }
+    );
+    Ok(())
+}
+
+fn run(
+    id: &mut dyn Identifier,
+    samples: &[Sample],
+    mut trace: Option<&mut impl Write>,
+) -> Result<Estimate, BoxError> {
+    for s in samples {
+        id.update(s);
+        if let Some(w) = trace.as_deref_mut() {
+            let e = id.estimate();
+            let (p, d) = (e.params, e.std);
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{},{}",
+                s.t,
+                p.wn(),
+                p.xi(),
+                p.m1(),
+                p.mu(),
+                d.wn_rad_s,
+                d.xi,
+                d.m1_kg,
+                d.mu
+            )?;
+        }
+    }
+    Ok(id.estimate())
+}
+
+fn modal(samples: &[Sample], period: f64) -> Result<Estimate, BoxError> {
+    let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);
+    let frf = welch_frf(samples, period, seg)?;
+    let fit = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period)?;
+    Ok(Estimate {
+        t: samples.last().map_or(0.0, |s| s.t),
+        samples: samples.len() as u64,
+        status: Status::Converged,
+        params: fit.params,
+        std: fit.std,
+        figures: flexid::ident::Figures {
+            nis: fit.fit_error,
+            excitation: fit.bins as f64,
+            excitation_threshold: 8.0,
+            resets: 0,
+        },
+    })
+}
+
+fn rigid(
+    method: Method,
+    samples: &[Sample],
+    period: f64,
+    mut trace: Option<&mut impl Write>,
+) -> Result<Value, BoxError> {
+    let mut rigid = RigidRls::new(RigidConfig::default(), period);
+    for s in samples {
+        rigid.update(s);
+        if let Some(w) = trace.as_deref_mut() {
+            let e = rigid.estimate();
+            writeln!(w, "{},,,{},,,,{},", s.t, e.mt_kg, e.std[0])?;
+        }
+    }
+    let e = rigid.estimate();
+    let status = if e.samples < 100 || !(e.mt_kg > 0.0) {
+        Status::InsufficientExcitation
+    } else if e.std[0] <= 0.01 * e.mt_kg {
+        Status::Converged
+    } else {
+        Status::Converging
+    };
+    Ok(json!({
+        "method": method.name(),
+        "model": "rigid",
+        "note": "no ddy column: rigid-axis fit F = Mt u'' + Fv u' + Fc sgn(u') + offset",
+        "samples": e.samples,
+        "status": status.as_str(),
+        "mt_kg": e.mt_kg,
+        "fv_n_s_per_m": e.fv_n_s_per_m,
+        "fc_n": e.fc_n,
+        "offset_n": e.offset_n,
+        "std": {"mt_kg": e.std[0], "fv_n_s_per_m": e.std[1], "fc_n": e.std[2], "offset_n": e.std[3]},
+    }))
+}
