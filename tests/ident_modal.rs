@@ -77,3 +77,23 @@ fn no_excitation_is_an_error_not_a_guess() {
     let short = welch_frf(&samples[..100], s.sample_period_s, 16_384).unwrap_err();
     assert!(matches!(short, ModalError::TooShort { .. }));
 }
+
+#[test]
+fn modal_identifier_refits_as_samples_stream_in() {
+    use flexid::ident::modal::ModalIdentifier;
+    use flexid::ident::{Identifier, Status};
+    let s = builtin::by_name("sweep").unwrap();
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let t = records[0].truth;
+    let guess = ModalParams::new(t.wn_rad_s * 1.3, 0.1, 30.0, 1.0).unwrap();
+    let mut id = ModalIdentifier::new(ModalConfig::default(), s.sample_period_s, 30.0, 5.0, guess);
+    assert_eq!(id.estimate().status, Status::Converging);
+    for r in &records {
+        id.update(&r.sample);
+    }
+    id.refit();
+    let e = id.estimate();
+    assert_eq!(e.status, Status::Converged, "{:?}", id.error());
+    assert!((e.params.wn() / t.wn_rad_s - 1.0).abs() < 0.01);
+    assert_eq!(e.samples, records.len() as u64);
+}

@@ -6,8 +6,10 @@
 //! give [`Estimate`]s; what to do with them (swap observers, store, serve) is decided
 //! elsewhere.
 
+pub mod drift;
 pub mod ekf;
 pub mod modal;
+pub mod retune;
 pub mod rls;
 pub mod svf;
 

@@ -1,0 +1,339 @@
+//! Drift, the resonance map, and change detection.
+//!
+//! The [`DriftTracker`] takes an identifier's estimates at a modest rate (say every 10 ms)
+//! together with the slide position, and keeps:
+//!
+//! - a bounded history of estimates (a ring buffer);
+//! - drift rates of `wn`, `xi`, `mu` (least-squares slopes over the recent history);
+//! - a map of `wn` and `xi` against slide position, learned on the fly: bins of fixed
+//!   width along the travel, each with a count, a mean and its uncertainty;
+//! - change detection that tells "the resonance moved because the slide moved" from "the
+//!   axis changed at the same position".
+//!
+//! Math note (change detection): each bin keeps a *reference* (the inverse-variance
+//! weighted mean of its first estimates, then frozen) and a *recent* value (an
+//! exponentially weighted mean over `recent_window_s`). At every estimate the bin under the
+//! slide gives `z = (recent - reference) / sqrt(σ_ref² + σ_recent²)`, the `σ` being the
+//! estimator's own standard deviation combined with the spread of the bin's estimates. A
+//! move along the travel changes `wn` but not `z` (each bin is compared with itself); a
+//! load or ageing changes `z` at the position where it happens. An alarm is raised when
+//! `|z|` exceeds `z_threshold` (a statistical threshold: 5 σ by default) for
+//! `confirm` consecutive estimates. `mu` does not depend on the position in the two-mass
+//! model: it has one global reference.
+
+use super::{Estimate, Status};
+use std::collections::{BTreeMap, VecDeque};
+
+/// Settings of the tracker.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriftConfig {
+    /// Width of a map bin along the travel [m].
+    pub bin_width_m: f64,
+    /// Estimates a bin takes before its reference is frozen.
+    pub reference_count: u32,
+    /// Averaging window of the recent values [s].
+    pub recent_window_s: f64,
+    /// Alarm threshold on `|z|` [standard deviations].
+    pub z_threshold: f64,
+    /// Consecutive estimates over the threshold before an alarm.
+    pub confirm: u32,
+    /// Estimates kept in the history.
+    pub history_len: usize,
+    /// Window of the drift-rate regression [s].
+    pub rate_window_s: f64,
+}
+
+impl Default for DriftConfig {
+    fn default() -> Self {
+        Self {
+            bin_width_m: 0.02,
+            reference_count: 50,
+            recent_window_s: 0.3,
+            z_threshold: 5.0,
+            confirm: 10,
+            history_len: 36_000,
+            rate_window_s: 1.0,
+        }
+    }
+}
+
+/// A running mean with its uncertainty: inverse-variance weights for the reference, an
+/// exponential window for the recent value.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stat {
+    /// Estimates taken.
+    pub count: u32,
+    /// Mean.
+    pub mean: f64,
+    /// Spread of the estimates (standard deviation).
+    pub spread: f64,
+    /// Mean of the estimator's own variance.
+    pub own_var: f64,
+}
+
+impl Stat {
+    fn add(&mut self, v: f64, var: f64, alpha: Option<f64>) {
+        self.count = self.count.saturating_add(1);
+        let a = alpha
+            .unwrap_or(1.0 / self.count as f64)
+            .max(1.0 / self.count as f64);
+        let delta = v - self.mean;
+        self.mean += a * delta;
+        let s2 = self.spread * self.spread;
+        self.spread = ((1.0 - a) * (s2 + a * delta * delta)).sqrt();
+        self.own_var += a * (var - self.own_var);
+    }
+
+    /// The variance that a comparison with this statistic must allow.
+    fn var(&self) -> f64 {
+        self.own_var + self.spread * self.spread
+    }
+}
+
+/// One bin of the resonance map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapBin {
+    /// Centre of the bin [m].
+    pub position_m: f64,
+    /// All estimates taken here: `wn` [rad/s].
+    pub wn: Stat,
+    /// All estimates taken here: `xi`.
+    pub xi: Stat,
+    /// The reference `wn` of this bin (frozen after `reference_count` estimates).
+    pub wn_reference: Stat,
+    /// Recent `wn` here.
+    pub wn_recent: Stat,
+    /// Time of the last estimate [s].
+    pub last_t: f64,
+    over: u32,
+}
+
+/// A raised alarm: the axis changed where it stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alarm {
+    /// When [s].
+    pub t: f64,
+    /// `"wn"` or `"mu"`.
+    pub parameter: &'static str,
+    /// Slide position [m].
+    pub position_m: f64,
+    /// The reference value.
+    pub expected: f64,
+    /// The recent value.
+    pub observed: f64,
+    /// The statistic.
+    pub z: f64,
+}
+
+/// One entry of the history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryPoint {
+    /// Time [s].
+    pub t: f64,
+    /// Slide position [m].
+    pub position_m: f64,
+    /// The estimate.
+    pub estimate: Estimate,
+}
+
+/// Drift rates over the recent window, relative [1/s].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriftRates {
+    /// `d ln wn / dt`.
+    pub wn_per_s: f64,
+    /// `d ln xi / dt`.
+    pub xi_per_s: f64,
+    /// `d ln mu / dt`.
+    pub mu_per_s: f64,
+}
+
+/// The tracker of one axis.
+#[derive(Debug, Clone)]
+pub struct DriftTracker {
+    cfg: DriftConfig,
+    bins: BTreeMap<i64, MapBin>,
+    mu_reference: Stat,
+    mu_recent: Stat,
+    mu_over: u32,
+    history: VecDeque<HistoryPoint>,
+    alarms: Vec<Alarm>,
+    last_t: Option<f64>,
+}
+
+impl DriftTracker {
+    /// An empty tracker.
+    pub fn new(cfg: DriftConfig) -> Self {
+        Self {
+            cfg,
+            bins: BTreeMap::new(),
+            mu_reference: Stat::default(),
+            mu_recent: Stat::default(),
+            mu_over: 0,
+            history: VecDeque::new(),
+            alarms: Vec::new(),
+            last_t: None,
+        }
+    }
+
+    /// Takes one estimate made with the slide at `position_m`. Estimates that are not
+    /// `converging` or `converged` go into the history only. Returns an alarm raised now.
+    pub fn add(&mut self, position_m: f64, e: &Estimate) -> Option<Alarm> {
+        if !(position_m.is_finite() && e.t.is_finite()) {
+            return None;
+        }
+        if self.history.len() == self.cfg.history_len {
+            self.history.pop_front();
+        }
+        self.history.push_back(HistoryPoint {
+            t: e.t,
+            position_m,
+            estimate: *e,
+        });
+        let dt = self.last_t.map_or(0.0, |t| (e.t - t).max(0.0));
+        self.last_t = Some(e.t);
+        if !matches!(e.status, Status::Converging | Status::Converged) {
+            return None;
+        }
+        let alpha = Some((dt / self.cfg.recent_window_s).clamp(0.0, 1.0));
+        let (wn, xi, mu) = (e.params.wn(), e.params.xi(), e.params.mu());
+        let (var_wn, var_xi, var_mu) = (e.std.wn_rad_s.powi(2), e.std.xi.powi(2), e.std.mu.powi(2));
+        let key = (position_m / self.cfg.bin_width_m).floor() as i64;
+        let width = self.cfg.bin_width_m;
+        let bin = self.bins.entry(key).or_insert(MapBin {
+            position_m: (key as f64 + 0.5) * width,
+            wn: Stat::default(),
+            xi: Stat::default(),
+            wn_reference: Stat::default(),
+            wn_recent: Stat::default(),
+            last_t: e.t,
+            over: 0,
+        });
+        bin.wn.add(wn, var_wn, None);
+        bin.xi.add(xi, var_xi, None);
+        bin.last_t = e.t;
+        let reference_count = self.cfg.reference_count;
+        let mut alarm = None;
+        // A bin that has been left and re-entered starts its recent value afresh.
+        if bin.wn_reference.count < reference_count {
+            bin.wn_reference.add(wn, var_wn, None);
+            bin.wn_recent = bin.wn_reference;
+        } else {
+            bin.wn_recent.add(wn, var_wn, alpha);
+            let z = (bin.wn_recent.mean - bin.wn_reference.mean)
+                / (bin.wn_reference.var() / bin.wn_reference.count as f64 + var_wn)
+                    .sqrt()
+                    .max(f64::MIN_POSITIVE);
+            bin.over = if z.abs() > self.cfg.z_threshold {
+                bin.over + 1
+            } else {
+                0
+            };
+            if bin.over == self.cfg.confirm {
+                alarm = Some(Alarm {
+                    t: e.t,
+                    parameter: "wn",
+                    position_m,
+                    expected: bin.wn_reference.mean,
+                    observed: bin.wn_recent.mean,
+                    z,
+                });
+            }
+        }
+        if self.mu_reference.count < reference_count {
+            self.mu_reference.add(mu, var_mu, None);
+            self.mu_recent = self.mu_reference;
+        } else {
+            self.mu_recent.add(mu, var_mu, alpha);
+            let z = (self.mu_recent.mean - self.mu_reference.mean)
+                / (self.mu_reference.var() / self.mu_reference.count as f64 + var_mu)
+                    .sqrt()
+                    .max(f64::MIN_POSITIVE);
+            self.mu_over = if z.abs() > self.cfg.z_threshold {
+                self.mu_over + 1
+            } else {
+                0
+            };
+            if self.mu_over == self.cfg.confirm && alarm.is_none() {
+                alarm = Some(Alarm {
+                    t: e.t,
+                    parameter: "mu",
+                    position_m,
+                    expected: self.mu_reference.mean,
+                    observed: self.mu_recent.mean,
+                    z,
+                });
+            }
+        }
+        if let Some(a) = alarm {
+            self.alarms.push(a);
+        }
+        alarm
+    }
+
+    /// Accepts the axis as it is now: every reference restarts from the recent values (after
+    /// an alarm has been dealt with, e.g. a new tool clamped on).
+    pub fn rebase(&mut self) {
+        for bin in self.bins.values_mut() {
+            bin.wn_reference = Stat::default();
+            bin.over = 0;
+        }
+        self.mu_reference = Stat::default();
+        self.mu_over = 0;
+    }
+
+    /// The map, ordered along the travel.
+    pub fn map(&self) -> impl Iterator<Item = &MapBin> {
+        self.bins.values()
+    }
+
+    /// The map's `wn` at a position, if that bin has estimates.
+    pub fn wn_at(&self, position_m: f64) -> Option<f64> {
+        let key = (position_m / self.cfg.bin_width_m).floor() as i64;
+        self.bins
+            .get(&key)
+            .filter(|b| b.wn.count > 0)
+            .map(|b| b.wn.mean)
+    }
+
+    /// Every alarm raised so far.
+    pub fn alarms(&self) -> &[Alarm] {
+        &self.alarms
+    }
+
+    /// The history, oldest first.
+    pub fn history(&self) -> impl Iterator<Item = &HistoryPoint> {
+        self.history.iter()
+    }
+
+    /// Least-squares slopes of `ln wn`, `ln xi`, `ln mu` over the last `rate_window_s`.
+    pub fn rates(&self) -> DriftRates {
+        let Some(last) = self.history.back() else {
+            return DriftRates::default();
+        };
+        let points: Vec<&HistoryPoint> = self
+            .history
+            .iter()
+            .rev()
+            .take_while(|p| last.t - p.t <= self.cfg.rate_window_s)
+            .collect();
+        let slope = |f: &dyn Fn(&HistoryPoint) -> f64| -> f64 {
+            let n = points.len() as f64;
+            if n < 3.0 {
+                return 0.0;
+            }
+            let mt = points.iter().map(|p| p.t).sum::<f64>() / n;
+            let mv = points.iter().map(|p| f(p)).sum::<f64>() / n;
+            let (mut sxy, mut sxx) = (0.0, 0.0);
+            for p in &points {
+                sxy += (p.t - mt) * (f(p) - mv);
+                sxx += (p.t - mt).powi(2);
+            }
+            if sxx > 0.0 { sxy / sxx } else { 0.0 }
+        };
+        DriftRates {
+            wn_per_s: slope(&|p| p.estimate.params.wn().ln()),
+            xi_per_s: slope(&|p| p.estimate.params.xi().ln()),
+            mu_per_s: slope(&|p| p.estimate.params.mu().ln()),
+        }
+    }
+}

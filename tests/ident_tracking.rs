@@ -1,0 +1,142 @@
+//! The resonance map, change detection and the observer kept tuned by the identifier, on
+//! the simulated axis.
+
+use flexid::ident::drift::{DriftConfig, DriftTracker};
+use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::retune::{RetuneConfig, Retuner};
+use flexid::ident::{Estimate, Identifier};
+use flexid::model::ModalParams;
+use flexid::observer::{ObserverSet, ObserverSlot, TcpObserver};
+use flexid::sim::{Record, Scenario, Simulator, builtin};
+use std::f64::consts::PI;
+
+fn run(s: &Scenario) -> Vec<Record> {
+    Simulator::new(s).unwrap().collect()
+}
+
+fn off_by_30_percent(r: &Record) -> ModalParams {
+    let t = r.truth;
+    ModalParams::new(t.wn_rad_s * 1.3, t.xi * 1.3, t.m1_kg * 0.7, t.mu * 1.3).unwrap()
+}
+
+/// Runs the EKF and a drift tracker fed every 10 ms, after the first second.
+fn track(records: &[Record]) -> (DriftTracker, Vec<(f64, Estimate)>) {
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let mut tracker = DriftTracker::new(DriftConfig::default());
+    let mut alarms = vec![];
+    for (k, r) in records.iter().enumerate() {
+        ekf.update(&r.sample);
+        if k % 100 == 0 && r.truth.t >= 1.0 {
+            let e = ekf.estimate();
+            if tracker.add(r.sample.u, &e).is_some() {
+                alarms.push((r.truth.t, e));
+            }
+        }
+    }
+    (tracker, alarms)
+}
+
+#[test]
+fn traverse_map_matches_the_profile_and_raises_no_alarm() {
+    let records = run(&builtin::by_name("traverse").unwrap());
+    let (tracker, alarms) = track(&records);
+    let mut worst: f64 = 0.0;
+    let mut visited = 0;
+    for bin in tracker.map() {
+        // The simulator's cantilever law at the bin's centre.
+        let s = (bin.position_m / 0.8).clamp(0.0, 1.0);
+        let law = 2.0 * PI * 45.0 * (1.0 + 0.4 * s).powf(-1.5);
+        worst = worst.max((bin.wn.mean / law - 1.0).abs());
+        visited += 1;
+    }
+    let rates = tracker.rates();
+    println!(
+        "traverse map: {visited} bins of 20 mm, worst |wn_map / wn_profile - 1| = {:.3} %; alarms: {}; last drift rate of wn {:+.2} %/s",
+        100.0 * worst,
+        alarms.len(),
+        100.0 * rates.wn_per_s
+    );
+    assert!(visited >= 35, "the slide crosses 0.8 m: {visited} bins");
+    assert!(worst <= 0.02);
+    assert!(
+        alarms.is_empty(),
+        "a traverse is position dependence, not a change: {:?}",
+        tracker.alarms()
+    );
+}
+
+#[test]
+fn load_change_is_flagged_as_an_axis_change() {
+    let records = run(&builtin::by_name("load_change").unwrap());
+    let (tracker, alarms) = track(&records);
+    let first = tracker.alarms().first().copied().expect("an alarm");
+    println!(
+        "load_change: first alarm at {:.2} s on {} (z = {:.1}, expected {:.4}, observed {:.4}); {} alarms",
+        first.t,
+        first.parameter,
+        first.z,
+        first.expected,
+        first.observed,
+        alarms.len()
+    );
+    assert!(first.t > 5.0 && first.t < 6.0, "alarm at {}", first.t);
+}
+
+#[test]
+fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
+    let records = run(&builtin::by_name("traverse").unwrap());
+    let start = records[0].truth;
+    let start_params = ModalParams::new(start.wn_rad_s, start.xi, start.m1_kg, start.mu).unwrap();
+    let period = 1e-4;
+    let cfg = RetuneConfig::default();
+    let design = |p| ObserverSet::design(p, period, &cfg.gain).unwrap();
+    // Tuned: the EKF starts at the start-of-travel parameters and retunes the observer.
+    let mut ekf = Ekf::new(EkfConfig::new(start_params));
+    let slot = ObserverSlot::new(design(start_params));
+    let mut tuned = TcpObserver::with_slot(slot.clone(), 0.0);
+    let mut retuner = Retuner::new(cfg.clone(), slot, start_params, period, true);
+    // Frozen at the start-of-travel parameters.
+    let mut frozen = TcpObserver::new(design(start_params), 0.0);
+    let window = 10_000; // 1 s
+    let (mut et, mut ef, mut d) = (vec![], vec![], vec![]);
+    let (mut worst_tuned, mut worst_frozen): (f64, f64) = (0.0, 0.0);
+    let std = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let (mut all_t, mut all_f, mut all_d) = (vec![], vec![], vec![]);
+    for (k, r) in records.iter().enumerate() {
+        ekf.update(&r.sample);
+        if k % 10 == 0 {
+            retuner.offer(&ekf.estimate());
+        }
+        let (a, b) = (tuned.step(&r.sample), frozen.step(&r.sample));
+        if r.truth.t >= 1.0 {
+            et.push(a.y - r.truth.y);
+            ef.push(b.y - r.truth.y);
+            d.push(r.truth.u - r.truth.y);
+        }
+        if et.len() == window {
+            worst_tuned = worst_tuned.max(std(&et) / std(&d));
+            worst_frozen = worst_frozen.max(std(&ef) / std(&d));
+            all_t.append(&mut et);
+            all_f.append(&mut ef);
+            all_d.append(&mut d);
+        }
+    }
+    retuner.finish();
+    let (overall_t, overall_f) = (std(&all_t) / std(&all_d), std(&all_f) / std(&all_d));
+    println!(
+        "traverse: std(ŷ-y)/std(u-y) tuned {overall_t:.3} (worst 1 s window {worst_tuned:.3}), frozen at start-of-travel {overall_f:.3} (worst {worst_frozen:.3}); {} swaps",
+        tuned.swaps()
+    );
+    assert!(
+        worst_tuned <= 0.3,
+        "tuned observer: worst window {worst_tuned}"
+    );
+    assert!(
+        overall_f > 1.2 * overall_t,
+        "frozen {overall_f} vs tuned {overall_t}"
+    );
+    assert!(tuned.swaps() >= 5 && retuner.log().len() as u64 >= tuned.swaps());
+}
