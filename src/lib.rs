@@ -22,7 +22,9 @@ pub mod exchange;
 pub mod ident;
 pub mod model;
 pub mod observer;
+pub mod pipeline;
 pub mod sample;
+pub mod service;
 pub mod sim;
 
 pub use model::{ModalParams, ParamError, PhysicalParams};

@@ -74,12 +74,65 @@ enum Command {
     /// Identify wn, xi, M1, mu from a recording (`t,u,f,ddy[,y]` CSV) by the EKF, RLS or
     /// modal analysis; a recording without `ddy` gets the rigid-axis fit.
     Identify(IdentifyArgs),
+    /// Run the HTTP service.
+    Serve {
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        bind: std::net::SocketAddr,
+        /// SQLite database file.
+        #[arg(long, default_value = "flexid.db")]
+        db: PathBuf,
+        /// Log as JSON lines instead of text.
+        #[arg(long)]
+        log_json: bool,
+    },
+    /// Run the service with a simulated axis streaming into it, printing the parameters as
+    /// they converge.
+    Demo {
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        bind: std::net::SocketAddr,
+        /// SQLite database file.
+        #[arg(long, default_value = "flexid-demo.db")]
+        db: PathBuf,
+        /// Stop after this many seconds (default: run until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Simulated seconds per real second.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Log as JSON lines instead of text.
+        #[arg(long)]
+        log_json: bool,
+    },
     /// List the built-in scenarios, or print one as a TOML scenario file.
     Scenarios {
         /// Print this scenario as TOML (a starting point for a scenario file).
         #[arg(long)]
         show: Option<String>,
     },
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, BoxError> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?)
+}
+
+/// Logs to stderr: text by default, JSON lines with `--log-json`; `RUST_LOG` overrides
+/// the level.
+fn init_logging(json: bool, default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr);
+    if json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
 }
 
 fn main() -> ExitCode {
@@ -116,6 +169,36 @@ fn run(command: Command) -> Result<(), BoxError> {
             out,
         } => observe(&input, &params, period, &noise, &out),
         Command::Identify(args) => identify(&args),
+        Command::Serve { bind, db, log_json } => {
+            init_logging(log_json, "info");
+            runtime()?.block_on(async move {
+                let state =
+                    tokio::task::spawn_blocking(move || flexid::service::AppState::open(Some(&db)))
+                        .await??;
+                let listener = tokio::net::TcpListener::bind(bind)
+                    .await
+                    .map_err(|e| format!("cannot listen on {bind}: {e}"))?;
+                tracing::info!(address = %listener.local_addr()?, "serving");
+                flexid::service::serve(listener, state, flexid::service::shutdown_signal()).await?;
+                Ok::<(), BoxError>(())
+            })
+        }
+        Command::Demo {
+            bind,
+            db,
+            duration,
+            speed,
+            log_json,
+        } => {
+            init_logging(log_json, "warn");
+            let duration = match duration {
+                Some(d) if d.is_finite() && d > 0.0 => Some(std::time::Duration::from_secs_f64(d)),
+                Some(d) => return Err(format!("--duration {d}: must be > 0").into()),
+                None => None,
+            };
+            let cfg = flexid::service::ServeConfig { bind, db: Some(db) };
+            runtime()?.block_on(flexid::service::demo::run(cfg, duration, speed))
+        }
         Command::Scenarios { show } => scenarios(show.as_deref()),
     }
 }

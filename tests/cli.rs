@@ -299,3 +299,44 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
     assert!(String::from_utf8_lossy(&out.stderr).contains("give all four"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn demo_serves_and_prints_the_parameters_as_they_converge() {
+    let dir = std::env::temp_dir().join(format!("flexid-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = flexid()
+        .args([
+            "demo",
+            "--duration",
+            "3.5",
+            "--speed",
+            "2",
+            "--bind",
+            "127.0.0.1:0",
+            "--db",
+        ])
+        .arg(dir.join("demo.db"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("service on http://127.0.0.1:"), "{text}");
+    // One line a second: time, EKF, RLS, truth, observer version.
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
+        .collect();
+    assert!(lines.len() >= 2, "{text}");
+    let last: Vec<&str> = lines.last().unwrap().split_whitespace().collect();
+    let ekf_fn: f64 = last[1].parse().unwrap();
+    let truth_fn: f64 = last[11].parse().unwrap();
+    assert!(
+        (ekf_fn / truth_fn - 1.0).abs() < 0.05,
+        "EKF {ekf_fn} Hz vs truth {truth_fn} Hz:\n{text}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

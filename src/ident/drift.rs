@@ -301,7 +301,7 @@ impl DriftTracker {
     }
 
     /// The history, oldest first.
-    pub fn history(&self) -> impl Iterator<Item = &HistoryPoint> {
+    pub fn history(&self) -> impl DoubleEndedIterator<Item = &HistoryPoint> {
         self.history.iter()
     }
 

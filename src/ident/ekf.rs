@@ -535,7 +535,7 @@ impl Identifier for Ekf {
         }
         // Remember a good state every 0.1 s of consistent innovations.
         let every = ((0.1 / dt) as u64).max(1);
-        if self.nis < 3.0 && self.samples % every == 0 {
+        if self.nis < 3.0 && self.samples.is_multiple_of(every) {
             self.last_good = Some((self.x, self.P));
         }
     }

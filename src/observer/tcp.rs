@@ -132,6 +132,19 @@ impl TcpObserver {
         self.x
     }
 
+    /// Restarts the state at rest at the slide position `u0`.
+    pub fn reset(&mut self, u0: f64) {
+        self.x = Vector4::new(u0, u0, 0.0, 0.0);
+    }
+
+    /// Predicts one sample ahead without a measurement (a missing sample), the inputs held
+    /// (without an accelerometer reading, the model's own acceleration).
+    pub fn coast(&mut self, f: f64, ddy: Option<f64>) {
+        let m = &*self.set;
+        let acc = ddy.unwrap_or_else(|| (m.C.row(1) * self.x)[0]);
+        self.x = m.G * self.x + m.H * Vector2::new(f, acc);
+    }
+
     /// Replaces the matrices now (between two samples); the state carries over.
     pub fn swap(&mut self, set: Arc<ObserverSet>) {
         self.set = set;

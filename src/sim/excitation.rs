@@ -176,7 +176,7 @@ impl ExcitationGen {
                 if k < *start_k || k >= *end_k {
                     return 0.0;
                 }
-                if (k - *start_k) % *samples_per_bit == 0 {
+                if (k - *start_k).is_multiple_of(*samples_per_bit) {
                     *level = if lfsr.next_bit() {
                         *amplitude
                     } else {

@@ -1,0 +1,460 @@
+//! One axis's processing chain, independent of how the samples arrive: validation, the
+//! observer, the identifiers, the drift tracker and the hot swap of the observer.
+//!
+//! A batch is validated whole before anything is applied ([`AxisPipeline::validate`]),
+//! so a rejected batch changes nothing. Short gaps (a whole number of missing periods up to
+//! `max_bridge_samples`) are bridged by letting the observer predict; longer ones restart
+//! the estimators from their last estimates and are reported.
+//!
+//! Architecture invariant: no IO, no async, no JSON here; the service wraps it.
+
+use crate::ident::drift::{DriftConfig, DriftTracker};
+use crate::ident::ekf::{Ekf, EkfConfig};
+use crate::ident::retune::{RetuneConfig, Retuner, SwapRecord};
+use crate::ident::rls::{Rls, RlsConfig};
+use crate::ident::{Estimate, Identifier};
+use crate::model::ModalParams;
+use crate::observer::{ObserverSet, ObserverSlot, TcpEstimate, TcpObserver};
+use crate::sample::Sample;
+use std::collections::VecDeque;
+
+/// Which identifier drives the observer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Active {
+    /// The extended Kalman filter.
+    Ekf,
+    /// Recursive least squares.
+    Rls,
+}
+
+impl Active {
+    /// `ekf` or `rls`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Active::Ekf => "ekf",
+            Active::Rls => "rls",
+        }
+    }
+}
+
+/// The settings of one axis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisConfig {
+    /// Sample period [s].
+    pub sample_period_s: f64,
+    /// Initial parameters.
+    pub initial: ModalParams,
+    /// Run the EKF.
+    pub ekf: bool,
+    /// Run the RLS.
+    pub rls: bool,
+    /// Relative tolerance on the time step.
+    pub period_tolerance: f64,
+    /// Longest gap bridged by prediction [samples].
+    pub max_bridge_samples: u64,
+    /// Decimation of the estimate history [samples].
+    pub history_every: u64,
+    /// Estimates kept in the history.
+    pub history_len: usize,
+}
+
+impl AxisConfig {
+    /// The defaults for an axis sampled at `sample_period_s`.
+    pub fn new(sample_period_s: f64, initial: ModalParams) -> Self {
+        Self {
+            sample_period_s,
+            initial,
+            ekf: true,
+            rls: true,
+            period_tolerance: 0.01,
+            max_bridge_samples: 100,
+            history_every: 100,
+            history_len: 6000,
+        }
+    }
+}
+
+/// Why a batch was refused; `index` is the offending record's position in the batch.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Rejection {
+    /// A value is NaN or infinite.
+    #[error("record {index}: {field} is not a finite number")]
+    NonFinite {
+        /// Record index in the batch.
+        index: usize,
+        /// The field.
+        field: &'static str,
+    },
+    /// Time does not increase.
+    #[error("record {index}: t = {t} does not increase (previous {previous})")]
+    TimeNotIncreasing {
+        /// Record index in the batch.
+        index: usize,
+        /// This record's time.
+        t: f64,
+        /// The previous time.
+        previous: f64,
+    },
+    /// The time step is not a whole number of sample periods.
+    #[error("record {index}: time step {dt} s is not a multiple of the axis period {period} s")]
+    PeriodMismatch {
+        /// Record index in the batch.
+        index: usize,
+        /// The step found.
+        dt: f64,
+        /// The axis's period.
+        period: f64,
+    },
+}
+
+/// What applying a batch did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Applied {
+    /// Records applied.
+    pub accepted: usize,
+    /// Gaps bridged by prediction.
+    pub gaps_bridged: u64,
+    /// Long gaps after which the estimators restarted.
+    pub restarts: u64,
+    /// Observer swaps during the batch.
+    pub swaps: u64,
+}
+
+/// Something worth telling a listener about.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// The observer matrices were swapped.
+    Swap(SwapRecord),
+    /// The drift tracker raised an alarm.
+    Alarm(crate::ident::drift::Alarm),
+    /// A gap in the stream: bridged, or the estimators restarted.
+    Gap {
+        /// Time of the sample after the gap [s].
+        t: f64,
+        /// Missing samples.
+        missing: u64,
+        /// Whether the estimators restarted.
+        restarted: bool,
+    },
+}
+
+/// A point of the decimated estimate history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryPoint {
+    /// The TCP estimate.
+    pub tcp: TcpEstimate,
+    /// The sample it came from.
+    pub sample: Sample,
+}
+
+/// One axis.
+#[derive(Debug)]
+pub struct AxisPipeline {
+    cfg: AxisConfig,
+    observer: TcpObserver,
+    retuner: Retuner,
+    ekf: Option<Ekf>,
+    rls: Option<Rls>,
+    tracker: DriftTracker,
+    samples: u64,
+    last: Option<Sample>,
+    last_tcp: Option<TcpEstimate>,
+    history: VecDeque<HistoryPoint>,
+    events: VecDeque<Event>,
+    swaps_logged: usize,
+    /// Time of the last sample before a restart of the process.
+    resumed_at: Option<f64>,
+}
+
+/// Events kept for listeners that poll.
+const EVENTS_KEPT: usize = 1000;
+
+impl AxisPipeline {
+    /// A new axis at rest.
+    pub fn new(cfg: AxisConfig) -> Result<Self, crate::observer::ObserverError> {
+        let retune = RetuneConfig::default();
+        let set = ObserverSet::design(cfg.initial, cfg.sample_period_s, &retune.gain)?;
+        let slot = ObserverSlot::new(set);
+        Ok(Self {
+            observer: TcpObserver::with_slot(slot.clone(), 0.0),
+            retuner: Retuner::new(retune, slot, cfg.initial, cfg.sample_period_s, false),
+            ekf: cfg.ekf.then(|| Ekf::new(EkfConfig::new(cfg.initial))),
+            rls: cfg
+                .rls
+                .then(|| Rls::new(RlsConfig::new(cfg.initial), cfg.sample_period_s)),
+            tracker: DriftTracker::new(DriftConfig::default()),
+            samples: 0,
+            last: None,
+            last_tcp: None,
+            history: VecDeque::new(),
+            events: VecDeque::new(),
+            swaps_logged: 0,
+            resumed_at: None,
+            cfg,
+        })
+    }
+
+    /// Continues an axis restored from a snapshot: `samples` were applied before, the last
+    /// at time `last_t`. The estimators start from `cfg.initial` (the snapshot's
+    /// parameters); the next sample is taken as coming after a gap.
+    pub fn resume(&mut self, samples: u64, last_t: f64) {
+        self.samples = samples;
+        self.resumed_at = Some(last_t);
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &AxisConfig {
+        &self.cfg
+    }
+
+    /// Checks a batch against the axis's state without applying anything.
+    pub fn validate(&self, batch: &[Sample]) -> Result<(), Rejection> {
+        let mut previous = self.last.map(|s| s.t);
+        let resumed = self.resumed_at.filter(|_| previous.is_none());
+        let period = self.cfg.sample_period_s;
+        for (index, s) in batch.iter().enumerate() {
+            for (field, v) in [
+                ("t", Some(s.t)),
+                ("u", Some(s.u)),
+                ("f", Some(s.f)),
+                ("ddy", s.ddy),
+                ("y", s.y),
+            ] {
+                if v.is_some_and(|v| !v.is_finite()) {
+                    return Err(Rejection::NonFinite { index, field });
+                }
+            }
+            if index == 0
+                && let Some(p) = resumed
+                && !(s.t > p)
+            {
+                return Err(Rejection::TimeNotIncreasing {
+                    index,
+                    t: s.t,
+                    previous: p,
+                });
+            }
+            if let Some(p) = previous {
+                let dt = s.t - p;
+                if !(dt > 0.0) {
+                    return Err(Rejection::TimeNotIncreasing {
+                        index,
+                        t: s.t,
+                        previous: p,
+                    });
+                }
+                let m = (dt / period).round();
+                if m < 1.0 || (dt / period - m).abs() > self.cfg.period_tolerance * m.max(1.0) {
+                    return Err(Rejection::PeriodMismatch { index, dt, period });
+                }
+            }
+            previous = Some(s.t);
+        }
+        Ok(())
+    }
+
+    /// Validates and applies a batch, all or nothing.
+    pub fn apply(&mut self, batch: &[Sample]) -> Result<Applied, Rejection> {
+        self.validate(batch)?;
+        let swaps_before = self.observer.swaps();
+        let mut applied = Applied::default();
+        for s in batch {
+            self.step(s, &mut applied);
+        }
+        applied.accepted = batch.len();
+        applied.swaps = self.observer.swaps() - swaps_before;
+        Ok(applied)
+    }
+
+    /// Applies records one by one until the first bad one (a stream); returns what was
+    /// applied and the rejection, if any.
+    pub fn apply_stream(&mut self, batch: &[Sample]) -> (Applied, Option<Rejection>) {
+        let swaps_before = self.observer.swaps();
+        let mut applied = Applied::default();
+        let mut rejection = None;
+        for (i, s) in batch.iter().enumerate() {
+            if let Err(mut e) = self.validate(std::slice::from_ref(s)) {
+                set_index(&mut e, i);
+                rejection = Some(e);
+                break;
+            }
+            self.step(s, &mut applied);
+            applied.accepted += 1;
+        }
+        applied.swaps = self.observer.swaps() - swaps_before;
+        (applied, rejection)
+    }
+
+    fn step(&mut self, s: &Sample, applied: &mut Applied) {
+        let period = self.cfg.sample_period_s;
+        match self.last {
+            None => {
+                self.observer.reset(s.u);
+                if let Some(t) = self.resumed_at.take() {
+                    let missing = ((s.t - t) / period).round().max(1.0) as u64 - 1;
+                    self.push_event(Event::Gap {
+                        t: s.t,
+                        missing,
+                        restarted: true,
+                    });
+                }
+            }
+            Some(prev) => {
+                let missing = ((s.t - prev.t) / period).round() as u64 - 1;
+                if missing > 0 {
+                    let restarted = missing > self.cfg.max_bridge_samples;
+                    if restarted {
+                        self.restart(s);
+                        applied.restarts += 1;
+                    } else {
+                        for _ in 0..missing {
+                            self.observer.coast(prev.f, prev.ddy);
+                        }
+                        applied.gaps_bridged += 1;
+                    }
+                    self.push_event(Event::Gap {
+                        t: s.t,
+                        missing,
+                        restarted,
+                    });
+                }
+            }
+        }
+        if let Some(ekf) = &mut self.ekf {
+            ekf.update(s);
+        }
+        if let Some(rls) = &mut self.rls {
+            rls.update(s);
+        }
+        let tcp = self.observer.step(s);
+        self.samples += 1;
+        self.last = Some(*s);
+        self.last_tcp = Some(tcp);
+        if self.samples.is_multiple_of(10)
+            && let Some(e) = self.active_estimate()
+        {
+            self.retuner.offer(&e);
+            let log = self.retuner.log();
+            for r in &log[self.swaps_logged.min(log.len())..] {
+                self.events.push_back(Event::Swap(*r));
+            }
+            self.swaps_logged = log.len();
+            if self.samples.is_multiple_of(100)
+                && let Some(alarm) = self.tracker.add(s.u, &e)
+            {
+                self.push_event(Event::Alarm(alarm));
+            }
+        }
+        if self.samples.is_multiple_of(self.cfg.history_every) {
+            if self.history.len() == self.cfg.history_len {
+                self.history.pop_front();
+            }
+            self.history.push_back(HistoryPoint { tcp, sample: *s });
+        }
+        while self.events.len() > EVENTS_KEPT {
+            self.events.pop_front();
+        }
+    }
+
+    fn push_event(&mut self, e: Event) {
+        self.events.push_back(e);
+    }
+
+    /// Restarts the estimators from their current estimates (after a long gap).
+    fn restart(&mut self, s: &Sample) {
+        let period = self.cfg.sample_period_s;
+        if let Some(ekf) = &mut self.ekf {
+            let p = ekf.estimate().params;
+            *ekf = Ekf::new(EkfConfig {
+                initial_rel_std: [0.05, 0.5, 0.05, 0.1],
+                ..EkfConfig::new(p)
+            });
+        }
+        if let Some(rls) = &mut self.rls {
+            *rls = Rls::new(RlsConfig::new(rls.estimate().params), period);
+        }
+        self.observer.reset(s.u);
+    }
+
+    /// The identifier that drives the observer: the EKF when it runs.
+    pub fn active(&self) -> Option<Active> {
+        if self.ekf.is_some() {
+            Some(Active::Ekf)
+        } else if self.rls.is_some() {
+            Some(Active::Rls)
+        } else {
+            None
+        }
+    }
+
+    fn active_estimate(&self) -> Option<Estimate> {
+        match self.active()? {
+            Active::Ekf => self.ekf.as_ref().map(|e| e.estimate()),
+            Active::Rls => self.rls.as_ref().map(|e| e.estimate()),
+        }
+    }
+
+    /// Samples applied so far.
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// The last sample applied.
+    pub fn last_sample(&self) -> Option<Sample> {
+        self.last
+    }
+
+    /// Time of the last sample applied, also across a restart of the process.
+    pub fn last_t(&self) -> Option<f64> {
+        self.last.map(|s| s.t).or(self.resumed_at)
+    }
+
+    /// The EKF's estimate, if it runs.
+    pub fn ekf(&self) -> Option<Estimate> {
+        self.ekf.as_ref().map(|e| e.estimate())
+    }
+
+    /// The RLS's estimate, if it runs.
+    pub fn rls(&self) -> Option<Estimate> {
+        self.rls.as_ref().map(|e| e.estimate())
+    }
+
+    /// The observer.
+    pub fn observer(&self) -> &TcpObserver {
+        &self.observer
+    }
+
+    /// The swap log.
+    pub fn swap_log(&self) -> Vec<SwapRecord> {
+        self.retuner.log()
+    }
+
+    /// The latest TCP estimate.
+    pub fn last_tcp(&self) -> Option<TcpEstimate> {
+        self.last_tcp
+    }
+
+    /// The decimated estimate history.
+    pub fn history(&self) -> impl DoubleEndedIterator<Item = &HistoryPoint> {
+        self.history.iter()
+    }
+
+    /// The drift tracker.
+    pub fn tracker(&self) -> &DriftTracker {
+        &self.tracker
+    }
+
+    /// The recent events, oldest first.
+    pub fn events(&self) -> impl DoubleEndedIterator<Item = &Event> {
+        self.events.iter()
+    }
+}
+
+fn set_index(e: &mut Rejection, i: usize) {
+    match e {
+        Rejection::NonFinite { index, .. }
+        | Rejection::TimeNotIncreasing { index, .. }
+        | Rejection::PeriodMismatch { index, .. } => *index = i,
+    }
+}

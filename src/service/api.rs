@@ -1,0 +1,627 @@
+//! Routes, handlers and wire types of `/v1` (documented in `api/openapi.yaml`).
+
+use super::error::ApiError;
+use super::ingest::{Format, Parser};
+use super::store::{Snapshot, StoredAxis};
+use super::{AppState, Axis};
+use crate::ident::Estimate;
+use crate::model::ModalParams;
+use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Event, Rejection};
+use axum::Json;
+use axum::Router;
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, StatusCode};
+use futures_util::StreamExt;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use std::sync::{Arc, Mutex};
+
+/// Largest JSON batch [bytes] (other formats stream).
+pub const JSON_LIMIT: usize = 64 << 20;
+/// Records applied per blocking step of a stream.
+const STREAM_CHUNK: usize = 4096;
+/// Samples between two snapshots.
+const SNAPSHOT_EVERY: u64 = 10_000;
+
+/// Declares every route once: the router is built from this list, and `ROUTES` (which
+/// the OpenAPI test holds to `api/openapi.yaml`) is the same list.
+macro_rules! routes {
+    ($($method:ident $path:literal => $handler:expr,)*) => {
+        /// Every `(method, path)` the router answers.
+        pub const ROUTES: &[(&str, &str)] = &[$((stringify!($method), $path)),*];
+
+        /// The router of the whole service.
+        pub fn router(state: Arc<AppState>) -> Router {
+            Router::new()
+                $(.route($path, axum::routing::$method($handler)))*
+                .with_state(state)
+        }
+    };
+}
+
+routes! {
+    get "/healthz" => healthz,
+    post "/v1/axes" => create_axis,
+    get "/v1/axes" => list_axes,
+    get "/v1/axes/{id}" => get_axis,
+    delete "/v1/axes/{id}" => delete_axis,
+    post "/v1/axes/{id}/samples" => post_samples,
+    get "/v1/axes/{id}/parameters" => get_parameters,
+    get "/v1/axes/{id}/estimates" => get_estimates,
+    get "/v1/axes/{id}/observer" => get_observer,
+    get "/v1/axes/{id}/drift" => get_drift,
+    post "/v1/axes/{id}/simulate" => super::simulate::start,
+}
+
+async fn healthz() -> Json<Value> {
+    Json(json!({"status": "ok"}))
+}
+
+/// Initial parameters on the wire.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialWire {
+    /// Natural frequency [Hz] (or `wn_rad_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fn_hz: Option<f64>,
+    /// Natural frequency [rad/s] (or `fn_hz`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wn_rad_s: Option<f64>,
+    /// Damping ratio.
+    pub xi: f64,
+    /// Slide mass [kg].
+    pub m1_kg: f64,
+    /// Mass ratio.
+    pub mu: f64,
+}
+
+impl InitialWire {
+    fn params(&self) -> Result<ModalParams, ApiError> {
+        let wn = match (self.fn_hz, self.wn_rad_s) {
+            (Some(f), None) => 2.0 * std::f64::consts::PI * f,
+            (None, Some(w)) => w,
+            _ => {
+                return Err(ApiError::bad_request(
+                    "initial: give exactly one of fn_hz, wn_rad_s",
+                ));
+            }
+        };
+        ModalParams::new(wn, self.xi, self.m1_kg, self.mu)
+            .map_err(|e| ApiError::bad_request(format!("initial.{e}")))
+    }
+}
+
+/// `POST /v1/axes`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateAxis {
+    /// Axis id: 1 to 64 characters from `[A-Za-z0-9_.-]`.
+    pub id: String,
+    /// Sample period [s].
+    pub sample_period_s: f64,
+    /// Initial parameters (default: 50 Hz, 0.05, 100 kg, 0.5, a generic guess).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<InitialWire>,
+    /// Identifiers to run (default both).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identifiers: Option<Vec<String>>,
+}
+
+/// The generic initial guess of an axis created without one.
+pub fn default_initial() -> ModalParams {
+    ModalParams::from_fn_hz(50.0, 0.05, 100.0, 0.5).expect("valid defaults")
+}
+
+fn valid_id(id: &str) -> bool {
+    (1..=64).contains(&id.len())
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
+}
+
+fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<AxisConfig, ApiError> {
+    if !valid_id(&req.id) {
+        return Err(ApiError::bad_request(
+            "id: 1 to 64 characters from A-Z a-z 0-9 _ . -",
+        ));
+    }
+    if !(req.sample_period_s.is_finite() && req.sample_period_s > 0.0 && req.sample_period_s <= 1.0)
+    {
+        return Err(ApiError::bad_request(format!(
+            "sample_period_s = {}: must be in (0, 1] s",
+            req.sample_period_s
+        )));
+    }
+    let params = match (initial, &req.initial) {
+        (Some(p), _) => p,
+        (None, Some(w)) => w.params()?,
+        (None, None) => default_initial(),
+    };
+    let mut cfg = AxisConfig::new(req.sample_period_s, params);
+    if let Some(ids) = &req.identifiers {
+        if ids.is_empty() {
+            return Err(ApiError::bad_request(
+                "identifiers: give at least one of \"ekf\", \"rls\"",
+            ));
+        }
+        for i in ids {
+            if i != "ekf" && i != "rls" {
+                return Err(ApiError::bad_request(format!(
+                    "identifiers: unknown '{i}' (known: ekf, rls)"
+                )));
+            }
+        }
+        cfg.ekf = ids.iter().any(|i| i == "ekf");
+        cfg.rls = ids.iter().any(|i| i == "rls");
+    }
+    Ok(cfg)
+}
+
+fn new_axis(req: &CreateAxis, cfg: AxisConfig) -> Result<Axis, ApiError> {
+    let pipeline = AxisPipeline::new(cfg)
+        .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
+    Ok(Axis {
+        id: req.id.clone(),
+        config_json: serde_json::to_string(req).map_err(ApiError::internal)?,
+        pipeline: Mutex::new(pipeline),
+        truth: Mutex::new(None),
+        snapshot_samples: Mutex::new(0),
+        simulation: Mutex::new(None),
+        stored: Mutex::new((0, 0)),
+    })
+}
+
+/// Rebuilds an axis from the store, warm-started from its last snapshot.
+pub fn restore_axis(stored: &StoredAxis, snapshot: Option<&Snapshot>) -> Result<Axis, String> {
+    let req: CreateAxis = serde_json::from_str(&stored.config).map_err(|e| e.to_string())?;
+    let warm = snapshot.and_then(|s| {
+        let v: Value = serde_json::from_str(&s.params).ok()?;
+        let p = &v["observer"];
+        ModalParams::new(
+            p["wn_rad_s"].as_f64()?,
+            p["xi"].as_f64()?,
+            p["m1_kg"].as_f64()?,
+            p["mu"].as_f64()?,
+        )
+        .ok()
+    });
+    let cfg = pipeline_config(&req, warm).map_err(|e| e.detail)?;
+    let axis = new_axis(&req, cfg).map_err(|e| e.detail)?;
+    if let Some(s) = snapshot {
+        if let Ok(mut p) = axis.pipeline.lock() {
+            p.resume(s.samples, s.t);
+        }
+        if let Ok(mut n) = axis.snapshot_samples.lock() {
+            *n = s.samples;
+        }
+    }
+    Ok(axis)
+}
+
+/// Creates an axis (the store write is synchronous: call from a blocking context).
+pub fn create_internal(st: &AppState, req: &CreateAxis) -> Result<Value, ApiError> {
+    let cfg = pipeline_config(req, None)?;
+    let axis = Arc::new(new_axis(req, cfg)?);
+    let mut axes = st.axes.write().map_err(ApiError::internal)?;
+    if axes.contains_key(&req.id) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "conflict",
+            format!("axis '{}' exists", req.id),
+        ));
+    }
+    st.store
+        .add_axis(&axis.id, &axis.config_json)
+        .map_err(ApiError::internal)?;
+    let summary = axis_summary(&axis);
+    axes.insert(req.id.clone(), axis);
+    tracing::info!(axis = %req.id, "axis created");
+    Ok(summary)
+}
+
+async fn create_axis(
+    State(st): State<Arc<AppState>>,
+    body: axum::body::Bytes,
+) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let req: CreateAxis = serde_json::from_slice(&body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "malformed_body",
+            format!("axis: {e}"),
+        )
+    })?;
+    let state = st.clone();
+    let summary = tokio::task::spawn_blocking(move || create_internal(&state, &req))
+        .await
+        .map_err(ApiError::internal)??;
+    Ok((StatusCode::CREATED, Json(summary)))
+}
+
+fn axis_or_404(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
+    st.axis(id)
+        .ok_or_else(|| ApiError::not_found(format!("no axis '{id}'")))
+}
+
+fn axis_summary(axis: &Axis) -> Value {
+    let Ok(p) = axis.pipeline.lock() else {
+        return json!({"id": axis.id});
+    };
+    let status = match p.active() {
+        Some(crate::pipeline::Active::Ekf) => p.ekf().map(|e| e.status.as_str()),
+        Some(crate::pipeline::Active::Rls) => p.rls().map(|e| e.status.as_str()),
+        None => None,
+    };
+    let identifiers: Vec<&str> = [
+        p.config().ekf.then_some("ekf"),
+        p.config().rls.then_some("rls"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    json!({
+        "id": axis.id,
+        "sample_period_s": p.config().sample_period_s,
+        "samples": p.samples(),
+        "active": p.active().map(|a| a.as_str()),
+        "status": status,
+        "identifiers": identifiers,
+        "simulated": axis.truth.lock().map(|t| t.is_some()).unwrap_or(false),
+    })
+}
+
+async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Json<Value>, ApiError> {
+    let axes: Vec<Arc<Axis>> = st
+        .axes
+        .read()
+        .map_err(ApiError::internal)?
+        .values()
+        .cloned()
+        .collect();
+    Ok(Json(
+        json!({"axes": axes.iter().map(|a| axis_summary(a)).collect::<Vec<_>>()}),
+    ))
+}
+
+async fn get_axis(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    Ok(Json(axis_summary(&*axis_or_404(&st, &id)?)))
+}
+
+async fn delete_axis(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
+    let axis = st
+        .axes
+        .write()
+        .map_err(ApiError::internal)?
+        .remove(&id)
+        .ok_or_else(|| ApiError::not_found(format!("no axis '{id}'")))?;
+    if let Ok(mut sim) = axis.simulation.lock()
+        && let Some(task) = sim.take()
+    {
+        task.abort();
+    }
+    let state = st.clone();
+    tokio::task::spawn_blocking(move || state.store.remove_axis(&id))
+        .await
+        .map_err(ApiError::internal)?
+        .map_err(ApiError::internal)?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usize>) -> ApiError {
+    let index = match r {
+        Rejection::NonFinite { index, .. }
+        | Rejection::TimeNotIncreasing { index, .. }
+        | Rejection::PeriodMismatch { index, .. } => *index,
+    };
+    let code = match r {
+        Rejection::NonFinite { .. } => "non_finite",
+        Rejection::TimeNotIncreasing { .. } => "time_not_increasing",
+        Rejection::PeriodMismatch { .. } => "period_mismatch",
+    };
+    let mut e =
+        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, r.to_string()).at(offset + index);
+    e.detail = format!(
+        "record {}: {}",
+        offset + index,
+        r.to_string()
+            .split_once(": ")
+            .map_or(r.to_string(), |(_, d)| d.to_string())
+    );
+    e.accepted = accepted;
+    e
+}
+
+/// Applies samples on a blocking thread.
+async fn apply_blocking(
+    axis: Arc<Axis>,
+    batch: Vec<crate::sample::Sample>,
+    stream: bool,
+) -> Result<(Applied, Option<Rejection>), ApiError> {
+    tokio::task::spawn_blocking(move || {
+        let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        if stream {
+            Ok(p.apply_stream(&batch))
+        } else {
+            p.apply(&batch)
+                .map(|a| (a, None))
+                .or_else(|r| Ok((Applied::default(), Some(r))))
+        }
+    })
+    .await
+    .map_err(ApiError::internal)?
+}
+
+fn add(total: &mut Applied, a: &Applied) {
+    total.accepted += a.accepted;
+    total.gaps_bridged += a.gaps_bridged;
+    total.restarts += a.restarts;
+    total.swaps += a.swaps;
+}
+
+async fn post_samples(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Json<Value>, ApiError> {
+    let axis = axis_or_404(&st, &id)?;
+    let ct = headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let format = Format::from_content_type(ct).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            format!("Content-Type '{ct}': use application/json, application/x-ndjson, text/csv or application/octet-stream"),
+        )
+    })?;
+    let fields = headers.get("x-flexid-fields").and_then(|v| v.to_str().ok());
+    let mut parser = Parser::new(format, fields, JSON_LIMIT)?;
+    let mut stream = body.into_data_stream();
+    let mut total = Applied::default();
+    let mut pending = Vec::new();
+    loop {
+        let chunk = match stream.next().await {
+            Some(Ok(c)) => Some(c),
+            Some(Err(e)) => return Err(ApiError::bad_request(format!("reading the body: {e}"))),
+            None => None,
+        };
+        let parsed = match &chunk {
+            Some(c) => parser.feed(c, &mut pending),
+            None => parser.finish(&mut pending),
+        };
+        if let Err(mut e) = parsed {
+            if !format.is_batch() {
+                // A stream: apply what parsed before the bad record.
+                let (a, r) =
+                    apply_blocking(axis.clone(), std::mem::take(&mut pending), true).await?;
+                add(&mut total, &a);
+                if let Some(r) = r {
+                    return Err(rejection_error(
+                        &r,
+                        total.accepted - a.accepted,
+                        Some(total.accepted),
+                    ));
+                }
+                e.accepted = Some(total.accepted);
+            }
+            return Err(e);
+        }
+        if !format.is_batch() && (pending.len() >= STREAM_CHUNK || chunk.is_none()) {
+            let (a, r) = apply_blocking(axis.clone(), std::mem::take(&mut pending), true).await?;
+            add(&mut total, &a);
+            if let Some(r) = r {
+                return Err(rejection_error(
+                    &r,
+                    total.accepted - a.accepted,
+                    Some(total.accepted),
+                ));
+            }
+        }
+        if chunk.is_none() {
+            break;
+        }
+    }
+    if format.is_batch() {
+        let (a, r) = apply_blocking(axis.clone(), pending, false).await?;
+        if let Some(r) = r {
+            return Err(rejection_error(&r, 0, Some(0)));
+        }
+        total = a;
+    }
+    let state = st.clone();
+    let snap_axis = axis.clone();
+    tokio::task::spawn_blocking(move || snapshot(&state, &snap_axis, false))
+        .await
+        .map_err(ApiError::internal)?
+        .map_err(ApiError::internal)?;
+    let samples = axis.pipeline.lock().map(|p| p.samples()).unwrap_or(0);
+    Ok(Json(json!({
+        "accepted": total.accepted,
+        "samples": samples,
+        "gaps_bridged": total.gaps_bridged,
+        "restarts": total.restarts,
+        "swaps": total.swaps,
+    })))
+}
+
+fn estimate_json(e: &Estimate) -> Value {
+    let p = e.params;
+    json!({
+        "status": e.status.as_str(),
+        "wn_rad_s": p.wn(), "fn_hz": p.fn_hz(), "xi": p.xi(), "m1_kg": p.m1(), "mu": p.mu(), "m2_kg": p.m2(),
+        "std": {"wn_rad_s": e.std.wn_rad_s, "xi": e.std.xi, "m1_kg": e.std.m1_kg, "mu": e.std.mu},
+        "figures": {"nis": e.figures.nis, "excitation": e.figures.excitation, "excitation_threshold": e.figures.excitation_threshold, "resets": e.figures.resets},
+    })
+}
+
+fn params_json(p: &ModalParams) -> Value {
+    json!({"wn_rad_s": p.wn(), "fn_hz": p.fn_hz(), "xi": p.xi(), "m1_kg": p.m1(), "mu": p.mu()})
+}
+
+/// The parameters document of an axis (also what a snapshot stores).
+pub fn parameters(axis: &Axis) -> Result<Value, ApiError> {
+    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+    let obs = p.observer();
+    let set = obs.set();
+    let mut observer = params_json(&set.params);
+    observer["version"] = json!(set.version);
+    observer["swaps"] = json!(obs.swaps());
+    let truth = axis.truth.lock().map_err(ApiError::internal)?.map(|t| {
+        json!({"wn_rad_s": t.wn_rad_s, "fn_hz": t.wn_rad_s / (2.0 * std::f64::consts::PI), "xi": t.xi, "m1_kg": t.m1_kg, "mu": t.mu, "t": t.t})
+    });
+    Ok(json!({
+        "axis": axis.id,
+        "samples": p.samples(),
+        "t": p.last_t(),
+        "active": p.active().map(|a| a.as_str()),
+        "ekf": p.ekf().map(|e| estimate_json(&e)),
+        "rls": p.rls().map(|e| estimate_json(&e)),
+        "observer": observer,
+        "truth": truth,
+    }))
+}
+
+async fn get_parameters(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    Ok(Json(parameters(&*axis_or_404(&st, &id)?)?))
+}
+
+async fn get_estimates(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let axis = axis_or_404(&st, &id)?;
+    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+    let tcp = |e: &crate::observer::TcpEstimate| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy, "u_m": e.u, "du_m_s": e.du, "version": e.version});
+    Ok(Json(json!({
+        "axis": axis.id,
+        "latest": p.last_tcp().map(|e| tcp(&e)),
+        "history": p.history().map(|h| {
+            let mut v = tcp(&h.tcp);
+            v["u_measured_m"] = json!(h.sample.u);
+            v["y_reference_m"] = json!(h.sample.y);
+            v
+        }).collect::<Vec<_>>(),
+    })))
+}
+
+fn rows<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<Vec<f64>> {
+    (0..R)
+        .map(|i| (0..C).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+async fn get_observer(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let axis = axis_or_404(&st, &id)?;
+    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+    let set = p.observer().set();
+    Ok(Json(json!({
+        "axis": axis.id,
+        "version": set.version,
+        "swaps": p.observer().swaps(),
+        "sample_period_s": set.period_s,
+        "parameters": params_json(&set.params),
+        "G": rows(&set.G), "H": rows(&set.H), "C": rows(&set.C), "K_I": rows(&set.K), "Q": rows(&set.Q), "R": rows(&set.R),
+        "poles": set.poles.iter().map(|z| json!({"re": z.re, "im": z.im, "abs": z.norm()})).collect::<Vec<_>>(),
+        "swap_log": p.swap_log().iter().rev().take(200).map(|s| json!({"t": s.t, "version": s.version, "parameters": params_json(&s.params)})).collect::<Vec<_>>(),
+    })))
+}
+
+async fn get_drift(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let axis = axis_or_404(&st, &id)?;
+    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+    let tr = p.tracker();
+    let rates = tr.rates();
+    let history: Vec<Value> = tr
+        .history()
+        .rev()
+        .step_by(10)
+        .take(600)
+        .map(|h| json!({"t": h.t, "position_m": h.position_m, "status": h.estimate.status.as_str(), "wn_rad_s": h.estimate.params.wn(), "xi": h.estimate.params.xi(), "m1_kg": h.estimate.params.m1(), "mu": h.estimate.params.mu()}))
+        .collect();
+    Ok(Json(json!({
+        "axis": axis.id,
+        "rates": {"wn_per_s": rates.wn_per_s, "xi_per_s": rates.xi_per_s, "mu_per_s": rates.mu_per_s},
+        "alarms": tr.alarms().iter().map(|a| json!({"t": a.t, "kind": "axis_change", "parameter": a.parameter, "position_m": a.position_m, "expected": a.expected, "observed": a.observed, "z": a.z})).collect::<Vec<_>>(),
+        "map": tr.map().map(|b| json!({
+            "position_m": b.position_m, "count": b.wn.count,
+            "wn_rad_s": b.wn.mean, "fn_hz": b.wn.mean / (2.0 * std::f64::consts::PI),
+            "wn_std_rad_s": (b.wn.own_var + b.wn.spread * b.wn.spread).sqrt(),
+            "xi": b.xi.mean, "xi_std": (b.xi.own_var + b.xi.spread * b.xi.spread).sqrt(),
+        })).collect::<Vec<_>>(),
+        "history": history,
+        "events": p.events().rev().take(100).map(event_json).collect::<Vec<_>>(),
+    })))
+}
+
+/// An event on the wire.
+pub fn event_json(e: &Event) -> Value {
+    match e {
+        Event::Swap(s) => {
+            json!({"kind": "swap", "t": s.t, "version": s.version, "parameters": params_json(&s.params)})
+        }
+        Event::Alarm(a) => json!({"kind": "alarm", "t": a.t, "parameter": a.parameter, "z": a.z}),
+        Event::Gap {
+            t,
+            missing,
+            restarted,
+        } => json!({"kind": "gap", "t": t, "missing": missing, "restarted": restarted}),
+    }
+}
+
+/// Writes a snapshot (and new swaps and alarms) when due, or always with `force`.
+pub fn snapshot(st: &AppState, axis: &Axis, force: bool) -> Result<(), String> {
+    let (samples, t) = {
+        let p = axis.pipeline.lock().map_err(|_| "poisoned")?;
+        (p.samples(), p.last_t())
+    };
+    let Some(t) = t else { return Ok(()) };
+    {
+        let last = *axis.snapshot_samples.lock().map_err(|_| "poisoned")?;
+        if samples == last || (!force && samples < last + SNAPSHOT_EVERY) {
+            return Ok(());
+        }
+    }
+    let doc = parameters(axis).map_err(|e| e.detail)?;
+    st.store.add_snapshot(&Snapshot {
+        axis: axis.id.clone(),
+        t,
+        samples,
+        params: doc.to_string(),
+    })?;
+    let (swaps, alarms) = {
+        let p = axis.pipeline.lock().map_err(|_| "poisoned")?;
+        (p.swap_log(), p.tracker().alarms().to_vec())
+    };
+    let mut stored = axis.stored.lock().map_err(|_| "poisoned")?;
+    for s in &swaps[stored.0.min(swaps.len())..] {
+        st.store.add_swap(
+            &axis.id,
+            s.t,
+            s.version,
+            &params_json(&s.params).to_string(),
+        )?;
+    }
+    for a in &alarms[stored.1.min(alarms.len())..] {
+        st.store.add_alarm(&axis.id, a)?;
+    }
+    *stored = (swaps.len(), alarms.len());
+    *axis.snapshot_samples.lock().map_err(|_| "poisoned")? = samples;
+    Ok(())
+}

@@ -1,0 +1,121 @@
+//! `flexid demo`: the service with one simulated `traverse` axis streaming into it in real
+//! time, and a line per second of what the identifiers say next to the truth.
+
+use super::api::CreateAxis;
+use super::simulate::{SimulateRequest, spawn_simulation};
+use super::{AppState, ServeConfig, serve, shutdown_signal};
+use std::time::Duration;
+
+/// The demo axis's id.
+pub const AXIS: &str = "demo";
+
+/// Runs the demo until Ctrl-C (or for `duration` when given).
+pub async fn run(
+    cfg: ServeConfig,
+    duration: Option<Duration>,
+    speed: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let db = cfg.db.clone();
+    let state = tokio::task::spawn_blocking(move || AppState::open(db.as_deref())).await??;
+    let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
+    let addr = listener.local_addr()?;
+    if state.axis(AXIS).is_none() {
+        let req = CreateAxis {
+            id: AXIS.into(),
+            sample_period_s: 1e-4,
+            initial: None,
+            identifiers: None,
+        };
+        super::api::create_internal(&state, &req)?;
+    }
+    let axis = state.axis(AXIS).ok_or("demo axis missing")?;
+    spawn_simulation(
+        state.clone(),
+        axis.clone(),
+        &SimulateRequest {
+            scenario: "traverse".into(),
+            speed,
+            duration_s: None,
+            looped: true,
+            seed: None,
+        },
+    )
+    .map_err(|e| e.detail)?;
+    println!("flexid demo: service on http://{addr} (try http://{addr}/v1/axes/{AXIS}/parameters)");
+    println!(
+        "simulated axis 'traverse' streaming into axis '{AXIS}' at {speed}x real time; Ctrl-C stops"
+    );
+    println!(
+        "{:>6}  {:>28}  {:>28}  {:>28}  {:>7}",
+        "t [s]",
+        "EKF fn [Hz] xi M1 [kg] mu",
+        "RLS fn [Hz] xi M1 [kg] mu",
+        "truth fn [Hz] xi M1 [kg] mu",
+        "obs.ver"
+    );
+    let printer = {
+        let axis = axis.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                if let Ok(doc) = super::api::parameters(&axis) {
+                    println!("{}", line(&doc));
+                }
+            }
+        })
+    };
+    let shutdown = async move {
+        match duration {
+            Some(d) => tokio::select! {
+                _ = tokio::time::sleep(d) => {},
+                _ = shutdown_signal() => {},
+            },
+            None => shutdown_signal().await,
+        }
+    };
+    serve(listener, state.clone(), shutdown).await?;
+    printer.abort();
+    if let Ok(mut sim) = axis.simulation.lock()
+        && let Some(task) = sim.take()
+    {
+        task.abort();
+    }
+    Ok(())
+}
+
+fn triple(v: &serde_json::Value) -> String {
+    if v.is_null() {
+        return format!("{:>28}", "-");
+    }
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    format!(
+        "{:>7.2} {:>6.4} {:>6.2} {:>6.4}",
+        f("fn_hz"),
+        f("xi"),
+        f("m1_kg"),
+        f("mu")
+    )
+}
+
+fn line(doc: &serde_json::Value) -> String {
+    let status = |k: &str| {
+        doc[k]["status"]
+            .as_str()
+            .unwrap_or("-")
+            .chars()
+            .take(4)
+            .collect::<String>()
+    };
+    format!(
+        "{:>6.1}  {} {:<4}  {} {:<4}  {}  {:>7}",
+        doc["truth"]["t"].as_f64().unwrap_or(f64::NAN),
+        triple(&doc["ekf"]),
+        status("ekf"),
+        triple(&doc["rls"]),
+        status("rls"),
+        triple(&doc["truth"]),
+        doc["observer"]["version"]
+    )
+}

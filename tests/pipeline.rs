@@ -1,0 +1,135 @@
+//! The per-axis pipeline: validation, all-or-nothing batches, streams, gaps.
+
+use flexid::Sample;
+use flexid::model::ModalParams;
+use flexid::pipeline::{AxisConfig, AxisPipeline, Event, Rejection};
+use flexid::sim::{Scenario, Simulator, builtin};
+
+fn samples(name: &str, duration: f64) -> Vec<Sample> {
+    let s = Scenario {
+        duration_s: duration,
+        ..builtin::by_name(name).unwrap()
+    };
+    Simulator::new(&s).unwrap().map(|r| r.sample).collect()
+}
+
+fn pipeline() -> AxisPipeline {
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 45.0, 0.7).unwrap();
+    AxisPipeline::new(AxisConfig::new(1e-4, p)).unwrap()
+}
+
+#[test]
+fn a_bad_batch_changes_nothing_and_names_the_record() {
+    let good = samples("parked_prbs", 0.2);
+    let mut axis = pipeline();
+    axis.apply(&good[..1000]).unwrap();
+    let before = (axis.samples(), axis.ekf().unwrap().params, axis.last_tcp());
+    let mut bad = good[1000..1100].to_vec();
+    bad[42].f = f64::NAN;
+    assert_eq!(
+        axis.apply(&bad).unwrap_err(),
+        Rejection::NonFinite {
+            index: 42,
+            field: "f"
+        }
+    );
+    let mut bad = good[1000..1100].to_vec();
+    bad[7].t = bad[6].t;
+    assert!(matches!(
+        axis.apply(&bad).unwrap_err(),
+        Rejection::TimeNotIncreasing { index: 7, .. }
+    ));
+    let mut bad = good[1000..1100].to_vec();
+    bad[3].t += 0.5e-4;
+    assert!(matches!(
+        axis.apply(&bad).unwrap_err(),
+        Rejection::PeriodMismatch { index: 3, .. }
+    ));
+    // A batch that starts before the last applied sample.
+    assert!(matches!(
+        axis.apply(&good[900..950]).unwrap_err(),
+        Rejection::TimeNotIncreasing { index: 0, .. }
+    ));
+    assert_eq!(
+        (axis.samples(), axis.ekf().unwrap().params, axis.last_tcp()),
+        before
+    );
+    assert_eq!(
+        axis.apply(&good[1000..]).unwrap().accepted,
+        good.len() - 1000
+    );
+}
+
+#[test]
+fn a_stream_stops_at_the_first_bad_record_and_says_how_many_it_applied() {
+    let good = samples("parked_prbs", 0.1);
+    let mut axis = pipeline();
+    let mut stream = good.clone();
+    stream[500].u = f64::INFINITY;
+    let (applied, rejection) = axis.apply_stream(&stream);
+    assert_eq!(applied.accepted, 500);
+    assert_eq!(
+        rejection,
+        Some(Rejection::NonFinite {
+            index: 500,
+            field: "u"
+        })
+    );
+    assert_eq!(axis.samples(), 500);
+}
+
+#[test]
+fn short_gaps_are_bridged_and_long_ones_restart_the_estimators() {
+    let good = samples("parked_prbs", 1.0);
+    let mut axis = pipeline();
+    let mut with_gaps: Vec<Sample> = good[..3000].to_vec();
+    with_gaps.extend_from_slice(&good[3010..6000]); // 10 missing: bridged
+    with_gaps.extend_from_slice(&good[7000..]); // 1000 missing: restart
+    let applied = axis.apply(&with_gaps).unwrap();
+    assert_eq!((applied.gaps_bridged, applied.restarts), (1, 1));
+    let gaps: Vec<_> = axis
+        .events()
+        .filter_map(|e| match e {
+            Event::Gap {
+                missing, restarted, ..
+            } => Some((*missing, *restarted)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(gaps, vec![(10, false), (1000, true)]);
+    let tcp = axis.last_tcp().unwrap();
+    assert!(
+        (tcp.y - builtin::PARK_M).abs() < 1e-4,
+        "estimate still sane: {}",
+        tcp.y
+    );
+}
+
+#[test]
+fn traverse_through_the_pipeline_tracks_and_swaps() {
+    let s = builtin::by_name("traverse").unwrap();
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let t0 = records[0].truth;
+    let init =
+        ModalParams::new(t0.wn_rad_s * 1.3, t0.xi * 1.3, t0.m1_kg * 0.7, t0.mu * 1.3).unwrap();
+    let mut axis = AxisPipeline::new(AxisConfig::new(1e-4, init)).unwrap();
+    let (mut sum, mut n) = (0.0, 0);
+    for chunk in records.chunks(1000) {
+        let batch: Vec<Sample> = chunk.iter().map(|r| r.sample).collect();
+        axis.apply(&batch).unwrap();
+        let last = chunk.last().unwrap().truth;
+        if last.t >= 1.0 {
+            sum += (axis.ekf().unwrap().params.wn() / last.wn_rad_s - 1.0).powi(2);
+            n += 1;
+        }
+    }
+    let rms = (sum / n as f64).sqrt();
+    println!(
+        "pipeline traverse: RMS wn error {:.3} %, {} swaps",
+        100.0 * rms,
+        axis.observer().swaps()
+    );
+    assert!(rms < 0.02);
+    assert!(axis.observer().swaps() > 5);
+    assert_eq!(axis.samples(), records.len() as u64);
+}

@@ -1,0 +1,561 @@
+//! The service over real HTTP on 127.0.0.1:0: axes, ingestion in every format, bad input,
+//! persistence across restarts (clean, and after SIGKILL of the real binary).
+
+use flexid::Sample;
+use flexid::service::{AppState, serve};
+use flexid::sim::{Simulator, builtin};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tokio::sync::oneshot;
+
+struct Server {
+    base: String,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Server {
+    async fn start(db: &Path) -> Self {
+        let db = db.to_path_buf();
+        let state: Arc<AppState> = tokio::task::spawn_blocking(move || AppState::open(Some(&db)))
+            .await
+            .unwrap()
+            .unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let (tx, rx) = oneshot::channel();
+        let task = tokio::spawn(async move {
+            serve(listener, state, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Self {
+            base,
+            stop: Some(tx),
+            task,
+        }
+    }
+
+    async fn stop(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        self.task.await.unwrap();
+    }
+}
+
+fn temp_db(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flexid-service-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("flexid.db")
+}
+
+fn traverse(duration: f64) -> (Vec<Sample>, flexid::sim::Truth) {
+    let s = flexid::sim::Scenario {
+        duration_s: duration,
+        ..builtin::by_name("traverse").unwrap()
+    };
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let truth = records.last().unwrap().truth;
+    (records.iter().map(|r| r.sample).collect(), truth)
+}
+
+fn csv(samples: &[Sample]) -> String {
+    let mut out = String::from("f,t,u,ddy\n"); // columns in any order
+    for s in samples {
+        out += &format!("{},{},{},{}\n", s.f, s.t, s.u, s.ddy.unwrap());
+    }
+    out
+}
+
+fn ndjson(samples: &[Sample]) -> String {
+    samples
+        .iter()
+        .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}).to_string() + "\n")
+        .collect()
+}
+
+fn binary(samples: &[Sample]) -> Vec<u8> {
+    samples
+        .iter()
+        .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap()])
+        .flat_map(f64::to_le_bytes)
+        .collect()
+}
+
+async fn post(
+    client: &reqwest::Client,
+    url: &str,
+    ct: &str,
+    body: impl Into<reqwest::Body>,
+) -> (u16, Value) {
+    let r = client
+        .post(url)
+        .header("content-type", ct)
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+async fn create(client: &reqwest::Client, base: &str, id: &str) {
+    let r = client
+        .post(format!("{base}/v1/axes"))
+        .json(&json!({"id": id, "sample_period_s": 1e-4, "initial": {"fn_hz": 40.0, "xi": 0.06, "m1_kg": 40.0, "mu": 0.8}}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201, "{:?}", r.text().await);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_format_streams_a_traverse_and_the_parameters_follow_it() {
+    let db = temp_db("formats");
+    let server = Server::start(&db).await;
+    let client = reqwest::Client::new();
+    let (samples, truth) = traverse(6.0);
+    let formats: Vec<(&str, &str, reqwest::Body)> = vec![
+        (
+            "json",
+            "application/json",
+            serde_json::to_string(
+                &samples
+                    .iter()
+                    .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}))
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap()
+            .into(),
+        ),
+        ("ndjson", "application/x-ndjson", ndjson(&samples).into()),
+        ("csv", "text/csv", csv(&samples).into()),
+        (
+            "binary",
+            "application/octet-stream",
+            binary(&samples).into(),
+        ),
+    ];
+    for (name, ct, body) in formats {
+        create(&client, &server.base, name).await;
+        let (status, doc) = post(
+            &client,
+            &format!("{}/v1/axes/{name}/samples", server.base),
+            ct,
+            body,
+        )
+        .await;
+        assert_eq!(status, 200, "{name}: {doc}");
+        assert_eq!(doc["accepted"], samples.len(), "{name}");
+        let p: Value = client
+            .get(format!("{}/v1/axes/{name}/parameters", server.base))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(p["samples"], samples.len(), "{name}");
+        let wn = p["ekf"]["wn_rad_s"].as_f64().unwrap();
+        let wn_rls = p["rls"]["wn_rad_s"].as_f64().unwrap();
+        println!(
+            "{name}: EKF wn {:+.2} %, RLS wn {:+.2} % of the truth; observer version {}",
+            100.0 * (wn / truth.wn_rad_s - 1.0),
+            100.0 * (wn_rls / truth.wn_rad_s - 1.0),
+            p["observer"]["version"]
+        );
+        assert!(
+            (wn / truth.wn_rad_s - 1.0).abs() < 0.02,
+            "{name}: EKF wn {wn} vs {}",
+            truth.wn_rad_s
+        );
+        assert!(
+            (wn_rls / truth.wn_rad_s - 1.0).abs() < 0.03,
+            "{name}: RLS wn {wn_rls}"
+        );
+        assert!(p["observer"]["version"].as_u64().unwrap() > 1);
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
+    let db = temp_db("bad");
+    let server = Server::start(&db).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    create(&client, base, "a").await;
+    let (samples, _) = traverse(0.2);
+    let url = format!("{base}/v1/axes/a/samples");
+    let (status, _) = post(&client, &url, "text/csv", csv(&samples[..1000])).await;
+    assert_eq!(status, 200);
+    let before: Value = client
+        .get(format!("{base}/v1/axes/a/parameters"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let mut nan = samples[1000..1100].to_vec();
+    nan[17].u = f64::NAN;
+    let mut backwards = samples[1000..1100].to_vec();
+    backwards[5].t = backwards[4].t;
+    let mut off_period = samples[1000..1100].to_vec();
+    off_period[9].t += 3e-5;
+    // (case, body, content type, status, error code, offending record)
+    type Case<'a> = (&'a str, String, &'a str, u16, &'a str, Option<usize>);
+    let cases: Vec<Case> = vec![
+        (
+            "NaN",
+            csv(&nan).replace("NaN", "nan"),
+            "text/csv",
+            422,
+            "non_finite",
+            Some(17),
+        ),
+        (
+            "time",
+            csv(&backwards),
+            "text/csv",
+            422,
+            "time_not_increasing",
+            Some(5),
+        ),
+        (
+            "period",
+            csv(&off_period),
+            "text/csv",
+            422,
+            "period_mismatch",
+            Some(9),
+        ),
+        (
+            "old data",
+            csv(&samples[..10]),
+            "text/csv",
+            422,
+            "time_not_increasing",
+            Some(0),
+        ),
+        (
+            "unknown column",
+            "t,u,f,zz\n1,2,3,4\n".into(),
+            "text/csv",
+            400,
+            "bad_request",
+            None,
+        ),
+        (
+            "missing column",
+            "t,u\n1,2\n".into(),
+            "text/csv",
+            400,
+            "bad_request",
+            None,
+        ),
+        (
+            "not a number",
+            "t,u,f\n1,x,3\n".into(),
+            "text/csv",
+            400,
+            "malformed_record",
+            Some(0),
+        ),
+        (
+            "malformed JSON",
+            "[{\"t\": 1,".into(),
+            "application/json",
+            400,
+            "malformed_body",
+            None,
+        ),
+        (
+            "JSON unknown field",
+            "[{\"t\":1,\"u\":2,\"f\":3,\"q\":4}]".into(),
+            "application/json",
+            400,
+            "malformed_body",
+            None,
+        ),
+        (
+            "media type",
+            "hello".into(),
+            "text/plain",
+            415,
+            "unsupported_media_type",
+            None,
+        ),
+    ];
+    for (name, body, ct, code, error, index) in cases {
+        let (status, doc) = post(&client, &url, ct, body).await;
+        assert_eq!(status, code, "{name}: {doc}");
+        assert_eq!(doc["error"], error, "{name}: {doc}");
+        assert!(
+            doc["detail"].as_str().is_some_and(|d| !d.is_empty()),
+            "{name}"
+        );
+        if let Some(i) = index {
+            assert_eq!(doc["index"], i, "{name}: {doc}");
+        }
+    }
+    let after: Value = client
+        .get(format!("{base}/v1/axes/a/parameters"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(before, after, "rejected batches changed the axis");
+    // A stream applies up to the bad record and says how many.
+    let mut lines: Vec<String> = ndjson(&samples[1000..1100])
+        .lines()
+        .map(String::from)
+        .collect();
+    lines[30] = r#"{"t": 1.0, "u": "not a number", "f": 0.0}"#.into();
+    let body = lines.join("\n") + "\n";
+    let (status, doc) = post(&client, &url, "application/x-ndjson", body).await;
+    assert_eq!(status, 400, "{doc}");
+    assert_eq!(doc["accepted"], 30, "{doc}");
+    // Unknown axis, bad axis definitions.
+    let (status, doc) = post(
+        &client,
+        &format!("{base}/v1/axes/nope/samples"),
+        "text/csv",
+        "t,u,f\n",
+    )
+    .await;
+    assert_eq!((status, doc["error"].as_str()), (404, Some("not_found")));
+    for bad in [
+        json!({"id": "b", "sample_period_s": 0}),
+        json!({"id": "b c", "sample_period_s": 1e-4}),
+        json!({"id": "b", "sample_period_s": 1e-4, "initial": {"fn_hz": 40, "xi": 1.5, "m1_kg": 1, "mu": 1}}),
+        json!({"id": "a", "sample_period_s": 1e-4}),
+    ] {
+        let r = client
+            .post(format!("{base}/v1/axes"))
+            .json(&bad)
+            .send()
+            .await
+            .unwrap();
+        let code = r.status().as_u16();
+        let doc: Value = r.json().await.unwrap();
+        assert!(
+            (400..500).contains(&code) && doc["error"].is_string(),
+            "{bad}: {code} {doc}"
+        );
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn axes_survive_a_clean_restart() {
+    let db = temp_db("restart");
+    let client = reqwest::Client::new();
+    let (samples, _) = traverse(3.0);
+    let first = Server::start(&db).await;
+    create(&client, &first.base, "keep").await;
+    let (status, _) = post(
+        &client,
+        &format!("{}/v1/axes/keep/samples", first.base),
+        "text/csv",
+        csv(&samples[..20_000]),
+    )
+    .await;
+    assert_eq!(status, 200);
+    let before: Value = client
+        .get(format!("{}/v1/axes/keep/parameters", first.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    first.stop().await;
+    let second = Server::start(&db).await;
+    let after: Value = client
+        .get(format!("{}/v1/axes/keep/parameters", second.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(after["samples"], 20_000);
+    let (wb, wa) = (
+        before["observer"]["wn_rad_s"].as_f64().unwrap(),
+        after["observer"]["wn_rad_s"].as_f64().unwrap(),
+    );
+    assert!(
+        (wa / wb - 1.0).abs() < 1e-9,
+        "observer resumes from the snapshot: {wb} -> {wa}"
+    );
+    // The stream goes on where it stopped.
+    let (status, doc) = post(
+        &client,
+        &format!("{}/v1/axes/keep/samples", second.base),
+        "text/csv",
+        csv(&samples[20_000..]),
+    )
+    .await;
+    assert_eq!(status, 200, "{doc}");
+    assert_eq!(doc["samples"], samples.len());
+    second.stop().await;
+}
+
+/// Starts the real binary on an ephemeral port; returns the child and its base URL.
+fn spawn_binary(db: &Path) -> (std::process::Child, String) {
+    use std::io::{BufRead, BufReader};
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--log-json", "--db"])
+        .arg(db)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(stderr).lines();
+    let address = loop {
+        let line = lines.next().expect("server exited").unwrap();
+        let v: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
+        if let Some(a) = v["fields"]["address"].as_str() {
+            break a.to_string();
+        }
+    };
+    // Keep draining stderr so that the server never blocks on it.
+    std::thread::spawn(move || for _ in lines {});
+    (child, format!("http://{address}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn axes_survive_sigkill() {
+    let db = temp_db("sigkill");
+    let client = reqwest::Client::new();
+    let (samples, _) = traverse(3.0);
+    let (mut child, base) = spawn_binary(&db);
+    create(&client, &base, "k").await;
+    for chunk in samples[..25_000].chunks(12_500) {
+        let (status, doc) = post(
+            &client,
+            &format!("{base}/v1/axes/k/samples"),
+            "text/csv",
+            csv(chunk),
+        )
+        .await;
+        assert_eq!(status, 200, "{doc}");
+    }
+    let acked: Value = client
+        .get(format!("{base}/v1/axes/k/parameters"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let (mut child, base) = spawn_binary(&db);
+    let after: Value = client
+        .get(format!("{base}/v1/axes/k/parameters"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        after["samples"], acked["samples"],
+        "the last acknowledged snapshot is there: {after}"
+    );
+    let (status, doc) = post(
+        &client,
+        &format!("{base}/v1/axes/k/samples"),
+        "text/csv",
+        csv(&samples[25_000..]),
+    )
+    .await;
+    assert_eq!(status, 200, "{doc}");
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+/// `(method, path)` pairs of `api/openapi.yaml`, read line by line (paths at two spaces of
+/// indentation under `paths:`, methods at four).
+fn documented_routes() -> Vec<(String, String)> {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.yaml")).unwrap();
+    let mut in_paths = false;
+    let mut path = String::new();
+    let mut routes = vec![];
+    for line in text.lines() {
+        if !line.starts_with(' ') {
+            in_paths = line.trim_end() == "paths:";
+            continue;
+        }
+        if !in_paths {
+            continue;
+        }
+        if let Some(p) = line.strip_prefix("  /") {
+            path = format!("/{}", p.trim_end().trim_end_matches(':'));
+        } else if let Some(m) = line.strip_prefix("    ")
+            && !m.starts_with(' ')
+        {
+            let m = m.split(':').next().unwrap();
+            if ["get", "post", "put", "delete", "patch"].contains(&m) {
+                routes.push((m.to_string(), path.clone()));
+            }
+        }
+    }
+    routes.sort();
+    routes
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_route_is_documented_and_every_documented_route_answers() {
+    let mut ours: Vec<(String, String)> = flexid::service::api::ROUTES
+        .iter()
+        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .collect();
+    ours.sort();
+    assert_eq!(
+        ours,
+        documented_routes(),
+        "router and api/openapi.yaml differ"
+    );
+    let db = temp_db("openapi");
+    let server = Server::start(&db).await;
+    let client = reqwest::Client::new();
+    create(&client, &server.base, "doc").await;
+    for (method, path) in documented_routes() {
+        if method == "delete" {
+            continue; // answered last, below
+        }
+        let url = format!("{}{}", server.base, path.replace("{id}", "doc"));
+        let r = match method.as_str() {
+            "get" => client.get(&url).send().await.unwrap(),
+            _ => client
+                .post(&url)
+                .header("content-type", "application/json")
+                .body("{}")
+                .send()
+                .await
+                .unwrap(),
+        };
+        let code = r.status().as_u16();
+        assert!(code != 404 && code != 405, "{method} {path}: {code}");
+        assert!(
+            r.json::<Value>().await.is_ok(),
+            "{method} {path}: the answer is JSON"
+        );
+    }
+    let r = client
+        .delete(format!("{}/v1/axes/doc", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    server.stop().await;
+}
