@@ -154,6 +154,30 @@ paths:
       responses:
         "200": {description: Drift., content: {application/json: {schema: {type: object}}}}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/axes/{id}/sensitivity:
+    parameters: [{$ref: "#/components/parameters/AxisId"}]
+    get:
+      summary: The paper's figure 5 over the recent window.
+      description: |
+        With the TCP reference `y` in the stream, `kind: ratio`: for each parameter (`wn`,
+        `xi`, `m1`, `m2`) and error (±5, 10, 20, 30, 50 %), std(TCP error, identified
+        parameters) / std(TCP error, parameter scaled). Without it, `kind: shift_m`: how far
+        the TCP estimate moves [m] for each parameter error.
+      responses:
+        "200": {description: The table., content: {application/json: {schema: {type: object}}}}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/axes/{id}/events:
+    parameters: [{$ref: "#/components/parameters/AxisId"}]
+    get:
+      summary: Server-Sent Events of the axis.
+      description: |
+        `event: swap | alarm | gap` (with an `id`; reconnect with `Last-Event-ID` to get
+        what was missed, as far as the axis still keeps it) as they happen, and
+        `event: parameters` (the parameters document) once a second.
+      responses:
+        "200": {description: The event stream., content: {text/event-stream: {schema: {type: string}}}}
+        "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/simulate:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     post:

@@ -56,6 +56,8 @@ pub struct AxisConfig {
     pub history_every: u64,
     /// Estimates kept in the history.
     pub history_len: usize,
+    /// Raw samples kept for the sensitivity analysis.
+    pub recent_len: usize,
 }
 
 impl AxisConfig {
@@ -70,6 +72,7 @@ impl AxisConfig {
             max_bridge_samples: 100,
             history_every: 100,
             history_len: 6000,
+            recent_len: 20_000,
         }
     }
 }
@@ -161,7 +164,11 @@ pub struct AxisPipeline {
     last: Option<Sample>,
     last_tcp: Option<TcpEstimate>,
     history: VecDeque<HistoryPoint>,
+    /// The last raw samples (contiguous: cleared at a gap).
+    recent: VecDeque<Sample>,
     events: VecDeque<Event>,
+    /// Events ever pushed (the sequence number of the next one).
+    events_pushed: u64,
     swaps_logged: usize,
     /// Time of the last sample before a restart of the process.
     resumed_at: Option<f64>,
@@ -188,7 +195,9 @@ impl AxisPipeline {
             last: None,
             last_tcp: None,
             history: VecDeque::new(),
+            recent: VecDeque::new(),
             events: VecDeque::new(),
+            events_pushed: 0,
             swaps_logged: 0,
             resumed_at: None,
             cfg,
@@ -303,6 +312,7 @@ impl AxisPipeline {
             Some(prev) => {
                 let missing = ((s.t - prev.t) / period).round() as u64 - 1;
                 if missing > 0 {
+                    self.recent.clear();
                     let restarted = missing > self.cfg.max_bridge_samples;
                     if restarted {
                         self.restart(s);
@@ -328,6 +338,10 @@ impl AxisPipeline {
             rls.update(s);
         }
         let tcp = self.observer.step(s);
+        if self.recent.len() == self.cfg.recent_len {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(*s);
         self.samples += 1;
         self.last = Some(*s);
         self.last_tcp = Some(tcp);
@@ -338,6 +352,7 @@ impl AxisPipeline {
             let log = self.retuner.log();
             for r in &log[self.swaps_logged.min(log.len())..] {
                 self.events.push_back(Event::Swap(*r));
+                self.events_pushed += 1;
             }
             self.swaps_logged = log.len();
             if self.samples.is_multiple_of(100)
@@ -359,6 +374,22 @@ impl AxisPipeline {
 
     fn push_event(&mut self, e: Event) {
         self.events.push_back(e);
+        self.events_pushed += 1;
+    }
+
+    /// Events with sequence number `>= from` still kept, with their numbers, and the
+    /// number of the next event.
+    pub fn events_since(&self, from: u64) -> (Vec<(u64, Event)>, u64) {
+        let first = self.events_pushed - self.events.len() as u64;
+        let skip = from.saturating_sub(first) as usize;
+        let out = self
+            .events
+            .iter()
+            .enumerate()
+            .skip(skip)
+            .map(|(i, e)| (first + i as u64, e.clone()))
+            .collect();
+        (out, self.events_pushed)
     }
 
     /// Restarts the estimators from their current estimates (after a long gap).
@@ -438,6 +469,11 @@ impl AxisPipeline {
     /// The decimated estimate history.
     pub fn history(&self) -> impl DoubleEndedIterator<Item = &HistoryPoint> {
         self.history.iter()
+    }
+
+    /// The last contiguous raw samples (for the sensitivity analysis).
+    pub fn recent_samples(&self) -> Vec<Sample> {
+        self.recent.iter().copied().collect()
     }
 
     /// The drift tracker.

@@ -534,6 +534,19 @@ async fn every_route_is_documented_and_every_documented_route_answers() {
             continue; // answered last, below
         }
         let url = format!("{}{}", server.base, path.replace("{id}", "doc"));
+        if path.ends_with("/events") {
+            // An endless stream: its own connection, headers only.
+            let fresh = reqwest::Client::new();
+            let r =
+                tokio::time::timeout(std::time::Duration::from_secs(10), fresh.get(&url).send())
+                    .await
+                    .expect("events answer")
+                    .unwrap();
+            assert_eq!(r.status().as_u16(), 200);
+            let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+            assert!(ct.starts_with("text/event-stream"), "{ct}");
+            continue;
+        }
         let r = match method.as_str() {
             "get" => client.get(&url).send().await.unwrap(),
             _ => client
@@ -557,5 +570,74 @@ async fn every_route_is_documented_and_every_documented_route_answers() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 204);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sensitivity_and_events_follow_a_simulated_axis() {
+    let db = temp_db("sse");
+    let server = Server::start(&db).await;
+    let client = reqwest::Client::new();
+    create(&client, &server.base, "sim").await;
+    let mut events = client
+        .get(format!("{}/v1/axes/sim/events", server.base))
+        .send()
+        .await
+        .unwrap();
+    let r = client
+        .post(format!("{}/v1/axes/sim/simulate", server.base))
+        .json(&json!({"scenario": "parked_prbs", "speed": 30.0, "duration_s": 3.0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    // Swaps arrive as events while the simulation streams in.
+    let mut text = String::new();
+    let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !(text.contains("event: swap") && text.contains("event: parameters")) {
+        let chunk = tokio::time::timeout_at(deadline, events.chunk())
+            .await
+            .expect("events in time")
+            .unwrap()
+            .unwrap();
+        text += &String::from_utf8_lossy(&chunk);
+    }
+    drop(events);
+    // Wait for the 3 s of simulation (0.1 s at 30x) to finish, then read the table.
+    let mut p = Value::Null;
+    for _ in 0..100 {
+        p = client
+            .get(format!("{}/v1/axes/sim/parameters", server.base))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if p["samples"] == 30_000 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    assert_eq!(p["samples"], 30_000, "{p}");
+    assert!(p["truth"]["fn_hz"].as_f64().is_some());
+    let s: Value = client
+        .get(format!("{}/v1/axes/sim/sensitivity", server.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(s["kind"], "ratio", "{s}");
+    let rows = s["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let at = |name: &str, i: usize| {
+        rows.iter().find(|r| r["parameter"] == name).unwrap()["values"][i]
+            .as_f64()
+            .unwrap()
+    };
+    // -20 %: the estimate suffers more from a wn error than from an M2 error.
+    assert!(at("wn", 2) < at("m2", 2), "{s}");
     server.stop().await;
 }

@@ -52,6 +52,8 @@ routes! {
     get "/v1/axes/{id}/observer" => get_observer,
     get "/v1/axes/{id}/drift" => get_drift,
     post "/v1/axes/{id}/simulate" => super::simulate::start,
+    get "/v1/axes/{id}/sensitivity" => get_sensitivity,
+    get "/v1/axes/{id}/events" => get_events,
 }
 
 async fn healthz() -> Json<Value> {
@@ -568,6 +570,129 @@ async fn get_drift(
         "history": history,
         "events": p.events().rev().take(100).map(event_json).collect::<Vec<_>>(),
     })))
+}
+
+/// The figure-5 sensitivity over the recent window: the ratio table when the stream
+/// carries the TCP reference `y`, else how far the TCP estimate moves [m].
+async fn get_sensitivity(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    use crate::observer::sensitivity::{DEFAULT_ERRORS, sensitivity};
+    let axis = axis_or_404(&st, &id)?;
+    let doc = tokio::task::spawn_blocking(move || -> Result<Value, ApiError> {
+        let (samples, set) = {
+            let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+            (p.recent_samples(), p.observer().set().clone())
+        };
+        let warm_up = samples.len() / 10;
+        if samples.len() < 1000 {
+            return Err(ApiError::new(
+                StatusCode::CONFLICT,
+                "not_enough_data",
+                format!("the sensitivity needs at least 1000 contiguous samples; the axis has {}", samples.len()),
+            ));
+        }
+        let gain = crate::observer::GainDesign::KalmanQR { Q: set.Q, R: set.R };
+        let table = sensitivity(&samples, set.params, set.period_s, &gain, &DEFAULT_ERRORS, warm_up)
+            .map_err(|e| ApiError::new(StatusCode::CONFLICT, "not_computable", e.to_string()))?;
+        let with_reference = table.baseline_error_m.is_some();
+        Ok(json!({
+            "axis": axis.id,
+            "kind": if with_reference { "ratio" } else { "shift_m" },
+            "description": if with_reference {
+                "std(TCP error, identified parameters) / std(TCP error, parameter scaled by 1 + error): 1 = no loss, smaller is worse"
+            } else {
+                "no TCP reference in the stream: std of how far the TCP estimate moves [m] when the parameter is scaled by 1 + error"
+            },
+            "samples": table.samples,
+            "errors": table.errors,
+            "baseline_error_m": table.baseline_error_m,
+            "parameters": params_json(&set.params),
+            "rows": table.rows.iter().map(|r| json!({
+                "parameter": r.parameter.name(),
+                "values": if with_reference { &r.ratio } else { &r.shift_m },
+            })).collect::<Vec<_>>(),
+        }))
+    })
+    .await
+    .map_err(ApiError::internal)??;
+    Ok(Json(doc))
+}
+
+/// Server-Sent Events: `swap`, `alarm` and `gap` as they happen, `parameters` once a
+/// second. A client that reconnects with `Last-Event-ID` gets what it missed, as far as
+/// the axis still keeps it.
+async fn get_events(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<
+    axum::response::sse::Sse<
+        impl futures_util::Stream<Item = Result<axum::response::sse::Event, std::convert::Infallible>>,
+    >,
+    ApiError,
+> {
+    use axum::response::sse::{Event as Sse, KeepAlive};
+    let axis = axis_or_404(&st, &id)?;
+    let from = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok())
+        .map_or_else(
+            || {
+                axis.pipeline
+                    .lock()
+                    .map(|p| p.events_since(u64::MAX).1)
+                    .unwrap_or(0)
+            },
+            |n| n + 1,
+        );
+    let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
+    let stream = futures_util::stream::unfold(
+        state,
+        |(axis, mut next, mut ticks, mut queue, mut closing)| async move {
+            loop {
+                if let Some(e) = queue.pop() {
+                    return Some((Ok(e), (axis, next, ticks, queue, closing)));
+                }
+                // Ends when the service shuts down, so that graceful shutdown can finish.
+                tokio::select! {
+                    _ = tokio::time::sleep(std::time::Duration::from_millis(200)) => {}
+                    _ = closing.changed() => return None,
+                }
+                if *closing.borrow() {
+                    return None;
+                }
+                ticks += 1;
+                let (events, end) = axis
+                    .pipeline
+                    .lock()
+                    .map(|p| p.events_since(next))
+                    .unwrap_or((vec![], next));
+                next = end;
+                for (seq, e) in events.iter().rev() {
+                    let kind = match e {
+                        Event::Swap(_) => "swap",
+                        Event::Alarm(_) => "alarm",
+                        Event::Gap { .. } => "gap",
+                    };
+                    queue.push(
+                        Sse::default()
+                            .event(kind)
+                            .id(seq.to_string())
+                            .data(event_json(e).to_string()),
+                    );
+                }
+                if ticks % 5 == 0
+                    && let Ok(doc) = parameters(&axis)
+                {
+                    queue.insert(0, Sse::default().event("parameters").data(doc.to_string()));
+                }
+            }
+        },
+    );
+    Ok(axum::response::sse::Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
 /// An event on the wire.

@@ -47,6 +47,8 @@ pub struct AppState {
     pub axes: RwLock<BTreeMap<String, Arc<Axis>>>,
     /// The store.
     pub store: Store,
+    /// Becomes `true` when the service shuts down (endless responses end on it).
+    pub closing: tokio::sync::watch::Sender<bool>,
 }
 
 /// Settings of `flexid serve`.
@@ -65,6 +67,7 @@ impl AppState {
         let state = Arc::new(Self {
             axes: RwLock::new(BTreeMap::new()),
             store,
+            closing: tokio::sync::watch::Sender::new(false),
         });
         for stored in state.store.axes()? {
             let snapshot = state.store.last_snapshot(&stored.id)?;
