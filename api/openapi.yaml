@@ -178,6 +178,26 @@ paths:
       responses:
         "200": {description: The event stream., content: {text/event-stream: {schema: {type: string}}}}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/axes/{id}/ws:
+    parameters:
+      - {$ref: "#/components/parameters/AxisId"}
+      - name: fields
+        in: query
+        required: false
+        schema: {type: string, default: "t,u,f,ddy"}
+    get:
+      summary: WebSocket ingestion.
+      description: |
+        Upgrade to a WebSocket. Each binary frame holds packed little-endian f64 records
+        (the `fields` in order); each is answered with a text frame
+        `{accepted, samples, latest, ekf}`. A bad frame is answered with the error body
+        `{error, detail, index?, accepted}` and the socket closes; records before the bad
+        one stay applied.
+      responses:
+        "101": {description: Switching protocols.}
+        "400": {$ref: "#/components/responses/Error"}
+        "426": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/simulate:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     post:

@@ -641,3 +641,56 @@ async fn sensitivity_and_events_follow_a_simulated_axis() {
     assert!(at("wn", 2) < at("m2", 2), "{s}");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_frames_are_ingested_and_answered_with_estimates() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let db = temp_db("ws");
+    let server = Server::start(&db).await;
+    let client = reqwest::Client::new();
+    create(&client, &server.base, "w").await;
+    let url = format!(
+        "{}/v1/axes/w/ws?fields=t,u,f,ddy",
+        server.base.replace("http://", "ws://")
+    );
+    let (mut socket, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let (samples, _) = traverse(1.0);
+    for chunk in samples.chunks(2000) {
+        socket
+            .send(Message::Binary(binary(chunk).into()))
+            .await
+            .unwrap();
+        let reply = socket.next().await.unwrap().unwrap();
+        let doc: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
+        assert_eq!(doc["accepted"], chunk.len(), "{doc}");
+        assert!(doc["latest"]["y_m"].as_f64().is_some());
+    }
+    // A frame that ends inside a record: an error, the socket closes.
+    socket
+        .send(Message::Binary(vec![0u8; 12].into()))
+        .await
+        .unwrap();
+    let reply = socket.next().await.unwrap().unwrap();
+    let doc: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
+    assert_eq!(doc["error"], "malformed_record", "{doc}");
+    assert_eq!(doc["accepted"], samples.len());
+    let p: Value = client
+        .get(format!("{}/v1/axes/w/parameters", server.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(p["samples"], samples.len());
+    // Without an upgrade: a JSON error.
+    let r = client
+        .get(format!("{}/v1/axes/w/ws", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 426);
+    drop(socket);
+    server.stop().await;
+}

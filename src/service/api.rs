@@ -35,6 +35,7 @@ macro_rules! routes {
         pub fn router(state: Arc<AppState>) -> Router {
             Router::new()
                 $(.route($path, axum::routing::$method($handler)))*
+                .layer(axum::middleware::from_fn(trace_request))
                 .with_state(state)
         }
     };
@@ -54,6 +55,32 @@ routes! {
     post "/v1/axes/{id}/simulate" => super::simulate::start,
     get "/v1/axes/{id}/sensitivity" => get_sensitivity,
     get "/v1/axes/{id}/events" => get_events,
+    get "/v1/axes/{id}/ws" => super::ws::upgrade,
+}
+
+/// A span per request (method, path), and one line with the status and the time taken.
+async fn trace_request(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use tracing::Instrument;
+    let span = tracing::info_span!("request", method = %req.method(), path = %req.uri().path());
+    async move {
+        let start = std::time::Instant::now();
+        let response = next.run(req).await;
+        let status = response.status().as_u16();
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        if status >= 500 {
+            tracing::error!(status, ms, "answered");
+        } else if status >= 400 {
+            tracing::warn!(status, ms, "answered");
+        } else {
+            tracing::debug!(status, ms, "answered");
+        }
+        response
+    }
+    .instrument(span)
+    .await
 }
 
 async fn healthz() -> Json<Value> {
@@ -315,7 +342,7 @@ async fn delete_axis(
     Ok(StatusCode::NO_CONTENT)
 }
 
-fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usize>) -> ApiError {
+pub(crate) fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usize>) -> ApiError {
     let index = match r {
         Rejection::NonFinite { index, .. }
         | Rejection::TimeNotIncreasing { index, .. }
@@ -340,12 +367,13 @@ fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usize>) -> Api
 }
 
 /// Applies samples on a blocking thread.
-async fn apply_blocking(
+pub(crate) async fn apply_blocking(
     axis: Arc<Axis>,
     batch: Vec<crate::sample::Sample>,
     stream: bool,
 ) -> Result<(Applied, Option<Rejection>), ApiError> {
     tokio::task::spawn_blocking(move || {
+        let _span = tracing::info_span!("axis", axis = %axis.id).entered();
         let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
         if stream {
             Ok(p.apply_stream(&batch))

@@ -13,6 +13,7 @@ pub mod error;
 pub mod ingest;
 pub mod simulate;
 pub mod store;
+pub mod ws;
 
 use crate::pipeline::AxisPipeline;
 use crate::sim::Truth;

@@ -1,0 +1,121 @@
+//! `GET /v1/axes/{id}/ws`: WebSocket ingestion. Each binary frame carries packed
+//! little-endian f64 records (fields from the `fields` query parameter, default
+//! `t,u,f,ddy`); the server answers each frame with a text frame holding what it applied
+//! and the latest estimates. A bad frame is answered with the usual error body and the
+//! socket is closed; the records before the bad one stay applied (a stream).
+
+use super::api::{apply_blocking, rejection_error};
+use super::error::ApiError;
+use super::ingest::{Format, Parser};
+use super::{AppState, Axis};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Path, Query, State};
+use axum::response::Response;
+use serde::Deserialize;
+use serde_json::{Value, json};
+use std::sync::Arc;
+
+/// Query parameters of the upgrade.
+#[derive(Debug, Deserialize)]
+pub struct WsQuery {
+    /// Comma-separated field list of a record (default `t,u,f,ddy`).
+    pub fields: Option<String>,
+}
+
+/// Largest frame [bytes].
+const MAX_FRAME: usize = 16 << 20;
+
+/// The upgrade handler.
+pub async fn upgrade(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(q): Query<WsQuery>,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let axis = st
+        .axis(&id)
+        .ok_or_else(|| ApiError::not_found(format!("no axis '{id}'")))?;
+    let ws = ws.map_err(|e| {
+        ApiError::new(
+            axum::http::StatusCode::UPGRADE_REQUIRED,
+            "upgrade_required",
+            format!("this route takes a WebSocket upgrade: {e}"),
+        )
+    })?;
+    // Check the field list before upgrading, so that a bad one is a plain 400.
+    Parser::new(Format::Binary, q.fields.as_deref(), 0)?;
+    Ok(ws
+        .max_message_size(MAX_FRAME)
+        .on_upgrade(move |socket| session(socket, st, axis, q.fields)))
+}
+
+async fn session(
+    mut socket: WebSocket,
+    st: Arc<AppState>,
+    axis: Arc<Axis>,
+    fields: Option<String>,
+) {
+    let mut total = 0usize;
+    while let Some(Ok(msg)) = socket.recv().await {
+        let reply = match msg {
+            Message::Binary(bytes) => {
+                frame(&st, &axis, fields.as_deref(), &bytes, &mut total).await
+            }
+            Message::Close(_) => break,
+            Message::Ping(_) | Message::Pong(_) => continue,
+            Message::Text(_) => Err(ApiError::bad_request(
+                "send binary frames of packed little-endian f64 records",
+            )),
+        };
+        match reply {
+            Ok(v) => {
+                if socket
+                    .send(Message::Text(v.to_string().into()))
+                    .await
+                    .is_err()
+                {
+                    break;
+                }
+            }
+            Err(e) => {
+                let body = serde_json::to_string(&e).unwrap_or_default();
+                let _ = socket.send(Message::Text(body.into())).await;
+                let _ = socket.send(Message::Close(None)).await;
+                break;
+            }
+        }
+    }
+    let state = st.clone();
+    let _ = tokio::task::spawn_blocking(move || super::api::snapshot(&state, &axis, false)).await;
+}
+
+async fn frame(
+    st: &Arc<AppState>,
+    axis: &Arc<Axis>,
+    fields: Option<&str>,
+    bytes: &[u8],
+    total: &mut usize,
+) -> Result<Value, ApiError> {
+    let mut parser = Parser::new(Format::Binary, fields, 0)?;
+    let mut samples = Vec::new();
+    parser.feed(bytes, &mut samples)?;
+    if let Err(mut e) = parser.finish(&mut samples) {
+        e.accepted = Some(*total);
+        return Err(e);
+    }
+    let (applied, rejection) = apply_blocking(axis.clone(), samples, true).await?;
+    *total += applied.accepted;
+    if let Some(r) = rejection {
+        return Err(rejection_error(&r, *total - applied.accepted, Some(*total)));
+    }
+    let state = st.clone();
+    let snap = axis.clone();
+    tokio::task::spawn_blocking(move || super::api::snapshot(&state, &snap, false))
+        .await
+        .map_err(ApiError::internal)?
+        .map_err(ApiError::internal)?;
+    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+    let latest = p.last_tcp().map(|e| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy, "u_m": e.u, "version": e.version}));
+    let ekf = p.ekf().map(|e| json!({"status": e.status.as_str(), "fn_hz": e.params.fn_hz(), "xi": e.params.xi(), "m1_kg": e.params.m1(), "mu": e.params.mu()}));
+    Ok(json!({"accepted": applied.accepted, "samples": p.samples(), "latest": latest, "ekf": ekf}))
+}
