@@ -387,6 +387,25 @@ pub(crate) async fn apply_blocking(
     .map_err(ApiError::internal)?
 }
 
+/// Applies the parsed records of a stream; a rejection names the record by its index in the
+/// whole request and says how many were applied.
+async fn flush_stream(
+    axis: &Arc<Axis>,
+    pending: &mut Vec<crate::sample::Sample>,
+    total: &mut Applied,
+) -> Result<(), ApiError> {
+    let (a, r) = apply_blocking(axis.clone(), std::mem::take(pending), true).await?;
+    add(total, &a);
+    match r {
+        Some(r) => Err(rejection_error(
+            &r,
+            total.accepted - a.accepted,
+            Some(total.accepted),
+        )),
+        None => Ok(()),
+    }
+}
+
 fn add(total: &mut Applied, a: &Applied) {
     total.accepted += a.accepted;
     total.gaps_bridged += a.gaps_bridged;
@@ -430,30 +449,13 @@ async fn post_samples(
         if let Err(mut e) = parsed {
             if !format.is_batch() {
                 // A stream: apply what parsed before the bad record.
-                let (a, r) =
-                    apply_blocking(axis.clone(), std::mem::take(&mut pending), true).await?;
-                add(&mut total, &a);
-                if let Some(r) = r {
-                    return Err(rejection_error(
-                        &r,
-                        total.accepted - a.accepted,
-                        Some(total.accepted),
-                    ));
-                }
+                flush_stream(&axis, &mut pending, &mut total).await?;
                 e.accepted = Some(total.accepted);
             }
             return Err(e);
         }
         if !format.is_batch() && (pending.len() >= STREAM_CHUNK || chunk.is_none()) {
-            let (a, r) = apply_blocking(axis.clone(), std::mem::take(&mut pending), true).await?;
-            add(&mut total, &a);
-            if let Some(r) = r {
-                return Err(rejection_error(
-                    &r,
-                    total.accepted - a.accepted,
-                    Some(total.accepted),
-                ));
-            }
+            flush_stream(&axis, &mut pending, &mut total).await?;
         }
         if chunk.is_none() {
             break;
