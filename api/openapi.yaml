@@ -97,7 +97,6 @@ paths:
                   swaps: {type: integer, description: observer swaps during this request}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
-        "413": {$ref: "#/components/responses/Error"}
         "415": {$ref: "#/components/responses/Error"}
         "422": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/parameters:

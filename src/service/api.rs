@@ -17,8 +17,6 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::sync::{Arc, Mutex};
 
-/// Largest JSON batch [bytes] (other formats stream).
-pub const JSON_LIMIT: usize = 64 << 20;
 /// Records applied per blocking step of a stream.
 const STREAM_CHUNK: usize = 4096;
 /// Samples between two snapshots.
@@ -432,7 +430,7 @@ async fn post_samples(
         )
     })?;
     let fields = headers.get("x-flexid-fields").and_then(|v| v.to_str().ok());
-    let mut parser = Parser::new(format, fields, JSON_LIMIT)?;
+    let mut parser = Parser::new(format, fields)?;
     let mut stream = body.into_data_stream();
     let mut total = Applied::default();
     let mut pending = Vec::new();

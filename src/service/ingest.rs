@@ -110,9 +110,31 @@ pub struct Parser {
     index: Option<[Option<usize>; 5]>,
     fields: usize,
     records: usize,
-    /// JSON arrays are parsed at the end (serde needs the whole array).
-    json: Vec<u8>,
-    limit_json: usize,
+    /// Where an incremental scan of a JSON array stands.
+    json: JsonScan,
+}
+
+/// An incremental scan of a JSON array of flat objects: each element is cut out by
+/// tracking braces and strings, then parsed alone, so the body is never held whole.
+#[derive(Default)]
+struct JsonScan {
+    started: bool,
+    ended: bool,
+    depth: u32,
+    in_string: bool,
+    escape: bool,
+    element: Vec<u8>,
+}
+
+/// Largest JSON element [bytes] (a record is some 100).
+const MAX_ELEMENT: usize = 64 << 10;
+
+fn malformed_body(detail: impl Into<String>) -> ApiError {
+    ApiError::new(
+        axum::http::StatusCode::BAD_REQUEST,
+        "malformed_body",
+        detail,
+    )
 }
 
 fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
@@ -128,15 +150,14 @@ fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
 
 impl Parser {
     /// A parser for `format`; `fields` is the binary field list (`X-Flexid-Fields`).
-    pub fn new(format: Format, fields: Option<&str>, limit_json: usize) -> Result<Self, ApiError> {
+    pub fn new(format: Format, fields: Option<&str>) -> Result<Self, ApiError> {
         let mut p = Self {
             format,
             pending: Vec::new(),
             index: None,
             fields: 0,
             records: 0,
-            json: Vec::new(),
-            limit_json,
+            json: JsonScan::default(),
         };
         if format == Format::Binary {
             let names: Vec<&str> = fields.unwrap_or("t,u,f,ddy").split(',').collect();
@@ -154,20 +175,7 @@ impl Parser {
     /// Feeds a chunk; parsed samples are appended to `out`.
     pub fn feed(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
         match self.format {
-            Format::Json => {
-                if self.json.len() + chunk.len() > self.limit_json {
-                    return Err(ApiError::new(
-                        axum::http::StatusCode::PAYLOAD_TOO_LARGE,
-                        "payload_too_large",
-                        format!(
-                            "a JSON batch is limited to {} bytes; use NDJSON, CSV or binary for more",
-                            self.limit_json
-                        ),
-                    ));
-                }
-                self.json.extend_from_slice(chunk);
-                Ok(())
-            }
+            Format::Json => self.scan_json(chunk, out),
             Format::Binary => {
                 self.pending.extend_from_slice(chunk);
                 let size = 8 * self.fields;
@@ -196,6 +204,93 @@ impl Parser {
                 Ok(())
             }
         }
+    }
+
+    fn scan_json(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
+        for &b in chunk {
+            let j = &mut self.json;
+            if j.ended {
+                if !b.is_ascii_whitespace() {
+                    return Err(malformed_body("JSON body: text after the array"));
+                }
+                continue;
+            }
+            if !j.started {
+                match b {
+                    b'[' => j.started = true,
+                    _ if b.is_ascii_whitespace() => {}
+                    _ => {
+                        return Err(malformed_body(
+                            "JSON body: expected an array of {t,u,f,ddy?,y?}",
+                        ));
+                    }
+                }
+                continue;
+            }
+            if j.depth == 0 {
+                match b {
+                    b'{' => {
+                        j.depth = 1;
+                        j.element.clear();
+                        j.element.push(b);
+                    }
+                    b']' => j.ended = true,
+                    b',' => {}
+                    _ if b.is_ascii_whitespace() => {}
+                    _ => {
+                        return Err(ApiError::new(
+                            axum::http::StatusCode::BAD_REQUEST,
+                            "malformed_record",
+                            format!(
+                                "record {}: expected an object {{t,u,f,ddy?,y?}}",
+                                self.records
+                            ),
+                        )
+                        .at(self.records));
+                    }
+                }
+                continue;
+            }
+            j.element.push(b);
+            if j.element.len() > MAX_ELEMENT {
+                return Err(malformed_body(format!(
+                    "record {}: longer than {MAX_ELEMENT} bytes",
+                    self.records
+                ))
+                .at(self.records));
+            }
+            if j.in_string {
+                if j.escape {
+                    j.escape = false;
+                } else if b == b'\\' {
+                    j.escape = true;
+                } else if b == b'"' {
+                    j.in_string = false;
+                }
+                continue;
+            }
+            match b {
+                b'"' => j.in_string = true,
+                b'{' | b'[' => j.depth += 1,
+                b'}' | b']' => {
+                    j.depth -= 1;
+                    if j.depth == 0 {
+                        let w: WireSample = serde_json::from_slice(&j.element).map_err(|e| {
+                            ApiError::new(
+                                axum::http::StatusCode::BAD_REQUEST,
+                                "malformed_record",
+                                format!("record {}: {e}", self.records),
+                            )
+                            .at(self.records)
+                        })?;
+                        out.push(w.into());
+                        self.records += 1;
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(())
     }
 
     fn line(&mut self, line: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
@@ -281,16 +376,19 @@ impl Parser {
     pub fn finish(&mut self, out: &mut Vec<Sample>) -> Result<(), ApiError> {
         match self.format {
             Format::Json => {
-                let records: Vec<WireSample> = serde_json::from_slice(&self.json).map_err(|e| {
-                    ApiError::new(
-                        axum::http::StatusCode::BAD_REQUEST,
-                        "malformed_body",
-                        format!("JSON body: {e} (expected an array of {{t,u,f,ddy?,y?}})"),
-                    )
-                })?;
-                self.records += records.len();
-                out.extend(records.into_iter().map(Sample::from));
-                Ok(())
+                let j = &self.json;
+                if !j.started {
+                    Err(malformed_body(
+                        "JSON body: expected an array of {t,u,f,ddy?,y?}",
+                    ))
+                } else if !j.ended {
+                    Err(malformed_body(format!(
+                        "JSON body: the array is not closed (after {} records)",
+                        self.records
+                    )))
+                } else {
+                    Ok(())
+                }
             }
             Format::Binary => {
                 if self.pending.is_empty() {
@@ -313,5 +411,93 @@ impl Parser {
                 Ok(())
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_in_chunks(format: Format, body: &[u8], chunk: usize) -> Result<Vec<Sample>, ApiError> {
+        let mut p = Parser::new(format, None)?;
+        let mut out = Vec::new();
+        for c in body.chunks(chunk) {
+            p.feed(c, &mut out)?;
+        }
+        p.finish(&mut out)?;
+        Ok(out)
+    }
+
+    #[test]
+    fn every_format_parses_the_same_whatever_the_chunking() {
+        let json = br#" [ {"t": 0.0, "u": 1e-3, "f": -2.5, "ddy": 0.25},
+            {"y": 0.5, "t": 1e-4, "u": 2e-3, "f": 3} ] "#;
+        let ndjson = b"{\"t\":0.0,\"u\":1e-3,\"f\":-2.5,\"ddy\":0.25}\n{\"t\":1e-4,\"u\":2e-3,\"f\":3,\"y\":0.5}";
+        let csv = b"f,t,u,ddy,y\n-2.5,0.0,1e-3,0.25,\n3,1e-4,2e-3,,0.5\n";
+        let want = vec![
+            Sample {
+                t: 0.0,
+                u: 1e-3,
+                f: -2.5,
+                ddy: Some(0.25),
+                y: None,
+            },
+            Sample {
+                t: 1e-4,
+                u: 2e-3,
+                f: 3.0,
+                ddy: None,
+                y: Some(0.5),
+            },
+        ];
+        for chunk in [1, 2, 3, 7, 1000] {
+            assert_eq!(
+                parse_in_chunks(Format::Json, json, chunk).unwrap(),
+                want,
+                "json/{chunk}"
+            );
+            assert_eq!(
+                parse_in_chunks(Format::Ndjson, ndjson, chunk).unwrap(),
+                want,
+                "ndjson/{chunk}"
+            );
+            assert_eq!(
+                parse_in_chunks(Format::Csv, csv, chunk).unwrap(),
+                want,
+                "csv/{chunk}"
+            );
+        }
+        let bin: Vec<u8> = [0.0f64, 1e-3, -2.5, 0.25]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        for chunk in [1, 5, 32] {
+            assert_eq!(
+                parse_in_chunks(Format::Binary, &bin, chunk).unwrap(),
+                vec![Sample {
+                    ddy: Some(0.25),
+                    ..want[0]
+                }]
+            );
+        }
+    }
+
+    #[test]
+    fn malformed_bodies_name_the_record() {
+        let e = parse_in_chunks(
+            Format::Json,
+            br#"[{"t":0,"u":0,"f":0},{"t":"x","u":0,"f":0}]"#,
+            4,
+        )
+        .unwrap_err();
+        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}, 3]"#, 4).unwrap_err();
+        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}"#, 4).unwrap_err();
+        assert_eq!(e.error, "malformed_body");
+        let e = parse_in_chunks(Format::Csv, b"t,u,f\n0,0,0\n1,2\n", 3).unwrap_err();
+        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        let e = parse_in_chunks(Format::Binary, &[0u8; 12], 5).unwrap_err();
+        assert_eq!((e.error, e.index), ("malformed_record", Some(0)));
     }
 }

@@ -43,7 +43,7 @@ pub async fn upgrade(
         )
     })?;
     // Check the field list before upgrading, so that a bad one is a plain 400.
-    Parser::new(Format::Binary, q.fields.as_deref(), 0)?;
+    Parser::new(Format::Binary, q.fields.as_deref())?;
     Ok(ws
         .max_message_size(MAX_FRAME)
         .on_upgrade(move |socket| session(socket, st, axis, q.fields)))
@@ -96,7 +96,7 @@ async fn frame(
     bytes: &[u8],
     total: &mut usize,
 ) -> Result<Value, ApiError> {
-    let mut parser = Parser::new(Format::Binary, fields, 0)?;
+    let mut parser = Parser::new(Format::Binary, fields)?;
     let mut samples = Vec::new();
     parser.feed(bytes, &mut samples)?;
     if let Err(mut e) = parser.finish(&mut samples) {
