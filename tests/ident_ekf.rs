@@ -270,12 +270,14 @@ fn covariance_stays_spd_and_state_finite_on_hostile_input() {
 
 #[test]
 fn a_flipped_accelerometer_is_detected_as_divergence_and_recovered_from() {
+    // A short impact must not reset the filter (its innovations are gated); a sensor that
+    // stays inconsistent for 0.2 s must.
     let records = run(&builtin::by_name("parked_prbs").unwrap());
     let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
     let mut saw_diverged = false;
     for (k, r) in records.iter().enumerate() {
         let mut s = r.sample;
-        if (30_000..30_500).contains(&k) {
+        if (30_000..32_000).contains(&k) {
             s.ddy = s.ddy.map(|a| -50.0 * a);
         }
         ekf.update(&s);
@@ -284,10 +286,36 @@ fn a_flipped_accelerometer_is_detected_as_divergence_and_recovered_from() {
     let e = ekf.estimate();
     let err = rel_errors(&e, records.last().unwrap());
     println!(
-        "after a 50 ms flipped, amplified accelerometer: {} resets, wn {:+.3} % at the end",
+        "after a 0.2 s flipped, amplified accelerometer: {} resets, wn {:+.3} % at the end",
         e.figures.resets,
         100.0 * err[0]
     );
     assert!(saw_diverged && e.figures.resets >= 1);
     assert!(err[0].abs() < 0.01 && e.status != Status::Diverged);
+}
+
+#[test]
+fn an_impact_on_the_tcp_does_not_wreck_the_estimate() {
+    // The step alone identifies the axis; the impact one second later (a force the model
+    // does not have) must not undo it.
+    let s = builtin::by_name("step_impact").unwrap();
+    let records = run(&s);
+    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+    let before = feed(&mut ekf, &records[..11_900]);
+    let after = feed(&mut ekf, &records[11_900..]);
+    let t = records.last().unwrap().truth;
+    println!(
+        "step_impact: M1 {:.2} kg before the impact, {:.2} after (true {}); mu {:.3} / {:.3} ({}); {} resets",
+        before.params.m1(),
+        after.params.m1(),
+        t.m1_kg,
+        before.params.mu(),
+        after.params.mu(),
+        t.mu,
+        after.figures.resets
+    );
+    assert_eq!(after.figures.resets, 0);
+    assert!((after.params.m1() / t.m1_kg - 1.0).abs() < 0.15);
+    assert!((after.params.mu() / t.mu - 1.0).abs() < 0.25);
+    assert!((after.params.wn() / t.wn_rad_s - 1.0).abs() < 0.03);
 }

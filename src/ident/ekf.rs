@@ -57,7 +57,10 @@ pub struct EkfConfig {
     pub converged_rel_std: [f64; 4],
     /// Window of the innovation statistics [s].
     pub nis_window_s: f64,
-    /// Mean normalised innovation squared above which the filter is reset.
+    /// Mean normalised innovation squared above which the filter is reset. Each term is
+    /// clipped at the outlier gate squared, so a short impact cannot trigger a reset but a
+    /// lasting inconsistency (a broken or flipped sensor) does: keep it below
+    /// `outlier_gate_sigma²`.
     pub nis_limit: f64,
     /// RMS TCP acceleration, in accelerometer-noise units, below which the data are called
     /// uninformative and the parameters are held.
@@ -72,6 +75,10 @@ pub struct EkfConfig {
     /// the filter's states) and taken off the motor force. The resonance, well above it,
     /// keeps all its information.
     pub disturbance_bandwidth_hz: Option<f64>,
+    /// Innovations beyond this many standard deviations do not move the parameters (the
+    /// motion states are still corrected): an impact or a cutting force on the TCP is not
+    /// in the model and must not be explained by it.
+    pub outlier_gate_sigma: f64,
 }
 
 impl EkfConfig {
@@ -90,10 +97,11 @@ impl EkfConfig {
             },
             converged_rel_std: [0.005, 0.1, 0.01, 0.02],
             nis_window_s: 0.05,
-            nis_limit: 30.0,
+            nis_limit: 20.0,
             excitation_threshold: 2.0,
             current_loop_time_constant_s: None,
             disturbance_bandwidth_hz: Some(2.0),
+            outlier_gate_sigma: 5.0,
         }
     }
 }
@@ -370,7 +378,8 @@ impl Ekf {
     }
 
     /// One scalar measurement `z = h x + ...` with row `h`, innovation `e`, variance `r`,
-    /// in Joseph form. With `hold`, the parameters are not corrected. Returns `e²/S`.
+    /// in Joseph form. With `hold`, or for an innovation beyond the outlier gate, the
+    /// parameters are not corrected. Returns `e²/S`.
     fn correct(&mut self, h: &SMatrix<f64, 1, 8>, e: f64, r: f64, hold: bool) -> f64 {
         let ph = self.P * h.transpose(); // P hᵀ
         let s = (h * ph)[0] + r;
@@ -378,7 +387,8 @@ impl Ekf {
             return 0.0;
         }
         let mut k = ph / s;
-        if hold {
+        let gate = self.cfg.outlier_gate_sigma;
+        if hold || e * e > gate * gate * s {
             for i in 4..8 {
                 k[i] = 0.0;
             }
@@ -408,12 +418,17 @@ impl Ekf {
     fn reset(&mut self, s: &Sample) {
         self.resets += 1;
         self.since_reset = 0;
+        let motion_ok = (0..4).all(|i| self.x[i].is_finite() && self.P[(i, i)].is_finite());
         match self.last_good {
             Some((x, P)) => {
-                self.x = x;
-                self.P = P;
-                // Widen the parameter uncertainty: whatever went wrong may have been a change.
+                // The parameters (and their covariance) of the last good estimate, widened:
+                // whatever went wrong may have been a change of the axis.
                 for i in 4..8 {
+                    self.x[i] = x[i];
+                    for j in 0..8 {
+                        self.P[(i, j)] = if j >= 4 { P[(i, j)] } else { 0.0 };
+                        self.P[(j, i)] = self.P[(i, j)];
+                    }
                     self.P[(i, i)] *= 4.0;
                 }
             }
@@ -422,7 +437,14 @@ impl Ekf {
                 self.set_parameters(initial, self.cfg.initial_rel_std);
             }
         }
-        self.motion_reset(s);
+        if motion_ok {
+            // The motion goes on: keep its states, make them less certain.
+            for i in 0..4 {
+                self.P[(i, i)] *= 100.0;
+            }
+        } else {
+            self.motion_reset(s);
+        }
         self.nis = 1.0;
     }
 
@@ -504,8 +526,8 @@ impl Identifier for Ekf {
         h[U] = 1.0;
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
-        let mut nis = self.correct(&h, e, r_scale, !excited);
-        let mut count = 1.0;
+        let clip = sq(self.cfg.outlier_gate_sigma);
+        let mut nis = self.correct(&h, e, r_scale, !excited).min(clip);
         // Accelerometer, as a measurement of the spring acceleration.
         if let Some(a) = s.ddy {
             let (wn, xi, _, _) = self.params();
@@ -519,8 +541,11 @@ impl Identifier for Ekf {
             h[DY] = -2.0 * xi * wn;
             h[WN] = 2.0 * wn * wn * d + 2.0 * xi * wn * v;
             h[XI] = 2.0 * xi * wn * v;
-            nis += self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), !excited);
-            count += 1.0;
+            // The worse of the two measurements counts.
+            nis = nis.max(
+                self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), !excited)
+                    .min(clip),
+            );
         }
         self.keep_physical();
         self.previous = Some(*s);
@@ -528,7 +553,7 @@ impl Identifier for Ekf {
             self.reset(s);
             return;
         }
-        self.nis += alpha * (nis / count - self.nis);
+        self.nis += alpha * (nis - self.nis);
         if self.nis > self.cfg.nis_limit {
             self.reset(s);
             return;
