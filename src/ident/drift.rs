@@ -99,13 +99,50 @@ pub struct MapBin {
     pub wn: Stat,
     /// All estimates taken here: `xi`.
     pub xi: Stat,
-    /// The reference `wn` of this bin (frozen after `reference_count` estimates).
-    pub wn_reference: Stat,
-    /// Recent `wn` here.
-    pub wn_recent: Stat,
+    /// The change detector of `wn` here (its reference and recent value).
+    pub wn_change: Detector,
     /// Time of the last estimate [s].
     pub last_t: f64,
+}
+
+/// A reference (the first `reference_count` estimates, then frozen), a recent value, and
+/// the run of estimates whose `z` is over the threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Detector {
+    /// The reference.
+    pub reference: Stat,
+    /// The recent value.
+    pub recent: Stat,
     over: u32,
+}
+
+impl Detector {
+    /// Takes one estimate `v` of variance `var`; returns `z` when an alarm is confirmed
+    /// by this estimate.
+    fn add(&mut self, v: f64, var: f64, alpha: Option<f64>, cfg: &DriftConfig) -> Option<f64> {
+        if self.reference.count < cfg.reference_count {
+            self.reference.add(v, var, None);
+            self.recent = self.reference;
+            return None;
+        }
+        self.recent.add(v, var, alpha);
+        let z = (self.recent.mean - self.reference.mean)
+            / (self.reference.var() / self.reference.count as f64 + var)
+                .sqrt()
+                .max(f64::MIN_POSITIVE);
+        self.over = if z.abs() > cfg.z_threshold {
+            self.over + 1
+        } else {
+            0
+        };
+        (self.over == cfg.confirm).then_some(z)
+    }
+
+    /// Starts the reference afresh.
+    fn rebase(&mut self) {
+        self.reference = Stat::default();
+        self.over = 0;
+    }
 }
 
 /// A raised alarm: the axis changed where it stands.
@@ -152,9 +189,7 @@ pub struct DriftRates {
 pub struct DriftTracker {
     cfg: DriftConfig,
     bins: BTreeMap<i64, MapBin>,
-    mu_reference: Stat,
-    mu_recent: Stat,
-    mu_over: u32,
+    mu_change: Detector,
     history: VecDeque<HistoryPoint>,
     alarms: Vec<Alarm>,
     last_t: Option<f64>,
@@ -166,9 +201,7 @@ impl DriftTracker {
         Self {
             cfg,
             bins: BTreeMap::new(),
-            mu_reference: Stat::default(),
-            mu_recent: Stat::default(),
-            mu_over: 0,
+            mu_change: Detector::default(),
             history: VecDeque::new(),
             alarms: Vec::new(),
             last_t: None,
@@ -203,67 +236,30 @@ impl DriftTracker {
             position_m: (key as f64 + 0.5) * width,
             wn: Stat::default(),
             xi: Stat::default(),
-            wn_reference: Stat::default(),
-            wn_recent: Stat::default(),
+            wn_change: Detector::default(),
             last_t: e.t,
-            over: 0,
         });
         bin.wn.add(wn, var_wn, None);
         bin.xi.add(xi, var_xi, None);
         bin.last_t = e.t;
-        let reference_count = self.cfg.reference_count;
-        let mut alarm = None;
-        // A bin that has been left and re-entered starts its recent value afresh.
-        if bin.wn_reference.count < reference_count {
-            bin.wn_reference.add(wn, var_wn, None);
-            bin.wn_recent = bin.wn_reference;
-        } else {
-            bin.wn_recent.add(wn, var_wn, alpha);
-            let z = (bin.wn_recent.mean - bin.wn_reference.mean)
-                / (bin.wn_reference.var() / bin.wn_reference.count as f64 + var_wn)
-                    .sqrt()
-                    .max(f64::MIN_POSITIVE);
-            bin.over = if z.abs() > self.cfg.z_threshold {
-                bin.over + 1
-            } else {
-                0
-            };
-            if bin.over == self.cfg.confirm {
-                alarm = Some(Alarm {
-                    t: e.t,
-                    parameter: "wn",
-                    position_m,
-                    expected: bin.wn_reference.mean,
-                    observed: bin.wn_recent.mean,
-                    z,
-                });
-            }
-        }
-        if self.mu_reference.count < reference_count {
-            self.mu_reference.add(mu, var_mu, None);
-            self.mu_recent = self.mu_reference;
-        } else {
-            self.mu_recent.add(mu, var_mu, alpha);
-            let z = (self.mu_recent.mean - self.mu_reference.mean)
-                / (self.mu_reference.var() / self.mu_reference.count as f64 + var_mu)
-                    .sqrt()
-                    .max(f64::MIN_POSITIVE);
-            self.mu_over = if z.abs() > self.cfg.z_threshold {
-                self.mu_over + 1
-            } else {
-                0
-            };
-            if self.mu_over == self.cfg.confirm && alarm.is_none() {
-                alarm = Some(Alarm {
-                    t: e.t,
-                    parameter: "mu",
-                    position_m,
-                    expected: self.mu_reference.mean,
-                    observed: self.mu_recent.mean,
-                    z,
-                });
-            }
-        }
+        let cfg = &self.cfg;
+        let alarm = |parameter, d: &Detector, z| Alarm {
+            t: e.t,
+            parameter,
+            position_m,
+            expected: d.reference.mean,
+            observed: d.recent.mean,
+            z,
+        };
+        let wn_alarm = bin
+            .wn_change
+            .add(wn, var_wn, alpha, cfg)
+            .map(|z| alarm("wn", &bin.wn_change, z));
+        let mu_alarm = self
+            .mu_change
+            .add(mu, var_mu, alpha, cfg)
+            .map(|z| alarm("mu", &self.mu_change, z));
+        let alarm = wn_alarm.or(mu_alarm);
         if let Some(a) = alarm {
             self.alarms.push(a);
         }
@@ -274,11 +270,9 @@ impl DriftTracker {
     /// an alarm has been dealt with, e.g. a new tool clamped on).
     pub fn rebase(&mut self) {
         for bin in self.bins.values_mut() {
-            bin.wn_reference = Stat::default();
-            bin.over = 0;
+            bin.wn_change.rebase();
         }
-        self.mu_reference = Stat::default();
-        self.mu_over = 0;
+        self.mu_change.rebase();
     }
 
     /// The map, ordered along the travel.
