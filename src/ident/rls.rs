@@ -262,10 +262,6 @@ impl Rls {
 
     /// The excitation of each regressor over its noise floor: `[u''_f, y''_f, u''_f - y''_f]`.
     pub fn excitations(&self) -> [f64; 3] {
-        self.excitation()
-    }
-
-    fn excitation(&self) -> [f64; 3] {
         std::array::from_fn(|i| self.power[i].sqrt() / self.floor[i].max(f64::MIN_POSITIVE))
     }
 
@@ -303,7 +299,7 @@ impl Identifier for Rls {
         for (p, v) in self.power.iter_mut().zip([u2, a0, rel.0]) {
             *p += alpha * (v * v - *p);
         }
-        let exc = self.excitation();
+        let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
         // Wait for the filters to settle (four time constants) before learning.
         if self.samples < (4.0 * self.correlation) as u64 + 1 {
@@ -352,7 +348,7 @@ impl Identifier for Rls {
             m1_kg: sf[0],
             mu: std_mu,
         };
-        let exc = self.excitation();
+        let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
         let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
         let rel = [std_wn / wn, std_xi / p.xi(), sf[0] / m1, std_mu / p.mu()];

@@ -129,6 +129,16 @@ struct JsonScan {
 /// Largest JSON element [bytes] (a record is some 100).
 const MAX_ELEMENT: usize = 64 << 10;
 
+/// 400 `malformed_record`, naming the record.
+fn malformed_record(index: usize, detail: String) -> ApiError {
+    ApiError::new(
+        axum::http::StatusCode::BAD_REQUEST,
+        "malformed_record",
+        detail,
+    )
+    .at(index)
+}
+
 fn malformed_body(detail: impl Into<String>) -> ApiError {
     ApiError::new(
         axum::http::StatusCode::BAD_REQUEST,
@@ -238,15 +248,13 @@ impl Parser {
                     b',' => {}
                     _ if b.is_ascii_whitespace() => {}
                     _ => {
-                        return Err(ApiError::new(
-                            axum::http::StatusCode::BAD_REQUEST,
-                            "malformed_record",
+                        return Err(malformed_record(
+                            self.records,
                             format!(
                                 "record {}: expected an object {{t,u,f,ddy?,y?}}",
                                 self.records
                             ),
-                        )
-                        .at(self.records));
+                        ));
                     }
                 }
                 continue;
@@ -276,12 +284,7 @@ impl Parser {
                     j.depth -= 1;
                     if j.depth == 0 {
                         let w: WireSample = serde_json::from_slice(&j.element).map_err(|e| {
-                            ApiError::new(
-                                axum::http::StatusCode::BAD_REQUEST,
-                                "malformed_record",
-                                format!("record {}: {e}", self.records),
-                            )
-                            .at(self.records)
+                            malformed_record(self.records, format!("record {}: {e}", self.records))
                         })?;
                         out.push(w.into());
                         self.records += 1;
@@ -303,12 +306,7 @@ impl Parser {
         match self.format {
             Format::Ndjson => {
                 let w: WireSample = serde_json::from_str(text).map_err(|e| {
-                    ApiError::new(
-                        axum::http::StatusCode::BAD_REQUEST,
-                        "malformed_record",
-                        format!("record {}: {e}", self.records),
-                    )
-                    .at(self.records)
+                    malformed_record(self.records, format!("record {}: {e}", self.records))
                 })?;
                 out.push(w.into());
                 self.records += 1;
@@ -322,17 +320,15 @@ impl Parser {
                 Some(index) => {
                     let cells: Vec<&str> = text.split(',').collect();
                     if cells.len() != self.fields {
-                        return Err(ApiError::new(
-                            axum::http::StatusCode::BAD_REQUEST,
-                            "malformed_record",
+                        return Err(malformed_record(
+                            self.records,
                             format!(
                                 "record {}: {} fields, the header has {}",
                                 self.records,
                                 cells.len(),
                                 self.fields
                             ),
-                        )
-                        .at(self.records));
+                        ));
                     }
                     let mut values = vec![f64::NAN; self.fields];
                     for (i, c) in cells.iter().enumerate() {
@@ -342,16 +338,14 @@ impl Parser {
                             f64::NAN
                         } else {
                             c.parse().map_err(|_| {
-                                ApiError::new(
-                                    axum::http::StatusCode::BAD_REQUEST,
-                                    "malformed_record",
+                                malformed_record(
+                                    self.records,
                                     format!(
                                         "record {}: '{}' is not a number",
                                         self.records,
                                         c.chars().take(32).collect::<String>()
                                     ),
                                 )
-                                .at(self.records)
                             })?
                         };
                     }
@@ -394,12 +388,14 @@ impl Parser {
                 if self.pending.is_empty() {
                     Ok(())
                 } else {
-                    Err(ApiError::new(
-                        axum::http::StatusCode::BAD_REQUEST,
-                        "malformed_record",
-                        format!("binary body ends inside a record ({} stray bytes; a record is {} bytes)", self.pending.len(), 8 * self.fields),
-                    )
-                    .at(self.records))
+                    Err(malformed_record(
+                        self.records,
+                        format!(
+                            "binary body ends inside a record ({} stray bytes; a record is {} bytes)",
+                            self.pending.len(),
+                            8 * self.fields
+                        ),
+                    ))
                 }
             }
             Format::Ndjson | Format::Csv => {
