@@ -136,7 +136,7 @@ paths:
       summary: The latest TCP estimate and a decimated recent history.
       responses:
         "200":
-          description: Estimates (`y_m`, `dy_m_s`, `ddy_m_s2`, `u_m`, `du_m_s`, `version`).
+          description: Estimates (`y_m`, `dy_m_s`, `ddy_m_s2` (TCP acceleration with the external force), `ddy_spring_m_s2` (the second row of `C x̂` alone), `u_m`, `du_m_s`, `version`).
           content: {application/json: {schema: {type: object}}}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/observer:

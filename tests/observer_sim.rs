@@ -4,6 +4,10 @@
 use flexid::Sample;
 use flexid::model::ModalParams;
 use flexid::observer::sensitivity::{DEFAULT_ERRORS, Parameter, sensitivity};
+use flexid::observer::table1::{
+    AccelerationSource, LoopSetup, command_noise, compliance, ideal_velocity_loop_mode,
+    velocity_loop_mode,
+};
 use flexid::observer::variants::{TcpOnlyObserver, Variant, VariantNoise};
 use flexid::observer::{GainDesign, ObserverFeedback, ObserverSet, ObserverSlot, TcpObserver};
 use flexid::sim::scenario::TcpForce;
@@ -37,19 +41,20 @@ fn observer(p: ModalParams, u0: f64) -> TcpObserver {
     )
 }
 
-/// Errors of the TCP position and acceleration estimates, and the deflection `u - y`,
-/// after the first 0.2 s.
-fn errors(records: &[Record], obs: &mut TcpObserver) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let (mut ey, mut ea, mut d) = (vec![], vec![], vec![]);
+/// Errors of the TCP position and acceleration estimates (`C x̂`), and the deflection
+/// `u - y`, after the first 0.2 s; then the error of the acceleration with the residual.
+fn errors(records: &[Record], obs: &mut TcpObserver) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut ey, mut ea, mut d, mut et) = (vec![], vec![], vec![], vec![]);
     for r in records {
         let e = obs.step(&r.sample);
         if r.truth.t >= 0.2 {
             ey.push(e.y - r.truth.y);
             ea.push(e.ddy - r.truth.ddy);
             d.push(r.truth.u - r.truth.y);
+            et.push(e.ddy_total - r.truth.ddy);
         }
     }
-    (ey, ea, d)
+    (ey, ea, d, et)
 }
 
 #[test]
@@ -57,12 +62,14 @@ fn step_impact_deflection_error_falls_by_more_than_70_percent() {
     let s = builtin::by_name("step_impact").unwrap();
     let records = run(&s);
     let mut obs = observer(true_params(&records[0]), s.setpoint.start_m);
-    let (ey, ea, d) = errors(&records, &mut obs);
+    let (ey, ea, d, et) = errors(&records, &mut obs);
     let ratio = std(&ey) / std(&d);
     let acc = std(&ea) / s.sensors.acc_noise_m_s2;
+    let total = std(&et) / s.sensors.acc_noise_m_s2;
     println!(
         "step_impact: std(ŷ-y) = {:.3e} m, std(u-y) = {:.3e} m, ratio {ratio:.3} \
-         ({:.0} % less); std(ŷ''-y'') = {acc:.2} accelerometer sigma (impact force unknown)",
+         ({:.0} % less); std(ŷ''-y'') = {acc:.2} accelerometer sigma (impact force unknown), \
+         {total:.2} with the residual",
         std(&ey),
         std(&d),
         100.0 * (1.0 - ratio)
@@ -75,18 +82,20 @@ fn tcp_acceleration_estimate_is_quieter_than_the_accelerometer() {
     let s = builtin::by_name("parked_prbs").unwrap();
     let records = run(&s);
     let mut obs = observer(true_params(&records[0]), s.setpoint.start_m);
-    let (_, ea, _) = errors(&records, &mut obs);
+    let (_, ea, _, et) = errors(&records, &mut obs);
     let ratio = std(&ea) / s.sensors.acc_noise_m_s2;
+    let total = std(&et) / s.sensors.acc_noise_m_s2;
     let raw: Vec<f64> = records
         .iter()
         .map(|r| r.sample.ddy.unwrap() - r.truth.ddy)
         .collect();
     println!(
-        "parked_prbs: std(ŷ''-y'') = {:.4} m/s², {ratio:.3} of the accelerometer noise (raw {:.3})",
+        "parked_prbs: std(ŷ''-y'') = {:.4} m/s², {ratio:.3} of the accelerometer noise (raw {:.3}); {total:.3} with the residual",
         std(&ea),
         std(&raw) / s.sensors.acc_noise_m_s2
     );
     assert!(ratio <= 0.5, "ratio {ratio}");
+    assert!(total <= 0.5, "with the residual {total}");
 }
 
 /// The lag (in samples, 0..=max) that best aligns `estimate` with `truth`.
@@ -250,8 +259,8 @@ fn swapping_in_the_same_matrices_changes_no_estimate() {
         }
         let (a, b) = (plain.step(&r.sample), swapped.step(&r.sample));
         assert_eq!(
-            (a.y.to_bits(), a.ddy.to_bits()),
-            (b.y.to_bits(), b.ddy.to_bits()),
+            (a.y.to_bits(), a.ddy.to_bits(), a.ddy_total.to_bits()),
+            (b.y.to_bits(), b.ddy.to_bits(), b.ddy_total.to_bits()),
             "sample {k}"
         );
     }
@@ -420,45 +429,127 @@ fn estimated_tcp_position_feedback_cuts_the_tcp_error_after_the_impact() {
     assert!(estimated < scale);
 }
 
+/// Table 1 at `Ka = 2 (M1 + M2)` (three-fold predicted), velocity gain raised by the same
+/// factor, on the 40 Hz test bed.
+fn table_1() -> LoopSetup {
+    LoopSetup::test_bed(2.0)
+}
+
+#[test]
+fn table_1_stiffness_against_a_slow_tcp_force_rises_as_one_plus_ka_over_total_mass() {
+    // A 2 Hz, 100 N TCP force: quasi-static against the 40 Hz mode, where 1 + Ka/(M1+M2)
+    // holds (the rigid-body figure). Stiffness = force / amplitude of the slide's motion.
+    let setup = table_1();
+    let predicted = setup.stiffness_factor();
+    let base = compliance(&setup, AccelerationSource::None, 100.0, 2.0).unwrap();
+    let rise = |source, f| base_at(&setup, f) / compliance(&setup, source, 100.0, f).unwrap();
+    let estimated = rise(AccelerationSource::Estimated, 2.0);
+    let raw = rise(AccelerationSource::Accelerometer, 2.0);
+    let spring = rise(AccelerationSource::EstimatedSpringOnly, 2.0);
+    println!(
+        "table 1 stiffness at 2 Hz, Ka = {:.0} kg (predicted {predicted:.2}x; without acceleration loop {:.1} N/um): estimated TCP acceleration {estimated:.2}x, raw accelerometer {raw:.2}x, C x only {spring:.2}x",
+        setup.ka_kg,
+        100.0 / base * 1e-6,
+    );
+    for f in [5.0, 10.0] {
+        println!(
+            "  at {f} Hz: estimated {:.2}x, raw {:.2}x",
+            rise(AccelerationSource::Estimated, f),
+            rise(AccelerationSource::Accelerometer, f)
+        );
+    }
+    assert!(
+        (estimated / predicted - 1.0).abs() < 0.10,
+        "estimated {estimated}"
+    );
+    assert!((raw / predicted - 1.0).abs() < 0.10, "raw {raw}");
+    // The spring acceleration alone lacks P/M2: the loop pushes with the force, not against it.
+    assert!(spring < 1.0, "C x only {spring}");
+}
+
+fn base_at(setup: &LoopSetup, f: f64) -> f64 {
+    compliance(setup, AccelerationSource::None, 100.0, f).unwrap()
+}
+
+#[test]
+fn table_1_damping_of_the_closed_velocity_loop_rises() {
+    // Position loop open, a 300 N impact on the TCP, the ringing of u - y fitted.
+    let setup = table_1();
+    let mode = |source| velocity_loop_mode(&setup, source, 300.0).unwrap();
+    let (none, estimated, raw) = (
+        mode(AccelerationSource::None),
+        mode(AccelerationSource::Estimated),
+        mode(AccelerationSource::Accelerometer),
+    );
+    let ideal = |source| ideal_velocity_loop_mode(&setup, source).unwrap();
+    let (ideal_none, ideal_ka) = (
+        ideal(AccelerationSource::None),
+        ideal(AccelerationSource::Estimated),
+    );
+    println!(
+        "table 1 damping of the closed velocity loop, Ka = {:.0} kg: none {:.3} at {:.1} Hz (closed form {:.3} at {:.1} Hz); estimated TCP acceleration {:.3} at {:.1} Hz (+{:.0} %; closed form with an ideal acceleration {:.3} at {:.1} Hz); raw accelerometer {:.3} at {:.1} Hz",
+        setup.ka_kg,
+        none.damping,
+        none.frequency_hz,
+        ideal_none.damping,
+        ideal_none.frequency_hz,
+        estimated.damping,
+        estimated.frequency_hz,
+        100.0 * (estimated.damping / none.damping - 1.0),
+        ideal_ka.damping,
+        ideal_ka.frequency_hz,
+        raw.damping,
+        raw.frequency_hz,
+    );
+    // The simulated loops agree with the closed form (current loop and sampling aside).
+    assert!((none.damping / ideal_none.damping - 1.0).abs() < 0.10);
+    assert!((none.frequency_hz / ideal_none.frequency_hz - 1.0).abs() < 0.05);
+    assert!((estimated.damping / ideal_ka.damping - 1.0).abs() < 0.10);
+    // The paper: +40 %.
+    assert!(estimated.damping > 1.4 * none.damping);
+}
+
 #[test]
 fn estimated_acceleration_feedback_is_far_quieter_than_the_raw_accelerometer() {
-    // Parked under a constant TCP force, Ka = 2 (M1 + M2): three-fold by table 1, with the
-    // velocity gain raised by the same factor to keep the loop's bandwidth.
+    let setup = table_1();
+    let est = command_noise(&setup, AccelerationSource::Estimated).unwrap();
+    let raw = command_noise(&setup, AccelerationSource::Accelerometer).unwrap();
+    let none = command_noise(&setup, AccelerationSource::None).unwrap();
+    println!(
+        "force command noise with Ka = {:.0} kg: estimated TCP acceleration {est:.2} N, raw accelerometer {raw:.2} N (no acceleration loop {none:.2} N)",
+        setup.ka_kg
+    );
+    assert!(raw > 5.0 * est, "raw {raw} vs estimated {est}");
+}
+
+#[test]
+fn the_tcp_acceleration_with_the_residual_follows_a_tcp_force_step() {
+    // Parked, 100 N on the TCP from 0.5 s: once settled the true TCP acceleration is zero;
+    // the spring acceleration C x̂ is not (it reads the deflection P causes), C x̂ plus the
+    // low-passed accelerometer residual is.
     let mut s = builtin::by_name("step_impact").unwrap();
     s.setpoint.segments.clear();
     s.tcp_forces = vec![TcpForce::Step {
         t_s: 0.5,
         force_n: 100.0,
     }];
-    s.duration_s = 1.0;
-    let p = true_params(
-        &run(&Scenario {
-            duration_s: 1e-3,
-            ..s.clone()
-        })[0],
-    );
-    let ka = 2.0 * p.total_mass();
-    let c = s.controller.as_mut().unwrap();
-    c.acceleration_feedback_kg = ka;
-    c.velocity_gain_n_s_per_m *= 1.0 + ka / p.total_mass();
-    let command_noise = |fb: &mut dyn flexid::sim::FeedbackSource| {
-        let mut sim = Simulator::new(&s).unwrap();
-        let mut cmd = vec![];
-        while sim.position() < sim.len() {
-            let r = sim.step_with(fb);
-            if (0.1..0.5).contains(&r.truth.t) {
-                cmd.push(r.command_n);
-            }
+    s.duration_s = 1.5;
+    let records = run(&s);
+    let p = true_params(&records[0]);
+    let mut obs = observer(p, s.setpoint.start_m);
+    let (mut total, mut spring) = (vec![], vec![]);
+    for r in &records {
+        let e = obs.step(&r.sample);
+        if r.truth.t >= 1.0 {
+            total.push(e.ddy_total - r.truth.ddy);
+            spring.push(e.ddy - r.truth.ddy);
         }
-        std(&cmd)
-    };
-    let mut estimated = ObserverFeedback::new(observer(p, s.setpoint.start_m), false, true);
-    let (est, raw) = (
-        command_noise(&mut estimated),
-        command_noise(&mut flexid::sim::AccelerometerFeedback),
-    );
+    }
+    let (et, es) = (mean(&total), mean(&spring));
     println!(
-        "force command noise with Ka = {ka} kg: estimated TCP acceleration {est:.2} N, raw accelerometer {raw:.2} N"
+        "TCP force step 100 N (P/M2 = {:.2} m/s²): mean TCP acceleration error, C x̂ + residual {et:.4}, C x̂ alone {es:.4} m/s²",
+        100.0 / p.m2()
     );
-    assert!(raw > 5.0 * est, "raw {raw} vs estimated {est}");
+    assert!(es.abs() > 0.3 * 100.0 / p.m2());
+    assert!(et.abs() < 0.01 * es.abs(), "{et} vs {es}");
 }

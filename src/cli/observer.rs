@@ -81,7 +81,7 @@ pub fn observe(
     writeln!(w, "t,y_hat,dy_hat,ddy_hat,u_hat")?;
     for s in &samples {
         let e = observer.step(s);
-        writeln!(w, "{},{},{},{},{}", e.t, e.y, e.dy, e.ddy, e.u)?;
+        writeln!(w, "{},{},{},{},{}", e.t, e.y, e.dy, e.ddy_total, e.u)?;
     }
     w.flush()?;
     eprintln!(

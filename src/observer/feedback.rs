@@ -13,8 +13,12 @@ pub struct ObserverFeedback {
     pub observer: TcpObserver,
     /// Feed `ŷ` to the position loop instead of the scale.
     pub position: bool,
-    /// Feed `ŷ''` (the second row of `C x̂`) to the velocity loop.
+    /// Feed the estimated TCP acceleration to the velocity loop.
     pub acceleration: bool,
+    /// Feed back only the second row of `C x̂` (the spring acceleration, as the paper
+    /// writes it) instead of `C x̂` plus the low-passed accelerometer residual. Without the external force the acceleration
+    /// loop pushes *with* a TCP force instead of against it: kept to show that.
+    pub spring_only: bool,
     /// The last estimate.
     pub last: Option<TcpEstimate>,
 }
@@ -26,6 +30,7 @@ impl ObserverFeedback {
             observer,
             position,
             acceleration,
+            spring_only: false,
             last: None,
         }
     }
@@ -37,7 +42,11 @@ impl FeedbackSource for ObserverFeedback {
         self.last = Some(e);
         Feedback {
             position_m: self.position.then_some(e.y),
-            acceleration_m_s2: self.acceleration.then_some(e.ddy),
+            acceleration_m_s2: self.acceleration.then_some(if self.spring_only {
+                e.ddy
+            } else {
+                e.ddy_total
+            }),
         }
     }
 }

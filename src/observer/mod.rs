@@ -22,6 +22,7 @@ pub mod place;
 pub mod riccati;
 pub mod sensitivity;
 mod set;
+pub mod table1;
 mod tcp;
 pub mod variants;
 
@@ -29,4 +30,4 @@ pub use discretise::{DiscretiseError, foh, zoh};
 pub use feedback::ObserverFeedback;
 pub use riccati::{Dare, GainError, solve_dare, spectral_radius};
 pub use set::{GainDesign, ObserverError, ObserverSet, SensorNoise};
-pub use tcp::{ObserverSlot, TcpEstimate, TcpObserver, TcpState};
+pub use tcp::{EXTERNAL_FORCE_BANDWIDTH_HZ, ObserverSlot, TcpEstimate, TcpObserver, TcpState};

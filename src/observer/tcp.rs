@@ -5,6 +5,15 @@
 //! `z = [u, y''_meas]` and `v = [F, y''_meas]`. No allocation and no lock: the current
 //! [`ObserverSet`] is held in an `Arc`; a published new set is picked up at the next sample
 //! boundary after one atomic load of the version, and the state carries over.
+//!
+//! The second row of `C x̂` is the *spring* acceleration `(K(u-y) + C(u'-y'))/M2`: the
+//! external TCP force `P` is not in the model, and the Kalman correction absorbs only part
+//! of it. What is left shows in the accelerometer residual `y''_meas - C x̂`; its
+//! first-order low-pass (bandwidth [`EXTERNAL_FORCE_BANDWIDTH_HZ`]) added to `C x̂` is the
+//! TCP acceleration with the external force in it (a complementary filter: the model
+//! above the bandwidth, the accelerometer below). The residual is not `P/M2` itself:
+//! statically a TCP force and a slide force are indistinguishable from `u, F, y''`, and
+//! the share of `P` the correction put into the deflection is not in it.
 #![allow(non_snake_case)]
 
 use super::set::ObserverSet;
@@ -12,6 +21,10 @@ use crate::sample::Sample;
 use arc_swap::ArcSwap;
 use nalgebra::{Vector2, Vector4};
 use std::sync::Arc;
+
+/// Default bandwidth of the external TCP force estimate [Hz]: wide enough for a cutting
+/// force's slow part and a step, narrow enough to keep the accelerometer's noise out.
+pub const EXTERNAL_FORCE_BANDWIDTH_HZ: f64 = 50.0;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The observer state `x = [u, y, u', y']`.
@@ -26,8 +39,12 @@ pub struct TcpEstimate {
     pub y: f64,
     /// TCP velocity [m/s].
     pub dy: f64,
-    /// TCP acceleration, the second row of `C x̂` (noiseless: what the paper feeds back) [m/s²].
+    /// TCP acceleration from the spring, the second row of `C x̂` (noiseless: what the
+    /// paper feeds back; it lacks the external force `P/M2`) [m/s²].
     pub ddy: f64,
+    /// TCP acceleration with the external force: `C x̂` plus the low-passed accelerometer
+    /// residual [m/s²]. What an acceleration loop should feed back.
+    pub ddy_total: f64,
     /// Slide position [m].
     pub u: f64,
     /// Slide velocity [m/s].
@@ -94,27 +111,50 @@ pub struct TcpObserver {
     /// A-priori state `x̂(k|k-1)`.
     x: TcpState,
     swaps: u64,
+    /// Low-passed accelerometer residual `y''_meas - C x̂` [m/s²].
+    external: f64,
+    external_bandwidth_hz: f64,
+    /// Smoothing factor of the residual filter for the current period.
+    external_alpha: f64,
+}
+
+fn smoothing(bandwidth_hz: f64, period_s: f64) -> f64 {
+    1.0 - (-std::f64::consts::TAU * bandwidth_hz * period_s).exp()
 }
 
 impl TcpObserver {
     /// An observer with fixed matrices, started at rest at the slide position `u0`.
     pub fn new(set: ObserverSet, u0: f64) -> Self {
+        Self::start(Arc::new(set), None, u0)
+    }
+
+    fn start(set: Arc<ObserverSet>, slot: Option<Arc<ObserverSlot>>, u0: f64) -> Self {
+        let external_alpha = smoothing(EXTERNAL_FORCE_BANDWIDTH_HZ, set.period_s);
         Self {
-            set: Arc::new(set),
-            slot: None,
+            set,
+            slot,
             x: Vector4::new(u0, u0, 0.0, 0.0),
             swaps: 0,
+            external: 0.0,
+            external_bandwidth_hz: EXTERNAL_FORCE_BANDWIDTH_HZ,
+            external_alpha,
         }
+    }
+
+    /// Sets the bandwidth of the external TCP force estimate [Hz] (finite, positive).
+    pub fn with_external_force_bandwidth(mut self, hz: f64) -> Self {
+        assert!(
+            hz.is_finite() && hz > 0.0,
+            "bandwidth must be positive, got {hz}"
+        );
+        self.external_bandwidth_hz = hz;
+        self.external_alpha = smoothing(hz, self.set.period_s);
+        self
     }
 
     /// An observer that follows the sets published in `slot`.
     pub fn with_slot(slot: Arc<ObserverSlot>, u0: f64) -> Self {
-        Self {
-            set: slot.load(),
-            slot: Some(slot),
-            x: Vector4::new(u0, u0, 0.0, 0.0),
-            swaps: 0,
-        }
+        Self::start(slot.load(), Some(slot), u0)
     }
 
     /// The matrices in use.
@@ -135,6 +175,7 @@ impl TcpObserver {
     /// Restarts the state at rest at the slide position `u0`.
     pub fn reset(&mut self, u0: f64) {
         self.x = Vector4::new(u0, u0, 0.0, 0.0);
+        self.external = 0.0;
     }
 
     /// Predicts one sample ahead without a measurement (a missing sample), the inputs held
@@ -147,6 +188,9 @@ impl TcpObserver {
 
     /// Replaces the matrices now (between two samples); the state carries over.
     pub fn swap(&mut self, set: Arc<ObserverSet>) {
+        if set.period_s != self.set.period_s {
+            self.external_alpha = smoothing(self.external_bandwidth_hz, set.period_s);
+        }
         self.set = set;
         self.swaps += 1;
     }
@@ -170,11 +214,16 @@ impl TcpObserver {
         };
         let xf = x + m.Kf * e;
         self.x = m.G * x + m.H * Vector2::new(s.f, acc) + m.K * e;
+        let ddy = (m.C.row(1) * xf)[0];
+        if s.ddy.is_some() {
+            self.external += self.external_alpha * (acc - ddy - self.external);
+        }
         TcpEstimate {
             t: s.t,
             y: xf[1],
             dy: xf[3],
-            ddy: (m.C.row(1) * xf)[0],
+            ddy,
+            ddy_total: ddy + self.external,
             u: xf[0],
             du: xf[2],
             innovation: [e[0], e[1]],

@@ -131,6 +131,7 @@ impl TcpOnlyObserver {
             y: xf[0],
             dy: xf[1],
             ddy: (self.Ca * xf + self.Da * r)[0],
+            ddy_total: (self.Ca * xf + self.Da * r)[0],
             u: s.u,
             du,
             innovation: [e, 0.0],

@@ -532,7 +532,7 @@ async fn get_estimates(
 ) -> Result<Json<Value>, ApiError> {
     let axis = axis_or_404(&st, &id)?;
     let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    let tcp = |e: &crate::observer::TcpEstimate| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy, "u_m": e.u, "du_m_s": e.du, "version": e.version});
+    let tcp = |e: &crate::observer::TcpEstimate| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy_total, "ddy_spring_m_s2": e.ddy, "u_m": e.u, "du_m_s": e.du, "version": e.version});
     Ok(Json(json!({
         "axis": axis.id,
         "latest": p.last_tcp().map(|e| tcp(&e)),

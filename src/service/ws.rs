@@ -115,7 +115,7 @@ async fn frame(
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
     let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    let latest = p.last_tcp().map(|e| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy, "u_m": e.u, "version": e.version}));
+    let latest = p.last_tcp().map(|e| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy_total, "ddy_spring_m_s2": e.ddy, "u_m": e.u, "version": e.version}));
     let ekf = p.ekf().map(|e| json!({"status": e.status.as_str(), "fn_hz": e.params.fn_hz(), "xi": e.params.xi(), "m1_kg": e.params.m1(), "mu": e.params.mu()}));
     Ok(json!({"accepted": applied.accepted, "samples": p.samples(), "latest": latest, "ekf": ekf}))
 }

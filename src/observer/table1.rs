@@ -1,0 +1,319 @@
+//! The paper's table 1 on the simulated axis: what acceleration feedback into the velocity
+//! loop does to the stiffness against a TCP force and to the damping of the closed
+//! velocity loop, with the raw accelerometer or the observer's estimate fed back.
+//!
+//! Both experiments run a parked axis of a [`Scenario`] (its plant, drive and sensors)
+//! and measure the simulated truth, not the sensors:
+//! - [`compliance`]: amplitude of the slide's motion under a slow sinusoidal TCP force.
+//!   The stiffness of the control loops is its inverse; `MODEL.md` section 6 predicts it
+//!   rises by `1 + Ka/(M1+M2)` when the velocity gain is raised by the same factor (the
+//!   rigid-body figure, valid well below the resonance).
+//! - [`velocity_loop_mode`]: the least-damped oscillatory pole of the closed velocity loop
+//!   (position loop open), fitted to the deflection `u - y` ringing after a TCP impact by
+//!   an autoregressive model (exact for a noiseless linear response of that order).
+//!
+//! [`ideal_velocity_loop_poles`] is the closed form they are checked against: the
+//! continuous two-mass plant, a PI velocity loop and an ideal TCP acceleration.
+
+use super::feedback::ObserverFeedback;
+use super::set::{GainDesign, ObserverError, ObserverSet};
+use super::tcp::TcpObserver;
+use crate::model::ModalParams;
+use crate::sim::scenario::{ControllerConfig, Scenario, TcpForce};
+use crate::sim::{FeedbackSource, Record, ScenarioError, Simulator};
+use nalgebra::{Complex, DMatrix, DVector, SMatrix};
+
+/// Which acceleration the velocity loop is given (with the gain `Ka`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AccelerationSource {
+    /// No acceleration loop (and the velocity gain left as it is).
+    None,
+    /// The raw accelerometer at the TCP.
+    Accelerometer,
+    /// The observer's TCP acceleration with the external force, `C x̂` plus the low-passed accelerometer residual.
+    Estimated,
+    /// The second row of `C x̂` alone (the spring acceleration), as the paper writes it.
+    EstimatedSpringOnly,
+}
+
+impl AccelerationSource {
+    /// All of them, in the order reports list them.
+    pub const ALL: [Self; 4] = [
+        Self::None,
+        Self::Accelerometer,
+        Self::Estimated,
+        Self::EstimatedSpringOnly,
+    ];
+
+    /// A short label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::None => "no acceleration loop",
+            Self::Accelerometer => "raw accelerometer",
+            Self::Estimated => "estimated TCP acceleration",
+            Self::EstimatedSpringOnly => "estimated, spring only (C x)",
+        }
+    }
+}
+
+/// What one closed-loop experiment needs: the axis and the acceleration loop.
+#[derive(Debug, Clone)]
+pub struct LoopSetup {
+    /// The axis (plant, drive, sensors, controller); its set-point and TCP forces are
+    /// replaced by the experiment's.
+    pub scenario: Scenario,
+    /// The axis's parameters, for the observer.
+    pub params: ModalParams,
+    /// Acceleration feedback gain `Ka` [kg]; the velocity gain is raised by
+    /// `1 + Ka/(M1+M2)` to keep the loop's bandwidth (table 1).
+    pub ka_kg: f64,
+}
+
+impl LoopSetup {
+    /// The `step_impact` test bed (40 Hz, M1 50 kg, mu 0.6) with `Ka = factor (M1+M2)`.
+    pub fn test_bed(ka_over_total_mass: f64) -> Self {
+        let scenario = crate::sim::builtin::by_name("step_impact").expect("built-in");
+        let params = ModalParams::from_fn_hz(
+            scenario.plant.fn_hz,
+            scenario.plant.xi,
+            scenario.plant.m1_kg,
+            scenario.plant.mu,
+        )
+        .expect("built-in parameters are valid");
+        Self {
+            ka_kg: ka_over_total_mass * params.total_mass(),
+            scenario,
+            params,
+        }
+    }
+
+    /// The predicted stiffness factor `1 + Ka/(M1+M2)`.
+    pub fn stiffness_factor(&self) -> f64 {
+        1.0 + self.ka_kg / self.params.total_mass()
+    }
+
+    fn controller(&self, source: AccelerationSource) -> ControllerConfig {
+        let mut c = self.scenario.controller.unwrap_or_default();
+        if source != AccelerationSource::None {
+            c.acceleration_feedback_kg = self.ka_kg;
+            c.velocity_gain_n_s_per_m *= self.stiffness_factor();
+        } else {
+            c.acceleration_feedback_kg = 0.0;
+        }
+        c
+    }
+
+    fn run(
+        &self,
+        mut s: Scenario,
+        source: AccelerationSource,
+        keep: impl Fn(f64) -> bool,
+    ) -> Result<Vec<Record>, ExperimentError> {
+        s.setpoint.segments.clear();
+        let mut sim = Simulator::new(&s)?;
+        let mut fb: Box<dyn FeedbackSource> = match source {
+            AccelerationSource::None => Box::new(crate::sim::ScaleFeedback),
+            AccelerationSource::Accelerometer => Box::new(crate::sim::AccelerometerFeedback),
+            AccelerationSource::Estimated | AccelerationSource::EstimatedSpringOnly => {
+                let set =
+                    ObserverSet::design(self.params, s.sample_period_s, &GainDesign::default())?;
+                let mut f =
+                    ObserverFeedback::new(TcpObserver::new(set, s.setpoint.start_m), false, true);
+                f.spring_only = source == AccelerationSource::EstimatedSpringOnly;
+                Box::new(f)
+            }
+        };
+        let mut out = vec![];
+        while sim.position() < sim.len() {
+            let r = sim.step_with(fb.as_mut());
+            if keep(r.truth.t) {
+                out.push(r);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Why an experiment could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// The scenario is not valid.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// No observer could be designed for the parameters.
+    #[error(transparent)]
+    Observer(#[from] ObserverError),
+    /// The fitted ringing had no oscillatory pole.
+    #[error("no oscillatory pole in the ringing after the impact")]
+    NoMode,
+}
+
+/// Amplitude of the slide position [m] at `frequency_hz` under a TCP force
+/// `amplitude_n · sin(2π f t)`, over whole periods after `settle_s`. The stiffness of the
+/// control loops at that frequency is `amplitude_n` over it.
+pub fn compliance(
+    setup: &LoopSetup,
+    source: AccelerationSource,
+    amplitude_n: f64,
+    frequency_hz: f64,
+) -> Result<f64, ExperimentError> {
+    let settle_s = 1.0;
+    let periods = (2.0 * frequency_hz).ceil();
+    let mut s = setup.scenario.clone();
+    s.controller = Some(setup.controller(source));
+    s.duration_s = settle_s + periods / frequency_hz;
+    s.tcp_forces = vec![TcpForce::Cutting {
+        start_s: 0.0,
+        duration_s: s.duration_s,
+        mean_n: 0.0,
+        amplitude_n,
+        frequency_hz,
+    }];
+    let records = setup.run(s, source, |t| t >= settle_s)?;
+    Ok(amplitude_at(&records, frequency_hz, |r| r.truth.u))
+}
+
+fn amplitude_at(records: &[Record], frequency_hz: f64, signal: impl Fn(&Record) -> f64) -> f64 {
+    let (mut c, mut s) = (0.0, 0.0);
+    for r in records {
+        let w = std::f64::consts::TAU * frequency_hz * r.truth.t;
+        let v = signal(r);
+        c += v * w.cos();
+        s += v * w.sin();
+    }
+    2.0 * c.hypot(s) / records.len() as f64
+}
+
+/// One oscillatory pole: natural frequency [Hz] and damping ratio.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mode {
+    /// `|s| / 2π` [Hz].
+    pub frequency_hz: f64,
+    /// `-Re(s) / |s|`.
+    pub damping: f64,
+}
+
+impl Mode {
+    fn of(s: Complex<f64>) -> Self {
+        Self {
+            frequency_hz: s.norm() / std::f64::consts::TAU,
+            damping: -s.re / s.norm(),
+        }
+    }
+}
+
+/// The flexible mode of the closed velocity loop, from the deflection ringing after a
+/// `peak_n` TCP impact: the position loop is opened, an AR(4) model is fitted by least
+/// squares to `u - y` over 0.15 s after the impact, and the oscillatory pole with the
+/// largest frequency under 500 Hz is returned.
+pub fn velocity_loop_mode(
+    setup: &LoopSetup,
+    source: AccelerationSource,
+    peak_n: f64,
+) -> Result<Mode, ExperimentError> {
+    let (impact_s, pulse_s) = (0.5, 2e-3);
+    let window = (impact_s + pulse_s + 1e-3)..(impact_s + 0.15);
+    let mut s = setup.scenario.clone();
+    let mut c = setup.controller(source);
+    c.position_gain_per_s = 0.0;
+    s.controller = Some(c);
+    s.duration_s = window.end + 1e-3;
+    s.tcp_forces = vec![TcpForce::Impact {
+        t_s: impact_s,
+        peak_n,
+        duration_s: pulse_s,
+    }];
+    let records = setup.run(s, source, |t| window.contains(&t))?;
+    let d: Vec<f64> = records.iter().map(|r| r.truth.u - r.truth.y).collect();
+    let period = setup.scenario.sample_period_s;
+    autoregressive_poles(&d, 4, period)
+        .into_iter()
+        .filter(|m| m.frequency_hz < 500.0)
+        .max_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz))
+        .ok_or(ExperimentError::NoMode)
+}
+
+/// The oscillatory poles (upper half plane, continuous time) of an AR(`order`) model
+/// fitted to `x` by least squares.
+pub fn autoregressive_poles(x: &[f64], order: usize, period_s: f64) -> Vec<Mode> {
+    if x.len() <= 2 * order {
+        return vec![];
+    }
+    let rows = x.len() - order;
+    let a = DMatrix::from_fn(rows, order, |r, c| x[r + order - 1 - c]);
+    let b = DVector::from_fn(rows, |r, _| x[r + order]);
+    let Ok(coef) = a.svd(true, true).solve(&b, 1e-14) else {
+        return vec![];
+    };
+    let mut companion = DMatrix::zeros(order, order);
+    for c in 0..order {
+        companion[(0, c)] = coef[c];
+    }
+    for r in 1..order {
+        companion[(r, r - 1)] = 1.0;
+    }
+    companion
+        .complex_eigenvalues()
+        .iter()
+        .filter(|z| z.im > 1e-12)
+        .map(|z| Mode::of(z.ln() / period_s))
+        .collect()
+}
+
+/// Poles of the closed velocity loop in continuous time: the two-mass plant of `p`, a PI
+/// velocity controller `kv (1 + 1/(ti s))` on the slide velocity and `Ka` times the ideal
+/// TCP acceleration subtracted from the force (no current loop, no sampling).
+pub fn ideal_velocity_loop_poles(p: &ModalParams, kv: f64, ti: f64, ka: f64) -> Vec<Mode> {
+    let (wn, xi, m1, m2) = (p.wn(), p.xi(), p.m1(), p.m2());
+    // x = [u, y, u', y', ∫(v_ref - u')] with v_ref = 0.
+    let ddy = [wn * wn, -wn * wn, 2.0 * xi * wn, -2.0 * xi * wn, 0.0];
+    let mut a = SMatrix::<f64, 5, 5>::zeros();
+    a[(0, 2)] = 1.0;
+    a[(1, 3)] = 1.0;
+    a[(4, 2)] = -1.0;
+    for j in 0..5 {
+        a[(3, j)] = ddy[j];
+        // M1 u'' = F - M2 y'',  F = -kv u' + kv/ti ∫ - Ka y''
+        a[(2, j)] = -(ka + m2) * ddy[j] / m1;
+    }
+    a[(2, 2)] -= kv / m1;
+    a[(2, 4)] += kv / ti / m1;
+    a.complex_eigenvalues()
+        .iter()
+        .filter(|s| s.im > 1e-9)
+        .map(|&s| Mode::of(s))
+        .collect()
+}
+
+/// The least-damped oscillatory pole of [`ideal_velocity_loop_poles`] for `setup` and
+/// the source's gains.
+pub fn ideal_velocity_loop_mode(setup: &LoopSetup, source: AccelerationSource) -> Option<Mode> {
+    let c = setup.controller(source);
+    ideal_velocity_loop_poles(
+        &setup.params,
+        c.velocity_gain_n_s_per_m,
+        c.velocity_integral_time_s,
+        c.acceleration_feedback_kg,
+    )
+    .into_iter()
+    .min_by(|a, b| a.damping.total_cmp(&b.damping))
+}
+
+/// Standard deviation of the force command [N] on the parked axis without a TCP force,
+/// over 0.5 s after 0.1 s: the noise an acceleration loop injects.
+pub fn command_noise(
+    setup: &LoopSetup,
+    source: AccelerationSource,
+) -> Result<f64, ExperimentError> {
+    let mut s = setup.scenario.clone();
+    s.controller = Some(setup.controller(source));
+    s.duration_s = 0.6;
+    s.tcp_forces.clear();
+    let cmd: Vec<f64> = setup
+        .run(s, source, |t| t >= 0.1)?
+        .iter()
+        .map(|r| r.command_n)
+        .collect();
+    let m = cmd.iter().sum::<f64>() / cmd.len() as f64;
+    Ok((cmd.iter().map(|x| (x - m).powi(2)).sum::<f64>() / cmd.len() as f64).sqrt())
+}
