@@ -9,12 +9,41 @@ info:
     `{error, detail, index?, accepted?}`: `error` is a stable code, `detail` a sentence,
     `index` the offending record of a batch, `accepted` how many records a stream applied
     before it stopped.
+
+    Security: the service listens on loopback unless started with a token (`--token` or
+    `FLEXID_TOKEN`); with a token every route but `/healthz` needs
+    `Authorization: Bearer <token>` (401 `unauthorized` otherwise).
+
+    Limits (each a flag of `flexid serve`): body size (413 `body_too_large`), records per
+    request (413 `too_many_records`), axes (403 `axis_limit`), length of a streamed request
+    (408 `stream_too_long`), a stalled body (408 `idle_timeout`), ingestion requests per
+    axis at once (429 `busy`, with `Retry-After`). During shutdown a stream in progress is
+    answered 503 `shutting_down` after the records parsed so far are applied.
 servers:
   - url: http://127.0.0.1:8080
+security:
+  - bearer: []
 paths:
+  /metrics:
+    get:
+      summary: Counters in the Prometheus text format.
+      description: |
+        `flexid_samples_accepted_total{axis}`, `flexid_samples_rejected_total{reason}`
+        (malformed, non_finite, time_not_increasing, period_mismatch; and busy, limit,
+        unauthorized, which count requests), `flexid_step_seconds{axis}` (histogram of the
+        pipeline time per sample), `flexid_queue_depth{axis}`,
+        `flexid_observer_swaps_total{axis}`, `flexid_alarms_total{axis}`,
+        `flexid_ekf_resets_total{axis}`, `flexid_axis_samples{axis}`, `flexid_axes`.
+      responses:
+        "200":
+          description: The metrics.
+          content:
+            text/plain: {schema: {type: string}}
+        "401": {$ref: "#/components/responses/Error"}
   /healthz:
     get:
-      summary: Liveness.
+      summary: Liveness (open without the token).
+      security: []
       responses:
         "200":
           description: The service runs.
@@ -32,6 +61,7 @@ paths:
       responses:
         "201": {description: Created., content: {application/json: {schema: {$ref: "#/components/schemas/AxisSummary"}}}}
         "400": {$ref: "#/components/responses/Error"}
+        "403": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
     get:
       summary: List the axes.
@@ -92,13 +122,23 @@ paths:
                 properties:
                   accepted: {type: integer, description: records applied by this request}
                   samples: {type: integer, description: records applied to the axis so far}
+                  snapshot_samples: {type: integer, description: "samples of the axis's last committed snapshot: what survives a crash"}
                   gaps_bridged: {type: integer}
                   restarts: {type: integer}
                   swaps: {type: integer, description: observer swaps during this request}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
+        "408": {$ref: "#/components/responses/Error"}
+        "413": {$ref: "#/components/responses/Error"}
         "415": {$ref: "#/components/responses/Error"}
         "422": {$ref: "#/components/responses/Error"}
+        "429":
+          description: The axis's ingestion queue is full; retry after `Retry-After` seconds.
+          headers:
+            Retry-After: {schema: {type: integer}}
+          content:
+            application/json: {schema: {$ref: "#/components/schemas/ErrorBody"}}
+        "503": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/parameters:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
@@ -219,6 +259,8 @@ paths:
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
 components:
+  securitySchemes:
+    bearer: {type: http, scheme: bearer, description: "only when the service was started with a token"}
   parameters:
     AxisId:
       name: id
@@ -230,15 +272,16 @@ components:
       description: An error.
       content:
         application/json:
-          schema:
-            type: object
-            required: [error, detail]
-            properties:
-              error: {type: string}
-              detail: {type: string}
-              index: {type: integer}
-              accepted: {type: integer}
+          schema: {$ref: "#/components/schemas/ErrorBody"}
   schemas:
+    ErrorBody:
+      type: object
+      required: [error, detail]
+      properties:
+        error: {type: string}
+        detail: {type: string}
+        index: {type: integer}
+        accepted: {type: integer}
     Sample:
       type: object
       required: [t, u, f]

@@ -76,7 +76,7 @@ enum Command {
     Identify(IdentifyArgs),
     /// Run the HTTP service.
     Serve {
-        /// Address to listen on.
+        /// Address to listen on (anything but loopback needs a token).
         #[arg(long, default_value = "127.0.0.1:8080")]
         bind: std::net::SocketAddr,
         /// SQLite database file.
@@ -85,6 +85,8 @@ enum Command {
         /// Log as JSON lines instead of text.
         #[arg(long)]
         log_json: bool,
+        #[command(flatten)]
+        access: cli::AccessArgs,
     },
     /// Run the service with a simulated axis streaming into it, printing the parameters as
     /// they converge.
@@ -104,6 +106,8 @@ enum Command {
         /// Log as JSON lines instead of text.
         #[arg(long)]
         log_json: bool,
+        #[command(flatten)]
+        access: cli::AccessArgs,
     },
     /// List the built-in scenarios, or print one as a TOML scenario file.
     Scenarios {
@@ -169,16 +173,20 @@ fn run(command: Command) -> Result<(), BoxError> {
             out,
         } => observe(&input, &params, period, &noise, &out),
         Command::Identify(args) => identify(&args),
-        Command::Serve { bind, db, log_json } => {
+        Command::Serve {
+            bind,
+            db,
+            log_json,
+            access,
+        } => {
             init_logging(log_json, "info");
+            let cfg = access.config(bind, Some(db))?;
             runtime()?.block_on(async move {
-                let state =
-                    tokio::task::spawn_blocking(move || flexid::service::AppState::open(Some(&db)))
-                        .await??;
+                let state = tokio::task::spawn_blocking(move || cfg.open_state()).await??;
                 let listener = tokio::net::TcpListener::bind(bind)
                     .await
                     .map_err(|e| format!("cannot listen on {bind}: {e}"))?;
-                tracing::info!(address = %listener.local_addr()?, "serving");
+                tracing::info!(address = %listener.local_addr()?, token = state.token.is_some(), "serving");
                 flexid::service::serve(listener, state, flexid::service::shutdown_signal()).await?;
                 Ok::<(), BoxError>(())
             })
@@ -189,6 +197,7 @@ fn run(command: Command) -> Result<(), BoxError> {
             duration,
             speed,
             log_json,
+            access,
         } => {
             init_logging(log_json, "warn");
             let duration = match duration {
@@ -196,7 +205,7 @@ fn run(command: Command) -> Result<(), BoxError> {
                 Some(d) => return Err(format!("--duration {d}: must be > 0").into()),
                 None => None,
             };
-            let cfg = flexid::service::ServeConfig { bind, db: Some(db) };
+            let cfg = access.config(bind, Some(db))?;
             runtime()?.block_on(flexid::service::demo::run(cfg, duration, speed))
         }
         Command::Scenarios { show } => scenarios(show.as_deref()),

@@ -575,6 +575,14 @@ async fn every_route_is_documented_and_every_documented_route_answers() {
         };
         let code = r.status().as_u16();
         assert!(code != 404 && code != 405, "{method} {path}: {code}");
+        if path == "/metrics" {
+            let text = r.text().await.unwrap();
+            assert!(
+                text.contains("# TYPE flexid_step_seconds histogram"),
+                "{text}"
+            );
+            continue;
+        }
         assert!(
             r.json::<Value>().await.is_ok(),
             "{method} {path}: the answer is JSON"

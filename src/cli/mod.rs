@@ -121,3 +121,54 @@ fn median_step(samples: &[Sample]) -> f64 {
     dt.sort_by(f64::total_cmp);
     dt[dt.len() / 2]
 }
+
+/// Who may use the service and how much: `flexid serve` and `flexid demo`.
+#[derive(Debug, clap::Args)]
+pub struct AccessArgs {
+    /// Bearer token every route but /healthz then needs (`Authorization: Bearer T`).
+    #[arg(long, env = "FLEXID_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Largest request body [bytes].
+    #[arg(long, default_value_t = flexid::service::Limits::default().max_body_bytes)]
+    pub max_body_bytes: u64,
+    /// Most records in one request.
+    #[arg(long, default_value_t = flexid::service::Limits::default().max_records)]
+    pub max_records: usize,
+    /// Most axes.
+    #[arg(long, default_value_t = flexid::service::Limits::default().max_axes)]
+    pub max_axes: usize,
+    /// Longest a streamed request or WebSocket may last [s].
+    #[arg(long, default_value_t = flexid::service::Limits::default().max_stream_s)]
+    pub max_stream_s: f64,
+    /// Longest a request body may stall [s].
+    #[arg(long, default_value_t = flexid::service::Limits::default().idle_timeout_s)]
+    pub idle_timeout: f64,
+    /// Ingestion requests per axis at once, applying or waiting (429 beyond).
+    #[arg(long, default_value_t = flexid::service::Limits::default().queue_depth)]
+    pub queue_depth: usize,
+}
+
+impl AccessArgs {
+    /// The service settings, checked (a non-loopback bind without a token is refused).
+    pub fn config(
+        &self,
+        bind: std::net::SocketAddr,
+        db: Option<std::path::PathBuf>,
+    ) -> Result<flexid::service::ServeConfig, BoxError> {
+        let cfg = flexid::service::ServeConfig {
+            bind,
+            db,
+            token: self.token.clone(),
+            limits: flexid::service::Limits {
+                max_body_bytes: self.max_body_bytes,
+                max_records: self.max_records,
+                max_axes: self.max_axes,
+                max_stream_s: self.max_stream_s,
+                idle_timeout_s: self.idle_timeout,
+                queue_depth: self.queue_depth,
+            },
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}

@@ -3,7 +3,7 @@
 use super::error::ApiError;
 use super::ingest::{Format, Parser};
 use super::store::{Snapshot, StoredAxis};
-use super::{AppState, Axis};
+use super::{AppState, Axis, Limits};
 use crate::ident::Estimate;
 use crate::model::ModalParams;
 use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Event, Rejection};
@@ -12,6 +12,7 @@ use axum::Router;
 use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
 use futures_util::StreamExt;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -33,6 +34,7 @@ macro_rules! routes {
         pub fn router(state: Arc<AppState>) -> Router {
             Router::new()
                 $(.route($path, axum::routing::$method($handler)))*
+                .layer(axum::middleware::from_fn_with_state(state.clone(), super::auth::require_token))
                 .layer(axum::middleware::from_fn(trace_request))
                 .with_state(state)
         }
@@ -41,6 +43,7 @@ macro_rules! routes {
 
 routes! {
     get "/healthz" => healthz,
+    get "/metrics" => get_metrics,
     post "/v1/axes" => create_axis,
     get "/v1/axes" => list_axes,
     get "/v1/axes/{id}" => get_axis,
@@ -83,6 +86,45 @@ async fn trace_request(
 
 async fn healthz() -> Json<Value> {
     Json(json!({"status": "ok"}))
+}
+
+async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
+    let axes: Vec<Arc<Axis>> = st
+        .axes
+        .read()
+        .map_err(ApiError::internal)?
+        .values()
+        .cloned()
+        .collect();
+    let gauges: Vec<(
+        String,
+        &super::metrics::AxisMetrics,
+        super::metrics::AxisGauges,
+    )> = axes
+        .iter()
+        .map(|a| {
+            let mut g = super::metrics::AxisGauges {
+                queue_depth: st.limits.queue_depth - a.queue.available_permits(),
+                ..Default::default()
+            };
+            if let Ok(p) = a.pipeline.lock() {
+                g.swaps = p.observer().swaps();
+                g.alarms = p.tracker().alarms().len() as u64;
+                g.ekf_resets = p.ekf().map_or(0, |e| e.figures.resets);
+                g.samples = p.samples();
+            }
+            (a.id.clone(), &a.metrics, g)
+        })
+        .collect();
+    let text = super::metrics::render(&st.metrics, &gauges);
+    Ok((
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        text,
+    )
+        .into_response())
 }
 
 /// Initial parameters on the wire.
@@ -185,7 +227,7 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
     Ok(cfg)
 }
 
-fn new_axis(req: &CreateAxis, cfg: AxisConfig) -> Result<Axis, ApiError> {
+fn new_axis(req: &CreateAxis, cfg: AxisConfig, limits: &Limits) -> Result<Axis, ApiError> {
     let pipeline = AxisPipeline::new(cfg)
         .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
     Ok(Axis {
@@ -196,11 +238,17 @@ fn new_axis(req: &CreateAxis, cfg: AxisConfig) -> Result<Axis, ApiError> {
         snapshot_samples: Mutex::new(0),
         simulation: Mutex::new(None),
         stored: Mutex::new((0, 0)),
+        queue: tokio::sync::Semaphore::new(limits.queue_depth),
+        metrics: Default::default(),
     })
 }
 
 /// Rebuilds an axis from the store, warm-started from its last snapshot.
-pub fn restore_axis(stored: &StoredAxis, snapshot: Option<&Snapshot>) -> Result<Axis, String> {
+pub fn restore_axis(
+    stored: &StoredAxis,
+    snapshot: Option<&Snapshot>,
+    limits: &Limits,
+) -> Result<Axis, String> {
     let req: CreateAxis = serde_json::from_str(&stored.config).map_err(|e| e.to_string())?;
     let warm = snapshot.and_then(|s| {
         let v: Value = serde_json::from_str(&s.params).ok()?;
@@ -214,7 +262,7 @@ pub fn restore_axis(stored: &StoredAxis, snapshot: Option<&Snapshot>) -> Result<
         .ok()
     });
     let cfg = pipeline_config(&req, warm).map_err(|e| e.detail)?;
-    let axis = new_axis(&req, cfg).map_err(|e| e.detail)?;
+    let axis = new_axis(&req, cfg, limits).map_err(|e| e.detail)?;
     if let Some(s) = snapshot {
         if let Ok(mut p) = axis.pipeline.lock() {
             p.resume(s.samples, s.t);
@@ -229,13 +277,23 @@ pub fn restore_axis(stored: &StoredAxis, snapshot: Option<&Snapshot>) -> Result<
 /// Creates an axis (the store write is synchronous: call from a blocking context).
 pub fn create_internal(st: &AppState, req: &CreateAxis) -> Result<Value, ApiError> {
     let cfg = pipeline_config(req, None)?;
-    let axis = Arc::new(new_axis(req, cfg)?);
+    let axis = Arc::new(new_axis(req, cfg, &st.limits)?);
     let mut axes = st.axes.write().map_err(ApiError::internal)?;
     if axes.contains_key(&req.id) {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "conflict",
             format!("axis '{}' exists", req.id),
+        ));
+    }
+    if axes.len() >= st.limits.max_axes {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "axis_limit",
+            format!(
+                "this service serves at most {} axes (--max-axes); delete one first",
+                st.limits.max_axes
+            ),
         ));
     }
     st.store
@@ -364,35 +422,65 @@ pub(crate) fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usi
     e
 }
 
-/// Applies samples on a blocking thread.
+/// Applies samples on a blocking thread, counting them and timing the pipeline.
 pub(crate) async fn apply_blocking(
+    st: &Arc<AppState>,
     axis: Arc<Axis>,
     batch: Vec<crate::sample::Sample>,
     stream: bool,
 ) -> Result<(Applied, Option<Rejection>), ApiError> {
-    tokio::task::spawn_blocking(move || {
-        let _span = tracing::info_span!("axis", axis = %axis.id).entered();
-        let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
-        if stream {
-            Ok(p.apply_stream(&batch))
-        } else {
-            p.apply(&batch)
-                .map(|a| (a, None))
-                .or_else(|r| Ok((Applied::default(), Some(r))))
+    let n = batch.len();
+    let (applied, rejection) = tokio::task::spawn_blocking({
+        let axis = axis.clone();
+        move || {
+            let _span = tracing::info_span!("axis", axis = %axis.id).entered();
+            let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
+            let start = std::time::Instant::now();
+            let out = if stream {
+                p.apply_stream(&batch)
+            } else {
+                match p.apply(&batch) {
+                    Ok(a) => (a, None),
+                    Err(r) => (Applied::default(), Some(r)),
+                }
+            };
+            axis.metrics
+                .step
+                .observe_batch(out.0.accepted, start.elapsed().as_secs_f64());
+            Ok::<_, ApiError>(out)
         }
     })
     .await
-    .map_err(ApiError::internal)?
+    .map_err(ApiError::internal)??;
+    axis.metrics.accepted.fetch_add(
+        applied.accepted as u64,
+        std::sync::atomic::Ordering::Relaxed,
+    );
+    if let Some(r) = &rejection {
+        // A stream stops at the bad record; a batch is turned away whole.
+        let turned_away = if stream { 1 } else { n as u64 };
+        st.metrics.reject(rejection_code(r), turned_away);
+    }
+    Ok((applied, rejection))
+}
+
+fn rejection_code(r: &Rejection) -> &'static str {
+    match r {
+        Rejection::NonFinite { .. } => "non_finite",
+        Rejection::TimeNotIncreasing { .. } => "time_not_increasing",
+        Rejection::PeriodMismatch { .. } => "period_mismatch",
+    }
 }
 
 /// Applies the parsed records of a stream; a rejection names the record by its index in the
 /// whole request and says how many were applied.
 async fn flush_stream(
+    st: &Arc<AppState>,
     axis: &Arc<Axis>,
     pending: &mut Vec<crate::sample::Sample>,
     total: &mut Applied,
 ) -> Result<(), ApiError> {
-    let (a, r) = apply_blocking(axis.clone(), std::mem::take(pending), true).await?;
+    let (a, r) = apply_blocking(st, axis.clone(), std::mem::take(pending), true).await?;
     add(total, &a);
     match r {
         Some(r) => Err(rejection_error(
@@ -411,12 +499,70 @@ fn add(total: &mut Applied, a: &Applied) {
     total.swaps += a.swaps;
 }
 
+/// 429 `busy` with `Retry-After`: the axis's queue is full.
+fn busy(st: &AppState, id: &str) -> Response {
+    st.metrics.reject("busy", 1);
+    let mut r = ApiError::new(
+        StatusCode::TOO_MANY_REQUESTS,
+        "busy",
+        format!(
+            "axis '{id}' already has {} ingestion requests applying or waiting (--queue-depth); \
+             retry after the time in Retry-After",
+            st.limits.queue_depth
+        ),
+    )
+    .into_response();
+    r.headers_mut().insert(
+        axum::http::header::RETRY_AFTER,
+        axum::http::HeaderValue::from_static("1"),
+    );
+    r
+}
+
+/// A limit of [`Limits`] reached while reading a request.
+fn limit_error(st: &AppState, status: StatusCode, code: &'static str, detail: String) -> ApiError {
+    st.metrics.reject("limit", 1);
+    ApiError::new(status, code, detail)
+}
+
+/// Why reading a body stopped before its end.
+enum Interrupt {
+    Chunk(Option<axum::body::Bytes>),
+    Failed(ApiError),
+}
+
+async fn next_chunk(
+    st: &AppState,
+    stream: &mut axum::body::BodyDataStream,
+    closing: &mut tokio::sync::watch::Receiver<bool>,
+) -> Interrupt {
+    let idle = std::time::Duration::from_secs_f64(st.limits.idle_timeout_s);
+    tokio::select! {
+        next = tokio::time::timeout(idle, stream.next()) => match next {
+            Err(_) => Interrupt::Failed(limit_error(
+                st,
+                StatusCode::REQUEST_TIMEOUT,
+                "idle_timeout",
+                format!("no data for {} s (--idle-timeout)", st.limits.idle_timeout_s),
+            )),
+            Ok(Some(Ok(c))) => Interrupt::Chunk(Some(c)),
+            Ok(Some(Err(e))) => Interrupt::Failed(ApiError::bad_request(format!("reading the body: {e}"))),
+            Ok(None) => Interrupt::Chunk(None),
+        },
+        _ = closing.wait_for(|c| *c) => Interrupt::Failed(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "shutting_down",
+            "the service is shutting down; the records before this point were applied if the body is a stream",
+        )),
+    }
+}
+
 async fn post_samples(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
     headers: HeaderMap,
     body: Body,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let axis = axis_or_404(&st, &id)?;
     let ct = headers
         .get(axum::http::header::CONTENT_TYPE)
@@ -431,36 +577,99 @@ async fn post_samples(
     })?;
     let fields = headers.get("x-flexid-fields").and_then(|v| v.to_str().ok());
     let mut parser = Parser::new(format, fields)?;
+    let Ok(_permit) = axis.queue.try_acquire() else {
+        return Ok(busy(&st, &id));
+    };
+    let limits = st.limits;
+    if let Some(n) = headers
+        .get(axum::http::header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok())
+        && n > limits.max_body_bytes
+    {
+        return Err(limit_error(
+            &st,
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            format!(
+                "the body has {n} bytes; at most {} (--max-body-bytes)",
+                limits.max_body_bytes
+            ),
+        ));
+    }
+    let started = std::time::Instant::now();
+    let mut closing = st.closing.subscribe();
     let mut stream = body.into_data_stream();
     let mut total = Applied::default();
     let mut pending = Vec::new();
+    let mut bytes = 0u64;
     loop {
-        let chunk = match stream.next().await {
-            Some(Ok(c)) => Some(c),
-            Some(Err(e)) => return Err(ApiError::bad_request(format!("reading the body: {e}"))),
-            None => None,
-        };
-        let parsed = match &chunk {
-            Some(c) => parser.feed(c, &mut pending),
-            None => parser.finish(&mut pending),
-        };
-        if let Err(mut e) = parsed {
-            if !format.is_batch() {
-                // A stream: apply what parsed before the bad record.
-                flush_stream(&axis, &mut pending, &mut total).await?;
-                e.accepted = Some(total.accepted);
+        let mut stop = match next_chunk(&st, &mut stream, &mut closing).await {
+            Interrupt::Failed(e) => Err(e),
+            Interrupt::Chunk(chunk) => {
+                bytes += chunk.as_ref().map_or(0, |c| c.len() as u64);
+                let parsed = match &chunk {
+                    Some(c) => parser.feed(c, &mut pending),
+                    None => parser.finish(&mut pending),
+                };
+                if let Err(e) = parsed {
+                    st.metrics.reject("malformed", 1);
+                    Err(e)
+                } else if bytes > limits.max_body_bytes {
+                    Err(limit_error(
+                        &st,
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        "body_too_large",
+                        format!(
+                            "the body is over {} bytes (--max-body-bytes)",
+                            limits.max_body_bytes
+                        ),
+                    ))
+                } else if parser.records() > limits.max_records {
+                    Err(limit_error(
+                        &st,
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        "too_many_records",
+                        format!(
+                            "more than {} records in one request (--max-records)",
+                            limits.max_records
+                        ),
+                    ))
+                } else if !format.is_batch()
+                    && started.elapsed().as_secs_f64() > limits.max_stream_s
+                {
+                    Err(limit_error(
+                        &st,
+                        StatusCode::REQUEST_TIMEOUT,
+                        "stream_too_long",
+                        format!(
+                            "a streamed request may last {} s (--max-stream-s); open a new one",
+                            limits.max_stream_s
+                        ),
+                    ))
+                } else {
+                    Ok(chunk.is_none())
+                }
             }
-            return Err(e);
+        };
+        if !format.is_batch() {
+            let due = pending.len() >= STREAM_CHUNK || !matches!(stop, Ok(false));
+            if due && let Err(e) = flush_stream(&st, &axis, &mut pending, &mut total).await {
+                stop = Err(e);
+            }
         }
-        if !format.is_batch() && (pending.len() >= STREAM_CHUNK || chunk.is_none()) {
-            flush_stream(&axis, &mut pending, &mut total).await?;
-        }
-        if chunk.is_none() {
-            break;
+        match stop {
+            Ok(false) => continue,
+            Ok(true) => break,
+            Err(mut e) => {
+                if !format.is_batch() && e.accepted.is_none() {
+                    e.accepted = Some(total.accepted);
+                }
+                return Err(e);
+            }
         }
     }
     if format.is_batch() {
-        let (a, r) = apply_blocking(axis.clone(), pending, false).await?;
+        let (a, r) = apply_blocking(&st, axis.clone(), pending, false).await?;
         if let Some(r) = r {
             return Err(rejection_error(&r, 0, Some(0)));
         }
@@ -473,13 +682,16 @@ async fn post_samples(
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
     let samples = axis.pipeline.lock().map(|p| p.samples()).unwrap_or(0);
+    let snapshot_samples = axis.snapshot_samples.lock().map(|n| *n).unwrap_or(0);
     Ok(Json(json!({
         "accepted": total.accepted,
         "samples": samples,
+        "snapshot_samples": snapshot_samples,
         "gaps_bridged": total.gaps_bridged,
         "restarts": total.restarts,
         "swaps": total.swaps,
-    })))
+    }))
+    .into_response())
 }
 
 fn estimate_json(e: &Estimate) -> Value {

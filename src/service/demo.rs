@@ -3,7 +3,7 @@
 
 use super::api::CreateAxis;
 use super::simulate::{SimulateRequest, spawn_simulation};
-use super::{AppState, ServeConfig, serve, shutdown_signal};
+use super::{ServeConfig, serve, shutdown_signal};
 use std::time::Duration;
 
 /// The demo axis's id.
@@ -15,8 +15,8 @@ pub async fn run(
     duration: Option<Duration>,
     speed: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let db = cfg.db.clone();
-    let state = tokio::task::spawn_blocking(move || AppState::open(db.as_deref())).await??;
+    let opened = cfg.clone();
+    let state = tokio::task::spawn_blocking(move || opened.open_state()).await??;
     let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
     let addr = listener.local_addr()?;
     if state.axis(AXIS).is_none() {

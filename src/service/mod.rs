@@ -8,9 +8,11 @@
 //! quick read, never across an `.await`.
 
 pub mod api;
+pub mod auth;
 pub mod demo;
 pub mod error;
 pub mod ingest;
+pub mod metrics;
 pub mod simulate;
 pub mod store;
 pub mod ws;
@@ -40,6 +42,66 @@ pub struct Axis {
     pub simulation: Mutex<Option<tokio::task::JoinHandle<()>>>,
     /// Swaps and alarms already in the store.
     pub stored: Mutex<(usize, usize)>,
+    /// Ingestion requests allowed on this axis at once (one applies, the others wait):
+    /// the bounded queue. A request that finds no permit is answered 429.
+    pub queue: tokio::sync::Semaphore,
+    /// Its counters.
+    pub metrics: metrics::AxisMetrics,
+}
+
+/// Limits of the service, each configurable on `flexid serve`. Every limit reached is
+/// answered with a JSON error naming it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Largest request body [bytes] (413 `body_too_large`).
+    pub max_body_bytes: u64,
+    /// Most records in one request (413 `too_many_records`).
+    pub max_records: usize,
+    /// Most axes (403 `axis_limit`).
+    pub max_axes: usize,
+    /// Longest a streamed request (NDJSON, binary) or WebSocket may last [s]
+    /// (408 `stream_too_long`, the records before applied).
+    pub max_stream_s: f64,
+    /// Longest a request body may stall without a byte [s] (408 `idle_timeout`).
+    pub idle_timeout_s: f64,
+    /// Ingestion requests per axis at once, applying or waiting (429 `busy` beyond).
+    pub queue_depth: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: 64 << 20,
+            max_records: 1_000_000,
+            max_axes: 1000,
+            max_stream_s: 3600.0,
+            idle_timeout_s: 30.0,
+            queue_depth: 4,
+        }
+    }
+}
+
+impl Limits {
+    /// Checks every limit is usable.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be a positive number"))
+            }
+        };
+        positive("max_body_bytes", self.max_body_bytes as f64)?;
+        positive("max_records", self.max_records as f64)?;
+        positive("max_axes", self.max_axes as f64)?;
+        positive("max_stream_s", self.max_stream_s)?;
+        positive("idle_timeout_s", self.idle_timeout_s)?;
+        positive("queue_depth", self.queue_depth as f64)?;
+        if self.queue_depth > tokio::sync::Semaphore::MAX_PERMITS {
+            return Err(format!("queue_depth = {}: too large", self.queue_depth));
+        }
+        Ok(())
+    }
 }
 
 /// What every handler shares.
@@ -50,6 +112,12 @@ pub struct AppState {
     pub store: Store,
     /// Becomes `true` when the service shuts down (endless responses end on it).
     pub closing: tokio::sync::watch::Sender<bool>,
+    /// The limits.
+    pub limits: Limits,
+    /// The bearer token every route but `/healthz` needs; `None`: open (loopback only).
+    pub token: Option<String>,
+    /// Service-wide counters.
+    pub metrics: metrics::Metrics,
 }
 
 /// Settings of `flexid serve`.
@@ -59,20 +127,75 @@ pub struct ServeConfig {
     pub bind: SocketAddr,
     /// SQLite file (absent: in memory).
     pub db: Option<PathBuf>,
+    /// Bearer token (required to listen on anything but loopback).
+    pub token: Option<String>,
+    /// Limits.
+    pub limits: Limits,
+}
+
+impl ServeConfig {
+    /// A loopback-only, token-less service with the default limits.
+    pub fn local(bind: SocketAddr, db: Option<PathBuf>) -> Self {
+        Self {
+            bind,
+            db,
+            token: None,
+            limits: Limits::default(),
+        }
+    }
+
+    /// Refuses what must not start: a non-loopback address without a token, an empty
+    /// token, unusable limits.
+    pub fn validate(&self) -> Result<(), String> {
+        if let Some(t) = &self.token
+            && t.trim().is_empty()
+        {
+            return Err("the token is empty".into());
+        }
+        if self.token.is_none() && !self.bind.ip().is_loopback() {
+            return Err(format!(
+                "refusing to listen on {} without a token: anyone on the network could \
+                 read and write the axes. Pass --token or set FLEXID_TOKEN, or bind to \
+                 127.0.0.1.",
+                self.bind
+            ));
+        }
+        self.limits.validate()
+    }
+
+    /// Opens the store and restores the axes with these limits and token.
+    pub fn open_state(&self) -> Result<Arc<AppState>, String> {
+        self.validate()?;
+        AppState::open_with(self.db.as_deref(), self.limits, self.token.clone())
+    }
 }
 
 impl AppState {
-    /// Opens the store and restores every axis from its last snapshot.
+    /// Opens the store and restores every axis from its last snapshot (default limits, no
+    /// token).
     pub fn open(db: Option<&std::path::Path>) -> Result<Arc<Self>, String> {
+        Self::open_with(db, Limits::default(), None)
+    }
+
+    /// Opens the store and restores every axis, with `limits` and `token`.
+    pub fn open_with(
+        db: Option<&std::path::Path>,
+        limits: Limits,
+        token: Option<String>,
+    ) -> Result<Arc<Self>, String> {
+        limits.validate()?;
         let store = Store::open(db)?;
         let state = Arc::new(Self {
             axes: RwLock::new(BTreeMap::new()),
             store,
             closing: tokio::sync::watch::Sender::new(false),
+            limits,
+            token,
+            metrics: metrics::Metrics::default(),
         });
         for stored in state.store.axes()? {
             let snapshot = state.store.last_snapshot(&stored.id)?;
-            match api::restore_axis(&stored, snapshot.as_ref()) {
+            match api::restore_axis(&stored, snapshot.as_ref(), &limits) {
                 Ok(axis) => {
                     tracing::info!(axis = %stored.id, samples = axis.pipeline.lock().map(|p| p.samples()).unwrap_or(0), "axis restored");
                     state
@@ -116,11 +239,35 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let app = api::router(state.clone());
+    let signalled = state.clone();
+    let shutdown = async move {
+        shutdown.await;
+        // Endless responses (SSE, WebSocket, streamed bodies) and simulations end on this;
+        // axum stops accepting and waits for the requests in flight.
+        signalled.closing.send_replace(true);
+    };
     axum::serve(listener, app)
         .with_graceful_shutdown(shutdown)
         .await?;
+    let simulations: Vec<_> = state
+        .axes
+        .read()
+        .map(|a| {
+            a.values()
+                .filter_map(|x| x.simulation.lock().ok()?.take())
+                .collect()
+        })
+        .unwrap_or_default();
+    for task in simulations {
+        let _ = task.await;
+    }
     let s = state.clone();
-    let _ = tokio::task::spawn_blocking(move || s.snapshot_all()).await;
+    let _ = tokio::task::spawn_blocking(move || {
+        s.snapshot_all();
+        s.store.checkpoint()
+    })
+    .await;
+    tracing::info!("stopped: queues drained, every axis snapshotted, store flushed");
     Ok(())
 }
 

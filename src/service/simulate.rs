@@ -98,8 +98,12 @@ pub fn spawn_simulation(
         let mut done = 0u64;
         let mut interval = tokio::time::interval(TICK);
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut closing = state.closing.subscribe();
         while done < total {
-            interval.tick().await;
+            tokio::select! {
+                _ = interval.tick() => {}
+                _ = closing.wait_for(|c| *c) => break,
+            }
             let n = per_tick.min(total - done);
             let (axis, state) = (task_axis.clone(), state.clone());
             let result = tokio::task::spawn_blocking(move || {
@@ -115,12 +119,21 @@ pub fn spawn_simulation(
                         ..r.truth
                     });
                 }
+                let start = std::time::Instant::now();
                 let applied = axis
                     .pipeline
                     .lock()
                     .map_err(|_| "poisoned".to_string())?
                     .apply(&batch)
                     .map_err(|e| e.to_string());
+                if let Ok(a) = &applied {
+                    axis.metrics
+                        .step
+                        .observe_batch(a.accepted, start.elapsed().as_secs_f64());
+                    axis.metrics
+                        .accepted
+                        .fetch_add(a.accepted as u64, std::sync::atomic::Ordering::Relaxed);
+                }
                 if let (Ok(mut t), Some(truth)) = (axis.truth.lock(), truth) {
                     *t = Some(truth);
                 }

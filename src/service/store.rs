@@ -158,6 +158,23 @@ impl Store {
         })
     }
 
+    /// Moves the write-ahead log into the database file (on shutdown).
+    pub fn checkpoint(&self) -> Result<(), String> {
+        self.with(|c| c.execute_batch("PRAGMA wal_checkpoint(TRUNCATE);"))
+    }
+
+    /// Every snapshot of an axis as `(samples, t)`, oldest first.
+    pub fn snapshots(&self, axis: &str) -> Result<Vec<(u64, f64)>, String> {
+        self.with(|c| {
+            let mut st =
+                c.prepare("SELECT samples, t FROM snapshots WHERE axis = ?1 ORDER BY samples")?;
+            let rows = st.query_map(params![axis], |r| {
+                Ok((r.get::<_, i64>(0)? as u64, r.get(1)?))
+            })?;
+            rows.collect()
+        })
+    }
+
     /// Counts of stored rows `(snapshots, swaps, alarms)` for an axis.
     pub fn counts(&self, axis: &str) -> Result<(u64, u64, u64), String> {
         self.with(|c| {

@@ -103,7 +103,7 @@ async fn frame(
         e.accepted = Some(*total);
         return Err(e);
     }
-    let (applied, rejection) = apply_blocking(axis.clone(), samples, true).await?;
+    let (applied, rejection) = apply_blocking(st, axis.clone(), samples, true).await?;
     *total += applied.accepted;
     if let Some(r) = rejection {
         return Err(rejection_error(&r, *total - applied.accepted, Some(*total)));

@@ -1,0 +1,205 @@
+//! `GET /metrics`: the service's counters in the Prometheus text format (version 0.0.4).
+//!
+//! Counters and histograms are atomics updated on the ingestion path (no lock); per-axis
+//! figures that the pipeline already counts (swaps, alarms, resets, queue depth) are read
+//! when scraped.
+
+use std::fmt::Write;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Upper bounds of the per-sample step-time histogram [s].
+pub const STEP_BUCKETS_S: [f64; 10] = [
+    2.5e-7, 5e-7, 1e-6, 2e-6, 4e-6, 8e-6, 1.6e-5, 3.2e-5, 6.4e-5, 1.28e-4,
+];
+
+/// Why samples were turned away (the `reason` label).
+pub const REJECT_REASONS: [&str; 7] = [
+    "malformed",
+    "non_finite",
+    "time_not_increasing",
+    "period_mismatch",
+    "busy",
+    "limit",
+    "unauthorized",
+];
+
+/// A histogram of the time one sample takes through the pipeline.
+#[derive(Debug, Default)]
+pub struct StepHistogram {
+    buckets: [AtomicU64; STEP_BUCKETS_S.len()],
+    count: AtomicU64,
+    /// Sum in nanoseconds.
+    sum_ns: AtomicU64,
+}
+
+impl StepHistogram {
+    /// Records a batch of `n` samples that took `seconds` altogether (each sample counted
+    /// at the batch's mean).
+    pub fn observe_batch(&self, n: usize, seconds: f64) {
+        if n == 0 {
+            return;
+        }
+        let each = seconds / n as f64;
+        if let Some(i) = STEP_BUCKETS_S.iter().position(|&b| each <= b) {
+            self.buckets[i].fetch_add(n as u64, Ordering::Relaxed);
+        }
+        self.count.fetch_add(n as u64, Ordering::Relaxed);
+        self.sum_ns
+            .fetch_add((seconds * 1e9) as u64, Ordering::Relaxed);
+    }
+
+    fn render(&self, out: &mut String, name: &str, labels: &str) {
+        let mut cumulative = 0;
+        for (b, bound) in self.buckets.iter().zip(STEP_BUCKETS_S) {
+            cumulative += b.load(Ordering::Relaxed);
+            let _ = writeln!(
+                out,
+                "{name}_bucket{{{labels},le=\"{bound:e}\"}} {cumulative}"
+            );
+        }
+        let count = self.count.load(Ordering::Relaxed);
+        let _ = writeln!(out, "{name}_bucket{{{labels},le=\"+Inf\"}} {count}");
+        let sum = self.sum_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        let _ = writeln!(out, "{name}_sum{{{labels}}} {sum:e}");
+        let _ = writeln!(out, "{name}_count{{{labels}}} {count}");
+    }
+}
+
+/// Counters of one axis.
+#[derive(Debug, Default)]
+pub struct AxisMetrics {
+    /// Samples applied.
+    pub accepted: AtomicU64,
+    /// Per-sample pipeline time.
+    pub step: StepHistogram,
+}
+
+/// Counters of the whole service.
+#[derive(Debug, Default)]
+pub struct Metrics {
+    /// Samples (or requests, for `busy`, `limit`, `unauthorized`) turned away, by reason.
+    pub rejected: [AtomicU64; REJECT_REASONS.len()],
+}
+
+impl Metrics {
+    /// Counts `n` rejected under `reason` (one of [`REJECT_REASONS`]; others are `malformed`).
+    pub fn reject(&self, reason: &str, n: u64) {
+        let i = REJECT_REASONS
+            .iter()
+            .position(|&r| r == reason)
+            .unwrap_or(0);
+        self.rejected[i].fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+/// What is scraped of one axis, besides its [`AxisMetrics`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AxisGauges {
+    /// Requests applying or waiting on this axis.
+    pub queue_depth: usize,
+    /// Observer swaps.
+    pub swaps: u64,
+    /// Drift alarms raised.
+    pub alarms: u64,
+    /// EKF resets after divergence.
+    pub ekf_resets: u64,
+    /// Samples in the pipeline (since its start or restore).
+    pub samples: u64,
+}
+
+/// Escapes a label value (`\`, `"`, newline).
+pub fn label(value: &str) -> String {
+    value
+        .replace('\\', "\\\\")
+        .replace('"', "\\\"")
+        .replace('\n', "\\n")
+}
+
+/// Renders everything. `axes` are `(id, counters, gauges)`.
+pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> String {
+    let mut out = String::new();
+    let header = |out: &mut String, name: &str, kind: &str, help: &str| {
+        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+    };
+    header(
+        &mut out,
+        "flexid_samples_accepted_total",
+        "counter",
+        "Samples applied to an axis.",
+    );
+    for (id, a, _) in axes {
+        let _ = writeln!(
+            out,
+            "flexid_samples_accepted_total{{axis=\"{}\"}} {}",
+            label(id),
+            a.accepted.load(Ordering::Relaxed)
+        );
+    }
+    header(
+        &mut out,
+        "flexid_samples_rejected_total",
+        "counter",
+        "Samples turned away by reason (busy, limit and unauthorized count requests).",
+    );
+    for (reason, n) in REJECT_REASONS.iter().zip(&m.rejected) {
+        let _ = writeln!(
+            out,
+            "flexid_samples_rejected_total{{reason=\"{reason}\"}} {}",
+            n.load(Ordering::Relaxed)
+        );
+    }
+    header(
+        &mut out,
+        "flexid_step_seconds",
+        "histogram",
+        "Pipeline time per sample (observer, identifiers, retuner, tracker), by axis.",
+    );
+    for (id, a, _) in axes {
+        a.step.render(
+            &mut out,
+            "flexid_step_seconds",
+            &format!("axis=\"{}\"", label(id)),
+        );
+    }
+    let gauges: [(&str, &str, &str, fn(&AxisGauges) -> f64); 5] = [
+        (
+            "flexid_queue_depth",
+            "gauge",
+            "Ingestion requests applying or waiting, by axis.",
+            |g| g.queue_depth as f64,
+        ),
+        (
+            "flexid_observer_swaps_total",
+            "counter",
+            "Observer matrix swaps, by axis.",
+            |g| g.swaps as f64,
+        ),
+        (
+            "flexid_alarms_total",
+            "counter",
+            "Drift alarms raised, by axis.",
+            |g| g.alarms as f64,
+        ),
+        (
+            "flexid_ekf_resets_total",
+            "counter",
+            "EKF divergences detected and reset, by axis.",
+            |g| g.ekf_resets as f64,
+        ),
+        (
+            "flexid_axis_samples",
+            "gauge",
+            "Samples through the axis's pipeline since it started or was restored.",
+            |g| g.samples as f64,
+        ),
+    ];
+    for (name, kind, help, get) in gauges {
+        header(&mut out, name, kind, help);
+        for (id, _, g) in axes {
+            let _ = writeln!(out, "{name}{{axis=\"{}\"}} {}", label(id), get(g));
+        }
+    }
+    header(&mut out, "flexid_axes", "gauge", "Axes served.");
+    let _ = writeln!(out, "flexid_axes {}", axes.len());
+    out
+}
