@@ -107,6 +107,9 @@ pub struct AxisGauges {
     pub samples: u64,
 }
 
+/// A per-axis figure read when scraped: name, type, help, getter.
+type Gauge = (&'static str, &'static str, &'static str, fn(&AxisGauges) -> f64);
+
 /// Escapes a label value (`\`, `"`, newline).
 pub fn label(value: &str) -> String {
     value
@@ -161,7 +164,7 @@ pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> Strin
             &format!("axis=\"{}\"", label(id)),
         );
     }
-    let gauges: [(&str, &str, &str, fn(&AxisGauges) -> f64); 5] = [
+    let gauges: [Gauge; 5] = [
         (
             "flexid_queue_depth",
             "gauge",
