@@ -557,6 +557,22 @@ async fn next_chunk(
     }
 }
 
+/// Reads the rest of a body away, unparsed and unkept, up to the body limit: a client still
+/// sending then reads the answer instead of a broken connection.
+async fn drain(
+    st: &AppState,
+    stream: &mut axum::body::BodyDataStream,
+    closing: &mut tokio::sync::watch::Receiver<bool>,
+    mut read: u64,
+) {
+    while let Interrupt::Chunk(Some(c)) = next_chunk(st, stream, closing).await {
+        read += c.len() as u64;
+        if read > st.limits.max_body_bytes {
+            break;
+        }
+    }
+}
+
 async fn post_samples(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
@@ -578,6 +594,10 @@ async fn post_samples(
     let fields = headers.get("x-flexid-fields").and_then(|v| v.to_str().ok());
     let mut parser = Parser::new(format, fields)?;
     let Ok(_permit) = axis.queue.try_acquire() else {
+        // Read the body away (without parsing or keeping it) so that the client, still
+        // sending, gets the 429 instead of a broken connection.
+        let mut closing = st.closing.subscribe();
+        drain(&st, &mut body.into_data_stream(), &mut closing, 0).await;
         return Ok(busy(&st, &id));
     };
     let limits = st.limits;
@@ -625,6 +645,9 @@ async fn post_samples(
                         ),
                     ))
                 } else if parser.records() > limits.max_records {
+                    // A stream applies the records up to the limit, not one more.
+                    let over = parser.records() - limits.max_records;
+                    pending.truncate(pending.len().saturating_sub(over));
                     Err(limit_error(
                         &st,
                         StatusCode::PAYLOAD_TOO_LARGE,
@@ -663,6 +686,9 @@ async fn post_samples(
             Err(mut e) => {
                 if !format.is_batch() && e.accepted.is_none() {
                     e.accepted = Some(total.accepted);
+                }
+                if !matches!(e.error, "body_too_large" | "idle_timeout" | "shutting_down") {
+                    drain(&st, &mut stream, &mut closing, bytes).await;
                 }
                 return Err(e);
             }

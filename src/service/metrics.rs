@@ -108,7 +108,12 @@ pub struct AxisGauges {
 }
 
 /// A per-axis figure read when scraped: name, type, help, getter.
-type Gauge = (&'static str, &'static str, &'static str, fn(&AxisGauges) -> f64);
+type Gauge = (
+    &'static str,
+    &'static str,
+    &'static str,
+    fn(&AxisGauges) -> f64,
+);
 
 /// Escapes a label value (`\`, `"`, newline).
 pub fn label(value: &str) -> String {

@@ -1,0 +1,817 @@
+//! The service under faults and strangers: the token on every route, a non-loopback bind
+//! refused, every limit answered with a JSON error, the bounded queue answering 429, the
+//! metrics, a graceful SIGTERM, SIGKILL at random moments, and an overloading client.
+
+use flexid::Sample;
+use flexid::service::{AppState, Limits, serve};
+use flexid::sim::{Simulator, builtin};
+use rand::{RngExt, SeedableRng};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::oneshot;
+
+struct Server {
+    base: String,
+    addr: std::net::SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+    state: Arc<AppState>,
+}
+
+impl Server {
+    async fn start(limits: Limits, token: Option<&str>) -> Self {
+        let token = token.map(str::to_string);
+        let state = tokio::task::spawn_blocking(move || AppState::open_with(None, limits, token))
+            .await
+            .unwrap()
+            .unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = oneshot::channel();
+        let served = state.clone();
+        let task = tokio::spawn(async move {
+            serve(listener, served, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Self {
+            base: format!("http://{addr}"),
+            addr,
+            stop: Some(tx),
+            task,
+            state,
+        }
+    }
+
+    async fn stop(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        self.task.await.unwrap();
+    }
+}
+
+fn temp_db(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flexid-hard-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("flexid.db")
+}
+
+fn traverse(duration: f64) -> Vec<Sample> {
+    let s = flexid::sim::Scenario {
+        duration_s: duration,
+        ..builtin::by_name("traverse").unwrap()
+    };
+    Simulator::new(&s).unwrap().map(|r| r.sample).collect()
+}
+
+fn ndjson(samples: &[Sample]) -> String {
+    samples
+        .iter()
+        .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}).to_string() + "\n")
+        .collect()
+}
+
+fn csv(samples: &[Sample]) -> String {
+    let mut out = String::from("t,u,f,ddy\n");
+    for s in samples {
+        out += &format!("{},{},{},{}\n", s.t, s.u, s.f, s.ddy.unwrap());
+    }
+    out
+}
+
+fn binary(samples: &[Sample]) -> Vec<u8> {
+    samples
+        .iter()
+        .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap()])
+        .flat_map(f64::to_le_bytes)
+        .collect()
+}
+
+async fn create(client: &reqwest::Client, base: &str, id: &str, token: Option<&str>) -> u16 {
+    let mut r = client
+        .post(format!("{base}/v1/axes"))
+        .json(&json!({"id": id, "sample_period_s": 1e-4}));
+    if let Some(t) = token {
+        r = r.bearer_auth(t);
+    }
+    r.send().await.unwrap().status().as_u16()
+}
+
+async fn post(
+    client: &reqwest::Client,
+    url: &str,
+    ct: &str,
+    body: impl Into<reqwest::Body>,
+) -> (u16, Value) {
+    let r = client
+        .post(url)
+        .header("content-type", ct)
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+/// A request whose chunked body the test writes piece by piece over a raw socket.
+struct RawStream {
+    socket: tokio::net::TcpStream,
+}
+
+impl RawStream {
+    async fn open(addr: std::net::SocketAddr, path: &str, ct: &str) -> Self {
+        let mut socket = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let head = format!(
+            "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: {ct}\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n"
+        );
+        socket.write_all(head.as_bytes()).await.unwrap();
+        Self { socket }
+    }
+
+    async fn send(&mut self, data: &[u8]) -> bool {
+        let mut chunk = format!("{:x}\r\n", data.len()).into_bytes();
+        chunk.extend_from_slice(data);
+        chunk.extend_from_slice(b"\r\n");
+        self.socket.write_all(&chunk).await.is_ok()
+    }
+
+    /// Ends the body (unless `end` is false) and reads the answer: status and JSON body.
+    async fn answer(mut self, end: bool) -> (u16, Value) {
+        if end {
+            let _ = self.socket.write_all(b"0\r\n\r\n").await;
+        }
+        let mut raw = Vec::new();
+        let _ =
+            tokio::time::timeout(Duration::from_secs(20), self.socket.read_to_end(&mut raw)).await;
+        let text = String::from_utf8_lossy(&raw);
+        let status = text
+            .split_whitespace()
+            .nth(1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0);
+        let body = text.split("\r\n\r\n").nth(1).unwrap_or("");
+        // The body may itself be chunked: take the JSON object in it.
+        let json = body
+            .find('{')
+            .and_then(|a| body.rfind('}').map(|b| &body[a..=b]))
+            .and_then(|j| serde_json::from_str(j).ok())
+            .unwrap_or(Value::Null);
+        (status, json)
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_token_is_enforced_on_every_route() {
+    let token = "s3cret-token";
+    let server = Server::start(Limits::default(), Some(token)).await;
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "a", Some(token)).await, 201);
+    assert_eq!(create(&client, &server.base, "b", None).await, 401);
+    let mut checked = 0;
+    for (method, path) in flexid::service::api::ROUTES {
+        let url = format!("{}{}", server.base, path.replace("{id}", "a"));
+        for (presented, expect_401) in [
+            (None, true),
+            (Some("wrong"), true),
+            (Some("s3cret-tokeX"), true),
+            (Some(token), false),
+        ] {
+            if !expect_401
+                && (path.ends_with("/events") || path.ends_with("/ws") || *method == "delete")
+            {
+                continue; // endless or destructive: the refusals are what matters here
+            }
+            let mut r = match *method {
+                "get" => client.get(&url),
+                "post" => client
+                    .post(&url)
+                    .header("content-type", "application/json")
+                    .body("{}"),
+                "delete" => client.delete(&url),
+                m => panic!("method {m}"),
+            };
+            if let Some(t) = presented {
+                r = r.bearer_auth(t);
+            }
+            let r = r.send().await.unwrap();
+            let code = r.status().as_u16();
+            if *path == "/healthz" {
+                assert_eq!(code, 200, "{method} {path} is open");
+                continue;
+            }
+            if expect_401 {
+                assert_eq!(code, 401, "{method} {path} with {presented:?}");
+                assert!(r.headers().contains_key("www-authenticate"));
+                let body: Value = r.json().await.unwrap();
+                assert_eq!(body["error"], "unauthorized", "{body}");
+                checked += 1;
+            } else {
+                assert_ne!(code, 401, "{method} {path} with the token");
+            }
+        }
+    }
+    // The axis is untouched by the refused requests, deletable with the token.
+    let r = client
+        .delete(format!("{}/v1/axes/a", server.base))
+        .bearer_auth(token)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    assert!(checked >= 3 * (flexid::service::api::ROUTES.len() - 1));
+    server.stop().await;
+}
+
+#[test]
+fn a_non_loopback_bind_without_a_token_is_refused() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
+        .args(["serve", "--bind", "0.0.0.0:0", "--db"])
+        .arg(temp_db("refused"))
+        .env_remove("FLEXID_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("without a token") && err.contains("--token"),
+        "{err}"
+    );
+    // With the token from the environment it starts (and is stopped at once).
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
+        .args(["serve", "--bind", "0.0.0.0:0", "--log-json", "--db"])
+        .arg(temp_db("tokened"))
+        .env("FLEXID_TOKEN", "t0ken")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let serving = lines.any(|l| l.unwrap().contains("\"address\""));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(serving, "started with FLEXID_TOKEN");
+    // An empty token is refused too.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--token", " ", "--db"])
+        .arg(temp_db("empty"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_limit_is_answered_with_a_json_error() {
+    let limits = Limits {
+        max_body_bytes: 200_000,
+        max_records: 1000,
+        max_axes: 2,
+        max_stream_s: 0.6,
+        idle_timeout_s: 0.3,
+        queue_depth: 1,
+    };
+    let server = Server::start(limits, None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    assert_eq!(create(&client, base, "a", None).await, 201);
+    assert_eq!(create(&client, base, "b", None).await, 201);
+    let r = client
+        .post(format!("{base}/v1/axes"))
+        .json(&json!({"id": "c", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 403);
+    assert_eq!(r.json::<Value>().await.unwrap()["error"], "axis_limit");
+
+    let samples = traverse(1.0);
+    let url = format!("{base}/v1/axes/a/samples");
+    // Too many records: a batch is refused whole, a stream stops at the limit.
+    let (code, doc) = post(&client, &url, "text/csv", csv(&samples[..1500])).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (413, Some("too_many_records")),
+        "{doc}"
+    );
+    let (code, doc) = post(
+        &client,
+        &url,
+        "application/octet-stream",
+        binary(&samples[..1500]),
+    )
+    .await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (413, Some("too_many_records")),
+        "{doc}"
+    );
+    let applied = doc["accepted"].as_u64().unwrap();
+    assert!(applied <= 1000, "{doc}");
+    // Too large a body (declared, or streamed without a length).
+    let (code, doc) = post(
+        &client,
+        &url,
+        "application/x-ndjson",
+        ndjson(&samples[applied as usize..][..3000]),
+    )
+    .await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (413, Some("body_too_large")),
+        "{doc}"
+    );
+    let mut raw = RawStream::open(server.addr, "/v1/axes/b/samples", "text/csv").await;
+    // Under the record limit, over the byte limit: times padded with leading zeros.
+    let mut fat = String::from("t,u,f,ddy\n");
+    for s in &samples[..999] {
+        fat += &format!("{:0>250},{},{},{}\n", s.t, s.u, s.f, s.ddy.unwrap());
+    }
+    raw.send(fat.as_bytes()).await;
+    let (code, doc) = raw.answer(true).await;
+    assert!(
+        code == 413 && doc["error"] == "body_too_large",
+        "{code} {doc}"
+    );
+
+    // A stalled body: 408 idle_timeout, the records before it applied.
+    let before = server
+        .state
+        .axis("b")
+        .unwrap()
+        .pipeline
+        .lock()
+        .unwrap()
+        .samples();
+    let mut raw = RawStream::open(server.addr, "/v1/axes/b/samples", "application/x-ndjson").await;
+    raw.send(ndjson(&samples[before as usize..][..10]).as_bytes())
+        .await;
+    let (code, doc) = raw.answer(false).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (408, Some("idle_timeout")),
+        "{doc}"
+    );
+    assert_eq!(doc["accepted"], 10, "{doc}");
+
+    // A stream that goes on too long: 408 stream_too_long.
+    let start = before as usize + 10;
+    let mut raw = RawStream::open(server.addr, "/v1/axes/b/samples", "application/x-ndjson").await;
+    let mut sent = 0;
+    for k in 0..12 {
+        if !raw
+            .send(ndjson(&samples[start + k * 10..][..10]).as_bytes())
+            .await
+        {
+            break;
+        }
+        sent += 10;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (code, doc) = raw.answer(true).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (408, Some("stream_too_long")),
+        "{doc}"
+    );
+    assert!(doc["accepted"].as_u64().unwrap() > 0 && doc["accepted"].as_u64().unwrap() <= sent);
+
+    // The queue: one request at a time on this axis; a second one meanwhile gets 429.
+    let next = server
+        .state
+        .axis("b")
+        .unwrap()
+        .pipeline
+        .lock()
+        .unwrap()
+        .samples() as usize;
+    let mut holder =
+        RawStream::open(server.addr, "/v1/axes/b/samples", "application/x-ndjson").await;
+    holder.send(ndjson(&samples[next..][..5]).as_bytes()).await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let r = client
+        .post(format!("{base}/v1/axes/b/samples"))
+        .header("content-type", "application/x-ndjson")
+        .body(ndjson(&samples[next + 5..][..5]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 429);
+    assert_eq!(r.headers()["retry-after"], "1");
+    assert_eq!(r.json::<Value>().await.unwrap()["error"], "busy");
+    let (code, doc) = holder.answer(true).await;
+    assert_eq!(code, 200, "{doc}");
+    // Axis a was not held up by b's queue.
+    let a_next = server
+        .state
+        .axis("a")
+        .unwrap()
+        .pipeline
+        .lock()
+        .unwrap()
+        .samples() as usize;
+    let (code, doc) = post(&client, &url, "text/csv", csv(&samples[a_next..][..500])).await;
+    assert_eq!(code, 200, "{doc}");
+
+    // The metrics saw all of it.
+    let text = client
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let value = |line: &str| -> f64 {
+        text.lines()
+            .find(|l| l.starts_with(line))
+            .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+            .unwrap_or_else(|| panic!("{line} missing in\n{text}"))
+    };
+    assert_eq!(value("flexid_samples_rejected_total{reason=\"busy\"}"), 1.0);
+    assert!(value("flexid_samples_rejected_total{reason=\"limit\"}") >= 6.0);
+    let accepted_a = value("flexid_samples_accepted_total{axis=\"a\"}");
+    assert_eq!(accepted_a, (a_next + 500) as f64);
+    assert_eq!(value("flexid_step_seconds_count{axis=\"a\"}"), accepted_a);
+    assert_eq!(value("flexid_queue_depth{axis=\"a\"}"), 0.0);
+    assert_eq!(value("flexid_axes"), 2.0);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rejections_are_counted_by_reason() {
+    let server = Server::start(Limits::default(), None).await;
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "m", None).await, 201);
+    let url = format!("{}/v1/axes/m/samples", server.base);
+    let samples = traverse(0.1);
+    let mut bad = samples[..100].to_vec();
+    bad[50].t = bad[49].t; // time not increasing
+    let (code, _) = post(&client, &url, "text/csv", csv(&bad)).await;
+    assert_eq!(code, 422);
+    let (code, _) = post(&client, &url, "text/csv", "t,u,f\n0,1\n").await;
+    assert_eq!(code, 400);
+    let (code, _) = post(&client, &url, "text/csv", csv(&samples[..100])).await;
+    assert_eq!(code, 200);
+    let text = client
+        .get(format!("{}/metrics", server.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        text.contains("flexid_samples_rejected_total{reason=\"time_not_increasing\"} 100"),
+        "{text}"
+    );
+    assert!(
+        text.contains("flexid_samples_rejected_total{reason=\"malformed\"} 1"),
+        "{text}"
+    );
+    assert!(
+        text.contains("flexid_samples_accepted_total{axis=\"m\"} 100"),
+        "{text}"
+    );
+    server.stop().await;
+}
+
+/// A server process, killed when dropped (a failing test leaves no orphan behind).
+struct Child(std::process::Child);
+
+impl Child {
+    fn id(&self) -> u32 {
+        self.0.id()
+    }
+
+    fn kill(&mut self) -> std::io::Result<()> {
+        self.0.kill()
+    }
+
+    fn wait(&mut self) -> std::io::Result<std::process::ExitStatus> {
+        self.0.wait()
+    }
+
+    fn try_wait(&mut self) -> std::io::Result<Option<std::process::ExitStatus>> {
+        self.0.try_wait()
+    }
+}
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts the real binary on an ephemeral port; returns the child and its base URL.
+fn spawn_binary(db: &Path, extra: &[&str]) -> (Child, String) {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--log-json", "--db"])
+        .arg(db)
+        .args(extra)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let address = loop {
+        let line = lines.next().expect("server exited").unwrap();
+        let v: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
+        if let Some(a) = v["fields"]["address"].as_str() {
+            break a.to_string();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    (Child(child), format!("http://{address}"))
+}
+
+async fn samples_of(client: &reqwest::Client, base: &str, id: &str) -> u64 {
+    let doc: Value = client
+        .get(format!("{base}/v1/axes/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    doc["samples"].as_u64().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_drains_the_stream_in_flight_snapshots_and_exits_zero() {
+    let db = temp_db("sigterm");
+    let client = reqwest::Client::new();
+    let samples = traverse(1.0);
+    let (mut child, base) = spawn_binary(&db, &[]);
+    assert_eq!(create(&client, &base, "g", None).await, 201);
+    let (code, _) = post(
+        &client,
+        &format!("{base}/v1/axes/g/samples"),
+        "text/csv",
+        csv(&samples[..3000]),
+    )
+    .await;
+    assert_eq!(code, 200);
+    let addr: std::net::SocketAddr = base.trim_start_matches("http://").parse().unwrap();
+    let mut raw = RawStream::open(addr, "/v1/axes/g/samples", "application/x-ndjson").await;
+    raw.send(ndjson(&samples[3000..3500]).as_bytes()).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let pid = child.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let (code, doc) = raw.answer(false).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (503, Some("shutting_down")),
+        "{doc}"
+    );
+    assert_eq!(doc["accepted"], 500, "{doc}");
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(10), "did not exit");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(0));
+    let (mut child, base) = spawn_binary(&db, &[]);
+    assert_eq!(
+        samples_of(&client, &base, "g").await,
+        3500,
+        "the shutdown snapshot has every applied sample"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
+    let kills: usize = std::env::var("FLEXID_KILLS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    let db = temp_db("kills");
+    let client = reqwest::Client::new();
+    let samples = Arc::new(traverse(150.0));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut acked_all: Vec<u64> = vec![];
+    let mut resumed = 0;
+    for round in 0..kills {
+        let (mut child, base) = spawn_binary(&db, &[]);
+        if round == 0 {
+            assert_eq!(create(&client, &base, "k", None).await, 201);
+        }
+        let start = samples_of(&client, &base, "k").await;
+        // After a restart the axis is at its last snapshot: at or past every acknowledged one.
+        assert!(
+            start >= acked_all.last().copied().unwrap_or(0),
+            "round {round}: {start} < {acked_all:?}"
+        );
+        if round > 0 {
+            resumed += 1;
+        }
+        let (feeder_base, feeder_samples) = (base.clone(), samples.clone());
+        let feeder = tokio::spawn(async move {
+            let client = reqwest::Client::new();
+            let mut acked = vec![];
+            let mut next = start as usize;
+            loop {
+                let end = (next + 2500).min(feeder_samples.len());
+                if end <= next {
+                    break acked;
+                }
+                let r = client
+                    .post(format!("{feeder_base}/v1/axes/k/samples"))
+                    .header("content-type", "application/octet-stream")
+                    .body(binary(&feeder_samples[next..end]))
+                    .send()
+                    .await;
+                let Ok(r) = r else { break acked };
+                let Ok(doc) = r.json::<Value>().await else {
+                    break acked;
+                };
+                if let Some(s) = doc["snapshot_samples"].as_u64() {
+                    acked.push(s);
+                }
+                match doc["samples"].as_u64() {
+                    Some(n) => next = n as usize,
+                    None => break acked,
+                }
+                // About 25x real time: enough samples for the whole series.
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        });
+        tokio::time::sleep(Duration::from_millis(rng.random_range(30..300))).await;
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        let acked = feeder.await.unwrap();
+        // Every acknowledged snapshot is in the store.
+        let stored: Vec<u64> = tokio::task::spawn_blocking({
+            let db = db.clone();
+            move || {
+                flexid::service::store::Store::open(Some(&db))
+                    .unwrap()
+                    .snapshots("k")
+                    .unwrap()
+                    .into_iter()
+                    .map(|(s, _)| s)
+                    .collect()
+            }
+        })
+        .await
+        .unwrap();
+        for s in acked.iter().filter(|&&s| s > 0) {
+            assert!(
+                stored.contains(s),
+                "round {round}: acknowledged snapshot {s} missing from {stored:?}"
+            );
+        }
+        acked_all.extend(acked.iter().filter(|&&s| s > 0));
+        acked_all.sort();
+    }
+    // One last start: the estimates resume and take more samples.
+    let (mut child, base) = spawn_binary(&db, &[]);
+    let n = samples_of(&client, &base, "k").await;
+    let (code, doc) = post(
+        &client,
+        &format!("{base}/v1/axes/k/samples"),
+        "application/octet-stream",
+        binary(&samples[n as usize..][..2000]),
+    )
+    .await;
+    assert_eq!(code, 200, "{doc}");
+    assert_eq!(doc["samples"], n + 2000);
+    let params: Value = client
+        .get(format!("{base}/v1/axes/k/parameters"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        params["ekf"]["fn_hz"].as_f64().unwrap().is_finite(),
+        "{params}"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    println!(
+        "SIGKILL during ingestion {kills} times: {} acknowledged snapshots all found after each restart; resumed {resumed} times, ended at {n} samples",
+        acked_all.len()
+    );
+    assert!(
+        acked_all.len() >= kills / 2,
+        "too few acknowledgements to mean anything: {acked_all:?}"
+    );
+}
+
+fn peak_rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))?
+                .split_whitespace()
+                .nth(1)?
+                .parse()
+                .ok()
+        })
+        .unwrap_or(0)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_overloading_client_gets_429_while_other_axes_keep_real_time() {
+    let db = temp_db("overload");
+    let (mut child, base) = spawn_binary(&db, &["--queue-depth", "2"]);
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &base, "flood", None).await, 201);
+    assert_eq!(create(&client, &base, "paced", None).await, 201);
+    let samples = Arc::new(traverse(30.0));
+    let run_s = 3.0;
+    // The flood: 8 connections sending 1 s batches back to back, each from its own slice of
+    // time (the rejections for time order do not matter here, the queue does).
+    let mut flood = vec![];
+    for c in 0..8 {
+        let (base, samples) = (base.clone(), samples.clone());
+        flood.push(tokio::spawn(async move {
+            let client = reqwest::Client::new();
+            let (mut busy, mut other, mut retry_after) = (0, 0, true);
+            let start = Instant::now();
+            let mut k = c;
+            while start.elapsed().as_secs_f64() < run_s {
+                let chunk = &samples[(k * 10_000) % 290_000..][..10_000];
+                k += 8;
+                let r = client
+                    .post(format!("{base}/v1/axes/flood/samples"))
+                    .header("content-type", "application/octet-stream")
+                    .body(binary(chunk))
+                    .send()
+                    .await
+                    .expect("the server answers every request, 429 included");
+                if r.status().as_u16() == 429 {
+                    busy += 1;
+                    retry_after &= r.headers().get("retry-after").is_some();
+                } else {
+                    other += 1;
+                }
+                let _ = r.bytes().await;
+            }
+            (busy, other, retry_after)
+        }));
+    }
+    // The paced axis: 0.1 s of samples every 0.1 s, real time.
+    let mut latencies = vec![];
+    let start = Instant::now();
+    let mut k = 0;
+    while start.elapsed().as_secs_f64() < run_s {
+        let due = Duration::from_millis(100 * k as u64);
+        if let Some(wait) = due.checked_sub(start.elapsed()) {
+            tokio::time::sleep(wait).await;
+        }
+        let t0 = Instant::now();
+        let (code, doc) = post(
+            &client,
+            &format!("{base}/v1/axes/paced/samples"),
+            "application/octet-stream",
+            binary(&samples[k * 1000..][..1000]),
+        )
+        .await;
+        assert_eq!(code, 200, "{doc}");
+        latencies.push(t0.elapsed().as_secs_f64());
+        k += 1;
+    }
+    let lag = start.elapsed().as_secs_f64() - k as f64 * 0.1;
+    let (mut busy, mut other, mut retry_after) = (0, 0, true);
+    for f in flood {
+        let (b, o, r) = f.await.unwrap();
+        busy += b;
+        other += o;
+        retry_after &= r;
+    }
+    let rss_mb = peak_rss_kb(child.id()) as f64 / 1024.0;
+    child.kill().unwrap();
+    child.wait().unwrap();
+    latencies.sort_by(f64::total_cmp);
+    let p = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize] * 1e3;
+    println!(
+        "overload: flood got {busy} x 429 and {other} other answers; paced axis {k} batches of 0.1 s, latency p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms, behind real time by {lag:.3} s; server peak RSS {rss_mb:.0} MB",
+        p(0.5),
+        p(0.99),
+        p(1.0)
+    );
+    assert!(busy > 0, "the flood was never pushed back");
+    assert!(retry_after, "every 429 has Retry-After");
+    assert!(lag < 0.2, "the paced axis fell behind real time by {lag} s");
+    assert!(p(0.5) < 50.0, "paced median latency {} ms", p(0.5));
+    assert!(rss_mb < 300.0, "peak RSS {rss_mb} MB");
+}
