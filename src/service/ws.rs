@@ -8,6 +8,7 @@ use super::api::{apply_blocking, rejection_error};
 use super::error::ApiError;
 use super::ingest::{Format, Parser};
 use super::{AppState, Axis};
+use crate::sample::Sample;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
@@ -89,6 +90,17 @@ async fn session(
     let _ = tokio::task::spawn_blocking(move || super::api::snapshot(&state, &axis, false)).await;
 }
 
+/// The records of one binary frame: packed little-endian f64, `fields` as in the query
+/// (default `t,u,f,ddy`). A frame holds whole records only; one that ends inside a record
+/// is refused (400 `malformed_record`, naming it). No IO: what the session applies.
+pub fn parse_frame(fields: Option<&str>, bytes: &[u8]) -> Result<Vec<Sample>, ApiError> {
+    let mut parser = Parser::new(Format::Binary, fields)?;
+    let mut samples = Vec::new();
+    parser.feed(bytes, &mut samples)?;
+    parser.finish(&mut samples)?;
+    Ok(samples)
+}
+
 async fn frame(
     st: &Arc<AppState>,
     axis: &Arc<Axis>,
@@ -96,13 +108,11 @@ async fn frame(
     bytes: &[u8],
     total: &mut usize,
 ) -> Result<Value, ApiError> {
-    let mut parser = Parser::new(Format::Binary, fields)?;
-    let mut samples = Vec::new();
-    parser.feed(bytes, &mut samples)?;
-    if let Err(mut e) = parser.finish(&mut samples) {
+    let samples = parse_frame(fields, bytes).map_err(|mut e| {
+        // The field list was checked at the upgrade: what fails here is the frame.
         e.accepted = Some(*total);
-        return Err(e);
-    }
+        e
+    })?;
     let (applied, rejection) = apply_blocking(axis.clone(), samples, true).await?;
     *total += applied.accepted;
     if let Some(r) = rejection {
