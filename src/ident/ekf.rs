@@ -194,6 +194,19 @@ fn sq(v: f64) -> f64 {
     v * v
 }
 
+/// Whether a covariance is finite and positive definite: its correlation matrix
+/// `D^-1/2 P D^-1/2` has a Cholesky factor (scaled first: the states' variances span 1e-18
+/// m² to 1). Extreme inputs (a scale jumping by 1e6 m a sample) can round an update out of
+/// definiteness while every element stays finite.
+fn positive_definite<const N: usize>(P: &SMatrix<f64, N, N>) -> bool {
+    if !P.iter().all(|v| v.is_finite()) || !(0..N).all(|i| P[(i, i)] > 0.0) {
+        return false;
+    }
+    let d = SVector::<f64, N>::from_fn(|i, _| 1.0 / P[(i, i)].sqrt());
+    let corr = SMatrix::<f64, N, N>::from_fn(|i, j| P[(i, j)] * d[i] * d[j]);
+    corr.cholesky().is_some()
+}
+
 impl Ekf {
     /// A filter that starts from `cfg.initial`.
     pub fn new(cfg: EkfConfig) -> Self {
@@ -411,14 +424,15 @@ impl Ekf {
     }
 
     fn healthy(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite()) && self.P.iter().all(|v| v.is_finite())
+        self.x.iter().all(|v| v.is_finite()) && positive_definite(&self.P)
     }
 
     /// Back to the last good estimate (or the initial guess), motion restarted at `s`.
     fn reset(&mut self, s: &Sample) {
         self.resets += 1;
         self.since_reset = 0;
-        let motion_ok = (0..4).all(|i| self.x[i].is_finite() && self.P[(i, i)].is_finite());
+        let motion_ok = (0..4).all(|i| self.x[i].is_finite())
+            && positive_definite(&self.P.fixed_view::<4, 4>(0, 0).into_owned());
         match self.last_good {
             Some((x, P)) => {
                 // The parameters (and their covariance) of the last good estimate, widened:
@@ -498,7 +512,9 @@ impl Identifier for Ekf {
         let noise = self.cfg.noise;
         let alpha = (dt / self.cfg.nis_window_s).min(1.0);
         if let Some(a) = s.ddy {
-            self.excitation_power += alpha * (a * a - self.excitation_power);
+            // A finite reading can still overflow its square (|a| > 1e154): the measure
+            // would stay infinite, then NaN.
+            self.excitation_power += alpha * ((a * a).min(f64::MAX) - self.excitation_power);
         }
         let excited =
             self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
