@@ -24,6 +24,13 @@ use crate::observer::SensorNoise;
 use crate::sample::Sample;
 use nalgebra::{SMatrix, SVector};
 
+/// A-priori residuals beyond this many standard deviations are outliers.
+const OUTLIER_GATE: f64 = 8.0;
+/// Largest `φᵀ P φ / λ` of an update.
+const MAX_SHRINK: f64 = 1e10;
+/// Updates before the outlier gate applies (the residual power is known by then).
+const GATE_AFTER_UPDATES: u64 = 200;
+
 /// One exponentially weighted least-squares problem in `N` scaled parameters.
 #[derive(Debug, Clone, Copy)]
 pub struct RlsCore<const N: usize> {
@@ -68,17 +75,44 @@ impl<const N: usize> RlsCore<N> {
         if !(s > 0.0 && s.is_finite() && e.is_finite()) {
             return 0.0;
         }
-        let k = p_phi / s;
-        self.theta += k * e;
-        let P = (self.P - k * p_phi.transpose()) / self.lambda;
-        self.P = (P + P.transpose()) * 0.5;
-        let trace = self.P.trace();
-        if trace > self.trace_max {
-            self.P *= self.trace_max / trace;
-        }
+        // The a-priori residual's variance is about σ² s / λ. Beyond the gate it is an
+        // outlier (a sensor's jump, an impact): no update, and it enters the residual
+        // power clipped at g² σ², so that a lasting change opens the gate again within
+        // some hundreds of samples (the power grows by 1 + (1 - λ)(g² - 1) a sample).
+        let limit = sq(OUTLIER_GATE) * self.residual_power;
+        // A sample that alone would shrink the variance along its regressor by more than
+        // MAX_SHRINK is no measurement (an extreme input): it would leave P numerically
+        // singular (correlations of 1 - 1e-16), from which forgetting takes minutes.
+        let outlier = (self.updates >= GATE_AFTER_UPDATES && e * e * self.lambda / s > limit)
+            || (s - self.lambda) / self.lambda > MAX_SHRINK;
         let a = 1.0 - self.lambda;
-        self.residual_power +=
-            a.max(1.0 / (self.updates + 1) as f64) * (e * e - self.residual_power);
+        let weight = a.max(1.0 / (self.updates + 1) as f64);
+        // A finite residual can still overflow its square.
+        let e2 = if outlier { limit } else { e * e }.min(f64::MAX);
+        self.residual_power += weight * (e2 - self.residual_power);
+        if outlier {
+            return e;
+        }
+        let k = p_phi / s;
+        let theta = self.theta + k * e;
+        // Joseph form, (I - k φᵀ) P (I - k φᵀ)ᵀ + λ k kᵀ: a sum of positive semi-definite
+        // terms, which stays so in floating point also when φᵀ P φ ≫ λ (the short form
+        // P - k φᵀ P then cancels catastrophically and can lose definiteness).
+        let I_kphi = SMatrix::<f64, N, N>::identity() - k * phi.transpose();
+        let P =
+            (I_kphi * self.P * I_kphi.transpose() + k * k.transpose() * self.lambda) / self.lambda;
+        let mut P = (P + P.transpose()) * 0.5;
+        let trace = P.trace();
+        if trace > self.trace_max {
+            P *= self.trace_max / trace;
+        }
+        // A regressor far beyond anything seen (an extreme input) can still round P out of
+        // positive definiteness: such an update is discarded whole.
+        if !theta.iter().all(|v| v.is_finite()) || nalgebra::Cholesky::new(P).is_none() {
+            return e;
+        }
+        self.theta = theta;
+        self.P = P;
         self.updates += 1;
         e
     }
@@ -194,6 +228,19 @@ impl Filtered {
         self.previous = Some(*s);
         true
     }
+
+    /// Whether every filter state is finite (an extreme but finite input can overflow
+    /// them, and a filter never recovers from infinity by itself).
+    fn finite(&self) -> bool {
+        [&self.u, &self.f, &self.a, &self.sgn]
+            .iter()
+            .all(|f| (0..4).all(|k| f.d(k).is_finite()))
+    }
+
+    /// Starts the filters again at the next sample.
+    fn restart(&mut self) {
+        self.previous = None;
+    }
 }
 
 /// The two-mass RLS identifier.
@@ -208,6 +255,10 @@ pub struct Rls {
     floor: [f64; 3],
     power: [f64; 3],
     samples: u64,
+    /// `samples` when the filters last started (they settle before anything is learnt).
+    started_at: u64,
+    /// Times the filters were restarted after overflowing.
+    restarts: u64,
     t: f64,
     correlation: f64,
     last_valid: ModalParams,
@@ -254,6 +305,8 @@ impl Rls {
             floor,
             power: [0.0; 3],
             samples: 0,
+            started_at: 0,
+            restarts: 0,
             t: 0.0,
             last_valid: p,
             cfg,
@@ -297,12 +350,22 @@ impl Identifier for Rls {
         let rel = (u2 - a0, u3 - a1);
         let alpha = (self.period / self.cfg.excitation_window_s).min(1.0);
         for (p, v) in self.power.iter_mut().zip([u2, a0, rel.0]) {
-            *p += alpha * (v * v - *p);
+            *p += alpha * ((v * v).min(f64::MAX) - *p);
         }
+        if !(self.filtered.finite() && self.power.iter().all(|p| p.is_finite())) {
+            // Overflowed on extreme (finite) input: the filters restart at the next
+            // sample, the excitation measure with them; the estimate is held.
+            self.filtered.restart();
+            self.power = [0.0; 3];
+            self.started_at = self.samples;
+            self.restarts += 1;
+            return;
+        }
+        let fl = &self.filtered;
         let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
         // Wait for the filters to settle (four time constants) before learning.
-        if self.samples < (4.0 * self.correlation) as u64 + 1 {
+        if self.samples - self.started_at < (4.0 * self.correlation) as u64 + 1 {
             return;
         }
         if exc[0] >= threshold && exc[1] >= threshold {
@@ -370,7 +433,7 @@ impl Identifier for Rls {
                 nis: 1.0,
                 excitation: min_exc,
                 excitation_threshold: threshold,
-                resets: 0,
+                resets: self.restarts,
             },
         }
     }
