@@ -58,6 +58,9 @@ pub struct AxisConfig {
     pub history_len: usize,
     /// Raw samples kept for the sensitivity analysis.
     pub recent_len: usize,
+    /// A force or accelerometer reading that repeats, bit for bit, this long [s] is
+    /// reported stuck ([`AxisPipeline::health`]).
+    pub stuck_after_s: f64,
 }
 
 impl AxisConfig {
@@ -73,6 +76,7 @@ impl AxisConfig {
             history_every: 100,
             history_len: 6000,
             recent_len: 20_000,
+            stuck_after_s: 0.1,
         }
     }
 }
@@ -142,6 +146,83 @@ pub enum Event {
     },
 }
 
+/// Something wrong with an axis's data that validation cannot see (the values are finite
+/// and on time), as far as the pipeline can tell ([`AxisPipeline::health`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum HealthIssue {
+    /// A channel (`f` or `ddy`) has read the same value, bit for bit, for `samples`
+    /// samples since `since_t`. A live sensor's noise never does that; a frozen
+    /// acquisition, a disconnected channel or a saturated converter does. The scale is
+    /// not checked: a parked slide reads the same quantised position for long.
+    Stuck {
+        /// The channel.
+        channel: &'static str,
+        /// Time of the first of the repeated readings [s].
+        since_t: f64,
+        /// Readings so far.
+        samples: u64,
+    },
+    /// The observer's state overflowed on extreme (finite) input, or the scale read more
+    /// than [`OBSERVER_RESTART_INNOVATION_M`] from its prediction, and the observer was
+    /// restarted at rest at the sample at `t` (reported for
+    /// [`OBSERVER_RESTART_REPORTED_S`]).
+    ObserverRestarted {
+        /// Time of the sample [s].
+        t: f64,
+    },
+}
+
+impl std::fmt::Display for HealthIssue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            HealthIssue::Stuck {
+                channel,
+                since_t,
+                samples,
+            } => write!(
+                f,
+                "{channel} has read the same value for {samples} samples since t = {since_t} s: stuck sensor?"
+            ),
+            HealthIssue::ObserverRestarted { t } => {
+                write!(f, "the observer overflowed and restarted at t = {t} s")
+            }
+        }
+    }
+}
+
+/// A scale reading this far from the observer's one-sample prediction [m] is no motion of
+/// any feed axis (1 m in one period is 10 km/s at 10 kHz): the observer restarts there.
+pub const OBSERVER_RESTART_INNOVATION_M: f64 = 1.0;
+
+/// How long an observer restart stays in the health report [s].
+pub const OBSERVER_RESTART_REPORTED_S: f64 = 1.0;
+
+/// A run of bit-identical readings of one channel.
+#[derive(Debug, Clone, Copy)]
+struct Repeat {
+    bits: u64,
+    since_t: f64,
+    samples: u64,
+}
+
+impl Repeat {
+    fn update(run: &mut Option<Repeat>, v: Option<f64>, t: f64) {
+        *run = match (v, *run) {
+            (None, _) => None,
+            (Some(v), Some(r)) if r.bits == v.to_bits() => Some(Repeat {
+                samples: r.samples + 1,
+                ..r
+            }),
+            (Some(v), _) => Some(Repeat {
+                bits: v.to_bits(),
+                since_t: t,
+                samples: 1,
+            }),
+        };
+    }
+}
+
 /// A point of the decimated estimate history.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HistoryPoint {
@@ -172,6 +253,10 @@ pub struct AxisPipeline {
     swaps_logged: usize,
     /// Time of the last sample before a restart of the process.
     resumed_at: Option<f64>,
+    /// Repeated readings of `f` and `ddy`.
+    repeats: [Option<Repeat>; 2],
+    /// Time of the last observer restart after an overflow.
+    observer_restarted_at: Option<f64>,
 }
 
 /// Events kept for listeners that poll.
@@ -200,6 +285,8 @@ impl AxisPipeline {
             events_pushed: 0,
             swaps_logged: 0,
             resumed_at: None,
+            repeats: [None; 2],
+            observer_restarted_at: None,
             cfg,
         })
     }
@@ -337,7 +424,31 @@ impl AxisPipeline {
         if let Some(rls) = &mut self.rls {
             rls.update(s);
         }
-        let tcp = self.observer.step(s);
+        let mut tcp = self.observer.step(s);
+        let state = self.observer.state();
+        let finite = [tcp.y, tcp.dy, tcp.ddy, tcp.ddy_total, tcp.u, tcp.du]
+            .iter()
+            .chain(state.iter())
+            .all(|v| v.is_finite());
+        if !finite || tcp.innovation[0].abs() > OBSERVER_RESTART_INNOVATION_M {
+            // Extreme but finite readings (1e300) overflow the observer, and a linear
+            // filter never comes back from infinity; from a state some 1e40 m off it
+            // takes longer than anyone waits: restart it at rest here.
+            self.observer.reset(s.u);
+            self.observer_restarted_at = Some(s.t);
+            tcp = TcpEstimate {
+                y: s.u,
+                dy: 0.0,
+                ddy: 0.0,
+                ddy_total: 0.0,
+                u: s.u,
+                du: 0.0,
+                innovation: [0.0; 2],
+                ..tcp
+            };
+        }
+        Repeat::update(&mut self.repeats[0], Some(s.f), s.t);
+        Repeat::update(&mut self.repeats[1], s.ddy, s.t);
         if self.recent.len() == self.cfg.recent_len {
             self.recent.pop_front();
         }
@@ -479,6 +590,30 @@ impl AxisPipeline {
     /// The drift tracker.
     pub fn tracker(&self) -> &DriftTracker {
         &self.tracker
+    }
+
+    /// What looks wrong with the data now (empty: nothing). Not latched: a sensor that
+    /// comes back clears its issue.
+    pub fn health(&self) -> Vec<HealthIssue> {
+        let mut issues = Vec::new();
+        let needed = (self.cfg.stuck_after_s / self.cfg.sample_period_s)
+            .ceil()
+            .max(2.0) as u64;
+        for (channel, run) in ["f", "ddy"].into_iter().zip(self.repeats) {
+            if let Some(r) = run.filter(|r| r.samples >= needed) {
+                issues.push(HealthIssue::Stuck {
+                    channel,
+                    since_t: r.since_t,
+                    samples: r.samples,
+                });
+            }
+        }
+        if let (Some(t), Some(now)) = (self.observer_restarted_at, self.last.map(|s| s.t))
+            && now - t < OBSERVER_RESTART_REPORTED_S
+        {
+            issues.push(HealthIssue::ObserverRestarted { t });
+        }
+        issues
     }
 
     /// The recent events, oldest first.
