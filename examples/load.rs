@@ -36,7 +36,9 @@ fn args() -> Result<Args, String> {
             "--base" => a.base = value()?,
             "--axes" => a.axes = value()?.parse().map_err(|e| format!("--axes: {e}"))?,
             "--seconds" => a.seconds = value()?.parse().map_err(|e| format!("--seconds: {e}"))?,
-            "--batch-ms" => a.batch_ms = value()?.parse().map_err(|e| format!("--batch-ms: {e}"))?,
+            "--batch-ms" => {
+                a.batch_ms = value()?.parse().map_err(|e| format!("--batch-ms: {e}"))?
+            }
             "--token" => a.token = Some(value()?),
             other => return Err(format!("unknown flag {other}")),
         }
@@ -141,7 +143,10 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         results.push(t.await?);
     }
     let wall = start.elapsed().as_secs_f64();
-    let mut lat: Vec<f64> = results.iter().flat_map(|r| r.latencies_s.iter().copied()).collect();
+    let mut lat: Vec<f64> = results
+        .iter()
+        .flat_map(|r| r.latencies_s.iter().copied())
+        .collect();
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize] * 1e3;
     let batch_s = a.batch_ms as f64 * 1e-3;
