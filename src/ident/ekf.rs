@@ -185,6 +185,8 @@ pub struct Ekf {
     nis: f64,
     excitation_power: f64,
     resets: u64,
+    /// An outlier this sample: check the covariance is still positive definite.
+    check_covariance: bool,
     /// Samples since the last reset (for the `diverged` status hold).
     since_reset: u64,
     last_good: Option<(Vector8, Matrix8)>,
@@ -193,6 +195,9 @@ pub struct Ekf {
 fn sq(v: f64) -> f64 {
     v * v
 }
+
+/// Samples between two checks that the covariance is positive definite.
+const PD_CHECK_EVERY: u64 = 64;
 
 /// Whether a covariance is finite and positive definite: its correlation matrix
 /// `D^-1/2 P D^-1/2` has a Cholesky factor (scaled first: the states' variances span 1e-18
@@ -231,6 +236,7 @@ impl Ekf {
             nis: 1.0,
             excitation_power: 0.0,
             resets: 0,
+            check_covariance: false,
             since_reset: u64::MAX,
             last_good: None,
             cfg,
@@ -401,7 +407,10 @@ impl Ekf {
         }
         let mut k = ph / s;
         let gate = self.cfg.outlier_gate_sigma;
-        if hold || e * e > gate * gate * s {
+        let outlier = e * e > gate * gate * s;
+        // An outlier is where rounding can break the covariance: checked this sample.
+        self.check_covariance |= outlier;
+        if hold || outlier {
             for i in 4..8 {
                 k[i] = 0.0;
             }
@@ -565,7 +574,15 @@ impl Identifier for Ekf {
         }
         self.keep_physical();
         self.previous = Some(*s);
-        if !self.healthy() {
+        // Finite every sample; positive definite (an 8x8 Cholesky, about 80 ns) after an
+        // outlier, every `PD_CHECK_EVERY` samples and before a state is remembered as good.
+        let every = ((0.1 / dt) as u64).max(1);
+        let remember = self.samples.is_multiple_of(every);
+        let finite = self.x.iter().all(|v| v.is_finite()) && self.P.iter().all(|v| v.is_finite());
+        let check = std::mem::take(&mut self.check_covariance)
+            || remember
+            || self.samples.is_multiple_of(PD_CHECK_EVERY);
+        if !finite || (check && !self.healthy()) {
             self.reset(s);
             return;
         }
@@ -575,8 +592,7 @@ impl Identifier for Ekf {
             return;
         }
         // Remember a good state every 0.1 s of consistent innovations.
-        let every = ((0.1 / dt) as u64).max(1);
-        if self.nis < 3.0 && self.samples.is_multiple_of(every) {
+        if self.nis < 3.0 && remember {
             self.last_good = Some((self.x, self.P));
         }
     }
