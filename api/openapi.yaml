@@ -322,6 +322,22 @@ components:
         status: {type: [string, "null"], enum: [converging, converged, insufficient_excitation, diverged, null]}
         identifiers: {type: array, items: {type: string}}
         simulated: {type: boolean}
+        health: {$ref: "#/components/schemas/Health"}
+    Health:
+      type: array
+      description: |
+        What looks wrong with the axis's data now (empty: nothing; not latched). `issue` is
+        `stuck` (`channel` f or ddy repeated bit for bit, `since_t`, `samples`),
+        `observer_restarted` (`t`: extreme input overflowed the observer),
+        `accelerometer_sign_flipped` (`correlation` with the scale's acceleration below
+        2 Hz), `accelerometer_gain` (`gain`), `accelerometer_unrelated` (`correlation`);
+        `detail` says it in words.
+      items:
+        type: object
+        required: [issue, detail]
+        properties:
+          issue: {type: string}
+          detail: {type: string}
     Estimate:
       type: object
       properties:

@@ -8,6 +8,7 @@
 //!
 //! Architecture invariant: no IO, no async, no JSON here; the service wraps it.
 
+use crate::ident::consistency::{AccelerometerCheck, ConsistencyConfig, Verdict};
 use crate::ident::drift::{DriftConfig, DriftTracker};
 use crate::ident::ekf::{Ekf, EkfConfig};
 use crate::ident::retune::{RetuneConfig, Retuner, SwapRecord};
@@ -171,6 +172,13 @@ pub enum HealthIssue {
         /// Time of the sample [s].
         t: f64,
     },
+    /// The accelerometer's low-frequency content does not match the scale's second
+    /// derivative ([`crate::ident::consistency`]): a sign flipped, a wrong gain, or a
+    /// signal unrelated to this axis's motion.
+    Accelerometer {
+        /// What the check concluded.
+        verdict: Verdict,
+    },
 }
 
 impl std::fmt::Display for HealthIssue {
@@ -187,6 +195,21 @@ impl std::fmt::Display for HealthIssue {
             HealthIssue::ObserverRestarted { t } => {
                 write!(f, "the observer overflowed and restarted at t = {t} s")
             }
+            HealthIssue::Accelerometer { verdict } => match verdict {
+                Verdict::SignFlipped { correlation } => write!(
+                    f,
+                    "ddy moves against the scale below 2 Hz (correlation {correlation:.2}): sign flipped?"
+                ),
+                Verdict::GainOff { gain } => write!(
+                    f,
+                    "ddy follows the scale with a gain of {gain:.3}: wrong sensitivity or units?"
+                ),
+                Verdict::Unrelated { correlation } => write!(
+                    f,
+                    "ddy does not follow the scale (correlation {correlation:.2}): another axis or a dead channel?"
+                ),
+                Verdict::Undecided | Verdict::Consistent { .. } => write!(f, "ddy is consistent"),
+            },
         }
     }
 }
@@ -255,6 +278,8 @@ pub struct AxisPipeline {
     resumed_at: Option<f64>,
     /// Repeated readings of `f` and `ddy`.
     repeats: [Option<Repeat>; 2],
+    /// The accelerometer against the scale.
+    acc_check: AccelerometerCheck,
     /// Time of the last observer restart after an overflow.
     observer_restarted_at: Option<f64>,
 }
@@ -286,6 +311,7 @@ impl AxisPipeline {
             swaps_logged: 0,
             resumed_at: None,
             repeats: [None; 2],
+            acc_check: AccelerometerCheck::new(ConsistencyConfig::default(), cfg.sample_period_s),
             observer_restarted_at: None,
             cfg,
         })
@@ -449,6 +475,9 @@ impl AxisPipeline {
         }
         Repeat::update(&mut self.repeats[0], Some(s.f), s.t);
         Repeat::update(&mut self.repeats[1], s.ddy, s.t);
+        if let Some(a) = s.ddy {
+            self.acc_check.update(s.u, a);
+        }
         if self.recent.len() == self.cfg.recent_len {
             self.recent.pop_front();
         }
@@ -517,6 +546,7 @@ impl AxisPipeline {
             *rls = Rls::new(RlsConfig::new(rls.estimate().params), period);
         }
         self.observer.reset(s.u);
+        self.acc_check.restart();
     }
 
     /// The identifier that drives the observer: the EKF when it runs.
@@ -612,6 +642,10 @@ impl AxisPipeline {
             && now - t < OBSERVER_RESTART_REPORTED_S
         {
             issues.push(HealthIssue::ObserverRestarted { t });
+        }
+        match self.acc_check.verdict() {
+            Verdict::Undecided | Verdict::Consistent { .. } => {}
+            verdict => issues.push(HealthIssue::Accelerometer { verdict }),
         }
         issues
     }

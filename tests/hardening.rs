@@ -815,3 +815,162 @@ async fn an_overloading_client_gets_429_while_other_axes_keep_real_time() {
     assert!(p(0.5) < 50.0, "paced median latency {} ms", p(0.5));
     assert!(rss_mb < 300.0, "peak RSS {rss_mb} MB");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pathological_axes_report_it_and_the_others_keep_serving() {
+    let server = Server::start(Limits::default(), None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    let samples = traverse(6.0);
+    for id in ["good", "flipped", "stuck", "huge"] {
+        assert_eq!(create(&client, base, id, None).await, 201);
+    }
+    let feed = |id: &'static str, f: fn(usize, &Sample) -> Sample| {
+        let body = binary(
+            &samples
+                .iter()
+                .enumerate()
+                .map(|(k, s)| f(k, s))
+                .collect::<Vec<_>>(),
+        );
+        let (client, url) = (client.clone(), format!("{base}/v1/axes/{id}/samples"));
+        async move { post(&client, &url, "application/octet-stream", body).await }
+    };
+    let (good, flipped, stuck, huge) = tokio::join!(
+        feed("good", |_, s| *s),
+        feed("flipped", |_, s| Sample {
+            ddy: s.ddy.map(|a| -a),
+            ..*s
+        }),
+        feed("stuck", |k, s| Sample {
+            ddy: if k > 30_000 { Some(0.125) } else { s.ddy },
+            ..*s
+        }),
+        feed("huge", |k, s| if (20_000..20_100).contains(&k) {
+            Sample {
+                u: 1e300,
+                f: -1e300,
+                ddy: Some(1e300),
+                ..*s
+            }
+        } else {
+            *s
+        }),
+    );
+    for (id, (code, doc)) in [
+        ("good", &good),
+        ("flipped", &flipped),
+        ("stuck", &stuck),
+        ("huge", &huge),
+    ] {
+        assert_eq!(*code, 200, "{id}: {doc}");
+    }
+    let summary = |id: &str| {
+        let (client, url) = (client.clone(), format!("{base}/v1/axes/{id}/parameters"));
+        async move {
+            client
+                .get(url)
+                .send()
+                .await
+                .unwrap()
+                .json::<Value>()
+                .await
+                .unwrap()
+        }
+    };
+    let issues = |doc: &Value| -> Vec<String> {
+        doc["health"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["issue"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let g = summary("good").await;
+    assert!(issues(&g).is_empty(), "{g}");
+    assert!(issues(&summary("flipped").await).contains(&"accelerometer_sign_flipped".to_string()));
+    let st = summary("stuck").await;
+    assert!(
+        st["health"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|h| h["issue"] == "stuck" && h["channel"] == "ddy"),
+        "{st}"
+    );
+    let h = summary("huge").await;
+    for doc in [&g, &h] {
+        for id in ["ekf", "rls"] {
+            for k in ["fn_hz", "xi", "m1_kg", "mu"] {
+                assert!(
+                    doc[id][k].as_f64().is_some_and(f64::is_finite),
+                    "{id}.{k}: {doc}"
+                );
+            }
+        }
+    }
+    // The healthy axis identified as if nothing happened next to it (the simulated truth
+    // at the last sample).
+    let s = flexid::sim::Scenario {
+        duration_s: 6.0,
+        ..builtin::by_name("traverse").unwrap()
+    };
+    let truth = Simulator::new(&s).unwrap().last().unwrap().truth;
+    let truth_fn = truth.wn_rad_s / std::f64::consts::TAU;
+    let ekf_fn = g["ekf"]["fn_hz"].as_f64().unwrap();
+    assert!(
+        (ekf_fn / truth_fn - 1.0).abs() < 0.03,
+        "EKF {ekf_fn} Hz vs truth {truth_fn} Hz"
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_websocket_session_ends_at_the_stream_limit_with_its_records_applied() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let limits = Limits {
+        max_stream_s: 0.5,
+        ..Limits::default()
+    };
+    let server = Server::start(limits, None).await;
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "w", None).await, 201);
+    let url = format!("{}/v1/axes/w/ws", server.base.replace("http://", "ws://"));
+    let (mut socket, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let samples = traverse(1.0);
+    let mut applied = 0;
+    let mut last = Value::Null;
+    for chunk in samples.chunks(500) {
+        if socket
+            .send(Message::Binary(binary(chunk).into()))
+            .await
+            .is_err()
+        {
+            break;
+        }
+        let Some(Ok(reply)) = socket.next().await else {
+            break;
+        };
+        let Ok(text) = reply.to_text() else { break };
+        last = serde_json::from_str(text).unwrap();
+        if last["error"].is_string() {
+            break;
+        }
+        applied += last["accepted"].as_u64().unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(last["error"], "stream_too_long", "{last}");
+    assert_eq!(last["accepted"], applied, "{last}");
+    let p = server
+        .state
+        .axis("w")
+        .unwrap()
+        .pipeline
+        .lock()
+        .unwrap()
+        .samples();
+    assert_eq!(p, applied);
+    assert!(applied > 0 && applied < samples.len() as u64);
+    server.stop().await;
+}

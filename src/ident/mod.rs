@@ -6,6 +6,7 @@
 //! give [`Estimate`]s; what to do with them (swap observers, store, serve) is decided
 //! elsewhere.
 
+pub mod consistency;
 pub mod drift;
 pub mod ekf;
 pub mod modal;

@@ -352,6 +352,7 @@ fn axis_summary(axis: &Axis) -> Value {
         "status": status,
         "identifiers": identifiers,
         "simulated": axis.truth.lock().map(|t| t.is_some()).unwrap_or(false),
+        "health": health_json(&p),
     })
 }
 
@@ -720,6 +721,39 @@ async fn post_samples(
     .into_response())
 }
 
+/// What looks wrong with an axis's data now, as `[{issue, detail, ...}]` (empty: nothing).
+fn health_json(p: &AxisPipeline) -> Value {
+    use crate::ident::consistency::Verdict;
+    use crate::pipeline::HealthIssue;
+    p.health()
+        .iter()
+        .map(|h| {
+            let mut v = match h {
+                HealthIssue::Stuck {
+                    channel,
+                    since_t,
+                    samples,
+                } => json!({"issue": "stuck", "channel": channel, "since_t": since_t, "samples": samples}),
+                HealthIssue::ObserverRestarted { t } => json!({"issue": "observer_restarted", "t": t}),
+                HealthIssue::Accelerometer { verdict } => match verdict {
+                    Verdict::SignFlipped { correlation } => {
+                        json!({"issue": "accelerometer_sign_flipped", "correlation": correlation})
+                    }
+                    Verdict::GainOff { gain } => json!({"issue": "accelerometer_gain", "gain": gain}),
+                    Verdict::Unrelated { correlation } => {
+                        json!({"issue": "accelerometer_unrelated", "correlation": correlation})
+                    }
+                    Verdict::Undecided | Verdict::Consistent { .. } => {
+                        json!({"issue": "accelerometer"})
+                    }
+                },
+            };
+            v["detail"] = json!(h.to_string());
+            v
+        })
+        .collect()
+}
+
 fn estimate_json(e: &Estimate) -> Value {
     let p = e.params;
     json!({
@@ -754,6 +788,7 @@ pub fn parameters(axis: &Axis) -> Result<Value, ApiError> {
         "rls": p.rls().map(|e| estimate_json(&e)),
         "observer": observer,
         "truth": truth,
+        "health": health_json(&p),
     }))
 }
 

@@ -57,11 +57,62 @@ async fn session(
     fields: Option<String>,
 ) {
     let mut total = 0usize;
-    while let Some(Ok(msg)) = socket.recv().await {
-        let reply = match msg {
-            Message::Binary(bytes) => {
-                frame(&st, &axis, fields.as_deref(), &bytes, &mut total).await
+    let mut closing = st.closing.subscribe();
+    let limits = st.limits;
+    let deadline =
+        tokio::time::Instant::now() + std::time::Duration::from_secs_f64(limits.max_stream_s);
+    let idle = std::time::Duration::from_secs_f64(
+        limits.idle_timeout_s.max(limits.max_stream_s.min(60.0)),
+    );
+    loop {
+        let msg = tokio::select! {
+            m = tokio::time::timeout(idle, socket.recv()) => match m {
+                Ok(Some(Ok(m))) => m,
+                Ok(_) => break,
+                Err(_) => {
+                    let e = ApiError::new(axum::http::StatusCode::REQUEST_TIMEOUT, "idle_timeout", "no frame for too long");
+                    finish(&mut socket, &e).await;
+                    break;
+                }
+            },
+            _ = tokio::time::sleep_until(deadline) => {
+                let mut e = ApiError::new(axum::http::StatusCode::REQUEST_TIMEOUT, "stream_too_long", format!("a WebSocket session may last {} s (--max-stream-s); open a new one", limits.max_stream_s));
+                e.accepted = Some(total);
+                st.metrics.reject("limit", 1);
+                finish(&mut socket, &e).await;
+                break;
             }
+            _ = async { let _ = closing.wait_for(|c| *c).await; } => {
+                let mut e = ApiError::new(axum::http::StatusCode::SERVICE_UNAVAILABLE, "shutting_down", "the service is shutting down");
+                e.accepted = Some(total);
+                finish(&mut socket, &e).await;
+                break;
+            }
+        };
+        let reply = match msg {
+            Message::Binary(bytes) => match axis.queue.try_acquire() {
+                Ok(_permit) => frame(&st, &axis, fields.as_deref(), &bytes, &mut total).await,
+                Err(_) => {
+                    // The axis is busy with other requests: this frame is refused, the
+                    // session goes on (the client may send it again).
+                    st.metrics.reject("busy", 1);
+                    let e = ApiError::new(
+                        axum::http::StatusCode::TOO_MANY_REQUESTS,
+                        "busy",
+                        "the axis is busy with other requests: this frame was not applied; send it again",
+                    );
+                    if socket
+                        .send(Message::Text(
+                            serde_json::to_string(&e).unwrap_or_default().into(),
+                        ))
+                        .await
+                        .is_err()
+                    {
+                        break;
+                    }
+                    continue;
+                }
+            },
             Message::Close(_) => break,
             Message::Ping(_) | Message::Pong(_) => continue,
             Message::Text(_) => Err(ApiError::bad_request(
@@ -79,15 +130,20 @@ async fn session(
                 }
             }
             Err(e) => {
-                let body = serde_json::to_string(&e).unwrap_or_default();
-                let _ = socket.send(Message::Text(body.into())).await;
-                let _ = socket.send(Message::Close(None)).await;
+                finish(&mut socket, &e).await;
                 break;
             }
         }
     }
     let state = st.clone();
     let _ = tokio::task::spawn_blocking(move || super::api::snapshot(&state, &axis, false)).await;
+}
+
+/// Sends the error and closes the socket.
+async fn finish(socket: &mut WebSocket, e: &ApiError) {
+    let body = serde_json::to_string(e).unwrap_or_default();
+    let _ = socket.send(Message::Text(body.into())).await;
+    let _ = socket.send(Message::Close(None)).await;
 }
 
 /// The records of one binary frame: packed little-endian f64, `fields` as in the query
