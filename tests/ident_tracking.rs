@@ -14,6 +14,11 @@ fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
 
+fn true_params(r: &Record) -> ModalParams {
+    let t = r.truth;
+    ModalParams::new(t.wn_rad_s, t.xi, t.m1_kg, t.mu).unwrap()
+}
+
 fn off_by_30_percent(r: &Record) -> ModalParams {
     let t = r.truth;
     ModalParams::new(t.wn_rad_s * 1.3, t.xi * 1.3, t.m1_kg * 0.7, t.mu * 1.3).unwrap()
@@ -139,4 +144,36 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
         "frozen {overall_f} vs tuned {overall_t}"
     );
     assert!(tuned.swaps() >= 5 && retuner.log().len() as u64 >= tuned.swaps());
+}
+
+#[test]
+fn the_map_stays_bounded_whatever_the_positions() {
+    // Positions all over a million metres (a scale gone wild): the map keeps at most
+    // MAX_BINS bins and still answers; the estimate itself is a converged EKF's.
+    let records = run(&Scenario {
+        duration_s: 1.5,
+        ..builtin::by_name("parked_prbs").unwrap()
+    });
+    let mut ekf = Ekf::new(EkfConfig::new(true_params(&records[0])));
+    for r in &records {
+        ekf.update(&r.sample);
+    }
+    let e = ekf.estimate();
+    let mut tracker = DriftTracker::new(DriftConfig::default());
+    let mut x: u64 = 1;
+    for k in 0..20_000u32 {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let position = (x >> 11) as f64 / (1u64 << 53) as f64 * 1e6;
+        let mut e = e;
+        e.t += k as f64 * 0.01;
+        tracker.add(position, &e);
+    }
+    let bins = tracker.map().count();
+    assert!(
+        bins <= flexid::ident::drift::MAX_BINS && bins >= flexid::ident::drift::MAX_BINS / 2,
+        "{bins}"
+    );
+    assert!(tracker.alarms().len() <= flexid::ident::drift::MAX_ALARMS);
 }

@@ -24,6 +24,11 @@
 use super::{Estimate, Status};
 use std::collections::{BTreeMap, VecDeque};
 
+/// Most bins of the resonance map (memory stays bounded per axis).
+pub const MAX_BINS: usize = 4096;
+/// Most alarms kept (the first ones; later alarms are still returned by `add`).
+pub const MAX_ALARMS: usize = 10_000;
+
 /// Settings of the tracker.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriftConfig {
@@ -232,16 +237,6 @@ impl DriftTracker {
         let (var_wn, var_xi, var_mu) = (e.std.wn_rad_s.powi(2), e.std.xi.powi(2), e.std.mu.powi(2));
         let key = (position_m / self.cfg.bin_width_m).floor() as i64;
         let width = self.cfg.bin_width_m;
-        let bin = self.bins.entry(key).or_insert(MapBin {
-            position_m: (key as f64 + 0.5) * width,
-            wn: Stat::default(),
-            xi: Stat::default(),
-            wn_change: Detector::default(),
-            last_t: e.t,
-        });
-        bin.wn.add(wn, var_wn, None);
-        bin.xi.add(xi, var_xi, None);
-        bin.last_t = e.t;
         let cfg = &self.cfg;
         let alarm = |parameter, d: &Detector, z| Alarm {
             t: e.t,
@@ -251,16 +246,34 @@ impl DriftTracker {
             observed: d.recent.mean,
             z,
         };
-        let wn_alarm = bin
-            .wn_change
-            .add(wn, var_wn, alpha, cfg)
-            .map(|z| alarm("wn", &bin.wn_change, z));
         let mu_alarm = self
             .mu_change
             .add(mu, var_mu, alpha, cfg)
             .map(|z| alarm("mu", &self.mu_change, z));
+        // Memory stays bounded whatever the positions: a new bin beyond the cap is not
+        // mapped (82 m of travel at 20 mm bins); the mass ratio is still watched.
+        let mapped = self.bins.len() < MAX_BINS || self.bins.contains_key(&key);
+        let wn_alarm = mapped
+            .then(|| {
+                let bin = self.bins.entry(key).or_insert(MapBin {
+                    position_m: (key as f64 + 0.5) * width,
+                    wn: Stat::default(),
+                    xi: Stat::default(),
+                    wn_change: Detector::default(),
+                    last_t: e.t,
+                });
+                bin.wn.add(wn, var_wn, None);
+                bin.xi.add(xi, var_xi, None);
+                bin.last_t = e.t;
+                bin.wn_change
+                    .add(wn, var_wn, alpha, cfg)
+                    .map(|z| alarm("wn", &bin.wn_change, z))
+            })
+            .flatten();
         let alarm = wn_alarm.or(mu_alarm);
-        if let Some(a) = alarm {
+        if let Some(a) = alarm
+            && self.alarms.len() < MAX_ALARMS
+        {
             self.alarms.push(a);
         }
         alarm
