@@ -171,9 +171,7 @@ fn the_map_stays_bounded_whatever_the_positions() {
         tracker.add(position, &e);
     }
     let bins = tracker.map().count();
-    assert!(
-        bins <= flexid::ident::drift::MAX_BINS && bins >= flexid::ident::drift::MAX_BINS / 2,
-        "{bins}"
-    );
+    let max = flexid::ident::drift::MAX_BINS;
+    assert!((max / 2..=max).contains(&bins), "{bins}");
     assert!(tracker.alarms().len() <= flexid::ident::drift::MAX_ALARMS);
 }
