@@ -133,3 +133,21 @@ fn traverse_through_the_pipeline_tracks_and_swaps() {
     assert!(axis.observer().swaps() > 5);
     assert_eq!(axis.samples(), records.len() as u64);
 }
+
+#[test]
+fn converging_from_the_generic_guess_raises_no_alarm() {
+    // The service's default initial guess (50 Hz, 100 kg, mu 0.5) is far from the simulated
+    // machine (45 Hz, 50 kg, mu 0.6): the convergence must not read as an axis change.
+    let mut p = AxisPipeline::new(AxisConfig::new(
+        1e-4,
+        flexid::service::api::default_initial(),
+    ))
+    .unwrap();
+    p.apply(&samples("traverse", 10.0)).unwrap();
+    let alarms: Vec<_> = p
+        .events()
+        .filter(|e| matches!(e, Event::Alarm(_)))
+        .collect();
+    assert!(alarms.is_empty(), "{alarms:?}");
+    assert_eq!(p.tracker().alarms().len(), 0);
+}

@@ -46,6 +46,9 @@ pub struct DriftConfig {
     pub history_len: usize,
     /// Window of the drift-rate regression [s].
     pub rate_window_s: f64,
+    /// Time after an identifier starts converging (or resets) before its estimates feed
+    /// the change detectors [s].
+    pub warmup_s: f64,
 }
 
 impl Default for DriftConfig {
@@ -58,6 +61,7 @@ impl Default for DriftConfig {
             confirm: 10,
             history_len: 36_000,
             rate_window_s: 1.0,
+            warmup_s: 2.0,
         }
     }
 }
@@ -198,6 +202,8 @@ pub struct DriftTracker {
     history: VecDeque<HistoryPoint>,
     alarms: Vec<Alarm>,
     last_t: Option<f64>,
+    /// Since when (and after how many resets) the identifier has been converging.
+    converging_since: Option<(f64, u64)>,
 }
 
 impl DriftTracker {
@@ -210,6 +216,7 @@ impl DriftTracker {
             history: VecDeque::new(),
             alarms: Vec::new(),
             last_t: None,
+            converging_since: None,
         }
     }
 
@@ -230,8 +237,19 @@ impl DriftTracker {
         let dt = self.last_t.map_or(0.0, |t| (e.t - t).max(0.0));
         self.last_t = Some(e.t);
         if !matches!(e.status, Status::Converging | Status::Converged) {
+            self.converging_since = None;
             return None;
         }
+        // The first `warmup_s` after an identifier starts (or resets) are its convergence,
+        // not the axis: they go into the map, not into the change detectors' references.
+        let since = match self.converging_since {
+            Some((t, resets)) if resets == e.figures.resets => t,
+            _ => {
+                self.converging_since = Some((e.t, e.figures.resets));
+                e.t
+            }
+        };
+        let settled = e.t - since >= self.cfg.warmup_s;
         let alpha = Some((dt / self.cfg.recent_window_s).clamp(0.0, 1.0));
         let (wn, xi, mu) = (e.params.wn(), e.params.xi(), e.params.mu());
         let (var_wn, var_xi, var_mu) = (e.std.wn_rad_s.powi(2), e.std.xi.powi(2), e.std.mu.powi(2));
@@ -246,10 +264,13 @@ impl DriftTracker {
             observed: d.recent.mean,
             z,
         };
-        let mu_alarm = self
-            .mu_change
-            .add(mu, var_mu, alpha, cfg)
-            .map(|z| alarm("mu", &self.mu_change, z));
+        let mu_alarm = settled
+            .then(|| {
+                self.mu_change
+                    .add(mu, var_mu, alpha, cfg)
+                    .map(|z| alarm("mu", &self.mu_change, z))
+            })
+            .flatten();
         // Memory stays bounded whatever the positions: a new bin beyond the cap is not
         // mapped (82 m of travel at 20 mm bins); the mass ratio is still watched.
         let mapped = self.bins.len() < MAX_BINS || self.bins.contains_key(&key);
@@ -265,9 +286,13 @@ impl DriftTracker {
                 bin.wn.add(wn, var_wn, None);
                 bin.xi.add(xi, var_xi, None);
                 bin.last_t = e.t;
-                bin.wn_change
-                    .add(wn, var_wn, alpha, cfg)
-                    .map(|z| alarm("wn", &bin.wn_change, z))
+                settled
+                    .then(|| {
+                        bin.wn_change
+                            .add(wn, var_wn, alpha, cfg)
+                            .map(|z| alarm("wn", &bin.wn_change, z))
+                    })
+                    .flatten()
             })
             .flatten();
         let alarm = wn_alarm.or(mu_alarm);

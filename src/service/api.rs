@@ -34,6 +34,7 @@ macro_rules! routes {
         pub fn router(state: Arc<AppState>) -> Router {
             Router::new()
                 $(.route($path, axum::routing::$method($handler)))*
+                .merge(super::page::router())
                 .layer(axum::middleware::from_fn_with_state(state.clone(), super::auth::require_token))
                 .layer(axum::middleware::from_fn(trace_request))
                 .with_state(state)
@@ -788,6 +789,7 @@ pub fn parameters(axis: &Axis) -> Result<Value, ApiError> {
         "rls": p.rls().map(|e| estimate_json(&e)),
         "observer": observer,
         "truth": truth,
+        "u_m": p.last_sample().map(|s| s.u),
         "health": health_json(&p),
     }))
 }

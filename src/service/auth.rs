@@ -10,7 +10,7 @@ use axum::response::{IntoResponse, Response};
 use std::sync::Arc;
 use subtle::ConstantTimeEq;
 
-/// Routes open without the token.
+/// Routes open without the token (besides the page's static files).
 const OPEN: [&str; 1] = ["/healthz"];
 
 /// Whether `presented` is the token. Constant time in the contents (the lengths may leak,
@@ -24,7 +24,7 @@ pub async fn require_token(State(st): State<Arc<AppState>>, req: Request, next: 
     let Some(expected) = st.token.as_deref() else {
         return next.run(req).await;
     };
-    if OPEN.contains(&req.uri().path()) {
+    if OPEN.contains(&req.uri().path()) || super::page::is_open(req.uri().path()) {
         return next.run(req).await;
     }
     let presented = req

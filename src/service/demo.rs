@@ -41,7 +41,9 @@ pub async fn run(
         },
     )
     .map_err(|e| e.detail)?;
-    println!("flexid demo: service on http://{addr} (try http://{addr}/v1/axes/{AXIS}/parameters)");
+    println!(
+        "flexid demo: live page on http://{addr}/ (the JSON: http://{addr}/v1/axes/{AXIS}/parameters)"
+    );
     println!(
         "simulated axis 'traverse' streaming into axis '{AXIS}' at {speed}x real time; Ctrl-C stops"
     );

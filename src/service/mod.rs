@@ -13,6 +13,7 @@ pub mod demo;
 pub mod error;
 pub mod ingest;
 pub mod metrics;
+pub mod page;
 pub mod simulate;
 pub mod store;
 pub mod ws;

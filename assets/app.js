@@ -1,0 +1,349 @@
+// flexid live page: plain JavaScript, no build step. Reads the /v1 API (with the bearer
+// token when the service has one) and the axis's Server-Sent Events, read through fetch so
+// that the token travels in a header (EventSource cannot send one).
+"use strict";
+
+const state = {
+  token: sessionStorage.getItem("flexid-token") || "",
+  axis: null,
+  sse: null,
+  series: null,
+  charts: {},
+  truthMap: new Map(), // position bin [mm] -> truth fn [Hz] (simulated axes)
+  mapDoc: null,
+  versions: [],
+};
+
+// What a test (or a curious operator) can read: how many points each chart has.
+window.flexid = {
+  points: (name) => (state.series && state.series[name + ":ekf"] ? state.series[name + ":ekf"].filter((v) => v != null).length : 0),
+  version: () => Number(document.getElementById("obs-version").textContent) || 0,
+  axis: () => state.axis,
+};
+
+const PARAMS = {
+  fn_hz: { label: "natural frequency fn [Hz]", std: (d) => d.std.wn_rad_s / (2 * Math.PI) },
+  xi: { label: "damping ratio ξ [-]", std: (d) => d.std.xi },
+  m1_kg: { label: "slide mass M1 [kg]", std: (d) => d.std.m1_kg },
+  mu: { label: "mass ratio μ = M2/M1 [-]", std: (d) => d.std.mu },
+};
+const COLORS = { ekf: "#1f77b4", rls: "#d62728", truth: "#222" };
+const KEEP = 1800; // points per chart (30 min at one a second)
+
+function $(id) { return document.getElementById(id); }
+
+async function api(path, opts = {}) {
+  const headers = Object.assign({}, opts.headers || {});
+  if (state.token) headers["Authorization"] = "Bearer " + state.token;
+  const r = await fetch(path, Object.assign({}, opts, { headers }));
+  if (r.status === 401) {
+    askToken(state.token ? "the token was refused" : "");
+    throw new Error("unauthorized");
+  }
+  return r;
+}
+
+async function json(path, opts) {
+  const r = await api(path, opts);
+  const body = await r.json();
+  if (!r.ok) throw new Error(body.detail || r.statusText);
+  return body;
+}
+
+function askToken(message) {
+  $("app").hidden = true;
+  $("token-box").hidden = false;
+  $("token-error").textContent = message;
+  $("conn").textContent = "token needed";
+}
+
+$("token-use").onclick = () => {
+  state.token = $("token").value.trim();
+  sessionStorage.setItem("flexid-token", state.token);
+  start();
+};
+$("token").addEventListener("keydown", (e) => { if (e.key === "Enter") $("token-use").click(); });
+
+// ---- axes list -------------------------------------------------------------------------
+
+async function refreshAxes() {
+  const doc = await json("/v1/axes");
+  $("token-box").hidden = true;
+  $("app").hidden = false;
+  $("conn").textContent = "connected · " + new Date().toLocaleTimeString();
+  const body = $("axes").querySelector("tbody");
+  body.innerHTML = "";
+  for (const a of doc.axes) {
+    const tr = document.createElement("tr");
+    tr.className = a.id === state.axis ? "selected" : "";
+    const health = (a.health || []).map((h) => h.issue).join(", ") || "ok";
+    for (const v of [a.id, a.status || "–", a.active || "–", a.samples, a.simulated ? "yes" : "no", health]) {
+      const td = document.createElement("td");
+      td.textContent = v;
+      tr.appendChild(td);
+    }
+    tr.onclick = () => select(a.id);
+    body.appendChild(tr);
+  }
+  if (!state.axis && doc.axes.length) select(doc.axes[0].id);
+}
+
+$("start-sim").onclick = async () => {
+  const scenario = $("scenario").value;
+  const id = "sim-" + scenario + "-" + Date.now().toString(36);
+  $("start-msg").textContent = "starting…";
+  try {
+    await json("/v1/axes", {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ id, sample_period_s: 1e-4 }),
+    });
+    await json(`/v1/axes/${id}/simulate`, {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ scenario, speed: Number($("speed").value) || 1, loop: true }),
+    });
+    $("start-msg").textContent = `axis ${id} streaming (simulated)`;
+    await refreshAxes();
+    select(id);
+  } catch (e) {
+    $("start-msg").textContent = "could not start: " + e.message;
+  }
+};
+
+// ---- one axis --------------------------------------------------------------------------
+
+function select(id) {
+  if (state.axis === id) return;
+  state.axis = id;
+  if (state.sse) state.sse.abort();
+  state.series = { t: [] };
+  for (const p in PARAMS) {
+    for (const k of ["ekf", "ekf_lo", "ekf_hi", "rls", "rls_lo", "rls_hi", "truth"]) state.series[p + ":" + k] = [];
+  }
+  state.truthMap = new Map();
+  $("axis-id").textContent = id;
+  $("axis-panel").hidden = false;
+  buildCharts();
+  listen(id);
+  refreshAxisDetails();
+  refreshSensitivity();
+}
+
+function chartWidth(el) { return Math.max(320, el.clientWidth - 10); }
+
+function buildCharts() {
+  for (const c of Object.values(state.charts)) c.destroy();
+  state.charts = {};
+  for (const [name, p] of Object.entries(PARAMS)) {
+    const el = $("chart-" + name);
+    el.innerHTML = "";
+    const band = (stroke) => ({ stroke, width: 0, points: { show: false } });
+    state.charts[name] = new uPlot({
+      title: p.label,
+      legend: { live: false },
+      width: chartWidth(el),
+      height: 220,
+      scales: { x: { time: false } },
+      axes: [{ label: "time t [s]" }, { label: p.label.split(" ").slice(-1)[0], size: 60 }],
+      series: [
+        { label: "t [s]" },
+        { label: "EKF (band: ±2σ)", stroke: COLORS.ekf, width: 2 },
+        Object.assign({ label: "EKF −2σ" }, band(COLORS.ekf)),
+        Object.assign({ label: "EKF +2σ" }, band(COLORS.ekf)),
+        { label: "RLS (band: ±2σ)", stroke: COLORS.rls, width: 2 },
+        Object.assign({ label: "RLS −2σ" }, band(COLORS.rls)),
+        Object.assign({ label: "RLS +2σ" }, band(COLORS.rls)),
+        { label: "truth (simulated)", stroke: COLORS.truth, width: 1, dash: [6, 4] },
+      ],
+      bands: [
+        { series: [3, 2], fill: "rgba(31,119,180,0.15)" },
+        { series: [6, 5], fill: "rgba(214,39,40,0.15)" },
+      ],
+    }, chartData(name), el);
+  }
+  const el = $("chart-map");
+  el.innerHTML = "";
+  state.charts.map = new uPlot({
+    title: "resonance map: fn against slide position",
+    legend: { live: false },
+    width: chartWidth(el),
+    height: 280,
+    scales: { x: { time: false } },
+    axes: [{ label: "slide position [mm]" }, { label: "fn [Hz]", size: 60 }],
+    series: [
+      { label: "position [mm]" },
+      { label: "learned bin mean (band: ±2σ)", stroke: COLORS.ekf, width: 2, spanGaps: true, points: { show: true, size: 5 } },
+      { label: "−2σ", stroke: COLORS.ekf, width: 0, spanGaps: true, points: { show: false } },
+      { label: "+2σ", stroke: COLORS.ekf, width: 0, spanGaps: true, points: { show: false } },
+      { label: "truth (simulated)", stroke: COLORS.truth, width: 0, points: { show: true, size: 4, fill: COLORS.truth } },
+    ],
+    bands: [{ series: [3, 2], fill: "rgba(31,119,180,0.15)" }],
+  }, [[], [], [], [], []], el);
+}
+
+function chartData(name) {
+  const s = state.series;
+  return [s.t, ...["ekf", "ekf_lo", "ekf_hi", "rls", "rls_lo", "rls_hi", "truth"].map((k) => s[name + ":" + k])];
+}
+
+function addParameters(doc) {
+  if (doc.t == null) return;
+  const s = state.series;
+  s.t.push(doc.t);
+  for (const [name, p] of Object.entries(PARAMS)) {
+    for (const id of ["ekf", "rls"]) {
+      const d = doc[id];
+      const v = d ? d[name] : null;
+      const sd = d ? p.std(d) : null;
+      s[name + ":" + id].push(v);
+      s[name + ":" + id + "_lo"].push(v == null ? null : v - 2 * sd);
+      s[name + ":" + id + "_hi"].push(v == null ? null : v + 2 * sd);
+    }
+    s[name + ":truth"].push(doc.truth ? doc.truth[name] : null);
+  }
+  if (s.t.length > KEEP) for (const k in s) s[k].shift();
+  for (const name in PARAMS) state.charts[name].setData(chartData(name));
+  if (doc.truth && doc.u_m != null) {
+    state.truthMap.set(Math.round(doc.u_m * 1000), doc.truth.fn_hz);
+  }
+  $("axis-status").textContent = doc.active ? `${doc.active}: ${(doc[doc.active] || {}).status}` : "";
+  $("sim-note").hidden = !doc.truth;
+  showHealth(doc.health || []);
+  const o = doc.observer;
+  if (o) {
+    $("obs-version").textContent = o.version;
+    $("obs-swaps").textContent = o.swaps;
+    $("obs-fn").textContent = o.fn_hz.toFixed(2);
+  }
+}
+
+function showHealth(health) {
+  const el = $("health");
+  el.innerHTML = "";
+  for (const h of health) {
+    const d = document.createElement("div");
+    d.className = "issue";
+    d.textContent = "⚠ " + h.detail;
+    el.appendChild(d);
+  }
+}
+
+async function listen(id) {
+  const ctrl = new AbortController();
+  state.sse = ctrl;
+  for (;;) {
+    try {
+      const r = await api(`/v1/axes/${id}/events`, { signal: ctrl.signal });
+      const reader = r.body.pipeThrough(new TextDecoderStream()).getReader();
+      let buf = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buf += value;
+        let i;
+        while ((i = buf.indexOf("\n\n")) >= 0) {
+          handleEvent(buf.slice(0, i));
+          buf = buf.slice(i + 2);
+        }
+      }
+    } catch (e) {
+      if (ctrl.signal.aborted || e.message === "unauthorized") return;
+    }
+    await new Promise((ok) => setTimeout(ok, 1000)); // reconnect
+    if (ctrl.signal.aborted) return;
+  }
+}
+
+function handleEvent(block) {
+  let kind = "message", data = "";
+  for (const line of block.split("\n")) {
+    if (line.startsWith("event:")) kind = line.slice(6).trim();
+    else if (line.startsWith("data:")) data += line.slice(5).trim();
+  }
+  if (!data) return;
+  const doc = JSON.parse(data);
+  if (kind === "parameters") addParameters(doc);
+  if (kind === "swap" || kind === "alarm") refreshAxisDetails();
+}
+
+async function refreshAxisDetails() {
+  const id = state.axis;
+  if (!id) return;
+  try {
+    const [obs, drift] = await Promise.all([json(`/v1/axes/${id}/observer`), json(`/v1/axes/${id}/drift`)]);
+    if (id !== state.axis) return;
+    $("obs-version").textContent = obs.version;
+    $("obs-swaps").textContent = obs.swaps;
+    $("obs-fn").textContent = obs.parameters.fn_hz.toFixed(2);
+    const tb = $("swaps").querySelector("tbody");
+    tb.innerHTML = "";
+    for (const s of obs.swap_log.slice(0, 8)) {
+      const p = s.parameters;
+      const tr = document.createElement("tr");
+      for (const v of [s.t.toFixed(2), s.version, p.fn_hz.toFixed(2), p.xi.toFixed(4), p.m1_kg.toFixed(2), p.mu.toFixed(3)]) {
+        const td = document.createElement("td");
+        td.textContent = v;
+        tr.appendChild(td);
+      }
+      tb.appendChild(tr);
+    }
+    const ul = $("alarms");
+    ul.innerHTML = drift.alarms.length ? "" : '<li class="none">none</li>';
+    for (const a of drift.alarms.slice(-10).reverse()) {
+      const li = document.createElement("li");
+      li.textContent = `t = ${a.t.toFixed(2)} s: ${a.parameter} changed at ${(a.position_m * 1000).toFixed(0)} mm, ` +
+        `expected ${a.expected.toFixed(3)}, observed ${a.observed.toFixed(3)} (z = ${a.z.toFixed(1)})`;
+      ul.appendChild(li);
+    }
+    drawMap(drift.map);
+  } catch (e) { /* shown by the connection line */ }
+}
+
+function drawMap(map) {
+  const learned = new Map(map.map((b) => [Math.round(b.position_m * 1000), b]));
+  const xs = [...new Set([...learned.keys(), ...state.truthMap.keys()])].sort((a, b) => a - b);
+  const f = (b, k) => (b ? (b.wn_rad_s + k * 2 * b.wn_std_rad_s) / (2 * Math.PI) : null);
+  state.charts.map.setData([
+    xs,
+    xs.map((x) => f(learned.get(x), 0)),
+    xs.map((x) => f(learned.get(x), -1)),
+    xs.map((x) => f(learned.get(x), 1)),
+    xs.map((x) => (state.truthMap.has(x) ? state.truthMap.get(x) : null)),
+  ]);
+}
+
+async function refreshSensitivity() {
+  const id = state.axis;
+  const table = $("sensitivity");
+  try {
+    const doc = await json(`/v1/axes/${id}/sensitivity`);
+    if (id !== state.axis) return;
+    $("sens-note").textContent = doc.description + ` (${doc.samples} recent samples)`;
+    const head = "<tr><th>parameter</th>" + doc.errors.map((e) => `<th>${e > 0 ? "+" : ""}${(e * 100).toFixed(0)} %</th>`).join("") + "</tr>";
+    const fmt = (v) => (v == null ? "–" : doc.kind === "ratio" ? v.toFixed(3) : v.toExponential(2));
+    table.innerHTML = head + doc.rows.map((r) => `<tr><th>${r.parameter}</th>${r.values.map((v) => `<td>${fmt(v)}</td>`).join("")}</tr>`).join("");
+  } catch (e) {
+    $("sens-note").textContent = "not yet: " + e.message;
+    table.innerHTML = "";
+    setTimeout(() => { if (id === state.axis) refreshSensitivity(); }, 3000);
+  }
+}
+$("sens-refresh").onclick = refreshSensitivity;
+
+window.addEventListener("resize", () => {
+  for (const [name, c] of Object.entries(state.charts)) c.setSize({ width: chartWidth($("chart-" + name)), height: c.height });
+});
+
+let timers = [];
+function start() {
+  timers.forEach(clearInterval);
+  refreshAxes().then(() => {
+    timers = [
+      setInterval(() => refreshAxes().catch(() => {}), 2000),
+      setInterval(refreshAxisDetails, 2000),
+      setInterval(refreshSensitivity, 15000),
+    ];
+  }).catch((e) => { if (e.message !== "unauthorized") $("conn").textContent = "no connection: " + e.message; });
+}
+start();
