@@ -125,7 +125,7 @@ function select(id) {
   $("axis-id").textContent = id;
   $("axis-panel").hidden = false;
   buildCharts();
-  listen(id);
+  backfill(id).finally(() => listen(id));
   refreshAxisDetails();
   refreshSensitivity();
 }
@@ -187,7 +187,22 @@ function chartData(name) {
   return [s.t, ...["ekf", "ekf_lo", "ekf_hi", "rls", "rls_lo", "rls_hi", "truth"].map((k) => s[name + ":" + k])];
 }
 
-function addParameters(doc) {
+// The last minute of the active identifier's estimates (the drift history), so that a
+// page opened on a running axis does not start empty.
+async function backfill(id) {
+  try {
+    const [drift, params] = await Promise.all([json(`/v1/axes/${id}/drift`), json(`/v1/axes/${id}/parameters`)]);
+    if (id !== state.axis || !params.active) return;
+    const points = drift.history.slice().reverse().filter((_, i) => i % 10 === 0);
+    for (const h of points) {
+      const doc = { t: h.t, ekf: null, rls: null, truth: null };
+      doc[params.active] = h;
+      addParameters(doc, false);
+    }
+  } catch (e) { /* the live events fill the charts anyway */ }
+}
+
+function addParameters(doc, live = true) {
   if (doc.t == null) return;
   const s = state.series;
   s.t.push(doc.t);
@@ -204,6 +219,7 @@ function addParameters(doc) {
   }
   if (s.t.length > KEEP) for (const k in s) s[k].shift();
   for (const name in PARAMS) state.charts[name].setData(chartData(name));
+  if (!live) return;
   if (doc.truth && doc.u_m != null) {
     state.truthMap.set(Math.round(doc.u_m * 1000), doc.truth.fn_hz);
   }

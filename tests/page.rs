@@ -290,3 +290,30 @@ async fn in_a_headless_browser_the_page_asks_for_the_token_starts_a_simulation_a
     std::fs::write(&out, &png).unwrap();
     println!("screenshot: {}", out.display());
 }
+
+/// Not a check: a screenshot of a running service's page, for people to look at.
+/// `FLEXID_PAGE_URL=http://127.0.0.1:8080/ FLEXID_SCREENSHOT=page.png cargo test --test page -- --ignored screenshot`
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn screenshot_of_a_running_service() {
+    let url = std::env::var("FLEXID_PAGE_URL").expect("FLEXID_PAGE_URL");
+    let out = std::env::var("FLEXID_SCREENSHOT").expect("FLEXID_SCREENSHOT");
+    let mut b = Browser::launch(&chromium().expect("chromium")).await;
+    b.call(
+        "Emulation.setDeviceMetricsOverride",
+        json!({"width": 1400, "height": 1750, "deviceScaleFactor": 1, "mobile": false}),
+    )
+    .await;
+    b.call("Page.navigate", json!({"url": url})).await;
+    tokio::time::sleep(Duration::from_secs(8)).await;
+    let shot = b
+        .call(
+            "Page.captureScreenshot",
+            json!({"format": "png", "captureBeyondViewport": true}),
+        )
+        .await;
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(shot["data"].as_str().unwrap())
+        .unwrap();
+    std::fs::write(out, png).unwrap();
+}

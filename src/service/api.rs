@@ -858,7 +858,12 @@ async fn get_drift(
         .rev()
         .step_by(10)
         .take(600)
-        .map(|h| json!({"t": h.t, "position_m": h.position_m, "status": h.estimate.status.as_str(), "wn_rad_s": h.estimate.params.wn(), "xi": h.estimate.params.xi(), "m1_kg": h.estimate.params.m1(), "mu": h.estimate.params.mu()}))
+        .map(|h| {
+            let (p, sd) = (h.estimate.params, h.estimate.std);
+            json!({"t": h.t, "position_m": h.position_m, "status": h.estimate.status.as_str(),
+                "wn_rad_s": p.wn(), "fn_hz": p.fn_hz(), "xi": p.xi(), "m1_kg": p.m1(), "mu": p.mu(),
+                "std": {"wn_rad_s": sd.wn_rad_s, "xi": sd.xi, "m1_kg": sd.m1_kg, "mu": sd.mu}})
+        })
         .collect();
     Ok(Json(json!({
         "axis": axis.id,
