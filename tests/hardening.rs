@@ -2,122 +2,27 @@
 //! refused, every limit answered with a JSON error, the bounded queue answering 429, the
 //! metrics, a graceful SIGTERM, SIGKILL at random moments, and an overloading client.
 
+mod common;
+
+use common::*;
 use flexid::Sample;
-use flexid::service::{AppState, Limits, serve};
+use flexid::service::Limits;
 use flexid::sim::{Simulator, builtin};
 use rand::{RngExt, SeedableRng};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::sync::oneshot;
-
-struct Server {
-    base: String,
-    addr: std::net::SocketAddr,
-    stop: Option<oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<()>,
-    state: Arc<AppState>,
-}
-
-impl Server {
-    async fn start(limits: Limits, token: Option<&str>) -> Self {
-        let token = token.map(str::to_string);
-        let state = tokio::task::spawn_blocking(move || AppState::open_with(None, limits, token))
-            .await
-            .unwrap()
-            .unwrap();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let (tx, rx) = oneshot::channel();
-        let served = state.clone();
-        let task = tokio::spawn(async move {
-            serve(listener, served, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-        });
-        Self {
-            base: format!("http://{addr}"),
-            addr,
-            stop: Some(tx),
-            task,
-            state,
-        }
-    }
-
-    async fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        self.task.await.unwrap();
-    }
-}
-
-fn temp_db(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexid-hard-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join("flexid.db")
-}
-
-fn traverse(duration: f64) -> Vec<Sample> {
-    let s = flexid::sim::Scenario {
-        duration_s: duration,
-        ..builtin::by_name("traverse").unwrap()
-    };
-    Simulator::new(&s).unwrap().map(|r| r.sample).collect()
-}
-
-fn ndjson(samples: &[Sample]) -> String {
-    samples
-        .iter()
-        .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}).to_string() + "\n")
-        .collect()
-}
-
-fn csv(samples: &[Sample]) -> String {
-    let mut out = String::from("t,u,f,ddy\n");
-    for s in samples {
-        out += &format!("{},{},{},{}\n", s.t, s.u, s.f, s.ddy.unwrap());
-    }
-    out
-}
-
-fn binary(samples: &[Sample]) -> Vec<u8> {
-    samples
-        .iter()
-        .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap()])
-        .flat_map(f64::to_le_bytes)
-        .collect()
-}
 
 async fn create(client: &reqwest::Client, base: &str, id: &str, token: Option<&str>) -> u16 {
-    let mut r = client
-        .post(format!("{base}/v1/axes"))
-        .json(&json!({"id": id, "sample_period_s": 1e-4}));
-    if let Some(t) = token {
-        r = r.bearer_auth(t);
-    }
-    r.send().await.unwrap().status().as_u16()
-}
-
-async fn post(
-    client: &reqwest::Client,
-    url: &str,
-    ct: &str,
-    body: impl Into<reqwest::Body>,
-) -> (u16, Value) {
-    let r = client
-        .post(url)
-        .header("content-type", ct)
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    let status = r.status().as_u16();
-    (status, r.json().await.unwrap_or(Value::Null))
+    create_axis(
+        client,
+        base,
+        &json!({"id": id, "sample_period_s": 1e-4}),
+        token,
+    )
+    .await
 }
 
 /// A request whose chunked body the test writes piece by piece over a raw socket.
@@ -170,7 +75,7 @@ impl RawStream {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_token_is_enforced_on_every_route() {
     let token = "s3cret-token";
-    let server = Server::start(Limits::default(), Some(token)).await;
+    let server = Server::start(None, Limits::default(), Some(token)).await;
     let client = reqwest::Client::new();
     assert_eq!(create(&client, &server.base, "a", Some(token)).await, 201);
     assert_eq!(create(&client, &server.base, "b", None).await, 401);
@@ -275,7 +180,7 @@ async fn every_limit_is_answered_with_a_json_error() {
         idle_timeout_s: 0.3,
         queue_depth: 1,
     };
-    let server = Server::start(limits, None).await;
+    let server = Server::start(None, limits, None).await;
     let client = reqwest::Client::new();
     let base = &server.base;
     assert_eq!(create(&client, base, "a", None).await, 201);
@@ -444,7 +349,7 @@ async fn every_limit_is_answered_with_a_json_error() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rejections_are_counted_by_reason() {
-    let server = Server::start(Limits::default(), None).await;
+    let server = Server::start(None, Limits::default(), None).await;
     let client = reqwest::Client::new();
     assert_eq!(create(&client, &server.base, "m", None).await, 201);
     let url = format!("{}/v1/axes/m/samples", server.base);
@@ -480,64 +385,8 @@ async fn rejections_are_counted_by_reason() {
     server.stop().await;
 }
 
-/// A server process, killed when dropped (a failing test leaves no orphan behind).
-struct Child(std::process::Child);
-
-impl Child {
-    fn id(&self) -> u32 {
-        self.0.id()
-    }
-
-    fn kill(&mut self) -> std::io::Result<()> {
-        self.0.kill()
-    }
-
-    fn wait(&mut self) -> std::io::Result<std::process::ExitStatus> {
-        self.0.wait()
-    }
-
-    fn try_wait(&mut self) -> std::io::Result<Option<std::process::ExitStatus>> {
-        self.0.try_wait()
-    }
-}
-
-impl Drop for Child {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts the real binary on an ephemeral port; returns the child and its base URL.
-fn spawn_binary(db: &Path, extra: &[&str]) -> (Child, String) {
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--log-json", "--db"])
-        .arg(db)
-        .args(extra)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let address = loop {
-        let line = lines.next().expect("server exited").unwrap();
-        let v: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
-        if let Some(a) = v["fields"]["address"].as_str() {
-            break a.to_string();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    (Child(child), format!("http://{address}"))
-}
-
 async fn samples_of(client: &reqwest::Client, base: &str, id: &str) -> u64 {
-    let doc: Value = client
-        .get(format!("{base}/v1/axes/{id}"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let doc: Value = get_json(client, format!("{base}/v1/axes/{id}")).await;
     doc["samples"].as_u64().unwrap()
 }
 
@@ -691,14 +540,7 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
     .await;
     assert_eq!(code, 200, "{doc}");
     assert_eq!(doc["samples"], n + 2000);
-    let params: Value = client
-        .get(format!("{base}/v1/axes/k/parameters"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let params: Value = get_json(&client, format!("{base}/v1/axes/k/parameters")).await;
     assert!(
         params["ekf"]["fn_hz"].as_f64().unwrap().is_finite(),
         "{params}"
@@ -818,7 +660,7 @@ async fn an_overloading_client_gets_429_while_other_axes_keep_real_time() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pathological_axes_report_it_and_the_others_keep_serving() {
-    let server = Server::start(Limits::default(), None).await;
+    let server = Server::start(None, Limits::default(), None).await;
     let client = reqwest::Client::new();
     let base = &server.base;
     let samples = traverse(6.0);
@@ -867,16 +709,7 @@ async fn pathological_axes_report_it_and_the_others_keep_serving() {
     }
     let summary = |id: &str| {
         let (client, url) = (client.clone(), format!("{base}/v1/axes/{id}/parameters"));
-        async move {
-            client
-                .get(url)
-                .send()
-                .await
-                .unwrap()
-                .json::<Value>()
-                .await
-                .unwrap()
-        }
+        async move { get_json(&client, url).await }
     };
     let issues = |doc: &Value| -> Vec<String> {
         doc["health"]
@@ -933,7 +766,7 @@ async fn a_websocket_session_ends_at_the_stream_limit_with_its_records_applied()
         max_stream_s: 0.5,
         ..Limits::default()
     };
-    let server = Server::start(limits, None).await;
+    let server = Server::start(None, limits, None).await;
     let client = reqwest::Client::new();
     assert_eq!(create(&client, &server.base, "w", None).await, 201);
     let url = format!("{}/v1/axes/w/ws", server.base.replace("http://", "ws://"));

@@ -7,7 +7,10 @@
 //! machine without Chromium skips that part and says so).
 
 use base64::Engine;
-use flexid::service::{AppState, Limits, serve};
+mod common;
+
+use common::Server;
+use flexid::service::Limits;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
@@ -16,29 +19,14 @@ use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "page-test-token";
 
-async fn start_server() -> (String, tokio::sync::oneshot::Sender<()>) {
-    let state = tokio::task::spawn_blocking(|| {
-        AppState::open_with(None, Limits::default(), Some(TOKEN.into()))
-    })
-    .await
-    .unwrap()
-    .unwrap();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let base = format!("http://{}", listener.local_addr().unwrap());
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(async move {
-        serve(listener, state, async {
-            let _ = rx.await;
-        })
-        .await
-        .unwrap();
-    });
-    (base, tx)
+async fn start_server() -> Server {
+    Server::start(None, Limits::default(), Some(TOKEN)).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_is_served_open_and_its_data_needs_the_token() {
-    let (base, _stop) = start_server().await;
+    let server = start_server().await;
+    let base = server.base.clone();
     let client = reqwest::Client::new();
     let page = client.get(format!("{base}/")).send().await.unwrap();
     assert_eq!(page.status().as_u16(), 200);
@@ -198,6 +186,19 @@ impl Browser {
         r["result"]["value"].clone()
     }
 
+    /// A PNG of the whole page.
+    async fn screenshot(&mut self) -> Vec<u8> {
+        let shot = self
+            .call(
+                "Page.captureScreenshot",
+                json!({"format": "png", "captureBeyondViewport": true}),
+            )
+            .await;
+        base64::engine::general_purpose::STANDARD
+            .decode(shot["data"].as_str().unwrap())
+            .unwrap()
+    }
+
     /// Waits until `expression` is true (or panics after `limit`).
     async fn wait_for(&mut self, expression: &str, limit: Duration) {
         let start = Instant::now();
@@ -222,7 +223,8 @@ async fn in_a_headless_browser_the_page_asks_for_the_token_starts_a_simulation_a
         println!("SKIPPED: no Chromium here (install Debian's chromium, or run .ci/run)");
         return;
     };
-    let (base, _stop) = start_server().await;
+    let server = start_server().await;
+    let base = server.base.clone();
     let mut b = Browser::launch(&exe).await;
     b.call("Page.enable", json!({})).await;
     b.call(
@@ -271,15 +273,7 @@ async fn in_a_headless_browser_the_page_asks_for_the_token_starts_a_simulation_a
         "page: {points} fn_hz points, observer version {first} -> {version}, {rows} axis row(s), observer fn {fn_text} Hz"
     );
     assert!(rows.as_u64().unwrap() >= 1);
-    let shot = b
-        .call(
-            "Page.captureScreenshot",
-            json!({"format": "png", "captureBeyondViewport": true}),
-        )
-        .await;
-    let png = base64::engine::general_purpose::STANDARD
-        .decode(shot["data"].as_str().unwrap())
-        .unwrap();
+    let png = b.screenshot().await;
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert!(
         png.len() > 20_000,
@@ -306,14 +300,6 @@ async fn screenshot_of_a_running_service() {
     .await;
     b.call("Page.navigate", json!({"url": url})).await;
     tokio::time::sleep(Duration::from_secs(8)).await;
-    let shot = b
-        .call(
-            "Page.captureScreenshot",
-            json!({"format": "png", "captureBeyondViewport": true}),
-        )
-        .await;
-    let png = base64::engine::general_purpose::STANDARD
-        .decode(shot["data"].as_str().unwrap())
-        .unwrap();
+    let png = b.screenshot().await;
     std::fs::write(out, png).unwrap();
 }

@@ -1,123 +1,22 @@
 //! The service over real HTTP on 127.0.0.1:0: axes, ingestion in every format, bad input,
 //! persistence across restarts (clean, and after SIGKILL of the real binary).
 
-use flexid::Sample;
-use flexid::service::{AppState, serve};
-use flexid::sim::{Simulator, builtin};
+mod common;
+
+use common::*;
 use serde_json::{Value, json};
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use tokio::sync::oneshot;
-
-struct Server {
-    base: String,
-    stop: Option<oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-impl Server {
-    async fn start(db: &Path) -> Self {
-        let db = db.to_path_buf();
-        let state: Arc<AppState> = tokio::task::spawn_blocking(move || AppState::open(Some(&db)))
-            .await
-            .unwrap()
-            .unwrap();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let base = format!("http://{}", listener.local_addr().unwrap());
-        let (tx, rx) = oneshot::channel();
-        let task = tokio::spawn(async move {
-            serve(listener, state, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-        });
-        Self {
-            base,
-            stop: Some(tx),
-            task,
-        }
-    }
-
-    async fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        self.task.await.unwrap();
-    }
-}
-
-fn temp_db(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexid-service-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join("flexid.db")
-}
-
-fn traverse(duration: f64) -> (Vec<Sample>, flexid::sim::Truth) {
-    let s = flexid::sim::Scenario {
-        duration_s: duration,
-        ..builtin::by_name("traverse").unwrap()
-    };
-    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
-    let truth = records.last().unwrap().truth;
-    (records.iter().map(|r| r.sample).collect(), truth)
-}
-
-fn csv(samples: &[Sample]) -> String {
-    let mut out = String::from("f,t,u,ddy\n"); // columns in any order
-    for s in samples {
-        out += &format!("{},{},{},{}\n", s.f, s.t, s.u, s.ddy.unwrap());
-    }
-    out
-}
-
-fn ndjson(samples: &[Sample]) -> String {
-    samples
-        .iter()
-        .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}).to_string() + "\n")
-        .collect()
-}
-
-fn binary(samples: &[Sample]) -> Vec<u8> {
-    samples
-        .iter()
-        .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap()])
-        .flat_map(f64::to_le_bytes)
-        .collect()
-}
-
-async fn post(
-    client: &reqwest::Client,
-    url: &str,
-    ct: &str,
-    body: impl Into<reqwest::Body>,
-) -> (u16, Value) {
-    let r = client
-        .post(url)
-        .header("content-type", ct)
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    let status = r.status().as_u16();
-    (status, r.json().await.unwrap_or(Value::Null))
-}
 
 async fn create(client: &reqwest::Client, base: &str, id: &str) {
-    let r = client
-        .post(format!("{base}/v1/axes"))
-        .json(&json!({"id": id, "sample_period_s": 1e-4, "initial": {"fn_hz": 40.0, "xi": 0.06, "m1_kg": 40.0, "mu": 0.8}}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status().as_u16(), 201, "{:?}", r.text().await);
+    let body = json!({"id": id, "sample_period_s": 1e-4, "initial": {"fn_hz": 40.0, "xi": 0.06, "m1_kg": 40.0, "mu": 0.8}});
+    assert_eq!(create_axis(client, base, &body, None).await, 201);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_format_streams_a_traverse_and_the_parameters_follow_it() {
     let db = temp_db("formats");
-    let server = Server::start(&db).await;
+    let server = Server::open(&db).await;
     let client = reqwest::Client::new();
-    let (samples, truth) = traverse(6.0);
+    let (samples, truth) = traverse_with_truth(6.0);
     let formats: Vec<(&str, &str, reqwest::Body)> = vec![
         (
             "json",
@@ -150,14 +49,11 @@ async fn every_format_streams_a_traverse_and_the_parameters_follow_it() {
         .await;
         assert_eq!(status, 200, "{name}: {doc}");
         assert_eq!(doc["accepted"], samples.len(), "{name}");
-        let p: Value = client
-            .get(format!("{}/v1/axes/{name}/parameters", server.base))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let p: Value = get_json(
+            &client,
+            format!("{}/v1/axes/{name}/parameters", server.base),
+        )
+        .await;
         assert_eq!(p["samples"], samples.len(), "{name}");
         let wn = p["ekf"]["wn_rad_s"].as_f64().unwrap();
         let wn_rls = p["rls"]["wn_rad_s"].as_f64().unwrap();
@@ -184,22 +80,15 @@ async fn every_format_streams_a_traverse_and_the_parameters_follow_it() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
     let db = temp_db("bad");
-    let server = Server::start(&db).await;
+    let server = Server::open(&db).await;
     let client = reqwest::Client::new();
     let base = &server.base;
     create(&client, base, "a").await;
-    let (samples, _) = traverse(0.2);
+    let samples = traverse(0.2);
     let url = format!("{base}/v1/axes/a/samples");
     let (status, _) = post(&client, &url, "text/csv", csv(&samples[..1000])).await;
     assert_eq!(status, 200);
-    let before: Value = client
-        .get(format!("{base}/v1/axes/a/parameters"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let before: Value = get_json(&client, format!("{base}/v1/axes/a/parameters")).await;
     let mut nan = samples[1000..1100].to_vec();
     nan[17].u = f64::NAN;
     let mut backwards = samples[1000..1100].to_vec();
@@ -318,14 +207,7 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
             assert_eq!(doc["index"], i, "{name}: {doc}");
         }
     }
-    let after: Value = client
-        .get(format!("{base}/v1/axes/a/parameters"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let after: Value = get_json(&client, format!("{base}/v1/axes/a/parameters")).await;
     assert_eq!(before, after, "rejected batches changed the axis");
     // A stream applies up to the bad record and says how many.
     let mut lines: Vec<String> = ndjson(&samples[1000..1100])
@@ -372,8 +254,8 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
 async fn axes_survive_a_clean_restart() {
     let db = temp_db("restart");
     let client = reqwest::Client::new();
-    let (samples, _) = traverse(3.0);
-    let first = Server::start(&db).await;
+    let samples = traverse(3.0);
+    let first = Server::open(&db).await;
     create(&client, &first.base, "keep").await;
     let (status, _) = post(
         &client,
@@ -383,24 +265,10 @@ async fn axes_survive_a_clean_restart() {
     )
     .await;
     assert_eq!(status, 200);
-    let before: Value = client
-        .get(format!("{}/v1/axes/keep/parameters", first.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let before: Value = get_json(&client, format!("{}/v1/axes/keep/parameters", first.base)).await;
     first.stop().await;
-    let second = Server::start(&db).await;
-    let after: Value = client
-        .get(format!("{}/v1/axes/keep/parameters", second.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let second = Server::open(&db).await;
+    let after: Value = get_json(&client, format!("{}/v1/axes/keep/parameters", second.base)).await;
     assert_eq!(after["samples"], 20_000);
     let (wb, wa) = (
         before["observer"]["wn_rad_s"].as_f64().unwrap(),
@@ -423,35 +291,12 @@ async fn axes_survive_a_clean_restart() {
     second.stop().await;
 }
 
-/// Starts the real binary on an ephemeral port; returns the child and its base URL.
-fn spawn_binary(db: &Path) -> (std::process::Child, String) {
-    use std::io::{BufRead, BufReader};
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--log-json", "--db"])
-        .arg(db)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let mut lines = BufReader::new(stderr).lines();
-    let address = loop {
-        let line = lines.next().expect("server exited").unwrap();
-        let v: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
-        if let Some(a) = v["fields"]["address"].as_str() {
-            break a.to_string();
-        }
-    };
-    // Keep draining stderr so that the server never blocks on it.
-    std::thread::spawn(move || for _ in lines {});
-    (child, format!("http://{address}"))
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn axes_survive_sigkill() {
     let db = temp_db("sigkill");
     let client = reqwest::Client::new();
-    let (samples, _) = traverse(3.0);
-    let (mut child, base) = spawn_binary(&db);
+    let samples = traverse(3.0);
+    let (mut child, base) = spawn_binary(&db, &[]);
     create(&client, &base, "k").await;
     for chunk in samples[..25_000].chunks(12_500) {
         let (status, doc) = post(
@@ -463,25 +308,11 @@ async fn axes_survive_sigkill() {
         .await;
         assert_eq!(status, 200, "{doc}");
     }
-    let acked: Value = client
-        .get(format!("{base}/v1/axes/k/parameters"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let acked: Value = get_json(&client, format!("{base}/v1/axes/k/parameters")).await;
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    let (mut child, base) = spawn_binary(&db);
-    let after: Value = client
-        .get(format!("{base}/v1/axes/k/parameters"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (mut child, base) = spawn_binary(&db, &[]);
+    let after: Value = get_json(&client, format!("{base}/v1/axes/k/parameters")).await;
     assert_eq!(
         after["samples"], acked["samples"],
         "the last acknowledged snapshot is there: {after}"
@@ -542,7 +373,7 @@ async fn every_route_is_documented_and_every_documented_route_answers() {
         "router and api/openapi.yaml differ"
     );
     let db = temp_db("openapi");
-    let server = Server::start(&db).await;
+    let server = Server::open(&db).await;
     let client = reqwest::Client::new();
     create(&client, &server.base, "doc").await;
     for (method, path) in documented_routes() {
@@ -600,7 +431,7 @@ async fn every_route_is_documented_and_every_documented_route_answers() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sensitivity_and_events_follow_a_simulated_axis() {
     let db = temp_db("sse");
-    let server = Server::start(&db).await;
+    let server = Server::open(&db).await;
     let client = reqwest::Client::new();
     create(&client, &server.base, "sim").await;
     let mut events = client
@@ -630,14 +461,7 @@ async fn sensitivity_and_events_follow_a_simulated_axis() {
     // Wait for the 3 s of simulation (0.1 s at 30x) to finish, then read the table.
     let mut p = Value::Null;
     for _ in 0..100 {
-        p = client
-            .get(format!("{}/v1/axes/sim/parameters", server.base))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        p = get_json(&client, format!("{}/v1/axes/sim/parameters", server.base)).await;
         if p["samples"] == 30_000 {
             break;
         }
@@ -645,14 +469,7 @@ async fn sensitivity_and_events_follow_a_simulated_axis() {
     }
     assert_eq!(p["samples"], 30_000, "{p}");
     assert!(p["truth"]["fn_hz"].as_f64().is_some());
-    let s: Value = client
-        .get(format!("{}/v1/axes/sim/sensitivity", server.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let s: Value = get_json(&client, format!("{}/v1/axes/sim/sensitivity", server.base)).await;
     assert_eq!(s["kind"], "ratio", "{s}");
     let rows = s["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 4);
@@ -671,7 +488,7 @@ async fn websocket_frames_are_ingested_and_answered_with_estimates() {
     use futures_util::{SinkExt, StreamExt};
     use tokio_tungstenite::tungstenite::Message;
     let db = temp_db("ws");
-    let server = Server::start(&db).await;
+    let server = Server::open(&db).await;
     let client = reqwest::Client::new();
     create(&client, &server.base, "w").await;
     let url = format!(
@@ -679,7 +496,7 @@ async fn websocket_frames_are_ingested_and_answered_with_estimates() {
         server.base.replace("http://", "ws://")
     );
     let (mut socket, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
-    let (samples, _) = traverse(1.0);
+    let samples = traverse(1.0);
     for chunk in samples.chunks(2000) {
         socket
             .send(Message::Binary(binary(chunk).into()))
@@ -699,14 +516,7 @@ async fn websocket_frames_are_ingested_and_answered_with_estimates() {
     let doc: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
     assert_eq!(doc["error"], "malformed_record", "{doc}");
     assert_eq!(doc["accepted"], samples.len());
-    let p: Value = client
-        .get(format!("{}/v1/axes/w/parameters", server.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let p: Value = get_json(&client, format!("{}/v1/axes/w/parameters", server.base)).await;
     assert_eq!(p["samples"], samples.len());
     // Without an upgrade: a JSON error.
     let r = client

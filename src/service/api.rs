@@ -89,14 +89,19 @@ async fn healthz() -> Json<Value> {
     Json(json!({"status": "ok"}))
 }
 
-async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
-    let axes: Vec<Arc<Axis>> = st
+/// Every axis, in id order (the map's lock is held only to clone the handles).
+fn all_axes(st: &AppState) -> Result<Vec<Arc<Axis>>, ApiError> {
+    Ok(st
         .axes
         .read()
         .map_err(ApiError::internal)?
         .values()
         .cloned()
-        .collect();
+        .collect())
+}
+
+async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
+    let axes = all_axes(&st)?;
     let gauges: Vec<(
         String,
         &super::metrics::AxisMetrics,
@@ -358,13 +363,7 @@ fn axis_summary(axis: &Axis) -> Value {
 }
 
 async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Json<Value>, ApiError> {
-    let axes: Vec<Arc<Axis>> = st
-        .axes
-        .read()
-        .map_err(ApiError::internal)?
-        .values()
-        .cloned()
-        .collect();
+    let axes = all_axes(&st)?;
     Ok(Json(
         json!({"axes": axes.iter().map(|a| axis_summary(a)).collect::<Vec<_>>()}),
     ))
