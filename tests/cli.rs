@@ -324,7 +324,7 @@ fn demo_serves_and_prints_the_parameters_as_they_converge() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(text.contains("service on http://127.0.0.1:"), "{text}");
+    assert!(text.contains("live page on http://127.0.0.1:"), "{text}");
     // One line a second: time, EKF, RLS, truth, observer version.
     let lines: Vec<&str> = text
         .lines()
