@@ -461,6 +461,7 @@ impl AxisPipeline {
             // filter never comes back from infinity; from a state some 1e40 m off it
             // takes longer than anyone waits: restart it at rest here.
             self.observer.reset(s.u);
+            self.acc_check.restart();
             self.observer_restarted_at = Some(s.t);
             tcp = TcpEstimate {
                 y: s.u,

@@ -137,6 +137,11 @@ impl AccelerometerCheck {
         self.syy += a * (y * y - self.syy);
         self.sxy += a * (x * y - self.sxy);
         self.samples += 1;
+        if !(self.sxx + self.syy < 1e200 && self.scale.dx.is_finite() && self.acc.x.is_finite()) {
+            // Extreme input (a scale jumping by metres a sample): what the sums hold says
+            // nothing of the sensors any more.
+            self.restart();
+        }
     }
 
     /// The verdict now.
