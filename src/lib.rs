@@ -23,6 +23,7 @@ pub mod ident;
 pub mod model;
 pub mod observer;
 pub mod pipeline;
+pub mod report;
 pub mod sample;
 pub mod service;
 pub mod sim;

@@ -5,6 +5,7 @@ mod cli;
 use clap::{Parser, Subcommand};
 use cli::identify::{IdentifyArgs, identify};
 use cli::observer::{discretise, observe};
+use cli::report::{ReportArgs, report};
 use cli::simulate::{scenarios, simulate};
 use cli::{BoxError, NoiseArgs, ParamArgs};
 use std::path::PathBuf;
@@ -74,6 +75,9 @@ enum Command {
     /// Identify wn, xi, M1, mu from a recording (`t,u,f,ddy[,y]` CSV) by the EKF, RLS or
     /// modal analysis; a recording without `ddy` gets the rigid-axis fit.
     Identify(IdentifyArgs),
+    /// Reproduce the paper's figures and claims (simulated scenarios, or your recordings)
+    /// as REPORT.md and SVG figures.
+    Report(ReportArgs),
     /// Run the HTTP service.
     Serve {
         /// Address to listen on (anything but loopback needs a token).
@@ -173,6 +177,7 @@ fn run(command: Command) -> Result<(), BoxError> {
             out,
         } => observe(&input, &params, period, &noise, &out),
         Command::Identify(args) => identify(&args),
+        Command::Report(args) => report(&args),
         Command::Serve {
             bind,
             db,

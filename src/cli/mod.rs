@@ -4,6 +4,7 @@
 
 pub mod identify;
 pub mod observer;
+pub mod report;
 pub mod simulate;
 
 use clap::Args;
