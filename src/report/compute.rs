@@ -831,6 +831,9 @@ fn tracking_figure(
         .filter(|b| b.wn.count > 0)
         .map(|b| (b.position_m * 1e3, b.wn.mean / TAU))
         .collect();
+    let settled = settled_range(&over_time, 0.5);
+    // Without the simulator's profile the map shares the frequency scale of panel (a).
+    let map_range = if profile.is_none() { settled } else { None };
     let mut along = vec![];
     along.extend(profile);
     along.push(Series::new(
@@ -850,7 +853,7 @@ fn tracking_figure(
                 y_label: "fn [Hz]".into(),
                 log_x: false,
                 log_y: false,
-                y_range: settled_range(&over_time, 0.5),
+                y_range: settled,
                 series: over_time,
             },
             Panel {
@@ -859,7 +862,7 @@ fn tracking_figure(
                 y_label: "fn [Hz]".into(),
                 log_x: false,
                 log_y: false,
-                y_range: None,
+                y_range: map_range,
                 series: along,
             },
         ],
@@ -1034,13 +1037,13 @@ pub fn recording(
 ) -> Result<Section, ReportError> {
     if samples.len() < 1000 {
         return Err(ReportError::Data(format!(
-            "{name}: {} samples, a report needs at least 1000",
+            "{} samples, a report needs at least 1000",
             samples.len()
         )));
     }
     if samples.iter().any(|s| s.ddy.is_none()) {
         return Err(ReportError::Data(format!(
-            "{name}: the report needs the accelerometer (ddy) on every sample"
+            "the report needs the accelerometer (ddy) on every sample"
         )));
     }
     let has_y = samples.iter().all(|s| s.y.is_some());
@@ -1075,10 +1078,19 @@ pub fn recording(
     });
     let (params, params_source) = match (initial, &modal) {
         (Some(p), _) => (p, "given on the command line".to_string()),
-        (None, Ok((_, fit))) => (fit.params, "the modal fit of the recording".to_string()),
+        // A fit without a flexible mode (no excitation near the resonance) is no start.
+        (None, Ok((_, fit))) if (1e-3..=100.0).contains(&fit.params.mu()) => {
+            (fit.params, "the modal fit of the recording".to_string())
+        }
+        (None, Ok((_, fit))) => {
+            return Err(ReportError::Data(format!(
+                "no parameters for the observer: the modal fit found no flexible mode (mu = {:.3e}; was the resonance excited?); give --init-wn-hz, --init-xi, --init-m1, --init-mu",
+                fit.params.mu()
+            )));
+        }
         (None, Err(e)) => {
             return Err(ReportError::Data(format!(
-                "{name}: no parameters for the observer: the modal fit failed ({e}); give --init-wn-hz, --init-xi, --init-m1, --init-mu"
+                "no parameters for the observer: the modal fit failed ({e}); give --init-wn-hz, --init-xi, --init-m1, --init-mu"
             )));
         }
     };
@@ -1094,7 +1106,12 @@ pub fn recording(
     );
     section.timing = timing;
     let no_y = "the recording has no TCP reference column `y` (a TCP encoder), which it needs";
-    let (y3, y1, seconds) = observe(samples, params, period_s)?;
+    let (y3, y1, seconds) = observe(samples, params, period_s).map_err(|e| {
+        ReportError::Data(format!(
+            "no observer for {} at T = {period_s} s: {e}",
+            describe(&params)
+        ))
+    })?;
     section.timing.push(Timing {
         stage: "observer, equation (3), one pass".into(),
         samples: samples.len() as u64,

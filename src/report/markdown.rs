@@ -119,8 +119,9 @@ pub fn report(r: &Report) -> String {
         {
             let _ = writeln!(
                 out,
-                "A recording in the exchange format: `{name}`, {samples} samples at T = {period_s} s, \
+                "A recording in the exchange format: `{name}`, {samples} samples at T = {:.2} µs, \
                  {}. The observer and the identifiers start from the parameters of {params_source}.\n",
+                period_s * 1e6,
                 if *has_y {
                     "with the TCP reference `y`"
                 } else {

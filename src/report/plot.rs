@@ -77,13 +77,15 @@ fn range(p: &Panel, pick: impl Fn(&(f64, f64)) -> f64, log: bool, pad: bool) -> 
         let m = if pad { 0.05 * (b - a) } else { 0.0 };
         (10f64.powf(a - m), 10f64.powf(b + m))
     } else {
-        let span = if hi > lo { hi - lo } else { lo.abs().max(1.0) };
-        let m = if pad { 0.06 * span } else { 0.0 };
-        let (lo, hi) = if hi > lo {
-            (lo, hi)
+        // A constant series gets a range around it.
+        let mid = 0.5 * (lo + hi);
+        let min_span = (1e-6 * mid.abs()).max(1e-300);
+        let (lo, hi) = if hi - lo < min_span {
+            (mid - 0.5 * min_span, mid + 0.5 * min_span)
         } else {
-            (lo - 0.5 * span, hi + 0.5 * span)
+            (lo, hi)
         };
+        let m = if pad { 0.06 } else { 0.01 } * (hi - lo);
         (lo - m, hi + m)
     }
 }
