@@ -772,7 +772,7 @@ fn settled_range(series: &[Series], after_t: f64) -> Option<(f64, f64)> {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
             (a.min(p.1), b.max(p.1))
         });
-    (hi > lo).then(|| (lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)))
+    (hi > lo).then_some((lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)))
 }
 
 fn tracking_figure(
@@ -1042,9 +1042,9 @@ pub fn recording(
         )));
     }
     if samples.iter().any(|s| s.ddy.is_none()) {
-        return Err(ReportError::Data(format!(
-            "the report needs the accelerometer (ddy) on every sample"
-        )));
+        return Err(ReportError::Data(
+            "the report needs the accelerometer (ddy) on every sample".into(),
+        ));
     }
     let has_y = samples.iter().all(|s| s.y.is_some());
     let stem: String = name
