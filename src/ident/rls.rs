@@ -107,8 +107,11 @@ impl<const N: usize> RlsCore<N> {
             P *= self.trace_max / trace;
         }
         // A regressor far beyond anything seen (an extreme input) can still round P out of
-        // positive definiteness: such an update is discarded whole.
-        if !theta.iter().all(|v| v.is_finite()) || nalgebra::Cholesky::new(P).is_none() {
+        // positive definiteness: such an update is discarded whole. Only an update that
+        // shrinks the variance along φ a thousand-fold or more can do that (the Joseph form
+        // is a sum of positive semi-definite terms): the Cholesky check runs for those.
+        let risky = (s - self.lambda) / self.lambda > 1e3 || (0..N).any(|i| !(P[(i, i)] > 0.0));
+        if !theta.iter().all(|v| v.is_finite()) || (risky && nalgebra::Cholesky::new(P).is_none()) {
             return e;
         }
         self.theta = theta;
