@@ -273,7 +273,7 @@ pub struct AxisPipeline {
     events: VecDeque<Event>,
     /// Events ever pushed (the sequence number of the next one).
     events_pushed: u64,
-    swaps_logged: usize,
+    swaps_logged: u64,
     /// Time of the last sample before a restart of the process.
     resumed_at: Option<f64>,
     /// Repeated readings of `f` and `ddy`.
@@ -490,12 +490,14 @@ impl AxisPipeline {
             && let Some(e) = self.active_estimate()
         {
             self.retuner.offer(&e);
-            let log = self.retuner.log();
-            for r in &log[self.swaps_logged.min(log.len())..] {
-                self.events.push_back(Event::Swap(*r));
-                self.events_pushed += 1;
+            if self.retuner.swaps() != self.swaps_logged {
+                let (new, total) = self.retuner.log_since(self.swaps_logged);
+                for r in new {
+                    self.events.push_back(Event::Swap(r));
+                    self.events_pushed += 1;
+                }
+                self.swaps_logged = total;
             }
-            self.swaps_logged = log.len();
             if self.samples.is_multiple_of(100)
                 && let Some(alarm) = self.tracker.add(s.u, &e)
             {
@@ -601,6 +603,11 @@ impl AxisPipeline {
     /// The swap log.
     pub fn swap_log(&self) -> Vec<SwapRecord> {
         self.retuner.log()
+    }
+
+    /// The kept swaps numbered `n` or later, and the count of swaps so far.
+    pub fn swaps_since(&self, n: u64) -> (Vec<SwapRecord>, u64) {
+        self.retuner.log_since(n)
     }
 
     /// The latest TCP estimate.

@@ -175,3 +175,52 @@ fn the_map_stays_bounded_whatever_the_positions() {
     assert!((max / 2..=max).contains(&bins), "{bins}");
     assert!(tracker.alarms().len() <= flexid::ident::drift::MAX_ALARMS);
 }
+
+#[test]
+fn the_swap_log_keeps_the_newest_and_counts_them_all() {
+    // 1500 swaps (wn alternating by 5 %): the log keeps the newest SWAP_LOG_KEPT, numbered,
+    // and `log_since` hands out each swap once.
+    use flexid::ident::retune::SWAP_LOG_KEPT;
+    use flexid::ident::{Figures, ParamStd, Status};
+    let base = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+    let slot = ObserverSlot::new(ObserverSet::design(base, 1e-4, &Default::default()).unwrap());
+    let mut retuner = Retuner::new(RetuneConfig::default(), slot, base, 1e-4, false);
+    let mut seen = 0u64;
+    let mut handed_out = 0usize;
+    for k in 0..1500 {
+        let fn_hz = if k % 2 == 0 { 42.0 } else { 40.0 };
+        let e = Estimate {
+            t: k as f64,
+            samples: k,
+            status: Status::Converged,
+            params: ModalParams::from_fn_hz(fn_hz, 0.05, 50.0, 0.6).unwrap(),
+            std: ParamStd {
+                wn_rad_s: 0.01,
+                xi: 1e-4,
+                m1_kg: 0.01,
+                mu: 1e-4,
+            },
+            figures: Figures {
+                nis: 1.0,
+                excitation: 10.0,
+                excitation_threshold: 1.0,
+                resets: 0,
+            },
+        };
+        assert!(retuner.offer(&e));
+        if k % 7 == 0 {
+            let (new, total) = retuner.log_since(seen);
+            handed_out += new.len();
+            seen = total;
+        }
+    }
+    let (new, total) = retuner.log_since(seen);
+    handed_out += new.len();
+    assert_eq!(total, 1500);
+    assert_eq!(retuner.swaps(), 1500);
+    assert_eq!(handed_out, 1500, "each swap handed out once");
+    let log = retuner.log();
+    assert_eq!(log.len(), SWAP_LOG_KEPT);
+    assert_eq!(log.last().unwrap().t, 1499.0);
+    assert_eq!(log.first().unwrap().t, (1500 - SWAP_LOG_KEPT) as f64);
+}

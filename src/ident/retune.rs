@@ -72,8 +72,38 @@ pub struct Retuner {
     published: ModalParams,
     last_request_t: f64,
     mode: Mode,
-    log: Arc<Mutex<Vec<SwapRecord>>>,
+    log: Arc<Mutex<SwapLog>>,
     failures: Arc<Mutex<u64>>,
+}
+
+/// Swaps kept in the log (the newest; older ones are counted, not kept).
+pub const SWAP_LOG_KEPT: usize = 1000;
+
+/// The newest swaps, numbered from 0 in the order they were made.
+#[derive(Debug, Default)]
+struct SwapLog {
+    records: std::collections::VecDeque<SwapRecord>,
+    total: u64,
+}
+
+impl SwapLog {
+    fn push(&mut self, r: SwapRecord) {
+        if self.records.len() == SWAP_LOG_KEPT {
+            self.records.pop_front();
+        }
+        self.records.push_back(r);
+        self.total += 1;
+    }
+
+    /// The kept records numbered `n` or later, and the number of the next one.
+    fn since(&self, n: u64) -> (Vec<SwapRecord>, u64) {
+        let first = self.total - self.records.len() as u64;
+        let skip = n.saturating_sub(first).min(self.records.len() as u64) as usize;
+        (
+            self.records.iter().skip(skip).copied().collect(),
+            self.total,
+        )
+    }
 }
 
 fn design_and_publish(
@@ -82,7 +112,7 @@ fn design_and_publish(
     period: f64,
     gain: &GainDesign,
     t: f64,
-    log: &Mutex<Vec<SwapRecord>>,
+    log: &Mutex<SwapLog>,
     failures: &Mutex<u64>,
 ) {
     match ObserverSet::design(params, period, gain) {
@@ -110,7 +140,7 @@ impl Retuner {
         period_s: f64,
         background: bool,
     ) -> Self {
-        let log = Arc::new(Mutex::new(Vec::new()));
+        let log = Arc::new(Mutex::new(SwapLog::default()));
         let failures = Arc::new(Mutex::new(0));
         let mode = if background {
             let (tx, rx) = mpsc::channel::<(f64, ModalParams)>();
@@ -200,9 +230,20 @@ impl Retuner {
         self.published
     }
 
-    /// The swaps made so far.
+    /// The newest swaps (at most [`SWAP_LOG_KEPT`]), oldest first.
     pub fn log(&self) -> Vec<SwapRecord> {
-        self.log.lock().map(|l| l.clone()).unwrap_or_default()
+        self.log_since(0).0
+    }
+
+    /// The kept swaps numbered `n` or later (numbered from 0 in the order made), and the
+    /// number the next swap will have (the count so far).
+    pub fn log_since(&self, n: u64) -> (Vec<SwapRecord>, u64) {
+        self.log.lock().map(|l| l.since(n)).unwrap_or_default()
+    }
+
+    /// Swaps made so far.
+    pub fn swaps(&self) -> u64 {
+        self.log.lock().map(|l| l.total).unwrap_or(0)
     }
 
     /// Designs that failed (no stabilising gain for the estimated parameters).
@@ -231,7 +272,7 @@ impl std::fmt::Debug for Retuner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Retuner")
             .field("published", &self.published)
-            .field("swaps", &self.log().len())
+            .field("swaps", &self.swaps())
             .finish()
     }
 }

@@ -1037,12 +1037,18 @@ pub fn snapshot(st: &AppState, axis: &Axis, force: bool) -> Result<(), String> {
         samples,
         params: doc.to_string(),
     })?;
-    let (swaps, alarms) = {
-        let p = axis.pipeline.lock().map_err(|_| "poisoned")?;
-        (p.swap_log(), p.tracker().alarms().to_vec())
-    };
     let mut stored = axis.stored.lock().map_err(|_| "poisoned")?;
-    for s in &swaps[stored.0.min(swaps.len())..] {
+    // Only what came since the last snapshot is copied out of the pipeline.
+    let ((swaps, swaps_total), alarms, alarms_total) = {
+        let p = axis.pipeline.lock().map_err(|_| "poisoned")?;
+        let all = p.tracker().alarms();
+        (
+            p.swaps_since(stored.0),
+            all[(stored.1 as usize).min(all.len())..].to_vec(),
+            all.len() as u64,
+        )
+    };
+    for s in &swaps {
         st.store.add_swap(
             &axis.id,
             s.t,
@@ -1050,10 +1056,10 @@ pub fn snapshot(st: &AppState, axis: &Axis, force: bool) -> Result<(), String> {
             &params_json(&s.params).to_string(),
         )?;
     }
-    for a in &alarms[stored.1.min(alarms.len())..] {
+    for a in &alarms {
         st.store.add_alarm(&axis.id, a)?;
     }
-    *stored = (swaps.len(), alarms.len());
+    *stored = (swaps_total, alarms_total);
     *axis.snapshot_samples.lock().map_err(|_| "poisoned")? = samples;
     Ok(())
 }

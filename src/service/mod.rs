@@ -41,8 +41,8 @@ pub struct Axis {
     pub snapshot_samples: Mutex<u64>,
     /// A running simulation streaming into this axis.
     pub simulation: Mutex<Option<tokio::task::JoinHandle<()>>>,
-    /// Swaps and alarms already in the store.
-    pub stored: Mutex<(usize, usize)>,
+    /// Swaps and alarms already in the store (counts since the pipeline started).
+    pub stored: Mutex<(u64, u64)>,
     /// Ingestion requests allowed on this axis at once (one applies, the others wait):
     /// the bounded queue. A request that finds no permit is answered 429.
     pub queue: tokio::sync::Semaphore,
