@@ -95,7 +95,9 @@ paths:
         `X-Flexid-Fields` header, default `t,u,f,ddy`) are streams: they stop at the first
         bad record, and the error says how many were applied. Time must increase by whole
         sample periods; a short gap is bridged by prediction, a long one restarts the
-        estimators (both reported).
+        estimators (both reported). 422 codes: `non_finite`, `time_not_increasing`,
+        `period_mismatch`, `time_out_of_range` (a time too large for a double to resolve
+        the period).
       parameters:
         - name: X-Flexid-Fields
           in: header

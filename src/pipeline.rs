@@ -114,6 +114,49 @@ pub enum Rejection {
         /// The axis's period.
         period: f64,
     },
+    /// The time is so large that a double no longer resolves the sample period (its spacing
+    /// there is over 1 % of a period): accepted, no later sample could follow it.
+    #[error("record {index}: t = {t} s is too large to resolve the axis period {period} s")]
+    TimeOutOfRange {
+        /// Record index in the batch.
+        index: usize,
+        /// This record's time.
+        t: f64,
+        /// The axis's period.
+        period: f64,
+    },
+}
+
+impl Rejection {
+    /// The record's index in its batch.
+    pub fn index(&self) -> usize {
+        match self {
+            Rejection::NonFinite { index, .. }
+            | Rejection::TimeNotIncreasing { index, .. }
+            | Rejection::PeriodMismatch { index, .. }
+            | Rejection::TimeOutOfRange { index, .. } => *index,
+        }
+    }
+
+    /// A stable code for the reason (`non_finite`, `time_not_increasing`,
+    /// `period_mismatch`, `time_out_of_range`).
+    pub fn code(&self) -> &'static str {
+        match self {
+            Rejection::NonFinite { .. } => "non_finite",
+            Rejection::TimeNotIncreasing { .. } => "time_not_increasing",
+            Rejection::PeriodMismatch { .. } => "period_mismatch",
+            Rejection::TimeOutOfRange { .. } => "time_out_of_range",
+        }
+    }
+
+    fn set_index(&mut self, i: usize) {
+        match self {
+            Rejection::NonFinite { index, .. }
+            | Rejection::TimeNotIncreasing { index, .. }
+            | Rejection::PeriodMismatch { index, .. }
+            | Rejection::TimeOutOfRange { index, .. } => *index = i,
+        }
+    }
 }
 
 /// What applying a batch did.
@@ -347,6 +390,13 @@ impl AxisPipeline {
                     return Err(Rejection::NonFinite { index, field });
                 }
             }
+            if s.t.abs() * f64::EPSILON > 0.01 * period {
+                return Err(Rejection::TimeOutOfRange {
+                    index,
+                    t: s.t,
+                    period,
+                });
+            }
             if index == 0
                 && let Some(p) = resumed
                 && !(s.t > p)
@@ -397,7 +447,7 @@ impl AxisPipeline {
         let mut rejection = None;
         for (i, s) in batch.iter().enumerate() {
             if let Err(mut e) = self.validate(std::slice::from_ref(s)) {
-                set_index(&mut e, i);
+                e.set_index(i);
                 rejection = Some(e);
                 break;
             }
@@ -661,13 +711,5 @@ impl AxisPipeline {
     /// The recent events, oldest first.
     pub fn events(&self) -> impl DoubleEndedIterator<Item = &Event> {
         self.events.iter()
-    }
-}
-
-fn set_index(e: &mut Rejection, i: usize) {
-    match e {
-        Rejection::NonFinite { index, .. }
-        | Rejection::TimeNotIncreasing { index, .. }
-        | Rejection::PeriodMismatch { index, .. } => *index = i,
     }
 }

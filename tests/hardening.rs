@@ -360,6 +360,25 @@ async fn rejections_are_counted_by_reason() {
     assert_eq!(code, 422);
     let (code, _) = post(&client, &url, "text/csv", "t,u,f\n0,1\n").await;
     assert_eq!(code, 400);
+    // A field list that is not ASCII is refused, not replaced by the default.
+    let r = client
+        .post(&url)
+        .header("content-type", "application/octet-stream")
+        .header(
+            "x-flexid-fields",
+            reqwest::header::HeaderValue::from_bytes(b"t,u,f,dd\xe9").unwrap(),
+        )
+        .body(binary(&samples[..10]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    assert!(
+        r.json::<Value>().await.unwrap()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("X-Flexid-Fields")
+    );
     let (code, _) = post(&client, &url, "text/csv", csv(&samples[..100])).await;
     assert_eq!(code, 200);
     let text = client

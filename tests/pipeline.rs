@@ -45,6 +45,15 @@ fn a_bad_batch_changes_nothing_and_names_the_record() {
         axis.apply(&bad).unwrap_err(),
         Rejection::PeriodMismatch { index: 3, .. }
     ));
+    // A time a double cannot resolve the period at (finite, but no sample could follow).
+    let mut bad = good[1000..1100].to_vec();
+    bad[5].t = 1e300;
+    let r = axis.apply(&bad).unwrap_err();
+    assert!(
+        matches!(r, Rejection::TimeOutOfRange { index: 5, .. }),
+        "{r}"
+    );
+    assert_eq!((r.index(), r.code()), (5, "time_out_of_range"));
     // A batch that starts before the last applied sample.
     assert!(matches!(
         axis.apply(&good[900..950]).unwrap_err(),

@@ -19,7 +19,7 @@ use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::rls::{Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
 use flexid::model::ModalParams;
-use flexid::pipeline::{AxisConfig, AxisPipeline, HealthIssue, Rejection};
+use flexid::pipeline::{AxisConfig, AxisPipeline, HealthIssue};
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 use nalgebra::SMatrix;
 use rand::{RngExt, SeedableRng};
@@ -547,12 +547,7 @@ fn the_pipeline_refuses_or_survives_pathological_batches_and_then_works_on_good_
                 refused += 1;
                 assert!(kind >= faults.len(), "{what}: finite data refused: {r}");
                 assert!(!r.to_string().is_empty());
-                let index = match r {
-                    Rejection::NonFinite { index, .. }
-                    | Rejection::TimeNotIncreasing { index, .. }
-                    | Rejection::PeriodMismatch { index, .. } => index,
-                    _ => unreachable!(),
-                };
+                let index = r.index();
                 assert_eq!(index, bad, "{what}: {r}");
                 if stream {
                     assert_eq!(accepted, bad, "{what}");

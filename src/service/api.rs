@@ -400,16 +400,7 @@ async fn delete_axis(
 }
 
 pub(crate) fn rejection_error(r: &Rejection, offset: usize, accepted: Option<usize>) -> ApiError {
-    let index = match r {
-        Rejection::NonFinite { index, .. }
-        | Rejection::TimeNotIncreasing { index, .. }
-        | Rejection::PeriodMismatch { index, .. } => *index,
-    };
-    let code = match r {
-        Rejection::NonFinite { .. } => "non_finite",
-        Rejection::TimeNotIncreasing { .. } => "time_not_increasing",
-        Rejection::PeriodMismatch { .. } => "period_mismatch",
-    };
+    let (index, code) = (r.index(), r.code());
     let mut e =
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, r.to_string()).at(offset + index);
     e.detail = format!(
@@ -460,17 +451,9 @@ pub(crate) async fn apply_blocking(
     if let Some(r) = &rejection {
         // A stream stops at the bad record; a batch is turned away whole.
         let turned_away = if stream { 1 } else { n as u64 };
-        st.metrics.reject(rejection_code(r), turned_away);
+        st.metrics.reject(r.code(), turned_away);
     }
     Ok((applied, rejection))
-}
-
-fn rejection_code(r: &Rejection) -> &'static str {
-    match r {
-        Rejection::NonFinite { .. } => "non_finite",
-        Rejection::TimeNotIncreasing { .. } => "time_not_increasing",
-        Rejection::PeriodMismatch { .. } => "period_mismatch",
-    }
 }
 
 /// Applies the parsed records of a stream; a rejection names the record by its index in the
@@ -592,7 +575,15 @@ async fn post_samples(
             format!("Content-Type '{ct}': use application/json, application/x-ndjson, text/csv or application/octet-stream"),
         )
     })?;
-    let fields = headers.get("x-flexid-fields").and_then(|v| v.to_str().ok());
+    let fields = match headers.get("x-flexid-fields").map(|v| v.to_str()) {
+        None => None,
+        Some(Ok(f)) => Some(f),
+        Some(Err(_)) => {
+            return Err(ApiError::bad_request(
+                "X-Flexid-Fields: not ASCII; name the fields, e.g. t,u,f,ddy",
+            ));
+        }
+    };
     let mut parser = Parser::new(format, fields)?;
     let Ok(_permit) = axis.queue.try_acquire() else {
         // Read the body away (without parsing or keeping it) so that the client, still

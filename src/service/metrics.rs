@@ -13,11 +13,12 @@ pub const STEP_BUCKETS_S: [f64; 10] = [
 ];
 
 /// Why samples were turned away (the `reason` label).
-pub const REJECT_REASONS: [&str; 7] = [
+pub const REJECT_REASONS: [&str; 8] = [
     "malformed",
     "non_finite",
     "time_not_increasing",
     "period_mismatch",
+    "time_out_of_range",
     "busy",
     "limit",
     "unauthorized",
