@@ -97,3 +97,18 @@ fn modal_identifier_refits_as_samples_stream_in() {
     assert!((e.params.wn() / t.wn_rad_s - 1.0).abs() < 0.01);
     assert_eq!(e.samples, records.len() as u64);
 }
+
+#[test]
+fn a_sweep_that_stops_short_of_the_resonance_is_refused_not_fitted() {
+    // 8.5 s of the 5-120 Hz logarithmic sweep ends near 19 Hz, below the parked axis's
+    // 34 Hz anti-resonance: the data do not show the flexible mode.
+    let s = flexid::sim::Scenario {
+        duration_s: 8.5,
+        ..builtin::by_name("sweep").unwrap()
+    };
+    let samples: Vec<Sample> = Simulator::new(&s).unwrap().map(|r| r.sample).collect();
+    let frf = welch_frf(&samples, s.sample_period_s, 16_384).unwrap();
+    let r = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / s.sample_period_s);
+    println!("short sweep: {r:?}");
+    assert!(r.is_err(), "a fit from a band without the mode: {r:?}");
+}

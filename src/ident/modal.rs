@@ -49,6 +49,20 @@ pub enum ModalError {
     /// The fit did not give a physical two-mass model.
     #[error("the frequency responses do not fit a two-mass model ({0})")]
     NotTwoMass(&'static str),
+    /// The fitted flexible mode lies outside the coherent band: the data do not show it.
+    #[error(
+        "the fitted anti-resonance {antiresonance_hz:.1} Hz and resonance {resonance_hz:.1} Hz are not both inside the coherent band {lo_hz:.1}-{hi_hz:.1} Hz: excite through the resonance"
+    )]
+    ModeOutsideBand {
+        /// Fitted `wn / 2π` [Hz].
+        antiresonance_hz: f64,
+        /// Fitted `wn sqrt(1 + mu) / 2π` [Hz].
+        resonance_hz: f64,
+        /// Lowest coherent bin [Hz].
+        lo_hz: f64,
+        /// Highest coherent bin [Hz].
+        hi_hz: f64,
+    },
 }
 
 /// Settings of the modal analysis.
@@ -237,10 +251,25 @@ pub fn fit_two_mass(
     }
     let first = linear_fit(&bins)?;
     let (params, jtj, rss) = refine(&bins, first);
+    // The flexible mode must be in the data: the anti-resonance (wn) and the resonance
+    // (wn sqrt(1 + mu)) inside the coherent band. Outside it, wn and mu are extrapolations
+    // of a curve that never bends there (a sweep that stops short of the resonance).
+    let (band_lo, band_hi) = (bins[0].w, bins[bins.len() - 1].w);
+    let (wa, wr) = (params.antiresonance_rad_s(), params.resonance_rad_s());
+    if wa < band_lo || wr > band_hi {
+        return Err(ModalError::ModeOutsideBand {
+            antiresonance_hz: wa / (2.0 * PI),
+            resonance_hz: wr / (2.0 * PI),
+            lo_hz: band_lo / (2.0 * PI),
+            hi_hz: band_hi / (2.0 * PI),
+        });
+    }
     let n_res = (4 * bins.len()) as f64;
     // Hann-windowed bins at 50 % overlap are correlated over about two neighbours.
     let sigma2 = 2.0 * rss / (n_res - 4.0).max(1.0);
-    let cov = jtj.try_inverse().unwrap_or_else(Matrix4::zeros) * sigma2;
+    let cov = jtj.try_inverse().ok_or(ModalError::NotTwoMass(
+        "the fit's information matrix is singular",
+    ))? * sigma2;
     let rel: Vec<f64> = (0..4).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     let fit_error = (rss / (2.0 * bins.len() as f64)).sqrt();
     Ok(ModalFit {
