@@ -11,8 +11,9 @@ info:
     before it stopped.
 
     Security: the service listens on loopback unless started with a token (`--token` or
-    `FLEXID_TOKEN`); with a token every route but `/healthz` needs
-    `Authorization: Bearer <token>` (401 `unauthorized` otherwise).
+    `FLEXID_TOKEN`); with a token every route but `/healthz` (and the live page's static
+    files at `/` and `/assets/`, outside this API) needs `Authorization: Bearer <token>`
+    (401 `unauthorized` otherwise).
 
     Limits (each a flag of `flexid serve`): body size (413 `body_too_large`), records per
     request (413 `too_many_records`), axes (403 `axis_limit`), length of a streamed request
