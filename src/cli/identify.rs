@@ -45,18 +45,8 @@ pub struct IdentifyArgs {
     /// Sample period [s] (default: the median time step of the recording).
     #[arg(long)]
     period: Option<f64>,
-    /// Initial natural frequency [Hz].
-    #[arg(long = "init-wn-hz")]
-    init_fn_hz: Option<f64>,
-    /// Initial damping ratio.
-    #[arg(long)]
-    init_xi: Option<f64>,
-    /// Initial slide mass [kg].
-    #[arg(long)]
-    init_m1: Option<f64>,
-    /// Initial mass ratio.
-    #[arg(long)]
-    init_mu: Option<f64>,
+    #[command(flatten)]
+    init: super::InitArgs,
     /// Write the estimate over time: `t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu`.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -78,23 +68,11 @@ fn initial_guess(
     samples: &[Sample],
     period: f64,
 ) -> Result<Initial, BoxError> {
-    let given = [args.init_fn_hz, args.init_xi, args.init_m1, args.init_mu];
-    if given.iter().all(Option::is_some) {
-        let p = ModalParams::from_fn_hz(
-            given[0].unwrap_or(0.0),
-            given[1].unwrap_or(0.0),
-            given[2].unwrap_or(0.0),
-            given[3].unwrap_or(0.0),
-        )?;
+    if let Some(params) = args.init.params()? {
         return Ok(Initial {
-            params: p,
+            params,
             source: "user",
         });
-    }
-    if given.iter().any(Option::is_some) {
-        return Err(
-            "give all four of --init-wn-hz, --init-xi, --init-m1, --init-mu, or none".into(),
-        );
     }
     let window = &samples[..samples.len().min((30.0 / period) as usize)];
     let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);

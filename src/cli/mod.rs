@@ -173,3 +173,33 @@ impl AccessArgs {
         Ok(cfg)
     }
 }
+
+/// An initial guess given on the command line: all four flags or none.
+#[derive(Debug, Args)]
+pub struct InitArgs {
+    /// Initial natural frequency [Hz].
+    #[arg(long = "init-wn-hz")]
+    pub init_fn_hz: Option<f64>,
+    /// Initial damping ratio.
+    #[arg(long)]
+    pub init_xi: Option<f64>,
+    /// Initial slide mass [kg].
+    #[arg(long)]
+    pub init_m1: Option<f64>,
+    /// Initial mass ratio M2/M1.
+    #[arg(long)]
+    pub init_mu: Option<f64>,
+}
+
+impl InitArgs {
+    /// The guess when all four are given, `None` when none is; an error otherwise.
+    pub fn params(&self) -> Result<Option<ModalParams>, BoxError> {
+        match (self.init_fn_hz, self.init_xi, self.init_m1, self.init_mu) {
+            (Some(f), Some(x), Some(m), Some(u)) => Ok(Some(ModalParams::from_fn_hz(f, x, m, u)?)),
+            (None, None, None, None) => Ok(None),
+            _ => Err(
+                "give all four of --init-wn-hz, --init-xi, --init-m1, --init-mu, or none".into(),
+            ),
+        }
+    }
+}

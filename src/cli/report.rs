@@ -3,7 +3,6 @@
 
 use super::{BoxError, period_of, read_recording};
 use clap::Args;
-use flexid::model::ModalParams;
 use flexid::report::{Progress, Report, ReportOptions, compute};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
@@ -30,18 +29,9 @@ pub struct ReportArgs {
     #[arg(long)]
     period: Option<f64>,
     /// Parameters for the recordings' observer and identifiers (default: a modal fit of
-    /// each recording): natural frequency [Hz].
-    #[arg(long = "init-wn-hz")]
-    init_fn_hz: Option<f64>,
-    /// Damping ratio (with --init-wn-hz).
-    #[arg(long)]
-    init_xi: Option<f64>,
-    /// Slide mass [kg] (with --init-wn-hz).
-    #[arg(long)]
-    init_m1: Option<f64>,
-    /// Mass ratio M2/M1 (with --init-wn-hz).
-    #[arg(long)]
-    init_mu: Option<f64>,
+    /// each recording).
+    #[command(flatten)]
+    init: super::InitArgs,
 }
 
 /// Progress bars on a terminal, one line per stage otherwise.
@@ -125,14 +115,6 @@ fn machine() -> String {
     )
 }
 
-fn initial(args: &ReportArgs) -> Result<Option<ModalParams>, BoxError> {
-    match (args.init_fn_hz, args.init_xi, args.init_m1, args.init_mu) {
-        (Some(f), Some(x), Some(m), Some(u)) => Ok(Some(ModalParams::from_fn_hz(f, x, m, u)?)),
-        (None, None, None, None) => Ok(None),
-        _ => Err("give all four of --init-wn-hz, --init-xi, --init-m1, --init-mu, or none".into()),
-    }
-}
-
 /// Runs `flexid report`.
 pub fn report(args: &ReportArgs) -> Result<(), BoxError> {
     let started = Instant::now();
@@ -141,7 +123,7 @@ pub fn report(args: &ReportArgs) -> Result<(), BoxError> {
         seed: args.seed,
         machine: machine(),
     };
-    let initial = initial(args)?;
+    let initial = args.init.params()?;
     let mut progress = Bars::new();
     let mut sections = vec![];
     if args.input.is_empty() {

@@ -202,6 +202,31 @@ impl Mode {
     }
 }
 
+/// Length of the impact pulse of the velocity-loop experiments [s].
+const IMPACT_PULSE_S: f64 = 2e-3;
+
+/// The closed velocity loop (position loop open) from 0 to `end_s` with a `peak_n` impact
+/// on the TCP at `impact_s`: every record (the paper's figures 7/8).
+pub fn velocity_loop_response(
+    setup: &LoopSetup,
+    source: AccelerationSource,
+    peak_n: f64,
+    impact_s: f64,
+    end_s: f64,
+) -> Result<Vec<Record>, ExperimentError> {
+    let mut s = setup.scenario.clone();
+    let mut c = setup.controller(source);
+    c.position_gain_per_s = 0.0;
+    s.controller = Some(c);
+    s.duration_s = end_s;
+    s.tcp_forces = vec![TcpForce::Impact {
+        t_s: impact_s,
+        peak_n,
+        duration_s: IMPACT_PULSE_S,
+    }];
+    setup.run(s, source, |_| true)
+}
+
 /// The flexible mode of the closed velocity loop, from the deflection ringing after a
 /// `peak_n` TCP impact: the position loop is opened, an AR(4) model is fitted by least
 /// squares to `u - y` over 0.15 s after the impact, and the oscillatory pole with the
@@ -211,20 +236,14 @@ pub fn velocity_loop_mode(
     source: AccelerationSource,
     peak_n: f64,
 ) -> Result<Mode, ExperimentError> {
-    let (impact_s, pulse_s) = (0.5, 2e-3);
-    let window = (impact_s + pulse_s + 1e-3)..(impact_s + 0.15);
-    let mut s = setup.scenario.clone();
-    let mut c = setup.controller(source);
-    c.position_gain_per_s = 0.0;
-    s.controller = Some(c);
-    s.duration_s = window.end + 1e-3;
-    s.tcp_forces = vec![TcpForce::Impact {
-        t_s: impact_s,
-        peak_n,
-        duration_s: pulse_s,
-    }];
-    let records = setup.run(s, source, |t| window.contains(&t))?;
-    let d: Vec<f64> = records.iter().map(|r| r.truth.u - r.truth.y).collect();
+    let impact_s = 0.5;
+    let window = (impact_s + IMPACT_PULSE_S + 1e-3)..(impact_s + 0.15);
+    let records = velocity_loop_response(setup, source, peak_n, impact_s, window.end + 1e-3)?;
+    let d: Vec<f64> = records
+        .iter()
+        .filter(|r| window.contains(&r.truth.t))
+        .map(|r| r.truth.u - r.truth.y)
+        .collect();
     let period = setup.scenario.sample_period_s;
     autoregressive_poles(&d, 4, period)
         .into_iter()

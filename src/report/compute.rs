@@ -10,16 +10,14 @@ use crate::ident::modal::{Frf, ModalConfig, ModalFit, fit_two_mass, welch_frf};
 use crate::model::ModalParams;
 use crate::observer::sensitivity::{DEFAULT_ERRORS, SensitivityTable, sensitivity};
 use crate::observer::table1::{
-    AccelerationSource, ExperimentError, LoopSetup, command_noise, compliance,
-    ideal_velocity_loop_mode, velocity_loop_mode,
+    AccelerationSource, LoopSetup, command_noise, compliance, ideal_velocity_loop_mode,
+    velocity_loop_mode, velocity_loop_response,
 };
 use crate::observer::variants::{TcpOnlyObserver, Variant, VariantNoise};
-use crate::observer::{GainDesign, ObserverFeedback, ObserverSet, TcpObserver};
+use crate::observer::{GainDesign, ObserverSet, TcpObserver};
 use crate::pipeline::{AxisConfig, AxisPipeline};
 use crate::sim::scenario::{Excitation, TcpForce};
-use crate::sim::{
-    AccelerometerFeedback, FeedbackSource, Record, ScaleFeedback, Scenario, Simulator, builtin,
-};
+use crate::sim::{Record, Scenario, Simulator, builtin};
 use std::f64::consts::TAU;
 use std::time::Instant;
 
@@ -122,6 +120,19 @@ fn accuracy(
     }
 }
 
+/// The two observers' deflection ratios, equation (3) then equations (1)/(2).
+fn observer_accuracy(rows: &mut Vec<Accuracy>, group: &str, eq3: &Deflection, eq1: &Deflection) {
+    for (what, d) in [("equation (3)", eq3), ("equations (1)/(2)", eq1)] {
+        rows.push(accuracy(
+            group,
+            format!("std(ŷ − y) / std(u − y), {what}"),
+            d.ratio,
+            "",
+            4,
+        ));
+    }
+}
+
 /// The deflection claim of an observer run: `std(ŷ − y) / std(u − y)` over the samples
 /// from `skip` on (`u`, `y` the true slide and TCP positions, or the scale and the TCP
 /// reference of a recording).
@@ -196,20 +207,12 @@ pub fn step_impact(
     let skip = (STEP_IMPACT_SETTLE_S / period).round() as usize;
     let claim = deflection_ratio("step_impact", &u, &y, &y3, skip);
     let claim1 = deflection_ratio("step_impact", &u, &y, &y1, skip);
-    section.accuracy.push(accuracy(
+    observer_accuracy(
+        &mut section.accuracy,
         "observer (step_impact)",
-        "std(ŷ − y) / std(u − y), equation (3)",
-        claim.ratio,
-        "",
-        4,
-    ));
-    section.accuracy.push(accuracy(
-        "observer (step_impact)",
-        "std(ŷ − y) / std(u − y), equations (1)/(2)",
-        claim1.ratio,
-        "",
-        4,
-    ));
+        &claim,
+        &claim1,
+    );
     section.accuracy.push(accuracy(
         "observer (step_impact)",
         "std(u − y), the scale's deflection error",
@@ -388,50 +391,6 @@ fn figure_5(table: &SensitivityTable, file: &str, on: &str) -> Figure {
             series,
         }],
     }
-}
-
-/// The figure 7/8 experiment as a time response: the `setup`'s parked axis with the
-/// position loop open, a `peak_n` impact of 2 ms on the TCP at `impact_s`, the velocity
-/// loop closed with `source` (gain `Ka`, velocity gain raised by `1 + Ka/(M1+M2)`), run
-/// until `end_s`. The same experiment as [`velocity_loop_mode`], which fits the ringing of
-/// `u − y` over 0.15 s after the impact; this returns every record.
-pub fn velocity_loop_response(
-    setup: &LoopSetup,
-    source: AccelerationSource,
-    peak_n: f64,
-    impact_s: f64,
-    end_s: f64,
-) -> Result<Vec<Record>, ExperimentError> {
-    let mut s = setup.scenario.clone();
-    let mut c = s.controller.unwrap_or_default();
-    if source == AccelerationSource::None {
-        c.acceleration_feedback_kg = 0.0;
-    } else {
-        c.acceleration_feedback_kg = setup.ka_kg;
-        c.velocity_gain_n_s_per_m *= setup.stiffness_factor();
-    }
-    c.position_gain_per_s = 0.0;
-    s.controller = Some(c);
-    s.duration_s = end_s;
-    s.setpoint.segments.clear();
-    s.tcp_forces = vec![TcpForce::Impact {
-        t_s: impact_s,
-        peak_n,
-        duration_s: 2e-3,
-    }];
-    let mut sim = Simulator::new(&s)?;
-    let mut fb: Box<dyn FeedbackSource> = match source {
-        AccelerationSource::None => Box::new(ScaleFeedback),
-        AccelerationSource::Accelerometer => Box::new(AccelerometerFeedback),
-        AccelerationSource::Estimated | AccelerationSource::EstimatedSpringOnly => {
-            let set = ObserverSet::design(setup.params, s.sample_period_s, &GainDesign::default())?;
-            let mut f =
-                ObserverFeedback::new(TcpObserver::new(set, s.setpoint.start_m), false, true);
-            f.spring_only = source == AccelerationSource::EstimatedSpringOnly;
-            Box::new(f)
-        }
-    };
-    Ok((0..sim.len()).map(|_| sim.step_with(fb.as_mut())).collect())
 }
 
 /// Table 1 on the simulated test bed: the stiffness and damping claims, the force-command
@@ -1179,20 +1138,7 @@ pub fn recording(
                 },
             ],
         });
-        section.accuracy.push(accuracy(
-            "observer",
-            "std(ŷ − y) / std(u − y), equation (3)",
-            claim.ratio,
-            "",
-            4,
-        ));
-        section.accuracy.push(accuracy(
-            "observer",
-            "std(ŷ − y) / std(u − y), equations (1)/(2)",
-            claim1.ratio,
-            "",
-            4,
-        ));
+        observer_accuracy(&mut section.accuracy, "observer", &claim, &claim1);
         section.claims.deflection = Some(claim);
         let start = Instant::now();
         let table = sensitivity(

@@ -24,8 +24,6 @@ pub mod compute;
 pub mod markdown;
 pub mod plot;
 
-pub use compute::velocity_loop_response;
-
 use crate::observer::table1::Mode;
 
 /// The paper's three numbers.
