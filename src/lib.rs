@@ -9,6 +9,10 @@
 //!   matrices of the paper's equation (3).
 //! - [`sim`]: a simulated axis whose resonance follows the slide position, with sensors,
 //!   a cascade controller, set-points and excitation, driven by [`sim::Scenario`]s.
+//! - [`lti`]: the ground floor of the numerics — ZOH/FOH discretisation, the DARE, pole
+//!   placement, small linear algebra; [`sensors`]: the sensor figures.
+//! - [`observer`]: the TCP observer and its hot swap; [`ident`]: the identifiers;
+//!   [`pipeline`]: one axis's chain (validation, observer, identifiers, retuner, drift).
 //! - [`exchange`]: the `t,u,f,ddy,y` CSV exchange format.
 //!
 //! ```
@@ -20,13 +24,15 @@
 
 pub mod exchange;
 pub mod ident;
+pub mod lti;
 pub mod model;
 pub mod observer;
 pub mod pipeline;
 pub mod report;
 pub mod sample;
+pub mod sensors;
 pub mod service;
 pub mod sim;
 
-pub use model::{ModalParams, ParamError, PhysicalParams};
+pub use model::{ModalParams, ParamError, PerParam, PhysicalParams};
 pub use sample::Sample;

@@ -83,6 +83,81 @@ pub struct ModalParams {
     mu: f64,
 }
 
+/// One value for each of the four modal parameters, in the order `wn, xi, M1, mu`: a
+/// relative tolerance, a standard deviation, a random walk. What travelled as `[f64; 4]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PerParam<T> {
+    /// For the natural frequency `wn`.
+    pub wn: T,
+    /// For the damping ratio `xi`.
+    pub xi: T,
+    /// For the slide mass `M1`.
+    pub m1: T,
+    /// For the mass ratio `mu`.
+    pub mu: T,
+}
+
+impl<T: Copy> PerParam<T> {
+    /// The same value for all four.
+    pub const fn splat(v: T) -> Self {
+        Self {
+            wn: v,
+            xi: v,
+            m1: v,
+            mu: v,
+        }
+    }
+
+    /// The four values in the order `wn, xi, M1, mu` (for loops over the parameters).
+    pub const fn to_array(self) -> [T; 4] {
+        [self.wn, self.xi, self.m1, self.mu]
+    }
+
+    /// Each value through `f`.
+    pub fn map<U>(self, mut f: impl FnMut(T) -> U) -> PerParam<U> {
+        PerParam {
+            wn: f(self.wn),
+            xi: f(self.xi),
+            m1: f(self.m1),
+            mu: f(self.mu),
+        }
+    }
+
+    /// The parameters' wire names with their values: `wn_rad_s, xi, m1_kg, mu`.
+    pub fn named(self) -> [(&'static str, T); 4] {
+        [
+            ("wn_rad_s", self.wn),
+            ("xi", self.xi),
+            ("m1_kg", self.m1),
+            ("mu", self.mu),
+        ]
+    }
+}
+
+impl<T: Copy> From<[T; 4]> for PerParam<T> {
+    fn from([wn, xi, m1, mu]: [T; 4]) -> Self {
+        Self { wn, xi, m1, mu }
+    }
+}
+
+impl PerParam<f64> {
+    /// Checks that every value is finite and `>= 0`, naming `what.wn_rad_s` etc. otherwise.
+    pub fn check_non_negative(&self, what: &str) -> Result<(), ParamError> {
+        for (name, v) in self.named() {
+            check_non_negative(&format!("{what}.{name}"), v)?;
+        }
+        Ok(())
+    }
+
+    /// Checks that every value is finite and `> 0`.
+    pub fn check_positive(&self, what: &str) -> Result<(), ParamError> {
+        for (name, v) in self.named() {
+            check_positive(&format!("{what}.{name}"), v)?;
+        }
+        Ok(())
+    }
+}
+
 /// The same axis in physical terms: masses, stiffness and damping coefficient.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhysicalParams {
@@ -154,6 +229,15 @@ impl ModalParams {
     /// Mass ratio `mu = M2/M1`.
     pub fn mu(&self) -> f64 {
         self.mu
+    }
+    /// The four parameters as a [`PerParam`].
+    pub fn per_param(&self) -> PerParam<f64> {
+        PerParam {
+            wn: self.wn,
+            xi: self.xi,
+            m1: self.m1,
+            mu: self.mu,
+        }
     }
     /// Headstock mass `M2 = mu M1` [kg].
     pub fn m2(&self) -> f64 {

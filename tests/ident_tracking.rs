@@ -3,10 +3,10 @@
 
 use flexid::ident::drift::{DriftConfig, DriftTracker};
 use flexid::ident::ekf::{Ekf, EkfConfig};
-use flexid::ident::retune::{RetuneConfig, Retuner};
 use flexid::ident::{Estimate, Identifier};
 use flexid::model::ModalParams;
 use flexid::observer::{ObserverSet, ObserverSlot, TcpObserver};
+use flexid::pipeline::{RetuneConfig, Retuner};
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 use std::f64::consts::PI;
 
@@ -99,7 +99,7 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
     let mut ekf = Ekf::new(EkfConfig::new(start_params));
     let slot = ObserverSlot::new(design(start_params));
     let mut tuned = TcpObserver::with_slot(slot.clone(), 0.0);
-    let mut retuner = Retuner::new(cfg.clone(), slot, start_params, period, true);
+    let mut retuner = Retuner::new(cfg.clone(), slot, start_params, period);
     // Frozen at the start-of-travel parameters.
     let mut frozen = TcpObserver::new(design(start_params), 0.0);
     let window = 10_000; // 1 s
@@ -129,19 +129,25 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
             all_d.append(&mut d);
         }
     }
-    retuner.finish();
     let (overall_t, overall_f) = (std(&all_t) / std(&all_d), std(&all_f) / std(&all_d));
     println!(
         "traverse: std(ŷ-y)/std(u-y) tuned {overall_t:.3} (worst 1 s window {worst_tuned:.3}), frozen at start-of-travel {overall_f:.3} (worst {worst_frozen:.3}); {} swaps",
         tuned.swaps()
     );
+    // The retuner runs inline (deterministic): measured worst window 0.052, overall 0.068
+    // tuned against 0.555 frozen (8.2x), 116 swaps. Tolerances about twice those figures.
     assert!(
-        worst_tuned <= 0.3,
-        "tuned observer: worst window {worst_tuned}"
+        worst_tuned <= 0.10,
+        "tuned observer: worst window {worst_tuned} (measured 0.052)"
     );
     assert!(
-        overall_f > 1.2 * overall_t,
-        "frozen {overall_f} vs tuned {overall_t}"
+        overall_f > 4.0 * overall_t,
+        "frozen {overall_f} vs tuned {overall_t} (measured 8.2x)"
+    );
+    assert!(
+        (60..=230).contains(&tuned.swaps()),
+        "{} swaps (measured 116)",
+        tuned.swaps()
     );
     assert!(tuned.swaps() >= 5 && retuner.log().len() as u64 >= tuned.swaps());
 }
@@ -180,11 +186,11 @@ fn the_map_stays_bounded_whatever_the_positions() {
 fn the_swap_log_keeps_the_newest_and_counts_them_all() {
     // 1500 swaps (wn alternating by 5 %): the log keeps the newest SWAP_LOG_KEPT, numbered,
     // and `log_since` hands out each swap once.
-    use flexid::ident::retune::SWAP_LOG_KEPT;
     use flexid::ident::{Figures, ParamStd, Status};
+    use flexid::pipeline::SWAP_LOG_KEPT;
     let base = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
     let slot = ObserverSlot::new(ObserverSet::design(base, 1e-4, &Default::default()).unwrap());
-    let mut retuner = Retuner::new(RetuneConfig::default(), slot, base, 1e-4, false);
+    let mut retuner = Retuner::new(RetuneConfig::default(), slot, base, 1e-4);
     let mut seen = 0u64;
     let mut handed_out = 0usize;
     for k in 0..1500 {
@@ -207,7 +213,7 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
                 resets: 0,
             },
         };
-        assert!(retuner.offer(&e));
+        assert!(retuner.offer(&e).is_some());
         if k % 7 == 0 {
             let (new, total) = retuner.log_since(seen);
             handed_out += new.len();

@@ -231,3 +231,77 @@ fn default_kalman_design_is_stable_across_frequencies_and_periods() {
         }
     }
 }
+
+/// Regression (issue 12): `ObserverSlot::publish` did a compare-and-swap of the set, then a
+/// separate store of the version; two racing publishers could leave the announced version
+/// below the set in place, and the observer then counted a swap on every sample.
+#[test]
+fn racing_publishers_never_make_the_version_go_backwards() {
+    use flexid::observer::ObserverSlot;
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+    let set = ObserverSet::design(p, 1e-4, &GainDesign::default()).unwrap();
+    let slot = ObserverSlot::new(set.clone());
+    let mut observer = TcpObserver::with_slot(slot.clone(), 0.0);
+    const PUBLISHERS: u64 = 4;
+    const EACH: u64 = 2000;
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let mut seen = Vec::new();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..PUBLISHERS)
+            .map(|_| {
+                let (slot, set) = (slot.clone(), set.clone());
+                scope.spawn(move || {
+                    (0..EACH)
+                        .map(|_| slot.publish(set.clone()))
+                        .collect::<Vec<u64>>()
+                })
+            })
+            .collect();
+        // The observer steps while the publishers race; the announced version it reads
+        // must never decrease.
+        scope.spawn(|| {
+            let mut last = 0;
+            while !done.load(std::sync::atomic::Ordering::Acquire) {
+                let v = slot.version();
+                assert!(v >= last, "announced version went from {last} to {v}");
+                last = v;
+            }
+        });
+        let mut t = 0.0;
+        while handles.iter().any(|h| !h.is_finished()) {
+            observer.step(&Sample {
+                t,
+                u: 0.0,
+                f: 0.0,
+                ddy: Some(0.0),
+                y: None,
+            });
+            t += 1e-4;
+        }
+        for h in handles {
+            seen.extend(h.join().unwrap());
+        }
+        done.store(true, std::sync::atomic::Ordering::Release);
+    });
+    // Every publish got its own version, 2 ..= 1 + PUBLISHERS * EACH.
+    seen.sort_unstable();
+    let expected: Vec<u64> = (2..=1 + PUBLISHERS * EACH).collect();
+    assert_eq!(seen, expected);
+    assert_eq!(slot.version(), 1 + PUBLISHERS * EACH);
+    assert_eq!(slot.load().version, slot.version());
+    // Once the publishers are done, the observer takes the last set once and then stops
+    // swapping: at most one swap per published version, none per sample.
+    let swaps_before = observer.swaps();
+    for k in 0..100 {
+        observer.step(&Sample {
+            t: 1.0 + k as f64 * 1e-4,
+            u: 0.0,
+            f: 0.0,
+            ddy: Some(0.0),
+            y: None,
+        });
+    }
+    assert_eq!(observer.set().version, slot.version());
+    assert!(observer.swaps() - swaps_before <= 1);
+    assert!(observer.swaps() <= PUBLISHERS * EACH);
+}

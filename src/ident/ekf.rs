@@ -20,9 +20,9 @@
 #![allow(non_snake_case)]
 
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
-use crate::model::ModalParams;
-use crate::observer::SensorNoise;
+use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 use crate::sample::Sample;
+use crate::sensors::SensorNoise;
 use nalgebra::{SMatrix, SVector};
 
 type Vector8 = SVector<f64, 8>;
@@ -46,15 +46,15 @@ const XI_MAX: f64 = 0.99;
 pub struct EkfConfig {
     /// Initial guess of the parameters.
     pub initial: ModalParams,
-    /// Relative standard deviation of the initial guess, `[wn, xi, M1, mu]`.
-    pub initial_rel_std: [f64; 4],
-    /// Random walk of each parameter's logarithm [1/√s], `[wn, xi, M1, mu]`: how fast the
-    /// filter follows a change (0.05: about 5 % in one second).
-    pub random_walk_per_sqrt_s: [f64; 4],
+    /// Relative standard deviation of the initial guess.
+    pub initial_rel_std: PerParam<f64>,
+    /// Random walk of each parameter's logarithm [1/√s]: how fast the filter follows a
+    /// change (0.05: about 5 % in one second).
+    pub random_walk_per_sqrt_s: PerParam<f64>,
     /// The sensor figures (accelerometer, force, scale, unmodelled slide forces).
     pub noise: SensorNoise,
     /// Relative standard deviations under which the estimate is `converged`.
-    pub converged_rel_std: [f64; 4],
+    pub converged_rel_std: PerParam<f64>,
     /// Window of the innovation statistics [s].
     pub nis_window_s: f64,
     /// Mean normalised innovation squared above which the filter is reset. Each term is
@@ -79,6 +79,40 @@ pub struct EkfConfig {
     /// motion states are still corrected): an impact or a cutting force on the TCP is not
     /// in the model and must not be explained by it.
     pub outlier_gate_sigma: f64,
+    /// What the filter does when things go wrong or well: gaps, resets, remembering.
+    pub policy: EkfPolicy,
+}
+
+/// The filter's decisions around its equations, each a named figure rather than a literal
+/// in the code.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfPolicy {
+    /// A sample interval this long or longer [s] (or not positive) restarts the motion
+    /// states instead of being integrated over.
+    pub max_step_s: f64,
+    /// How often a consistent state is remembered as the last good one [s].
+    pub remember_every_s: f64,
+    /// The mean NIS under which a state counts as consistent enough to remember.
+    pub remember_nis_below: f64,
+    /// After a reset, the last good parameters' variances are multiplied by this.
+    pub reset_param_variance_factor: f64,
+    /// After a reset with sound motion states, their variances are multiplied by this.
+    pub reset_motion_variance_factor: f64,
+    /// How long a reset is reported as `diverged` [s].
+    pub reset_reported_s: f64,
+}
+
+impl Default for EkfPolicy {
+    fn default() -> Self {
+        Self {
+            max_step_s: 1.0,
+            remember_every_s: 0.1,
+            remember_nis_below: 3.0,
+            reset_param_variance_factor: 4.0,
+            reset_motion_variance_factor: 100.0,
+            reset_reported_s: 0.1,
+        }
+    }
 }
 
 impl EkfConfig {
@@ -86,8 +120,8 @@ impl EkfConfig {
     pub fn new(initial: ModalParams) -> Self {
         Self {
             initial,
-            initial_rel_std: [0.3, 1.0, 0.3, 0.5],
-            random_walk_per_sqrt_s: [0.02, 0.02, 0.0125, 0.05],
+            initial_rel_std: [0.3, 1.0, 0.3, 0.5].into(),
+            random_walk_per_sqrt_s: [0.02, 0.02, 0.0125, 0.05].into(),
             // Unmodelled slide forces: 20 N, an order above the observer's, covers friction
             // transients and the error of interpolating the force inside a sample (which
             // otherwise biases xi).
@@ -95,14 +129,56 @@ impl EkfConfig {
                 unmodelled_force_n: 20.0,
                 ..SensorNoise::default()
             },
-            converged_rel_std: [0.005, 0.1, 0.01, 0.02],
+            converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
             nis_window_s: 0.05,
             nis_limit: 20.0,
             excitation_threshold: 2.0,
             current_loop_time_constant_s: None,
             disturbance_bandwidth_hz: Some(2.0),
             outlier_gate_sigma: 5.0,
+            policy: EkfPolicy::default(),
         }
+    }
+
+    /// Checks every figure, naming the first bad one (`ekf.nis_limit`, …).
+    pub fn validate(&self) -> Result<(), ParamError> {
+        self.initial_rel_std.check_positive("ekf.initial_rel_std")?;
+        self.random_walk_per_sqrt_s
+            .check_non_negative("ekf.random_walk_per_sqrt_s")?;
+        self.converged_rel_std
+            .check_positive("ekf.converged_rel_std")?;
+        self.noise.validate()?;
+        check_positive("ekf.nis_window_s", self.nis_window_s)?;
+        check_positive("ekf.nis_limit", self.nis_limit)?;
+        check_positive("ekf.outlier_gate_sigma", self.outlier_gate_sigma)?;
+        crate::model::check_non_negative("ekf.excitation_threshold", self.excitation_threshold)?;
+        if let Some(tau) = self.current_loop_time_constant_s {
+            check_positive("ekf.current_loop_time_constant_s", tau)?;
+        }
+        if let Some(hz) = self.disturbance_bandwidth_hz {
+            check_positive("ekf.disturbance_bandwidth_hz", hz)?;
+        }
+        if !(self.nis_limit < self.outlier_gate_sigma * self.outlier_gate_sigma) {
+            return Err(ParamError::new(
+                "ekf.nis_limit",
+                self.nis_limit,
+                "must be below outlier_gate_sigma² (clipped terms could never reach it)",
+            ));
+        }
+        let p = &self.policy;
+        check_positive("ekf.policy.max_step_s", p.max_step_s)?;
+        check_positive("ekf.policy.remember_every_s", p.remember_every_s)?;
+        check_positive("ekf.policy.remember_nis_below", p.remember_nis_below)?;
+        check_positive(
+            "ekf.policy.reset_param_variance_factor",
+            p.reset_param_variance_factor,
+        )?;
+        check_positive(
+            "ekf.policy.reset_motion_variance_factor",
+            p.reset_motion_variance_factor,
+        )?;
+        crate::model::check_non_negative("ekf.policy.reset_reported_s", p.reset_reported_s)?;
+        Ok(())
     }
 }
 
@@ -282,7 +358,8 @@ impl Ekf {
         ekf
     }
 
-    fn set_parameters(&mut self, p: ModalParams, rel_std: [f64; 4]) {
+    fn set_parameters(&mut self, p: ModalParams, rel_std: PerParam<f64>) {
+        let rel_std = rel_std.to_array();
         self.x[WN] = p.wn().ln();
         self.x[XI] = p.xi().max(1e-4).ln();
         self.x[M1] = p.m1().ln();
@@ -421,7 +498,7 @@ impl Ekf {
         }
         if excited {
             for i in 0..4 {
-                P[(4 + i, 4 + i)] += sq(self.cfg.random_walk_per_sqrt_s[i]) * dt;
+                P[(4 + i, 4 + i)] += sq(self.cfg.random_walk_per_sqrt_s.to_array()[i]) * dt;
             }
         }
         self.P = (P + P.transpose()) * 0.5;
@@ -487,7 +564,7 @@ impl Ekf {
                         self.P[(i, j)] = if j >= 4 { P[(i, j)] } else { 0.0 };
                         self.P[(j, i)] = self.P[(i, j)];
                     }
-                    self.P[(i, i)] *= 4.0;
+                    self.P[(i, i)] *= self.cfg.policy.reset_param_variance_factor;
                 }
             }
             None => {
@@ -498,7 +575,7 @@ impl Ekf {
         if motion_ok {
             // The motion goes on: keep its states, make them less certain.
             for i in 0..4 {
-                self.P[(i, i)] *= 100.0;
+                self.P[(i, i)] *= self.cfg.policy.reset_motion_variance_factor;
             }
         } else {
             self.motion_reset(s);
@@ -543,7 +620,7 @@ impl Identifier for Ekf {
             return;
         };
         let dt = s.t - prev.t;
-        if !(dt > 0.0 && dt < 1.0) {
+        if !(dt > 0.0 && dt < self.cfg.policy.max_step_s) {
             // Out of order, repeated, or a long gap: restart the motion states here.
             self.motion_reset(s);
             self.previous = Some(*s);
@@ -611,7 +688,7 @@ impl Identifier for Ekf {
         self.previous = Some(*s);
         // Finite every sample; positive definite (an 8x8 Cholesky, about 80 ns) after an
         // outlier, every `PD_CHECK_EVERY` samples and before a state is remembered as good.
-        let every = ((0.1 / dt) as u64).max(1);
+        let every = ((self.cfg.policy.remember_every_s / dt) as u64).max(1);
         let remember = self.samples.is_multiple_of(every);
         let finite = self.x.iter().all(|v| v.is_finite()) && self.P.iter().all(|v| v.is_finite());
         let check = std::mem::take(&mut self.check_covariance)
@@ -626,8 +703,8 @@ impl Identifier for Ekf {
             self.reset(s);
             return;
         }
-        // Remember a good state every 0.1 s of consistent innovations.
-        if self.nis < 3.0 && remember {
+        // Remember a good state at the policy's cadence, when the innovations are consistent.
+        if self.nis < self.cfg.policy.remember_nis_below && remember {
             self.last_good = Some((self.x, self.P));
         }
     }
@@ -637,13 +714,13 @@ impl Identifier for Ekf {
         let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
         let rel = self.rel_std();
         let excitation = self.excitation_power.sqrt() / self.cfg.noise.acc_noise_m_s2;
-        // A reset is reported for 0.1 s.
-        let hold = (0.1 / self.dt) as u64;
+        // A reset is reported for a while.
+        let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
         let status = if self.since_reset < hold {
             Status::Diverged
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std[i]) {
+        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i]) {
             Status::Converged
         } else {
             Status::Converging

@@ -4,13 +4,12 @@
 //!
 //! Architecture invariant: no IO, no async, no JSON here. Identifiers take [`Sample`]s and
 //! give [`Estimate`]s; what to do with them (swap observers, store, serve) is decided
-//! elsewhere.
+//! elsewhere (the pipeline). `ident` builds on `lti` and `sensors`, never on `observer`.
 
 pub mod consistency;
 pub mod drift;
 pub mod ekf;
 pub mod modal;
-pub mod retune;
 pub mod rls;
 pub mod svf;
 
@@ -59,7 +58,9 @@ pub struct ParamStd {
 /// The figures behind a status.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Figures {
-    /// Mean normalised innovation squared over the recent window (1 when consistent).
+    /// Mean normalised innovation squared over the recent window (1 when consistent): the
+    /// EKF's innovations over their predicted variance; for the RLS, the flexible mode's
+    /// a-priori residual over what the sensor noise alone would give.
     pub nis: f64,
     /// Excitation measure (identifier-specific; compared with `excitation_threshold`).
     pub excitation: f64,

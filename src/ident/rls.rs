@@ -19,9 +19,9 @@
 
 use super::svf::{Svf, SvfDesign};
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
-use crate::model::ModalParams;
-use crate::observer::SensorNoise;
+use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 use crate::sample::Sample;
+use crate::sensors::SensorNoise;
 use nalgebra::{SMatrix, SVector};
 
 /// A-priori residuals beyond this many standard deviations are outliers.
@@ -133,6 +133,11 @@ impl<const N: usize> RlsCore<N> {
         self.P
     }
 
+    /// The exponentially weighted mean squared a-priori residual (outliers clipped).
+    pub fn residual_power(&self) -> f64 {
+        self.residual_power
+    }
+
     /// Updates so far.
     pub fn updates(&self) -> u64 {
         self.updates
@@ -163,7 +168,7 @@ pub struct RlsConfig {
     /// Velocity over which `sgn` changes sign [m/s].
     pub coulomb_smoothing_m_s: f64,
     /// Relative standard deviations under which the estimate is `converged`.
-    pub converged_rel_std: [f64; 4],
+    pub converged_rel_std: PerParam<f64>,
 }
 
 impl RlsConfig {
@@ -178,8 +183,23 @@ impl RlsConfig {
             excitation_window_s: 0.05,
             friction: true,
             coulomb_smoothing_m_s: 1e-3,
-            converged_rel_std: [0.005, 0.1, 0.01, 0.02],
+            converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
         }
+    }
+
+    /// Checks every figure, naming the first bad one (`rls.forgetting_time_s`, …).
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check_positive("rls.forgetting_time_s", self.forgetting_time_s)?;
+        if let Some(hz) = self.svf_corner_hz {
+            check_positive("rls.svf_corner_hz", hz)?;
+        }
+        self.noise.validate()?;
+        crate::model::check_non_negative("rls.excitation_threshold", self.excitation_threshold)?;
+        check_positive("rls.excitation_window_s", self.excitation_window_s)?;
+        check_positive("rls.coulomb_smoothing_m_s", self.coulomb_smoothing_m_s)?;
+        self.converged_rel_std
+            .check_positive("rls.converged_rel_std")?;
+        Ok(())
     }
 }
 
@@ -256,6 +276,9 @@ pub struct Rls {
     mode: RlsCore<2>,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
+    /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
+    /// regressor and its output (for its normalised residual).
+    mode_floor: [f64; 2],
     power: [f64; 3],
     samples: u64,
     /// `samples` when the filters last started (they settle before anything is learnt).
@@ -299,6 +322,10 @@ impl Rls {
             sa * d.noise_gain(0),
             (sq(su * d.noise_gain(2)) + sq(sa * d.noise_gain(0))).sqrt(),
         ];
+        let mode_floor = [
+            (sq(su * d.noise_gain(3)) + sq(sa * d.noise_gain(1))).sqrt(),
+            sa * d.noise_gain(2),
+        ];
         Self {
             period: period_s,
             correlation: 1.0 / (lambda_svf * period_s),
@@ -306,6 +333,7 @@ impl Rls {
             force,
             mode,
             floor,
+            mode_floor,
             power: [0.0; 3],
             samples: 0,
             started_at: 0,
@@ -325,6 +353,20 @@ impl Rls {
     pub fn friction(&self) -> [f64; 3] {
         let th = self.force.theta();
         [th[2], th[3], th[4]]
+    }
+
+    /// The flexible mode's mean squared a-priori residual over what the sensor noise alone
+    /// would give through the filter at the current parameters: about 1 (or below, where
+    /// the noise figures are conservative) when the model explains the accelerometer, far
+    /// above when a force or a dynamic the model lacks drives it.
+    pub fn normalised_residual(&self) -> f64 {
+        if self.mode.updates() == 0 {
+            return 1.0;
+        }
+        let th = self.mode.theta();
+        let expected =
+            sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]);
+        self.mode.residual_power() / expected.max(f64::MIN_POSITIVE)
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -420,7 +462,8 @@ impl Identifier for Rls {
         let rel = [std_wn / wn, std_xi / p.xi(), sf[0] / m1, std_mu / p.mu()];
         let status = if min_exc < threshold {
             Status::InsufficientExcitation
-        } else if self.mode.updates() > 0 && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std[i])
+        } else if self.mode.updates() > 0
+            && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
         {
             Status::Converged
         } else {
@@ -433,7 +476,7 @@ impl Identifier for Rls {
             params: p,
             std,
             figures: Figures {
-                nis: 1.0,
+                nis: self.normalised_residual(),
                 excitation: min_exc,
                 excitation_threshold: threshold,
                 resets: self.restarts,

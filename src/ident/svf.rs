@@ -11,7 +11,7 @@
 //! relations between them (`F = M1 u'' + M2 y''` holds between the filtered signals).
 #![allow(non_snake_case)]
 
-use crate::observer::foh;
+use crate::lti::foh;
 use nalgebra::{Matrix4, Vector4};
 
 /// The discretised filter, shared by all the signals of one identifier.

@@ -15,19 +15,16 @@
 //! Architecture invariant: no IO, no async, no JSON here; the per-sample path
 //! ([`TcpObserver::step`]) allocates nothing and takes no lock.
 
-pub mod discretise;
 mod feedback;
-pub mod linalg;
-pub mod place;
-pub mod riccati;
 pub mod sensitivity;
 mod set;
 pub mod table1;
 mod tcp;
 pub mod variants;
 
-pub use discretise::{DiscretiseError, foh, zoh};
+pub use crate::lti::{Dare, GainError, solve_dare, spectral_radius};
+pub use crate::lti::{DiscretiseError, foh, zoh};
+pub use crate::sensors::SensorNoise;
 pub use feedback::ObserverFeedback;
-pub use riccati::{Dare, GainError, solve_dare, spectral_radius};
-pub use set::{GainDesign, ObserverError, ObserverSet, SensorNoise};
+pub use set::{GainDesign, ObserverError, ObserverSet};
 pub use tcp::{EXTERNAL_FORCE_BANDWIDTH_HZ, ObserverSlot, TcpEstimate, TcpObserver, TcpState};

@@ -58,7 +58,8 @@ pub struct TcpEstimate {
 /// Where a producer publishes new observer sets for one running observer.
 ///
 /// `publish` may be called from any thread; the observer picks the newest set up at its
-/// next sample.
+/// next sample. Versions are strictly increasing: a set in place is never replaced by an
+/// older one, and each published version is counted as one swap at most.
 #[derive(Debug)]
 pub struct ObserverSlot {
     version: AtomicU64,
@@ -85,7 +86,9 @@ impl ObserverSlot {
             let next = Arc::new(set);
             let previous = self.current.compare_and_swap(&*current, next.clone());
             if Arc::ptr_eq(&previous, &current) {
-                self.version.store(version, Ordering::Release);
+                // Racing publishers finish in any order: the announced version only ever
+                // grows, so it never falls behind the set in place.
+                self.version.fetch_max(version, Ordering::AcqRel);
                 return version;
             }
             set = Arc::try_unwrap(next).unwrap_or_else(|a| (*a).clone());
@@ -200,7 +203,7 @@ impl TcpObserver {
     #[inline]
     pub fn step(&mut self, s: &Sample) -> TcpEstimate {
         if let Some(slot) = &self.slot
-            && slot.version.load(Ordering::Acquire) != self.set.version
+            && slot.version.load(Ordering::Acquire) > self.set.version
         {
             let set = slot.load();
             self.swap(set);

@@ -14,10 +14,9 @@
 //!   estimate misses the external force.
 #![allow(non_snake_case)]
 
-use super::discretise::zoh;
-use super::riccati::solve_dare;
 use super::set::ObserverError;
 use super::tcp::TcpEstimate;
+use crate::lti::{solve_dare, zoh};
 use crate::model::ModalParams;
 use crate::sample::Sample;
 use nalgebra::{Matrix1, Matrix2, RowVector2, Vector2};

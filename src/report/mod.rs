@@ -408,6 +408,9 @@ pub enum ReportError {
     /// The pipeline refused the samples.
     #[error(transparent)]
     Rejected(#[from] crate::pipeline::Rejection),
+    /// The pipeline could not be set up.
+    #[error(transparent)]
+    Pipeline(#[from] crate::pipeline::PipelineError),
     /// A figure could not be drawn.
     #[error("drawing {file}: {detail}")]
     Plot {

@@ -1,0 +1,172 @@
+//! What looks wrong with an axis's data that validation cannot see: a channel stuck, the
+//! accelerometer against the scale, an observer restarted after extreme input.
+
+use crate::ident::consistency::{AccelerometerCheck, ConsistencyConfig, Verdict};
+use crate::sample::Sample;
+
+/// Something wrong with an axis's data that validation cannot see (the values are finite
+/// and on time), as far as the pipeline can tell ([`super::AxisPipeline::health`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum HealthIssue {
+    /// A channel (`f` or `ddy`) has read the same value, bit for bit, for `samples`
+    /// samples since `since_t`. A live sensor's noise never does that; a frozen
+    /// acquisition, a disconnected channel or a saturated converter does. The scale is
+    /// not checked: a parked slide reads the same quantised position for long.
+    Stuck {
+        /// The channel.
+        channel: &'static str,
+        /// Time of the first of the repeated readings [s].
+        since_t: f64,
+        /// Readings so far.
+        samples: u64,
+    },
+    /// The observer's state overflowed on extreme (finite) input, or the scale read more
+    /// than [`OBSERVER_RESTART_INNOVATION_M`] from its prediction, and the observer was
+    /// restarted at rest at the sample at `t` (reported for
+    /// [`OBSERVER_RESTART_REPORTED_S`]).
+    ObserverRestarted {
+        /// Time of the sample [s].
+        t: f64,
+    },
+    /// The accelerometer's low-frequency content does not match the scale's second
+    /// derivative ([`crate::ident::consistency`]): a sign flipped, a wrong gain, or a
+    /// signal unrelated to this axis's motion.
+    Accelerometer {
+        /// What the check concluded.
+        verdict: Verdict,
+    },
+}
+
+impl std::fmt::Display for HealthIssue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            HealthIssue::Stuck {
+                channel,
+                since_t,
+                samples,
+            } => write!(
+                f,
+                "{channel} has read the same value for {samples} samples since t = {since_t} s: stuck sensor?"
+            ),
+            HealthIssue::ObserverRestarted { t } => {
+                write!(f, "the observer overflowed and restarted at t = {t} s")
+            }
+            HealthIssue::Accelerometer { verdict } => match verdict {
+                Verdict::SignFlipped { correlation } => write!(
+                    f,
+                    "ddy moves against the scale below 2 Hz (correlation {correlation:.2}): sign flipped?"
+                ),
+                Verdict::GainOff { gain } => write!(
+                    f,
+                    "ddy follows the scale with a gain of {gain:.3}: wrong sensitivity or units?"
+                ),
+                Verdict::Unrelated { correlation } => write!(
+                    f,
+                    "ddy does not follow the scale (correlation {correlation:.2}): another axis or a dead channel?"
+                ),
+                Verdict::Undecided | Verdict::Consistent { .. } => write!(f, "ddy is consistent"),
+            },
+        }
+    }
+}
+
+/// A scale reading this far from the observer's one-sample prediction [m] is no motion of
+/// any feed axis (1 m in one period is 10 km/s at 10 kHz): the observer restarts there.
+pub const OBSERVER_RESTART_INNOVATION_M: f64 = 1.0;
+
+/// How long an observer restart stays in the health report [s].
+pub const OBSERVER_RESTART_REPORTED_S: f64 = 1.0;
+
+/// A run of bit-identical readings of one channel.
+#[derive(Debug, Clone, Copy)]
+struct Repeat {
+    bits: u64,
+    since_t: f64,
+    samples: u64,
+}
+
+impl Repeat {
+    fn update(run: &mut Option<Repeat>, v: Option<f64>, t: f64) {
+        *run = match (v, *run) {
+            (None, _) => None,
+            (Some(v), Some(r)) if r.bits == v.to_bits() => Some(Repeat {
+                samples: r.samples + 1,
+                ..r
+            }),
+            (Some(v), _) => Some(Repeat {
+                bits: v.to_bits(),
+                since_t: t,
+                samples: 1,
+            }),
+        };
+    }
+}
+
+/// Watches one axis's samples for what [`HealthIssue`] names.
+#[derive(Debug, Clone)]
+pub(super) struct HealthMonitor {
+    /// Repeated readings of `f` and `ddy`.
+    repeats: [Option<Repeat>; 2],
+    /// The accelerometer against the scale.
+    acc_check: AccelerometerCheck,
+    /// Time of the last observer restart after an overflow.
+    observer_restarted_at: Option<f64>,
+    /// Readings a stuck channel repeats before it is reported.
+    stuck_samples: u64,
+}
+
+impl HealthMonitor {
+    pub(super) fn new(period_s: f64, stuck_after_s: f64) -> Self {
+        Self {
+            repeats: [None; 2],
+            acc_check: AccelerometerCheck::new(ConsistencyConfig::default(), period_s),
+            observer_restarted_at: None,
+            stuck_samples: (stuck_after_s / period_s).ceil().max(2.0) as u64,
+        }
+    }
+
+    /// One more sample.
+    pub(super) fn update(&mut self, s: &Sample) {
+        Repeat::update(&mut self.repeats[0], Some(s.f), s.t);
+        Repeat::update(&mut self.repeats[1], s.ddy, s.t);
+        if let Some(a) = s.ddy {
+            self.acc_check.update(s.u, a);
+        }
+    }
+
+    /// The observer restarted at the sample at `t`.
+    pub(super) fn observer_restarted(&mut self, t: f64) {
+        self.acc_check.restart();
+        self.observer_restarted_at = Some(t);
+    }
+
+    /// The estimators restarted (a long gap): the accelerometer check starts over.
+    pub(super) fn restart(&mut self) {
+        self.acc_check.restart();
+    }
+
+    /// What looks wrong at time `now` (empty: nothing). Not latched.
+    pub(super) fn issues(&self, now: Option<f64>) -> Vec<HealthIssue> {
+        let mut issues = Vec::new();
+        for (channel, run) in ["f", "ddy"].into_iter().zip(self.repeats) {
+            if let Some(r) = run.filter(|r| r.samples >= self.stuck_samples) {
+                issues.push(HealthIssue::Stuck {
+                    channel,
+                    since_t: r.since_t,
+                    samples: r.samples,
+                });
+            }
+        }
+        if let (Some(t), Some(now)) = (self.observer_restarted_at, now)
+            && now - t < OBSERVER_RESTART_REPORTED_S
+        {
+            issues.push(HealthIssue::ObserverRestarted { t });
+        }
+        match self.acc_check.verdict() {
+            Verdict::Undecided | Verdict::Consistent { .. } => {}
+            verdict => issues.push(HealthIssue::Accelerometer { verdict }),
+        }
+        issues
+    }
+}
