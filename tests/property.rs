@@ -361,30 +361,34 @@ fn sensor_faults_and_extreme_inputs_keep_the_identifiers_sane_and_they_recover()
         let e = pair.ekf.estimate();
         let ekf = rel_errors(&e, last);
         let rls = rel_errors(&pair.rls.estimate(), last);
-        // Recovered after 2 s (long faults) or ~4 s of good data. The EKF's xi
-        // follows slowly after a flipped accelerometer (+31 % 2 s later).
-        let xi_tol = if fault == Fault::FlippedDdy { 0.4 } else { 0.1 };
-        for (i, tol) in [0.005, xi_tol, 0.01, 0.02].into_iter().enumerate() {
+        // Recovered after 2 s (long faults) or ~4 s of good data. While the data are
+        // inconsistent both identifiers are `disturbed` and hold their last consistent
+        // state, so they come back where they were (issue 13; the EKF's xi was +31 % 2 s
+        // after a flipped accelerometer before, the RLS far off after a scale jump).
+        for (i, tol) in [0.005, 0.1, 0.01, 0.02].into_iter().enumerate() {
             assert!(
                 ekf[i].abs() <= tol,
                 "{fault:?}: EKF did not recover: {}",
                 fmt_err(ekf)
             );
         }
-        // The RLS does not recover within 4 s from a scale jump or an accelerometer at
-        // 1e200 (its estimate after the fault is far off; left as a known limitation).
-        let rls_recovers = !matches!(
-            fault,
-            Fault::Tiny | Fault::UJump | Fault::BigDdy | Fault::WildU
-        );
-        if rls_recovers {
-            for (i, tol) in [0.01, 0.05, 0.005, 0.01].into_iter().enumerate() {
-                assert!(
-                    rls[i].abs() <= tol,
-                    "{fault:?}: RLS did not recover: {}",
-                    fmt_err(rls)
-                );
-            }
+        // The RLS recovers from every fault (it used not to from a scale jump, 1e-300 or an
+        // accelerometer at 1e200: its filters rang for seconds; now an extreme residual
+        // restarts them and the regressions are held at their last consistent state).
+        for (i, tol) in [0.01, 0.05, 0.005, 0.01].into_iter().enumerate() {
+            assert!(
+                rls[i].abs() <= tol,
+                "{fault:?}: RLS did not recover: {} ({:?})",
+                fmt_err(rls),
+                pair.rls.estimate().status
+            );
+        }
+        for (name, e) in [("EKF", pair.ekf.estimate()), ("RLS", pair.rls.estimate())] {
+            assert!(
+                e.status.is_trusted(),
+                "{fault:?}: {name} still {:?} 3 s after the fault",
+                e.status
+            );
         }
         if matches!(
             fault,

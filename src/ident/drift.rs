@@ -21,7 +21,7 @@
 //! `confirm` consecutive estimates. `mu` does not depend on the position in the two-mass
 //! model: it has one global reference.
 
-use super::{Estimate, Status};
+use super::Estimate;
 use std::collections::{BTreeMap, VecDeque};
 
 /// Most bins of the resonance map (memory stays bounded per axis).
@@ -236,7 +236,7 @@ impl DriftTracker {
         });
         let dt = self.last_t.map_or(0.0, |t| (e.t - t).max(0.0));
         self.last_t = Some(e.t);
-        if !matches!(e.status, Status::Converging | Status::Converged) {
+        if !e.status.is_trusted() {
             self.converging_since = None;
             return None;
         }

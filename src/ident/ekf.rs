@@ -100,6 +100,15 @@ pub struct EkfPolicy {
     pub reset_motion_variance_factor: f64,
     /// How long a reset is reported as `diverged` [s].
     pub reset_reported_s: f64,
+    /// A mean NIS above this says the innovations hold a force or a dynamic the model does
+    /// not explain (a cutting force on the TCP, an unmodelled sensor lag): the filter is
+    /// `disturbed`, its parameters go back to the last consistent state and are held.
+    /// Clean data give 1.2–1.4 (parked), up to 2.4 at the traverse's reversals.
+    pub disturbed_nis_above: f64,
+    /// The mean NIS must stay under this for `disturbed_clear_s` before learning resumes.
+    pub disturbed_nis_below: f64,
+    /// How long the innovations must be consistent again before learning resumes [s].
+    pub disturbed_clear_s: f64,
 }
 
 impl Default for EkfPolicy {
@@ -111,6 +120,9 @@ impl Default for EkfPolicy {
             reset_param_variance_factor: 4.0,
             reset_motion_variance_factor: 100.0,
             reset_reported_s: 0.1,
+            disturbed_nis_above: 5.0,
+            disturbed_nis_below: 2.5,
+            disturbed_clear_s: 0.2,
         }
     }
 }
@@ -178,6 +190,15 @@ impl EkfConfig {
             p.reset_motion_variance_factor,
         )?;
         crate::model::check_non_negative("ekf.policy.reset_reported_s", p.reset_reported_s)?;
+        check_positive("ekf.policy.disturbed_nis_below", p.disturbed_nis_below)?;
+        if !(p.disturbed_nis_above > p.disturbed_nis_below) {
+            return Err(ParamError::new(
+                "ekf.policy.disturbed_nis_above",
+                p.disturbed_nis_above,
+                "must be above disturbed_nis_below",
+            ));
+        }
+        crate::model::check_non_negative("ekf.policy.disturbed_clear_s", p.disturbed_clear_s)?;
         Ok(())
     }
 }
@@ -265,7 +286,14 @@ pub struct Ekf {
     check_covariance: bool,
     /// Samples since the last reset (for the `diverged` status hold).
     since_reset: u64,
+    /// The newest state remembered as consistent, and the one before it (0.1–0.2 s older:
+    /// the newest may already hold the first samples of a disturbance).
     last_good: Option<(Vector8, Matrix8)>,
+    older_good: Option<(Vector8, Matrix8)>,
+    /// The innovations hold what the model does not explain: parameters held.
+    disturbed: bool,
+    /// How long the innovations have been consistent again while disturbed [s].
+    calm_s: f64,
 }
 
 fn sq(v: f64) -> f64 {
@@ -352,6 +380,9 @@ impl Ekf {
             check_covariance: false,
             since_reset: u64::MAX,
             last_good: None,
+            older_good: None,
+            disturbed: false,
+            calm_s: 0.0,
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -535,6 +566,50 @@ impl Ekf {
         e * e / s
     }
 
+    /// The parameters and their covariance from a remembered state, the variances
+    /// multiplied by `widen`; the motion states keep theirs (cross terms dropped).
+    fn restore_parameters(&mut self, (x, P): &(Vector8, Matrix8), widen: f64) {
+        for i in 4..8 {
+            self.x[i] = x[i];
+            for j in 0..8 {
+                self.P[(i, j)] = if j >= 4 { P[(i, j)] } else { 0.0 };
+                self.P[(j, i)] = self.P[(i, j)];
+            }
+            self.P[(i, i)] *= widen;
+        }
+    }
+
+    /// Follows the mean NIS into and out of the `disturbed` state: in, the parameters go
+    /// back to the older remembered consistent state (the newer one may already hold the
+    /// disturbance's first samples) and are held; out after `disturbed_clear_s` of
+    /// consistent innovations.
+    fn watch_disturbance(&mut self, dt: f64) {
+        let p = self.cfg.policy;
+        if !self.disturbed {
+            if self.nis > p.disturbed_nis_above {
+                self.disturbed = true;
+                self.calm_s = 0.0;
+                if let Some(good) = self.older_good.or(self.last_good) {
+                    self.restore_parameters(&good, 1.0);
+                    self.last_good = Some(good);
+                    self.older_good = None;
+                }
+            }
+        } else if self.nis < p.disturbed_nis_below {
+            self.calm_s += dt;
+            if self.calm_s >= p.disturbed_clear_s {
+                self.disturbed = false;
+            }
+        } else {
+            self.calm_s = 0.0;
+        }
+    }
+
+    /// Whether the innovations hold what the model does not explain (parameters held).
+    pub fn disturbed(&self) -> bool {
+        self.disturbed
+    }
+
     fn keep_physical(&mut self) {
         self.x[XI] = self.x[XI].min(XI_MAX.ln());
         for i in 0..8 {
@@ -555,17 +630,10 @@ impl Ekf {
         let motion_ok = (0..4).all(|i| self.x[i].is_finite())
             && positive_definite(&self.P.fixed_view::<4, 4>(0, 0).into_owned());
         match self.last_good {
-            Some((x, P)) => {
+            Some(good) => {
                 // The parameters (and their covariance) of the last good estimate, widened:
                 // whatever went wrong may have been a change of the axis.
-                for i in 4..8 {
-                    self.x[i] = x[i];
-                    for j in 0..8 {
-                        self.P[(i, j)] = if j >= 4 { P[(i, j)] } else { 0.0 };
-                        self.P[(j, i)] = self.P[(i, j)];
-                    }
-                    self.P[(i, i)] *= self.cfg.policy.reset_param_variance_factor;
-                }
+                self.restore_parameters(&good, self.cfg.policy.reset_param_variance_factor);
             }
             None => {
                 let initial = self.cfg.initial;
@@ -664,7 +732,8 @@ impl Identifier for Ekf {
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let mut nis = self.correct(&h, e, r_scale, !excited).min(clip);
+        let hold = !excited || self.disturbed;
+        let mut nis = self.correct(&h, e, r_scale, hold).min(clip);
         // Accelerometer, as a measurement of the spring acceleration.
         if let Some(a) = s.ddy {
             let (wn, xi, _, _) = self.params();
@@ -680,7 +749,7 @@ impl Identifier for Ekf {
             h[XI] = 2.0 * xi * wn * v;
             // The worse of the two measurements counts.
             nis = nis.max(
-                self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), !excited)
+                self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), hold)
                     .min(clip),
             );
         }
@@ -699,13 +768,14 @@ impl Identifier for Ekf {
             return;
         }
         self.nis += alpha * (nis - self.nis);
+        self.watch_disturbance(dt);
         if self.nis > self.cfg.nis_limit {
             self.reset(s);
             return;
         }
         // Remember a good state at the policy's cadence, when the innovations are consistent.
-        if self.nis < self.cfg.policy.remember_nis_below && remember {
-            self.last_good = Some((self.x, self.P));
+        if !self.disturbed && self.nis < self.cfg.policy.remember_nis_below && remember {
+            self.older_good = self.last_good.replace((self.x, self.P));
         }
     }
 
@@ -718,6 +788,8 @@ impl Identifier for Ekf {
         let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
         let status = if self.since_reset < hold {
             Status::Diverged
+        } else if self.disturbed {
+            Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
         } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i]) {

@@ -28,16 +28,29 @@ pub enum Status {
     /// The innovations were inconsistent with the model; the estimator was reset to its
     /// last good estimate.
     Diverged,
+    /// The data hold a force or a dynamic the model does not explain (a cutting force on
+    /// the TCP, an impact, an unmodelled sensor lag): the estimate is held at its last
+    /// consistent value and is not to be acted on until the status changes.
+    Disturbed,
 }
 
 impl Status {
-    /// The wire name (`converging`, `converged`, `insufficient_excitation`, `diverged`).
+    /// Whether an estimate with this status may be acted on (an observer swapped in, a
+    /// drift alarm raised): it is still learning or it has converged, and the data agree
+    /// with the model.
+    pub fn is_trusted(self) -> bool {
+        matches!(self, Status::Converging | Status::Converged)
+    }
+
+    /// The wire name (`converging`, `converged`, `insufficient_excitation`, `diverged`,
+    /// `disturbed`).
     pub fn as_str(self) -> &'static str {
         match self {
             Status::Converging => "converging",
             Status::Converged => "converged",
             Status::InsufficientExcitation => "insufficient_excitation",
             Status::Diverged => "diverged",
+            Status::Disturbed => "disturbed",
         }
     }
 }

@@ -28,6 +28,10 @@ use nalgebra::{SMatrix, SVector};
 const OUTLIER_GATE: f64 = 8.0;
 /// Largest `φᵀ P φ / λ` of an update.
 const MAX_SHRINK: f64 = 1e10;
+/// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
+const EXTREME_RATIO: f64 = 1e8;
+/// Window of the fast residual monitor [s].
+const DISTURBANCE_WINDOW_S: f64 = 0.02;
 /// Updates before the outlier gate applies (the residual power is known by then).
 const GATE_AFTER_UPDATES: u64 = 200;
 
@@ -169,6 +173,18 @@ pub struct RlsConfig {
     pub coulomb_smoothing_m_s: f64,
     /// Relative standard deviations under which the estimate is `converged`.
     pub converged_rel_std: PerParam<f64>,
+    /// The flexible mode's squared residual over its noise floor (averaged over 20 ms)
+    /// above which the accelerometer holds a force the model does not explain: the RLS is
+    /// `disturbed`, goes back to its last consistent regressions and stops learning.
+    /// Clean data stay under about 3, up to 6 just after a 30 % load step (the
+    /// regressions catch up); a cutting force gives 10–3000.
+    pub disturbed_ratio_above: f64,
+    /// The ratio must stay under this for `disturbed_clear_s` before learning resumes.
+    pub disturbed_ratio_below: f64,
+    /// How long the residual must be consistent again before learning resumes [s].
+    pub disturbed_clear_s: f64,
+    /// How often a consistent state is remembered [s].
+    pub remember_every_s: f64,
 }
 
 impl RlsConfig {
@@ -184,6 +200,10 @@ impl RlsConfig {
             friction: true,
             coulomb_smoothing_m_s: 1e-3,
             converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
+            disturbed_ratio_above: 12.0,
+            disturbed_ratio_below: 3.0,
+            disturbed_clear_s: 0.2,
+            remember_every_s: 0.1,
         }
     }
 
@@ -199,6 +219,16 @@ impl RlsConfig {
         check_positive("rls.coulomb_smoothing_m_s", self.coulomb_smoothing_m_s)?;
         self.converged_rel_std
             .check_positive("rls.converged_rel_std")?;
+        check_positive("rls.disturbed_ratio_below", self.disturbed_ratio_below)?;
+        if !(self.disturbed_ratio_above > self.disturbed_ratio_below) {
+            return Err(ParamError::new(
+                "rls.disturbed_ratio_above",
+                self.disturbed_ratio_above,
+                "must be above disturbed_ratio_below",
+            ));
+        }
+        crate::model::check_non_negative("rls.disturbed_clear_s", self.disturbed_clear_s)?;
+        check_positive("rls.remember_every_s", self.remember_every_s)?;
         Ok(())
     }
 }
@@ -266,6 +296,9 @@ impl Filtered {
     }
 }
 
+/// The force balance, the flexible mode and the parameters they gave.
+type Snapshot = (RlsCore<5>, RlsCore<2>, ModalParams);
+
 /// The two-mass RLS identifier.
 #[derive(Debug, Clone)]
 pub struct Rls {
@@ -279,6 +312,17 @@ pub struct Rls {
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
     /// regressor and its output (for its normalised residual).
     mode_floor: [f64; 2],
+    /// The flexible mode's squared a-priori residual over its noise floor, averaged over
+    /// `DISTURBANCE_WINDOW_S`: the fast monitor of forces the model does not explain.
+    residual_ratio: f64,
+    /// The accelerometer holds what the model does not explain: learning held.
+    disturbed: bool,
+    /// How long the monitor has been under `disturbed_ratio_below` while disturbed [s].
+    calm_s: f64,
+    /// The newest regressions remembered as consistent, and the one before (0.1–0.2 s
+    /// older), with their parameters.
+    last_good: Option<Snapshot>,
+    older_good: Option<Snapshot>,
     power: [f64; 3],
     samples: u64,
     /// `samples` when the filters last started (they settle before anything is learnt).
@@ -334,6 +378,11 @@ impl Rls {
             mode,
             floor,
             mode_floor,
+            residual_ratio: 1.0,
+            disturbed: false,
+            calm_s: 0.0,
+            last_good: None,
+            older_good: None,
             power: [0.0; 3],
             samples: 0,
             started_at: 0,
@@ -363,10 +412,60 @@ impl Rls {
         if self.mode.updates() == 0 {
             return 1.0;
         }
+        self.mode.residual_power() / self.mode_noise_variance()
+    }
+
+    /// Starts the filters again at the next sample, the excitation and residual measures
+    /// with them; the estimate is held.
+    fn restart_filters(&mut self) {
+        self.filtered.restart();
+        self.power = [0.0; 3];
+        self.residual_ratio = 1.0;
+        self.started_at = self.samples;
+        self.restarts += 1;
+    }
+
+    /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
+    /// regressions go back to the older remembered consistent state and stop learning;
+    /// out after `disturbed_clear_s` under `disturbed_ratio_below`.
+    fn watch_disturbance(&mut self) {
+        let cfg = &self.cfg;
+        if !self.disturbed {
+            if self.residual_ratio > cfg.disturbed_ratio_above {
+                self.disturbed = true;
+                self.calm_s = 0.0;
+                if let Some(good) = self.older_good.or(self.last_good) {
+                    (self.force, self.mode, self.last_valid) = good;
+                    self.last_good = Some(good);
+                    self.older_good = None;
+                }
+            }
+        } else if self.residual_ratio < cfg.disturbed_ratio_below {
+            self.calm_s += self.period;
+            if self.calm_s >= cfg.disturbed_clear_s {
+                self.disturbed = false;
+            }
+        } else {
+            self.calm_s = 0.0;
+        }
+    }
+
+    /// Whether the accelerometer holds what the model does not explain (learning held).
+    pub fn disturbed(&self) -> bool {
+        self.disturbed
+    }
+
+    /// The same ratio averaged over the last 20 ms only: the fast monitor.
+    pub fn residual_ratio(&self) -> f64 {
+        self.residual_ratio
+    }
+
+    /// What the sensor noise alone puts into the flexible mode's residual through the
+    /// filter, at the current parameters (regressor noise neglected in cross terms).
+    fn mode_noise_variance(&self) -> f64 {
         let th = self.mode.theta();
-        let expected =
-            sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]);
-        self.mode.residual_power() / expected.max(f64::MIN_POSITIVE)
+        (sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]))
+            .max(f64::MIN_POSITIVE)
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -400,19 +499,38 @@ impl Identifier for Rls {
         if !(self.filtered.finite() && self.power.iter().all(|p| p.is_finite())) {
             // Overflowed on extreme (finite) input: the filters restart at the next
             // sample, the excitation measure with them; the estimate is held.
-            self.filtered.restart();
-            self.power = [0.0; 3];
-            self.started_at = self.samples;
-            self.restarts += 1;
+            self.restart_filters();
             return;
         }
-        let fl = &self.filtered;
         let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
         // Wait for the filters to settle (four time constants) before learning.
         if self.samples - self.started_at < (4.0 * self.correlation) as u64 + 1 {
             return;
         }
+        if exc[2] >= threshold {
+            // The flexible mode's a-priori residual against what the noise alone gives.
+            let th = self.mode.theta();
+            let e = a2 - (th[0] * rel.0 + th[1] * rel.1);
+            let ratio = (e * e / self.mode_noise_variance()).min(1e12);
+            let beta = (self.period / DISTURBANCE_WINDOW_S).min(1.0);
+            if ratio.is_finite() {
+                self.residual_ratio += beta * (ratio - self.residual_ratio);
+            }
+            if self.residual_ratio > EXTREME_RATIO {
+                // No force on a machine does this: an extreme reading (1e300) rings in the
+                // filters for seconds. Start them again, as after an overflow.
+                self.restart_filters();
+                self.disturbed = true;
+                self.calm_s = 0.0;
+                return;
+            }
+            self.watch_disturbance();
+        }
+        if self.disturbed {
+            return;
+        }
+        let fl = &self.filtered;
         if exc[0] >= threshold && exc[1] >= threshold {
             let friction = if self.cfg.friction { 1.0 } else { 0.0 };
             let phi = SVector::from([
@@ -440,6 +558,15 @@ impl Identifier for Rls {
                 self.last_valid = p;
             }
         }
+        let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
+        if self.mode.updates() > 0
+            && self.residual_ratio < self.cfg.disturbed_ratio_below
+            && self.samples.is_multiple_of(every)
+        {
+            self.older_good = self
+                .last_good
+                .replace((self.force, self.mode, self.last_valid));
+        }
     }
 
     fn estimate(&self) -> Estimate {
@@ -460,7 +587,9 @@ impl Identifier for Rls {
         let threshold = self.cfg.excitation_threshold;
         let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
         let rel = [std_wn / wn, std_xi / p.xi(), sf[0] / m1, std_mu / p.mu()];
-        let status = if min_exc < threshold {
+        let status = if self.disturbed {
+            Status::Disturbed
+        } else if min_exc < threshold {
             Status::InsufficientExcitation
         } else if self.mode.updates() > 0
             && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])

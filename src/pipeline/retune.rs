@@ -10,7 +10,7 @@
 //! once per `min_interval_s`: deterministic, no thread, no lock.
 
 use super::ring::SeqRing;
-use crate::ident::{Estimate, Status};
+use crate::ident::Estimate;
 use crate::model::{ModalParams, ParamError, PerParam, check_non_negative};
 use crate::observer::{GainDesign, ObserverSet, ObserverSlot, SensorNoise};
 use std::sync::Arc;
@@ -117,7 +117,7 @@ impl Retuner {
     /// Offers an estimate; designs and publishes a new set when it should. Returns the
     /// swap made, if any.
     pub fn offer(&mut self, e: &Estimate) -> Option<SwapRecord> {
-        if !matches!(e.status, Status::Converging | Status::Converged)
+        if !e.status.is_trusted()
             || e.t - self.last_request_t < self.cfg.min_interval_s
             || !self.wants_swap(e)
         {

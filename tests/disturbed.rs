@@ -1,0 +1,145 @@
+//! The `disturbed` status (issue 13): a force on the TCP that the model does not explain is
+//! recognised within 0.5 s, the estimate is held at its last consistent value and is not
+//! trusted; clean recordings never raise it.
+
+use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::rls::{Rls, RlsConfig};
+use flexid::ident::{Identifier, Status};
+use flexid::model::ModalParams;
+use flexid::sim::{Record, Scenario, Simulator, builtin};
+
+fn run(s: &Scenario) -> Vec<Record> {
+    Simulator::new(s).unwrap().collect()
+}
+
+fn truth(r: &Record) -> ModalParams {
+    let t = r.truth;
+    ModalParams::new(t.wn_rad_s, t.xi, t.m1_kg, t.mu).unwrap()
+}
+
+/// Seeds of the sweeps (`FLEXID_SEEDS` for more).
+fn seeds() -> u64 {
+    std::env::var("FLEXID_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3)
+}
+
+#[test]
+fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_holds_them() {
+    // `cutting`: 150 N mean + 80 N at 120 Hz on the TCP from 1 s to 11 s while feeding.
+    for seed in 1..=seeds() {
+        let s = Scenario {
+            seed,
+            duration_s: 4.0,
+            ..builtin::by_name("cutting").unwrap()
+        };
+        let records = run(&s);
+        let start = truth(&records[0]);
+        let mut ekf = Ekf::new(EkfConfig::new(start));
+        let mut rls = Rls::new(RlsConfig::new(start), s.sample_period_s);
+        let (mut ekf_before, mut rls_before) = (None, None);
+        let (mut ekf_flagged, mut rls_flagged) = (None::<f64>, None::<f64>);
+        let (mut ekf_held, mut rls_held) = (None, None);
+        let (mut ekf_constant, mut rls_constant) = (true, true);
+        let mut ekf_untrusted_after = true;
+        let mut rls_untrusted_after = true;
+        for r in &records {
+            ekf.update(&r.sample);
+            rls.update(&r.sample);
+            let t = r.sample.t;
+            let (e, q) = (ekf.estimate(), rls.estimate());
+            if t < 1.0 {
+                ekf_before = Some(e.params);
+                rls_before = Some(q.params);
+                continue;
+            }
+            if ekf_flagged.is_none() && e.status == Status::Disturbed {
+                ekf_flagged = Some(t);
+            }
+            if rls_flagged.is_none() && q.status == Status::Disturbed {
+                rls_flagged = Some(t);
+            }
+            if t > 1.5 {
+                ekf_untrusted_after &= !e.status.is_trusted();
+                rls_untrusted_after &= !q.status.is_trusted();
+                ekf_constant &= *ekf_held.get_or_insert(e.params) == e.params;
+                rls_constant &= *rls_held.get_or_insert(q.params) == q.params;
+            }
+        }
+        let (te, tr) = (
+            ekf_flagged.unwrap_or(f64::NAN),
+            rls_flagged.unwrap_or(f64::NAN),
+        );
+        println!(
+            "seed {seed}: disturbed after {:.3} s (EKF), {:.3} s (RLS)",
+            te - 1.0,
+            tr - 1.0
+        );
+        assert!(te - 1.0 <= 0.5, "seed {seed}: EKF flagged at {te}");
+        assert!(tr - 1.0 <= 0.5, "seed {seed}: RLS flagged at {tr}");
+        assert!(
+            ekf_untrusted_after,
+            "seed {seed}: EKF trusted while cutting"
+        );
+        assert!(
+            rls_untrusted_after,
+            "seed {seed}: RLS trusted while cutting"
+        );
+        // Held at the last consistent value (the state remembered 0.1-0.2 s before the cut,
+        // so within 2 % of the last estimate before it), constant while the force lasts.
+        assert!(
+            ekf_constant && rls_constant,
+            "seed {seed}: estimate moved while held"
+        );
+        for (name, before, now) in [
+            ("EKF", ekf_before.unwrap(), ekf.estimate().params),
+            ("RLS", rls_before.unwrap(), rls.estimate().params),
+        ] {
+            let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+            assert!(
+                rel(now.wn(), before.wn()) < 0.02 && rel(now.m1(), before.m1()) < 0.02,
+                "seed {seed}: {name} held far from its pre-cut value: {before:?} -> {now:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn clean_recordings_never_raise_disturbed() {
+    for name in ["parked_prbs", "traverse", "sweep", "load_change", "ageing"] {
+        for seed in 1..=seeds() {
+            let s = Scenario {
+                seed,
+                ..builtin::by_name(name).unwrap()
+            };
+            let records = run(&s);
+            let start = truth(&records[0]);
+            let mut ekf = Ekf::new(EkfConfig::new(start));
+            let mut rls = Rls::new(RlsConfig::new(start), s.sample_period_s);
+            let (mut max_nis, mut max_ratio) = (0.0f64, 0.0f64);
+            for r in &records {
+                ekf.update(&r.sample);
+                rls.update(&r.sample);
+                let (e, q) = (ekf.estimate(), rls.estimate());
+                max_nis = max_nis.max(e.figures.nis);
+                max_ratio = max_ratio.max(rls.residual_ratio());
+                assert_ne!(
+                    e.status,
+                    Status::Disturbed,
+                    "{name} seed {seed}: EKF at {}",
+                    r.sample.t
+                );
+                assert_ne!(
+                    q.status,
+                    Status::Disturbed,
+                    "{name} seed {seed}: RLS at {}",
+                    r.sample.t
+                );
+            }
+            println!(
+                "{name} seed {seed}: max EKF NIS {max_nis:.2}, max RLS residual ratio {max_ratio:.2}"
+            );
+        }
+    }
+}
