@@ -4,12 +4,12 @@
 use flexid::Sample;
 use flexid::model::ModalParams;
 use flexid::observer::sensitivity::{DEFAULT_ERRORS, Parameter, sensitivity};
-use flexid::observer::table1::{
+use flexid::observer::{GainDesign, ObserverFeedback, ObserverSet, ObserverSlot, TcpObserver};
+use flexid::report::experiments::table1::{
     AccelerationSource, LoopSetup, command_noise, compliance, ideal_velocity_loop_mode,
     velocity_loop_mode,
 };
-use flexid::observer::variants::{TcpOnlyObserver, Variant, VariantNoise};
-use flexid::observer::{GainDesign, ObserverFeedback, ObserverSet, ObserverSlot, TcpObserver};
+use flexid::report::experiments::variants::{TcpOnlyObserver, Variant, VariantNoise};
 use flexid::sim::scenario::TcpForce;
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 use std::sync::Arc;

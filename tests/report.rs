@@ -4,11 +4,11 @@
 
 use flexid::Sample;
 use flexid::model::ModalParams;
-use flexid::observer::table1::velocity_loop_response;
-use flexid::observer::table1::{
+use flexid::observer::{GainDesign, ObserverSet, TcpObserver};
+use flexid::report::experiments::table1::velocity_loop_response;
+use flexid::report::experiments::table1::{
     AccelerationSource, LoopSetup, autoregressive_poles, compliance, velocity_loop_mode,
 };
-use flexid::observer::{GainDesign, ObserverSet, TcpObserver};
 use flexid::sim::scenario::Excitation;
 use flexid::sim::{Simulator, builtin};
 use std::path::{Path, PathBuf};

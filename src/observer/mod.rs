@@ -22,9 +22,7 @@ pub mod place;
 pub mod riccati;
 pub mod sensitivity;
 mod set;
-pub mod table1;
 mod tcp;
-pub mod variants;
 
 pub use discretise::{DiscretiseError, foh, zoh};
 pub use feedback::ObserverFeedback;

@@ -1,11 +1,14 @@
 //! `flexid report`: the paper's figures and claims, reproduced on the simulated axis (or
 //! on a user's recording) and described as SVG charts and a markdown report.
 //!
-//! Three layers, none of which does IO:
+//! Four layers, none of which does IO:
+//! - [`experiments`]: the paper's experiments that are not the observer itself (table 1
+//!   on the simulated axis, the weaker observer variants).
 //! - [`compute`]: runs the built-in scenarios (or analyses a recording) by calling the
-//!   library (`sim`, `observer`, `ident`, `pipeline`) and returns a [`Section`]: the
-//!   claims, the accuracy and timing figures and the figures as data ([`Figure`]: panels
-//!   of decimated series, with axis labels and units).
+//!   library (`sim`, `observer`, `ident`, `pipeline`, [`experiments`]) and returns a
+//!   [`Section`]: the claims, the accuracy and timing figures and the figures as data
+//!   ([`Figure`]: panels of decimated series, with axis labels and units); one file per
+//!   experiment.
 //! - [`plot`]: draws a [`Figure`] into an SVG string with `plotters`. No numerics.
 //! - [`markdown`]: writes `REPORT.md` from a [`Report`]. No numerics.
 //!
@@ -21,10 +24,11 @@
 //! ```
 
 pub mod compute;
+pub mod experiments;
 pub mod markdown;
 pub mod plot;
 
-use crate::observer::table1::Mode;
+use experiments::table1::Mode;
 
 /// The paper's three numbers.
 pub mod paper {
@@ -401,7 +405,7 @@ pub enum ReportError {
     Observer(#[from] crate::observer::ObserverError),
     /// A closed-loop experiment failed.
     #[error(transparent)]
-    Experiment(#[from] crate::observer::table1::ExperimentError),
+    Experiment(#[from] experiments::table1::ExperimentError),
     /// The modal analysis failed.
     #[error(transparent)]
     Modal(#[from] crate::ident::modal::ModalError),

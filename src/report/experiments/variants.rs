@@ -14,11 +14,8 @@
 //!   estimate misses the external force.
 #![allow(non_snake_case)]
 
-use super::discretise::zoh;
-use super::riccati::solve_dare;
-use super::set::ObserverError;
-use super::tcp::TcpEstimate;
 use crate::model::ModalParams;
+use crate::observer::{ObserverError, TcpEstimate, solve_dare, zoh};
 use crate::sample::Sample;
 use nalgebra::{Matrix1, Matrix2, RowVector2, Vector2};
 

@@ -15,10 +15,8 @@
 //! [`ideal_velocity_loop_poles`] is the closed form they are checked against: the
 //! continuous two-mass plant, a PI velocity loop and an ideal TCP acceleration.
 
-use super::feedback::ObserverFeedback;
-use super::set::{GainDesign, ObserverError, ObserverSet};
-use super::tcp::TcpObserver;
 use crate::model::ModalParams;
+use crate::observer::{GainDesign, ObserverError, ObserverFeedback, ObserverSet, TcpObserver};
 use crate::sim::scenario::{ControllerConfig, Scenario, TcpForce};
 use crate::sim::{FeedbackSource, Record, ScenarioError, Simulator};
 use nalgebra::{Complex, DMatrix, DVector, SMatrix};
