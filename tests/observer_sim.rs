@@ -1,14 +1,11 @@
 //! The observer on the simulated axis: TCP position and acceleration against simulation
-//! truth, the paper's weaker variants, hot swap, figure 5, and the closed loop.
+//! truth, the paper's weaker variants, hot swap, figure 5, and the closed loop (table 1 is
+//! in `tests/table1.rs`).
 
 use flexid::Sample;
 use flexid::model::ModalParams;
 use flexid::observer::sensitivity::{DEFAULT_ERRORS, Parameter, sensitivity};
 use flexid::observer::{GainDesign, ObserverFeedback, ObserverSet, ObserverSlot, TcpObserver};
-use flexid::report::experiments::table1::{
-    AccelerationSource, LoopSetup, command_noise, compliance, ideal_velocity_loop_mode,
-    velocity_loop_mode,
-};
 use flexid::report::experiments::variants::{TcpOnlyObserver, Variant, VariantNoise};
 use flexid::sim::scenario::TcpForce;
 use flexid::sim::{Record, Scenario, Simulator, builtin};
@@ -427,99 +424,6 @@ fn estimated_tcp_position_feedback_cuts_the_tcp_error_after_the_impact() {
         "TCP error rms over 0.5 s after the impact: scale feedback {scale:.3e} m, estimated TCP feedback {estimated:.3e} m"
     );
     assert!(estimated < scale);
-}
-
-/// Table 1 at `Ka = 2 (M1 + M2)` (three-fold predicted), velocity gain raised by the same
-/// factor, on the 40 Hz test bed.
-fn table_1() -> LoopSetup {
-    LoopSetup::test_bed(2.0)
-}
-
-#[test]
-fn table_1_stiffness_against_a_slow_tcp_force_rises_as_one_plus_ka_over_total_mass() {
-    // A 2 Hz, 100 N TCP force: quasi-static against the 40 Hz mode, where 1 + Ka/(M1+M2)
-    // holds (the rigid-body figure). Stiffness = force / amplitude of the slide's motion.
-    let setup = table_1();
-    let predicted = setup.stiffness_factor();
-    let base = compliance(&setup, AccelerationSource::None, 100.0, 2.0).unwrap();
-    let rise = |source, f| base_at(&setup, f) / compliance(&setup, source, 100.0, f).unwrap();
-    let estimated = rise(AccelerationSource::Estimated, 2.0);
-    let raw = rise(AccelerationSource::Accelerometer, 2.0);
-    let spring = rise(AccelerationSource::EstimatedSpringOnly, 2.0);
-    println!(
-        "table 1 stiffness at 2 Hz, Ka = {:.0} kg (predicted {predicted:.2}x; without acceleration loop {:.1} N/um): estimated TCP acceleration {estimated:.2}x, raw accelerometer {raw:.2}x, C x only {spring:.2}x",
-        setup.ka_kg,
-        100.0 / base * 1e-6,
-    );
-    for f in [5.0, 10.0] {
-        println!(
-            "  at {f} Hz: estimated {:.2}x, raw {:.2}x",
-            rise(AccelerationSource::Estimated, f),
-            rise(AccelerationSource::Accelerometer, f)
-        );
-    }
-    assert!(
-        (estimated / predicted - 1.0).abs() < 0.10,
-        "estimated {estimated}"
-    );
-    assert!((raw / predicted - 1.0).abs() < 0.10, "raw {raw}");
-    // The spring acceleration alone lacks P/M2: the loop pushes with the force, not against it.
-    assert!(spring < 1.0, "C x only {spring}");
-}
-
-fn base_at(setup: &LoopSetup, f: f64) -> f64 {
-    compliance(setup, AccelerationSource::None, 100.0, f).unwrap()
-}
-
-#[test]
-fn table_1_damping_of_the_closed_velocity_loop_rises() {
-    // Position loop open, a 300 N impact on the TCP, the ringing of u - y fitted.
-    let setup = table_1();
-    let mode = |source| velocity_loop_mode(&setup, source, 300.0).unwrap();
-    let (none, estimated, raw) = (
-        mode(AccelerationSource::None),
-        mode(AccelerationSource::Estimated),
-        mode(AccelerationSource::Accelerometer),
-    );
-    let ideal = |source| ideal_velocity_loop_mode(&setup, source).unwrap();
-    let (ideal_none, ideal_ka) = (
-        ideal(AccelerationSource::None),
-        ideal(AccelerationSource::Estimated),
-    );
-    println!(
-        "table 1 damping of the closed velocity loop, Ka = {:.0} kg: none {:.3} at {:.1} Hz (closed form {:.3} at {:.1} Hz); estimated TCP acceleration {:.3} at {:.1} Hz (+{:.0} %; closed form with an ideal acceleration {:.3} at {:.1} Hz); raw accelerometer {:.3} at {:.1} Hz",
-        setup.ka_kg,
-        none.damping,
-        none.frequency_hz,
-        ideal_none.damping,
-        ideal_none.frequency_hz,
-        estimated.damping,
-        estimated.frequency_hz,
-        100.0 * (estimated.damping / none.damping - 1.0),
-        ideal_ka.damping,
-        ideal_ka.frequency_hz,
-        raw.damping,
-        raw.frequency_hz,
-    );
-    // The simulated loops agree with the closed form (current loop and sampling aside).
-    assert!((none.damping / ideal_none.damping - 1.0).abs() < 0.10);
-    assert!((none.frequency_hz / ideal_none.frequency_hz - 1.0).abs() < 0.05);
-    assert!((estimated.damping / ideal_ka.damping - 1.0).abs() < 0.10);
-    // The paper: +40 %.
-    assert!(estimated.damping > 1.4 * none.damping);
-}
-
-#[test]
-fn estimated_acceleration_feedback_is_far_quieter_than_the_raw_accelerometer() {
-    let setup = table_1();
-    let est = command_noise(&setup, AccelerationSource::Estimated).unwrap();
-    let raw = command_noise(&setup, AccelerationSource::Accelerometer).unwrap();
-    let none = command_noise(&setup, AccelerationSource::None).unwrap();
-    println!(
-        "force command noise with Ka = {:.0} kg: estimated TCP acceleration {est:.2} N, raw accelerometer {raw:.2} N (no acceleration loop {none:.2} N)",
-        setup.ka_kg
-    );
-    assert!(raw > 5.0 * est, "raw {raw} vs estimated {est}");
 }
 
 #[test]

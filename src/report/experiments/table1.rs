@@ -8,9 +8,12 @@
 //!   The stiffness of the control loops is its inverse; `MODEL.md` section 6 predicts it
 //!   rises by `1 + Ka/(M1+M2)` when the velocity gain is raised by the same factor (the
 //!   rigid-body figure, valid well below the resonance).
-//! - [`velocity_loop_mode`]: the least-damped oscillatory pole of the closed velocity loop
-//!   (position loop open), fitted to the deflection `u - y` ringing after a TCP impact by
-//!   an autoregressive model (exact for a noiseless linear response of that order).
+//! - [`velocity_loop_mode`]: the flexible pole of the closed velocity loop (position loop
+//!   open), fitted to the deflection `u - y` ringing after a TCP impact by an
+//!   autoregressive model (exact for a noiseless linear response of that order). Of the
+//!   fitted poles it is the one nearest the closed form's flexible pole: the model's
+//!   other poles fit what is left (the slow rigid-body motion, noise) and may lie
+//!   anywhere, e.g. a nearly real pair at 200 Hz.
 //!
 //! [`ideal_velocity_loop_poles`] is the closed form they are checked against: the
 //! continuous two-mass plant, a PI velocity loop and an ideal TCP acceleration.
@@ -198,6 +201,21 @@ impl Mode {
             damping: -s.re / s.norm(),
         }
     }
+
+    /// The pole in the upper half plane [rad/s]: `|s| (-ζ + j √(1 - ζ²))`.
+    pub fn pole(&self) -> Complex<f64> {
+        let w = std::f64::consts::TAU * self.frequency_hz;
+        let d = self.damping.clamp(-1.0, 1.0);
+        Complex::new(-d * w, (1.0 - d * d).sqrt() * w)
+    }
+}
+
+/// The mode of `modes` whose pole lies nearest that of `reference` in the s-plane.
+pub fn nearest_mode(modes: impl IntoIterator<Item = Mode>, reference: Mode) -> Option<Mode> {
+    let at = reference.pole();
+    modes
+        .into_iter()
+        .min_by(|a, b| (a.pole() - at).norm().total_cmp(&(b.pole() - at).norm()))
 }
 
 /// Length of the impact pulse of the velocity-loop experiments [s].
@@ -227,8 +245,8 @@ pub fn velocity_loop_response(
 
 /// The flexible mode of the closed velocity loop, from the deflection ringing after a
 /// `peak_n` TCP impact: the position loop is opened, an AR(4) model is fitted by least
-/// squares to `u - y` over 0.15 s after the impact, and the oscillatory pole with the
-/// largest frequency under 500 Hz is returned.
+/// squares to `u - y` over 0.15 s after the impact, and of its oscillatory poles the one
+/// nearest the closed form's flexible pole ([`ideal_velocity_loop_mode`]) is returned.
 pub fn velocity_loop_mode(
     setup: &LoopSetup,
     source: AccelerationSource,
@@ -242,12 +260,9 @@ pub fn velocity_loop_mode(
         .filter(|r| window.contains(&r.truth.t))
         .map(|r| r.truth.u - r.truth.y)
         .collect();
+    let flexible = ideal_velocity_loop_mode(setup, source).ok_or(ExperimentError::NoMode)?;
     let period = setup.scenario.sample_period_s;
-    autoregressive_poles(&d, 4, period)
-        .into_iter()
-        .filter(|m| m.frequency_hz < 500.0)
-        .max_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz))
-        .ok_or(ExperimentError::NoMode)
+    nearest_mode(autoregressive_poles(&d, 4, period), flexible).ok_or(ExperimentError::NoMode)
 }
 
 /// The oscillatory poles (upper half plane, continuous time) of an AR(`order`) model
@@ -302,10 +317,21 @@ pub fn ideal_velocity_loop_poles(p: &ModalParams, kv: f64, ti: f64, ka: f64) -> 
         .collect()
 }
 
-/// The least-damped oscillatory pole of [`ideal_velocity_loop_poles`] for `setup` and
-/// the source's gains.
+/// The flexible pole of [`ideal_velocity_loop_poles`] for `setup` and the source's gains:
+/// of the oscillatory poles, the one whose motion is most a deflection between slide and
+/// TCP. For a pole `s` the mode's TCP motion is `g` times its deflection `d = u - y`, with
+/// `g = (wn² + 2 xi wn s) / s²` (the TCP row of the plant), and its slide motion `1 + g`
+/// times; the share `|d| / (|u| + |y|) = 1 / (|g| + |1 + g|)` is near 0 for the slow
+/// rigid-body pair of the PI loop (slide and TCP move together) and of order 1 for the
+/// flexible pole.
 pub fn ideal_velocity_loop_mode(setup: &LoopSetup, source: AccelerationSource) -> Option<Mode> {
     let c = setup.controller(source);
+    let (wn, xi) = (setup.params.wn(), setup.params.xi());
+    let deflection_share = |m: &Mode| {
+        let s = m.pole();
+        let g = (s * (2.0 * xi * wn) + wn * wn) / (s * s);
+        1.0 / (g.norm() + (g + 1.0).norm())
+    };
     ideal_velocity_loop_poles(
         &setup.params,
         c.velocity_gain_n_s_per_m,
@@ -313,7 +339,7 @@ pub fn ideal_velocity_loop_mode(setup: &LoopSetup, source: AccelerationSource) -
         c.acceleration_feedback_kg,
     )
     .into_iter()
-    .min_by(|a, b| a.damping.total_cmp(&b.damping))
+    .max_by(|a, b| deflection_share(a).total_cmp(&deflection_share(b)))
 }
 
 /// Standard deviation of the force command [N] on the parked axis without a TCP force,
@@ -333,4 +359,58 @@ pub fn command_noise(
         .collect();
     let m = cmd.iter().sum::<f64>() / cmd.len() as f64;
     Ok((cmd.iter().map(|x| (x - m).powi(2)).sum::<f64>() / cmd.len() as f64).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mode(frequency_hz: f64, damping: f64) -> Mode {
+        Mode {
+            frequency_hz,
+            damping,
+        }
+    }
+
+    #[test]
+    fn a_mode_round_trips_through_its_pole() {
+        let m = mode(84.96, 0.4907);
+        let back = Mode::of(m.pole());
+        assert!((back.frequency_hz - m.frequency_hz).abs() < 1e-9);
+        assert!((back.damping - m.damping).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_nearest_mode_is_the_flexible_one_not_the_highest_frequency() {
+        // What an AR(4) fit of seed 3's ringing gives: the flexible pole and a nearly real
+        // pair at 200 Hz that "the highest frequency under 500 Hz" used to pick.
+        let fitted = [mode(84.65, 0.4932), mode(199.0, 0.996)];
+        let closed_form = mode(83.55, 0.4722);
+        assert_eq!(nearest_mode(fitted, closed_form), Some(fitted[0]));
+        assert_eq!(nearest_mode([], closed_form), None);
+    }
+
+    #[test]
+    fn the_closed_forms_flexible_pole_is_the_deflection_mode_not_the_pi_pair() {
+        let setup = LoopSetup::test_bed(2.0);
+        for source in [AccelerationSource::None, AccelerationSource::Estimated] {
+            let c = setup.controller(source);
+            let all = ideal_velocity_loop_poles(
+                &setup.params,
+                c.velocity_gain_n_s_per_m,
+                c.velocity_integral_time_s,
+                c.acceleration_feedback_kg,
+            );
+            let flexible = ideal_velocity_loop_mode(&setup, source).unwrap();
+            // Two oscillatory pairs: the PI loop's rigid-body pair (slide and TCP together,
+            // far below the 40 Hz mode) and the flexible pole above it.
+            assert_eq!(all.len(), 2, "{all:?}");
+            let slow = all.iter().find(|m| **m != flexible).unwrap();
+            assert!(slow.frequency_hz < 30.0, "{slow:?}");
+            assert!(flexible.frequency_hz > 45.0, "{flexible:?}");
+        }
+        let none = ideal_velocity_loop_mode(&setup, AccelerationSource::None).unwrap();
+        // BENCHMARKS.md: 0.158 at 49.5 Hz.
+        assert!((none.damping - 0.1575).abs() < 5e-4 && (none.frequency_hz - 49.55).abs() < 0.01);
+    }
 }
