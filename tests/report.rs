@@ -1,13 +1,15 @@
 //! `flexid report`, driven as a user would: a shortened report of the built-in scenarios,
-//! its figures and its numbers against the library's for the same seed, and a report on a
-//! recording without the TCP reference.
+//! its figures, and its claims against independent figures for the same seed (the
+//! deflection ratio recomputed here, the closed form of the velocity loop, the rigid-body
+//! stiffness, the paper's floors) with the verdict column agreeing; the verdict column on
+//! claims that fail; and a report on a recording without the TCP reference.
 
 use flexid::Sample;
 use flexid::model::ModalParams;
 use flexid::observer::{GainDesign, ObserverSet, TcpObserver};
-use flexid::report::experiments::table1::velocity_loop_response;
 use flexid::report::experiments::table1::{
-    AccelerationSource, LoopSetup, autoregressive_poles, compliance, velocity_loop_mode,
+    AccelerationSource, LoopSetup, autoregressive_poles, ideal_velocity_loop_mode, nearest_mode,
+    velocity_loop_response,
 };
 use flexid::sim::scenario::Excitation;
 use flexid::sim::{Simulator, builtin};
@@ -74,7 +76,7 @@ fn check_svg(path: &Path) -> usize {
 }
 
 #[test]
-fn a_quick_report_draws_every_figure_and_its_numbers_are_the_librarys() {
+fn a_quick_report_draws_every_figure_and_its_claims_hold_against_independent_figures() {
     let dir = temp_dir("quick");
     let started = std::time::Instant::now();
     let out = flexid()
@@ -140,52 +142,100 @@ fn a_quick_report_draws_every_figure_and_its_numbers_are_the_librarys() {
     println!("{line}");
     assert!(
         (number_after(line, "= ") - ratio).abs() <= 5e-5,
-        "ratio {ratio}"
+        "the report's ratio against {ratio}: {line}"
     );
     assert!((number_after(line, "**") - 100.0 * (1.0 - ratio)).abs() <= 0.05 + 1e-9);
-    assert_eq!(line.ends_with("| yes |"), ratio <= 0.3, "{line}");
+    // The claim, against the paper's floor: 70 % less error than the scale.
+    assert!(
+        ratio <= 0.3,
+        "deflection error only {:.1} % less than the scale (ratio {ratio:.4}; paper: 70 %)",
+        100.0 * (1.0 - ratio)
+    );
+    assert!(line.ends_with("| yes |"), "the verdict disagrees: {line}");
 
-    // Damping: the closed velocity loop's mode without and with the estimated TCP acceleration.
+    // Damping: the closed velocity loop's flexible pole without and with the estimated TCP
+    // acceleration, against the closed form (continuous plant, PI loop, ideal TCP
+    // acceleration) and the paper's +40 %.
     let mut setup = LoopSetup::test_bed(2.0);
     setup.scenario.seed = SEED;
-    let mode = |src| velocity_loop_mode(&setup, src, 300.0).unwrap();
-    let (none, est, raw) = (
-        mode(AccelerationSource::None),
-        mode(AccelerationSource::Estimated),
-        mode(AccelerationSource::Accelerometer),
+    let ideal = |src| ideal_velocity_loop_mode(&setup, src).unwrap();
+    let (ideal_none, ideal_ka) = (
+        ideal(AccelerationSource::None),
+        ideal(AccelerationSource::Estimated),
     );
-    let rise = 100.0 * (est.damping / none.damping - 1.0);
     let line = row(&md, "| damping of the closed velocity loop");
     println!("{line}");
+    let rise = number_after(line, "**");
+    let measured = |after: &str| {
+        let at = line
+            .find(after)
+            .unwrap_or_else(|| panic!("no {after:?} in {line}"))
+            + after.len();
+        let rest = &line[at..];
+        (number_after(rest, ""), number_after(rest, " at "))
+    };
+    let none = measured("**: ");
+    let est = measured("→ ");
+    let raw = measured("raw accelerometer ");
+    for (what, (d, f), cf, f_bound) in [
+        ("no acceleration loop", none, ideal_none, 0.05),
+        ("estimated TCP acceleration", est, ideal_ka, 0.05),
+        // The raw accelerometer lags (its bandwidth): 8-9 % high in frequency.
+        ("raw accelerometer", raw, ideal_ka, 0.15),
+    ] {
+        assert!(
+            (d / cf.damping - 1.0).abs() <= 0.10,
+            "{what}: damping {d} against the closed form's {:.4}",
+            cf.damping
+        );
+        assert!(
+            (f / cf.frequency_hz - 1.0).abs() <= f_bound,
+            "{what}: {f} Hz against the closed form's {:.2} Hz",
+            cf.frequency_hz
+        );
+    }
+    // (The dampings are shown to 4 decimals, the rise to 1.)
     assert!(
-        (number_after(line, "**") - rise).abs() <= 0.05 + 1e-9,
-        "rise {rise}"
+        (rise - 100.0 * (est.0 / none.0 - 1.0)).abs() <= 0.25,
+        "the rise {rise} is not that of the dampings shown: {line}"
     );
-    assert!((number_after(line, "**: ") - none.damping).abs() <= 5e-5);
-    assert!((number_after(line, "→ ") - est.damping).abs() <= 5e-5);
-    assert!((number_after(line, "raw accelerometer ") - raw.damping).abs() <= 5e-5);
-    assert_eq!(line.ends_with("| yes |"), rise >= 40.0, "{line}");
+    assert!(
+        rise >= 40.0,
+        "damping rises by {rise:+.1} % (paper: +40 %; closed form {:+.1} %)",
+        100.0 * (ideal_ka.damping / ideal_none.damping - 1.0)
+    );
+    assert!(line.ends_with("| yes |"), "the verdict disagrees: {line}");
 
-    // Stiffness against a 2 Hz, 100 N TCP force.
-    let c = |src| compliance(&setup, src, 100.0, 2.0).unwrap();
-    let base = c(AccelerationSource::None);
-    let (k_est, k_raw) = (
-        base / c(AccelerationSource::Estimated),
-        base / c(AccelerationSource::Accelerometer),
-    );
+    // Stiffness against a 2 Hz, 100 N TCP force: the rigid-body figure 1 + Ka/(M1+M2) from
+    // the axis's masses (three-fold at Ka = 2 (M1+M2)), within the paper's "about".
+    let plant = &builtin::by_name("step_impact").unwrap().plant;
+    let predicted = 1.0 + setup.ka_kg / (plant.m1_kg * (1.0 + plant.mu));
+    assert!((predicted - 3.0).abs() < 1e-12);
     let line = row(&md, "| stiffness against a 2 Hz TCP force");
     println!("{line}");
-    assert!((number_after(line, "**") - k_est).abs() <= 5e-4, "{k_est}");
-    assert!((number_after(line, "(M1+M2) = ") - setup.stiffness_factor()).abs() <= 5e-4);
-    assert!((number_after(line, "raw accelerometer ") - k_raw).abs() <= 5e-4);
-    assert_eq!(
+    let (k_est, k_raw) = (
+        number_after(line, "**"),
+        number_after(line, "raw accelerometer "),
+    );
+    assert!((number_after(line, "(M1+M2) = ") - predicted).abs() <= 5e-4);
+    for (what, k) in [
+        ("estimated TCP acceleration", k_est),
+        ("raw accelerometer", k_raw),
+    ] {
+        assert!(
+            (k / predicted - 1.0).abs() <= 0.1,
+            "{what}: stiffness {k}x against the predicted {predicted}x"
+        );
+    }
+    let spring = number_after(line, "C x̂ alone ");
+    assert!(spring < 1.0, "C x̂ alone: {spring}x (a weaker axis)");
+    assert!(
         line.contains("| yes (within 10 % of 3x) |"),
-        (k_est / 3.0 - 1.0).abs() <= 0.1,
-        "{line}"
+        "the verdict disagrees: {line}"
     );
 
     // Figures 7/8 are the damping experiment itself: the AR(4) fit of their trace over the
-    // same window gives the same mode.
+    // same window, its pole nearest the closed form's, gives the report's figure.
     let records =
         velocity_loop_response(&setup, AccelerationSource::Estimated, 300.0, 0.5, 0.7).unwrap();
     let window: Vec<f64> = records
@@ -193,14 +243,11 @@ fn a_quick_report_draws_every_figure_and_its_numbers_are_the_librarys() {
         .filter(|r| (0.503..0.65).contains(&r.truth.t))
         .map(|r| r.truth.u - r.truth.y)
         .collect();
-    let from_trace = autoregressive_poles(&window, 4, 1e-4)
-        .into_iter()
-        .filter(|m| m.frequency_hz < 500.0)
-        .max_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz))
-        .unwrap();
+    let from_trace = nearest_mode(autoregressive_poles(&window, 4, 1e-4), ideal_ka).unwrap();
     assert!(
-        (from_trace.damping - est.damping).abs() < 1e-9,
-        "{from_trace:?} vs {est:?}"
+        (from_trace.damping - est.0).abs() <= 5e-5
+            && (from_trace.frequency_hz - est.1).abs() <= 0.05,
+        "{from_trace:?} vs the report's {est:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -269,4 +316,75 @@ fn a_recording_without_y_skips_the_figures_that_need_the_tcp_reference() {
     let fn_hz = number_after(modal, "started from fn ");
     assert!((fn_hz / 34.23 - 1.0).abs() < 0.01, "{modal}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A report whose claims all fail: the verdict column must say so, row by row.
+#[test]
+fn the_verdict_column_says_no_for_claims_that_fail() {
+    use flexid::report::experiments::table1::Mode;
+    use flexid::report::{
+        Claims, Damping, Deflection, Report, ReportOptions, Section, Source, Stiffness, markdown,
+    };
+    let mode = |damping, frequency_hz| Mode {
+        frequency_hz,
+        damping,
+    };
+    let claims = |ratio: f64, damped: f64, stiffer: f64| Claims {
+        deflection: Some(Deflection {
+            on: "step_impact".into(),
+            ratio,
+            scale_error_m: 1e-6,
+            estimate_error_m: ratio * 1e-6,
+            samples: 1000,
+        }),
+        damping: Some(Damping {
+            ka_kg: 160.0,
+            none: mode(0.2, 50.0),
+            estimated: mode(0.2 * damped, 80.0),
+            raw: mode(0.2 * damped, 90.0),
+            ideal_none: None,
+            ideal_estimated: None,
+        }),
+        stiffness: Some(Stiffness {
+            ka_kg: 160.0,
+            frequency_hz: 2.0,
+            base_n_per_m: 1e6,
+            estimated: stiffer,
+            raw: stiffer,
+            spring_only: 0.7,
+            predicted: 3.0,
+            higher: vec![],
+        }),
+        unavailable: vec![],
+    };
+    let md = |c: Claims| {
+        markdown::report(&Report {
+            options: ReportOptions::default(),
+            sections: vec![Section {
+                title: "claims".into(),
+                source: Source::Simulated,
+                claims: c,
+                figures: vec![],
+                skipped: vec![],
+                accuracy: vec![],
+                timing: vec![],
+            }],
+        })
+    };
+    // Just short of each claim: 69 % less error, +39 % damping, 2.69x (10.3 % short of 3x).
+    let failing = md(claims(0.31, 1.39, 2.69));
+    assert!(row(&failing, "| deflection error").ends_with("| **no** |"));
+    assert!(row(&failing, "| damping of the closed velocity loop").ends_with("| **no** |"));
+    assert!(
+        row(&failing, "| stiffness against a 2 Hz TCP force")
+            .ends_with("| **no** (within 10 % of 3x) |")
+    );
+    // Just past each: the same rows say yes.
+    let meeting = md(claims(0.29, 1.41, 2.71));
+    assert!(row(&meeting, "| deflection error").ends_with("| yes |"));
+    assert!(row(&meeting, "| damping of the closed velocity loop").ends_with("| yes |"));
+    assert!(
+        row(&meeting, "| stiffness against a 2 Hz TCP force")
+            .ends_with("| yes (within 10 % of 3x) |")
+    );
 }

@@ -114,7 +114,7 @@ pub fn table_1(opts: &ReportOptions, progress: &mut dyn Progress) -> Result<Sect
              on the TCP at {impact_s} s. Without acceleration feedback, and with Ka = {:.0} kg = \
              {KA_OVER_TOTAL_MASS} (M1 + M2) times the estimated TCP acceleration or the raw \
              accelerometer (velocity gain raised by {:.2} in both). Damping of the ringing (AR(4) \
-             fit of u − y): {:.3} at {:.1} Hz, {:.3} at {:.1} Hz, {:.3} at {:.1} Hz. The raw \
+             fit of u − y, its pole nearest the closed form's flexible pole): {:.3} at {:.1} Hz, {:.3} at {:.1} Hz, {:.3} at {:.1} Hz. The raw \
              accelerometer puts its noise into the force command.",
             setup.ka_kg,
             setup.stiffness_factor(),
