@@ -18,9 +18,7 @@
 mod feedback;
 pub mod sensitivity;
 mod set;
-pub mod table1;
 mod tcp;
-pub mod variants;
 
 pub use crate::lti::{Dare, GainError, solve_dare, spectral_radius};
 pub use crate::lti::{DiscretiseError, foh, zoh};
