@@ -62,6 +62,8 @@ enum Command {
         #[arg(long)]
         input: PathBuf,
         #[command(flatten)]
+        columns: cli::ColumnsArgs,
+        #[command(flatten)]
         params: ParamArgs,
         /// Sample period [s] (default: the median time step of the recording).
         #[arg(long)]
@@ -171,11 +173,12 @@ fn run(command: Command) -> Result<(), BoxError> {
         } => discretise(&params, period, &noise, json),
         Command::Observe {
             input,
+            columns,
             params,
             period,
             noise,
             out,
-        } => observe(&input, &params, period, &noise, &out),
+        } => observe(&input, &columns, &params, period, &noise, &out),
         Command::Identify(args) => identify(&args),
         Command::Report(args) => report(&args),
         Command::Serve {

@@ -8,8 +8,9 @@
 //! random chunks. Properties: nothing panics; a body parses the same whatever its
 //! chunking (the same records, the same error); a valid body parses back to its records;
 //! a rejection is a 4xx whose JSON has a non-empty `error` and `detail`, and its `index`
-//! is the record after the last one parsed; JSON and NDJSON never yield a non-finite value
-//! (CSV and binary may: `NaN` is a number there, and the pipeline refuses it with 422);
+//! is the record after the last one parsed; JSON, NDJSON and CSV never yield a non-finite
+//! value (CSV refuses it with 422 `non_finite`; binary may: its bits may be a NaN, and
+//! the pipeline refuses it with 422);
 //! over HTTP every answer is 2xx or 4xx with a JSON body, a refused batch changes
 //! nothing, a refused stream applied exactly what it says, and `/healthz` keeps answering.
 //!
@@ -155,7 +156,7 @@ fn check_outcome(format: Format, o: &Outcome) -> Result<(), TestCaseError> {
             prop_assert_eq!(i, o.samples.len(), "the error names record {}", i);
         }
     }
-    if matches!(format, Format::Json | Format::Ndjson) {
+    if matches!(format, Format::Json | Format::Ndjson | Format::Csv) {
         for s in &o.samples {
             let finite = [s.t, s.u, s.f].iter().all(|v| v.is_finite())
                 && s.ddy.is_none_or(f64::is_finite)

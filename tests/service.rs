@@ -131,8 +131,8 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
             Some(0),
         ),
         (
-            "unknown column",
-            "t,u,f,zz\n1,2,3,4\n".into(),
+            "column twice",
+            "t,u,f,T\n1,2,3,4\n".into(),
             "text/csv",
             400,
             "bad_request",

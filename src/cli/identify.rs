@@ -1,6 +1,6 @@
 //! `flexid identify`: the identifiers over a whole recording.
 
-use super::{BoxError, create, period_of, read_recording};
+use super::{BoxError, create, period_of, read_mapped};
 use clap::{Args, ValueEnum};
 use flexid::Sample;
 use flexid::ident::ekf::{Ekf, EkfConfig};
@@ -39,6 +39,8 @@ pub struct IdentifyArgs {
     /// The recording (`t,u,f,ddy[,y]` CSV, columns in any order).
     #[arg(long)]
     input: PathBuf,
+    #[command(flatten)]
+    columns: super::ColumnsArgs,
     /// The identifier.
     #[arg(long, value_enum)]
     method: Method,
@@ -148,7 +150,7 @@ fn two_mass_json(method: Method, e: &Estimate, initial: &Initial) -> Value {
 
 /// Runs `flexid identify`.
 pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
-    let (samples, has_ddy) = read_recording(&args.input)?;
+    let (samples, has_ddy) = read_mapped(&args.input, args.columns.columns.as_ref())?;
     let period = period_of(&samples, args.period)?;
     let mut trace = match &args.trace {
         Some(path) => {

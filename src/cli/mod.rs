@@ -9,7 +9,7 @@ pub mod simulate;
 
 use clap::Args;
 use flexid::Sample;
-use flexid::exchange::SampleReader;
+use flexid::exchange::{ColumnMap, SampleReader};
 use flexid::model::ModalParams;
 use flexid::observer::{GainDesign, SensorNoise};
 use std::fs::File;
@@ -76,15 +76,36 @@ pub fn create(path: &Path) -> Result<BufWriter<File>, BoxError> {
     Ok(BufWriter::with_capacity(1 << 16, f))
 }
 
-/// Reads a recording in the exchange format, the error naming the file.
+/// Where a recording's fields are: `--columns`.
+#[derive(Debug, Args)]
+pub struct ColumnsArgs {
+    /// Which column gives each field, `field=header[unit]*scale`, e.g.
+    /// "t=t_s,u=qm_m,f=vir_V*35.15" or "u=X_mm[mm]" (units s, ms, us; m, mm, um; N, kN;
+    /// m/s^2, mm/s^2); fields left out are read from their own names.
+    #[arg(long)]
+    pub columns: Option<ColumnMap>,
+}
+
+/// Reads a recording, every field under its own name.
 pub fn read_recording(path: &Path) -> Result<(Vec<Sample>, bool), BoxError> {
+    read_mapped(path, None)
+}
+
+/// Reads a recording with its fields where `columns` says, the error naming the file;
+/// prints the reader's notes (ignored columns, delimiter, units) on stderr.
+pub fn read_mapped(
+    path: &Path,
+    columns: Option<&ColumnMap>,
+) -> Result<(Vec<Sample>, bool), BoxError> {
     let file = File::open(path).map_err(|e| format!("cannot open {}: {e}", path.display()))?;
-    let reader = SampleReader::new(std::io::BufReader::new(file))
+    let mut reader = SampleReader::with_columns(file, columns.cloned())
         .map_err(|e| format!("{}: {e}", path.display()))?;
     let has_ddy = reader.has_ddy();
-    let samples = reader
-        .read_all()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let samples: Result<Vec<Sample>, _> = reader.by_ref().collect();
+    for note in reader.notes() {
+        eprintln!("flexid: {}: {note}", path.display());
+    }
+    let samples = samples.map_err(|e| format!("{}: {e}", path.display()))?;
     if samples.len() < 2 {
         return Err(format!("{}: need at least two samples", path.display()).into());
     }

@@ -1,6 +1,6 @@
 //! `flexid discretise` and `flexid observe`.
 
-use super::{BoxError, NoiseArgs, ParamArgs, create, period_of, read_recording};
+use super::{BoxError, ColumnsArgs, NoiseArgs, ParamArgs, create, period_of, read_mapped};
 use flexid::observer::{ObserverSet, TcpObserver};
 use serde_json::json;
 use std::io::Write;
@@ -67,13 +67,14 @@ pub fn discretise(
 /// Runs the observer over a recording.
 pub fn observe(
     input: &Path,
+    columns: &ColumnsArgs,
     params: &ParamArgs,
     period: Option<f64>,
     noise: &NoiseArgs,
     out: &Path,
 ) -> Result<(), BoxError> {
     let p = params.params()?;
-    let (samples, _) = read_recording(input)?;
+    let (samples, _) = read_mapped(input, columns.columns.as_ref())?;
     let period = period_of(&samples, period)?;
     let mut observer =
         TcpObserver::new(ObserverSet::design(p, period, &noise.gain())?, samples[0].u);

@@ -1,9 +1,18 @@
 //! Parsing sample bodies: JSON arrays, NDJSON, CSV with a header, and packed little-endian
 //! f64 records. Parsers are incremental (fed chunks as they arrive) so that a body is
-//! never held whole; each yields samples or an error naming the record.
+//! never held whole; each yields samples or a [`ParseError`] naming the record.
+//!
+//! CSV is read by [`crate::exchange::CsvReader`], the reader the command line uses too
+//! (header by name in any case, unknown columns ignored with a note, `,` `;` or tab,
+//! decimal commas, NaN and infinities refused). [`BodyParser`] knows nothing of HTTP;
+//! [`Parser`] is the same parser answering [`ApiError`]s, the conversion being
+//! `From<ParseError> for ApiError` (the wire codes: `bad_request`, `malformed_record`,
+//! `malformed_body`, 422 `non_finite`).
 
 use super::error::ApiError;
+use crate::exchange::{ColumnMap, CsvError, CsvReader, Note};
 use crate::sample::Sample;
+use axum::http::StatusCode;
 use serde::Deserialize;
 
 /// One record on the wire (JSON and NDJSON).
@@ -38,7 +47,8 @@ pub enum Format {
     Json,
     /// `application/x-ndjson`: one record per line, a stream.
     Ndjson,
-    /// `text/csv`: header `t,u,f,ddy[,y]` in any order, all or nothing.
+    /// `text/csv`: header `t,u,f,ddy[,y]` in any order (or as a [`ColumnMap`] says), all
+    /// or nothing.
     Csv,
     /// `application/octet-stream`: packed little-endian f64 records, the fields named by
     /// the `X-Flexid-Fields` header (default `t,u,f,ddy`), a stream.
@@ -69,49 +79,138 @@ impl Format {
     }
 }
 
+/// Why a body could not be parsed: what is wrong ([`ParseErrorKind`]) and the record it
+/// is in, when it is about one (0-based).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{kind}")]
+pub struct ParseError {
+    kind: ParseErrorKind,
+    record: Option<usize>,
+}
+
+/// What is wrong with a body.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ParseErrorKind {
+    /// The CSV reader's error (header, record, non-finite value).
+    #[error("CSV body: {0}")]
+    Csv(CsvError),
+    /// The binary field list (`X-Flexid-Fields`).
+    #[error("X-Flexid-Fields: {0}")]
+    Fields(String),
+    /// The body as a whole (JSON structure, an element too long).
+    #[error("{0}")]
+    Body(String),
+    /// One record (JSON, NDJSON, binary).
+    #[error("{0}")]
+    Record(String),
+    /// A line that is not UTF-8 (NDJSON).
+    #[error("body is not UTF-8")]
+    NotUtf8,
+}
+
+impl ParseError {
+    fn new(kind: ParseErrorKind, record: Option<usize>) -> Self {
+        Self { kind, record }
+    }
+
+    /// What is wrong.
+    pub fn kind(&self) -> &ParseErrorKind {
+        &self.kind
+    }
+
+    /// The offending record (0-based), when the error is about one.
+    pub fn record(&self) -> Option<usize> {
+        self.record
+    }
+}
+
+impl From<CsvError> for ParseError {
+    fn from(e: CsvError) -> Self {
+        let record = e.record();
+        Self::new(ParseErrorKind::Csv(e), record)
+    }
+}
+
+/// The API's answer to a body that does not parse; the codes are a contract.
+impl From<ParseError> for ApiError {
+    fn from(e: ParseError) -> Self {
+        let detail = e.to_string();
+        let (status, code) = match &e.kind {
+            ParseErrorKind::Csv(CsvError::NotFinite { .. }) => {
+                (StatusCode::UNPROCESSABLE_ENTITY, "non_finite")
+            }
+            ParseErrorKind::Csv(CsvError::TimeNotIncreasing { .. }) => {
+                (StatusCode::UNPROCESSABLE_ENTITY, "time_not_increasing")
+            }
+            ParseErrorKind::Csv(
+                CsvError::FieldCount { .. } | CsvError::NotANumber { .. } | CsvError::Empty { .. },
+            )
+            | ParseErrorKind::Record(_) => (StatusCode::BAD_REQUEST, "malformed_record"),
+            ParseErrorKind::Body(_) => (StatusCode::BAD_REQUEST, "malformed_body"),
+            _ => (StatusCode::BAD_REQUEST, "bad_request"),
+        };
+        let api = ApiError::new(status, code, detail);
+        match e.record {
+            Some(i) => api.at(i),
+            None => api,
+        }
+    }
+}
+
+fn record_error(index: usize, detail: String) -> ParseError {
+    ParseError::new(ParseErrorKind::Record(detail), Some(index))
+}
+
+fn body_error(detail: impl Into<String>) -> ParseError {
+    ParseError::new(ParseErrorKind::Body(detail.into()), None)
+}
+
+fn fields_error(detail: String) -> ParseError {
+    ParseError::new(ParseErrorKind::Fields(detail), None)
+}
+
 const COLUMNS: [&str; 5] = ["t", "u", "f", "ddy", "y"];
 
-/// Maps named fields to the five sample fields.
-fn columns(names: &[&str], what: &str) -> Result<[Option<usize>; 5], ApiError> {
+/// Maps the binary field list to the five sample fields (every name must be known: a
+/// binary record has no header to skip a column by).
+fn binary_fields(names: &[&str]) -> Result<[Option<usize>; 5], ParseError> {
     let mut index = [None; 5];
     for (i, name) in names.iter().enumerate() {
         let name = name.trim();
         match COLUMNS.iter().position(|&c| c == name) {
             Some(c) if index[c].is_some() => {
-                return Err(ApiError::bad_request(format!(
-                    "{what}: column '{name}' appears twice"
-                )));
+                return Err(fields_error(format!("column '{name}' appears twice")));
             }
             Some(c) => index[c] = Some(i),
             None => {
-                return Err(ApiError::bad_request(format!(
-                    "{what}: unknown column '{name}' (known: t,u,f,ddy,y)"
+                return Err(fields_error(format!(
+                    "unknown column '{name}' (known: t,u,f,ddy,y)"
                 )));
             }
         }
     }
     for c in 0..3 {
         if index[c].is_none() {
-            return Err(ApiError::bad_request(format!(
-                "{what}: missing column '{}'",
-                COLUMNS[c]
-            )));
+            return Err(fields_error(format!("missing column '{}'", COLUMNS[c])));
         }
     }
     Ok(index)
 }
 
-/// An incremental parser.
-pub struct Parser {
+/// An incremental parser of one body.
+pub struct BodyParser {
     format: Format,
     /// Bytes of an incomplete line or record.
     pending: Vec<u8>,
-    /// CSV header or binary field map.
-    index: Option<[Option<usize>; 5]>,
+    /// Binary field map.
+    index: [Option<usize>; 5],
     fields: usize,
     records: usize,
     /// Where an incremental scan of a JSON array stands.
     json: JsonScan,
+    /// The CSV reader.
+    csv: Option<CsvReader>,
 }
 
 /// An incremental scan of a JSON array of flat objects: each element is cut out by
@@ -129,24 +228,6 @@ struct JsonScan {
 /// Largest JSON element [bytes] (a record is some 100).
 const MAX_ELEMENT: usize = 64 << 10;
 
-/// 400 `malformed_record`, naming the record.
-fn malformed_record(index: usize, detail: String) -> ApiError {
-    ApiError::new(
-        axum::http::StatusCode::BAD_REQUEST,
-        "malformed_record",
-        detail,
-    )
-    .at(index)
-}
-
-fn malformed_body(detail: impl Into<String>) -> ApiError {
-    ApiError::new(
-        axum::http::StatusCode::BAD_REQUEST,
-        "malformed_body",
-        detail,
-    )
-}
-
 fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
     let get = |c: usize| index[c].map(|i| values[i]);
     Sample {
@@ -158,70 +239,93 @@ fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
     }
 }
 
-impl Parser {
-    /// A parser for `format`; `fields` is the binary field list (`X-Flexid-Fields`).
-    pub fn new(format: Format, fields: Option<&str>) -> Result<Self, ApiError> {
+impl BodyParser {
+    /// A parser for `format`; `fields` is the binary field list (`X-Flexid-Fields`),
+    /// `columns` where a CSV body's fields are (default: under their own names).
+    pub fn new(
+        format: Format,
+        fields: Option<&str>,
+        columns: Option<ColumnMap>,
+    ) -> Result<Self, ParseError> {
         let mut p = Self {
             format,
             pending: Vec::new(),
-            index: None,
+            index: [None; 5],
             fields: 0,
             records: 0,
             json: JsonScan::default(),
+            csv: None,
         };
-        if format == Format::Binary {
-            let names: Vec<&str> = fields.unwrap_or("t,u,f,ddy").split(',').collect();
-            p.index = Some(columns(&names, "X-Flexid-Fields")?);
-            p.fields = names.len();
+        match format {
+            Format::Binary => {
+                let names: Vec<&str> = fields.unwrap_or("t,u,f,ddy").split(',').collect();
+                p.index = binary_fields(&names)?;
+                p.fields = names.len();
+            }
+            Format::Csv => p.csv = Some(CsvReader::new(columns)),
+            Format::Json | Format::Ndjson => {}
         }
         Ok(p)
     }
 
     /// Records parsed so far.
     pub fn records(&self) -> usize {
-        self.records
+        match &self.csv {
+            Some(csv) => csv.records(),
+            None => self.records,
+        }
+    }
+
+    /// What the CSV reader noted so far (ignored columns, delimiter, units, decimal
+    /// comma), for the log; empty for the other formats.
+    pub fn notes(&self) -> &[Note] {
+        self.csv.as_ref().map_or(&[], |c| c.notes())
     }
 
     /// Feeds a chunk; parsed samples are appended to `out`.
-    pub fn feed(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
+    pub fn feed(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ParseError> {
         match self.format {
             Format::Json => self.scan_json(chunk, out),
+            Format::Csv => Ok(self.csv_reader().feed(chunk, out)?),
             Format::Binary => {
                 self.pending.extend_from_slice(chunk);
                 let size = 8 * self.fields;
                 let whole = self.pending.len() / size * size;
-                let index = self.index.expect("binary field map");
                 let mut values = vec![0.0; self.fields];
                 for rec in self.pending[..whole].chunks_exact(size) {
                     for (v, b) in values.iter_mut().zip(rec.chunks_exact(8)) {
                         *v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
                     }
-                    out.push(sample_from(&values, &index));
+                    out.push(sample_from(&values, &self.index));
                     self.records += 1;
                 }
                 self.pending.drain(..whole);
                 Ok(())
             }
-            Format::Ndjson | Format::Csv => {
+            Format::Ndjson => {
                 self.pending.extend_from_slice(chunk);
                 let Some(last_newline) = self.pending.iter().rposition(|&b| b == b'\n') else {
                     return Ok(());
                 };
                 let complete: Vec<u8> = self.pending.drain(..=last_newline).collect();
                 for line in complete.split(|&b| b == b'\n') {
-                    self.line(line, out)?;
+                    self.ndjson_line(line, out)?;
                 }
                 Ok(())
             }
         }
     }
 
-    fn scan_json(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
+    fn csv_reader(&mut self) -> &mut CsvReader {
+        self.csv.as_mut().expect("a CSV body has a CSV reader")
+    }
+
+    fn scan_json(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ParseError> {
         for &b in chunk {
             let j = &mut self.json;
             if j.ended {
                 if !b.is_ascii_whitespace() {
-                    return Err(malformed_body("JSON body: text after the array"));
+                    return Err(body_error("JSON body: text after the array"));
                 }
                 continue;
             }
@@ -230,7 +334,7 @@ impl Parser {
                     b'[' => j.started = true,
                     _ if b.is_ascii_whitespace() => {}
                     _ => {
-                        return Err(malformed_body(
+                        return Err(body_error(
                             "JSON body: expected an array of {t,u,f,ddy?,y?}",
                         ));
                     }
@@ -248,7 +352,7 @@ impl Parser {
                     b',' => {}
                     _ if b.is_ascii_whitespace() => {}
                     _ => {
-                        return Err(malformed_record(
+                        return Err(record_error(
                             self.records,
                             format!(
                                 "record {}: expected an object {{t,u,f,ddy?,y?}}",
@@ -261,11 +365,13 @@ impl Parser {
             }
             j.element.push(b);
             if j.element.len() > MAX_ELEMENT {
-                return Err(malformed_body(format!(
-                    "record {}: longer than {MAX_ELEMENT} bytes",
-                    self.records
-                ))
-                .at(self.records));
+                return Err(ParseError::new(
+                    ParseErrorKind::Body(format!(
+                        "record {}: longer than {MAX_ELEMENT} bytes",
+                        self.records
+                    )),
+                    Some(self.records),
+                ));
             }
             if j.in_string {
                 if j.escape {
@@ -284,7 +390,7 @@ impl Parser {
                     j.depth -= 1;
                     if j.depth == 0 {
                         let w: WireSample = serde_json::from_slice(&j.element).map_err(|e| {
-                            malformed_record(self.records, format!("record {}: {e}", self.records))
+                            record_error(self.records, format!("record {}: {e}", self.records))
                         })?;
                         out.push(w.into());
                         self.records += 1;
@@ -296,87 +402,31 @@ impl Parser {
         Ok(())
     }
 
-    fn line(&mut self, line: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
+    fn ndjson_line(&mut self, line: &[u8], out: &mut Vec<Sample>) -> Result<(), ParseError> {
         let text = std::str::from_utf8(line)
-            .map_err(|_| ApiError::bad_request("body is not UTF-8").at(self.records))?
+            .map_err(|_| ParseError::new(ParseErrorKind::NotUtf8, Some(self.records)))?
             .trim();
         if text.is_empty() {
             return Ok(());
         }
-        match self.format {
-            Format::Ndjson => {
-                let w: WireSample = serde_json::from_str(text).map_err(|e| {
-                    malformed_record(self.records, format!("record {}: {e}", self.records))
-                })?;
-                out.push(w.into());
-                self.records += 1;
-            }
-            Format::Csv => match self.index {
-                None => {
-                    let names: Vec<&str> = text.split(',').collect();
-                    self.index = Some(columns(&names, "CSV header")?);
-                    self.fields = names.len();
-                }
-                Some(index) => {
-                    let cells: Vec<&str> = text.split(',').collect();
-                    if cells.len() != self.fields {
-                        return Err(malformed_record(
-                            self.records,
-                            format!(
-                                "record {}: {} fields, the header has {}",
-                                self.records,
-                                cells.len(),
-                                self.fields
-                            ),
-                        ));
-                    }
-                    let mut values = vec![f64::NAN; self.fields];
-                    for (i, c) in cells.iter().enumerate() {
-                        let c = c.trim();
-                        let optional = index[3] == Some(i) || index[4] == Some(i);
-                        values[i] = if c.is_empty() && optional {
-                            f64::NAN
-                        } else {
-                            c.parse().map_err(|_| {
-                                malformed_record(
-                                    self.records,
-                                    format!(
-                                        "record {}: '{}' is not a number",
-                                        self.records,
-                                        c.chars().take(32).collect::<String>()
-                                    ),
-                                )
-                            })?
-                        };
-                    }
-                    let mut s = sample_from(&values, &index);
-                    // An empty optional field is a missing value, not NaN.
-                    if index[3].is_some_and(|i| cells[i].trim().is_empty()) {
-                        s.ddy = None;
-                    }
-                    if index[4].is_some_and(|i| cells[i].trim().is_empty()) {
-                        s.y = None;
-                    }
-                    out.push(s);
-                    self.records += 1;
-                }
-            },
-            _ => unreachable!("only line formats"),
-        }
+        let w: WireSample = serde_json::from_str(text)
+            .map_err(|e| record_error(self.records, format!("record {}: {e}", self.records)))?;
+        out.push(w.into());
+        self.records += 1;
         Ok(())
     }
 
     /// The end of the body: what is left must be complete.
-    pub fn finish(&mut self, out: &mut Vec<Sample>) -> Result<(), ApiError> {
+    pub fn finish(&mut self, out: &mut Vec<Sample>) -> Result<(), ParseError> {
         match self.format {
             Format::Json => {
                 let j = &self.json;
                 if !j.started {
-                    Err(malformed_body(
+                    Err(body_error(
                         "JSON body: expected an array of {t,u,f,ddy?,y?}",
                     ))
                 } else if !j.ended {
-                    Err(malformed_body(format!(
+                    Err(body_error(format!(
                         "JSON body: the array is not closed (after {} records)",
                         self.records
                     )))
@@ -388,7 +438,7 @@ impl Parser {
                 if self.pending.is_empty() {
                     Ok(())
                 } else {
-                    Err(malformed_record(
+                    Err(record_error(
                         self.records,
                         format!(
                             "binary body ends inside a record ({} stray bytes; a record is {} bytes)",
@@ -398,15 +448,64 @@ impl Parser {
                     ))
                 }
             }
-            Format::Ndjson | Format::Csv => {
+            Format::Csv => Ok(self.csv_reader().finish(out)?),
+            Format::Ndjson => {
                 let rest = std::mem::take(&mut self.pending);
-                self.line(&rest, out)?;
-                if self.format == Format::Csv && self.index.is_none() {
-                    return Err(ApiError::bad_request("CSV body without a header line"));
-                }
-                Ok(())
+                self.ndjson_line(&rest, out)
             }
         }
+    }
+}
+
+/// [`BodyParser`] answering [`ApiError`]s (what the routes use); logs the CSV reader's
+/// notes as they come.
+pub struct Parser {
+    inner: BodyParser,
+    logged: usize,
+}
+
+impl Parser {
+    /// A parser for `format`; `fields` is the binary field list (`X-Flexid-Fields`).
+    pub fn new(format: Format, fields: Option<&str>) -> Result<Self, ApiError> {
+        Self::with_columns(format, fields, None)
+    }
+
+    /// A parser whose CSV fields are where `columns` says.
+    pub fn with_columns(
+        format: Format,
+        fields: Option<&str>,
+        columns: Option<ColumnMap>,
+    ) -> Result<Self, ApiError> {
+        Ok(Self {
+            inner: BodyParser::new(format, fields, columns)?,
+            logged: 0,
+        })
+    }
+
+    /// Records parsed so far.
+    pub fn records(&self) -> usize {
+        self.inner.records()
+    }
+
+    /// Feeds a chunk; parsed samples are appended to `out`.
+    pub fn feed(&mut self, chunk: &[u8], out: &mut Vec<Sample>) -> Result<(), ApiError> {
+        let result = self.inner.feed(chunk, out);
+        self.log_notes();
+        Ok(result?)
+    }
+
+    /// The end of the body: what is left must be complete.
+    pub fn finish(&mut self, out: &mut Vec<Sample>) -> Result<(), ApiError> {
+        let result = self.inner.finish(out);
+        self.log_notes();
+        Ok(result?)
+    }
+
+    fn log_notes(&mut self) {
+        for note in &self.inner.notes()[self.logged..] {
+            tracing::info!(%note, "CSV body");
+        }
+        self.logged = self.inner.notes().len();
     }
 }
 
