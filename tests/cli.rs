@@ -340,3 +340,170 @@ fn demo_serves_and_prints_the_parameters_as_they_converge() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn identify_reads_the_measured_emps_recording_through_a_column_mapping() {
+    let out = flexid()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "identify",
+            "--input",
+            "tests/data/emps/emps_estimation.csv",
+            "--columns",
+            "t=t_s,u=qm_m,f=vir_V*35.15",
+            "--method",
+            "rls",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("ignored columns: qg_m"), "{err}");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["model"], "rigid", "{doc}");
+    assert_eq!(doc["samples"], 24840, "{doc}");
+    // The published IDIM-LS value (tests/data/emps/README.md): M = 95.1089 kg.
+    let m = doc["mt_kg"].as_f64().unwrap();
+    assert!((m / 95.1089 - 1.0).abs() < 0.01, "M = {m} kg: {doc}");
+    // A bad mapping is refused before anything is read, naming the entry.
+    let out = flexid()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "identify",
+            "--input",
+            "tests/data/emps/emps_estimation.csv",
+            "--columns",
+            "t=t_s,u=qm_m[V]",
+            "--method",
+            "rls",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("'u=qm_m[V]': 'V' is not a unit of length"),
+        "{err}"
+    );
+}
+
+/// `samples.csv` (the exchange format) rewritten as a TwinCAT-style export: `;`,
+/// decimal commas, time in ms, positions in mm, CRLF, a column nobody needs.
+fn twincat(text: &str) -> String {
+    let comma = |v: f64| format!("{v}").replace('.', ",");
+    let mut out = String::from("Zeit [ms];Lage [mm];Kraft [N];Beschl [m/s^2];Ref [mm]\r\n");
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        out += &format!(
+            "{};{};{};{};{}\r\n",
+            comma(v[0] * 1e3),
+            comma(v[1] * 1e3),
+            comma(v[2]),
+            comma(v[3]),
+            comma(v[4] * 1e3)
+        );
+    }
+    out
+}
+
+#[test]
+fn observe_reads_a_twincat_style_export_as_its_si_original() {
+    let dir = std::env::temp_dir().join(format!("flexid-twincat-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (si, tc) = (dir.join("s.csv"), dir.join("twincat.csv"));
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "step_impact", "--duration", "0.3"])
+            .arg("--out")
+            .arg(&si)
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::fs::write(&tc, twincat(&std::fs::read_to_string(&si).unwrap())).unwrap();
+    let observe = |input: &std::path::Path, columns: Option<&str>, out: &std::path::Path| {
+        let mut cmd = flexid();
+        cmd.arg("observe").arg("--input").arg(input);
+        if let Some(c) = columns {
+            cmd.args(["--columns", c]);
+        }
+        let o = cmd
+            .args([
+                "--wn-hz", "40", "--xi", "0.05", "--m1", "50", "--mu", "0.6", "--out",
+            ])
+            .arg(out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        let rows: Vec<Vec<f64>> = std::fs::read_to_string(out)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        (rows, err)
+    };
+    let (want, _) = observe(&si, None, &dir.join("e_si.csv"));
+    let (got, notes) = observe(
+        &tc,
+        Some("t=Zeit,u=Lage,f=Kraft,ddy=Beschl"),
+        &dir.join("e_tc.csv"),
+    );
+    for note in [
+        "ignored columns: Ref [mm]",
+        "delimiter ';'",
+        "decimal comma",
+        "u from 'Lage [mm]' in mm, converted to SI",
+    ] {
+        assert!(notes.contains(note), "{note} missing from {notes}");
+    }
+    assert_eq!(got.len(), 3000);
+    // The same estimates, to the rounding of ms and mm back to SI.
+    for (c, name) in ["t", "y_hat", "dy_hat", "ddy_hat", "u_hat"]
+        .iter()
+        .enumerate()
+    {
+        let (mut worst, mut scale) = (0.0f64, 0.0f64);
+        for (a, b) in want.iter().zip(&got) {
+            worst = worst.max((a[c] - b[c]).abs());
+            scale = scale.max(a[c].abs());
+        }
+        assert!(
+            worst <= 1e-9 * scale,
+            "{name}: worst difference {worst:e} of {scale:e}"
+        );
+    }
+    // A NaN in the export is refused, naming the record and the line.
+    let text = std::fs::read_to_string(&tc).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    let bad = lines[3].replacen(';', ";NaN;", 1);
+    let bad = bad
+        .split(';')
+        .take(2)
+        .chain(bad.split(';').skip(3))
+        .collect::<Vec<_>>();
+    let bad = bad.join(";");
+    lines[3] = &bad;
+    let nan = dir.join("nan.csv");
+    std::fs::write(&nan, lines.join("\n")).unwrap();
+    let o = flexid()
+        .args([
+            "identify",
+            "--method",
+            "rls",
+            "--columns",
+            "t=Zeit,u=Lage,f=Kraft",
+        ])
+        .arg("--input")
+        .arg(&nan)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("record 2 (line 4), column 'Lage [mm]': 'NaN' is not finite"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -12,10 +12,12 @@
 //! back gives the same bits.
 
 pub mod columns;
+pub mod error;
 pub mod reader;
 
 pub use columns::{Column, ColumnMap, ColumnMapError, Field, Unit};
-pub use reader::{CsvError, CsvReader, Note};
+pub use error::CsvError;
+pub use reader::{CsvReader, Note};
 
 use crate::sample::Sample;
 use crate::sim::Truth;
