@@ -4,7 +4,7 @@
 use flexid::Sample;
 use flexid::exchange::{ColumnMap, CsvError, Note};
 use flexid::service::error::ApiError;
-use flexid::service::ingest::{BodyParser, Format, ParseErrorKind, Parser};
+use flexid::service::ingest::{BodyParser, Format, ParseError, ParseErrorKind, Parser};
 
 /// The service's CSV parser is the exchange reader: NaN refused with its record (and
 /// 422 `non_finite` on the wire), unknown columns noted, a mapping honoured.
@@ -138,4 +138,15 @@ fn parse_in_chunks_with(
     p.feed(body, &mut out)?;
     p.finish(&mut out)?;
     Ok(out)
+}
+
+#[test]
+fn a_bad_column_mapping_is_a_bad_request() {
+    let e = ParseError::from("u=X[V]".parse::<ColumnMap>().unwrap_err());
+    let api = ApiError::from(e);
+    assert_eq!((api.status.as_u16(), api.error), (400, "bad_request"));
+    assert_eq!(
+        api.detail,
+        "column mapping: 'u=X[V]': 'V' is not a unit of length (use m, mm, um, µm, nm)"
+    );
 }

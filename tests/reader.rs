@@ -138,6 +138,11 @@ fn a_twincat_style_export_with_decimal_commas_and_mm_is_read_in_si() {
             "chunk {chunk}"
         );
     }
+    // PLC variable names with brackets: quoted in the mapping, taken as written.
+    let plc = "MAIN.t;GVL.aPos[1];GVL.aPos[2];GVL.fF\n0;1,5;9;2\n";
+    let (s, _, r) = read(plc, Some("t=MAIN.t,u=\"GVL.aPos[1]\"[mm],f=GVL.fF"));
+    r.unwrap();
+    assert_eq!(s, [sample(0.0, 1.5e-3, 2.0, None)]);
     // Tab-separated works the same way.
     let tabs = TWINCAT.replace(';', "\t");
     let (s, notes, result) = read(&tabs, Some(map));

@@ -2,7 +2,8 @@
 //! and times what scale, e.g. `t=t_s,u=qm_m,f=vir_V*35.15` or `u=X_mm[mm]`.
 //!
 //! An entry is `field=header`, then optionally `[unit]` (converted to SI) and `*scale`
-//! (a plain factor, for what no unit says: volts to newtons). Fields left out keep their
+//! (a plain factor, for what no unit says: volts to newtons). A header in quotes is taken
+//! as written, brackets included (`u="GVL.aPos[1]"[mm]`). Fields left out keep their
 //! own names (`t`, `u`, `f`, `ddy`, `y`) in SI units. Headers match case-insensitively.
 
 use std::fmt;
@@ -270,19 +271,40 @@ fn parse_entry(entry: &str) -> Result<(Field, Column), ColumnMapError> {
         },
         None => (rest, None),
     };
-    let (header, unit) = match split_unit(rest) {
-        Some((header, symbol)) => {
-            let unit = field
+    // A quoted header is taken as written (`u="GVL.aPos[1]"[mm]`); otherwise a trailing
+    // bracket is the unit.
+    let (header, symbol) = match rest.trim().strip_prefix('"') {
+        Some(quoted) => {
+            let (header, after) = quoted
+                .split_once('"')
+                .ok_or_else(|| ColumnMapError::NotAnEntry { entry: owned() })?;
+            let symbol = match after.trim() {
+                "" => None,
+                a => Some(
+                    a.strip_prefix('[')
+                        .and_then(|a| a.strip_suffix(']'))
+                        .ok_or_else(|| ColumnMapError::NotAnEntry { entry: owned() })?,
+                ),
+            };
+            (header, symbol)
+        }
+        None => match split_unit(rest) {
+            Some((header, symbol)) => (header, Some(symbol)),
+            None => (rest.trim(), None),
+        },
+    };
+    let unit = match symbol {
+        Some(symbol) => Some(
+            field
                 .unit(symbol)
                 .ok_or_else(|| ColumnMapError::UnknownUnit {
                     entry: owned(),
-                    unit: symbol.to_string(),
+                    unit: symbol.trim().to_string(),
                     quantity: field.quantity(),
                     known: field.unit_list(),
-                })?;
-            (header, Some(unit))
-        }
-        None => (rest.trim(), None),
+                })?,
+        ),
+        None => None,
     };
     if header.is_empty() {
         return Err(ColumnMapError::EmptyHeader { entry: owned() });
@@ -329,6 +351,14 @@ mod tests {
             let m: ColumnMap = spec.parse().unwrap();
             assert_eq!(m.column(Field::U).unit.unwrap().factor, 1e-6, "{spec}");
         }
+        // A quoted header is the header, brackets and all.
+        let m: ColumnMap = "u=\"GVL.aPos[1]\"[mm],y=\"GVL.aPos[2]\"".parse().unwrap();
+        assert_eq!(m.column(Field::U).header, "GVL.aPos[1]");
+        assert_eq!(m.column(Field::U).unit.unwrap().symbol, "mm");
+        assert_eq!(
+            (m.column(Field::Y).header.as_str(), m.column(Field::Y).unit),
+            ("GVL.aPos[2]", None)
+        );
         let m: ColumnMap = "f=F[kN],t=time[ms]".parse().unwrap();
         assert_eq!(m.column(Field::F).unit.unwrap().factor, 1e3);
         assert_eq!(m.column(Field::T).unit.unwrap().factor, 1e-3);
@@ -351,6 +381,10 @@ mod tests {
         );
         assert_eq!(err("u=a,u=b"), "field 'u' is mapped twice");
         assert_eq!(err("u=[mm]"), "'u=[mm]': the header is empty");
+        assert_eq!(
+            err("u=\"a[1]"),
+            "'u=\"a[1]': expected field=header[unit]*scale, e.g. u=X_mm[mm]"
+        );
         assert_eq!(
             err("f=v*0"),
             "'f=v*0': scale '0' is not a finite, non-zero number"

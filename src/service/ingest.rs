@@ -10,7 +10,7 @@
 //! `malformed_body`, 422 `non_finite`).
 
 use super::error::ApiError;
-use crate::exchange::{ColumnMap, CsvError, CsvReader, Note};
+use crate::exchange::{ColumnMap, ColumnMapError, CsvError, CsvReader, Note};
 use crate::sample::Sample;
 use axum::http::StatusCode;
 use serde::Deserialize;
@@ -95,6 +95,9 @@ pub enum ParseErrorKind {
     /// The CSV reader's error (header, record, non-finite value).
     #[error("CSV body: {0}")]
     Csv(CsvError),
+    /// A column mapping that does not parse (for an `X-Flexid-Columns` header).
+    #[error("column mapping: {0}")]
+    Columns(ColumnMapError),
     /// The binary field list (`X-Flexid-Fields`).
     #[error("X-Flexid-Fields: {0}")]
     Fields(String),
@@ -129,6 +132,12 @@ impl From<CsvError> for ParseError {
     fn from(e: CsvError) -> Self {
         let record = e.record();
         Self::new(ParseErrorKind::Csv(e), record)
+    }
+}
+
+impl From<ColumnMapError> for ParseError {
+    fn from(e: ColumnMapError) -> Self {
+        Self::new(ParseErrorKind::Columns(e), None)
     }
 }
 
