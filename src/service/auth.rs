@@ -2,9 +2,10 @@
 //! `Authorization: Bearer <token>`, compared in constant time.
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorCode};
+use super::metrics::Reason;
 use axum::extract::{Request, State};
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use std::sync::Arc;
@@ -36,14 +37,13 @@ pub async fn require_token(State(st): State<Arc<AppState>>, req: Request, next: 
     match presented {
         Some(p) if token_matches(expected, p) => next.run(req).await,
         _ => {
-            st.metrics.reject("unauthorized", 1);
+            st.metrics.reject(Reason::Unauthorized, 1);
             let detail = if presented.is_some() {
                 "the bearer token is wrong"
             } else {
                 "this service needs `Authorization: Bearer <token>`"
             };
-            let mut r =
-                ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", detail).into_response();
+            let mut r = ApiError::new(ErrorCode::Unauthorized, detail).into_response();
             r.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
                 header::HeaderValue::from_static("Bearer realm=\"flexid\""),

@@ -1,8 +1,8 @@
 //! `flexid demo`: the service with one simulated `traverse` axis streaming into it in real
 //! time, and a line per second of what the identifiers say next to the truth.
 
-use super::api::CreateAxis;
-use super::simulate::{SimulateRequest, spawn_simulation};
+use super::simulate::spawn_simulation;
+use super::wire::{CreateAxis, EstimateWire, ParametersDoc, Params, SimulateRequest};
 use super::{ServeConfig, serve, shutdown_signal};
 use std::time::Duration;
 
@@ -26,7 +26,7 @@ pub async fn run(
             initial: None,
             identifiers: None,
         };
-        super::api::create_internal(&state, &req)?;
+        super::axis::create(&state, &req)?;
     }
     let axis = state.axis(AXIS).ok_or("demo axis missing")?;
     spawn_simulation(
@@ -62,7 +62,7 @@ pub async fn run(
             tick.tick().await;
             loop {
                 tick.tick().await;
-                if let Ok(doc) = super::api::parameters(&axis) {
+                if let Ok(doc) = axis.parameters() {
                     println!("{}", line(&doc));
                 }
             }
@@ -87,37 +87,32 @@ pub async fn run(
     Ok(())
 }
 
-fn triple(v: &serde_json::Value) -> String {
-    if v.is_null() {
-        return format!("{:>28}", "-");
+fn triple(p: Option<&Params>) -> String {
+    match p {
+        None => format!("{:>28}", "-"),
+        Some(p) => format!(
+            "{:>7.2} {:>6.4} {:>6.2} {:>6.4}",
+            p.fn_hz, p.xi, p.m1_kg, p.mu
+        ),
     }
-    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    format!(
-        "{:>7.2} {:>6.4} {:>6.2} {:>6.4}",
-        f("fn_hz"),
-        f("xi"),
-        f("m1_kg"),
-        f("mu")
-    )
 }
 
-fn line(doc: &serde_json::Value) -> String {
-    let status = |k: &str| {
-        doc[k]["status"]
-            .as_str()
-            .unwrap_or("-")
+fn line(doc: &ParametersDoc) -> String {
+    let status = |e: &Option<EstimateWire>| -> String {
+        e.as_ref()
+            .map_or("-", |e| e.status)
             .chars()
             .take(4)
-            .collect::<String>()
+            .collect()
     };
     format!(
         "{:>6.1}  {} {:<4}  {} {:<4}  {}  {:>7}",
-        doc["truth"]["t"].as_f64().unwrap_or(f64::NAN),
-        triple(&doc["ekf"]),
-        status("ekf"),
-        triple(&doc["rls"]),
-        status("rls"),
-        triple(&doc["truth"]),
-        doc["observer"]["version"]
+        doc.truth.map_or(f64::NAN, |t| t.t),
+        triple(doc.ekf.as_ref().map(|e| &e.params)),
+        status(&doc.ekf),
+        triple(doc.rls.as_ref().map(|e| &e.params)),
+        status(&doc.rls),
+        triple(doc.truth.as_ref().map(|t| &t.params)),
+        doc.observer.version
     )
 }

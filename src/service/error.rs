@@ -1,20 +1,154 @@
-//! The API's error: a status code and a JSON body `{error, detail, index?}`.
+//! The service's errors: [`ApiError`] (a status and the JSON body `{error, detail, index?,
+//! accepted?}` answered to a client, its code an [`ErrorCode`]), [`StoreError`] (the
+//! store), [`ConfigError`] (settings refused at start) and [`ServiceError`] (what opening
+//! the service or writing a snapshot can meet).
 
+use crate::pipeline::Rejection;
 use axum::Json;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
+
+/// The stable, machine-readable code of an error, with its HTTP status. Its wire string
+/// ([`ErrorCode::as_str`]) is a contract: it never changes for a variant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorCode {
+    /// 400: a request that makes no sense (bad field, bad header).
+    BadRequest,
+    /// 400: a body that is not what its content type says.
+    MalformedBody,
+    /// 400: one record of a body cannot be read (`index` names it).
+    MalformedRecord,
+    /// 401: the bearer token is missing or wrong.
+    Unauthorized,
+    /// 403: `--max-axes` reached.
+    AxisLimit,
+    /// 404: no such axis.
+    NotFound,
+    /// 408: a streamed request or WebSocket lasted past `--max-stream-s`.
+    StreamTooLong,
+    /// 408: no byte for `--idle-timeout`.
+    IdleTimeout,
+    /// 409: the axis exists.
+    Conflict,
+    /// 409: the sensitivity needs more contiguous samples.
+    NotEnoughData,
+    /// 409: the sensitivity could not be computed.
+    NotComputable,
+    /// 413: a body over `--max-body-bytes`.
+    BodyTooLarge,
+    /// 413: more than `--max-records` in one request.
+    TooManyRecords,
+    /// 415: a content type the ingestion does not read.
+    UnsupportedMediaType,
+    /// 422: a value is NaN or infinite.
+    NonFinite,
+    /// 422: time does not increase.
+    TimeNotIncreasing,
+    /// 422: the time step is not a whole number of sample periods.
+    PeriodMismatch,
+    /// 422: a time too large for a double to resolve the period.
+    TimeOutOfRange,
+    /// 426: the WebSocket route without an upgrade.
+    UpgradeRequired,
+    /// 429: the axis's ingestion queue is full.
+    Busy,
+    /// 500: a fault of the service (logged, not detailed).
+    Internal,
+    /// 503: the service is shutting down.
+    ShuttingDown,
+}
+
+impl ErrorCode {
+    /// The code on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorCode::BadRequest => "bad_request",
+            ErrorCode::MalformedBody => "malformed_body",
+            ErrorCode::MalformedRecord => "malformed_record",
+            ErrorCode::Unauthorized => "unauthorized",
+            ErrorCode::AxisLimit => "axis_limit",
+            ErrorCode::NotFound => "not_found",
+            ErrorCode::StreamTooLong => "stream_too_long",
+            ErrorCode::IdleTimeout => "idle_timeout",
+            ErrorCode::Conflict => "conflict",
+            ErrorCode::NotEnoughData => "not_enough_data",
+            ErrorCode::NotComputable => "not_computable",
+            ErrorCode::BodyTooLarge => "body_too_large",
+            ErrorCode::TooManyRecords => "too_many_records",
+            ErrorCode::UnsupportedMediaType => "unsupported_media_type",
+            ErrorCode::NonFinite => "non_finite",
+            ErrorCode::TimeNotIncreasing => "time_not_increasing",
+            ErrorCode::PeriodMismatch => "period_mismatch",
+            ErrorCode::TimeOutOfRange => "time_out_of_range",
+            ErrorCode::UpgradeRequired => "upgrade_required",
+            ErrorCode::Busy => "busy",
+            ErrorCode::Internal => "internal",
+            ErrorCode::ShuttingDown => "shutting_down",
+        }
+    }
+
+    /// Its HTTP status.
+    pub fn status(self) -> StatusCode {
+        match self {
+            ErrorCode::BadRequest | ErrorCode::MalformedBody | ErrorCode::MalformedRecord => {
+                StatusCode::BAD_REQUEST
+            }
+            ErrorCode::Unauthorized => StatusCode::UNAUTHORIZED,
+            ErrorCode::AxisLimit => StatusCode::FORBIDDEN,
+            ErrorCode::NotFound => StatusCode::NOT_FOUND,
+            ErrorCode::StreamTooLong | ErrorCode::IdleTimeout => StatusCode::REQUEST_TIMEOUT,
+            ErrorCode::Conflict | ErrorCode::NotEnoughData | ErrorCode::NotComputable => {
+                StatusCode::CONFLICT
+            }
+            ErrorCode::BodyTooLarge | ErrorCode::TooManyRecords => StatusCode::PAYLOAD_TOO_LARGE,
+            ErrorCode::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ErrorCode::NonFinite
+            | ErrorCode::TimeNotIncreasing
+            | ErrorCode::PeriodMismatch
+            | ErrorCode::TimeOutOfRange => StatusCode::UNPROCESSABLE_ENTITY,
+            ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
+            ErrorCode::Busy => StatusCode::TOO_MANY_REQUESTS,
+            ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
+            ErrorCode::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+        }
+    }
+}
+
+impl From<&Rejection> for ErrorCode {
+    fn from(r: &Rejection) -> Self {
+        match r {
+            Rejection::NonFinite { .. } => ErrorCode::NonFinite,
+            Rejection::TimeNotIncreasing { .. } => ErrorCode::TimeNotIncreasing,
+            Rejection::PeriodMismatch { .. } => ErrorCode::PeriodMismatch,
+            Rejection::TimeOutOfRange { .. } => ErrorCode::TimeOutOfRange,
+        }
+    }
+}
+
+impl std::fmt::Display for ErrorCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl Serialize for ErrorCode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
 
 /// An error answered to a client. `error` is a stable machine-readable code, `detail` a
 /// sentence for people, `index` the offending record of a batch.
 #[derive(Debug, Clone, PartialEq, Serialize, thiserror::Error)]
 #[error("{error}: {detail}")]
 pub struct ApiError {
-    /// HTTP status.
+    /// HTTP status (always `error.status()`).
     #[serde(skip)]
     pub status: StatusCode,
-    /// Stable code (`bad_request`, `not_found`, `invalid_sample`, ...).
-    pub error: &'static str,
+    /// Stable code.
+    pub error: ErrorCode,
     /// What went wrong, in words.
     pub detail: String,
     /// The offending record of a batch (0-based), when there is one.
@@ -26,11 +160,11 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    /// A new error.
-    pub fn new(status: StatusCode, error: &'static str, detail: impl Into<String>) -> Self {
+    /// A new error, with the status of its code.
+    pub fn new(code: ErrorCode, detail: impl Into<String>) -> Self {
         Self {
-            status,
-            error,
+            status: code.status(),
+            error: code,
             detail: detail.into(),
             index: None,
             accepted: None,
@@ -39,22 +173,39 @@ impl ApiError {
 
     /// 400 `bad_request`.
     pub fn bad_request(detail: impl Into<String>) -> Self {
-        Self::new(StatusCode::BAD_REQUEST, "bad_request", detail)
+        Self::new(ErrorCode::BadRequest, detail)
     }
 
     /// 404 `not_found`.
     pub fn not_found(detail: impl Into<String>) -> Self {
-        Self::new(StatusCode::NOT_FOUND, "not_found", detail)
+        Self::new(ErrorCode::NotFound, detail)
+    }
+
+    /// 404 `not_found` for the axis `id`.
+    pub fn no_axis(id: &str) -> Self {
+        Self::not_found(format!("no axis '{id}'"))
     }
 
     /// 500 `internal`: the cause is logged, not returned.
     pub fn internal(cause: impl std::fmt::Display) -> Self {
         tracing::error!(%cause, "internal error");
-        Self::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            "internal error (logged)",
-        )
+        Self::new(ErrorCode::Internal, "internal error (logged)")
+    }
+
+    /// 422 for a record the pipeline refused. `offset` is the index, in the whole request,
+    /// of the first record of the batch the pipeline saw; the error names the record by
+    /// its index in the request, `accepted` says how many records were applied.
+    pub fn rejected(r: &Rejection, offset: usize, accepted: Option<usize>) -> Self {
+        let mut r = r.clone();
+        match &mut r {
+            Rejection::NonFinite { index, .. }
+            | Rejection::TimeNotIncreasing { index, .. }
+            | Rejection::PeriodMismatch { index, .. }
+            | Rejection::TimeOutOfRange { index, .. } => *index += offset,
+        }
+        let mut e = Self::new(ErrorCode::from(&r), r.to_string()).at(r.index());
+        e.accepted = accepted;
+        e
     }
 
     /// With the offending record.
@@ -67,5 +218,92 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         (self.status, Json(&self)).into_response()
+    }
+}
+
+/// What the store can fail with.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StoreError {
+    /// SQLite refused.
+    #[error("store: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    /// A thread panicked holding the connection.
+    #[error("store: poisoned lock")]
+    Poisoned,
+    /// A record could not be written or read as JSON.
+    #[error("store: record: {0}")]
+    Record(#[from] serde_json::Error),
+    /// A snapshot record of a version this build does not read.
+    #[error("store: snapshot record version {0} is unknown")]
+    UnknownVersion(u32),
+}
+
+/// A setting `flexid serve` refuses to start with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// A limit that is zero, negative or not a number.
+    #[error("{name} = {value}: must be a positive number")]
+    NotPositive {
+        /// The limit.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// More queue permits than the semaphore has.
+    #[error("queue_depth = {0}: too large")]
+    QueueTooDeep(usize),
+    /// A token of blanks.
+    #[error("the token is empty")]
+    EmptyToken,
+    /// A non-loopback address without a token.
+    #[error(
+        "refusing to listen on {0} without a token: anyone on the network could \
+         read and write the axes. Pass --token or set FLEXID_TOKEN, or bind to \
+         127.0.0.1."
+    )]
+    OpenWithoutToken(std::net::SocketAddr),
+}
+
+/// What opening the service, restoring an axis or writing a snapshot can fail with.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServiceError {
+    /// Refused settings.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The store.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// A thread panicked holding one of an axis's locks.
+    #[error("poisoned")]
+    Poisoned,
+    /// A stored axis's creation request no longer reads.
+    #[error("stored axis: {0}")]
+    StoredAxis(#[from] serde_json::Error),
+    /// A stored axis's creation request is refused.
+    #[error("{}", .0.detail)]
+    Refused(#[from] ApiError),
+}
+
+impl<T> From<std::sync::PoisonError<T>> for ServiceError {
+    fn from(_: std::sync::PoisonError<T>) -> Self {
+        ServiceError::Poisoned
+    }
+}
+
+impl From<ServiceError> for ApiError {
+    fn from(e: ServiceError) -> Self {
+        match e {
+            ServiceError::Refused(e) => e,
+            e => ApiError::internal(e),
+        }
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        ApiError::internal(e)
     }
 }

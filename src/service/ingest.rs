@@ -2,7 +2,7 @@
 //! f64 records. Parsers are incremental (fed chunks as they arrive) so that a body is
 //! never held whole; each yields samples or an error naming the record.
 
-use super::error::ApiError;
+use super::error::{ApiError, ErrorCode};
 use crate::sample::Sample;
 use serde::Deserialize;
 
@@ -131,20 +131,11 @@ const MAX_ELEMENT: usize = 64 << 10;
 
 /// 400 `malformed_record`, naming the record.
 fn malformed_record(index: usize, detail: String) -> ApiError {
-    ApiError::new(
-        axum::http::StatusCode::BAD_REQUEST,
-        "malformed_record",
-        detail,
-    )
-    .at(index)
+    ApiError::new(ErrorCode::MalformedRecord, detail).at(index)
 }
 
 fn malformed_body(detail: impl Into<String>) -> ApiError {
-    ApiError::new(
-        axum::http::StatusCode::BAD_REQUEST,
-        "malformed_body",
-        detail,
-    )
+    ApiError::new(ErrorCode::MalformedBody, detail)
 }
 
 fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
@@ -486,14 +477,14 @@ mod tests {
             4,
         )
         .unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}, 3]"#, 4).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}"#, 4).unwrap_err();
-        assert_eq!(e.error, "malformed_body");
+        assert_eq!(e.error.as_str(), "malformed_body");
         let e = parse_in_chunks(Format::Csv, b"t,u,f\n0,0,0\n1,2\n", 3).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Binary, &[0u8; 12], 5).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(0)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(0)));
     }
 }

@@ -12,7 +12,7 @@ pub const STEP_BUCKETS_S: [f64; 10] = [
     2.5e-7, 5e-7, 1e-6, 2e-6, 4e-6, 8e-6, 1.6e-5, 3.2e-5, 6.4e-5, 1.28e-4,
 ];
 
-/// Why samples were turned away (the `reason` label).
+/// Why samples were turned away (the `reason` label), in the order of [`Reason`].
 pub const REJECT_REASONS: [&str; 8] = [
     "malformed",
     "non_finite",
@@ -23,6 +23,47 @@ pub const REJECT_REASONS: [&str; 8] = [
     "limit",
     "unauthorized",
 ];
+
+/// Why samples (or requests) were turned away: the `reason` label of
+/// `flexid_samples_rejected_total`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reason {
+    /// A body or record that does not parse.
+    Malformed = 0,
+    /// A value is NaN or infinite.
+    NonFinite = 1,
+    /// Time does not increase.
+    TimeNotIncreasing = 2,
+    /// The time step is not a whole number of periods.
+    PeriodMismatch = 3,
+    /// A time too large to resolve the period.
+    TimeOutOfRange = 4,
+    /// The axis's queue is full (counts requests).
+    Busy = 5,
+    /// A limit of the service (counts requests).
+    Limit = 6,
+    /// No or a wrong token (counts requests).
+    Unauthorized = 7,
+}
+
+impl Reason {
+    /// The label.
+    pub fn as_str(self) -> &'static str {
+        REJECT_REASONS[self as usize]
+    }
+}
+
+impl From<&crate::pipeline::Rejection> for Reason {
+    fn from(r: &crate::pipeline::Rejection) -> Self {
+        use crate::pipeline::Rejection;
+        match r {
+            Rejection::NonFinite { .. } => Reason::NonFinite,
+            Rejection::TimeNotIncreasing { .. } => Reason::TimeNotIncreasing,
+            Rejection::PeriodMismatch { .. } => Reason::PeriodMismatch,
+            Rejection::TimeOutOfRange { .. } => Reason::TimeOutOfRange,
+        }
+    }
+}
 
 /// A histogram of the time one sample takes through the pipeline.
 #[derive(Debug, Default)]
@@ -83,13 +124,9 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// Counts `n` rejected under `reason` (one of [`REJECT_REASONS`]; others are `malformed`).
-    pub fn reject(&self, reason: &str, n: u64) {
-        let i = REJECT_REASONS
-            .iter()
-            .position(|&r| r == reason)
-            .unwrap_or(0);
-        self.rejected[i].fetch_add(n, Ordering::Relaxed);
+    /// Counts `n` rejected under `reason`.
+    pub fn reject(&self, reason: Reason, n: u64) {
+        self.rejected[reason as usize].fetch_add(n, Ordering::Relaxed);
     }
 }
 

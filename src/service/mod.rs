@@ -2,53 +2,35 @@
 //! [`AxisPipeline`], with everything queryable over `/v1` and persisted in SQLite.
 //!
 //! Architecture invariant: this module is the only one that knows HTTP, tokio and the
-//! store. Wire types (request and response structs) live in [`api`] and convert to and from
-//! the domain types. CPU work (parsing aside) runs in `spawn_blocking`; an axis's pipeline
+//! store. Wire types (request and response bodies) live in [`wire`] and are built from the
+//! domain types; every source of samples goes through the one ingestion path of [`axis`]. CPU work (parsing aside) runs in `spawn_blocking`; an axis's pipeline
 //! sits behind a `std::sync::Mutex` that is only ever locked inside blocking tasks or for a
 //! quick read, never across an `.await`.
 
 pub mod api;
 pub mod auth;
+pub mod axis;
 pub mod demo;
 pub mod error;
 pub mod ingest;
 pub mod metrics;
 pub mod page;
+pub mod routes;
 pub mod simulate;
 pub mod store;
+pub mod wire;
 pub mod ws;
 
-use crate::pipeline::AxisPipeline;
-use crate::sim::Truth;
+pub use axis::Axis;
+
+use axis::SnapshotPolicy;
+use error::{ConfigError, ServiceError};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Arc, RwLock};
 use store::Store;
 use tokio::net::TcpListener;
-
-/// One axis of the service.
-pub struct Axis {
-    /// Its id.
-    pub id: String,
-    /// The creation request, as JSON (what the store keeps).
-    pub config_json: String,
-    /// The pipeline.
-    pub pipeline: Mutex<AxisPipeline>,
-    /// The truth of a simulated axis, at its last sample.
-    pub truth: Mutex<Option<Truth>>,
-    /// Samples at the last snapshot.
-    pub snapshot_samples: Mutex<u64>,
-    /// A running simulation streaming into this axis.
-    pub simulation: Mutex<Option<tokio::task::JoinHandle<()>>>,
-    /// Swaps and alarms already in the store (counts since the pipeline started).
-    pub stored: Mutex<(u64, u64)>,
-    /// Ingestion requests allowed on this axis at once (one applies, the others wait):
-    /// the bounded queue. A request that finds no permit is answered 429.
-    pub queue: tokio::sync::Semaphore,
-    /// Its counters.
-    pub metrics: metrics::AxisMetrics,
-}
 
 /// Limits of the service, each configurable on `flexid serve`. Every limit reached is
 /// answered with a JSON error naming it.
@@ -84,12 +66,12 @@ impl Default for Limits {
 
 impl Limits {
     /// Checks every limit is usable.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |name: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name} = {v}: must be a positive number"))
+                Err(ConfigError::NotPositive { name, value })
             }
         };
         positive("max_body_bytes", self.max_body_bytes as f64)?;
@@ -99,7 +81,7 @@ impl Limits {
         positive("idle_timeout_s", self.idle_timeout_s)?;
         positive("queue_depth", self.queue_depth as f64)?;
         if self.queue_depth > tokio::sync::Semaphore::MAX_PERMITS {
-            return Err(format!("queue_depth = {}: too large", self.queue_depth));
+            return Err(ConfigError::QueueTooDeep(self.queue_depth));
         }
         Ok(())
     }
@@ -147,25 +129,20 @@ impl ServeConfig {
 
     /// Refuses what must not start: a non-loopback address without a token, an empty
     /// token, unusable limits.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if let Some(t) = &self.token
             && t.trim().is_empty()
         {
-            return Err("the token is empty".into());
+            return Err(ConfigError::EmptyToken);
         }
         if self.token.is_none() && !self.bind.ip().is_loopback() {
-            return Err(format!(
-                "refusing to listen on {} without a token: anyone on the network could \
-                 read and write the axes. Pass --token or set FLEXID_TOKEN, or bind to \
-                 127.0.0.1.",
-                self.bind
-            ));
+            return Err(ConfigError::OpenWithoutToken(self.bind));
         }
         self.limits.validate()
     }
 
     /// Opens the store and restores the axes with these limits and token.
-    pub fn open_state(&self) -> Result<Arc<AppState>, String> {
+    pub fn open_state(&self) -> Result<Arc<AppState>, ServiceError> {
         self.validate()?;
         AppState::open_with(self.db.as_deref(), self.limits, self.token.clone())
     }
@@ -174,7 +151,7 @@ impl ServeConfig {
 impl AppState {
     /// Opens the store and restores every axis from its last snapshot (default limits, no
     /// token).
-    pub fn open(db: Option<&std::path::Path>) -> Result<Arc<Self>, String> {
+    pub fn open(db: Option<&std::path::Path>) -> Result<Arc<Self>, ServiceError> {
         Self::open_with(db, Limits::default(), None)
     }
 
@@ -183,7 +160,7 @@ impl AppState {
         db: Option<&std::path::Path>,
         limits: Limits,
         token: Option<String>,
-    ) -> Result<Arc<Self>, String> {
+    ) -> Result<Arc<Self>, ServiceError> {
         limits.validate()?;
         let store = Store::open(db)?;
         let state = Arc::new(Self {
@@ -196,13 +173,13 @@ impl AppState {
         });
         for stored in state.store.axes()? {
             let snapshot = state.store.last_snapshot(&stored.id)?;
-            match api::restore_axis(&stored, snapshot.as_ref(), &limits) {
+            match Axis::restore(&stored, snapshot.as_ref(), &limits) {
                 Ok(axis) => {
                     tracing::info!(axis = %stored.id, samples = axis.pipeline.lock().map(|p| p.samples()).unwrap_or(0), "axis restored");
                     state
                         .axes
                         .write()
-                        .map_err(|_| "poisoned")?
+                        .map_err(|_| ServiceError::Poisoned)?
                         .insert(stored.id.clone(), Arc::new(axis));
                 }
                 Err(e) => {
@@ -226,7 +203,7 @@ impl AppState {
             .map(|a| a.values().cloned().collect())
             .unwrap_or_default();
         for axis in axes {
-            if let Err(e) = api::snapshot(self, &axis, true) {
+            if let Err(e) = axis::snapshot(self, &axis, SnapshotPolicy::Always) {
                 tracing::warn!(axis = %axis.id, error = %e, "snapshot failed");
             }
         }

@@ -4,7 +4,7 @@
 
 use axum::Router;
 use axum::extract::Path;
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::response::{IntoResponse, Response};
 
 /// `(name, content type, bytes)` of every asset.
@@ -59,11 +59,6 @@ async fn index() -> Response {
 async fn asset(Path(name): Path<String>) -> Response {
     match ASSETS.iter().find(|(n, _, _)| *n == name) {
         Some((_, ct, bytes)) => ([(header::CONTENT_TYPE, *ct)], *bytes).into_response(),
-        None => super::error::ApiError::new(
-            StatusCode::NOT_FOUND,
-            "not_found",
-            format!("no asset '{name}'"),
-        )
-        .into_response(),
+        None => super::error::ApiError::not_found(format!("no asset '{name}'")).into_response(),
     }
 }

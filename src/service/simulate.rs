@@ -1,40 +1,16 @@
 //! `POST /v1/axes/{id}/simulate`: a built-in simulated axis streaming into an axis of the
 //! service, in real time or faster; its truth is kept next to the estimates.
 
-use super::error::ApiError;
+use super::axis::{self, Delivery, SnapshotPolicy};
+use super::error::{ApiError, ErrorCode};
+use super::wire::{SimulateRequest, SimulationStarted};
 use super::{AppState, Axis};
 use crate::sim::{Scenario, Simulator, builtin};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use serde::Deserialize;
-use serde_json::{Value, json};
 use std::sync::Arc;
 use std::time::Duration;
-
-/// The request body.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimulateRequest {
-    /// A built-in scenario name.
-    pub scenario: String,
-    /// Simulated seconds per real second (default 1: real time).
-    #[serde(default = "one")]
-    pub speed: f64,
-    /// How long to run [simulated s] (default: the scenario's duration; with `loop`, forever).
-    #[serde(default)]
-    pub duration_s: Option<f64>,
-    /// Keep going past the scenario's end (a repeating scenario keeps moving).
-    #[serde(default, rename = "loop")]
-    pub looped: bool,
-    /// Noise seed (default: the scenario's).
-    #[serde(default)]
-    pub seed: Option<u64>,
-}
-
-fn one() -> f64 {
-    1.0
-}
 
 /// Real time between two chunks.
 const TICK: Duration = Duration::from_millis(20);
@@ -44,7 +20,7 @@ pub fn spawn_simulation(
     state: Arc<AppState>,
     axis: Arc<Axis>,
     req: &SimulateRequest,
-) -> Result<Value, ApiError> {
+) -> Result<SimulationStarted, ApiError> {
     let mut scenario: Scenario = builtin::by_name(&req.scenario).ok_or_else(|| {
         ApiError::bad_request(format!(
             "unknown scenario '{}' (built-in: {})",
@@ -119,26 +95,12 @@ pub fn spawn_simulation(
                         ..r.truth
                     });
                 }
-                let start = std::time::Instant::now();
-                let applied = axis
-                    .pipeline
-                    .lock()
-                    .map_err(|_| "poisoned".to_string())?
-                    .apply(&batch)
-                    .map_err(|e| e.to_string());
-                if let Ok(a) = &applied {
-                    axis.metrics
-                        .step
-                        .observe_batch(a.accepted, start.elapsed().as_secs_f64());
-                    axis.metrics
-                        .accepted
-                        .fetch_add(a.accepted as u64, std::sync::atomic::Ordering::Relaxed);
+                let out = axis::apply_now(&state, &axis, &batch, Delivery::Batch, truth)?;
+                if let Some(r) = out.rejection {
+                    return Err(ApiError::rejected(&r, 0, Some(0)));
                 }
-                if let (Ok(mut t), Some(truth)) = (axis.truth.lock(), truth) {
-                    *t = Some(truth);
-                }
-                super::api::snapshot(&state, &axis, false)?;
-                applied.map(|_| sim)
+                axis::snapshot(&state, &axis, SnapshotPolicy::WhenDue)?;
+                Ok(sim)
             })
             .await;
             match result {
@@ -161,13 +123,13 @@ pub fn spawn_simulation(
     {
         old.abort();
     }
-    Ok(json!({
-        "axis": axis.id,
-        "scenario": scenario.name,
-        "speed": req.speed,
-        "samples": if total == u64::MAX { Value::Null } else { json!(total) },
-        "loop": req.looped,
-    }))
+    Ok(SimulationStarted {
+        axis: axis.id.clone(),
+        scenario: scenario.name,
+        speed: req.speed,
+        samples: (total != u64::MAX).then_some(total),
+        looped: req.looped,
+    })
 }
 
 /// The handler.
@@ -175,17 +137,10 @@ pub async fn start(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
     body: axum::body::Bytes,
-) -> Result<(StatusCode, Json<Value>), ApiError> {
-    let axis = st
-        .axis(&id)
-        .ok_or_else(|| ApiError::not_found(format!("no axis '{id}'")))?;
-    let req: SimulateRequest = serde_json::from_slice(&body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "malformed_body",
-            format!("simulate: {e}"),
-        )
-    })?;
+) -> Result<(StatusCode, Json<SimulationStarted>), ApiError> {
+    let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
+    let req: SimulateRequest = serde_json::from_slice(&body)
+        .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("simulate: {e}")))?;
     Ok((
         StatusCode::ACCEPTED,
         Json(spawn_simulation(st, axis, &req)?),

@@ -4,16 +4,17 @@
 //! and the latest estimates. A bad frame is answered with the usual error body and the
 //! socket is closed; the records before the bad one stay applied (a stream).
 
-use super::api::{apply_blocking, rejection_error};
-use super::error::ApiError;
+use super::axis::{self, Delivery, SnapshotPolicy};
+use super::error::{ApiError, ErrorCode};
 use super::ingest::{Format, Parser};
+use super::metrics::Reason;
+use super::wire::{EstimateWire, FrameAnswer, Tcp};
 use super::{AppState, Axis};
 use crate::sample::Sample;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
 use serde::Deserialize;
-use serde_json::{Value, json};
 use std::sync::Arc;
 
 /// Query parameters of the upgrade.
@@ -33,13 +34,10 @@ pub async fn upgrade(
     Query(q): Query<WsQuery>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let axis = st
-        .axis(&id)
-        .ok_or_else(|| ApiError::not_found(format!("no axis '{id}'")))?;
+    let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
     let ws = ws.map_err(|e| {
         ApiError::new(
-            axum::http::StatusCode::UPGRADE_REQUIRED,
-            "upgrade_required",
+            ErrorCode::UpgradeRequired,
             format!("this route takes a WebSocket upgrade: {e}"),
         )
     })?;
@@ -70,20 +68,20 @@ async fn session(
                 Ok(Some(Ok(m))) => m,
                 Ok(_) => break,
                 Err(_) => {
-                    let e = ApiError::new(axum::http::StatusCode::REQUEST_TIMEOUT, "idle_timeout", "no frame for too long");
+                    let e = ApiError::new(ErrorCode::IdleTimeout, "no frame for too long");
                     finish(&mut socket, &e).await;
                     break;
                 }
             },
             _ = tokio::time::sleep_until(deadline) => {
-                let mut e = ApiError::new(axum::http::StatusCode::REQUEST_TIMEOUT, "stream_too_long", format!("a WebSocket session may last {} s (--max-stream-s); open a new one", limits.max_stream_s));
+                let mut e = ApiError::new(ErrorCode::StreamTooLong, format!("a WebSocket session may last {} s (--max-stream-s); open a new one", limits.max_stream_s));
                 e.accepted = Some(total);
-                st.metrics.reject("limit", 1);
+                st.metrics.reject(Reason::Limit, 1);
                 finish(&mut socket, &e).await;
                 break;
             }
             _ = async { let _ = closing.wait_for(|c| *c).await; } => {
-                let mut e = ApiError::new(axum::http::StatusCode::SERVICE_UNAVAILABLE, "shutting_down", "the service is shutting down");
+                let mut e = ApiError::new(ErrorCode::ShuttingDown, "the service is shutting down");
                 e.accepted = Some(total);
                 finish(&mut socket, &e).await;
                 break;
@@ -95,10 +93,9 @@ async fn session(
                 Err(_) => {
                     // The axis is busy with other requests: this frame is refused, the
                     // session goes on (the client may send it again).
-                    st.metrics.reject("busy", 1);
+                    st.metrics.reject(Reason::Busy, 1);
                     let e = ApiError::new(
-                        axum::http::StatusCode::TOO_MANY_REQUESTS,
-                        "busy",
+                        ErrorCode::Busy,
                         "the axis is busy with other requests: this frame was not applied; send it again",
                     );
                     if socket
@@ -120,12 +117,9 @@ async fn session(
             )),
         };
         match reply {
-            Ok(v) => {
-                if socket
-                    .send(Message::Text(v.to_string().into()))
-                    .await
-                    .is_err()
-                {
+            Ok(answer) => {
+                let text = serde_json::to_string(&answer).unwrap_or_default();
+                if socket.send(Message::Text(text.into())).await.is_err() {
                     break;
                 }
             }
@@ -136,7 +130,9 @@ async fn session(
         }
     }
     let state = st.clone();
-    let _ = tokio::task::spawn_blocking(move || super::api::snapshot(&state, &axis, false)).await;
+    let _ =
+        tokio::task::spawn_blocking(move || axis::snapshot(&state, &axis, SnapshotPolicy::WhenDue))
+            .await;
 }
 
 /// Sends the error and closes the socket.
@@ -163,25 +159,27 @@ async fn frame(
     fields: Option<&str>,
     bytes: &[u8],
     total: &mut usize,
-) -> Result<Value, ApiError> {
+) -> Result<FrameAnswer, ApiError> {
     let samples = parse_frame(fields, bytes).map_err(|mut e| {
         // The field list was checked at the upgrade: what fails here is the frame.
         e.accepted = Some(*total);
         e
     })?;
-    let (applied, rejection) = apply_blocking(st, axis.clone(), samples, true).await?;
-    *total += applied.accepted;
-    if let Some(r) = rejection {
-        return Err(rejection_error(&r, *total - applied.accepted, Some(*total)));
+    let out = axis::apply(st, axis, samples, Delivery::Stream).await?;
+    *total += out.applied.accepted;
+    if let Some(r) = out.rejection {
+        return Err(ApiError::rejected(
+            &r,
+            *total - out.applied.accepted,
+            Some(*total),
+        ));
     }
-    let state = st.clone();
-    let snap = axis.clone();
-    tokio::task::spawn_blocking(move || super::api::snapshot(&state, &snap, false))
-        .await
-        .map_err(ApiError::internal)?
-        .map_err(ApiError::internal)?;
+    axis::commit(st, axis).await?;
     let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    let latest = p.last_tcp().map(|e| json!({"t": e.t, "y_m": e.y, "dy_m_s": e.dy, "ddy_m_s2": e.ddy_total, "ddy_spring_m_s2": e.ddy, "u_m": e.u, "version": e.version}));
-    let ekf = p.ekf().map(|e| json!({"status": e.status.as_str(), "fn_hz": e.params.fn_hz(), "xi": e.params.xi(), "m1_kg": e.params.m1(), "mu": e.params.mu()}));
-    Ok(json!({"accepted": applied.accepted, "samples": p.samples(), "latest": latest, "ekf": ekf}))
+    Ok(FrameAnswer {
+        accepted: out.applied.accepted,
+        samples: p.samples(),
+        latest: p.last_tcp().as_ref().map(Tcp::from),
+        ekf: p.ekf().as_ref().map(EstimateWire::from),
+    })
 }

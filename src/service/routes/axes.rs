@@ -1,0 +1,100 @@
+//! `/healthz`, `/metrics` and the axes themselves: create, list, read, delete.
+
+use super::{all_axes, axis_or_404};
+use crate::service::AppState;
+use crate::service::axis;
+use crate::service::error::{ApiError, ErrorCode};
+use crate::service::metrics::{AxisGauges, AxisMetrics};
+use crate::service::wire::{AxisList, AxisSummary, CreateAxis, Liveness};
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use std::sync::Arc;
+
+/// `GET /healthz`.
+pub async fn healthz() -> Json<Liveness> {
+    Json(Liveness { status: "ok" })
+}
+
+/// `GET /metrics`.
+pub async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
+    let axes = all_axes(&st)?;
+    let gauges: Vec<(String, &AxisMetrics, AxisGauges)> = axes
+        .iter()
+        .map(|a| {
+            let mut g = AxisGauges {
+                queue_depth: st.limits.queue_depth - a.queue.available_permits(),
+                ..Default::default()
+            };
+            if let Ok(p) = a.pipeline.lock() {
+                g.swaps = p.observer().swaps();
+                g.alarms = p.tracker().alarms().len() as u64;
+                g.ekf_resets = p.ekf().map_or(0, |e| e.figures.resets);
+                g.samples = p.samples();
+            }
+            (a.id.clone(), &a.metrics, g)
+        })
+        .collect();
+    let text = crate::service::metrics::render(&st.metrics, &gauges);
+    Ok((
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        text,
+    )
+        .into_response())
+}
+
+/// `POST /v1/axes`.
+pub async fn create_axis(
+    State(st): State<Arc<AppState>>,
+    body: axum::body::Bytes,
+) -> Result<(StatusCode, Json<AxisSummary>), ApiError> {
+    let req: CreateAxis = serde_json::from_slice(&body)
+        .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("axis: {e}")))?;
+    let summary = tokio::task::spawn_blocking(move || axis::create(&st, &req))
+        .await
+        .map_err(ApiError::internal)??;
+    Ok((StatusCode::CREATED, Json(summary)))
+}
+
+/// `GET /v1/axes`.
+pub async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Json<AxisList>, ApiError> {
+    let axes = all_axes(&st)?
+        .iter()
+        .map(|a| a.summary())
+        .collect::<Result<_, _>>()?;
+    Ok(Json(AxisList { axes }))
+}
+
+/// `GET /v1/axes/{id}`.
+pub async fn get_axis(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Json<AxisSummary>, ApiError> {
+    Ok(Json(axis_or_404(&st, &id)?.summary()?))
+}
+
+/// `DELETE /v1/axes/{id}`.
+pub async fn delete_axis(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
+    let axis = st
+        .axes
+        .write()
+        .map_err(ApiError::internal)?
+        .remove(&id)
+        .ok_or_else(|| ApiError::no_axis(&id))?;
+    if let Ok(mut sim) = axis.simulation.lock()
+        && let Some(task) = sim.take()
+    {
+        task.abort();
+    }
+    tokio::task::spawn_blocking(move || st.store.remove_axis(&id))
+        .await
+        .map_err(ApiError::internal)??;
+    Ok(StatusCode::NO_CONTENT)
+}

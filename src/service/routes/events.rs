@@ -1,0 +1,87 @@
+//! `GET /v1/axes/{id}/events`: Server-Sent Events.
+
+use super::axis_or_404;
+use crate::service::AppState;
+use crate::service::error::ApiError;
+use crate::service::wire::EventWire;
+use axum::extract::{Path, State};
+use axum::http::HeaderMap;
+use axum::response::sse::{Event as Sse, KeepAlive};
+use std::sync::Arc;
+
+/// Polling period of the pipeline's events.
+const POLL: std::time::Duration = std::time::Duration::from_millis(200);
+/// Polls between two `parameters` events.
+const PARAMETERS_EVERY: u32 = 5;
+
+/// `swap`, `alarm` and `gap` as they happen, `parameters` once a second. A client that
+/// reconnects with `Last-Event-ID` gets what it missed, as far as the axis still keeps it.
+pub async fn get_events(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<
+    axum::response::sse::Sse<
+        impl futures_util::Stream<Item = Result<Sse, std::convert::Infallible>>,
+    >,
+    ApiError,
+> {
+    let axis = axis_or_404(&st, &id)?;
+    let from = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok())
+        .map_or_else(
+            || {
+                axis.pipeline
+                    .lock()
+                    .map(|p| p.events_since(u64::MAX).1)
+                    .unwrap_or(0)
+            },
+            |n| n + 1,
+        );
+    let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
+    let stream = futures_util::stream::unfold(
+        state,
+        |(axis, mut next, mut ticks, mut queue, mut closing)| async move {
+            loop {
+                if let Some(e) = queue.pop() {
+                    return Some((Ok(e), (axis, next, ticks, queue, closing)));
+                }
+                // Ends when the service shuts down, so that graceful shutdown can finish.
+                tokio::select! {
+                    _ = tokio::time::sleep(POLL) => {}
+                    _ = closing.changed() => return None,
+                }
+                if *closing.borrow() {
+                    return None;
+                }
+                ticks += 1;
+                let (events, end) = axis
+                    .pipeline
+                    .lock()
+                    .map(|p| p.events_since(next))
+                    .unwrap_or((vec![], next));
+                next = end;
+                for (seq, e) in events.iter().rev() {
+                    let e = EventWire::from(e);
+                    if let Ok(data) = serde_json::to_string(&e) {
+                        queue.push(
+                            Sse::default()
+                                .event(e.name())
+                                .id(seq.to_string())
+                                .data(data),
+                        );
+                    }
+                }
+                if ticks % PARAMETERS_EVERY == 0
+                    && let Ok(doc) = axis.parameters()
+                    && let Ok(data) = serde_json::to_string(&doc)
+                {
+                    queue.insert(0, Sse::default().event("parameters").data(data));
+                }
+            }
+        },
+    );
+    Ok(axum::response::sse::Sse::new(stream).keep_alive(KeepAlive::default()))
+}

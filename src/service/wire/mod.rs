@@ -1,0 +1,477 @@
+//! The bodies of `/v1`: the requests, and the responses one type per shape, each built from the domain types
+//! (`From<&Domain>` where one value makes it). HTTP answers, WebSocket answers and SSE events
+//! all use these; `api/openapi.yaml` documents them field by field and `tests/service.rs`
+//! holds real answers to that document. Field names carry their units (`wn_rad_s`, `y_m`).
+//!
+//! No IO and no locking here: the routes lock an axis's pipeline and hand it over.
+
+mod analysis;
+mod requests;
+
+pub use analysis::*;
+pub use requests::*;
+
+use crate::ident::{Estimate, Figures, ParamStd};
+use crate::model::ModalParams;
+use crate::observer::TcpEstimate;
+use crate::pipeline::{Applied, AxisPipeline, HealthIssue};
+use crate::sim::Truth;
+use serde::Serialize;
+
+/// `GET /healthz`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Liveness {
+    /// Always `ok`.
+    pub status: &'static str,
+}
+
+/// Modal parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Params {
+    /// Natural frequency [rad/s].
+    pub wn_rad_s: f64,
+    /// Natural frequency [Hz].
+    pub fn_hz: f64,
+    /// Damping ratio.
+    pub xi: f64,
+    /// Slide mass [kg].
+    pub m1_kg: f64,
+    /// Mass ratio `M2/M1`.
+    pub mu: f64,
+}
+
+impl From<&ModalParams> for Params {
+    fn from(p: &ModalParams) -> Self {
+        Self {
+            wn_rad_s: p.wn(),
+            fn_hz: p.fn_hz(),
+            xi: p.xi(),
+            m1_kg: p.m1(),
+            mu: p.mu(),
+        }
+    }
+}
+
+/// Standard deviations of the parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Std {
+    /// [rad/s]
+    pub wn_rad_s: f64,
+    /// [-]
+    pub xi: f64,
+    /// [kg]
+    pub m1_kg: f64,
+    /// [-]
+    pub mu: f64,
+}
+
+impl From<&ParamStd> for Std {
+    fn from(s: &ParamStd) -> Self {
+        Self {
+            wn_rad_s: s.wn_rad_s,
+            xi: s.xi,
+            m1_kg: s.m1_kg,
+            mu: s.mu,
+        }
+    }
+}
+
+/// The figures behind an identifier's status.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FiguresWire {
+    /// Mean normalised innovation squared (1 when consistent).
+    pub nis: f64,
+    /// Excitation measure.
+    pub excitation: f64,
+    /// The threshold below which the excitation is insufficient.
+    pub excitation_threshold: f64,
+    /// Resets after a divergence.
+    pub resets: u64,
+}
+
+impl From<&Figures> for FiguresWire {
+    fn from(f: &Figures) -> Self {
+        Self {
+            nis: f.nis,
+            excitation: f.excitation,
+            excitation_threshold: f.excitation_threshold,
+            resets: f.resets,
+        }
+    }
+}
+
+/// An identifier's estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EstimateWire {
+    /// `converging`, `converged`, `insufficient_excitation` or `diverged`.
+    pub status: &'static str,
+    /// The parameters.
+    #[serde(flatten)]
+    pub params: Params,
+    /// Headstock mass `mu M1` [kg].
+    pub m2_kg: f64,
+    /// Their standard deviations.
+    pub std: Std,
+    /// The figures behind the status.
+    pub figures: FiguresWire,
+}
+
+impl From<&Estimate> for EstimateWire {
+    fn from(e: &Estimate) -> Self {
+        Self {
+            status: e.status.as_str(),
+            params: Params::from(&e.params),
+            m2_kg: e.params.m2(),
+            std: Std::from(&e.std),
+            figures: FiguresWire::from(&e.figures),
+        }
+    }
+}
+
+/// The observer's parameters in the parameters document.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ObserverParams {
+    /// The parameters its matrices were built from.
+    #[serde(flatten)]
+    pub params: Params,
+    /// The matrices' version.
+    pub version: u64,
+    /// Swaps so far.
+    pub swaps: u64,
+}
+
+/// The truth of a simulated axis at its last sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TruthWire {
+    /// The true parameters there.
+    #[serde(flatten)]
+    pub params: Params,
+    /// Time [s].
+    pub t: f64,
+}
+
+impl From<&Truth> for TruthWire {
+    fn from(t: &Truth) -> Self {
+        Self {
+            params: Params {
+                wn_rad_s: t.wn_rad_s,
+                fn_hz: t.wn_rad_s / (2.0 * std::f64::consts::PI),
+                xi: t.xi,
+                m1_kg: t.m1_kg,
+                mu: t.mu,
+            },
+            t: t.t,
+        }
+    }
+}
+
+/// One thing wrong with an axis's data: `issue` and its own fields, and `detail` in words.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HealthEntry {
+    /// The issue and its figures.
+    #[serde(flatten)]
+    pub issue: Issue,
+    /// What it means, in words.
+    pub detail: String,
+}
+
+/// The kinds of [`HealthEntry`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "issue", rename_all = "snake_case")]
+pub enum Issue {
+    /// A channel repeats bit for bit.
+    Stuck {
+        /// `f` or `ddy`.
+        channel: &'static str,
+        /// Time of the first repeated reading [s].
+        since_t: f64,
+        /// Readings so far.
+        samples: u64,
+    },
+    /// Extreme input overflowed the observer, which restarted.
+    ObserverRestarted {
+        /// When [s].
+        t: f64,
+    },
+    /// The accelerometer's sign is flipped against the scale.
+    AccelerometerSignFlipped {
+        /// Correlation with the scale's acceleration below 2 Hz.
+        correlation: f64,
+    },
+    /// The accelerometer's gain is off against the scale.
+    AccelerometerGain {
+        /// The gain found.
+        gain: f64,
+    },
+    /// The accelerometer is unrelated to the scale.
+    AccelerometerUnrelated {
+        /// Correlation with the scale's acceleration below 2 Hz.
+        correlation: f64,
+    },
+    /// Something else about the accelerometer.
+    Accelerometer,
+}
+
+impl From<&HealthIssue> for HealthEntry {
+    fn from(h: &HealthIssue) -> Self {
+        use crate::ident::consistency::Verdict;
+        let issue = match *h {
+            HealthIssue::Stuck {
+                channel,
+                since_t,
+                samples,
+            } => Issue::Stuck {
+                channel,
+                since_t,
+                samples,
+            },
+            HealthIssue::ObserverRestarted { t } => Issue::ObserverRestarted { t },
+            HealthIssue::Accelerometer { verdict } => match verdict {
+                Verdict::SignFlipped { correlation } => {
+                    Issue::AccelerometerSignFlipped { correlation }
+                }
+                Verdict::GainOff { gain } => Issue::AccelerometerGain { gain },
+                Verdict::Unrelated { correlation } => Issue::AccelerometerUnrelated { correlation },
+                Verdict::Undecided | Verdict::Consistent { .. } => Issue::Accelerometer,
+            },
+        };
+        Self {
+            issue,
+            detail: h.to_string(),
+        }
+    }
+}
+
+/// What looks wrong with an axis's data now (empty: nothing).
+pub fn health(p: &AxisPipeline) -> Vec<HealthEntry> {
+    p.health().iter().map(HealthEntry::from).collect()
+}
+
+/// `GET /v1/axes/{id}` and each entry of `GET /v1/axes`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AxisSummary {
+    /// Axis id.
+    pub id: String,
+    /// Sample period [s].
+    pub sample_period_s: f64,
+    /// Samples applied so far.
+    pub samples: u64,
+    /// The identifier the observer follows (`ekf`, `rls`).
+    pub active: Option<&'static str>,
+    /// Its status.
+    pub status: Option<&'static str>,
+    /// The identifiers that run.
+    pub identifiers: Vec<&'static str>,
+    /// Whether a simulation streams (or streamed) into it.
+    pub simulated: bool,
+    /// What looks wrong with its data.
+    pub health: Vec<HealthEntry>,
+}
+
+impl AxisSummary {
+    /// The summary of axis `id`.
+    pub fn new(id: &str, p: &AxisPipeline, simulated: bool) -> Self {
+        let status = match p.active() {
+            Some(crate::pipeline::Active::Ekf) => p.ekf().map(|e| e.status.as_str()),
+            Some(crate::pipeline::Active::Rls) => p.rls().map(|e| e.status.as_str()),
+            None => None,
+        };
+        let identifiers = [
+            p.config().ekf.then_some("ekf"),
+            p.config().rls.then_some("rls"),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        Self {
+            id: id.to_string(),
+            sample_period_s: p.config().sample_period_s,
+            samples: p.samples(),
+            active: p.active().map(|a| a.as_str()),
+            status,
+            identifiers,
+            simulated,
+            health: health(p),
+        }
+    }
+}
+
+/// `GET /v1/axes`.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisList {
+    /// Every axis, in id order.
+    pub axes: Vec<AxisSummary>,
+}
+
+/// `GET /v1/axes/{id}/parameters` (and the SSE `parameters` event).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParametersDoc {
+    /// Axis id.
+    pub axis: String,
+    /// Samples applied so far.
+    pub samples: u64,
+    /// Time of the last sample [s].
+    pub t: Option<f64>,
+    /// The identifier the observer follows.
+    pub active: Option<&'static str>,
+    /// The EKF's estimate, when it runs.
+    pub ekf: Option<EstimateWire>,
+    /// The RLS's estimate, when it runs.
+    pub rls: Option<EstimateWire>,
+    /// The observer's parameters.
+    pub observer: ObserverParams,
+    /// The truth of a simulated axis.
+    pub truth: Option<TruthWire>,
+    /// The last slide position [m].
+    pub u_m: Option<f64>,
+    /// What looks wrong with the data.
+    pub health: Vec<HealthEntry>,
+}
+
+impl ParametersDoc {
+    /// The document of axis `id`.
+    pub fn new(id: &str, p: &AxisPipeline, truth: Option<&Truth>) -> Self {
+        let obs = p.observer();
+        let set = obs.set();
+        Self {
+            axis: id.to_string(),
+            samples: p.samples(),
+            t: p.last_t(),
+            active: p.active().map(|a| a.as_str()),
+            ekf: p.ekf().as_ref().map(EstimateWire::from),
+            rls: p.rls().as_ref().map(EstimateWire::from),
+            observer: ObserverParams {
+                params: Params::from(&set.params),
+                version: set.version,
+                swaps: obs.swaps(),
+            },
+            truth: truth.map(TruthWire::from),
+            u_m: p.last_sample().map(|s| s.u),
+            health: health(p),
+        }
+    }
+}
+
+/// The observer's TCP estimate at one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Tcp {
+    /// Time [s].
+    pub t: f64,
+    /// TCP position [m].
+    pub y_m: f64,
+    /// TCP velocity [m/s].
+    pub dy_m_s: f64,
+    /// TCP acceleration with the external force [m/s²].
+    pub ddy_m_s2: f64,
+    /// TCP acceleration from the spring alone (second row of `C x̂`) [m/s²].
+    pub ddy_spring_m_s2: f64,
+    /// Slide position [m].
+    pub u_m: f64,
+    /// Slide velocity [m/s].
+    pub du_m_s: f64,
+    /// Version of the matrices that produced it.
+    pub version: u64,
+}
+
+impl From<&TcpEstimate> for Tcp {
+    fn from(e: &TcpEstimate) -> Self {
+        Self {
+            t: e.t,
+            y_m: e.y,
+            dy_m_s: e.dy,
+            ddy_m_s2: e.ddy_total,
+            ddy_spring_m_s2: e.ddy,
+            u_m: e.u,
+            du_m_s: e.du,
+            version: e.version,
+        }
+    }
+}
+
+/// A point of the estimates' history: the estimate and what was measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TcpPoint {
+    /// The estimate.
+    #[serde(flatten)]
+    pub tcp: Tcp,
+    /// The scale's reading [m].
+    pub u_measured_m: f64,
+    /// The TCP reference, when the stream carries it [m].
+    pub y_reference_m: Option<f64>,
+}
+
+impl From<&crate::pipeline::HistoryPoint> for TcpPoint {
+    fn from(h: &crate::pipeline::HistoryPoint) -> Self {
+        Self {
+            tcp: Tcp::from(&h.tcp),
+            u_measured_m: h.sample.u,
+            y_reference_m: h.sample.y,
+        }
+    }
+}
+
+/// `GET /v1/axes/{id}/estimates`.
+#[derive(Debug, Clone, Serialize)]
+pub struct EstimatesDoc {
+    /// Axis id.
+    pub axis: String,
+    /// The latest estimate.
+    pub latest: Option<Tcp>,
+    /// The decimated recent history, oldest first.
+    pub history: Vec<TcpPoint>,
+}
+
+impl EstimatesDoc {
+    /// The estimates of axis `id`.
+    pub fn new(id: &str, p: &AxisPipeline) -> Self {
+        Self {
+            axis: id.to_string(),
+            latest: p.last_tcp().as_ref().map(Tcp::from),
+            history: p.history().map(TcpPoint::from).collect(),
+        }
+    }
+}
+
+/// The answer to an ingestion request (`POST /v1/axes/{id}/samples`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Ingested {
+    /// Records applied by this request.
+    pub accepted: usize,
+    /// Records applied to the axis so far.
+    pub samples: u64,
+    /// Samples of the axis's last committed snapshot: what survives a crash.
+    pub snapshot_samples: u64,
+    /// Gaps bridged by prediction.
+    pub gaps_bridged: u64,
+    /// Restarts of the estimators after a long gap.
+    pub restarts: u64,
+    /// Observer swaps during this request.
+    pub swaps: u64,
+}
+
+impl Ingested {
+    /// What `applied` did, with the axis's counts after it.
+    pub fn new(applied: &Applied, samples: u64, snapshot_samples: u64) -> Self {
+        Self {
+            accepted: applied.accepted,
+            samples,
+            snapshot_samples,
+            gaps_bridged: applied.gaps_bridged,
+            restarts: applied.restarts,
+            swaps: applied.swaps,
+        }
+    }
+}
+
+/// The answer to a WebSocket frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameAnswer {
+    /// Records of this frame applied.
+    pub accepted: usize,
+    /// Records applied to the axis so far.
+    pub samples: u64,
+    /// The latest TCP estimate.
+    pub latest: Option<Tcp>,
+    /// The EKF's estimate, when it runs.
+    pub ekf: Option<EstimateWire>,
+}

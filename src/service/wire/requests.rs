@@ -1,0 +1,80 @@
+//! The request bodies of `/v1`.
+
+use crate::model::ModalParams;
+use crate::service::error::ApiError;
+use serde::{Deserialize, Serialize};
+
+/// Initial parameters on the wire.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialWire {
+    /// Natural frequency [Hz] (or `wn_rad_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fn_hz: Option<f64>,
+    /// Natural frequency [rad/s] (or `fn_hz`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wn_rad_s: Option<f64>,
+    /// Damping ratio.
+    pub xi: f64,
+    /// Slide mass [kg].
+    pub m1_kg: f64,
+    /// Mass ratio.
+    pub mu: f64,
+}
+
+impl InitialWire {
+    /// The parameters, validated (400 `bad_request` naming the field otherwise).
+    pub fn params(&self) -> Result<ModalParams, ApiError> {
+        let wn = match (self.fn_hz, self.wn_rad_s) {
+            (Some(f), None) => 2.0 * std::f64::consts::PI * f,
+            (None, Some(w)) => w,
+            _ => {
+                return Err(ApiError::bad_request(
+                    "initial: give exactly one of fn_hz, wn_rad_s",
+                ));
+            }
+        };
+        ModalParams::new(wn, self.xi, self.m1_kg, self.mu)
+            .map_err(|e| ApiError::bad_request(format!("initial.{e}")))
+    }
+}
+
+/// `POST /v1/axes`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateAxis {
+    /// Axis id: 1 to 64 characters from `[A-Za-z0-9_.-]`.
+    pub id: String,
+    /// Sample period [s].
+    pub sample_period_s: f64,
+    /// Initial parameters (default: 50 Hz, 0.05, 100 kg, 0.5, a generic guess).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<InitialWire>,
+    /// Identifiers to run (default both).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identifiers: Option<Vec<String>>,
+}
+
+/// `POST /v1/axes/{id}/simulate`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulateRequest {
+    /// A built-in scenario name.
+    pub scenario: String,
+    /// Simulated seconds per real second (default 1: real time).
+    #[serde(default = "one")]
+    pub speed: f64,
+    /// How long to run [simulated s] (default: the scenario's duration; with `loop`, forever).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Keep going past the scenario's end (a repeating scenario keeps moving).
+    #[serde(default, rename = "loop")]
+    pub looped: bool,
+    /// Noise seed (default: the scenario's).
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
