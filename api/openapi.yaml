@@ -30,16 +30,17 @@ paths:
       summary: Counters in the Prometheus text format.
       description: |
         `flexid_samples_accepted_total{axis}`, `flexid_samples_rejected_total{reason}`
-        (malformed, non_finite, time_not_increasing, period_mismatch; and busy, limit,
-        unauthorized, which count requests), `flexid_step_seconds{axis}` (histogram of the
-        pipeline time per sample), `flexid_queue_depth{axis}`,
+        (malformed, non_finite, time_not_increasing, period_mismatch, time_out_of_range; and
+        busy, limit, unauthorized, which count requests), `flexid_step_seconds{axis}`
+        (histogram of the pipeline time per sample [s]), `flexid_queue_depth{axis}`,
         `flexid_observer_swaps_total{axis}`, `flexid_alarms_total{axis}`,
         `flexid_ekf_resets_total{axis}`, `flexid_axis_samples{axis}`, `flexid_axes`.
       responses:
         "200":
           description: The metrics.
           content:
-            text/plain: {schema: {type: string}}
+            text/plain:
+              schema: {type: string}
         "401": {$ref: "#/components/responses/Error"}
   /healthz:
     get:
@@ -50,7 +51,7 @@ paths:
           description: The service runs.
           content:
             application/json:
-              schema: {type: object, properties: {status: {type: string, const: ok}}}
+              schema: {$ref: "#/components/schemas/Liveness"}
   /v1/axes:
     post:
       summary: Create an axis.
@@ -60,7 +61,11 @@ paths:
           application/json:
             schema: {$ref: "#/components/schemas/CreateAxis"}
       responses:
-        "201": {description: Created., content: {application/json: {schema: {$ref: "#/components/schemas/AxisSummary"}}}}
+        "201":
+          description: Created.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/AxisSummary"}
         "400": {$ref: "#/components/responses/Error"}
         "403": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
@@ -71,13 +76,17 @@ paths:
           description: The axes.
           content:
             application/json:
-              schema: {type: object, properties: {axes: {type: array, items: {$ref: "#/components/schemas/AxisSummary"}}}}
+              schema: {$ref: "#/components/schemas/AxisList"}
   /v1/axes/{id}:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: One axis.
       responses:
-        "200": {description: The axis., content: {application/json: {schema: {$ref: "#/components/schemas/AxisSummary"}}}}
+        "200":
+          description: The axis.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/AxisSummary"}
         "404": {$ref: "#/components/responses/Error"}
     delete:
       summary: Delete an axis and everything stored about it.
@@ -108,7 +117,9 @@ paths:
         required: true
         content:
           application/json:
-            schema: {type: array, items: {$ref: "#/components/schemas/Sample"}}
+            schema:
+              type: array
+              items: {$ref: "#/components/schemas/Sample"}
           application/x-ndjson:
             schema: {type: string}
           text/csv:
@@ -120,15 +131,7 @@ paths:
           description: Applied.
           content:
             application/json:
-              schema:
-                type: object
-                properties:
-                  accepted: {type: integer, description: records applied by this request}
-                  samples: {type: integer, description: records applied to the axis so far}
-                  snapshot_samples: {type: integer, description: "samples of the axis's last committed snapshot: what survives a crash"}
-                  gaps_bridged: {type: integer}
-                  restarts: {type: integer}
-                  swaps: {type: integer, description: observer swaps during this request}
+              schema: {$ref: "#/components/schemas/Ingested"}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "408": {$ref: "#/components/responses/Error"}
@@ -138,9 +141,11 @@ paths:
         "429":
           description: The axis's ingestion queue is full; retry after `Retry-After` seconds.
           headers:
-            Retry-After: {schema: {type: integer}}
+            Retry-After:
+              schema: {type: integer}
           content:
-            application/json: {schema: {$ref: "#/components/schemas/ErrorBody"}}
+            application/json:
+              schema: {$ref: "#/components/schemas/ErrorBody"}
         "503": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/parameters:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -151,27 +156,7 @@ paths:
           description: Parameters.
           content:
             application/json:
-              schema:
-                type: object
-                required: [axis, samples, active, observer]
-                properties:
-                  axis: {type: string}
-                  samples: {type: integer, description: every sample applied so far}
-                  t: {type: [number, "null"], description: time of the last sample [s]}
-                  active: {type: [string, "null"], enum: [ekf, rls, null]}
-                  ekf: {oneOf: [{$ref: "#/components/schemas/Estimate"}, {type: "null"}]}
-                  rls: {oneOf: [{$ref: "#/components/schemas/Estimate"}, {type: "null"}]}
-                  observer:
-                    type: object
-                    properties:
-                      version: {type: integer}
-                      swaps: {type: integer}
-                      wn_rad_s: {type: number}
-                      fn_hz: {type: number}
-                      xi: {type: number}
-                      m1_kg: {type: number}
-                      mu: {type: number}
-                  truth: {type: [object, "null"], description: simulated axes only}
+              schema: {$ref: "#/components/schemas/Parameters"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/estimates:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -179,22 +164,32 @@ paths:
       summary: The latest TCP estimate and a decimated recent history.
       responses:
         "200":
-          description: Estimates (`y_m`, `dy_m_s`, `ddy_m_s2` (TCP acceleration with the external force), `ddy_spring_m_s2` (the second row of `C x̂` alone), `u_m`, `du_m_s`, `version`).
-          content: {application/json: {schema: {type: object}}}
+          description: Estimates.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Estimates"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/observer:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
-      summary: The observer's current matrices (`G, H, C, K_I, Q, R`, row-major), version, poles and swap log.
+      summary: "The observer's current matrices (`G, H, C, K_I, Q, R`, row-major), version, poles and swap log."
       responses:
-        "200": {description: The observer., content: {application/json: {schema: {type: object}}}}
+        "200":
+          description: The observer.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Observer"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/drift:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: History, drift rates, axis-change alarms and the resonance-versus-position map.
       responses:
-        "200": {description: Drift., content: {application/json: {schema: {type: object}}}}
+        "200":
+          description: Drift.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Drift"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/sensitivity:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -204,9 +199,14 @@ paths:
         With the TCP reference `y` in the stream, `kind: ratio`: for each parameter (`wn`,
         `xi`, `m1`, `m2`) and error (±5, 10, 20, 30, 50 %), std(TCP error, identified
         parameters) / std(TCP error, parameter scaled). Without it, `kind: shift_m`: how far
-        the TCP estimate moves [m] for each parameter error.
+        the TCP estimate moves [m] for each parameter error. 409 `not_enough_data` below
+        1000 contiguous samples, 409 `not_computable` when the table cannot be computed.
       responses:
-        "200": {description: The table., content: {application/json: {schema: {type: object}}}}
+        "200":
+          description: The table.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Sensitivity"}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/events:
@@ -215,10 +215,15 @@ paths:
       summary: Server-Sent Events of the axis.
       description: |
         `event: swap | alarm | gap` (with an `id`; reconnect with `Last-Event-ID` to get
-        what was missed, as far as the axis still keeps it) as they happen, and
-        `event: parameters` (the parameters document) once a second.
+        what was missed, as far as the axis still keeps it) as they happen, their `data`
+        an `Event` (`#/components/schemas/Event`); and `event: parameters` once a second,
+        its `data` the parameters document (`#/components/schemas/Parameters`).
       responses:
-        "200": {description: The event stream., content: {text/event-stream: {schema: {type: string}}}}
+        "200":
+          description: The event stream.
+          content:
+            text/event-stream:
+              schema: {type: string}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/ws:
     parameters:
@@ -231,10 +236,11 @@ paths:
       summary: WebSocket ingestion.
       description: |
         Upgrade to a WebSocket. Each binary frame holds packed little-endian f64 records
-        (the `fields` in order); each is answered with a text frame
-        `{accepted, samples, latest, ekf}`. A bad frame is answered with the error body
-        `{error, detail, index?, accepted}` and the socket closes; records before the bad
-        one stay applied.
+        (the `fields` in order); each is answered with a text frame, a `FrameAnswer`
+        (`#/components/schemas/FrameAnswer`: `{accepted, samples, latest, ekf}`). A bad
+        frame is answered with the error body `{error, detail, index?, accepted}` and the
+        socket closes; records before the bad one stay applied. A frame that finds the
+        axis busy is answered 429 `busy` and not applied; the session goes on.
       responses:
         "101": {description: Switching protocols.}
         "400": {$ref: "#/components/responses/Error"}
@@ -248,22 +254,21 @@ paths:
         required: true
         content:
           application/json:
-            schema:
-              type: object
-              required: [scenario]
-              properties:
-                scenario: {type: string, description: "a built-in scenario (flexid scenarios)"}
-                speed: {type: number, default: 1, description: simulated seconds per real second}
-                duration_s: {type: number}
-                loop: {type: boolean, default: false}
-                seed: {type: integer}
+            schema: {$ref: "#/components/schemas/SimulateRequest"}
       responses:
-        "202": {description: Started., content: {application/json: {schema: {type: object}}}}
+        "202":
+          description: Started.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/SimulationStarted"}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
 components:
   securitySchemes:
-    bearer: {type: http, scheme: bearer, description: "only when the service was started with a token"}
+    bearer:
+      type: http
+      scheme: bearer
+      description: only when the service was started with a token
   parameters:
     AxisId:
       name: id
@@ -280,82 +285,461 @@ components:
     ErrorBody:
       type: object
       required: [error, detail]
+      additionalProperties: false
       properties:
-        error: {type: string}
-        detail: {type: string}
-        index: {type: integer}
-        accepted: {type: integer}
+        error:
+          type: string
+          description: a stable code; its HTTP status is fixed per code
+          enum: [bad_request, malformed_body, malformed_record, unauthorized, axis_limit,
+                 not_found, stream_too_long, idle_timeout, conflict, not_enough_data,
+                 not_computable, body_too_large, too_many_records, unsupported_media_type,
+                 non_finite, time_not_increasing, period_mismatch, time_out_of_range,
+                 upgrade_required, busy, internal, shutting_down]
+        detail: {type: string, description: what went wrong, in words}
+        index: {type: integer, description: "the offending record of the request (0-based)"}
+        accepted: {type: integer, description: records a stream applied before it stopped}
+    Liveness:
+      type: object
+      required: [status]
+      additionalProperties: false
+      properties:
+        status: {type: string, const: ok}
     Sample:
       type: object
       required: [t, u, f]
       additionalProperties: false
       properties:
-        t: {type: number, description: time [s]}
-        u: {type: number, description: slide position from the linear scale [m]}
-        f: {type: number, description: motor force [N]}
-        ddy: {type: number, description: TCP acceleration [m/s²]}
-        y: {type: number, description: TCP position from a reference encoder [m]}
+        t: {type: number, description: "time [s]"}
+        u: {type: number, description: "slide position from the linear scale [m]"}
+        f: {type: number, description: "motor force [N]"}
+        ddy: {type: number, description: "TCP acceleration [m/s²]"}
+        y: {type: number, description: "TCP position from a reference encoder [m]"}
     CreateAxis:
       type: object
       required: [id, sample_period_s]
       additionalProperties: false
       properties:
         id: {type: string, pattern: "^[A-Za-z0-9_.-]{1,64}$"}
-        sample_period_s: {type: number, exclusiveMinimum: 0, maximum: 1}
+        sample_period_s: {type: number, exclusiveMinimum: 0, maximum: 1, description: "sample period [s]"}
         initial:
           type: object
-          description: one of fn_hz, wn_rad_s; default 50 Hz, 0.05, 100 kg, 0.5
+          description: "one of fn_hz, wn_rad_s; default 50 Hz, 0.05, 100 kg, 0.5"
           required: [xi, m1_kg, mu]
+          additionalProperties: false
           properties:
-            fn_hz: {type: number}
-            wn_rad_s: {type: number}
-            xi: {type: number}
-            m1_kg: {type: number}
-            mu: {type: number}
+            fn_hz: {type: number, description: "natural frequency [Hz]"}
+            wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+            xi: {type: number, description: "damping ratio [-]"}
+            m1_kg: {type: number, description: "slide mass [kg]"}
+            mu: {type: number, description: "mass ratio M2/M1 [-]"}
         identifiers:
           type: array
+          description: the identifiers to run (default both)
           items: {type: string, enum: [ekf, rls]}
+    SimulateRequest:
+      type: object
+      required: [scenario]
+      additionalProperties: false
+      properties:
+        scenario: {type: string, description: "a built-in scenario (flexid scenarios)"}
+        speed: {type: number, default: 1, description: "simulated seconds per real second, in (0, 10000]"}
+        duration_s: {type: number, description: "how long to run [simulated s] (default the scenario's duration)"}
+        loop: {type: boolean, default: false, description: keep going past the scenario's end}
+        seed: {type: integer, description: "noise seed (default the scenario's)"}
+    SimulationStarted:
+      type: object
+      required: [axis, scenario, speed, samples, loop]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        scenario: {type: string}
+        speed: {type: number, description: "simulated seconds per real second"}
+        samples: {type: [integer, "null"], description: "samples it will stream (null: until stopped)"}
+        loop: {type: boolean}
+    Ingested:
+      type: object
+      required: [accepted, samples, snapshot_samples, gaps_bridged, restarts, swaps]
+      additionalProperties: false
+      properties:
+        accepted: {type: integer, description: records applied by this request}
+        samples: {type: integer, description: records applied to the axis so far}
+        snapshot_samples: {type: integer, description: "samples of the axis's last committed snapshot: what survives a crash"}
+        gaps_bridged: {type: integer, description: gaps bridged by prediction}
+        restarts: {type: integer, description: restarts of the estimators after a long gap}
+        swaps: {type: integer, description: observer swaps during this request}
+    AxisList:
+      type: object
+      required: [axes]
+      additionalProperties: false
+      properties:
+        axes:
+          type: array
+          description: every axis, in id order
+          items: {$ref: "#/components/schemas/AxisSummary"}
     AxisSummary:
       type: object
+      required: [id, sample_period_s, samples, active, status, identifiers, simulated, health]
+      additionalProperties: false
       properties:
         id: {type: string}
-        sample_period_s: {type: number}
-        samples: {type: integer}
-        active: {type: [string, "null"]}
+        sample_period_s: {type: number, description: "sample period [s]"}
+        samples: {type: integer, description: samples applied so far}
+        active: {type: [string, "null"], enum: [ekf, rls, null], description: the identifier the observer follows}
         status: {type: [string, "null"], enum: [converging, converged, insufficient_excitation, diverged, null]}
-        identifiers: {type: array, items: {type: string}}
-        simulated: {type: boolean}
+        identifiers: {type: array, items: {type: string, enum: [ekf, rls]}}
+        simulated: {type: boolean, description: whether a simulation streams or streamed into it}
         health: {$ref: "#/components/schemas/Health"}
     Health:
       type: array
       description: |
         What looks wrong with the axis's data now (empty: nothing; not latched). `issue` is
-        `stuck` (`channel` f or ddy repeated bit for bit, `since_t`, `samples`),
-        `observer_restarted` (`t`: extreme input overflowed the observer),
+        `stuck` (`channel` f or ddy repeated bit for bit since `since_t` [s], `samples`
+        readings), `observer_restarted` (`t` [s]: extreme input overflowed the observer),
         `accelerometer_sign_flipped` (`correlation` with the scale's acceleration below
-        2 Hz), `accelerometer_gain` (`gain`), `accelerometer_unrelated` (`correlation`);
-        `detail` says it in words.
-      items:
-        type: object
-        required: [issue, detail]
-        properties:
-          issue: {type: string}
-          detail: {type: string}
+        2 Hz), `accelerometer_gain` (`gain` against the scale), `accelerometer_unrelated`
+        (`correlation`), `accelerometer` (undecided); `detail` says it in words.
+      items: {$ref: "#/components/schemas/HealthEntry"}
+    HealthEntry:
+      oneOf:
+        - type: object
+          required: [issue, channel, since_t, samples, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: stuck}
+            channel: {type: string, enum: [f, ddy]}
+            since_t: {type: number, description: "time of the first repeated reading [s]"}
+            samples: {type: integer, description: readings so far}
+            detail: {type: string}
+        - type: object
+          required: [issue, t, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: observer_restarted}
+            t: {type: number, description: "when [s]"}
+            detail: {type: string}
+        - type: object
+          required: [issue, correlation, detail]
+          additionalProperties: false
+          properties:
+            issue: {type: string, enum: [accelerometer_sign_flipped, accelerometer_unrelated]}
+            correlation: {type: number, description: "correlation with the scale's acceleration below 2 Hz [-]"}
+            detail: {type: string}
+        - type: object
+          required: [issue, gain, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: accelerometer_gain}
+            gain: {type: number, description: "gain against the scale's acceleration [-]"}
+            detail: {type: string}
+        - type: object
+          required: [issue, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: accelerometer}
+            detail: {type: string}
+    Params:
+      type: object
+      required: [wn_rad_s, fn_hz, xi, m1_kg, mu]
+      additionalProperties: false
+      properties:
+        wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+        fn_hz: {type: number, description: "natural frequency [Hz]"}
+        xi: {type: number, description: "damping ratio [-]"}
+        m1_kg: {type: number, description: "slide mass [kg]"}
+        mu: {type: number, description: "mass ratio M2/M1 [-]"}
+    Std:
+      type: object
+      description: standard deviations, in the parameters' units
+      required: [wn_rad_s, xi, m1_kg, mu]
+      additionalProperties: false
+      properties:
+        wn_rad_s: {type: number, description: "[rad/s]"}
+        xi: {type: number, description: "[-]"}
+        m1_kg: {type: number, description: "[kg]"}
+        mu: {type: number, description: "[-]"}
     Estimate:
       type: object
+      required: [status, wn_rad_s, fn_hz, xi, m1_kg, mu, m2_kg, std, figures]
+      additionalProperties: false
       properties:
         status: {type: string, enum: [converging, converged, insufficient_excitation, diverged]}
-        wn_rad_s: {type: number}
-        fn_hz: {type: number}
-        xi: {type: number}
-        m1_kg: {type: number}
-        mu: {type: number}
-        m2_kg: {type: number}
-        std:
+        wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+        fn_hz: {type: number, description: "natural frequency [Hz]"}
+        xi: {type: number, description: "damping ratio [-]"}
+        m1_kg: {type: number, description: "slide mass [kg]"}
+        mu: {type: number, description: "mass ratio M2/M1 [-]"}
+        m2_kg: {type: number, description: "headstock mass mu M1 [kg]"}
+        std: {$ref: "#/components/schemas/Std"}
+        figures:
           type: object
+          description: the figures behind the status
+          required: [nis, excitation, excitation_threshold, resets]
+          additionalProperties: false
           properties:
-            wn_rad_s: {type: number}
-            xi: {type: number}
-            m1_kg: {type: number}
-            mu: {type: number}
-        figures: {type: object}
+            nis: {type: number, description: "mean normalised innovation squared (1 when consistent) [-]"}
+            excitation: {type: number, description: "excitation measure (identifier-specific)"}
+            excitation_threshold: {type: number, description: the excitation below which it is insufficient}
+            resets: {type: integer, description: resets after a divergence}
+    Parameters:
+      type: object
+      required: [axis, samples, t, active, ekf, rls, observer, truth, u_m, health]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        samples: {type: integer, description: every sample applied so far}
+        t: {type: [number, "null"], description: "time of the last sample [s]"}
+        active: {type: [string, "null"], enum: [ekf, rls, null], description: the identifier the observer follows}
+        ekf:
+          oneOf:
+            - {$ref: "#/components/schemas/Estimate"}
+            - {type: "null"}
+        rls:
+          oneOf:
+            - {$ref: "#/components/schemas/Estimate"}
+            - {type: "null"}
+        observer:
+          type: object
+          description: the parameters the observer's matrices were built from
+          required: [wn_rad_s, fn_hz, xi, m1_kg, mu, version, swaps]
+          additionalProperties: false
+          properties:
+            wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+            fn_hz: {type: number, description: "natural frequency [Hz]"}
+            xi: {type: number, description: "damping ratio [-]"}
+            m1_kg: {type: number, description: "slide mass [kg]"}
+            mu: {type: number, description: "mass ratio M2/M1 [-]"}
+            version: {type: integer, description: the matrices' version}
+            swaps: {type: integer, description: swaps so far}
+        truth:
+          description: "simulated axes only: the truth at the last sample"
+          oneOf:
+            - type: object
+              required: [wn_rad_s, fn_hz, xi, m1_kg, mu, t]
+              additionalProperties: false
+              properties:
+                wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+                fn_hz: {type: number, description: "natural frequency [Hz]"}
+                xi: {type: number, description: "damping ratio [-]"}
+                m1_kg: {type: number, description: "slide mass [kg]"}
+                mu: {type: number, description: "mass ratio M2/M1 [-]"}
+                t: {type: number, description: "time [s]"}
+            - {type: "null"}
+        u_m: {type: [number, "null"], description: "the last slide position [m]"}
+        health: {$ref: "#/components/schemas/Health"}
+    Tcp:
+      type: object
+      description: the observer's TCP estimate at one sample
+      required: [t, y_m, dy_m_s, ddy_m_s2, ddy_spring_m_s2, u_m, du_m_s, version]
+      additionalProperties: false
+      properties:
+        t: {type: number, description: "time [s]"}
+        y_m: {type: number, description: "TCP position [m]"}
+        dy_m_s: {type: number, description: "TCP velocity [m/s]"}
+        ddy_m_s2: {type: number, description: "TCP acceleration with the external force [m/s²]"}
+        ddy_spring_m_s2: {type: number, description: "TCP acceleration from the spring alone, the second row of C x̂ [m/s²]"}
+        u_m: {type: number, description: "slide position [m]"}
+        du_m_s: {type: number, description: "slide velocity [m/s]"}
+        version: {type: integer, description: version of the matrices that produced it}
+    Estimates:
+      type: object
+      required: [axis, latest, history]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        latest:
+          oneOf:
+            - {$ref: "#/components/schemas/Tcp"}
+            - {type: "null"}
+        history:
+          type: array
+          description: the decimated recent history, oldest first
+          items:
+            type: object
+            required: [t, y_m, dy_m_s, ddy_m_s2, ddy_spring_m_s2, u_m, du_m_s, version, u_measured_m, y_reference_m]
+            additionalProperties: false
+            properties:
+              t: {type: number, description: "time [s]"}
+              y_m: {type: number, description: "TCP position [m]"}
+              dy_m_s: {type: number, description: "TCP velocity [m/s]"}
+              ddy_m_s2: {type: number, description: "TCP acceleration with the external force [m/s²]"}
+              ddy_spring_m_s2: {type: number, description: "TCP acceleration from the spring alone [m/s²]"}
+              u_m: {type: number, description: "slide position, estimated [m]"}
+              du_m_s: {type: number, description: "slide velocity [m/s]"}
+              version: {type: integer}
+              u_measured_m: {type: number, description: "the scale's reading [m]"}
+              y_reference_m: {type: [number, "null"], description: "the TCP reference, when the stream carries it [m]"}
+    FrameAnswer:
+      type: object
+      description: the answer to a WebSocket frame
+      required: [accepted, samples, latest, ekf]
+      additionalProperties: false
+      properties:
+        accepted: {type: integer, description: records of this frame applied}
+        samples: {type: integer, description: records applied to the axis so far}
+        latest:
+          oneOf:
+            - {$ref: "#/components/schemas/Tcp"}
+            - {type: "null"}
+        ekf:
+          oneOf:
+            - {$ref: "#/components/schemas/Estimate"}
+            - {type: "null"}
+    Matrix:
+      type: array
+      description: row-major
+      items: {type: array, items: {type: number}}
+    Swap:
+      type: object
+      required: [t, version, parameters]
+      additionalProperties: false
+      properties:
+        t: {type: number, description: "when the estimate that asked for it was made [s]"}
+        version: {type: integer, description: the version published}
+        parameters: {$ref: "#/components/schemas/Params"}
+    Observer:
+      type: object
+      required: [axis, version, swaps, sample_period_s, parameters, G, H, C, K_I, Q, R, poles, swap_log]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        version: {type: integer, description: the matrices' version}
+        swaps: {type: integer, description: swaps so far}
+        sample_period_s: {type: number, description: "sample period [s]"}
+        parameters: {$ref: "#/components/schemas/Params"}
+        G: {$ref: "#/components/schemas/Matrix"}
+        H: {$ref: "#/components/schemas/Matrix"}
+        C: {$ref: "#/components/schemas/Matrix"}
+        K_I: {$ref: "#/components/schemas/Matrix"}
+        Q: {$ref: "#/components/schemas/Matrix"}
+        R: {$ref: "#/components/schemas/Matrix"}
+        poles:
+          type: array
+          description: "eigenvalues of G - K_I C (z-plane)"
+          items:
+            type: object
+            required: [re, im, abs]
+            additionalProperties: false
+            properties:
+              re: {type: number}
+              im: {type: number}
+              abs: {type: number, description: modulus}
+        swap_log:
+          type: array
+          description: the latest swaps (at most 200), newest first
+          items: {$ref: "#/components/schemas/Swap"}
+    Event:
+      description: "an event of the axis: the `data` of an SSE event, an entry of the drift document's `events`"
+      oneOf:
+        - type: object
+          required: [kind, t, version, parameters]
+          additionalProperties: false
+          properties:
+            kind: {const: swap}
+            t: {type: number, description: "when the estimate that asked for it was made [s]"}
+            version: {type: integer}
+            parameters: {$ref: "#/components/schemas/Params"}
+        - type: object
+          required: [kind, t, parameter, z]
+          additionalProperties: false
+          properties:
+            kind: {const: alarm}
+            t: {type: number, description: "when [s]"}
+            parameter: {type: string, enum: [wn, mu]}
+            z: {type: number, description: "the change statistic [-]"}
+        - type: object
+          required: [kind, t, missing, restarted]
+          additionalProperties: false
+          properties:
+            kind: {const: gap}
+            t: {type: number, description: "time of the sample after the gap [s]"}
+            missing: {type: integer, description: missing samples}
+            restarted: {type: boolean, description: whether the estimators restarted}
+    Drift:
+      type: object
+      required: [axis, rates, alarms, map, history, events]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        rates:
+          type: object
+          description: relative drift rates over the recent window
+          required: [wn_per_s, xi_per_s, mu_per_s]
+          additionalProperties: false
+          properties:
+            wn_per_s: {type: number, description: "d ln wn / dt [1/s]"}
+            xi_per_s: {type: number, description: "d ln xi / dt [1/s]"}
+            mu_per_s: {type: number, description: "d ln mu / dt [1/s]"}
+        alarms:
+          type: array
+          items:
+            type: object
+            required: [t, kind, parameter, position_m, expected, observed, z]
+            additionalProperties: false
+            properties:
+              t: {type: number, description: "when [s]"}
+              kind: {const: axis_change}
+              parameter: {type: string, enum: [wn, mu]}
+              position_m: {type: number, description: "slide position [m]"}
+              expected: {type: number, description: "the reference value (the parameter's unit)"}
+              observed: {type: number, description: "the recent value (the parameter's unit)"}
+              z: {type: number, description: "the change statistic [-]"}
+        map:
+          type: array
+          description: the resonance-versus-position map, by bin
+          items:
+            type: object
+            required: [position_m, count, wn_rad_s, fn_hz, wn_std_rad_s, xi, xi_std]
+            additionalProperties: false
+            properties:
+              position_m: {type: number, description: "centre of the bin [m]"}
+              count: {type: integer, description: estimates taken there}
+              wn_rad_s: {type: number, description: "mean natural frequency [rad/s]"}
+              fn_hz: {type: number, description: "mean natural frequency [Hz]"}
+              wn_std_rad_s: {type: number, description: "its standard deviation [rad/s]"}
+              xi: {type: number, description: "mean damping ratio [-]"}
+              xi_std: {type: number, description: "its standard deviation [-]"}
+        history:
+          type: array
+          description: every 10th point of the history, newest first (at most 600)
+          items:
+            type: object
+            required: [t, position_m, status, wn_rad_s, fn_hz, xi, m1_kg, mu, std]
+            additionalProperties: false
+            properties:
+              t: {type: number, description: "time [s]"}
+              position_m: {type: number, description: "slide position [m]"}
+              status: {type: string, enum: [converging, converged, insufficient_excitation, diverged]}
+              wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+              fn_hz: {type: number, description: "natural frequency [Hz]"}
+              xi: {type: number, description: "damping ratio [-]"}
+              m1_kg: {type: number, description: "slide mass [kg]"}
+              mu: {type: number, description: "mass ratio M2/M1 [-]"}
+              std: {$ref: "#/components/schemas/Std"}
+        events:
+          type: array
+          description: the latest events (at most 100), newest first
+          items: {$ref: "#/components/schemas/Event"}
+    Sensitivity:
+      type: object
+      required: [axis, kind, description, samples, errors, baseline_error_m, parameters, rows]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        kind: {type: string, enum: [ratio, shift_m], description: "ratio with the TCP reference in the stream; shift_m [m] without"}
+        description: {type: string, description: what the values are}
+        samples: {type: integer, description: samples used}
+        errors: {type: array, items: {type: number}, description: "the relative parameter errors of the columns [-]"}
+        baseline_error_m: {type: [number, "null"], description: "std(ŷ - y) with the identified parameters [m], with the TCP reference"}
+        parameters: {$ref: "#/components/schemas/Params"}
+        rows:
+          type: array
+          items:
+            type: object
+            required: [parameter, values]
+            additionalProperties: false
+            properties:
+              parameter: {type: string, enum: [wn, xi, m1, m2]}
+              values:
+                type: array
+                description: "one per error: the ratio [-] or the shift [m]; null where it cannot be computed"
+                items: {type: [number, "null"]}

@@ -3,6 +3,7 @@
 
 mod common;
 
+use common::openapi;
 use common::*;
 use serde_json::{Value, json};
 
@@ -527,4 +528,339 @@ async fn websocket_frames_are_ingested_and_answered_with_estimates() {
     assert_eq!(r.status().as_u16(), 426);
     drop(socket);
     server.stop().await;
+}
+
+/// The SSE blocks of `text` as `(event, data)`.
+fn sse_events(text: &str) -> Vec<(String, String)> {
+    text.split("\n\n")
+        .filter_map(|block| {
+            let mut event = None;
+            let mut data = None;
+            for line in block.lines() {
+                if let Some(e) = line.strip_prefix("event: ") {
+                    event = Some(e.to_string());
+                } else if let Some(d) = line.strip_prefix("data: ") {
+                    data = Some(d.to_string());
+                }
+            }
+            Some((event?, data?))
+        })
+        .collect()
+}
+
+#[test]
+fn the_schema_checker_refuses_what_the_document_does_not_say() {
+    let doc = openapi::document();
+    let params = openapi::schema(&doc, "Params");
+    let good = json!({"wn_rad_s": 250.0, "fn_hz": 39.8, "xi": 0.05, "m1_kg": 40.0, "mu": 0.8});
+    assert_eq!(openapi::check(&doc, params, &good, "p"), Ok(()));
+    let mut extra = good.clone();
+    extra["q"] = json!(1);
+    let mut missing = good.clone();
+    missing.as_object_mut().unwrap().remove("xi");
+    let mut wrong = good.clone();
+    wrong["xi"] = json!("0.05");
+    for bad in [extra, missing, wrong, json!([good])] {
+        assert!(openapi::check(&doc, params, &bad, "p").is_err(), "{bad}");
+    }
+    // Through a $ref, a oneOf and items.
+    let health = openapi::schema(&doc, "Health");
+    let stuck =
+        json!([{"issue": "stuck", "channel": "ddy", "since_t": 1.0, "samples": 10, "detail": "d"}]);
+    assert_eq!(openapi::check(&doc, health, &stuck, "h"), Ok(()));
+    let odd = json!([{"issue": "stuck", "channel": "ddy", "since_t": 1.0, "detail": "d"}]);
+    assert!(openapi::check(&doc, health, &odd, "h").is_err());
+    let integer = openapi::schema(&doc, "Ingested");
+    let mut answer = json!({"accepted": 1, "samples": 1, "snapshot_samples": 0, "gaps_bridged": 0, "restarts": 0, "swaps": 0});
+    assert_eq!(openapi::check(&doc, integer, &answer, "a"), Ok(()));
+    answer["samples"] = json!(1.5);
+    assert!(openapi::check(&doc, integer, &answer, "a").is_err());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_answer_has_the_shape_api_openapi_yaml_writes_out() {
+    let doc = openapi::document();
+    let mut bare = vec![];
+    openapi::bare_objects(&doc, "", &mut bare);
+    assert!(bare.is_empty(), "objects without properties: {bare:?}");
+    let ok = |method: &str, path: &str, status: &str, v: &Value| {
+        let schema = openapi::response(&doc, method, path, status);
+        if let Err(e) = openapi::check(&doc, schema, v, "$") {
+            panic!("{method} {path} {status}: {e}");
+        }
+    };
+    let db = temp_db("shapes");
+    let server = Server::open(&db).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    // A simulated axis (truth, the TCP reference), one posted to (a stuck accelerometer, a
+    // gap), one fed over the WebSocket.
+    for id in ["sim", "posted", "ws"] {
+        let r = client
+            .post(format!("{base}/v1/axes"))
+            .json(&json!({"id": id, "sample_period_s": 1e-4, "initial": {"fn_hz": 40.0, "xi": 0.06, "m1_kg": 40.0, "mu": 0.8}}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 201);
+        ok("post", "/v1/axes", "201", &r.json().await.unwrap());
+    }
+    let r = client
+        .post(format!("{base}/v1/axes/sim/simulate"))
+        .json(&json!({"scenario": "parked_prbs", "speed": 30.0, "duration_s": 3.0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    ok(
+        "post",
+        "/v1/axes/{id}/simulate",
+        "202",
+        &r.json().await.unwrap(),
+    );
+    let mut samples = traverse(3.0);
+    samples.drain(10_000..10_003); // a short gap, bridged
+    let n = samples.len();
+    for s in &mut samples[n - 3000..] {
+        s.ddy = Some(0.25); // stuck
+    }
+    let (status, answer) = post(
+        &client,
+        &format!("{base}/v1/axes/posted/samples"),
+        "text/csv",
+        csv(&samples),
+    )
+    .await;
+    assert_eq!(status, 200, "{answer}");
+    assert_eq!(answer["gaps_bridged"], 1, "{answer}");
+    ok("post", "/v1/axes/{id}/samples", "200", &answer);
+    // The WebSocket's answer.
+    {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::Message;
+        let url = format!("{}/v1/axes/ws/ws", base.replace("http://", "ws://"));
+        let (mut socket, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        let frame = traverse(0.3);
+        socket
+            .send(Message::Binary(binary(&frame).into()))
+            .await
+            .unwrap();
+        let reply = socket.next().await.unwrap().unwrap();
+        let answer: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
+        let schema = openapi::schema(&doc, "FrameAnswer");
+        assert_eq!(openapi::check(&doc, schema, &answer, "$"), Ok(()));
+        assert!(answer["latest"]["du_m_s"].is_number(), "{answer}");
+        assert_eq!(answer["samples"], frame.len());
+    }
+    for _ in 0..100 {
+        let p = get_json(&client, format!("{base}/v1/axes/sim/parameters")).await;
+        if p["samples"] == 30_000 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    // Every GET route that answers JSON, on every axis.
+    let mut answers = std::collections::BTreeMap::new();
+    for (method, path) in flexid::service::api::ROUTES {
+        if *method != "get"
+            || ["/metrics", "/v1/axes/{id}/events", "/v1/axes/{id}/ws"].contains(path)
+        {
+            continue;
+        }
+        for id in ["sim", "posted", "ws"] {
+            let r = client
+                .get(format!("{base}{}", path.replace("{id}", id)))
+                .send()
+                .await
+                .unwrap();
+            let status = r.status().as_u16();
+            let v: Value = r.json().await.unwrap();
+            if path.ends_with("/sensitivity") && id == "ws" {
+                // 3000 samples over the WebSocket: enough; all answers are checked.
+                assert!(status == 200 || status == 409, "{v}");
+            } else {
+                assert_eq!(status, 200, "{path} {id}: {v}");
+            }
+            ok("get", path, &status.to_string(), &v);
+            answers.insert((path.to_string(), id), v);
+            if !path.contains("{id}") {
+                break;
+            }
+        }
+    }
+    let get = |path: &str, id| &answers[&(path.to_string(), id)];
+    // The checks above saw real entries, not only empty lists and nulls.
+    let posted = get("/v1/axes/{id}/parameters", "posted");
+    assert!(
+        posted["health"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|h| h["issue"] == "stuck"),
+        "{posted}"
+    );
+    assert!(get("/v1/axes/{id}/parameters", "sim")["truth"].is_object());
+    assert!(
+        !get("/v1/axes/{id}/observer", "sim")["swap_log"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+    assert!(
+        !get("/v1/axes/{id}/estimates", "posted")["history"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+    let drift = get("/v1/axes/{id}/drift", "posted");
+    for list in ["history", "map", "events"] {
+        assert!(
+            !drift[list].as_array().unwrap().is_empty(),
+            "drift {list}: {drift}"
+        );
+    }
+    assert!(
+        drift["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "gap")
+    );
+    assert_eq!(get("/v1/axes/{id}/sensitivity", "sim")["kind"], "ratio");
+    assert_eq!(
+        get("/v1/axes/{id}/sensitivity", "posted")["kind"],
+        "shift_m"
+    );
+    // An error body.
+    let r = client
+        .get(format!("{base}/v1/axes/nope"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    ok("get", "/v1/axes/{id}", "404", &r.json().await.unwrap());
+    // The events: everything the axis keeps (Last-Event-ID 0), then the parameters.
+    let mut events = client
+        .get(format!("{base}/v1/axes/posted/events"))
+        .header("last-event-id", "0")
+        .send()
+        .await
+        .unwrap();
+    let mut text = String::new();
+    let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !text.contains("event: parameters") || !text.contains("event: gap") {
+        let chunk = tokio::time::timeout_at(deadline, events.chunk())
+            .await
+            .expect("events in time")
+            .unwrap()
+            .unwrap();
+        text += &String::from_utf8_lossy(&chunk);
+    }
+    drop(events);
+    let mut seen = 0;
+    for (event, data) in sse_events(&text) {
+        let v: Value = serde_json::from_str(&data).unwrap();
+        let schema = if event == "parameters" {
+            "Parameters"
+        } else {
+            "Event"
+        };
+        assert_eq!(
+            openapi::check(&doc, openapi::schema(&doc, schema), &v, &event),
+            Ok(())
+        );
+        if event != "parameters" {
+            assert_eq!(v["kind"], event.as_str());
+        }
+        seen += 1;
+    }
+    assert!(seen >= 2, "{text}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_snapshot_row_of_the_parameters_body_is_migrated_when_read() {
+    let db = temp_db("migrate");
+    let client = reqwest::Client::new();
+    let samples = traverse(3.0);
+    let first = Server::open(&db).await;
+    create(&client, &first.base, "old").await;
+    let (status, doc) = post(
+        &client,
+        &format!("{}/v1/axes/old/samples", first.base),
+        "text/csv",
+        csv(&samples[..20_000]),
+    )
+    .await;
+    assert_eq!(
+        (status, &doc["snapshot_samples"]),
+        (200, &json!(20_000)),
+        "{doc}"
+    );
+    first.stop().await;
+    // Today's rows hold a versioned record; turn the last one into what the service wrote
+    // before records: the `/parameters` body, the observer at other (physical) values.
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let row: String = conn
+        .query_row(
+            "SELECT params FROM snapshots WHERE axis = 'old' ORDER BY samples DESC LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    let record: Value = serde_json::from_str(&row).unwrap();
+    assert_eq!(record["version"], 1, "{record}");
+    assert!(record["observer"]["wn_rad_s"].is_number(), "{record}");
+    let old = json!({
+        "axis": "old", "samples": 20_000, "t": 1.9999, "active": "ekf",
+        "ekf": {"status": "converged", "wn_rad_s": 240.0, "fn_hz": 38.2, "xi": 0.06, "m1_kg": 40.0,
+                "mu": 0.8, "m2_kg": 32.0, "std": {"wn_rad_s": 0.1, "xi": 0.001, "m1_kg": 0.1, "mu": 0.01},
+                "figures": {"nis": 1.0, "excitation": 1.0, "excitation_threshold": 0.1, "resets": 0}},
+        "rls": null,
+        "observer": {"wn_rad_s": 230.0, "fn_hz": 36.6, "xi": 0.055, "m1_kg": 42.0, "mu": 0.75, "version": 9, "swaps": 8},
+        "truth": null, "u_m": 0.1, "health": []
+    });
+    let changed = conn
+        .execute(
+            "UPDATE snapshots SET params = ?1 WHERE axis = 'old' AND samples = 20000",
+            [old.to_string()],
+        )
+        .unwrap();
+    assert_eq!(changed, 1);
+    drop(conn);
+    let second = Server::open(&db).await;
+    let p: Value = get_json(&client, format!("{}/v1/axes/old/parameters", second.base)).await;
+    assert_eq!(p["samples"], 20_000, "{p}");
+    let o = &p["observer"];
+    for (k, want) in [
+        ("wn_rad_s", 230.0),
+        ("xi", 0.055),
+        ("m1_kg", 42.0),
+        ("mu", 0.75),
+    ] {
+        let got = o[k].as_f64().unwrap();
+        assert!(
+            (got / want - 1.0).abs() < 1e-12,
+            "observer {k}: {got} (want {want})"
+        );
+    }
+    // The stream goes on, and the next snapshot is a record again.
+    let (status, doc) = post(
+        &client,
+        &format!("{}/v1/axes/old/samples", second.base),
+        "text/csv",
+        csv(&samples[20_000..]),
+    )
+    .await;
+    assert_eq!(status, 200, "{doc}");
+    second.stop().await;
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let row: String = conn
+        .query_row(
+            "SELECT params FROM snapshots WHERE axis = 'old' ORDER BY samples DESC LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(serde_json::from_str::<Value>(&row).unwrap()["version"], 1);
 }

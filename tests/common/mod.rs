@@ -2,6 +2,8 @@
 //! simulated samples in each body format, and requests.
 #![allow(dead_code)] // each test file uses a part
 
+pub mod openapi;
+
 use flexid::Sample;
 use flexid::service::{AppState, Limits, serve};
 use flexid::sim::{Simulator, builtin};
