@@ -330,30 +330,14 @@ async fn axes_survive_sigkill() {
     child.wait().unwrap();
 }
 
-/// `(method, path)` pairs of `api/openapi.yaml`, read line by line (paths at two spaces of
-/// indentation under `paths:`, methods at four).
+/// `(method, path)` pairs of `api/openapi.yaml`.
 fn documented_routes() -> Vec<(String, String)> {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/api/openapi.yaml")).unwrap();
-    let mut in_paths = false;
-    let mut path = String::new();
+    let doc = openapi::document();
     let mut routes = vec![];
-    for line in text.lines() {
-        if !line.starts_with(' ') {
-            in_paths = line.trim_end() == "paths:";
-            continue;
-        }
-        if !in_paths {
-            continue;
-        }
-        if let Some(p) = line.strip_prefix("  /") {
-            path = format!("/{}", p.trim_end().trim_end_matches(':'));
-        } else if let Some(m) = line.strip_prefix("    ")
-            && !m.starts_with(' ')
-        {
-            let m = m.split(':').next().unwrap();
-            if ["get", "post", "put", "delete", "patch"].contains(&m) {
-                routes.push((m.to_string(), path.clone()));
+    for (path, item) in doc["paths"].as_object().expect("paths") {
+        for method in item.as_object().unwrap().keys() {
+            if ["get", "post", "put", "delete", "patch"].contains(&method.as_str()) {
+                routes.push((method.clone(), path.clone()));
             }
         }
     }
