@@ -307,3 +307,74 @@ impl From<StoreError> for ApiError {
         ApiError::internal(e)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rejection_keeps_the_pipeline_s_code_and_names_the_record_in_the_request() {
+        let rejections = [
+            Rejection::NonFinite {
+                index: 2,
+                field: "u",
+            },
+            Rejection::TimeNotIncreasing {
+                index: 2,
+                t: 1.0,
+                previous: 1.0,
+            },
+            Rejection::PeriodMismatch {
+                index: 2,
+                dt: 1.5e-4,
+                period: 1e-4,
+            },
+            Rejection::TimeOutOfRange {
+                index: 2,
+                t: 1e13,
+                period: 1e-4,
+            },
+        ];
+        for r in &rejections {
+            let e = ApiError::rejected(r, 10, Some(12));
+            assert_eq!(e.error.as_str(), r.code());
+            assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
+            assert_eq!((e.index, e.accepted), (Some(12), Some(12)));
+            // The pipeline's sentence, with the record counted in the whole request.
+            let tail = r.to_string();
+            let tail = tail
+                .strip_prefix("record 2: ")
+                .expect("the pipeline's form");
+            assert_eq!(e.detail, format!("record 12: {tail}"));
+        }
+        let v = serde_json::to_value(ApiError::rejected(&rejections[0], 0, None)).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"error": "non_finite", "detail": "record 2: u is not a finite number", "index": 2})
+        );
+    }
+
+    #[test]
+    fn each_code_has_its_status() {
+        for (code, status, text) in [
+            (ErrorCode::MalformedRecord, 400, "malformed_record"),
+            (ErrorCode::Unauthorized, 401, "unauthorized"),
+            (ErrorCode::AxisLimit, 403, "axis_limit"),
+            (ErrorCode::IdleTimeout, 408, "idle_timeout"),
+            (ErrorCode::NotEnoughData, 409, "not_enough_data"),
+            (ErrorCode::TooManyRecords, 413, "too_many_records"),
+            (
+                ErrorCode::UnsupportedMediaType,
+                415,
+                "unsupported_media_type",
+            ),
+            (ErrorCode::UpgradeRequired, 426, "upgrade_required"),
+            (ErrorCode::Busy, 429, "busy"),
+            (ErrorCode::Internal, 500, "internal"),
+            (ErrorCode::ShuttingDown, 503, "shutting_down"),
+        ] {
+            let e = ApiError::new(code, "x");
+            assert_eq!((e.status.as_u16(), e.error.as_str()), (status, text));
+        }
+    }
+}

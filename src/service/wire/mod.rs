@@ -475,3 +475,6 @@ pub struct FrameAnswer {
     /// The EKF's estimate, when it runs.
     pub ekf: Option<EstimateWire>,
 }
+
+#[cfg(test)]
+mod tests;
