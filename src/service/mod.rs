@@ -1,11 +1,13 @@
 //! The HTTP service: many axes at once, each ingesting its sensor stream through an
-//! [`AxisPipeline`], with everything queryable over `/v1` and persisted in SQLite.
+//! [`AxisPipeline`](crate::pipeline::AxisPipeline), with everything queryable over `/v1` and
+//! persisted in SQLite.
 //!
 //! Architecture invariant: this module is the only one that knows HTTP, tokio and the
 //! store. Wire types (request and response bodies) live in [`wire`] and are built from the
-//! domain types; every source of samples goes through the one ingestion path of [`axis`]. CPU work (parsing aside) runs in `spawn_blocking`; an axis's pipeline
-//! sits behind a `std::sync::Mutex` that is only ever locked inside blocking tasks or for a
-//! quick read, never across an `.await`.
+//! domain types; every source of samples goes through the one ingestion path of [`axis`].
+//! CPU work (parsing aside) runs in `spawn_blocking`; an axis's pipeline sits behind a
+//! `std::sync::Mutex` that is only ever locked inside blocking tasks or for a quick read,
+//! never across an `.await`.
 
 pub mod api;
 pub mod auth;
