@@ -4,7 +4,7 @@
 //! and the latest estimates. A bad frame is answered with the usual error body and the
 //! socket is closed; the records before the bad one stay applied (a stream).
 
-use super::axis::{self, Delivery, SnapshotPolicy};
+use super::axis::{self, Delivery};
 use super::error::{ApiError, ErrorCode};
 use super::ingest::{Format, Parser};
 use super::metrics::Reason;
@@ -129,10 +129,8 @@ async fn session(
             }
         }
     }
-    let state = st.clone();
-    let _ =
-        tokio::task::spawn_blocking(move || axis::snapshot(&state, &axis, SnapshotPolicy::WhenDue))
-            .await;
+    // A failure is logged (as an internal error); the session is over either way.
+    let _ = axis::commit(&st, &axis).await;
 }
 
 /// Sends the error and closes the socket.
