@@ -36,7 +36,7 @@ fn csv_bodies_refuse_nan_with_the_record_and_note_unknown_columns() {
         );
         let api = ApiError::from(e);
         assert_eq!(
-            (api.status.as_u16(), api.error, api.index),
+            (api.status.as_u16(), api.error.as_str(), api.index),
             (422, "non_finite", Some(1))
         );
         assert_eq!(
@@ -57,7 +57,7 @@ fn csv_bodies_refuse_nan_with_the_record_and_note_unknown_columns() {
 fn parse_errors_keep_their_wire_codes() {
     let code = |format: Format, fields: Option<&str>, body: &[u8]| {
         let e = parse_in_chunks_with(format, fields, body).unwrap_err();
-        (e.status.as_u16(), e.error, e.index)
+        (e.status.as_u16(), e.error.as_str(), e.index)
     };
     for (format, fields, body, want) in [
         (Format::Csv, None, &b"t,u\n"[..], (400, "bad_request", None)),
@@ -144,7 +144,10 @@ fn parse_in_chunks_with(
 fn a_bad_column_mapping_is_a_bad_request() {
     let e = ParseError::from("u=X[V]".parse::<ColumnMap>().unwrap_err());
     let api = ApiError::from(e);
-    assert_eq!((api.status.as_u16(), api.error), (400, "bad_request"));
+    assert_eq!(
+        (api.status.as_u16(), api.error.as_str()),
+        (400, "bad_request")
+    );
     assert_eq!(
         api.detail,
         "column mapping: 'u=X[V]': 'V' is not a unit of length (use m, mm, um, µm, nm)"

@@ -9,10 +9,9 @@
 //! `From<ParseError> for ApiError` (the wire codes: `bad_request`, `malformed_record`,
 //! `malformed_body`, 422 `non_finite`).
 
-use super::error::ApiError;
+use super::error::{ApiError, ErrorCode};
 use crate::exchange::{ColumnMap, ColumnMapError, CsvError, CsvReader, Note};
 use crate::sample::Sample;
-use axum::http::StatusCode;
 use serde::Deserialize;
 
 /// One record on the wire (JSON and NDJSON).
@@ -145,21 +144,17 @@ impl From<ColumnMapError> for ParseError {
 impl From<ParseError> for ApiError {
     fn from(e: ParseError) -> Self {
         let detail = e.to_string();
-        let (status, code) = match &e.kind {
-            ParseErrorKind::Csv(CsvError::NotFinite { .. }) => {
-                (StatusCode::UNPROCESSABLE_ENTITY, "non_finite")
-            }
-            ParseErrorKind::Csv(CsvError::TimeNotIncreasing { .. }) => {
-                (StatusCode::UNPROCESSABLE_ENTITY, "time_not_increasing")
-            }
+        let code = match &e.kind {
+            ParseErrorKind::Csv(CsvError::NotFinite { .. }) => ErrorCode::NonFinite,
+            ParseErrorKind::Csv(CsvError::TimeNotIncreasing { .. }) => ErrorCode::TimeNotIncreasing,
             ParseErrorKind::Csv(
                 CsvError::FieldCount { .. } | CsvError::NotANumber { .. } | CsvError::Empty { .. },
             )
-            | ParseErrorKind::Record(_) => (StatusCode::BAD_REQUEST, "malformed_record"),
-            ParseErrorKind::Body(_) => (StatusCode::BAD_REQUEST, "malformed_body"),
-            _ => (StatusCode::BAD_REQUEST, "bad_request"),
+            | ParseErrorKind::Record(_) => ErrorCode::MalformedRecord,
+            ParseErrorKind::Body(_) => ErrorCode::MalformedBody,
+            _ => ErrorCode::BadRequest,
         };
-        let api = ApiError::new(status, code, detail);
+        let api = ApiError::new(code, detail);
         match e.record {
             Some(i) => api.at(i),
             None => api,
@@ -594,14 +589,14 @@ mod tests {
             4,
         )
         .unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}, 3]"#, 4).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Json, br#"[{"t":0,"u":0,"f":0}"#, 4).unwrap_err();
-        assert_eq!(e.error, "malformed_body");
+        assert_eq!(e.error.as_str(), "malformed_body");
         let e = parse_in_chunks(Format::Csv, b"t,u,f\n0,0,0\n1,2\n", 3).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(1)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(1)));
         let e = parse_in_chunks(Format::Binary, &[0u8; 12], 5).unwrap_err();
-        assert_eq!((e.error, e.index), ("malformed_record", Some(0)));
+        assert_eq!((e.error.as_str(), e.index), ("malformed_record", Some(0)));
     }
 }
