@@ -276,7 +276,7 @@ fn same_seed_same_output_bit_for_bit() {
 fn every_builtin_scenario_round_trips_through_toml_and_json() {
     let dir = std::env::temp_dir().join(format!("flexid-roundtrip-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    for name in builtin::NAMES {
+    for name in builtin::all_names() {
         let s = builtin::by_name(name).unwrap();
         s.validate().unwrap();
         let toml_text = toml::to_string(&s).unwrap();
@@ -532,4 +532,379 @@ fn accelerometer_bandwidth_delays_the_measured_acceleration() {
     };
     let ratio = rms(&|r| r.sample.ddy.unwrap()) / rms(&|r| r.truth.ddy);
     assert!((ratio - 0.5f64.sqrt()).abs() < 0.02, "gain {ratio}");
+}
+
+// ---- The working machine: machining, Stribeck friction, slow drive, dropouts, second
+// mode, random draws.
+
+/// `(a, b)` of the least-squares fit `x ≈ a sin(w t) + b cos(w t)` over whole samples.
+fn amplitude_at(t: &[f64], x: &[f64], w: f64) -> f64 {
+    let n = x.len() as f64;
+    let s: f64 = t.iter().zip(x).map(|(t, x)| x * (w * t).sin()).sum::<f64>() * 2.0 / n;
+    let c: f64 = t.iter().zip(x).map(|(t, x)| x * (w * t).cos()).sum::<f64>() * 2.0 / n;
+    s.hypot(c)
+}
+
+#[test]
+fn machining_force_has_its_mean_tooth_harmonics_broadband_and_ramps() {
+    let s = builtin::by_name("machining").unwrap();
+    let records = run(&Scenario {
+        duration_s: 11.5,
+        ..s.clone()
+    });
+    let at = |t: f64| {
+        records[(t / s.sample_period_s).round() as usize]
+            .truth
+            .tcp_force_n
+    };
+    // Nothing before the engagement, nothing after it.
+    assert_eq!(at(0.99), 0.0);
+    assert_eq!(at(11.01), 0.0);
+    // Fully engaged over 2-10 s: whole periods of 200 Hz (every 5 ms).
+    let full: Vec<&Record> = records
+        .iter()
+        .filter(|r| (2.0..10.0).contains(&r.truth.t))
+        .collect();
+    let t: Vec<f64> = full.iter().map(|r| r.truth.t - 1.0).collect();
+    let p: Vec<f64> = full.iter().map(|r| r.truth.tcp_force_n).collect();
+    let mean = p.iter().sum::<f64>() / p.len() as f64;
+    assert!((mean - 120.0).abs() < 1.0, "mean {mean}");
+    let w = 2.0 * PI * 200.0;
+    for (h, a) in [60.0, 30.0, 15.0].iter().enumerate() {
+        let got = amplitude_at(&t, &p, (h + 1) as f64 * w);
+        assert!((got - a).abs() < 1.0, "harmonic {}: {got} for {a}", h + 1);
+    }
+    // What is left is the broadband part: 25 N RMS (±5 %), band-limited (neighbouring
+    // samples correlated as exp(-2π 1 kHz T) = 0.53).
+    let rest: Vec<f64> = t
+        .iter()
+        .zip(&p)
+        .map(|(t, p)| {
+            p - 120.0
+                - (1..=3)
+                    .zip([60.0, 30.0, 15.0])
+                    .map(|(h, a)| a * (h as f64 * w * t).sin())
+                    .sum::<f64>()
+        })
+        .collect();
+    let rms = (rest.iter().map(|x| x * x).sum::<f64>() / rest.len() as f64).sqrt();
+    assert!((rms - 25.0).abs() < 1.25, "broadband RMS {rms}");
+    let lag1 =
+        rest.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / rest.iter().map(|x| x * x).sum::<f64>();
+    let expected = (-2.0 * PI * 1000.0 * 1e-4f64).exp();
+    assert!((lag1 - expected).abs() < 0.05, "lag-1 correlation {lag1}");
+    // Half-way up the ramp in and down the ramp out, the mean force is half engaged.
+    let window_mean = |from: f64| {
+        let v: Vec<f64> = records
+            .iter()
+            .filter(|r| (from..from + 0.01).contains(&r.truth.t))
+            .map(|r| r.truth.tcp_force_n)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    for from in [1.245, 10.745] {
+        let m = window_mean(from);
+        assert!((m - 60.0).abs() < 15.0, "at {from} s: {m}");
+    }
+    // Seeded: the same scenario twice is the same force, another seed another one.
+    let again = run(&Scenario {
+        duration_s: 1.5,
+        ..s.clone()
+    });
+    assert!(again.iter().zip(&records).all(|(a, b)| a == b));
+    let other = run(&Scenario {
+        duration_s: 1.5,
+        seed: 7,
+        ..s
+    });
+    assert_ne!(
+        other.last().unwrap().truth.tcp_force_n,
+        again.last().unwrap().truth.tcp_force_n
+    );
+}
+
+/// Open-loop slide pushed by a constant TCP force under `friction`: its speed after 0.5 s.
+fn speed_under_push(push_n: f64, friction: Friction) -> f64 {
+    let plant = PlantConfig {
+        friction: Some(friction),
+        ..builtin::machine()
+    };
+    let mut s = free_axis(plant, 0.4, 0.5);
+    s.initial_deflection_m = 0.0;
+    s.tcp_forces = vec![TcpForce::Step {
+        t_s: 0.0,
+        force_n: push_n,
+    }];
+    run(&s).last().unwrap().truth.du
+}
+
+#[test]
+fn stribeck_friction_holds_the_slide_between_coulomb_and_break_away() {
+    let coulomb = Friction {
+        viscous_n_s_per_m: 50.0,
+        coulomb_n: 40.0,
+        smoothing_m_per_s: 1e-3,
+        stribeck: None,
+    };
+    let stribeck = Friction {
+        stribeck: Some(Stribeck {
+            static_n: 80.0,
+            velocity_m_s: 5e-3,
+        }),
+        ..coulomb
+    };
+    // 60 N: above Coulomb, the slide runs away; below break-away, it only creeps (the
+    // smoothed sign lets it creep at 1 mm/s atanh(60/80) at most).
+    let free = speed_under_push(60.0, coulomb);
+    let held = speed_under_push(60.0, stribeck);
+    assert!(free > 0.05, "without Stribeck: {free} m/s");
+    assert!(held.abs() < 1.5e-3, "with Stribeck: {held} m/s");
+    // Above break-away it runs as with Coulomb alone, less the extra friction at low speed.
+    let broken = speed_under_push(120.0, stribeck);
+    let plain = speed_under_push(120.0, coulomb);
+    assert!(
+        broken > 0.5 * plain && broken <= plain,
+        "{broken} vs {plain}"
+    );
+    // The reversals scenario carries it.
+    let r = builtin::by_name("reversals").unwrap();
+    let fr = r.plant.friction.unwrap();
+    assert!(fr.stribeck.unwrap().static_n > fr.coulomb_n);
+}
+
+#[test]
+fn reversals_move_back_and_forth_ten_times() {
+    let records = run(&builtin::by_name("reversals").unwrap());
+    let v: Vec<f64> = records.iter().map(|r| r.truth.du).collect();
+    // Moves: stretches faster than 25 mm/s, counted with their direction.
+    let mut moves = vec![];
+    for w in v.windows(2) {
+        if w[0].abs() < 0.025 && w[1].abs() >= 0.025 {
+            moves.push(w[1].signum());
+        }
+    }
+    assert_eq!(moves.len(), 10, "{moves:?}");
+    assert!(moves.windows(2).all(|m| m[0] == -m[1]), "{moves:?}");
+    let last = records.last().unwrap();
+    assert!(
+        (last.truth.u - builtin::PARK_M).abs() < 1e-4,
+        "{}",
+        last.truth.u
+    );
+}
+
+#[test]
+fn slow_drive_samples_at_1_khz_with_a_slow_biased_accelerometer_and_a_coarse_scale() {
+    let s = builtin::by_name("slow_drive").unwrap();
+    let records = run(&s);
+    assert_eq!(records.len(), 10_000);
+    assert_eq!(records[1].sample.t, 1e-3);
+    for r in &records {
+        let steps = r.sample.u / 5e-8;
+        assert!((steps - steps.round()).abs() < 1e-6);
+    }
+    // Parked and stable: the slide stays within 0.1 mm of its place.
+    let worst = records
+        .iter()
+        .map(|r| (r.truth.u - builtin::PARK_M).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-4, "{worst} m");
+    // The bias is the mean of the measured minus the true acceleration (the lag averages
+    // out over 10 s of a bounded signal).
+    let bias = records
+        .iter()
+        .map(|r| r.sample.ddy.unwrap() - r.truth.ddy)
+        .sum::<f64>()
+        / records.len() as f64;
+    assert!((bias - 0.05).abs() < 0.01, "bias {bias}");
+}
+
+#[test]
+fn dropouts_skip_samples_but_keep_true_time_stamps_and_the_noise() {
+    let s = builtin::by_name("dropouts").unwrap();
+    let mut sim = Simulator::new(&s).unwrap();
+    let expected = sim.size_hint().0;
+    let kept: Vec<Record> = sim.by_ref().collect();
+    assert_eq!(kept.len(), expected, "size_hint is exact");
+    let total = 100_000;
+    let lost = total - kept.len();
+    // 2 % at random plus two gaps of 400 samples.
+    assert!((2400..=3000).contains(&lost), "{lost} lost");
+    let gaps: Vec<f64> = kept
+        .windows(2)
+        .map(|w| w[1].sample.t - w[0].sample.t)
+        .filter(|&d| d > 0.01)
+        .collect();
+    assert_eq!(gaps.len(), 2, "{gaps:?}");
+    assert!(gaps.iter().all(|g| (0.04..0.0405).contains(g)), "{gaps:?}");
+    // Every kept record is the no-loss record of its sample, bit for bit.
+    let mut whole = s.clone();
+    whole.sensors.dropouts = None;
+    let all = run(&whole);
+    for r in &kept {
+        let k = (r.sample.t / 1e-4).round() as usize;
+        assert_eq!(r.sample.t, k as f64 * 1e-4);
+        assert_eq!(*r, all[k]);
+    }
+    // `is_dropped` names the lost ones.
+    let sim = Simulator::new(&s).unwrap();
+    assert_eq!(
+        (0..total as u64).filter(|&k| sim.is_dropped(k)).count(),
+        lost
+    );
+}
+
+/// The free-free undamped frequencies of the chain `M1 -K- M2 -K3- M3`, from the symmetric
+/// eigenproblem `M^-1/2 K M^-1/2` (independent of the simulator's closed form).
+fn chain_frequencies(m: [f64; 3], k: f64, k3: f64) -> [f64; 2] {
+    let stiffness = nalgebra::Matrix3::new(k, -k, 0.0, -k, k + k3, -k3, 0.0, -k3, k3);
+    let d = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
+        1.0 / m[0].sqrt(),
+        1.0 / m[1].sqrt(),
+        1.0 / m[2].sqrt(),
+    ));
+    let mut l: Vec<f64> = (d * stiffness * d)
+        .symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .collect();
+    l.sort_by(f64::total_cmp);
+    [l[1].sqrt(), l[2].sqrt()]
+}
+
+#[test]
+fn second_mode_truth_is_the_chain_s_first_resonance_as_a_two_mass_axis() {
+    let s = builtin::by_name("second_mode").unwrap();
+    let mode = s.plant.second_mode.unwrap();
+    let truth = Simulator::new(&s).unwrap().next().unwrap().truth;
+    // The chain at mid-travel: K from the cantilever law.
+    let (m1, m2) = (50.0, 30.0);
+    let m3 = mode.mass_ratio * m2;
+    let wn0 = 2.0 * PI * 45.0;
+    let k = m2 * wn0 * wn0 / (1.0f64 + 0.4 * 0.5).powi(3);
+    let w3 = mode.frequency_ratio * wn0;
+    let [w1, w2] = chain_frequencies([m1, m2, m3], k, m3 * w3 * w3);
+    let second = truth.second_mode_rad_s.unwrap();
+    assert!((second / w2 - 1.0).abs() < 1e-9, "{second} vs {w2}");
+    assert!((truth.mu - (m2 + m3) / m1).abs() < 1e-12);
+    assert_eq!(truth.m1_kg, m1);
+    let wr = truth.wn_rad_s * (1.0 + truth.mu).sqrt();
+    assert!((wr / w1 - 1.0).abs() < 1e-9, "{wr} vs {w1}");
+    let ratio = w2 / w1;
+    assert!(
+        (2.5..4.0).contains(&ratio),
+        "second mode at {ratio} x the first"
+    );
+    // Lightly damped; the equivalent xi near the first spring's.
+    assert!((0.03..0.06).contains(&truth.xi), "{}", truth.xi);
+    // The free response rings at the first resonance (damped frequency).
+    let mut plant = s.plant.clone();
+    plant.xi = 0.01;
+    plant.second_mode = Some(SecondMode { xi: 0.01, ..mode });
+    let records = run(&free_axis(plant, 0.4, 1.0));
+    let t = records[0].truth;
+    let got = free_frequency(&records);
+    let want = predicted_free_frequency(t.wn_rad_s, t.xi, t.mu);
+    assert!((got / want - 1.0).abs() < 5e-3, "{got} vs {want}");
+    // Without the third mass nothing changes: no second mode in the truth.
+    let plain = Simulator::new(&builtin::by_name("parked_prbs").unwrap())
+        .unwrap()
+        .next()
+        .unwrap()
+        .truth;
+    assert_eq!(plain.second_mode_rad_s, None);
+}
+
+#[test]
+fn new_scenario_values_are_refused_with_the_field_named() {
+    type Mutation = Box<dyn FnOnce(&mut Scenario)>;
+    let cases: Vec<(&str, Mutation)> = vec![
+        (
+            "plant.friction.stribeck.static_n = 10: must be >= plant.friction.coulomb_n",
+            Box::new(|s| {
+                s.plant.friction.as_mut().unwrap().stribeck = Some(Stribeck {
+                    static_n: 10.0,
+                    velocity_m_s: 1e-3,
+                })
+            }),
+        ),
+        (
+            "plant.second_mode.frequency_ratio = 0.5",
+            Box::new(|s| {
+                s.plant.second_mode = Some(SecondMode {
+                    mass_ratio: 0.1,
+                    frequency_ratio: 0.5,
+                    xi: 0.02,
+                })
+            }),
+        ),
+        (
+            "sensors.dropouts.fraction = 0.7: must be < 0.5",
+            Box::new(|s| {
+                s.sensors.dropouts = Some(Dropouts {
+                    fraction: 0.7,
+                    gaps: 0,
+                    gap_s: 0.0,
+                })
+            }),
+        ),
+        (
+            "tcp_forces[0].ramp_s = 6",
+            Box::new(|s| {
+                s.tcp_forces = builtin::by_name("machining").unwrap().tcp_forces;
+                if let TcpForce::Machining { ramp_s, .. } = &mut s.tcp_forces[0] {
+                    *ramp_s = 6.0;
+                }
+            }),
+        ),
+    ];
+    for (expected, mutate) in cases {
+        let e = error_of(mutate);
+        assert!(e.contains(expected), "{e} does not contain {expected}");
+    }
+}
+
+#[test]
+fn random_draws_stay_in_their_ranges_valid_and_bounded() {
+    for name in builtin::all_names() {
+        let base = builtin::by_name(name).unwrap();
+        for seed in 0..6 {
+            let s = builtin::draw(name, seed).unwrap();
+            s.validate().unwrap();
+            assert_eq!(s, builtin::draw(name, seed).unwrap(), "{name}: seeded");
+            let p = &s.plant;
+            assert!((30.0..80.0).contains(&p.m1_kg), "{name}: {}", p.m1_kg);
+            assert!((0.3..1.0).contains(&p.mu) && (25.0..60.0).contains(&p.fn_hz));
+            assert!((0.02..0.08).contains(&p.xi));
+            assert_ne!(s.seed, base.seed);
+            // Force levels within ±30 % of the scenario's.
+            for (e, e0) in s.excitation.iter().zip(&base.excitation) {
+                if let (
+                    Excitation::Prbs { amplitude_n: a, .. },
+                    Excitation::Prbs {
+                        amplitude_n: a0, ..
+                    },
+                ) = (e, e0)
+                {
+                    assert!((0.7..1.3).contains(&(a / a0)), "{name}: {a} vs {a0}");
+                }
+            }
+            // A second of it stays bounded: the slide within 5 mm of its set-point path's
+            // range, everything finite.
+            let records = run(&Scenario {
+                duration_s: 1.0,
+                ..s.clone()
+            });
+            for r in &records {
+                let t = r.truth;
+                assert!(t.u.is_finite() && t.y.is_finite() && t.ddy.is_finite());
+                assert!(
+                    (-0.005..0.805).contains(&t.u),
+                    "{name} seed {seed}: u {}",
+                    t.u
+                );
+            }
+        }
+    }
+    assert!(builtin::draw("no_such", 1).is_none());
 }

@@ -219,9 +219,11 @@ impl ExcitationGen {
     }
 }
 
-/// The sum of the external TCP forces at time `t` [N].
-pub(crate) fn tcp_force(forces: &[TcpForce], t: f64) -> f64 {
+/// The sum of the external TCP forces at time `t` [N]. `broadband` holds the current
+/// broadband value of each `Machining` force, in their order (see [`Broadband`]).
+pub(crate) fn tcp_force(forces: &[TcpForce], t: f64, broadband: &[f64]) -> f64 {
     let mut p = 0.0;
+    let mut machining = 0;
     for f in forces {
         p += match *f {
             TcpForce::Impact {
@@ -257,9 +259,87 @@ pub(crate) fn tcp_force(forces: &[TcpForce], t: f64) -> f64 {
                     0.0
                 }
             }
+            TcpForce::Machining {
+                start_s,
+                duration_s,
+                ramp_s,
+                mean_n,
+                tooth_hz,
+                harmonics_n,
+                ..
+            } => {
+                let random = broadband.get(machining).copied().unwrap_or(0.0);
+                machining += 1;
+                let tau = t - start_s;
+                if (0.0..duration_s).contains(&tau) {
+                    let w = 2.0 * PI * tooth_hz * tau;
+                    let teeth: f64 = harmonics_n
+                        .iter()
+                        .enumerate()
+                        .map(|(h, a)| a * ((h + 1) as f64 * w).sin())
+                        .sum();
+                    engagement(tau, duration_s, ramp_s) * (mean_n + teeth + random)
+                } else {
+                    0.0
+                }
+            }
         };
     }
     p
+}
+
+/// The cutter's engagement at `tau` into a window of length `duration`: a raised cosine
+/// from 0 to 1 over `ramp` at the start, 1, and back to 0 over `ramp` at the end.
+fn engagement(tau: f64, duration: f64, ramp: f64) -> f64 {
+    if ramp <= 0.0 {
+        return 1.0;
+    }
+    let rise = |x: f64| 0.5 * (1.0 - (PI * x.clamp(0.0, 1.0)).cos());
+    rise(tau / ramp) * rise((duration - tau) / ramp)
+}
+
+/// The broadband parts of the `Machining` forces: per force, white noise through the
+/// exact discretisation of a first-order low-pass, `x+ = a x + sqrt(1 - a²) rms n`,
+/// `a = exp(-2π f_c T)` (stationary RMS `rms`), one draw per sample.
+#[derive(Debug, Clone)]
+pub(crate) struct Broadband {
+    /// `(a, sqrt(1 - a²) rms)` per `Machining` force.
+    filters: Vec<(f64, f64)>,
+    /// The current value of each (held over the sample).
+    pub(crate) values: Vec<f64>,
+}
+
+impl Broadband {
+    pub(crate) fn new(forces: &[TcpForce], period: f64) -> Self {
+        let filters: Vec<(f64, f64)> = forces
+            .iter()
+            .filter_map(|f| match *f {
+                TcpForce::Machining {
+                    broadband_rms_n,
+                    broadband_hz,
+                    ..
+                } => {
+                    let a = (-2.0 * PI * broadband_hz * period).exp();
+                    Some((a, (1.0 - a * a).sqrt() * broadband_rms_n))
+                }
+                _ => None,
+            })
+            .collect();
+        let values = vec![0.0; filters.len()];
+        Self { filters, values }
+    }
+
+    /// Whether there is nothing to draw.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.filters.is_empty()
+    }
+
+    /// Advances every filter by one sample with the standard normal draws of `draw`.
+    pub(crate) fn advance(&mut self, mut draw: impl FnMut() -> f64) {
+        for (x, &(a, b)) in self.values.iter_mut().zip(&self.filters) {
+            *x = a * *x + b * draw();
+        }
+    }
 }
 
 #[cfg(test)]

@@ -19,6 +19,7 @@ mod excitation;
 mod plant;
 pub mod scenario;
 mod setpoint;
+mod working;
 
 pub use controller::{AccelerometerFeedback, Feedback, FeedbackSource, ScaleFeedback};
 pub use excitation::Lfsr;
@@ -27,7 +28,7 @@ pub use setpoint::{Reference, Setpoint};
 
 use crate::sample::Sample;
 use controller::Controller;
-use excitation::ExcitationGen;
+use excitation::{Broadband, ExcitationGen};
 use plant::{ACC, DU, DY, F, Plant, State, U, Y};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -39,14 +40,18 @@ use scenario::SensorConfig;
 pub struct Truth {
     /// Time [s].
     pub t: f64,
-    /// Natural frequency `wn` at this position and time [rad/s].
+    /// Natural frequency `wn` at this position and time [rad/s]. With a second mode, the
+    /// first mode's equivalent two-mass values (`wn`, `xi`, `M1`, `mu`: see
+    /// [`SecondMode`](scenario::SecondMode) and the simulator's documentation).
     pub wn_rad_s: f64,
     /// Damping ratio.
     pub xi: f64,
     /// Slide mass [kg].
     pub m1_kg: f64,
-    /// Mass ratio `M2/M1`.
+    /// Mass ratio `M2/M1` (with a second mode `(M2 + M3)/M1`).
     pub mu: f64,
+    /// The second structural mode's undamped frequency [rad/s], when the plant has one.
+    pub second_mode_rad_s: Option<f64>,
     /// Slide position [m].
     pub u: f64,
     /// Slide velocity [m/s].
@@ -91,6 +96,11 @@ pub struct Simulator {
     k: u64,
     x: State,
     rng: ChaCha8Rng,
+    broadband: Broadband,
+    /// Per sample of the run, whether the recording loses it (empty: none lost).
+    dropped: Vec<bool>,
+    /// Lost samples at or after `k`.
+    dropped_ahead: u64,
 }
 
 impl Simulator {
@@ -105,11 +115,17 @@ impl Simulator {
             s.sensors.acc_bandwidth_hz,
         );
         let u0 = s.setpoint.start_m;
-        let mut x: State = [u0, u0 + s.initial_deflection_m, 0.0, 0.0, 0.0, 0.0];
+        let y0 = u0 + s.initial_deflection_m;
+        let mut x: State = [u0, y0, 0.0, 0.0, 0.0, 0.0, y0, 0.0];
         // Start in static equilibrium of the slide and TCP accelerometer.
         let slow = plant.slowly(0.0);
         let ddy0 = plant.derivative(0.0, &x, 0.0, slow)[DY];
         x[ACC] = ddy0;
+        let samples = (s.duration_s / s.sample_period_s).round() as u64;
+        let dropped = s.sensors.dropouts.map_or_else(Vec::new, |d| {
+            dropout_pattern(&d, samples, s.sample_period_s, s.seed)
+        });
+        let dropped_ahead = dropped.iter().filter(|&&d| d).count() as u64;
         Ok(Self {
             plant,
             sensors: s.sensors,
@@ -123,10 +139,13 @@ impl Simulator {
             force_limit: s.drive.force_limit_n,
             period: s.sample_period_s,
             substeps: s.substeps,
-            samples: (s.duration_s / s.sample_period_s).round() as u64,
+            samples,
             k: 0,
             x,
             rng: ChaCha8Rng::seed_from_u64(s.seed),
+            broadband: Broadband::new(&s.tcp_forces, s.sample_period_s),
+            dropped,
+            dropped_ahead,
         })
     }
 
@@ -135,7 +154,13 @@ impl Simulator {
         self.period
     }
 
-    /// Number of samples in the whole run.
+    /// Whether the recording loses sample `k` (`sensors.dropouts`): the iterator skips
+    /// it; [`Simulator::step`] and [`Simulator::step_with`] still return it.
+    pub fn is_dropped(&self, k: u64) -> bool {
+        self.dropped.get(k as usize).copied().unwrap_or(false)
+    }
+
+    /// Number of samples in the whole run, lost ones included.
     pub fn len(&self) -> u64 {
         self.samples
     }
@@ -162,14 +187,14 @@ impl Simulator {
         let slow = self.plant.slowly(t);
         let x = self.x;
         let d = self.plant.derivative(t, &x, 0.0, slow);
-        let spring = self.plant.spring(x[U], slow);
-        let m1 = self.plant.m1();
+        let (wn, xi, mu, second) = self.plant.modal_truth(x[U], slow);
         let truth = Truth {
             t,
-            wn_rad_s: (spring.k / slow.m2).sqrt(),
-            xi: spring.c / (2.0 * (spring.k * slow.m2).sqrt()),
-            m1_kg: m1,
-            mu: slow.m2 / m1,
+            wn_rad_s: wn,
+            xi,
+            m1_kg: self.plant.m1(),
+            mu,
+            second_mode_rad_s: second,
             u: x[U],
             du: x[DU],
             y: x[Y],
@@ -192,6 +217,15 @@ impl Simulator {
         let h = self.period / self.substeps as f64;
         self.plant
             .integrate(t, &mut self.x, command, slow, h, self.substeps);
+        if !self.broadband.is_empty() {
+            // Drawn after the sensor noise: the fixed per-sample order.
+            let rng = &mut self.rng;
+            self.broadband.advance(|| rng.sample(StandardNormal));
+            self.plant.set_broadband(&self.broadband.values);
+        }
+        if self.is_dropped(self.k) {
+            self.dropped_ahead -= 1;
+        }
         self.k += 1;
         Record {
             sample,
@@ -237,14 +271,40 @@ impl Simulator {
 impl Iterator for Simulator {
     type Item = Record;
 
+    /// The next recorded sample: lost samples (`sensors.dropouts`) are simulated and
+    /// skipped.
     fn next(&mut self) -> Option<Record> {
-        (self.k < self.samples).then(|| self.step())
+        while self.k < self.samples {
+            let lost = self.is_dropped(self.k);
+            let r = self.step();
+            if !lost {
+                return Some(r);
+            }
+        }
+        None
     }
 
     fn size_hint(&self) -> (usize, Option<usize>) {
-        let n = (self.samples - self.k.min(self.samples)) as usize;
+        let n = (self.samples - self.k.min(self.samples) - self.dropped_ahead) as usize;
         (n, Some(n))
     }
+}
+
+/// Which of `samples` samples the recording loses: each with probability `fraction`, and
+/// `gaps` runs of `gap_s` starting at random in the middle 80 % of the run. Drawn from a
+/// generator of its own, so the sensor noise does not depend on it.
+fn dropout_pattern(d: &scenario::Dropouts, samples: u64, period: f64, seed: u64) -> Vec<bool> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6472_6f70_6f75_7473); // "dropouts"
+    let n = samples as usize;
+    let mut lost: Vec<bool> = (0..n).map(|_| rng.random::<f64>() < d.fraction).collect();
+    let len = (d.gap_s / period).round() as usize;
+    for _ in 0..d.gaps {
+        let start = ((0.1 + 0.8 * rng.random::<f64>()) * n as f64) as usize;
+        for l in lost.iter_mut().skip(start).take(len) {
+            *l = true;
+        }
+    }
+    lost
 }
 
 fn quantise(x: f64, q: f64) -> f64 {

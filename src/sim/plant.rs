@@ -1,22 +1,27 @@
 //! The two-mass plant of `MODEL.md` section 1 with position-dependent stiffness,
-//! friction, TCP forces, the current loop and the accelerometer's bandwidth, integrated
-//! by fixed-step fourth-order Runge-Kutta.
+//! friction (Coulomb, viscous, Stribeck), TCP forces, an optional third mass (a second
+//! mode), the current loop and the accelerometer's bandwidth, integrated by fixed-step
+//! fourth-order Runge-Kutta.
 
 use super::excitation::tcp_force;
 use super::scenario::{Change, DampingLaw, Friction, PlantConfig, StiffnessProfile, TcpForce};
+use super::working::SecondMode;
 use std::f64::consts::PI;
 
 /// Index of the continuous states: slide position and TCP position, their velocities,
-/// the motor force (current-loop lag) and the accelerometer's filter state.
+/// the motor force (current-loop lag), the accelerometer's filter state, and the third
+/// mass's position and velocity (at rest at the TCP's position without a second mode).
 pub(crate) const U: usize = 0;
 pub(crate) const Y: usize = 1;
 pub(crate) const DU: usize = 2;
 pub(crate) const DY: usize = 3;
 pub(crate) const F: usize = 4;
 pub(crate) const ACC: usize = 5;
+pub(crate) const Z: usize = 6;
+pub(crate) const DZ: usize = 7;
 
 /// The continuous state.
-pub(crate) type State = [f64; 6];
+pub(crate) type State = [f64; 8];
 
 /// Stiffness against position, as a factor on the stiffness `K0` at the start of travel.
 #[derive(Debug, Clone)]
@@ -48,6 +53,10 @@ pub(crate) struct Plant {
     friction: Option<Friction>,
     changes: Vec<Change>,
     tcp_forces: Vec<TcpForce>,
+    /// The current broadband values of the `Machining` forces (held over a sample).
+    broadband: Vec<f64>,
+    /// The third mass `(M3, K3, C3)`, if any.
+    third: Option<(f64, f64, f64)>,
     /// Current-loop time constant (0: ideal).
     tau_i: f64,
     /// Accelerometer filter time constant (0: ideal).
@@ -93,6 +102,12 @@ impl Plant {
             friction: p.friction,
             changes: p.changes.clone(),
             tcp_forces: tcp_forces.to_vec(),
+            broadband: Vec::new(),
+            third: p.second_mode.map(|m: SecondMode| {
+                let m3 = m.mass_ratio * m2_0;
+                let w3 = m.frequency_ratio * wn0;
+                (m3, m3 * w3 * w3, 2.0 * m.xi * w3 * m3)
+            }),
             tau_i,
             tau_a: acc_bandwidth_hz.map_or(0.0, |bw| 1.0 / (2.0 * PI * bw)),
         }
@@ -108,6 +123,54 @@ impl Plant {
 
     pub(crate) fn has_acc_filter(&self) -> bool {
         self.tau_a > 0.0
+    }
+
+    /// Sets the broadband values of the `Machining` forces for the coming sample.
+    pub(crate) fn set_broadband(&mut self, values: &[f64]) {
+        self.broadband.clear();
+        self.broadband.extend_from_slice(values);
+    }
+
+    /// The modal truth at slide position `u`: `(wn, xi, mu, second mode)` [rad/s, -, -,
+    /// rad/s]. Without a third mass these are the two-mass values `sqrt(K/M2)`,
+    /// `C / (2 sqrt(K M2))`, `M2/M1`.
+    ///
+    /// With one (`M1 -K,C- M2 -K3,C3- M3`), the first mode's equivalent two-mass axis keeps
+    /// the slide mass, the total mass and the first resonance: `M1' = M1`,
+    /// `mu' = (M2 + M3)/M1`, `wn' = w1 / sqrt(1 + mu')` and `xi' = z1 / sqrt(1 + mu')`,
+    /// where `w1² < w2²` are the roots of the free-free chain's
+    /// `M1 M2 M3 λ² - (K M3 (M1+M2) + K3 M1 (M2+M3)) λ + K K3 (M1+M2+M3) = 0`, and
+    /// `z1 = φᵀCφ / (2 w1 φᵀMφ)` the first mode's modal damping ratio from its undamped
+    /// shape `φ = (1, 1 - w1² M1/K, K3 φ2 / (K3 - w1² M3))` (light damping). For `M3 -> 0`
+    /// this is the two-mass axis (its resonance is `wn sqrt(1 + mu)` with damping
+    /// `xi sqrt(1 + mu)`). The second mode is `w2`.
+    pub(crate) fn modal_truth(&self, u: f64, slow: Slowly) -> (f64, f64, f64, Option<f64>) {
+        let spring = self.spring(u, slow);
+        let m2 = slow.m2;
+        let Some((m3, k3, c3)) = self.third else {
+            return (
+                (spring.k / m2).sqrt(),
+                spring.c / (2.0 * (spring.k * m2).sqrt()),
+                m2 / self.m1,
+                None,
+            );
+        };
+        let (m1, k, c) = (self.m1, spring.k, spring.c);
+        let a = m1 * m2 * m3;
+        let b = k * m3 * (m1 + m2) + k3 * m1 * (m2 + m3);
+        let q = k * k3 * (m1 + m2 + m3);
+        let root = (b * b - 4.0 * a * q).max(0.0).sqrt();
+        let l1 = 2.0 * q / (b + root);
+        let l2 = (b + root) / (2.0 * a);
+        let phi = [1.0, 1.0 - l1 * m1 / k, 0.0];
+        let phi = [phi[0], phi[1], k3 * phi[1] / (k3 - l1 * m3)];
+        let w1 = l1.sqrt();
+        let damping = c * (phi[0] - phi[1]).powi(2) + c3 * (phi[1] - phi[2]).powi(2);
+        let mass = m1 * phi[0].powi(2) + m2 * phi[1].powi(2) + m3 * phi[2].powi(2);
+        let z1 = damping / (2.0 * w1 * mass);
+        let mu = (m2 + m3) / m1;
+        let s = (1.0 + mu).sqrt();
+        (w1 / s, z1 / s, mu, Some(l2.sqrt()))
     }
 
     /// `K(u)/K0` for the unloaded, un-aged axis.
@@ -170,7 +233,7 @@ impl Plant {
         if self.tcp_forces.is_empty() {
             0.0
         } else {
-            tcp_force(&self.tcp_forces, t)
+            tcp_force(&self.tcp_forces, t, &self.broadband)
         }
     }
 
@@ -182,13 +245,27 @@ impl Plant {
         let link = spring.k * (x[U] - x[Y]) + spring.c * (x[DU] - x[DY]);
         let friction = match &self.friction {
             Some(fr) => {
-                fr.viscous_n_s_per_m * x[DU] + fr.coulomb_n * (x[DU] / fr.smoothing_m_per_s).tanh()
+                let level = match &fr.stribeck {
+                    Some(st) => {
+                        let r = x[DU] / st.velocity_m_s;
+                        fr.coulomb_n + (st.static_n - fr.coulomb_n) * (-r * r).exp()
+                    }
+                    None => fr.coulomb_n,
+                };
+                fr.viscous_n_s_per_m * x[DU] + level * (x[DU] / fr.smoothing_m_per_s).tanh()
             }
             None => 0.0,
         };
         let p = self.tcp_force(t);
+        let (third, ddz) = match self.third {
+            Some((m3, k3, c3)) => {
+                let l = k3 * (x[Y] - x[Z]) + c3 * (x[DY] - x[DZ]);
+                (l, l / m3)
+            }
+            None => (0.0, 0.0),
+        };
         let ddu = (x[F] - link - friction) / self.m1;
-        let ddy = (link + p) / slow.m2;
+        let ddy = (link + p - third) / slow.m2;
         let df = if self.tau_i > 0.0 {
             (f_cmd - x[F]) / self.tau_i
         } else {
@@ -199,7 +276,7 @@ impl Plant {
         } else {
             0.0
         };
-        [x[DU], x[DY], ddu, ddy, df, dacc]
+        [x[DU], x[DY], ddu, ddy, df, dacc, x[DZ], ddz]
     }
 
     /// Advances the state by `n` RK4 steps of length `h`, the force command held.
@@ -218,7 +295,7 @@ impl Plant {
             let k2 = self.derivative(t + 0.5 * h, &axpy(x, 0.5 * h, &k1), f_cmd, slow);
             let k3 = self.derivative(t + 0.5 * h, &axpy(x, 0.5 * h, &k2), f_cmd, slow);
             let k4 = self.derivative(t + h, &axpy(x, h, &k3), f_cmd, slow);
-            for j in 0..6 {
+            for j in 0..8 {
                 x[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
             }
         }

@@ -8,6 +8,9 @@ use crate::model::{ParamError, check_damping_ratio, check_non_negative, check_po
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub use super::working::{Dropouts, SecondMode, Stribeck};
+use super::working::{check_dropouts, check_machining, check_second_mode, check_stribeck};
+
 /// Why a scenario could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -130,6 +133,9 @@ pub struct PlantConfig {
     /// Changes over time: load steps, ageing.
     #[serde(default)]
     pub changes: Vec<Change>,
+    /// A second structural mode above the first (absent: two masses).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub second_mode: Option<SecondMode>,
 }
 
 fn default_travel() -> [f64; 2] {
@@ -173,7 +179,8 @@ pub enum DampingLaw {
     ConstantCoefficient,
 }
 
-/// Slide friction: viscous plus a smoothed Coulomb term `Fc tanh(u' / v_s)`.
+/// Slide friction: viscous plus a smoothed Coulomb term `Fc tanh(u' / v_s)`, with an
+/// optional Stribeck rise at low speed (then `(Fc + (Fs - Fc) exp(-(u'/vs)²)) tanh(u' / v_s)`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Friction {
@@ -184,6 +191,9 @@ pub struct Friction {
     /// Velocity over which the Coulomb term changes sign [m/s].
     #[serde(default = "default_friction_smoothing")]
     pub smoothing_m_per_s: f64,
+    /// Break-away friction above the Coulomb level at low speed (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stribeck: Option<Stribeck>,
 }
 
 fn default_friction_smoothing() -> f64 {
@@ -250,6 +260,9 @@ pub struct SensorConfig {
     pub tcp_encoder_resolution_m: f64,
     /// TCP reference encoder noise, standard deviation [m].
     pub tcp_encoder_noise_m: f64,
+    /// Samples lost before the recording (absent: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dropouts: Option<Dropouts>,
 }
 
 impl Default for SensorConfig {
@@ -263,6 +276,7 @@ impl Default for SensorConfig {
             force_noise_n: 1.0,
             tcp_encoder_resolution_m: 5e-9,
             tcp_encoder_noise_m: 0.0,
+            dropouts: None,
         }
     }
 }
@@ -279,6 +293,7 @@ impl SensorConfig {
             force_noise_n: 0.0,
             tcp_encoder_resolution_m: 0.0,
             tcp_encoder_noise_m: 0.0,
+            dropouts: None,
         }
     }
 }
@@ -453,6 +468,29 @@ pub enum TcpForce {
         /// Tooth-passing frequency [Hz].
         frequency_hz: f64,
     },
+    /// Milling while feeding: a mean force, the tooth-passing fundamental and two
+    /// harmonics, and a broadband part (white noise through a first-order low-pass at
+    /// `broadband_hz`, RMS `broadband_rms_n`, drawn once per sample after the sensor noise
+    /// and held over the sample). The cutter engages and disengages over `ramp_s` (a
+    /// raised cosine on the whole force) at both ends of the window.
+    Machining {
+        /// Start of the engagement [s].
+        start_s: f64,
+        /// Length of the window, ramps included [s].
+        duration_s: f64,
+        /// Length of the ramp in and of the ramp out [s].
+        ramp_s: f64,
+        /// Mean force [N].
+        mean_n: f64,
+        /// Tooth-passing frequency (teeth × spindle speed) [Hz].
+        tooth_hz: f64,
+        /// Amplitudes of the fundamental, second and third harmonic [N].
+        harmonics_n: [f64; 3],
+        /// RMS of the broadband part [N].
+        broadband_rms_n: f64,
+        /// Corner of the broadband part's low-pass [Hz].
+        broadband_hz: f64,
+    },
 }
 
 impl Scenario {
@@ -493,7 +531,7 @@ impl Scenario {
         }
         Err(ScenarioError::Unknown {
             name: name_or_path.to_string(),
-            known: super::builtin::NAMES.join(", "),
+            known: super::builtin::all_names().collect::<Vec<_>>().join(", "),
         })
     }
 
@@ -550,6 +588,12 @@ impl Scenario {
             check_non_negative("plant.friction.viscous_n_s_per_m", fr.viscous_n_s_per_m)?;
             check_non_negative("plant.friction.coulomb_n", fr.coulomb_n)?;
             check_positive("plant.friction.smoothing_m_per_s", fr.smoothing_m_per_s)?;
+            if let Some(st) = &fr.stribeck {
+                check_stribeck(st, fr.coulomb_n)?;
+            }
+        }
+        if let Some(m) = &p.second_mode {
+            check_second_mode(m)?;
         }
         for (i, c) in p.changes.iter().enumerate() {
             match c {
@@ -588,6 +632,9 @@ impl Scenario {
             s.tcp_encoder_resolution_m,
         )?;
         check_non_negative("sensors.tcp_encoder_noise_m", s.tcp_encoder_noise_m)?;
+        if let Some(d) = &s.dropouts {
+            check_dropouts(d)?;
+        }
         if let Some(c) = &self.controller {
             check_non_negative("controller.position_gain_per_s", c.position_gain_per_s)?;
             check_non_negative(
@@ -706,6 +753,26 @@ impl Scenario {
                     finite(&f("amplitude_n"), *amplitude_n)?;
                     check_positive(&f("frequency_hz"), *frequency_hz)?;
                 }
+                TcpForce::Machining {
+                    start_s,
+                    duration_s,
+                    ramp_s,
+                    mean_n,
+                    tooth_hz,
+                    harmonics_n,
+                    broadband_rms_n,
+                    broadband_hz,
+                } => check_machining(
+                    &f,
+                    *start_s,
+                    *duration_s,
+                    *ramp_s,
+                    *mean_n,
+                    *tooth_hz,
+                    harmonics_n,
+                    *broadband_rms_n,
+                    *broadband_hz,
+                )?,
             }
         }
         finite("initial_deflection_m", self.initial_deflection_m)?;
