@@ -1,0 +1,414 @@
+//! The measuring stick (issue 13 item 4, issue 17 "claims over seeds"): the EKF and the
+//! RLS on the built-in scenarios of a working machine, each over `FLEXID_SEEDS` random
+//! draws of the plant, the force levels and the noise (`builtin::draw`, default 8 seeds).
+//!
+//! Every run starts both identifiers 30 % off the truth (`wn`, `xi`, `mu` +30 %, `M1`
+//! -30 %) and records, at the end and every 10 ms over the last quarter of the run: the
+//! relative error of each parameter, the error over its stated σ, whether the truth lies
+//! within ±2σ, the status and the NIS figure. One table per scenario is printed
+//! (`-- --nocapture`); `BENCHMARKS.md` holds the figures for 20 seeds:
+//!
+//! ```text
+//! FLEXID_SEEDS=20 cargo test --test production -- --nocapture --include-ignored
+//! ```
+//!
+//! The principle (issue 13: never a confident wrong answer) is [`trustworthy`]; the test
+//! that holds every run to it is ignored until the estimators meet it.
+
+use flexid::ident::ekf::{Ekf, EkfConfig};
+use flexid::ident::rls::{Rls, RlsConfig};
+use flexid::ident::{Estimate, Identifier, Status};
+use flexid::model::ModalParams;
+use flexid::sim::{Record, Simulator, Truth, builtin};
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The scenarios of the stick, in the order of the tables.
+const SCENARIOS: [&str; 7] = [
+    "parked_prbs",
+    "traverse",
+    "machining",
+    "reversals",
+    "slow_drive",
+    "dropouts",
+    "second_mode",
+];
+
+const PARAMS: [&str; 4] = ["wn", "xi", "M1", "mu"];
+const IDENTIFIERS: [&str; 2] = ["EKF", "RLS"];
+
+/// Length of each run [s]: the scenario's own, capped to keep the default run short.
+const MAX_DURATION_S: f64 = 10.0;
+/// The last part of the run that is watched [fraction of the run].
+const TAIL: f64 = 0.25;
+/// Samples between two looks in the tail [s].
+const LOOK_EVERY_S: f64 = 0.01;
+
+/// The number of seeds: `FLEXID_SEEDS`, default 8.
+fn seeds() -> u64 {
+    std::env::var("FLEXID_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(8)
+}
+
+/// Relative errors `[wn, xi, M1, mu]` of an estimate against the truth.
+fn rel_errors(e: &Estimate, t: &Truth) -> [f64; 4] {
+    let p = &e.params;
+    [
+        p.wn() / t.wn_rad_s - 1.0,
+        p.xi() / t.xi - 1.0,
+        p.m1() / t.m1_kg - 1.0,
+        p.mu() / t.mu - 1.0,
+    ]
+}
+
+/// Errors over the stated standard deviations, `[wn, xi, M1, mu]` (infinite where a σ is
+/// zero and the error is not).
+fn z_scores(e: &Estimate, t: &Truth) -> [f64; 4] {
+    let (p, s) = (&e.params, &e.std);
+    let z = |err: f64, sd: f64| {
+        if err == 0.0 {
+            0.0
+        } else if sd > 0.0 {
+            err / sd
+        } else {
+            f64::INFINITY
+        }
+    };
+    [
+        z(p.wn() - t.wn_rad_s, s.wn_rad_s),
+        z(p.xi() - t.xi, s.xi),
+        z(p.m1() - t.m1_kg, s.m1_kg),
+        z(p.mu() - t.mu, s.mu),
+    ]
+}
+
+/// Whether an estimate's status claims it can be used (`converging`, `converged`).
+fn claims_trust(status: Status) -> bool {
+    matches!(status, Status::Converging | Status::Converged)
+}
+
+/// Issue 13's principle for one estimate: every parameter within ±2σ of the truth, or a
+/// status that says why it is not to be trusted (`insufficient_excitation`, `diverged`,
+/// later `disturbed`).
+pub fn trustworthy(e: &Estimate, t: &Truth) -> bool {
+    !claims_trust(e.status) || z_scores(e, t).iter().all(|z| z.abs() <= 2.0)
+}
+
+/// What one identifier did on one run.
+#[derive(Debug, Clone)]
+struct Outcome {
+    /// At the end: relative errors, z-scores, status, NIS.
+    err: [f64; 4],
+    z: [f64; 4],
+    status: Status,
+    nis: f64,
+    /// Over the tail: the worst relative error per parameter, the looks, the looks with
+    /// every parameter within ±2σ, the looks that break the principle, statuses seen.
+    tail_worst: [f64; 4],
+    looks: u32,
+    covered: u32,
+    broken: u32,
+    statuses: Vec<Status>,
+}
+
+impl Outcome {
+    fn new(e: &Estimate, t: &Truth) -> Self {
+        Self {
+            err: rel_errors(e, t),
+            z: z_scores(e, t),
+            status: e.status,
+            nis: e.figures.nis,
+            tail_worst: [0.0; 4],
+            looks: 0,
+            covered: 0,
+            broken: 0,
+            statuses: vec![],
+        }
+    }
+
+    fn look(&mut self, e: &Estimate, t: &Truth) {
+        let err = rel_errors(e, t);
+        for (w, x) in self.tail_worst.iter_mut().zip(err) {
+            *w = w.max(x.abs());
+        }
+        self.looks += 1;
+        self.covered += u32::from(z_scores(e, t).iter().all(|z| z.abs() <= 2.0));
+        self.broken += u32::from(!trustworthy(e, t));
+        if !self.statuses.contains(&e.status) {
+            self.statuses.push(e.status);
+        }
+    }
+}
+
+/// One scenario drawn with one seed: the EKF's and the RLS's outcomes.
+fn run(name: &str, seed: u64) -> [Outcome; 2] {
+    let mut s = builtin::draw(name, seed).expect("a built-in scenario");
+    s.duration_s = s.duration_s.min(MAX_DURATION_S);
+    let records: Vec<Record> = Simulator::new(&s).expect("a valid draw").collect();
+    let t0 = records[0].truth;
+    let guess =
+        ModalParams::new(t0.wn_rad_s * 1.3, t0.xi * 1.3, t0.m1_kg * 0.7, t0.mu * 1.3).unwrap();
+    let mut ekf_cfg = EkfConfig::new(guess);
+    // What the configurations know of the sensors (slow_drive's coarser scale).
+    ekf_cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
+    ekf_cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
+    ekf_cfg.noise.force_noise_n = s.sensors.force_noise_n;
+    let mut rls_cfg = RlsConfig::new(guess);
+    rls_cfg.noise = flexid::sensors::SensorNoise {
+        unmodelled_force_n: rls_cfg.noise.unmodelled_force_n,
+        ..ekf_cfg.noise
+    };
+    let mut ids: [Box<dyn Identifier>; 2] = [
+        Box::new(Ekf::new(ekf_cfg)),
+        Box::new(Rls::new(rls_cfg, s.sample_period_s)),
+    ];
+    let tail_from = s.duration_s * (1.0 - TAIL);
+    let look_every = ((LOOK_EVERY_S / s.sample_period_s).round() as u64).max(1);
+    let mut outcomes: [Option<Outcome>; 2] = [None, None];
+    for r in &records {
+        let k = (r.truth.t / s.sample_period_s).round() as u64;
+        for (id, out) in ids.iter_mut().zip(outcomes.iter_mut()) {
+            id.update(&r.sample);
+            if r.truth.t >= tail_from && k.is_multiple_of(look_every) {
+                let e = id.estimate();
+                out.get_or_insert_with(|| Outcome::new(&e, &r.truth))
+                    .look(&e, &r.truth);
+            }
+        }
+    }
+    let last = records.last().unwrap().truth;
+    std::array::from_fn(|i| {
+        let e = ids[i].estimate();
+        let mut out = outcomes[i]
+            .take()
+            .unwrap_or_else(|| Outcome::new(&e, &last));
+        let end = Outcome::new(&e, &last);
+        (out.err, out.z, out.status, out.nis) = (end.err, end.z, end.status, end.nis);
+        out.look(&e, &last);
+        out
+    })
+}
+
+/// The whole sweep: per scenario, per seed, the two outcomes. Computed once per test
+/// binary, on both cores.
+fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
+    static SWEEP: OnceLock<BTreeMap<&'static str, Vec<[Outcome; 2]>>> = OnceLock::new();
+    SWEEP.get_or_init(|| {
+        let n = seeds();
+        let jobs: Vec<(&'static str, u64)> = SCENARIOS
+            .iter()
+            .flat_map(|&s| (0..n).map(move |seed| (s, seed)))
+            .collect();
+        let next = AtomicUsize::new(0);
+        let workers = std::thread::available_parallelism().map_or(2, |n| n.get().min(2));
+        let start = std::time::Instant::now();
+        let mut done: Vec<(usize, [Outcome; 2])> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..workers)
+                .map(|_| {
+                    scope.spawn(|| {
+                        let mut mine = vec![];
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(&(name, seed)) = jobs.get(i) else {
+                                break mine;
+                            };
+                            mine.push((i, run(name, seed)));
+                        }
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().expect("a sweep worker"))
+                .collect()
+        });
+        done.sort_by_key(|(i, _)| *i);
+        let mut map: BTreeMap<&'static str, Vec<[Outcome; 2]>> = BTreeMap::new();
+        for (i, o) in done {
+            map.entry(jobs[i].0).or_default().push(o);
+        }
+        println!(
+            "sweep: {} scenarios x {n} seeds in {:.1} s ({workers} threads)\n",
+            SCENARIOS.len(),
+            start.elapsed().as_secs_f64()
+        );
+        for name in SCENARIOS {
+            println!("{}", table(name, &map[name]));
+        }
+        map
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The table of one scenario: per identifier and parameter, the median and worst |error|
+/// at the end, the worst over the tail, the ±2σ coverage at the end and the median |z|;
+/// then the statuses at the end, the median NIS, the tail's coverage and its breaches of
+/// the principle.
+fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
+    let pct = |x: f64| format!("{:.2}", 100.0 * x);
+    let mut t = format!(
+        "{name} ({} seeds)\n| id | param | median abs err % | worst abs err % | worst tail % | within 2σ | median abs z |\n|---|---|---|---|---|---|---|\n",
+        runs.len()
+    );
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        for (j, param) in PARAMS.iter().enumerate() {
+            let err: Vec<f64> = runs.iter().map(|r| r[i].err[j].abs()).collect();
+            let worst = err.iter().copied().fold(0.0, f64::max);
+            let tail = runs.iter().map(|r| r[i].tail_worst[j]).fold(0.0, f64::max);
+            let within = runs.iter().filter(|r| r[i].z[j].abs() <= 2.0).count();
+            let z = median(runs.iter().map(|r| r[i].z[j].abs()).collect());
+            t += &format!(
+                "| {id} | {param} | {} | {} | {} | {within}/{} | {z:.2} |\n",
+                pct(median(err)),
+                pct(worst),
+                pct(tail),
+                runs.len()
+            );
+        }
+    }
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
+        for r in runs {
+            *seen.entry(r[i].status.as_str()).or_default() += 1;
+        }
+        let statuses: Vec<String> = seen.iter().map(|(s, n)| format!("{s} {n}")).collect();
+        let nis = median(runs.iter().map(|r| r[i].nis).collect());
+        let looks: u32 = runs.iter().map(|r| r[i].looks).sum();
+        let covered: u32 = runs.iter().map(|r| r[i].covered).sum();
+        let broken: u32 = runs.iter().map(|r| r[i].broken).sum();
+        let runs_broken = runs.iter().filter(|r| r[i].broken > 0).count();
+        t += &format!(
+            "{id}: end status {}; median NIS {nis:.2}; tail all-4-within-2σ {:.0} %; principle broken in {runs_broken}/{} runs ({broken}/{looks} looks)\n",
+            statuses.join(", "),
+            100.0 * covered as f64 / looks.max(1) as f64,
+            runs.len(),
+        );
+    }
+    t
+}
+
+/// The worst end |error| of identifier `id` on `scenario`, per parameter.
+fn worst(scenario: &str, id: usize) -> [f64; 4] {
+    let runs = &sweep()[scenario];
+    std::array::from_fn(|j| runs.iter().map(|r| r[id].err[j].abs()).fold(0.0, f64::max))
+}
+
+#[test]
+fn the_threshold_logic_tells_a_confident_wrong_answer_from_an_honest_one() {
+    let truth = builtin::by_name("parked_prbs")
+        .map(|s| Simulator::new(&s).unwrap().next().unwrap().truth)
+        .unwrap();
+    let params = |wn_factor: f64| {
+        ModalParams::new(truth.wn_rad_s * wn_factor, truth.xi, truth.m1_kg, truth.mu).unwrap()
+    };
+    let estimate = |wn_factor: f64, status: Status| Estimate {
+        t: 1.0,
+        samples: 10_000,
+        status,
+        params: params(wn_factor),
+        std: flexid::ident::ParamStd {
+            wn_rad_s: 0.01 * truth.wn_rad_s,
+            xi: 0.1 * truth.xi,
+            m1_kg: 0.01 * truth.m1_kg,
+            mu: 0.01 * truth.mu,
+        },
+        figures: Default::default(),
+    };
+    // 1.5 σ off: fine; 3 σ off and claiming trust: broken; 3 σ off but saying why not: fine.
+    assert!(trustworthy(&estimate(1.015, Status::Converged), &truth));
+    assert!(!trustworthy(&estimate(1.03, Status::Converged), &truth));
+    assert!(!trustworthy(&estimate(0.97, Status::Converging), &truth));
+    assert!(trustworthy(
+        &estimate(1.03, Status::InsufficientExcitation),
+        &truth
+    ));
+    assert!(trustworthy(&estimate(1.03, Status::Diverged), &truth));
+}
+
+/// Issue 13: never a confident wrong answer. Expected to fail today (the estimators are
+/// confidently wrong on the hostile scenarios, see the tables); the lead turns it on once
+/// they are fixed.
+#[test]
+#[ignore = "issue 13: the estimators do not meet the principle yet"]
+fn no_scenario_and_seed_gives_a_confident_wrong_answer() {
+    let mut broken = vec![];
+    for (name, runs) in sweep() {
+        for (seed, r) in runs.iter().enumerate() {
+            for (i, id) in IDENTIFIERS.iter().enumerate() {
+                if r[i].broken > 0 {
+                    broken.push(format!(
+                        "{name} seed {seed} {id}: {} of {} looks (end: {:?}, z {:?})",
+                        r[i].broken, r[i].looks, r[i].status, r[i].z
+                    ));
+                }
+            }
+        }
+    }
+    let shown = broken.len().min(40);
+    assert!(
+        broken.is_empty(),
+        "{} runs break the principle; the first {shown}:\n{}",
+        broken.len(),
+        broken[..shown].join("\n")
+    );
+}
+
+/// What holds today of the principle: the EKF on the parked axis never gives a confident
+/// wrong answer, at the end or over the tail (measured: 0 of 5020 looks over 20 seeds).
+#[test]
+fn the_ekf_on_the_parked_axis_already_meets_the_principle() {
+    let runs = &sweep()["parked_prbs"];
+    for (seed, r) in runs.iter().enumerate() {
+        assert_eq!(
+            r[0].broken, 0,
+            "parked_prbs seed {seed}: {} of {} looks confidently wrong (end {:?}, z {:?})",
+            r[0].broken, r[0].looks, r[0].status, r[0].z
+        );
+    }
+}
+
+/// What holds today, over every seed: the floors of the two benign scenarios, at the end of
+/// the run. Each bound is about twice the worst measured over 20 seeds (`BENCHMARKS.md`);
+/// the message names the measured figure.
+#[test]
+fn parked_prbs_and_traverse_hold_their_floors_over_seeds() {
+    // (scenario, identifier, bounds on |error| of wn, xi, M1, mu). Measured worst over
+    // seeds 0-19 (test profile), in %: parked_prbs EKF 0.54 1.27 0.12 0.64, RLS 2.37 23.3
+    // 0.50 1.05; traverse (10 s) EKF 3.28 4.47 12.1 22.0, RLS 5.14 62.8 0.80 1.95. The
+    // default 8 seeds are seeds 0-7, a subset.
+    let floors: [(&str, usize, [f64; 4]); 4] = [
+        ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
+        ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
+        ("traverse", 0, [0.065, 0.09, 0.25, 0.45]),
+        ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
+    ];
+    for (scenario, id, bounds) in floors {
+        let w = worst(scenario, id);
+        for j in 0..4 {
+            assert!(
+                w[j] <= bounds[j],
+                "{scenario} {}: worst |error| of {} over {} seeds is {:.3} %, above the floor {:.3} %",
+                IDENTIFIERS[id],
+                PARAMS[j],
+                seeds(),
+                100.0 * w[j],
+                100.0 * bounds[j]
+            );
+        }
+    }
+}
