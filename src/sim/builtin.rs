@@ -11,7 +11,7 @@
 //! tooth-passing harmonics and a broadband part), `reversals` (strong Coulomb and Stribeck
 //! friction through ten direction changes), `slow_drive` (a 1 kHz drive with a slow,
 //! biased accelerometer and a coarse scale), `dropouts` (lost samples and two gaps) and
-//! `second_mode` (a third mass: a second mode at about 2.9 times the first).
+//! `second_mode` (a third mass: a second mode at 3.2 times the first).
 //! [`draw`] redraws the plant, the force levels and the noise of any of them.
 
 use super::scenario::*;
@@ -421,19 +421,20 @@ fn dropouts() -> Scenario {
 }
 
 /// A second structural mode: a 3 kg mass (`0.1 M2`) on the TCP whose own frequency is
-/// 3.5 times the first spring's (`xi = 0.03`), parked mid-travel under a 50 N PRBS. The
-/// first mode (its equivalent two-mass `wn, xi, M1, mu` in the truth, see
-/// `Truth::wn_rad_s`) is at about 55 Hz, the second at about 160 Hz (2.9 times).
+/// 2.8 times the first spring's at the start of the travel (`xi = 0.03`), parked
+/// mid-travel under a 50 N PRBS. The first resonance (given in the truth as the equivalent
+/// two-mass `wn, xi, M1, mu`, see `Plant::modal_truth`) is at 42 Hz there, the second mode
+/// at 133 Hz (3.2 times; 2.8-3.5 times over the `mu` of `draw`).
 fn second_mode() -> Scenario {
     let mut plant = machine();
     plant.second_mode = Some(SecondMode {
         mass_ratio: 0.1,
-        frequency_ratio: 3.5,
+        frequency_ratio: 2.8,
         xi: 0.03,
     });
     let mut s = base(
         "second_mode",
-        "parked_prbs on an axis with a second mode: 3 kg on the TCP, about 2.9 times the first resonance",
+        "parked_prbs on an axis with a second mode: 3 kg on the TCP, 133 Hz, 3.2 times the first resonance (42 Hz)",
         10.0,
         plant,
     );

@@ -26,6 +26,16 @@ pub struct Stribeck {
 /// frequency on that spring is `sqrt(K3 / M3) = frequency_ratio wn0`, `wn0` the first
 /// spring's `2π plant.fn_hz`; `C3 = 2 xi sqrt(K3 M3)`. The spring does not change along
 /// the travel. The sensors and the TCP force stay on `M2`.
+///
+/// The truth ([`Truth`](super::Truth)) then gives the first mode as the equivalent
+/// two-mass axis that keeps the slide mass, the total mass and the first resonance with its
+/// modal damping: `M1' = M1`, `mu' = (M2 + M3)/M1`, `wn' = w1 / sqrt(1 + mu')`,
+/// `xi' = z1 / sqrt(1 + mu')`. Here `w1² < w2²` are the roots of the free-free chain's
+/// `M1 M2 M3 λ² - (K M3 (M1+M2) + K3 M1 (M2+M3)) λ + K K3 (M1+M2+M3) = 0` and
+/// `z1 = φᵀCφ / (2 w1 φᵀMφ)` with the undamped first shape
+/// `φ = (1, 1 - w1² M1/K, K3 φ2 / (K3 - w1² M3))` (light damping). For `M3 -> 0` these are
+/// the two-mass `wn, xi, M1, mu` (a two-mass resonance is `wn sqrt(1 + mu)` with damping
+/// `xi sqrt(1 + mu)`). `Truth::second_mode_rad_s` is `w2`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SecondMode {
