@@ -30,6 +30,9 @@ const OUTLIER_GATE: f64 = 8.0;
 const MAX_SHRINK: f64 = 1e10;
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
 const EXTREME_RATIO: f64 = 1e8;
+/// Longest gap the filters bridge by interpolation [missing samples]; a longer one
+/// restarts them.
+pub const MAX_BRIDGED_SAMPLES: usize = 20;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 /// Updates before the outlier gate applies (the residual power is known by then).
@@ -260,10 +263,17 @@ impl Filtered {
         }
     }
 
-    /// Steps every filter; `false` for the first sample (filters starting).
+    /// Steps every filter over the true interval since the previous sample; `false` when
+    /// the filters (re)start at `s`: the first sample, or after a gap longer than
+    /// [`MAX_BRIDGED_SAMPLES`] (or a time that does not increase). A shorter gap is bridged
+    /// by stepping through the missing instants with the readings interpolated linearly.
     fn step(&mut self, s: &Sample, period: f64) -> bool {
         let a = s.ddy.unwrap_or(0.0);
-        let Some(prev) = self.previous else {
+        let missing = self
+            .previous
+            .map(|p| ((s.t - p.t) / period).round())
+            .filter(|m| (1.0..=MAX_BRIDGED_SAMPLES as f64 + 1.0).contains(m));
+        let (Some(prev), Some(steps)) = (self.previous, missing) else {
             self.origin = s.u;
             self.u.start(0.0);
             self.f.start(s.f);
@@ -272,12 +282,28 @@ impl Filtered {
             self.previous = Some(*s);
             return false;
         };
-        let v = (s.u - prev.u) / period;
-        let d = &self.design;
-        self.u.step(d, s.u - self.origin);
-        self.f.step(d, s.f);
-        self.a.step(d, a);
-        self.sgn.step(d, (v / self.smoothing).tanh());
+        let steps = steps as usize;
+        let a_prev = prev.ddy.unwrap_or(a);
+        let mut u_last = prev.u;
+        for j in 1..=steps {
+            let w = j as f64 / steps as f64;
+            let (u, f, acc) = if j == steps {
+                (s.u, s.f, a)
+            } else {
+                (
+                    prev.u + w * (s.u - prev.u),
+                    prev.f + w * (s.f - prev.f),
+                    a_prev + w * (a - a_prev),
+                )
+            };
+            let v = (u - u_last) / period;
+            u_last = u;
+            let d = &self.design;
+            self.u.step(d, u - self.origin);
+            self.f.step(d, f);
+            self.a.step(d, acc);
+            self.sgn.step(d, (v / self.smoothing).tanh());
+        }
         self.previous = Some(*s);
         true
     }
@@ -484,6 +510,9 @@ impl Identifier for Rls {
             return;
         }
         if !self.filtered.step(s, self.period) {
+            // Started again (a long gap): the filters settle before anything is learnt.
+            self.started_at = self.samples;
+            self.power = [0.0; 3];
             return;
         }
         self.samples += 1;
