@@ -72,8 +72,8 @@ pub struct ParamStd {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Figures {
     /// Mean normalised innovation squared over the recent window (1 when consistent): the
-    /// EKF's innovations over their predicted variance; for the RLS, the flexible mode's
-    /// a-priori residual over what the sensor noise alone would give.
+    /// EKF's innovations over their predicted variance (50 ms); for the RLS, the flexible
+    /// mode's a-priori residual over what the sensor noise alone would give (20 ms).
     pub nis: f64,
     /// Excitation measure (identifier-specific; compared with `excitation_threshold`).
     pub excitation: f64,

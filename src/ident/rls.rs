@@ -634,7 +634,7 @@ impl Identifier for Rls {
             params: p,
             std,
             figures: Figures {
-                nis: self.normalised_residual(),
+                nis: self.residual_ratio,
                 excitation: min_exc,
                 excitation_threshold: threshold,
                 resets: self.restarts,
