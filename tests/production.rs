@@ -412,3 +412,31 @@ fn parked_prbs_and_traverse_hold_their_floors_over_seeds() {
         }
     }
 }
+
+/// The RLS's standard deviations are calibrated on the parked and the dropped-sample axis:
+/// over the seeds, the end estimate's ±2σ covers the truth for at least 85 % of the runs
+/// per parameter (measured over 20 seeds: 19-20 of 20 on both), and σ is not too wide
+/// either: the median |error|/σ is between 0.2 and 1.3 (measured 0.33-0.91; 0.67 for an
+/// exactly calibrated normal error). Before the batch-means covariance `mu` was covered in
+/// 13 of 20 parked runs (σ too small).
+#[test]
+fn the_rls_sigma_is_calibrated_in_both_directions() {
+    for scenario in ["parked_prbs", "dropouts"] {
+        let runs = &sweep()[scenario];
+        for (p, name) in PARAMS.iter().enumerate() {
+            let z: Vec<f64> = runs.iter().map(|r| r[1].z[p].abs()).collect();
+            let covered = z.iter().filter(|z| **z <= 2.0).count() as f64 / z.len() as f64;
+            let med = median(z.clone());
+            assert!(
+                covered >= 0.85,
+                "{scenario} RLS {name}: ±2σ covers {:.0} % of {} runs",
+                100.0 * covered,
+                z.len()
+            );
+            assert!(
+                (0.2..=1.3).contains(&med),
+                "{scenario} RLS {name}: median |z| {med:.2}"
+            );
+        }
+    }
+}

@@ -50,7 +50,20 @@ pub struct RlsCore<const N: usize> {
     /// Exponentially weighted mean of the squared a-priori residual.
     residual_power: f64,
     updates: u64,
+    /// The score `φ e` (scaled) summed over the current block of `block` updates.
+    block_sum: SVector<f64, N>,
+    block_len: usize,
+    block: usize,
+    /// The long-run covariance of the score per update, `E[G Gᵀ] / block` over blocks
+    /// (batch means), exponentially weighted like the estimate itself.
+    omega: SMatrix<f64, N, N>,
+    blocks: u64,
+    /// `Σ λ^(2(n-k))` over the updates: the effective number of them in the estimate.
+    n_eff: f64,
 }
+
+/// Blocks of scores before the batch-means covariance replaces the white-residual formula.
+const MIN_BLOCKS: u64 = 8;
 
 impl<const N: usize> RlsCore<N> {
     /// Starts from `theta0` (physical units), each with relative uncertainty about 1,
@@ -64,7 +77,20 @@ impl<const N: usize> RlsCore<N> {
             trace_max: 100.0 * N as f64,
             residual_power: 0.0,
             updates: 0,
+            block_sum: SVector::zeros(),
+            block_len: 0,
+            block: 64,
+            omega: SMatrix::zeros(),
+            blocks: 0,
+            n_eff: 0.0,
         }
+    }
+
+    /// Sets the block length of the batch-means covariance [updates]: several times the
+    /// residuals' correlation time, so that block sums are nearly independent.
+    pub fn with_block(mut self, block: usize) -> Self {
+        self.block = block.max(2);
+        self
     }
 
     /// The estimate in physical units.
@@ -124,12 +150,36 @@ impl<const N: usize> RlsCore<N> {
         self.theta = theta;
         self.P = P;
         self.updates += 1;
+        self.n_eff = self.lambda * self.lambda * self.n_eff + 1.0;
+        self.block_sum += phi * e;
+        self.block_len += 1;
+        if self.block_len == self.block {
+            let g = self.block_sum;
+            let sample = g * g.transpose() / self.block as f64;
+            let forget = 1.0 - self.lambda.powi(self.block as i32);
+            let w = forget.max(1.0 / (self.blocks + 1) as f64);
+            self.omega += (sample - self.omega) * w;
+            self.blocks += 1;
+            self.block_sum = SVector::zeros();
+            self.block_len = 0;
+        }
         e
     }
 
     /// Standard deviations of the estimate (physical units), for residuals correlated over
     /// about `correlation` samples.
+    ///
+    /// Math note: the error of the (exponentially weighted) estimate is
+    /// `P Σ λ^(n-k) φ_k e_k`. With the score `g = φ e` correlated over some samples (every
+    /// signal is filtered) its covariance is `P Ω P · Σ λ^(2(n-k))`, the sandwich, with `Ω`
+    /// the score's long-run covariance per sample, estimated by batch means (block sums of
+    /// `g` over blocks several correlation times long). Until enough blocks are in, the
+    /// white-residual formula `σ² τ P / (1 + λ)` with `τ = correlation` stands in.
     pub fn std(&self, correlation: f64) -> SVector<f64, N> {
+        if self.blocks >= MIN_BLOCKS {
+            let cov = self.P * self.omega * self.P * self.n_eff;
+            return SVector::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt() * self.scale[i].abs());
+        }
         // Exponentially weighted LS: Cov θ ≈ σ² P / (1 + λ).
         let var = self.residual_power * correlation.max(1.0) / (1.0 + self.lambda);
         SVector::from_fn(|i, _| (var * self.P[(i, i)].max(0.0)).sqrt() * self.scale[i].abs())
@@ -374,16 +424,20 @@ impl Rls {
         let lambda_svf = 2.0 * std::f64::consts::PI * corner;
         let filtered = Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s);
         let forget = (-period_s / cfg.forgetting_time_s).exp();
+        // Batch-means blocks of eight filter time constants.
+        let block = (8.0 / (lambda_svf * period_s)).ceil() as usize;
         let force = RlsCore::new(
             SVector::from([p.m1(), p.m2(), 0.0, 0.0, 0.0]),
             SVector::from([p.m1(), p.m2(), 100.0, 20.0, 10.0]),
             forget,
-        );
+        )
+        .with_block(block);
         let mode = RlsCore::new(
             SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
             SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
             forget,
-        );
+        )
+        .with_block(block);
         let d = &filtered.design;
         let su = (sq(cfg.noise.scale_resolution_m) / 12.0).sqrt();
         let sa = cfg.noise.acc_noise_m_s2;
@@ -710,7 +764,8 @@ impl RigidRls {
                 SVector::from([cfg.initial_mass_kg, 0.0, 0.0, 0.0]),
                 SVector::from([cfg.initial_mass_kg, 100.0, 20.0, 10.0]),
                 forget,
-            ),
+            )
+            .with_block((8.0 / (lambda_svf * period_s)).ceil() as usize),
             samples: 0,
             correlation: 1.0 / (lambda_svf * period_s),
         }
