@@ -110,10 +110,11 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
         (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
     };
     let (mut all_t, mut all_f, mut all_d) = (vec![], vec![], vec![]);
+    let samples: Vec<flexid::Sample> = records.iter().map(|r| r.sample).collect();
     for (k, r) in records.iter().enumerate() {
         ekf.update(&r.sample);
         if k % 10 == 0 {
-            retuner.offer(&ekf.estimate());
+            retuner.offer(&ekf.estimate(), || &samples[..=k]);
         }
         let (a, b) = (tuned.step(&r.sample), frozen.step(&r.sample));
         if r.truth.t >= 1.0 {
@@ -213,7 +214,7 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
                 resets: 0,
             },
         };
-        assert!(retuner.offer(&e).is_some());
+        assert!(retuner.offer(&e, || &[]).is_some());
         if k % 7 == 0 {
             let (new, total) = retuner.log_since(seen);
             handed_out += new.len();
@@ -229,4 +230,58 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
     assert_eq!(log.len(), SWAP_LOG_KEPT);
     assert_eq!(log.last().unwrap().t, 1499.0);
     assert_eq!(log.first().unwrap().t, (1500 - SWAP_LOG_KEPT) as f64);
+}
+
+/// Issue 13: a swap never makes things worse. On a parked axis, a candidate far off the
+/// truth (wn x 1.5, as a disturbed estimate might say) predicts the last 0.1 s worse than the
+/// running set and is refused, counted; one at the truth, offered when the running set is
+/// 10 % off, goes in. An untrusted estimate is refused whatever it says.
+#[test]
+fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
+    use flexid::ident::{Figures, ParamStd, Status};
+    let records = run(&builtin::by_name("parked_prbs").unwrap());
+    let samples: Vec<flexid::Sample> = records.iter().map(|r| r.sample).collect();
+    let truth = true_params(&records[0]);
+    let period = 1e-4;
+    let cfg = RetuneConfig::default();
+    let estimate = |params: ModalParams, status: Status, t: f64| Estimate {
+        t,
+        samples: 20_000,
+        status,
+        params,
+        std: ParamStd {
+            wn_rad_s: 1e-3,
+            xi: 1e-5,
+            m1_kg: 1e-3,
+            mu: 1e-5,
+        },
+        figures: Figures::default(),
+    };
+    let scaled =
+        |p: ModalParams, f: f64| ModalParams::new(p.wn() * f, p.xi(), p.m1(), p.mu()).unwrap();
+    // Running at the truth; offered wn x 1.5.
+    let slot = ObserverSlot::new(ObserverSet::design(truth, period, &cfg.gain).unwrap());
+    let mut retuner = Retuner::new(cfg.clone(), slot.clone(), truth, period);
+    let window = &samples[..20_000];
+    let wrong = estimate(scaled(truth, 1.5), Status::Converged, 2.0);
+    assert!(retuner.offer(&wrong, || window).is_none());
+    assert_eq!(retuner.refused().worse_in_shadow, 1);
+    assert_eq!(slot.version(), 1, "nothing published");
+    // Running 10 % off; offered the truth: it predicts better and goes in.
+    let off = scaled(truth, 1.1);
+    let slot = ObserverSlot::new(ObserverSet::design(off, period, &cfg.gain).unwrap());
+    let mut retuner = Retuner::new(cfg.clone(), slot.clone(), off, period);
+    let right = estimate(truth, Status::Converged, 2.0);
+    assert!(retuner.offer(&right, || window).is_some());
+    assert_eq!(retuner.refused().total(), 0);
+    assert_eq!(slot.version(), 2);
+    // Untrusted: refused without a design, counted.
+    let mut retuner = Retuner::new(cfg, slot.clone(), off, period);
+    assert!(
+        retuner
+            .offer(&estimate(truth, Status::Disturbed, 3.0), || window)
+            .is_none()
+    );
+    assert_eq!(retuner.refused().untrusted, 1);
+    assert_eq!(slot.version(), 2);
 }

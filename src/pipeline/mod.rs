@@ -20,7 +20,7 @@ pub mod validate;
 
 pub use config::{AxisConfig, Cadence};
 pub use health::{HealthIssue, OBSERVER_RESTART_INNOVATION_M, OBSERVER_RESTART_REPORTED_S};
-pub use retune::{RetuneConfig, Retuner, SWAP_LOG_KEPT, SwapRecord};
+pub use retune::{Refusals, RetuneConfig, Retuner, SWAP_LOG_KEPT, SwapRecord};
 pub use ring::SeqRing;
 pub use validate::{RejectReason, Rejection, Timeline};
 
@@ -302,7 +302,8 @@ impl AxisPipeline {
         if self.samples.is_multiple_of(cadence.retune_every)
             && let Some(e) = self.active_estimate()
         {
-            if let Some(swap) = self.retuner.offer(&e) {
+            let recent = &mut self.recent;
+            if let Some(swap) = self.retuner.offer(&e, || &*recent.make_contiguous()) {
                 self.events.push(Event::Swap(swap));
             }
             if self.samples.is_multiple_of(cadence.drift_every)

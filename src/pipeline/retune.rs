@@ -8,11 +8,17 @@
 //! figure-5 sensitivity the estimate barely cares about a few percent of `M1` or `M2`, much
 //! more about `wn`). The design (about 10 µs) runs inline, between two samples, at most
 //! once per `min_interval_s`: deterministic, no thread, no lock.
+//!
+//! A swap never makes things worse: only a trusted estimate (`converging`, `converged`)
+//! is acted on, and the candidate set must predict the scale and the accelerometer over
+//! the last window of samples no worse than the running set does (a shadow run of both
+//! from the window's start). Refusals are counted by reason ([`Refusals`]).
 
 use super::ring::SeqRing;
 use crate::ident::Estimate;
 use crate::model::{ModalParams, ParamError, PerParam, check_non_negative};
-use crate::observer::{GainDesign, ObserverSet, ObserverSlot, SensorNoise};
+use crate::observer::{GainDesign, ObserverSet, ObserverSlot, SensorNoise, TcpObserver};
+use crate::sample::Sample;
 use std::sync::Arc;
 
 /// When to swap.
@@ -26,6 +32,12 @@ pub struct RetuneConfig {
     pub min_interval_s: f64,
     /// The gain design of the published sets.
     pub gain: GainDesign,
+    /// The shadow run's window [s] (the newest contiguous samples; its first fifth lets
+    /// both observers settle and is not scored).
+    pub shadow_window_s: f64,
+    /// A candidate whose normalised prediction error over the window exceeds the running
+    /// set's by more than this factor is refused.
+    pub shadow_tolerance: f64,
 }
 
 impl Default for RetuneConfig {
@@ -40,6 +52,8 @@ impl Default for RetuneConfig {
                 unmodelled_force_n: 20.0,
                 ..SensorNoise::default()
             }),
+            shadow_window_s: 0.1,
+            shadow_tolerance: 1.05,
         }
     }
 }
@@ -50,6 +64,14 @@ impl RetuneConfig {
         check_non_negative("retune.sigma_factor", self.sigma_factor)?;
         self.tolerance.check_non_negative("retune.tolerance")?;
         check_non_negative("retune.min_interval_s", self.min_interval_s)?;
+        check_non_negative("retune.shadow_window_s", self.shadow_window_s)?;
+        if !(self.shadow_tolerance >= 1.0) {
+            return Err(ParamError::new(
+                "retune.shadow_tolerance",
+                self.shadow_tolerance,
+                "must be at least 1 (a candidate may not be required to beat the running set)",
+            ));
+        }
         if let GainDesign::Kalman(noise) = &self.gain {
             noise.validate()?;
         }
@@ -68,6 +90,25 @@ pub struct SwapRecord {
     pub params: ModalParams,
 }
 
+/// Why a wanted swap was not made, counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Refusals {
+    /// The estimate asked for a change but was not trusted (`disturbed`, `diverged`,
+    /// `insufficient_excitation`).
+    pub untrusted: u64,
+    /// No stabilising gain for the estimated parameters.
+    pub design_failed: u64,
+    /// The candidate predicted the last window worse than the running set.
+    pub worse_in_shadow: u64,
+}
+
+impl Refusals {
+    /// All refusals.
+    pub fn total(&self) -> u64 {
+        self.untrusted + self.design_failed + self.worse_in_shadow
+    }
+}
+
 /// Swaps kept in the log (the newest; older ones are counted, not kept).
 pub const SWAP_LOG_KEPT: usize = 1000;
 
@@ -80,7 +121,7 @@ pub struct Retuner {
     published: ModalParams,
     last_request_t: f64,
     log: SeqRing<SwapRecord>,
-    failures: u64,
+    refused: Refusals,
 }
 
 impl Retuner {
@@ -98,7 +139,7 @@ impl Retuner {
             published,
             last_request_t: f64::NEG_INFINITY,
             log: SeqRing::new(SWAP_LOG_KEPT),
-            failures: 0,
+            refused: Refusals::default(),
         }
     }
 
@@ -114,32 +155,46 @@ impl Retuner {
         })
     }
 
-    /// Offers an estimate; designs and publishes a new set when it should. Returns the
-    /// swap made, if any.
-    pub fn offer(&mut self, e: &Estimate) -> Option<SwapRecord> {
-        if !e.status.is_trusted()
-            || e.t - self.last_request_t < self.cfg.min_interval_s
-            || !self.wants_swap(e)
-        {
+    /// Offers an estimate; designs and publishes a new set when it should, `window`
+    /// giving the newest contiguous samples for the shadow run (asked for only when a
+    /// candidate is designed). Returns the swap made, if any.
+    pub fn offer<'a>(
+        &mut self,
+        e: &Estimate,
+        window: impl FnOnce() -> &'a [Sample],
+    ) -> Option<SwapRecord> {
+        if e.t - self.last_request_t < self.cfg.min_interval_s || !self.wants_swap(e) {
             return None;
         }
         self.last_request_t = e.t;
-        self.published = e.params;
-        match ObserverSet::design(e.params, self.period_s, &self.cfg.gain) {
-            Ok(set) => {
-                let record = SwapRecord {
-                    t: e.t,
-                    version: self.slot.publish(set),
-                    params: e.params,
-                };
-                self.log.push(record);
-                Some(record)
-            }
-            Err(_) => {
-                self.failures += 1;
-                None
-            }
+        if !e.status.is_trusted() {
+            self.refused.untrusted += 1;
+            return None;
         }
+        let Ok(candidate) = ObserverSet::design(e.params, self.period_s, &self.cfg.gain) else {
+            self.refused.design_failed += 1;
+            return None;
+        };
+        let n = (self.cfg.shadow_window_s / self.period_s).round() as usize;
+        let samples = window();
+        let samples = &samples[samples.len().saturating_sub(n)..];
+        if !shadow_no_worse(
+            &candidate,
+            &self.slot.load(),
+            samples,
+            self.cfg.shadow_tolerance,
+        ) {
+            self.refused.worse_in_shadow += 1;
+            return None;
+        }
+        self.published = e.params;
+        let record = SwapRecord {
+            t: e.t,
+            version: self.slot.publish(candidate),
+            params: e.params,
+        };
+        self.log.push(record);
+        Some(record)
     }
 
     /// The parameters last asked for.
@@ -168,6 +223,43 @@ impl Retuner {
 
     /// Designs that failed (no stabilising gain for the estimated parameters).
     pub fn failures(&self) -> u64 {
-        self.failures
+        self.refused.design_failed
     }
+
+    /// The wanted swaps that were refused, by reason.
+    pub fn refused(&self) -> Refusals {
+        self.refused
+    }
+}
+
+/// The shadow run: both sets' observers from rest at the window's first sample, scored on
+/// the one-step prediction errors of the scale and the accelerometer normalised by each
+/// set's `R` (the first fifth of the window not scored: the start from rest). Whether the
+/// candidate's score is within `tolerance` times the running set's. Too short a window
+/// (under 50 samples) decides nothing: the candidate goes in, as before shadow runs.
+fn shadow_no_worse(
+    candidate: &ObserverSet,
+    running: &ObserverSet,
+    window: &[Sample],
+    tolerance: f64,
+) -> bool {
+    if window.len() < 50 {
+        return true;
+    }
+    let score = |set: &ObserverSet| {
+        let (ru, ra) = (running.R[(0, 0)], running.R[(1, 1)]);
+        let mut observer = TcpObserver::new(set.clone(), window[0].u);
+        let skip = window.len() / 5;
+        let mut sum = 0.0;
+        for (k, s) in window.iter().enumerate() {
+            let e = observer.step(s).innovation;
+            if k >= skip {
+                sum += e[0] * e[0] / ru + e[1] * e[1] / ra;
+            }
+        }
+        sum
+    };
+    let (new, old) = (score(candidate), score(running));
+    // NaN (an overflow) refuses the candidate unless the running set overflowed too.
+    new <= tolerance * old || (!old.is_finite() && new.is_finite())
 }
