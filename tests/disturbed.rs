@@ -143,3 +143,85 @@ fn clean_recordings_never_raise_disturbed() {
         }
     }
 }
+
+/// Issue 13: streamed `machining` into an axis, every observer swapped in is within 3 % of
+/// the true `wn` and 5 % of the true `M1` at its time, and the swaps refused are counted.
+/// While cutting nothing is swapped in (the estimates are `disturbed`, or the EKF and the
+/// RLS disagree, or not yet trusted for 0.5 s): the observer stays on the last good model.
+/// Measured: no swap at all (the cut begins before the identifiers have settled), some 1117
+/// refusals as untrusted. The same axis parked (`parked_prbs`) is retuned: the gate is not
+/// a blanket refusal.
+#[test]
+fn on_a_machining_axis_every_swapped_in_observer_is_close_to_the_truth() {
+    use flexid::pipeline::{AxisConfig, AxisPipeline};
+    for seed in 1..=seeds() {
+        let s = Scenario {
+            seed,
+            ..builtin::by_name("machining").unwrap()
+        };
+        let records = run(&s);
+        let t0 = truth(&records[0]);
+        let start =
+            ModalParams::new(t0.wn() * 1.1, t0.xi() * 1.3, t0.m1() * 0.9, t0.mu() * 1.1).unwrap();
+        let mut axis = AxisPipeline::new(AxisConfig::new(s.sample_period_s, start)).unwrap();
+        let mut truth_at = Vec::with_capacity(records.len());
+        for chunk in records.chunks(4096) {
+            let batch: Vec<_> = chunk.iter().map(|r| r.sample).collect();
+            axis.apply(&batch).unwrap();
+            truth_at.extend(chunk.iter().map(|r| (r.sample.t, truth(r))));
+        }
+        let log = axis.swap_log();
+        let refused = axis.retuner().refused();
+        let mut worst: (f64, f64) = (0.0, 0.0);
+        for swap in &log {
+            let i = truth_at.partition_point(|(t, _)| *t < swap.t);
+            let tr = truth_at[i.min(truth_at.len() - 1)].1;
+            let (dw, dm) = (
+                (swap.params.wn() / tr.wn() - 1.0).abs(),
+                (swap.params.m1() / tr.m1() - 1.0).abs(),
+            );
+            worst = (worst.0.max(dw), worst.1.max(dm));
+            assert!(
+                dw <= 0.03 && dm <= 0.05,
+                "seed {seed}: swap at {:.3} s to wn {:+.2} %, M1 {:+.2} % off the truth",
+                swap.t,
+                100.0 * (swap.params.wn() / tr.wn() - 1.0),
+                100.0 * (swap.params.m1() / tr.m1() - 1.0)
+            );
+        }
+        println!(
+            "machining seed {seed}: {} swaps ({} from 1 s), worst wn {:.2} %, M1 {:.2} %; refused {refused:?}",
+            log.len(),
+            log.iter().filter(|s| s.t >= 1.0).count(),
+            100.0 * worst.0,
+            100.0 * worst.1
+        );
+        assert!(
+            refused.untrusted > 0,
+            "seed {seed}: the cut asked for no swap?"
+        );
+        // Parked, from the same guess: swapped in, and the last swap close to the truth.
+        let parked = Scenario {
+            seed,
+            ..builtin::by_name("parked_prbs").unwrap()
+        };
+        let records = run(&parked);
+        let tr = truth(&records[0]);
+        let start =
+            ModalParams::new(tr.wn() * 1.1, tr.xi() * 1.3, tr.m1() * 0.9, tr.mu() * 1.1).unwrap();
+        let mut axis = AxisPipeline::new(AxisConfig::new(parked.sample_period_s, start)).unwrap();
+        let batch: Vec<_> = records.iter().map(|r| r.sample).collect();
+        axis.apply(&batch).unwrap();
+        let last = axis
+            .swap_log()
+            .last()
+            .copied()
+            .expect("no swap on the parked axis");
+        assert!(
+            (last.params.wn() / tr.wn() - 1.0).abs() < 0.01
+                && (last.params.m1() / tr.m1() - 1.0).abs() < 0.02,
+            "seed {seed}: parked, last swap to {:?} (truth {tr:?})",
+            last.params
+        );
+    }
+}

@@ -135,19 +135,19 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
         "traverse: std(ŷ-y)/std(u-y) tuned {overall_t:.3} (worst 1 s window {worst_tuned:.3}), frozen at start-of-travel {overall_f:.3} (worst {worst_frozen:.3}); {} swaps",
         tuned.swaps()
     );
-    // The retuner runs inline (deterministic): measured worst window 0.052, overall 0.068
-    // tuned against 0.555 frozen (8.2x), 116 swaps. Tolerances about twice those figures.
+    // The retuner runs inline (deterministic): measured worst window 0.076, overall 0.070
+    // tuned against 0.555 frozen (7.9x), 88 swaps. Tolerances about 1.3-2x those figures.
     assert!(
         worst_tuned <= 0.10,
-        "tuned observer: worst window {worst_tuned} (measured 0.052)"
+        "tuned observer: worst window {worst_tuned} (measured 0.076)"
     );
     assert!(
         overall_f > 4.0 * overall_t,
-        "frozen {overall_f} vs tuned {overall_t} (measured 8.2x)"
+        "frozen {overall_f} vs tuned {overall_t} (measured 7.9x)"
     );
     assert!(
         (60..=230).contains(&tuned.swaps()),
-        "{} swaps (measured 116)",
+        "{} swaps (measured 88)",
         tuned.swaps()
     );
     assert!(tuned.swaps() >= 5 && retuner.log().len() as u64 >= tuned.swaps());
@@ -191,7 +191,11 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
     use flexid::pipeline::SWAP_LOG_KEPT;
     let base = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
     let slot = ObserverSlot::new(ObserverSet::design(base, 1e-4, &Default::default()).unwrap());
-    let mut retuner = Retuner::new(RetuneConfig::default(), slot, base, 1e-4);
+    let cfg = RetuneConfig {
+        settle_s: 0.0,
+        ..RetuneConfig::default()
+    };
+    let mut retuner = Retuner::new(cfg, slot, base, 1e-4);
     let mut seen = 0u64;
     let mut handed_out = 0usize;
     for k in 0..1500 {
@@ -243,7 +247,11 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
     let samples: Vec<flexid::Sample> = records.iter().map(|r| r.sample).collect();
     let truth = true_params(&records[0]);
     let period = 1e-4;
-    let cfg = RetuneConfig::default();
+    // Each estimate is offered once: no settling time asked for here.
+    let cfg = RetuneConfig {
+        settle_s: 0.0,
+        ..RetuneConfig::default()
+    };
     let estimate = |params: ModalParams, status: Status, t: f64| Estimate {
         t,
         samples: 20_000,

@@ -113,6 +113,9 @@ pub struct AxisPipeline {
     health: HealthMonitor,
 }
 
+/// Combined standard deviations beyond which the EKF and the RLS are said to disagree.
+pub const DISAGREEMENT_SIGMA: f64 = 4.0;
+
 /// Events kept for listeners that poll.
 pub const EVENTS_KEPT: usize = 1000;
 
@@ -300,8 +303,14 @@ impl AxisPipeline {
         self.last_tcp = Some(tcp);
         let cadence = self.cfg.cadence;
         if self.samples.is_multiple_of(cadence.retune_every)
-            && let Some(e) = self.active_estimate()
+            && let Some(mut e) = self.active_estimate()
         {
+            // A disturbance is a property of the data: when either identifier sees one,
+            // the active estimate is not acted on either (the EKF notices a slowly rising
+            // cutting force later than the RLS's residual monitor does).
+            if self.data_disturbed() || self.identifiers_disagree() {
+                e.status = crate::ident::Status::Disturbed;
+            }
             let recent = &mut self.recent;
             if let Some(swap) = self.retuner.offer(&e, || &*recent.make_contiguous()) {
                 self.events.push(Event::Swap(swap));
@@ -365,6 +374,35 @@ impl AxisPipeline {
             Active::Ekf => self.ekf(),
             Active::Rls => self.rls(),
         }
+    }
+
+    /// Whether any identifier says the data hold what the model does not explain.
+    pub fn data_disturbed(&self) -> bool {
+        self.ekf.as_ref().is_some_and(|e| e.disturbed())
+            || self.rls.as_ref().is_some_and(|r| r.disturbed())
+    }
+
+    /// Whether the EKF and a trusted RLS disagree on `wn`, `M1` or `mu` by more than
+    /// [`DISAGREEMENT_SIGMA`] combined standard deviations plus 1 %: one of them is wrong
+    /// (the EKF's slide equation has no Coulomb friction, so a start of motion or a
+    /// reversal can throw its `M1` off), and neither is acted on.
+    pub fn identifiers_disagree(&self) -> bool {
+        let (Some(a), Some(b)) = (self.ekf(), self.rls()) else {
+            return false;
+        };
+        if !(a.status.is_trusted() && b.status.is_trusted()) {
+            return false;
+        }
+        let (pa, pb) = (a.params, b.params);
+        [
+            (pa.wn(), pb.wn(), a.std.wn_rad_s, b.std.wn_rad_s),
+            (pa.m1(), pb.m1(), a.std.m1_kg, b.std.m1_kg),
+            (pa.mu(), pb.mu(), a.std.mu, b.std.mu),
+        ]
+        .into_iter()
+        .any(|(x, y, sx, sy)| {
+            (x - y).abs() > DISAGREEMENT_SIGMA * sx.hypot(sy) + 0.01 * x.abs().max(y.abs())
+        })
     }
 
     /// Samples applied so far.

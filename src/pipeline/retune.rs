@@ -32,6 +32,9 @@ pub struct RetuneConfig {
     pub min_interval_s: f64,
     /// The gain design of the published sets.
     pub gain: GainDesign,
+    /// How long an estimate must have been trusted, without a break, before it is acted on
+    /// [s]: an identifier converging from a guess can be briefly confident and wrong.
+    pub settle_s: f64,
     /// The shadow run's window [s] (the newest contiguous samples; its first fifth lets
     /// both observers settle and is not scored).
     pub shadow_window_s: f64,
@@ -52,6 +55,7 @@ impl Default for RetuneConfig {
                 unmodelled_force_n: 20.0,
                 ..SensorNoise::default()
             }),
+            settle_s: 0.5,
             shadow_window_s: 0.1,
             shadow_tolerance: 1.05,
         }
@@ -65,6 +69,7 @@ impl RetuneConfig {
         self.tolerance.check_non_negative("retune.tolerance")?;
         check_non_negative("retune.min_interval_s", self.min_interval_s)?;
         check_non_negative("retune.shadow_window_s", self.shadow_window_s)?;
+        check_non_negative("retune.settle_s", self.settle_s)?;
         if !(self.shadow_tolerance >= 1.0) {
             return Err(ParamError::new(
                 "retune.shadow_tolerance",
@@ -94,7 +99,7 @@ pub struct SwapRecord {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Refusals {
     /// The estimate asked for a change but was not trusted (`disturbed`, `diverged`,
-    /// `insufficient_excitation`).
+    /// `insufficient_excitation`), or not yet for `settle_s`.
     pub untrusted: u64,
     /// No stabilising gain for the estimated parameters.
     pub design_failed: u64,
@@ -122,6 +127,8 @@ pub struct Retuner {
     last_request_t: f64,
     log: SeqRing<SwapRecord>,
     refused: Refusals,
+    /// Since when the offered estimates have been trusted without a break.
+    trusted_since: Option<f64>,
 }
 
 impl Retuner {
@@ -140,6 +147,7 @@ impl Retuner {
             last_request_t: f64::NEG_INFINITY,
             log: SeqRing::new(SWAP_LOG_KEPT),
             refused: Refusals::default(),
+            trusted_since: None,
         }
     }
 
@@ -163,11 +171,20 @@ impl Retuner {
         e: &Estimate,
         window: impl FnOnce() -> &'a [Sample],
     ) -> Option<SwapRecord> {
+        let trusted = e.status.is_trusted();
+        if !trusted {
+            self.trusted_since = None;
+        } else if self.trusted_since.is_none() {
+            self.trusted_since = Some(e.t);
+        }
         if e.t - self.last_request_t < self.cfg.min_interval_s || !self.wants_swap(e) {
             return None;
         }
         self.last_request_t = e.t;
-        if !e.status.is_trusted() {
+        let settled = self
+            .trusted_since
+            .is_some_and(|since| e.t - since >= self.cfg.settle_s);
+        if !(trusted && settled) {
             self.refused.untrusted += 1;
             return None;
         }

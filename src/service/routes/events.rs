@@ -38,7 +38,9 @@ pub async fn get_events(
                     .map(|p| p.events_since(u64::MAX).1)
                     .unwrap_or(0)
             },
-            |n| n + 1,
+            // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: 0` asks
+            // for everything kept (the first event is id 1).
+            |n| n,
         );
     let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
     let stream = futures_util::stream::unfold(
@@ -69,7 +71,7 @@ pub async fn get_events(
                         queue.push(
                             Sse::default()
                                 .event(e.name())
-                                .id(seq.to_string())
+                                .id((seq + 1).to_string())
                                 .data(data),
                         );
                     }
