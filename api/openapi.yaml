@@ -105,9 +105,12 @@ paths:
         `X-Flexid-Fields` header, default `t,u,f,ddy`) are streams: they stop at the first
         bad record, and the error says how many were applied. Time must increase by whole
         sample periods; a short gap is bridged by prediction, a long one restarts the
-        estimators (both reported). 422 codes: `non_finite`, `time_not_increasing`,
-        `period_mismatch`, `time_out_of_range` (a time too large for a double to resolve
-        the period).
+        estimators (both reported). A body whose first 8 steps are all the same multiple
+        (2 or more) of the axis's period was recorded at another period and is refused as
+        `period_mismatch`, naming both periods (a 1 kHz recording posted to a 10 kHz axis);
+        a few such steps among steps of one period are a gap. 422 codes: `non_finite`,
+        `time_not_increasing`, `period_mismatch`, `time_out_of_range` (a time too large for
+        a double to resolve the period).
       parameters:
         - name: X-Flexid-Fields
           in: header

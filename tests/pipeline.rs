@@ -160,3 +160,50 @@ fn converging_from_the_generic_guess_raises_no_alarm() {
     assert!(alarms.is_empty(), "{alarms:?}");
     assert_eq!(p.tracker().alarms().len(), 0);
 }
+
+#[test]
+fn a_recording_at_another_period_is_refused_naming_both_periods() {
+    // 1 kHz (every tenth sample of a 10 kHz run) posted to a 10 kHz axis.
+    let good = samples("parked_prbs", 0.2);
+    let slow: Vec<Sample> = good.iter().step_by(10).copied().collect();
+    let mut axis = pipeline();
+    let r = axis.apply(&slow).unwrap_err();
+    assert!(
+        matches!(r, Rejection::ForeignPeriod { index: 0, step, period }
+            if (step / 1e-3 - 1.0).abs() < 1e-9 && period == 1e-4),
+        "{r:?}"
+    );
+    assert_eq!(r.code(), "period_mismatch");
+    assert_eq!(
+        r.to_string(),
+        "record 0: time steps of 1e-3 s: the recording's period, not the axis's 1e-4 s"
+    );
+    assert_eq!(axis.samples(), 0);
+    // A stream is refused the same way, before any record is applied.
+    let (applied, rejection) = axis.apply_stream(&slow);
+    assert_eq!(applied.accepted, 0);
+    assert!(matches!(rejection, Some(Rejection::ForeignPeriod { .. })));
+    // After samples at the axis's period, too.
+    axis.apply(&good[..100]).unwrap();
+    let later: Vec<Sample> = good[100..].iter().step_by(3).copied().collect();
+    assert!(matches!(
+        axis.apply(&later).unwrap_err(),
+        Rejection::ForeignPeriod { .. }
+    ));
+    // Eight steps of 2, then steps of 1: refused (a dropout of every other sample looks
+    // like the recording's period); seven of them among steps of 1 are a gap, bridged.
+    let mut gappy: Vec<Sample> = good[100..118].iter().step_by(2).copied().collect();
+    gappy.extend_from_slice(&good[118..500]);
+    assert!(matches!(
+        axis.apply(&gappy).unwrap_err(),
+        Rejection::ForeignPeriod { .. }
+    ));
+    let mut gappy: Vec<Sample> = good[100..114].iter().step_by(2).copied().collect();
+    gappy.extend_from_slice(&good[114..500]);
+    let applied = axis.apply(&gappy).unwrap();
+    assert_eq!((applied.accepted, applied.gaps_bridged), (gappy.len(), 7));
+    // Too few records to tell: bridged as gaps.
+    let short: Vec<Sample> = good[500..580].iter().step_by(10).copied().collect();
+    assert_eq!(short.len(), 8);
+    assert_eq!(axis.apply(&short).unwrap().gaps_bridged, 7);
+}

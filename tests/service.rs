@@ -96,6 +96,9 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
     backwards[5].t = backwards[4].t;
     let mut off_period = samples[1000..1100].to_vec();
     off_period[9].t += 3e-5;
+    // A 1 kHz recording posted to the 10 kHz axis (issue 15: it was accepted with 9999
+    // gaps bridged).
+    let slow: Vec<_> = samples[1000..].iter().step_by(10).copied().collect();
     // (case, body, content type, status, error code, offending record)
     type Case<'a> = (&'a str, String, &'a str, u16, &'a str, Option<usize>);
     let cases: Vec<Case> = vec![
@@ -122,6 +125,14 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
             422,
             "period_mismatch",
             Some(9),
+        ),
+        (
+            "recording period",
+            csv(&slow),
+            "text/csv",
+            422,
+            "period_mismatch",
+            Some(0),
         ),
         (
             "old data",

@@ -199,6 +199,9 @@ impl AxisPipeline {
     pub fn apply_stream(&mut self, batch: &[Sample]) -> (Applied, Option<Rejection>) {
         let swaps_before = self.observer.swaps();
         let mut applied = Applied::default();
+        if let Err(e) = self.timeline().check_steady(batch) {
+            return (applied, Some(e));
+        }
         let mut rejection = None;
         for (i, s) in batch.iter().enumerate() {
             if let Err(mut e) = self.validate(std::slice::from_ref(s)) {

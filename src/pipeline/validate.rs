@@ -36,6 +36,22 @@ pub enum Rejection {
         /// The axis's period.
         period: f64,
     },
+    /// The batch's first [`STEADY_STEPS`] steps are all the same multiple `m >= 2` of the
+    /// axis's period: the recording was made at another period (a 1 kHz recording posted
+    /// to a 10 kHz axis), not with gaps. Its wire code is `period_mismatch`.
+    #[error(
+        "record {index}: time steps of {} s: the recording's period, not the axis's {} s",
+        short(*step),
+        short(*period)
+    )]
+    ForeignPeriod {
+        /// Record index in the batch (the first record: the whole batch is refused).
+        index: usize,
+        /// The step found.
+        step: f64,
+        /// The axis's period.
+        period: f64,
+    },
     /// The time is so large that a double no longer resolves the sample period (its spacing
     /// there is over 1 % of a period): accepted, no later sample could follow it.
     #[error("record {index}: t = {t} s is too large to resolve the axis period {period} s")]
@@ -56,6 +72,7 @@ impl Rejection {
             Rejection::NonFinite { index, .. }
             | Rejection::TimeNotIncreasing { index, .. }
             | Rejection::PeriodMismatch { index, .. }
+            | Rejection::ForeignPeriod { index, .. }
             | Rejection::TimeOutOfRange { index, .. } => *index,
         }
     }
@@ -65,7 +82,9 @@ impl Rejection {
         match self {
             Rejection::NonFinite { .. } => RejectReason::NonFinite,
             Rejection::TimeNotIncreasing { .. } => RejectReason::TimeNotIncreasing,
-            Rejection::PeriodMismatch { .. } => RejectReason::PeriodMismatch,
+            Rejection::PeriodMismatch { .. } | Rejection::ForeignPeriod { .. } => {
+                RejectReason::PeriodMismatch
+            }
             Rejection::TimeOutOfRange { .. } => RejectReason::TimeOutOfRange,
         }
     }
@@ -76,11 +95,13 @@ impl Rejection {
         self.reason().as_str()
     }
 
+    /// Sets the record's index in its batch.
     pub(super) fn set_index(&mut self, i: usize) {
         match self {
             Rejection::NonFinite { index, .. }
             | Rejection::TimeNotIncreasing { index, .. }
             | Rejection::PeriodMismatch { index, .. }
+            | Rejection::ForeignPeriod { index, .. }
             | Rejection::TimeOutOfRange { index, .. } => *index = i,
         }
     }
@@ -135,9 +156,56 @@ pub struct Timeline {
     pub resumed_at: Option<f64>,
 }
 
+/// How many consecutive steps at the start of a batch, all the same multiple `m >= 2` of
+/// the period, mean a recording made at another period (fewer could be a real gap).
+pub const STEADY_STEPS: usize = 8;
+
+/// A figure with six significant digits, in the shortest form (`1e-3`, not
+/// `1.0000000000000002e-3`).
+fn short(x: f64) -> String {
+    let rounded: f64 = format!("{x:.5e}").parse().unwrap_or(x);
+    format!("{rounded:e}")
+}
+
 impl Timeline {
-    /// Checks a batch, record by record, without applying anything.
+    /// Checks a batch, record by record, without applying anything; then, once its first
+    /// [`STEADY_STEPS`] + 1 records passed, that its steps are not steadily a multiple of
+    /// the period ([`Timeline::check_steady`]).
     pub fn check(&self, batch: &[Sample]) -> Result<(), Rejection> {
+        self.check_records(batch)?;
+        self.check_steady(batch)
+    }
+
+    /// Refuses a batch whose first [`STEADY_STEPS`] steps are all the same multiple
+    /// `m >= 2` of the period (within the tolerance): a recording made at another period.
+    /// A real gap (a few steps of `m >= 2` among steps of one period) passes, and so does a
+    /// batch of [`STEADY_STEPS`] records or fewer (too few to tell). Checks nothing else.
+    pub fn check_steady(&self, batch: &[Sample]) -> Result<(), Rejection> {
+        let Some(head) = batch.get(..=STEADY_STEPS) else {
+            return Ok(());
+        };
+        let period = self.period_s;
+        let multiple = |w: &[Sample]| {
+            let r = (w[1].t - w[0].t) / period;
+            let m = r.round();
+            (m >= 2.0 && (r - m).abs() <= self.tolerance * m).then_some(m)
+        };
+        let mut steps = head.windows(2).map(multiple);
+        let Some(Some(m)) = steps.next() else {
+            return Ok(());
+        };
+        if steps.all(|s| s == Some(m)) {
+            let step = (head[STEADY_STEPS].t - head[0].t) / STEADY_STEPS as f64;
+            return Err(Rejection::ForeignPeriod {
+                index: 0,
+                step,
+                period,
+            });
+        }
+        Ok(())
+    }
+
+    fn check_records(&self, batch: &[Sample]) -> Result<(), Rejection> {
         let mut previous = self.last_t;
         let resumed = self.resumed_at.filter(|_| previous.is_none());
         let period = self.period_s;

@@ -121,7 +121,9 @@ impl From<&Rejection> for ErrorCode {
         match r {
             Rejection::NonFinite { .. } => ErrorCode::NonFinite,
             Rejection::TimeNotIncreasing { .. } => ErrorCode::TimeNotIncreasing,
-            Rejection::PeriodMismatch { .. } => ErrorCode::PeriodMismatch,
+            Rejection::PeriodMismatch { .. } | Rejection::ForeignPeriod { .. } => {
+                ErrorCode::PeriodMismatch
+            }
             Rejection::TimeOutOfRange { .. } => ErrorCode::TimeOutOfRange,
         }
     }
@@ -201,6 +203,7 @@ impl ApiError {
             Rejection::NonFinite { index, .. }
             | Rejection::TimeNotIncreasing { index, .. }
             | Rejection::PeriodMismatch { index, .. }
+            | Rejection::ForeignPeriod { index, .. }
             | Rejection::TimeOutOfRange { index, .. } => *index += offset,
         }
         let mut e = Self::new(ErrorCode::from(&r), r.to_string()).at(r.index());
@@ -327,6 +330,11 @@ mod tests {
             Rejection::PeriodMismatch {
                 index: 2,
                 dt: 1.5e-4,
+                period: 1e-4,
+            },
+            Rejection::ForeignPeriod {
+                index: 2,
+                step: 1e-3,
                 period: 1e-4,
             },
             Rejection::TimeOutOfRange {

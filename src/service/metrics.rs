@@ -59,7 +59,9 @@ impl From<&crate::pipeline::Rejection> for Reason {
         match r {
             Rejection::NonFinite { .. } => Reason::NonFinite,
             Rejection::TimeNotIncreasing { .. } => Reason::TimeNotIncreasing,
-            Rejection::PeriodMismatch { .. } => Reason::PeriodMismatch,
+            Rejection::PeriodMismatch { .. } | Rejection::ForeignPeriod { .. } => {
+                Reason::PeriodMismatch
+            }
             Rejection::TimeOutOfRange { .. } => Reason::TimeOutOfRange,
         }
     }

@@ -1,0 +1,36 @@
+//! One test per defect fixed from issue 15 (what a control engineer meets first), each
+//! named after the defect, over real HTTP where the defect was seen there.
+
+mod common;
+
+use common::*;
+use serde_json::{Value, json};
+
+async fn axis(client: &reqwest::Client, base: &str, id: &str) {
+    let body = json!({"id": id, "sample_period_s": 1e-4});
+    assert_eq!(create_axis(client, base, &body, None).await, 201);
+}
+
+/// Issue 15, item 2: a 1 kHz recording posted to a 10 kHz axis answered 200
+/// `{"accepted":10000,"gaps_bridged":9999}`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_at_another_period_was_accepted_as_gaps() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    axis(&client, &server.base, "a").await;
+    let slow: Vec<_> = traverse(1.0).into_iter().step_by(10).collect();
+    let url = format!("{}/v1/axes/a/samples", server.base);
+    let (status, doc) = post(&client, &url, "text/csv", csv(&slow)).await;
+    assert_eq!(
+        (status, doc["error"].as_str()),
+        (422, Some("period_mismatch"))
+    );
+    let detail = doc["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("1e-3 s") && detail.contains("1e-4 s"),
+        "{detail}"
+    );
+    let p: Value = get_json(&client, format!("{}/v1/axes/a/parameters", server.base)).await;
+    assert_eq!(p["samples"], 0, "nothing applied");
+    server.stop().await;
+}
