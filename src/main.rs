@@ -65,9 +65,8 @@ enum Command {
         columns: cli::ColumnsArgs,
         #[command(flatten)]
         params: ParamArgs,
-        /// Sample period [s] (default: the median time step of the recording).
-        #[arg(long)]
-        period: Option<f64>,
+        #[command(flatten)]
+        period: cli::PeriodArgs,
         #[command(flatten)]
         noise: NoiseArgs,
         /// The estimates.
@@ -151,7 +150,12 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("flexid: {e}");
-            ExitCode::FAILURE
+            // A usage error the input reveals (as clap's own usage errors): 2.
+            if e.is::<cli::PeriodContradiction>() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
@@ -178,7 +182,7 @@ fn run(command: Command) -> Result<(), BoxError> {
             period,
             noise,
             out,
-        } => observe(&input, &columns, &params, period, &noise, &out),
+        } => observe(&input, &columns, &params, &period, &noise, &out),
         Command::Identify(args) => identify(&args),
         Command::Report(args) => report(&args),
         Command::Serve {

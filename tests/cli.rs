@@ -507,3 +507,134 @@ fn observe_reads_a_twincat_style_export_as_its_si_original() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_period_the_time_stamps_contradict_exits_2_naming_both_unless_forced() {
+    let dir = std::env::temp_dir().join(format!("flexid-period-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let samples = dir.join("s.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "step_impact", "--duration", "0.3"])
+            .arg("--out")
+            .arg(&samples)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let identify = |extra: &[&str]| {
+        flexid()
+            .args(["identify", "--method", "rls", "--json", "--input"])
+            .arg(&samples)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let observe = |extra: &[&str]| {
+        flexid()
+            .args(["observe", "--wn-hz", "40", "--xi", "0.05", "--m1", "50"])
+            .args(["--mu", "0.6", "--input"])
+            .arg(&samples)
+            .arg("--out")
+            .arg(dir.join("e.csv"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for out in [
+        identify(&["--period", "1e-3"]),
+        observe(&["--period", "1e-3"]),
+    ] {
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(
+                "--period 1e-3 s contradicts the recording: its median time step is 1e-4 s"
+            ),
+            "{err}"
+        );
+        assert!(out.stdout.is_empty());
+    }
+    // Within 1 % of the median step, and forced: it goes on.
+    for out in [
+        identify(&["--period", "1.005e-4"]),
+        identify(&["--period", "1e-3", "--force-period"]),
+        observe(&["--period", "1e-3", "--force-period"]),
+    ] {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // --force-period alone means nothing.
+    assert_eq!(identify(&["--force-period"]).status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn report_reads_its_recordings_through_a_column_mapping() {
+    let dir = std::env::temp_dir().join(format!("flexid-report-cols-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (si, renamed) = (dir.join("s.csv"), dir.join("axis.csv"));
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "step_impact", "--duration", "1"])
+            .arg("--out")
+            .arg(&si)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let text = std::fs::read_to_string(&si).unwrap();
+    let text = text.replacen("t,u,f,ddy,y", "time_s,pos_mm,force_N,acc,y", 1);
+    // u in mm: the mapping's unit must bring it back to metres.
+    let text: String = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return format!("{l}\n");
+            }
+            let mut v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            v[1] *= 1e3;
+            let v: Vec<String> = v.iter().map(f64::to_string).collect();
+            v.join(",") + "\n"
+        })
+        .collect();
+    std::fs::write(&renamed, text).unwrap();
+    let report = |columns: Option<&str>| {
+        let mut cmd = flexid();
+        cmd.args(["report", "--input"]).arg(&renamed);
+        if let Some(c) = columns {
+            cmd.args(["--columns", c]);
+        }
+        cmd.args(["--init-wn-hz", "40", "--init-xi", "0.05", "--init-m1", "50"])
+            .args(["--init-mu", "0.6", "--out"])
+            .arg(dir.join("out"))
+            .output()
+            .unwrap()
+    };
+    let out = report(None);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("missing column 't'"), "{err}");
+    let out = report(Some("t=time_s,u=pos_mm[mm],f=force_N,ddy=acc"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("u from 'pos_mm' in mm, converted to SI"),
+        "{err}"
+    );
+    let md = std::fs::read_to_string(dir.join("out").join("REPORT.md")).unwrap();
+    assert!(md.contains("axis.csv"), "{md}");
+    // The deflection claim holds as on the SI original: u was read in metres.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.contains("deflection error") && l.ends_with(": meets")),
+        "{stdout}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -34,3 +34,30 @@ async fn a_recording_at_another_period_was_accepted_as_gaps() {
     assert_eq!(p["samples"], 0, "nothing applied");
     server.stop().await;
 }
+
+/// Issue 15, item 2: `flexid identify --period` that the time stamps contradict warned and
+/// went on, printing `"status": "diverged"`; now it exits 2 naming both periods.
+#[test]
+fn a_period_the_time_stamps_contradict_was_a_warning() {
+    let dir = std::env::temp_dir().join(format!("flexid-regression-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let samples = dir.join("s.csv");
+    let exe = env!("CARGO_BIN_EXE_flexid");
+    let sim = std::process::Command::new(exe)
+        .args(["simulate", "--scenario", "parked_prbs", "--duration", "0.5"])
+        .arg("--out")
+        .arg(&samples)
+        .status()
+        .unwrap();
+    assert!(sim.success());
+    let out = std::process::Command::new(exe)
+        .args(["identify", "--method", "ekf", "--period", "1e-3", "--input"])
+        .arg(&samples)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("1e-3 s") && err.contains("1e-4 s"), "{err}");
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("diverged"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -44,9 +44,8 @@ pub struct IdentifyArgs {
     /// The identifier.
     #[arg(long, value_enum)]
     method: Method,
-    /// Sample period [s] (default: the median time step of the recording).
-    #[arg(long)]
-    period: Option<f64>,
+    #[command(flatten)]
+    period: super::PeriodArgs,
     #[command(flatten)]
     init: super::InitArgs,
     /// Write the estimate over time: `t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu`.
@@ -151,7 +150,7 @@ fn two_mass_json(method: Method, e: &Estimate, initial: &Initial) -> Value {
 /// Runs `flexid identify`.
 pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
     let (samples, has_ddy) = read_mapped(&args.input, args.columns.columns.as_ref())?;
-    let period = period_of(&samples, args.period)?;
+    let period = period_of(&samples, &args.period)?;
     let mut trace = match &args.trace {
         Some(path) => {
             let mut w = create(path)?;

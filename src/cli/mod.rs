@@ -86,11 +86,6 @@ pub struct ColumnsArgs {
     pub columns: Option<ColumnMap>,
 }
 
-/// Reads a recording, every field under its own name.
-pub fn read_recording(path: &Path) -> Result<(Vec<Sample>, bool), BoxError> {
-    read_mapped(path, None)
-}
-
 /// Reads a recording with its fields where `columns` says, the error naming the file;
 /// prints the reader's notes (ignored columns, delimiter, units) on stderr.
 pub fn read_mapped(
@@ -112,15 +107,49 @@ pub fn read_mapped(
     Ok((samples, has_ddy))
 }
 
-/// The sample period: the one given, or the median time step of the recording; warns
-/// about irregular steps.
-pub fn period_of(samples: &[Sample], given: Option<f64>) -> Result<f64, BoxError> {
-    let period = match given {
-        Some(t) => t,
-        None => median_step(samples),
-    };
+/// The sample period of a recording: `--period` and `--force-period`.
+#[derive(Debug, Args)]
+pub struct PeriodArgs {
+    /// Sample period [s] (default: the median time step of the recording). One that the
+    /// time stamps contradict (their median step differs by more than 1 %) is refused.
+    #[arg(long)]
+    pub period: Option<f64>,
+    /// Use --period even where the time stamps contradict it.
+    #[arg(long, requires = "period")]
+    pub force_period: bool,
+}
+
+/// A `--period` the recording's time stamps contradict (exit status 2).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "--period {} s contradicts the recording: its median time step is {} s \
+     (give --force-period to use {} s anyway)",
+    short(*given),
+    short(*median),
+    short(*given)
+)]
+pub struct PeriodContradiction {
+    /// The period given.
+    pub given: f64,
+    /// The median time step of the recording.
+    pub median: f64,
+}
+
+/// The sample period: the one given, or the median time step of the recording. A given
+/// period the median step differs from by more than 1 % is a [`PeriodContradiction`]
+/// unless forced; warns about irregular steps.
+pub fn period_of(samples: &[Sample], args: &PeriodArgs) -> Result<f64, BoxError> {
+    let median = median_step(samples);
+    let period = args.period.unwrap_or(median);
     if !(period.is_finite() && period > 0.0) {
         return Err(format!("sample period {period} s: must be finite and > 0").into());
+    }
+    if args.period.is_some() && !args.force_period && !((median / period - 1.0).abs() <= 0.01) {
+        return Err(PeriodContradiction {
+            given: period,
+            median,
+        }
+        .into());
     }
     let irregular = samples
         .windows(2)
@@ -132,6 +161,12 @@ pub fn period_of(samples: &[Sample], given: Option<f64>) -> Result<f64, BoxError
         );
     }
     Ok(period)
+}
+
+/// A figure with six significant digits, in its shortest form (`1e-4`).
+fn short(x: f64) -> String {
+    let rounded: f64 = format!("{x:.5e}").parse().unwrap_or(x);
+    format!("{rounded:e}")
 }
 
 fn median_step(samples: &[Sample]) -> f64 {

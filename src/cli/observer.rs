@@ -1,6 +1,8 @@
 //! `flexid discretise` and `flexid observe`.
 
-use super::{BoxError, ColumnsArgs, NoiseArgs, ParamArgs, create, period_of, read_mapped};
+use super::{
+    BoxError, ColumnsArgs, NoiseArgs, ParamArgs, PeriodArgs, create, period_of, read_mapped,
+};
 use flexid::observer::{ObserverSet, TcpObserver};
 use serde_json::json;
 use std::io::Write;
@@ -69,7 +71,7 @@ pub fn observe(
     input: &Path,
     columns: &ColumnsArgs,
     params: &ParamArgs,
-    period: Option<f64>,
+    period: &PeriodArgs,
     noise: &NoiseArgs,
     out: &Path,
 ) -> Result<(), BoxError> {

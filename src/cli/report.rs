@@ -1,7 +1,7 @@
 //! `flexid report`: runs the report (the library computes it), shows progress on stderr
 //! and writes `REPORT.md` and the SVG figures.
 
-use super::{BoxError, period_of, read_recording};
+use super::{BoxError, period_of, read_mapped};
 use clap::Args;
 use flexid::report::{Progress, Report, ReportOptions, compute};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -25,9 +25,12 @@ pub struct ReportArgs {
     /// Noise seed of the simulated scenarios.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Sample period of the recordings [s] (default: each one's median time step).
-    #[arg(long)]
-    period: Option<f64>,
+    /// The recordings' sample period (default: each one's median time step).
+    #[command(flatten)]
+    period: super::PeriodArgs,
+    /// Where the recordings' fields are (as for `identify`).
+    #[command(flatten)]
+    columns: super::ColumnsArgs,
     /// Parameters for the recordings' observer and identifiers (default: a modal fit of
     /// each recording).
     #[command(flatten)]
@@ -130,8 +133,8 @@ pub fn report(args: &ReportArgs) -> Result<(), BoxError> {
         sections.push(compute::simulated(&options, &mut progress)?);
     } else {
         for path in &args.input {
-            let (samples, _) = read_recording(path)?;
-            let period = period_of(&samples, args.period)?;
+            let (samples, _) = read_mapped(path, args.columns.columns.as_ref())?;
+            let period = period_of(&samples, &args.period)?;
             let name = path.file_name().map_or_else(
                 || path.display().to_string(),
                 |n| n.to_string_lossy().into_owned(),
