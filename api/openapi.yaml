@@ -30,8 +30,10 @@ paths:
       summary: Counters in the Prometheus text format.
       description: |
         `flexid_samples_accepted_total{axis}`, `flexid_samples_rejected_total{reason}`
-        (malformed, non_finite, time_not_increasing, period_mismatch, time_out_of_range; and
-        busy, limit, unauthorized, which count requests), `flexid_step_seconds{axis}`
+        (samples only: malformed, non_finite, time_not_increasing, period_mismatch,
+        time_out_of_range; a batch refused counts all its samples, a stream its bad record),
+        `flexid_requests_rejected_total{reason}` (requests and WebSocket frames, one each:
+        the same reasons and busy, limit, unauthorized), `flexid_step_seconds{axis}`
         (histogram of the pipeline time per sample [s]), `flexid_queue_depth{axis}`,
         `flexid_observer_swaps_total{axis}`, `flexid_alarms_total{axis}`,
         `flexid_ekf_resets_total{axis}`, `flexid_axis_samples{axis}`, `flexid_axes`.

@@ -337,8 +337,11 @@ async fn every_limit_is_answered_with_a_json_error() {
             .and_then(|l| l.rsplit(' ').next()?.parse().ok())
             .unwrap_or_else(|| panic!("{line} missing in\n{text}"))
     };
-    assert_eq!(value("flexid_samples_rejected_total{reason=\"busy\"}"), 1.0);
-    assert!(value("flexid_samples_rejected_total{reason=\"limit\"}") >= 6.0);
+    assert_eq!(
+        value("flexid_requests_rejected_total{reason=\"busy\"}"),
+        1.0
+    );
+    assert!(value("flexid_requests_rejected_total{reason=\"limit\"}") >= 6.0);
     let accepted_a = value("flexid_samples_accepted_total{axis=\"a\"}");
     assert_eq!(accepted_a, (a_next + 500) as f64);
     assert_eq!(value("flexid_step_seconds_count{axis=\"a\"}"), accepted_a);

@@ -61,3 +61,61 @@ fn a_period_the_time_stamps_contradict_was_a_warning() {
     assert!(!String::from_utf8_lossy(&out.stdout).contains("diverged"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 15, item 9: `flexid_samples_rejected_total` mixed samples (a refused batch
+/// counted all its samples) with requests (busy, limit, unauthorized counted one each).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rejected_requests_were_counted_as_samples() {
+    let limits = flexid::service::Limits {
+        max_records: 50,
+        ..Default::default()
+    };
+    let server = Server::start(None, limits, None).await;
+    let client = reqwest::Client::new();
+    axis(&client, &server.base, "m").await;
+    let url = format!("{}/v1/axes/m/samples", server.base);
+    let samples = traverse(0.01);
+    let mut bad = samples[..40].to_vec();
+    bad[20].t = bad[19].t;
+    assert_eq!(post(&client, &url, "text/csv", csv(&bad)).await.0, 422);
+    assert_eq!(post(&client, &url, "text/csv", csv(&bad)).await.0, 422);
+    assert_eq!(
+        post(&client, &url, "text/csv", csv(&samples[..60])).await.0,
+        413
+    );
+    let text = client
+        .get(format!("{}/metrics", server.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let value = |line: &str| -> f64 {
+        text.lines()
+            .find(|l| l.starts_with(line))
+            .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+            .unwrap_or_else(|| panic!("{line} missing in\n{text}"))
+    };
+    let samples_tni = "flexid_samples_rejected_total{reason=\"time_not_increasing\"}";
+    let requests_tni = "flexid_requests_rejected_total{reason=\"time_not_increasing\"}";
+    assert_eq!(value(samples_tni), 80.0);
+    assert_eq!(value(requests_tni), 2.0);
+    assert_eq!(
+        value("flexid_requests_rejected_total{reason=\"limit\"}"),
+        1.0
+    );
+    assert!(
+        !text.contains("flexid_samples_rejected_total{reason=\"limit\"}"),
+        "limits turn requests away, not samples:\n{text}"
+    );
+    let help = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(&format!("# HELP {name} ")))
+            .unwrap_or_else(|| panic!("no HELP for {name}"))
+            .to_string()
+    };
+    assert!(help("flexid_samples_rejected_total").contains("Samples"));
+    assert!(help("flexid_requests_rejected_total").contains("Requests"));
+    server.stop().await;
+}

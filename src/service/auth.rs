@@ -37,7 +37,7 @@ pub async fn require_token(State(st): State<Arc<AppState>>, req: Request, next: 
     match presented {
         Some(p) if token_matches(expected, p) => next.run(req).await,
         _ => {
-            st.metrics.reject(Reason::Unauthorized, 1);
+            st.metrics.reject_request(Reason::Unauthorized);
             let detail = if presented.is_some() {
                 "the bearer token is wrong"
             } else {

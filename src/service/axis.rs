@@ -238,7 +238,7 @@ pub fn apply_now(
                 Delivery::Stream => 1,
                 Delivery::Batch => batch.len() as u64,
             };
-            st.metrics.reject(Reason::from(r), turned_away);
+            st.metrics.reject_samples(Reason::from(r), turned_away);
         }
         None => {
             if let Some(t) = truth {

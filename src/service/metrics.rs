@@ -12,7 +12,8 @@ pub const STEP_BUCKETS_S: [f64; 10] = [
     2.5e-7, 5e-7, 1e-6, 2e-6, 4e-6, 8e-6, 1.6e-5, 3.2e-5, 6.4e-5, 1.28e-4,
 ];
 
-/// Why samples were turned away (the `reason` label), in the order of [`Reason`].
+/// Why requests (and, for the first [`SAMPLE_REASONS`] of them, samples) were turned away:
+/// the `reason` label, in the order of [`Reason`].
 pub const REJECT_REASONS: [&str; 8] = [
     "malformed",
     "non_finite",
@@ -24,8 +25,14 @@ pub const REJECT_REASONS: [&str; 8] = [
     "unauthorized",
 ];
 
-/// Why samples (or requests) were turned away: the `reason` label of
-/// `flexid_samples_rejected_total`.
+/// How many of [`REJECT_REASONS`] (the first ones) are about the samples themselves, the
+/// `reason` labels of `flexid_samples_rejected_total`; the others turn a request away
+/// before its samples are read.
+pub const SAMPLE_REASONS: usize = 5;
+
+/// Why samples or requests were turned away: the `reason` label of
+/// `flexid_samples_rejected_total` (the data reasons) and
+/// `flexid_requests_rejected_total` (all of them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reason {
     /// A body or record that does not parse.
@@ -34,15 +41,16 @@ pub enum Reason {
     NonFinite = 1,
     /// Time does not increase.
     TimeNotIncreasing = 2,
-    /// The time step is not a whole number of periods.
+    /// The time step is not a whole number of periods, or the batch was recorded at
+    /// another period.
     PeriodMismatch = 3,
     /// A time too large to resolve the period.
     TimeOutOfRange = 4,
-    /// The axis's queue is full (counts requests).
+    /// The axis's queue is full (a request).
     Busy = 5,
-    /// A limit of the service (counts requests).
+    /// A limit of the service (a request).
     Limit = 6,
-    /// No or a wrong token (counts requests).
+    /// No or a wrong token (a request).
     Unauthorized = 7,
 }
 
@@ -50,6 +58,11 @@ impl Reason {
     /// The label.
     pub fn as_str(self) -> &'static str {
         REJECT_REASONS[self as usize]
+    }
+
+    /// Whether the reason is about samples (counted in `flexid_samples_rejected_total`).
+    pub fn counts_samples(self) -> bool {
+        (self as usize) < SAMPLE_REASONS
     }
 }
 
@@ -121,14 +134,26 @@ pub struct AxisMetrics {
 /// Counters of the whole service.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    /// Samples (or requests, for `busy`, `limit`, `unauthorized`) turned away, by reason.
-    pub rejected: [AtomicU64; REJECT_REASONS.len()],
+    /// Samples turned away, by the data reasons (the first [`SAMPLE_REASONS`]).
+    pub samples_rejected: [AtomicU64; SAMPLE_REASONS],
+    /// Requests (and WebSocket frames) turned away, by reason.
+    pub requests_rejected: [AtomicU64; REJECT_REASONS.len()],
 }
 
 impl Metrics {
-    /// Counts `n` rejected under `reason`.
-    pub fn reject(&self, reason: Reason, n: u64) {
-        self.rejected[reason as usize].fetch_add(n, Ordering::Relaxed);
+    /// Counts one request turned away under `reason`, its samples unread.
+    pub fn reject_request(&self, reason: Reason) {
+        self.requests_rejected[reason as usize].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts `n` samples turned away under a data `reason`, and the one request (or
+    /// WebSocket frame) they came in.
+    pub fn reject_samples(&self, reason: Reason, n: u64) {
+        debug_assert!(reason.counts_samples(), "{reason:?} is about requests");
+        if let Some(c) = self.samples_rejected.get(reason as usize) {
+            c.fetch_add(n, Ordering::Relaxed);
+        }
+        self.reject_request(reason);
     }
 }
 
@@ -187,12 +212,29 @@ pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> Strin
         &mut out,
         "flexid_samples_rejected_total",
         "counter",
-        "Samples turned away by reason (busy, limit and unauthorized count requests).",
+        "Samples turned away, by what was wrong with them (a batch refused counts all its \
+         samples, a stream the one bad record); requests are counted in \
+         flexid_requests_rejected_total.",
     );
-    for (reason, n) in REJECT_REASONS.iter().zip(&m.rejected) {
+    for (reason, n) in REJECT_REASONS.iter().zip(&m.samples_rejected) {
         let _ = writeln!(
             out,
             "flexid_samples_rejected_total{{reason=\"{reason}\"}} {}",
+            n.load(Ordering::Relaxed)
+        );
+    }
+    header(
+        &mut out,
+        "flexid_requests_rejected_total",
+        "counter",
+        "Requests (and WebSocket frames) turned away, by reason: one per request, whatever \
+         its samples; busy, limit and unauthorized turn a request away before its samples \
+         are read.",
+    );
+    for (reason, n) in REJECT_REASONS.iter().zip(&m.requests_rejected) {
+        let _ = writeln!(
+            out,
+            "flexid_requests_rejected_total{{reason=\"{reason}\"}} {}",
             n.load(Ordering::Relaxed)
         );
     }

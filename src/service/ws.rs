@@ -76,7 +76,7 @@ async fn session(
             _ = tokio::time::sleep_until(deadline) => {
                 let mut e = ApiError::new(ErrorCode::StreamTooLong, format!("a WebSocket session may last {} s (--max-stream-s); open a new one", limits.max_stream_s));
                 e.accepted = Some(total);
-                st.metrics.reject(Reason::Limit, 1);
+                st.metrics.reject_request(Reason::Limit);
                 finish(&mut socket, &e).await;
                 break;
             }
@@ -93,7 +93,7 @@ async fn session(
                 Err(_) => {
                     // The axis is busy with other requests: this frame is refused, the
                     // session goes on (the client may send it again).
-                    st.metrics.reject(Reason::Busy, 1);
+                    st.metrics.reject_request(Reason::Busy);
                     let e = ApiError::new(
                         ErrorCode::Busy,
                         "the axis is busy with other requests: this frame was not applied; send it again",

@@ -50,7 +50,7 @@ fn add(total: &mut Applied, a: &Applied) {
 
 /// 429 `busy` with `Retry-After`: the axis's queue is full.
 fn busy(st: &AppState, id: &str) -> Response {
-    st.metrics.reject(Reason::Busy, 1);
+    st.metrics.reject_request(Reason::Busy);
     let mut r = ApiError::new(
         ErrorCode::Busy,
         format!(
@@ -69,7 +69,7 @@ fn busy(st: &AppState, id: &str) -> Response {
 
 /// A limit of [`crate::service::Limits`] reached while reading a request.
 fn limit_error(st: &AppState, code: ErrorCode, detail: String) -> ApiError {
-    st.metrics.reject(Reason::Limit, 1);
+    st.metrics.reject_request(Reason::Limit);
     ApiError::new(code, detail)
 }
 
@@ -185,7 +185,7 @@ pub async fn post_samples(
                     None => parser.finish(&mut pending),
                 };
                 if let Err(e) = parsed {
-                    st.metrics.reject(Reason::Malformed, 1);
+                    st.metrics.reject_samples(Reason::Malformed, 1);
                     Err(e)
                 } else if bytes > limits.max_body_bytes {
                     Err(limit_error(
