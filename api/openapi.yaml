@@ -118,6 +118,17 @@ paths:
           in: header
           required: false
           schema: {type: string, example: "t,u,f,ddy"}
+        - name: X-Flexid-Columns
+          in: header
+          required: false
+          description: |
+            For a `text/csv` body: which column gives each field, the syntax of the command
+            line's `--columns` (`field=header[unit]*scale`, comma-separated; fields left out
+            are read from their own names), e.g. `t=t_s,u=qm_m,f=vir_V*35.15` or
+            `u=X_mm[mm]`. A mapping that does not parse, or one sent with another body
+            format, is 400 `bad_request`; a mapped column the header lacks is 400
+            `bad_request` too.
+          schema: {type: string, example: "t=t_s,u=qm_m,f=vir_V*35.15"}
       requestBody:
         required: true
         content:

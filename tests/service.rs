@@ -859,3 +859,62 @@ async fn a_snapshot_row_of_the_parameters_body_is_migrated_when_read() {
         .unwrap();
     assert_eq!(serde_json::from_str::<Value>(&row).unwrap()["version"], 1);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_csv_body_s_columns_are_mapped_by_the_x_flexid_columns_header() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    let samples = traverse(0.3);
+    // The same samples under the machine's own names, positions in mm, force in volts.
+    let mut own = String::from("time_s;pos [mm];drive_V;acc\n");
+    for s in &samples {
+        own += &format!("{};{};{};{}\n", s.t, s.u * 1e3, s.f / 35.15, s.ddy.unwrap());
+    }
+    let send = |id: &str, ct: &str, columns: Option<&str>, body: String| {
+        let mut r = client
+            .post(format!("{base}/v1/axes/{id}/samples"))
+            .header("content-type", ct.to_string());
+        if let Some(c) = columns {
+            r = r.header("x-flexid-columns", c.to_string());
+        }
+        async move {
+            let r = r.body(body).send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    create(&client, base, "si").await;
+    create(&client, base, "own").await;
+    let (status, doc) = send("si", "text/csv", None, csv(&samples)).await;
+    assert_eq!(status, 200, "{doc}");
+    let mapping = "t=time_s,u=pos[mm],f=drive_V*35.15,ddy=acc";
+    let (status, doc) = send("own", "text/csv", Some(mapping), own.clone()).await;
+    assert_eq!(status, 200, "{doc}");
+    assert_eq!(doc["accepted"], samples.len());
+    let read = |id: &str| get_json(&client, format!("{base}/v1/axes/{id}/parameters"));
+    let (si, mapped) = (read("si").await, read("own").await);
+    for k in ["wn_rad_s", "xi", "m1_kg", "mu"] {
+        let (a, b) = (
+            si["ekf"][k].as_f64().unwrap(),
+            mapped["ekf"][k].as_f64().unwrap(),
+        );
+        assert!((a / b - 1.0).abs() < 1e-6, "{k}: {a} vs {b}");
+    }
+    // Bad mappings are 400 bad_request, and change nothing.
+    create(&client, base, "bad").await;
+    for (columns, ct, body) in [
+        ("t=time_s,u", "text/csv", own.clone()),
+        ("q=time_s", "text/csv", own.clone()),
+        ("t=nope", "text/csv", own.clone()),
+        ("t=t", "application/x-ndjson", ndjson(&samples[..10])),
+    ] {
+        let (status, doc) = send("bad", ct, Some(columns), body).await;
+        assert_eq!(
+            (status, doc["error"].as_str()),
+            (400, Some("bad_request")),
+            "{columns}: {doc}"
+        );
+    }
+    assert_eq!(read("bad").await["samples"], 0);
+    server.stop().await;
+}

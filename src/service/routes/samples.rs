@@ -2,6 +2,7 @@
 //! axis's one ingestion path ([`crate::service::axis`]), within the service's limits.
 
 use super::axis_or_404;
+use crate::exchange::ColumnMap;
 use crate::pipeline::Applied;
 use crate::sample::Sample;
 use crate::service::axis::{self, Delivery};
@@ -119,6 +120,25 @@ async fn drain(
     }
 }
 
+/// The `X-Flexid-Columns` header (a CSV body's column mapping, the syntax of the command
+/// line's `--columns`): 400 `bad_request` when it does not parse or the body is not CSV.
+fn columns(headers: &HeaderMap, format: Format) -> Result<Option<ColumnMap>, ApiError> {
+    let Some(value) = headers.get("x-flexid-columns") else {
+        return Ok(None);
+    };
+    let text = value.to_str().map_err(|_| {
+        ApiError::bad_request("X-Flexid-Columns: not ASCII; e.g. t=t_s,u=qm_m,f=vir_V*35.15")
+    })?;
+    if format != Format::Csv {
+        return Err(ApiError::bad_request(
+            "X-Flexid-Columns maps the columns of a text/csv body; this body is not CSV",
+        ));
+    }
+    text.parse()
+        .map(Some)
+        .map_err(|e| ApiError::bad_request(format!("X-Flexid-Columns: {e}")))
+}
+
 /// `POST /v1/axes/{id}/samples`.
 pub async fn post_samples(
     State(st): State<Arc<AppState>>,
@@ -146,7 +166,8 @@ pub async fn post_samples(
             ));
         }
     };
-    let mut parser = Parser::new(format, fields)?;
+    let columns = columns(&headers, format)?;
+    let mut parser = Parser::with_columns(format, fields, columns)?;
     let Ok(_permit) = axis.queue.try_acquire() else {
         // Read the body away (without parsing or keeping it) so that the client, still
         // sending, gets the 429 instead of a broken connection.
