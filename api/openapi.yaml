@@ -178,12 +178,19 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: The latest TCP estimate and a decimated recent history.
+      description: |
+        The history pages with `since` (entries after a time) and `limit` (the newest N):
+        a client polling passes the last `t` it saw as `since`.
+      parameters:
+        - {$ref: "#/components/parameters/Since"}
+        - {$ref: "#/components/parameters/Limit"}
       responses:
         "200":
           description: Estimates.
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Estimates"}
+        "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/observer:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -200,12 +207,19 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: History, drift rates, axis-change alarms and the resonance-versus-position map.
+      description: |
+        The history pages with `since` (entries after a time) and `limit` (the newest N):
+        a client polling passes the last `t` it saw as `since`.
+      parameters:
+        - {$ref: "#/components/parameters/Since"}
+        - {$ref: "#/components/parameters/Limit"}
       responses:
         "200":
           description: Drift.
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Drift"}
+        "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/sensitivity:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -291,6 +305,20 @@ components:
       in: path
       required: true
       schema: {type: string, pattern: "^[A-Za-z0-9_.-]{1,64}$"}
+    Since:
+      name: since
+      in: query
+      required: false
+      description: Only history entries with `t > since` [s]; a value that is not a finite number is 400 `bad_request`.
+      schema: {type: number}
+    Limit:
+      name: limit
+      in: query
+      required: false
+      description: |
+        The most history entries, the newest kept (newest last); default 1000, at most
+        10000. A value that is not a count from 1 to 10000 is 400 `bad_request`.
+      schema: {type: integer, minimum: 1, maximum: 10000, default: 1000}
   responses:
     Error:
       description: An error.
@@ -578,7 +606,7 @@ components:
             - {type: "null"}
         history:
           type: array
-          description: the decimated recent history, oldest first
+          description: the decimated recent history with `t > since`, the newest `limit` entries, oldest first
           items:
             type: object
             required: [t, y_m, dy_m_s, ddy_m_s2, ddy_spring_m_s2, u_m, du_m_s, version, u_measured_m, y_reference_m]
@@ -726,7 +754,7 @@ components:
               xi_std: {type: number, description: "its standard deviation [-]"}
         history:
           type: array
-          description: every 10th point of the history, newest first (at most 600)
+          description: every 10th point of the history (the newest always) with `t > since`, the newest `limit` of them, oldest first
           items:
             type: object
             required: [t, position_m, status, wn_rad_s, fn_hz, xi, m1_kg, mu, std]

@@ -193,7 +193,7 @@ async function backfill(id) {
   try {
     const [drift, params] = await Promise.all([json(`/v1/axes/${id}/drift`), json(`/v1/axes/${id}/parameters`)]);
     if (id !== state.axis || !params.active) return;
-    const points = drift.history.slice().reverse().filter((_, i) => i % 10 === 0);
+    const points = drift.history.filter((_, i) => i % 10 === 0); // oldest first
     for (const h of points) {
       const doc = { t: h.t, ekf: null, rls: null, truth: null };
       doc[params.active] = h;

@@ -918,3 +918,67 @@ async fn a_csv_body_s_columns_are_mapped_by_the_x_flexid_columns_header() {
     assert_eq!(read("bad").await["samples"], 0);
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn estimates_and_drift_page_their_history_by_since_and_limit() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    create(&client, base, "p").await;
+    let samples = traverse(6.0);
+    let url = format!("{base}/v1/axes/p/samples");
+    assert_eq!(post(&client, &url, "text/csv", csv(&samples)).await.0, 200);
+    let get = |read: &str, query: &str| {
+        let url = format!("{base}/v1/axes/p/{read}{query}");
+        let client = client.clone();
+        async move {
+            let r = client.get(url).send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    for read in ["estimates", "drift"] {
+        let (status, all) = get(read, "?limit=10000").await;
+        assert_eq!(status, 200, "{read}: {all}");
+        let all = all["history"].as_array().unwrap().clone();
+        let t: Vec<f64> = all.iter().map(|h| h["t"].as_f64().unwrap()).collect();
+        assert!(t.len() >= 20, "{read}: {} entries", t.len());
+        assert!(t.windows(2).all(|w| w[0] < w[1]), "{read}: newest last");
+        // The default (1000) holds all of them here.
+        assert_eq!(get(read, "").await.1["history"].as_array().unwrap(), &all);
+        let (_, newest) = get(read, "?limit=7").await;
+        assert_eq!(newest["history"].as_array().unwrap(), &all[all.len() - 7..]);
+        let k = t.len() / 2;
+        let (_, after) = get(read, &format!("?since={}", t[k])).await;
+        assert_eq!(
+            after["history"].as_array().unwrap(),
+            &all[k + 1..],
+            "{read}"
+        );
+        let (_, both) = get(read, &format!("?since={}&limit=3", t[k])).await;
+        assert_eq!(both["history"].as_array().unwrap(), &all[all.len() - 3..]);
+        let (_, none) = get(read, &format!("?since={}", t[t.len() - 1])).await;
+        assert_eq!(none["history"], json!([]));
+        for bad in [
+            "since=abc",
+            "since=NaN",
+            "limit=0",
+            "limit=10001",
+            "limit=-1",
+            "limit=x",
+        ] {
+            let (status, doc) = get(read, &format!("?{bad}")).await;
+            assert_eq!(
+                (status, doc["error"].as_str()),
+                (400, Some("bad_request")),
+                "{read}?{bad}"
+            );
+            assert!(
+                doc["detail"]
+                    .as_str()
+                    .unwrap()
+                    .contains(bad.split('=').next().unwrap())
+            );
+        }
+    }
+    server.stop().await;
+}

@@ -3,10 +3,43 @@
 use super::axis_or_404;
 use crate::service::AppState;
 use crate::service::error::{ApiError, ErrorCode};
-use crate::service::wire::{DriftDoc, EstimatesDoc, ObserverDoc, ParametersDoc, SensitivityDoc};
+use crate::service::wire::{
+    DriftDoc, EstimatesDoc, ObserverDoc, Page, ParametersDoc, SensitivityDoc,
+};
 use axum::Json;
-use axum::extract::{Path, State};
+use axum::extract::{Path, Query, State};
+use std::collections::HashMap;
 use std::sync::Arc;
+
+/// `?since=T&limit=N` of a history read: 400 `bad_request` for a value that is not a
+/// finite number (`since`) or a count from 1 to [`Page::MAX_LIMIT`] (`limit`); other
+/// parameters are ignored.
+fn page(query: &HashMap<String, String>) -> Result<Page, ApiError> {
+    let mut page = Page::default();
+    if let Some(v) = query.get("since") {
+        page.since = Some(
+            v.parse::<f64>()
+                .ok()
+                .filter(|t| t.is_finite())
+                .ok_or_else(|| {
+                    ApiError::bad_request(format!("since={v}: a time [s], a finite number"))
+                })?,
+        );
+    }
+    if let Some(v) = query.get("limit") {
+        page.limit = v
+            .parse::<usize>()
+            .ok()
+            .filter(|n| (1..=Page::MAX_LIMIT).contains(n))
+            .ok_or_else(|| {
+                ApiError::bad_request(format!(
+                    "limit={v}: a count of entries from 1 to {}",
+                    Page::MAX_LIMIT
+                ))
+            })?;
+    }
+    Ok(page)
+}
 
 /// `GET /v1/axes/{id}/parameters`.
 pub async fn get_parameters(
@@ -16,14 +49,16 @@ pub async fn get_parameters(
     Ok(Json(axis_or_404(&st, &id)?.parameters()?))
 }
 
-/// `GET /v1/axes/{id}/estimates`.
+/// `GET /v1/axes/{id}/estimates[?since=T&limit=N]`.
 pub async fn get_estimates(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
+    Query(query): Query<HashMap<String, String>>,
 ) -> Result<Json<EstimatesDoc>, ApiError> {
+    let page = page(&query)?;
     let axis = axis_or_404(&st, &id)?;
     let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(Json(EstimatesDoc::new(&axis.id, &p)))
+    Ok(Json(EstimatesDoc::new(&axis.id, &p, &page)))
 }
 
 /// `GET /v1/axes/{id}/observer`.
@@ -36,14 +71,16 @@ pub async fn get_observer(
     Ok(Json(ObserverDoc::new(&axis.id, &p)))
 }
 
-/// `GET /v1/axes/{id}/drift`.
+/// `GET /v1/axes/{id}/drift[?since=T&limit=N]`.
 pub async fn get_drift(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
+    Query(query): Query<HashMap<String, String>>,
 ) -> Result<Json<DriftDoc>, ApiError> {
+    let page = page(&query)?;
     let axis = axis_or_404(&st, &id)?;
     let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(Json(DriftDoc::new(&axis.id, &p)))
+    Ok(Json(DriftDoc::new(&axis.id, &p, &page)))
 }
 
 /// `GET /v1/axes/{id}/sensitivity`: the figure-5 sensitivity over the recent window, the

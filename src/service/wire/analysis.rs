@@ -301,28 +301,27 @@ pub struct DriftDoc {
     pub alarms: Vec<AlarmWire>,
     /// The resonance-versus-position map.
     pub map: Vec<MapEntry>,
-    /// Every 10th history point, newest first (at most 600).
+    /// Every 10th history point (the newest always), paged: oldest first, newest last.
     pub history: Vec<DriftPoint>,
     /// The latest events (at most 100), newest first.
     pub events: Vec<EventWire>,
 }
 
 impl DriftDoc {
-    /// The drift of axis `id`.
-    pub fn new(id: &str, p: &AxisPipeline) -> Self {
+    /// The drift of axis `id`, the history paged by `page`.
+    pub fn new(id: &str, p: &AxisPipeline, page: &super::Page) -> Self {
         let tr = p.tracker();
         Self {
             axis: id.to_string(),
             rates: Rates::from(&tr.rates()),
             alarms: tr.alarms().iter().map(AlarmWire::from).collect(),
             map: tr.map().map(MapEntry::from).collect(),
-            history: tr
-                .history()
-                .rev()
-                .step_by(10)
-                .take(600)
-                .map(DriftPoint::from)
-                .collect(),
+            history: {
+                // Every 10th point counted from the newest, in time order.
+                let mut tenth: Vec<_> = tr.history().rev().step_by(10).collect();
+                tenth.reverse();
+                page.newest(tenth.into_iter(), |h| h.t, DriftPoint::from)
+            },
             events: p.events().rev().take(100).map(EventWire::from).collect(),
         }
     }

@@ -422,12 +422,54 @@ pub struct EstimatesDoc {
 }
 
 impl EstimatesDoc {
-    /// The estimates of axis `id`.
-    pub fn new(id: &str, p: &AxisPipeline) -> Self {
+    /// The estimates of axis `id`, the history paged by `page`.
+    pub fn new(id: &str, p: &AxisPipeline, page: &Page) -> Self {
         Self {
             axis: id.to_string(),
             latest: p.last_tcp().as_ref().map(Tcp::from),
-            history: p.history().map(TcpPoint::from).collect(),
+            history: page.newest(p.history(), |h| h.tcp.t, TcpPoint::from),
+        }
+    }
+}
+
+/// Which entries of a history a read returns: `?since=T&limit=N`, the entries with
+/// `t > since`, the newest `limit` of them, oldest first (newest last).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Page {
+    /// Only entries after this time [s].
+    pub since: Option<f64>,
+    /// The most entries.
+    pub limit: usize,
+}
+
+impl Page {
+    /// `limit` when none is given.
+    pub const DEFAULT_LIMIT: usize = 1000;
+    /// The largest `limit` accepted.
+    pub const MAX_LIMIT: usize = 10_000;
+
+    /// Selects from `items` (oldest first) by the time `t` of each, converting the chosen.
+    pub fn newest<I, T, W>(&self, items: I, t: impl Fn(&T) -> f64, wire: impl Fn(T) -> W) -> Vec<W>
+    where
+        I: DoubleEndedIterator<Item = T>,
+    {
+        let since = self.since.unwrap_or(f64::NEG_INFINITY);
+        let mut chosen: Vec<W> = items
+            .rev()
+            .take_while(|x| t(x) > since)
+            .take(self.limit)
+            .map(wire)
+            .collect();
+        chosen.reverse();
+        chosen
+    }
+}
+
+impl Default for Page {
+    fn default() -> Self {
+        Self {
+            since: None,
+            limit: Self::DEFAULT_LIMIT,
         }
     }
 }
