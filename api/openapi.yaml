@@ -30,8 +30,10 @@ paths:
       summary: Counters in the Prometheus text format.
       description: |
         `flexid_samples_accepted_total{axis}`, `flexid_samples_rejected_total{reason}`
-        (malformed, non_finite, time_not_increasing, period_mismatch, time_out_of_range; and
-        busy, limit, unauthorized, which count requests), `flexid_step_seconds{axis}`
+        (samples only: malformed, non_finite, time_not_increasing, period_mismatch,
+        time_out_of_range; a batch refused counts all its samples, a stream its bad record),
+        `flexid_requests_rejected_total{reason}` (requests and WebSocket frames, one each:
+        the same reasons and busy, limit, unauthorized), `flexid_step_seconds{axis}`
         (histogram of the pipeline time per sample [s]), `flexid_queue_depth{axis}`,
         `flexid_observer_swaps_total{axis}`, `flexid_alarms_total{axis}`,
         `flexid_ekf_resets_total{axis}`, `flexid_axis_samples{axis}`, `flexid_axes`.
@@ -105,14 +107,28 @@ paths:
         `X-Flexid-Fields` header, default `t,u,f,ddy`) are streams: they stop at the first
         bad record, and the error says how many were applied. Time must increase by whole
         sample periods; a short gap is bridged by prediction, a long one restarts the
-        estimators (both reported). 422 codes: `non_finite`, `time_not_increasing`,
-        `period_mismatch`, `time_out_of_range` (a time too large for a double to resolve
-        the period).
+        estimators (both reported). A body whose first 8 steps are all the same multiple
+        (2 or more) of the axis's period was recorded at another period and is refused as
+        `period_mismatch`, naming both periods (a 1 kHz recording posted to a 10 kHz axis);
+        a few such steps among steps of one period are a gap. 422 codes: `non_finite`,
+        `time_not_increasing`, `period_mismatch`, `time_out_of_range` (a time too large for
+        a double to resolve the period).
       parameters:
         - name: X-Flexid-Fields
           in: header
           required: false
           schema: {type: string, example: "t,u,f,ddy"}
+        - name: X-Flexid-Columns
+          in: header
+          required: false
+          description: |
+            For a `text/csv` body: which column gives each field, the syntax of the command
+            line's `--columns` (`field=header[unit]*scale`, comma-separated; fields left out
+            are read from their own names), e.g. `t=t_s,u=qm_m,f=vir_V*35.15` or
+            `u=X_mm[mm]`. A mapping that does not parse, or one sent with another body
+            format, is 400 `bad_request`; a mapped column the header lacks is 400
+            `bad_request` too.
+          schema: {type: string, example: "t=t_s,u=qm_m,f=vir_V*35.15"}
       requestBody:
         required: true
         content:
@@ -162,12 +178,19 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: The latest TCP estimate and a decimated recent history.
+      description: |
+        The history pages with `since` (entries after a time) and `limit` (the newest N):
+        a client polling passes the last `t` it saw as `since`.
+      parameters:
+        - {$ref: "#/components/parameters/Since"}
+        - {$ref: "#/components/parameters/Limit"}
       responses:
         "200":
           description: Estimates.
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Estimates"}
+        "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/observer:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -184,12 +207,19 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: History, drift rates, axis-change alarms and the resonance-versus-position map.
+      description: |
+        The history pages with `since` (entries after a time) and `limit` (the newest N):
+        a client polling passes the last `t` it saw as `since`.
+      parameters:
+        - {$ref: "#/components/parameters/Since"}
+        - {$ref: "#/components/parameters/Limit"}
       responses:
         "200":
           description: Drift.
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Drift"}
+        "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/sensitivity:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
@@ -275,6 +305,20 @@ components:
       in: path
       required: true
       schema: {type: string, pattern: "^[A-Za-z0-9_.-]{1,64}$"}
+    Since:
+      name: since
+      in: query
+      required: false
+      description: Only history entries with `t > since` [s]; a value that is not a finite number is 400 `bad_request`.
+      schema: {type: number}
+    Limit:
+      name: limit
+      in: query
+      required: false
+      description: |
+        The most history entries, the newest kept (newest last); default 1000, at most
+        10000. A value that is not a count from 1 to 10000 is 400 `bad_request`.
+      schema: {type: integer, minimum: 1, maximum: 10000, default: 1000}
   responses:
     Error:
       description: An error.
@@ -562,7 +606,7 @@ components:
             - {type: "null"}
         history:
           type: array
-          description: the decimated recent history, oldest first
+          description: the decimated recent history with `t > since`, the newest `limit` entries, oldest first
           items:
             type: object
             required: [t, y_m, dy_m_s, ddy_m_s2, ddy_spring_m_s2, u_m, du_m_s, version, u_measured_m, y_reference_m]
@@ -710,7 +754,7 @@ components:
               xi_std: {type: number, description: "its standard deviation [-]"}
         history:
           type: array
-          description: every 10th point of the history, newest first (at most 600)
+          description: every 10th point of the history (the newest always) with `t > since`, the newest `limit` of them, oldest first
           items:
             type: object
             required: [t, position_m, status, wn_rad_s, fn_hz, xi, m1_kg, mu, std]

@@ -96,6 +96,9 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
     backwards[5].t = backwards[4].t;
     let mut off_period = samples[1000..1100].to_vec();
     off_period[9].t += 3e-5;
+    // A 1 kHz recording posted to the 10 kHz axis (issue 15: it was accepted with 9999
+    // gaps bridged).
+    let slow: Vec<_> = samples[1000..].iter().step_by(10).copied().collect();
     // (case, body, content type, status, error code, offending record)
     type Case<'a> = (&'a str, String, &'a str, u16, &'a str, Option<usize>);
     let cases: Vec<Case> = vec![
@@ -122,6 +125,14 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
             422,
             "period_mismatch",
             Some(9),
+        ),
+        (
+            "recording period",
+            csv(&slow),
+            "text/csv",
+            422,
+            "period_mismatch",
+            Some(0),
         ),
         (
             "old data",
@@ -847,4 +858,127 @@ async fn a_snapshot_row_of_the_parameters_body_is_migrated_when_read() {
         )
         .unwrap();
     assert_eq!(serde_json::from_str::<Value>(&row).unwrap()["version"], 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_csv_body_s_columns_are_mapped_by_the_x_flexid_columns_header() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    let samples = traverse(0.3);
+    // The same samples under the machine's own names, positions in mm, force in volts.
+    let mut own = String::from("time_s;pos [mm];drive_V;acc\n");
+    for s in &samples {
+        own += &format!("{};{};{};{}\n", s.t, s.u * 1e3, s.f / 35.15, s.ddy.unwrap());
+    }
+    let send = |id: &str, ct: &str, columns: Option<&str>, body: String| {
+        let mut r = client
+            .post(format!("{base}/v1/axes/{id}/samples"))
+            .header("content-type", ct.to_string());
+        if let Some(c) = columns {
+            r = r.header("x-flexid-columns", c.to_string());
+        }
+        async move {
+            let r = r.body(body).send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    create(&client, base, "si").await;
+    create(&client, base, "own").await;
+    let (status, doc) = send("si", "text/csv", None, csv(&samples)).await;
+    assert_eq!(status, 200, "{doc}");
+    let mapping = "t=time_s,u=pos[mm],f=drive_V*35.15,ddy=acc";
+    let (status, doc) = send("own", "text/csv", Some(mapping), own.clone()).await;
+    assert_eq!(status, 200, "{doc}");
+    assert_eq!(doc["accepted"], samples.len());
+    let read = |id: &str| get_json(&client, format!("{base}/v1/axes/{id}/parameters"));
+    let (si, mapped) = (read("si").await, read("own").await);
+    for k in ["wn_rad_s", "xi", "m1_kg", "mu"] {
+        let (a, b) = (
+            si["ekf"][k].as_f64().unwrap(),
+            mapped["ekf"][k].as_f64().unwrap(),
+        );
+        assert!((a / b - 1.0).abs() < 1e-6, "{k}: {a} vs {b}");
+    }
+    // Bad mappings are 400 bad_request, and change nothing.
+    create(&client, base, "bad").await;
+    for (columns, ct, body) in [
+        ("t=time_s,u", "text/csv", own.clone()),
+        ("q=time_s", "text/csv", own.clone()),
+        ("t=nope", "text/csv", own.clone()),
+        ("t=t", "application/x-ndjson", ndjson(&samples[..10])),
+    ] {
+        let (status, doc) = send("bad", ct, Some(columns), body).await;
+        assert_eq!(
+            (status, doc["error"].as_str()),
+            (400, Some("bad_request")),
+            "{columns}: {doc}"
+        );
+    }
+    assert_eq!(read("bad").await["samples"], 0);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn estimates_and_drift_page_their_history_by_since_and_limit() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let base = &server.base;
+    create(&client, base, "p").await;
+    let samples = traverse(6.0);
+    let url = format!("{base}/v1/axes/p/samples");
+    assert_eq!(post(&client, &url, "text/csv", csv(&samples)).await.0, 200);
+    let get = |read: &str, query: &str| {
+        let url = format!("{base}/v1/axes/p/{read}{query}");
+        let client = client.clone();
+        async move {
+            let r = client.get(url).send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    for read in ["estimates", "drift"] {
+        let (status, all) = get(read, "?limit=10000").await;
+        assert_eq!(status, 200, "{read}: {all}");
+        let all = all["history"].as_array().unwrap().clone();
+        let t: Vec<f64> = all.iter().map(|h| h["t"].as_f64().unwrap()).collect();
+        assert!(t.len() >= 20, "{read}: {} entries", t.len());
+        assert!(t.windows(2).all(|w| w[0] < w[1]), "{read}: newest last");
+        // The default (1000) holds all of them here.
+        assert_eq!(get(read, "").await.1["history"].as_array().unwrap(), &all);
+        let (_, newest) = get(read, "?limit=7").await;
+        assert_eq!(newest["history"].as_array().unwrap(), &all[all.len() - 7..]);
+        let k = t.len() / 2;
+        let (_, after) = get(read, &format!("?since={}", t[k])).await;
+        assert_eq!(
+            after["history"].as_array().unwrap(),
+            &all[k + 1..],
+            "{read}"
+        );
+        let (_, both) = get(read, &format!("?since={}&limit=3", t[k])).await;
+        assert_eq!(both["history"].as_array().unwrap(), &all[all.len() - 3..]);
+        let (_, none) = get(read, &format!("?since={}", t[t.len() - 1])).await;
+        assert_eq!(none["history"], json!([]));
+        for bad in [
+            "since=abc",
+            "since=NaN",
+            "limit=0",
+            "limit=10001",
+            "limit=-1",
+            "limit=x",
+        ] {
+            let (status, doc) = get(read, &format!("?{bad}")).await;
+            assert_eq!(
+                (status, doc["error"].as_str()),
+                (400, Some("bad_request")),
+                "{read}?{bad}"
+            );
+            assert!(
+                doc["detail"]
+                    .as_str()
+                    .unwrap()
+                    .contains(bad.split('=').next().unwrap())
+            );
+        }
+    }
+    server.stop().await;
 }

@@ -2,6 +2,7 @@
 //! axis's one ingestion path ([`crate::service::axis`]), within the service's limits.
 
 use super::axis_or_404;
+use crate::exchange::ColumnMap;
 use crate::pipeline::Applied;
 use crate::sample::Sample;
 use crate::service::axis::{self, Delivery};
@@ -50,7 +51,7 @@ fn add(total: &mut Applied, a: &Applied) {
 
 /// 429 `busy` with `Retry-After`: the axis's queue is full.
 fn busy(st: &AppState, id: &str) -> Response {
-    st.metrics.reject(Reason::Busy, 1);
+    st.metrics.reject_request(Reason::Busy);
     let mut r = ApiError::new(
         ErrorCode::Busy,
         format!(
@@ -69,7 +70,7 @@ fn busy(st: &AppState, id: &str) -> Response {
 
 /// A limit of [`crate::service::Limits`] reached while reading a request.
 fn limit_error(st: &AppState, code: ErrorCode, detail: String) -> ApiError {
-    st.metrics.reject(Reason::Limit, 1);
+    st.metrics.reject_request(Reason::Limit);
     ApiError::new(code, detail)
 }
 
@@ -119,6 +120,25 @@ async fn drain(
     }
 }
 
+/// The `X-Flexid-Columns` header (a CSV body's column mapping, the syntax of the command
+/// line's `--columns`): 400 `bad_request` when it does not parse or the body is not CSV.
+fn columns(headers: &HeaderMap, format: Format) -> Result<Option<ColumnMap>, ApiError> {
+    let Some(value) = headers.get("x-flexid-columns") else {
+        return Ok(None);
+    };
+    let text = value.to_str().map_err(|_| {
+        ApiError::bad_request("X-Flexid-Columns: not ASCII; e.g. t=t_s,u=qm_m,f=vir_V*35.15")
+    })?;
+    if format != Format::Csv {
+        return Err(ApiError::bad_request(
+            "X-Flexid-Columns maps the columns of a text/csv body; this body is not CSV",
+        ));
+    }
+    text.parse()
+        .map(Some)
+        .map_err(|e| ApiError::bad_request(format!("X-Flexid-Columns: {e}")))
+}
+
 /// `POST /v1/axes/{id}/samples`.
 pub async fn post_samples(
     State(st): State<Arc<AppState>>,
@@ -146,7 +166,8 @@ pub async fn post_samples(
             ));
         }
     };
-    let mut parser = Parser::new(format, fields)?;
+    let columns = columns(&headers, format)?;
+    let mut parser = Parser::with_columns(format, fields, columns)?;
     let Ok(_permit) = axis.queue.try_acquire() else {
         // Read the body away (without parsing or keeping it) so that the client, still
         // sending, gets the 429 instead of a broken connection.
@@ -185,7 +206,7 @@ pub async fn post_samples(
                     None => parser.finish(&mut pending),
                 };
                 if let Err(e) = parsed {
-                    st.metrics.reject(Reason::Malformed, 1);
+                    st.metrics.reject_samples(Reason::Malformed, 1);
                     Err(e)
                 } else if bytes > limits.max_body_bytes {
                     Err(limit_error(
