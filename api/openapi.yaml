@@ -35,7 +35,7 @@ paths:
         `flexid_requests_rejected_total{reason}` (requests and WebSocket frames, one each:
         the same reasons and busy, limit, unauthorized), `flexid_step_seconds{axis}`
         (histogram of the pipeline time per sample [s]), `flexid_queue_depth{axis}`,
-        `flexid_observer_swaps_total{axis}`, `flexid_alarms_total{axis}`,
+        `flexid_observer_swaps_total{axis}`, `flexid_observer_swaps_refused_total{axis}`, `flexid_alarms_total{axis}`,
         `flexid_ekf_resets_total{axis}`, `flexid_axis_samples{axis}`, `flexid_axes`.
       responses:
         "200":
@@ -554,7 +554,7 @@ components:
         observer:
           type: object
           description: the parameters the observer's matrices were built from
-          required: [wn_rad_s, fn_hz, xi, m1_kg, mu, version, swaps]
+          required: [wn_rad_s, fn_hz, xi, m1_kg, mu, version, swaps, refused]
           additionalProperties: false
           properties:
             wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
@@ -564,6 +564,20 @@ components:
             mu: {type: number, description: "mass ratio M2/M1 [-]"}
             version: {type: integer, description: the matrices' version}
             swaps: {type: integer, description: swaps so far}
+            refused:
+              type: object
+              description: >-
+                swaps wanted but refused: a candidate goes in only when its estimate is
+                trusted (converging or converged, not disturbed, the identifiers agreeing,
+                for 0.5 s) and it predicts the last 0.1 s of samples no worse than the
+                running set
+              required: [total, untrusted, design_failed, worse_in_shadow]
+              additionalProperties: false
+              properties:
+                total: {type: integer}
+                untrusted: {type: integer}
+                design_failed: {type: integer}
+                worse_in_shadow: {type: integer}
         truth:
           description: "simulated axes only: the truth at the last sample"
           oneOf:

@@ -448,7 +448,14 @@ async fn sensitivity_and_events_follow_a_simulated_axis() {
     while !(text.contains("event: swap") && text.contains("event: parameters")) {
         let chunk = tokio::time::timeout_at(deadline, events.chunk())
             .await
-            .unwrap_or_else(|_| panic!("events in time; got {} swaps, gap {}, parameters {}", text.matches("event: swap").count(), text.contains("event: gap"), text.contains("event: parameters")))
+            .unwrap_or_else(|_| {
+                panic!(
+                    "events in time; got {} swaps, gap {}, parameters {}",
+                    text.matches("event: swap").count(),
+                    text.contains("event: gap"),
+                    text.contains("event: parameters")
+                )
+            })
             .unwrap()
             .unwrap();
         text += &String::from_utf8_lossy(&chunk);
@@ -746,7 +753,14 @@ async fn every_answer_has_the_shape_api_openapi_yaml_writes_out() {
     while !text.contains("event: parameters") || !text.contains("event: gap") {
         let chunk = tokio::time::timeout_at(deadline, events.chunk())
             .await
-            .unwrap_or_else(|_| panic!("events in time; got {} swaps, gap {}, parameters {}", text.matches("event: swap").count(), text.contains("event: gap"), text.contains("event: parameters")))
+            .unwrap_or_else(|_| {
+                panic!(
+                    "events in time; got {} swaps, gap {}, parameters {}",
+                    text.matches("event: swap").count(),
+                    text.contains("event: gap"),
+                    text.contains("event: parameters")
+                )
+            })
             .unwrap()
             .unwrap();
         text += &String::from_utf8_lossy(&chunk);

@@ -164,6 +164,8 @@ pub struct AxisGauges {
     pub queue_depth: usize,
     /// Observer swaps.
     pub swaps: u64,
+    /// Observer swaps wanted but refused.
+    pub swaps_refused: u64,
     /// Drift alarms raised.
     pub alarms: u64,
     /// EKF resets after divergence.
@@ -251,7 +253,7 @@ pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> Strin
             &format!("axis=\"{}\"", label(id)),
         );
     }
-    let gauges: [Gauge; 5] = [
+    let gauges: [Gauge; 6] = [
         (
             "flexid_queue_depth",
             "gauge",
@@ -263,6 +265,12 @@ pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> Strin
             "counter",
             "Observer matrix swaps, by axis.",
             |g| g.swaps as f64,
+        ),
+        (
+            "flexid_observer_swaps_refused_total",
+            "counter",
+            "Observer swaps wanted but refused (estimate not trusted, design failed, worse in the shadow run), by axis.",
+            |g| g.swaps_refused as f64,
         ),
         (
             "flexid_alarms_total",

@@ -29,6 +29,7 @@ pub async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, Ap
             };
             if let Ok(p) = a.pipeline.lock() {
                 g.swaps = p.observer().swaps();
+                g.swaps_refused = p.retuner().refused().total();
                 g.alarms = p.tracker().alarms().len() as u64;
                 g.ekf_resets = p.ekf().map_or(0, |e| e.figures.resets);
                 g.samples = p.samples();

@@ -138,6 +138,33 @@ pub struct ObserverParams {
     pub version: u64,
     /// Swaps so far.
     pub swaps: u64,
+    /// Swaps wanted but refused, by reason.
+    pub refused: RefusedWire,
+}
+
+/// Swaps the retuner refused, by reason (`crate::pipeline::Refusals`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RefusedWire {
+    /// All refusals.
+    pub total: u64,
+    /// The estimate was not trusted (disturbed, diverged, insufficient excitation, the
+    /// identifiers disagreeing, or not yet trusted for the settling time).
+    pub untrusted: u64,
+    /// No stabilising gain for the estimated parameters.
+    pub design_failed: u64,
+    /// The candidate predicted the last window worse than the running set.
+    pub worse_in_shadow: u64,
+}
+
+impl From<&crate::pipeline::Refusals> for RefusedWire {
+    fn from(r: &crate::pipeline::Refusals) -> Self {
+        Self {
+            total: r.total(),
+            untrusted: r.untrusted,
+            design_failed: r.design_failed,
+            worse_in_shadow: r.worse_in_shadow,
+        }
+    }
 }
 
 /// The truth of a simulated axis at its last sample.
@@ -344,6 +371,7 @@ impl ParametersDoc {
                 params: Params::from(&set.params),
                 version: set.version,
                 swaps: obs.swaps(),
+                refused: RefusedWire::from(&p.retuner().refused()),
             },
             truth: truth.map(TruthWire::from),
             u_m: p.last_sample().map(|s| s.u),
