@@ -27,21 +27,18 @@ pub async fn get_events(
     ApiError,
 > {
     let axis = axis_or_404(&st, &id)?;
+    // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: n` asks for the
+    // events numbered n and later, and `0` for everything kept (the first event is id 1).
     let from = headers
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<u64>().ok())
-        .map_or_else(
-            || {
-                axis.pipeline
-                    .lock()
-                    .map(|p| p.events_since(u64::MAX).1)
-                    .unwrap_or(0)
-            },
-            // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: 0` asks
-            // for everything kept (the first event is id 1).
-            |n| n,
-        );
+        .unwrap_or_else(|| {
+            axis.pipeline
+                .lock()
+                .map(|p| p.events_since(u64::MAX).1)
+                .unwrap_or(0)
+        });
     let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
     let stream = futures_util::stream::unfold(
         state,
