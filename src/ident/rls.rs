@@ -190,11 +190,6 @@ impl<const N: usize> RlsCore<N> {
         self.P
     }
 
-    /// The exponentially weighted mean squared a-priori residual (outliers clipped).
-    pub fn residual_power(&self) -> f64 {
-        self.residual_power
-    }
-
     /// Updates so far.
     pub fn updates(&self) -> u64 {
         self.updates
@@ -484,17 +479,6 @@ impl Rls {
         [th[2], th[3], th[4]]
     }
 
-    /// The flexible mode's mean squared a-priori residual over what the sensor noise alone
-    /// would give through the filter at the current parameters: about 1 (or below, where
-    /// the noise figures are conservative) when the model explains the accelerometer, far
-    /// above when a force or a dynamic the model lacks drives it.
-    pub fn normalised_residual(&self) -> f64 {
-        if self.mode.updates() == 0 {
-            return 1.0;
-        }
-        self.mode.residual_power() / self.mode_noise_variance()
-    }
-
     /// Starts the filters again at the next sample, the excitation and residual measures
     /// with them; the estimate is held.
     fn restart_filters(&mut self) {
@@ -535,7 +519,10 @@ impl Rls {
         self.disturbed
     }
 
-    /// The same ratio averaged over the last 20 ms only: the fast monitor.
+    /// The flexible mode's squared a-priori residual over what the sensor noise alone would
+    /// give through the filter at the current parameters, averaged over the last 20 ms: about
+    /// 1 when the model explains the accelerometer, far above when a force or a dynamic the
+    /// model lacks drives it (the fast monitor behind `disturbed`).
     pub fn residual_ratio(&self) -> f64 {
         self.residual_ratio
     }
