@@ -18,6 +18,10 @@ pub struct SensorNoise {
     /// default is a compromise, measured in `BENCHMARKS.md`: smaller trusts the force
     /// model more (quieter, sees more static deflection, more sensitive to `M1`, `M2`).
     pub unmodelled_force_n: f64,
+    /// The accelerometer's bandwidth, a first-order low-pass [Hz] (`None`: far above the
+    /// resonance). Given, the identifiers pass the scale and the force through the same
+    /// lag ([`crate::ident::lag`]).
+    pub acc_bandwidth_hz: Option<f64>,
 }
 
 impl Default for SensorNoise {
@@ -27,6 +31,7 @@ impl Default for SensorNoise {
             force_noise_n: 1.0,
             scale_resolution_m: 5e-9,
             unmodelled_force_n: 2.0,
+            acc_bandwidth_hz: None,
         }
     }
 }
@@ -39,6 +44,9 @@ impl SensorNoise {
         check_non_negative("force_noise_n", self.force_noise_n)?;
         check_non_negative("unmodelled_force_n", self.unmodelled_force_n)?;
         check_positive("scale_resolution_m", self.scale_resolution_m)?;
+        if let Some(hz) = self.acc_bandwidth_hz {
+            check_positive("acc_bandwidth_hz", hz)?;
+        }
         Ok(())
     }
 }

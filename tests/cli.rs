@@ -638,3 +638,82 @@ fn report_reads_its_recordings_through_a_column_mapping() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 13's contract: `identify --acc-bandwidth-hz HZ`. On a simulated `slow_drive`
+/// recording (a 300 Hz accelerometer at 1 kHz) the EKF given the bandwidth finds the damping
+/// far closer than blind (measured, default seed, 6 s: within 5 % given, ~+60 % blind);
+/// modal analysis refuses the flag, and a bad value is a clear error.
+#[test]
+fn identify_takes_the_accelerometer_bandwidth() {
+    let dir = std::env::temp_dir().join(format!("flexid-accbw-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let samples = dir.join("s.csv");
+    let truth = dir.join("t.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "slow_drive", "--duration", "6"])
+            .arg("--out")
+            .arg(&samples)
+            .arg("--truth")
+            .arg(&truth)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let xi_of = |extra: &[&str]| -> f64 {
+        let out = flexid()
+            .args(["identify", "--method", "ekf", "--json", "--input"])
+            .arg(&samples)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        doc["xi"].as_f64().unwrap()
+    };
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "xi")
+        .expect("an xi column in the truth");
+    let xi_true: f64 = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(col)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let given = xi_of(&["--acc-bandwidth-hz", "300"]);
+    let blind = xi_of(&[]);
+    assert!(
+        (given / xi_true - 1.0).abs() < 0.10,
+        "xi {given} given, truth {xi_true}"
+    );
+    assert!(
+        (given / xi_true - 1.0).abs() < (blind / xi_true - 1.0).abs(),
+        "given {given}, blind {blind}, truth {xi_true}"
+    );
+    for (method, value) in [("modal", "300"), ("ekf", "-5")] {
+        let out = flexid()
+            .args(["identify", "--method", method])
+            .arg(format!("--acc-bandwidth-hz={value}"))
+            .arg("--input")
+            .arg(&samples)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{method} {value} accepted");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("acc-bandwidth-hz"),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

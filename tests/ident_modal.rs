@@ -112,3 +112,60 @@ fn a_sweep_that_stops_short_of_the_resonance_is_refused_not_fitted() {
     println!("short sweep: {r:?}");
     assert!(r.is_err(), "a fit from a band without the mode: {r:?}");
 }
+
+/// The modal fit of one drawn scenario: the fit and the truth at the start.
+fn modal_on(
+    name: &str,
+    seed: u64,
+    cfg: &ModalConfig,
+) -> (flexid::ident::modal::ModalFit, flexid::sim::Truth) {
+    let s = builtin::draw(name, seed).unwrap();
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
+    let seg = if s.sample_period_s < 5e-4 {
+        16_384
+    } else {
+        2_048
+    };
+    let frf = welch_frf(&samples, s.sample_period_s, seg).unwrap();
+    let fit = fit_two_mass(&frf, cfg, 1.0 / s.sample_period_s).unwrap();
+    (fit, records[0].truth)
+}
+
+/// Issue 13: a second structural mode is named, at its frequency, and the first mode's
+/// equivalent two-mass `wn` and `mu` are still found (fitted below the second mode);
+/// a clean two-mass axis names none. Over 6 draws of the plant (`builtin::draw`: second
+/// mode 2.8-3.5 times the first resonance). Measured: second mode within 3.1 % of the
+/// truth (the bin of the accelerance peak), first-mode wn within 0.1 %, mu within 0.4 %.
+#[test]
+fn a_second_mode_is_named_and_the_first_still_fitted() {
+    for seed in 0..6 {
+        let (fit, t) = modal_on("second_mode", seed, &ModalConfig::default());
+        let w2 = t.second_mode_rad_s.unwrap() / (2.0 * std::f64::consts::PI);
+        let named = fit
+            .second_mode_hz
+            .unwrap_or_else(|| panic!("seed {seed}: no second mode named (truth {w2:.1} Hz)"));
+        assert!(
+            (named / w2 - 1.0).abs() < 0.05,
+            "seed {seed}: second mode {named:.1} Hz, truth {w2:.1} Hz"
+        );
+        let (ewn, emu) = (
+            fit.params.wn() / t.wn_rad_s - 1.0,
+            fit.params.mu() / t.mu - 1.0,
+        );
+        println!(
+            "second_mode seed {seed}: named {named:.1} Hz (truth {w2:.1}), wn {:+.2} %, mu {:+.2} %",
+            100.0 * ewn,
+            100.0 * emu
+        );
+        assert!(
+            ewn.abs() < 0.02 && emu.abs() < 0.05,
+            "seed {seed}: wn {ewn:+.4}, mu {emu:+.4}"
+        );
+        let (clean, _) = modal_on("parked_prbs", seed, &ModalConfig::default());
+        assert_eq!(
+            clean.second_mode_hz, None,
+            "seed {seed}: a second mode named on a two-mass axis"
+        );
+    }
+}

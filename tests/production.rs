@@ -112,6 +112,10 @@ struct Outcome {
     looks: u32,
     covered: u32,
     broken: u32,
+    /// Looks whose status claims trust, and among them those with each parameter's truth
+    /// within ±2σ.
+    trusted: u32,
+    trusted_covered: [u32; 4],
     statuses: Vec<Status>,
 }
 
@@ -126,6 +130,8 @@ impl Outcome {
             looks: 0,
             covered: 0,
             broken: 0,
+            trusted: 0,
+            trusted_covered: [0; 4],
             statuses: vec![],
         }
     }
@@ -138,6 +144,12 @@ impl Outcome {
         self.looks += 1;
         self.covered += u32::from(z_scores(e, t).iter().all(|z| z.abs() <= 2.0));
         self.broken += u32::from(!trustworthy(e, t));
+        if claims_trust(e.status) {
+            self.trusted += 1;
+            for (c, z) in self.trusted_covered.iter_mut().zip(z_scores(e, t)) {
+                *c += u32::from(z.abs() <= 2.0);
+            }
+        }
         if !self.statuses.contains(&e.status) {
             self.statuses.push(e.status);
         }
@@ -157,6 +169,8 @@ fn run(name: &str, seed: u64) -> [Outcome; 2] {
     ekf_cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
     ekf_cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
     ekf_cfg.noise.force_noise_n = s.sensors.force_noise_n;
+    // The accelerometer's bandwidth, given as a user gives it (`--acc-bandwidth-hz`).
+    ekf_cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
     let mut rls_cfg = RlsConfig::new(guess);
     rls_cfg.noise = flexid::sensors::SensorNoise {
         unmodelled_force_n: rls_cfg.noise.unmodelled_force_n,
@@ -199,8 +213,10 @@ fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     static SWEEP: OnceLock<BTreeMap<&'static str, Vec<[Outcome; 2]>>> = OnceLock::new();
     SWEEP.get_or_init(|| {
         let n = seeds();
+        let only = std::env::var("FLEXID_SCENARIOS").unwrap_or_default();
         let jobs: Vec<(&'static str, u64)> = SCENARIOS
             .iter()
+            .filter(|s| only.is_empty() || only.split(',').any(|o| o == **s))
             .flat_map(|&s| (0..n).map(move |seed| (s, seed)))
             .collect();
         let next = AtomicUsize::new(0);
@@ -237,7 +253,9 @@ fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
             start.elapsed().as_secs_f64()
         );
         for name in SCENARIOS {
-            println!("{}", table(name, &map[name]));
+            if let Some(runs) = map.get(name) {
+                println!("{}", table(name, runs));
+            }
         }
         map
     })
@@ -292,11 +310,23 @@ fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
         let covered: u32 = runs.iter().map(|r| r[i].covered).sum();
         let broken: u32 = runs.iter().map(|r| r[i].broken).sum();
         let runs_broken = runs.iter().filter(|r| r[i].broken > 0).count();
+        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+        let per: Vec<String> = (0..4)
+            .map(|j| {
+                let c: u32 = runs.iter().map(|r| r[i].trusted_covered[j]).sum();
+                format!(
+                    "{} {:.0} %",
+                    PARAMS[j],
+                    100.0 * c as f64 / trusted.max(1) as f64
+                )
+            })
+            .collect();
         t += &format!(
-            "{id}: end status {}; median NIS {nis:.2}; tail all-4-within-2σ {:.0} %; principle broken in {runs_broken}/{} runs ({broken}/{looks} looks)\n",
+            "{id}: end status {}; median NIS {nis:.2}; tail all-4-within-2σ {:.0} %; principle broken in {runs_broken}/{} runs ({broken}/{looks} looks); trusted looks {trusted}, ±2σ coverage among them: {}\n",
             statuses.join(", "),
             100.0 * covered as f64 / looks.max(1) as f64,
             runs.len(),
+            per.join(", "),
         );
     }
     t
@@ -391,11 +421,18 @@ fn parked_prbs_and_traverse_hold_their_floors_over_seeds() {
     // seeds 0-19 (test profile), in %: parked_prbs EKF 0.54 1.27 0.12 0.64, RLS 2.37 23.3
     // 0.50 1.05; traverse (10 s) EKF 3.28 4.47 12.1 22.0, RLS 5.14 62.8 0.80 1.95. The
     // default 8 seeds are seeds 0-7, a subset.
-    let floors: [(&str, usize, [f64; 4]); 4] = [
+    //
+    // After the EKF learnt the Coulomb friction's flip at a reversal and holds its
+    // parameters through stops (this round), traverse EKF: 2.96 4.21 7.04 4.60 (M1 was
+    // 12.1, mu 22.0). slow_drive with the accelerometer's bandwidth given (its lag matched):
+    // EKF 0.80 12.3 1.97 6.59, where without it xi was 50-90 % off. These are what holds,
+    // not yet issue 13's floors (slow_drive: wn 0.5, xi 10, M1 2, mu 3).
+    let floors: [(&str, usize, [f64; 4]); 5] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
         ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
-        ("traverse", 0, [0.065, 0.09, 0.25, 0.45]),
+        ("traverse", 0, [0.06, 0.085, 0.14, 0.09]),
         ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
+        ("slow_drive", 0, [0.016, 0.25, 0.04, 0.13]),
     ];
     for (scenario, id, bounds) in floors {
         let w = worst(scenario, id);
@@ -438,5 +475,35 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
                 "{scenario} RLS {name}: median |z| {med:.2}"
             );
         }
+    }
+}
+
+/// The principle where it holds today, per parameter (issue 13 item 2): over the seeds and
+/// every look in the tail whose status claims trust, ±2σ covers the truth at least 90 % of
+/// the time, for both identifiers, on the parked and the dropped-sample axis. Measured over
+/// 20 seeds: EKF 100 % on all four; RLS wn 99, xi 94-95, M1 92-93, mu 92-93 %. On
+/// `machining` neither identifier claims trust at any look (both `disturbed`).
+#[test]
+fn where_trusted_the_sigma_covers_the_truth() {
+    for scenario in ["parked_prbs", "dropouts"] {
+        let runs = &sweep()[scenario];
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+            assert!(trusted > 0, "{scenario} {id}: no trusted look");
+            for (j, name) in PARAMS.iter().enumerate() {
+                let c: u32 = runs.iter().map(|r| r[i].trusted_covered[j]).sum();
+                let share = c as f64 / trusted as f64;
+                assert!(
+                    share >= 0.90,
+                    "{scenario} {id} {name}: ±2σ covers {:.1} % of {trusted} trusted looks",
+                    100.0 * share
+                );
+            }
+        }
+    }
+    let runs = &sweep()["machining"];
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+        assert_eq!(trusted, 0, "machining {id}: trusted while cutting");
     }
 }

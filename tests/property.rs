@@ -3,7 +3,7 @@
 //! extreme-but-finite inputs.
 //!
 //! Properties, checked at every sample (covariances every `COV_EVERY` samples):
-//! - the covariances of the EKF (8x8) and of both RLS regressions (5x5, 2x2) are
+//! - the covariances of the EKF (8x8) and of both RLS regressions (5x5, 3x3) are
 //!   symmetric, `|P_ij - P_ji| <= SYM_TOL * sqrt(P_ii P_jj)`, and positive definite: every
 //!   diagonal element is finite and positive, and the Cholesky factorisation of the
 //!   correlation matrix `D^-1/2 P D^-1/2` (`D = diag P`) has every pivot above

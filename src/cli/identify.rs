@@ -51,6 +51,11 @@ pub struct IdentifyArgs {
     /// Write the estimate over time: `t,wn_rad_s,xi,m1_kg,mu,std_wn_rad_s,std_xi,std_m1_kg,std_mu`.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// The accelerometer's bandwidth, a first-order low-pass [Hz]: the EKF and the RLS
+    /// pass the scale and the force through the same lag. Leave it out for a sensor far
+    /// faster than the resonance. Not taken by `--method modal` (refused).
+    #[arg(long, value_name = "HZ")]
+    acc_bandwidth_hz: Option<f64>,
     /// Print the result as one JSON object (the default output is the same object).
     #[arg(long)]
     json: bool,
@@ -117,9 +122,15 @@ fn initial_guess(
     Err("no initial guess could be made from the recording: give --init-wn-hz, --init-xi, --init-m1, --init-mu".into())
 }
 
-fn two_mass_json(method: Method, e: &Estimate, initial: &Initial) -> Value {
+fn two_mass_json(
+    method: Method,
+    e: &Estimate,
+    initial: &Initial,
+    second_mode_hz: Option<f64>,
+) -> Value {
     let p = e.params;
     json!({
+        "second_mode_hz": second_mode_hz,
         "method": method.name(),
         "model": "two_mass",
         "samples": e.samples,
@@ -165,21 +176,34 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
     let doc = if !has_ddy {
         rigid(args.method, &samples, period, trace.as_mut())?
     } else {
+        if let Some(hz) = args.acc_bandwidth_hz
+            && !(hz.is_finite() && hz > 0.0)
+        {
+            return Err(format!("--acc-bandwidth-hz {hz}: must be a positive frequency").into());
+        }
+        if args.acc_bandwidth_hz.is_some() && args.method == Method::Modal {
+            return Err("--acc-bandwidth-hz is taken by --method ekf and rls; modal analysis does not model the accelerometer's lag (leave it out, or use ekf or rls)".into());
+        }
         let initial = initial_guess(args, &samples, period)?;
+        let mut second_mode_hz = None;
         let estimate = match args.method {
-            Method::Ekf => run(
-                &mut Ekf::new(EkfConfig::new(initial.params)),
-                &samples,
-                trace.as_mut(),
-            )?,
-            Method::Rls => run(
-                &mut Rls::new(RlsConfig::new(initial.params), period),
-                &samples,
-                trace.as_mut(),
-            )?,
-            Method::Modal => modal(&samples, period)?,
+            Method::Ekf => {
+                let mut cfg = EkfConfig::new(initial.params);
+                cfg.noise.acc_bandwidth_hz = args.acc_bandwidth_hz;
+                run(&mut Ekf::new(cfg), &samples, trace.as_mut())?
+            }
+            Method::Rls => {
+                let mut cfg = RlsConfig::new(initial.params);
+                cfg.noise.acc_bandwidth_hz = args.acc_bandwidth_hz;
+                run(&mut Rls::new(cfg, period), &samples, trace.as_mut())?
+            }
+            Method::Modal => {
+                let (e, second) = modal(&samples, period)?;
+                second_mode_hz = second;
+                e
+            }
         };
-        two_mass_json(args.method, &estimate, &initial)
+        two_mass_json(args.method, &estimate, &initial, second_mode_hz)
     };
     if let Some(mut w) = trace {
         w.flush()?;
@@ -223,11 +247,12 @@ fn run(
     Ok(id.estimate())
 }
 
-fn modal(samples: &[Sample], period: f64) -> Result<Estimate, BoxError> {
+/// The modal fit as an estimate, with the second mode it found (if any).
+fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>), BoxError> {
     let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);
     let frf = welch_frf(samples, period, seg)?;
     let fit = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period)?;
-    Ok(Estimate {
+    let estimate = Estimate {
         t: samples.last().map_or(0.0, |s| s.t),
         samples: samples.len() as u64,
         status: Status::Converged,
@@ -239,7 +264,8 @@ fn modal(samples: &[Sample], period: f64) -> Result<Estimate, BoxError> {
             excitation_threshold: 8.0,
             resets: 0,
         },
-    })
+    };
+    Ok((estimate, fit.second_mode_hz))
 }
 
 fn rigid(

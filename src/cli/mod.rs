@@ -66,6 +66,7 @@ impl NoiseArgs {
             force_noise_n: self.force_noise,
             scale_resolution_m: self.scale_resolution,
             unmodelled_force_n: self.unmodelled_force,
+            acc_bandwidth_hz: None,
         })
     }
 }

@@ -19,6 +19,7 @@
 //!   each parameter is a random walk with `σ` per square-root second on its logarithm.
 #![allow(non_snake_case)]
 
+use super::lag::LagMatch;
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 use crate::sample::Sample;
@@ -75,6 +76,18 @@ pub struct EkfConfig {
     /// the filter's states) and taken off the motor force. The resonance, well above it,
     /// keeps all its information.
     pub disturbance_bandwidth_hz: Option<f64>,
+    /// Velocity over which the Coulomb friction of the disturbance model changes sign
+    /// [m/s] (`tanh(u' / v)`).
+    pub coulomb_smoothing_m_s: f64,
+    /// Memory of the friction fit [s]: how fast the learned friction follows a change.
+    pub friction_memory_s: f64,
+    /// Low-passed slide speed above which the slide travels [m/s]: the learned Coulomb
+    /// friction then flips with the velocity's sign, and slowing below it after travel
+    /// holds the parameters (stick and break-away at a reversal are in no model).
+    pub reversal_gate_m_s: f64,
+    /// Longest hold after the slide slowed below the gate [s]: a slide that stays parked
+    /// is learnt from again after this.
+    pub reversal_hold_s: f64,
     /// Innovations beyond this many standard deviations do not move the parameters (the
     /// motion states are still corrected): an impact or a cutting force on the TCP is not
     /// in the model and must not be explained by it.
@@ -147,6 +160,10 @@ impl EkfConfig {
             excitation_threshold: 2.0,
             current_loop_time_constant_s: None,
             disturbance_bandwidth_hz: Some(2.0),
+            coulomb_smoothing_m_s: 1e-3,
+            friction_memory_s: 5.0,
+            reversal_gate_m_s: 5e-3,
+            reversal_hold_s: 0.3,
             outlier_gate_sigma: 5.0,
             policy: EkfPolicy::default(),
         }
@@ -170,6 +187,10 @@ impl EkfConfig {
         if let Some(hz) = self.disturbance_bandwidth_hz {
             check_positive("ekf.disturbance_bandwidth_hz", hz)?;
         }
+        check_positive("ekf.coulomb_smoothing_m_s", self.coulomb_smoothing_m_s)?;
+        check_positive("ekf.friction_memory_s", self.friction_memory_s)?;
+        check_positive("ekf.reversal_gate_m_s", self.reversal_gate_m_s)?;
+        crate::model::check_non_negative("ekf.reversal_hold_s", self.reversal_hold_s)?;
         if !(self.nis_limit < self.outlier_gate_sigma * self.outlier_gate_sigma) {
             return Err(ParamError::new(
                 "ekf.nis_limit",
@@ -257,19 +278,79 @@ impl LowPass2 {
     }
 }
 
-/// The low-passed force balance, giving the slow slide disturbance.
+/// The slide disturbance from the low-passed force balance: every signal through the same
+/// low-pass `L`, the balance `L(F) - M1 L(u)'' - M2 L(y'')` is `L(d)` with `d` the forces
+/// the model leaves out. A Coulomb step at a reversal is faster than `L`: `d` is modelled as
+/// `d0 + Fc sgn(u') + Fv u'` and its three figures fitted by least squares to the balance
+/// against the same low-passed regressors `[1, L(sgn u'), L(u')]` (`L` commutes with the
+/// fit, so the figures are unbiased), then `d` is evaluated at the current velocity: the
+/// learned friction flips with the velocity's sign, without the low-pass's lag.
 #[derive(Debug, Clone, Copy)]
 struct Disturbance {
     f: LowPass2,
     u: LowPass2,
     a: LowPass2,
+    sgn: LowPass2,
+    fit: FrictionFit,
     value: f64,
+    /// The slide travelled faster than the reversal gate since it last rested long enough.
+    travelled: bool,
+    /// The direction of the last travel, and whether the slide has travelled both ways
+    /// since the filter started (the fit has seen a reversal).
+    direction: Option<f64>,
+    both_ways: bool,
+}
+
+/// Least squares with forgetting for `d = d0 + Fc sgn(u') + Fv u'` (3 figures).
+#[derive(Debug, Clone, Copy)]
+struct FrictionFit {
+    theta: nalgebra::Vector3<f64>,
+    P: nalgebra::Matrix3<f64>,
+}
+
+/// Initial (and largest) variances of the friction figures: (100 N)², (100 N)²,
+/// (1000 N s/m)².
+const FRICTION_P0: [f64; 3] = [1e4, 1e4, 1e6];
+
+impl FrictionFit {
+    fn new() -> Self {
+        Self {
+            theta: nalgebra::Vector3::zeros(),
+            P: nalgebra::Matrix3::from_diagonal(&FRICTION_P0.into()),
+        }
+    }
+
+    fn update(&mut self, phi: &nalgebra::Vector3<f64>, y: f64, lambda: f64) {
+        let pphi = self.P * phi;
+        let s = lambda + phi.dot(&pphi);
+        let e = y - phi.dot(&self.theta);
+        if !(s > 0.0 && s.is_finite() && e.is_finite()) {
+            return;
+        }
+        let k = pphi / s;
+        self.theta += k * e;
+        let mut P = (self.P - k * pphi.transpose()) / lambda;
+        P = (P + P.transpose()) * 0.5;
+        // No wind-up along a direction the data do not excite (no reversal yet).
+        for i in 0..3 {
+            if P[(i, i)] > FRICTION_P0[i] {
+                let r = (FRICTION_P0[i] / P[(i, i)]).sqrt();
+                for j in 0..3 {
+                    P[(i, j)] *= r;
+                    P[(j, i)] *= r;
+                }
+            }
+        }
+        self.P = P;
+    }
 }
 
 /// The extended Kalman filter.
 #[derive(Debug, Clone)]
 pub struct Ekf {
     disturbance: Option<Disturbance>,
+    /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
+    lag: Option<LagMatch>,
     cfg: EkfConfig,
     x: Vector8,
     P: Matrix8,
@@ -294,6 +375,9 @@ pub struct Ekf {
     disturbed: bool,
     /// How long the innovations have been consistent again while disturbed [s].
     calm_s: f64,
+    /// How long the slide has been slow since it last travelled [s] (`None`: travelling,
+    /// or parked since long enough): the parameters are held around a reversal.
+    slowed_s: Option<f64>,
 }
 
 fn sq(v: f64) -> f64 {
@@ -362,11 +446,17 @@ impl Ekf {
                 f: LowPass2::new(w),
                 u: LowPass2::new(w),
                 a: LowPass2::new(w),
+                sgn: LowPass2::new(w),
+                fit: FrictionFit::new(),
                 value: 0.0,
+                travelled: false,
+                direction: None,
+                both_ways: false,
             }
         });
         let mut ekf = Self {
             disturbance,
+            lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
             origin: 0.0,
@@ -383,6 +473,7 @@ impl Ekf {
             older_good: None,
             disturbed: false,
             calm_s: 0.0,
+            slowed_s: None,
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -410,8 +501,11 @@ impl Ekf {
             d.f.start(s.f);
             d.u.start(s.u);
             d.a.start(s.ddy.unwrap_or(0.0));
+            d.sgn.start(0.0);
             d.value = 0.0;
+            d.travelled = false;
         }
+        self.slowed_s = None;
         self.origin = s.u;
         self.x[U] = 0.0;
         self.x[Y] = 0.0;
@@ -605,6 +699,11 @@ impl Ekf {
         }
     }
 
+    /// Whether the slide is slowing through a stop or a reversal (parameters held).
+    fn reversing(&self) -> bool {
+        self.slowed_s.is_some()
+    }
+
     /// Whether the innovations hold what the model does not explain (parameters held).
     pub fn disturbed(&self) -> bool {
         self.disturbed
@@ -680,6 +779,20 @@ impl Identifier for Ekf {
         if !finite {
             return;
         }
+        // The scale and the force through the accelerometer's lag (restarted with the
+        // motion states after a gap the filter does not integrate over).
+        let matched;
+        let s = match &mut self.lag {
+            Some(lag) => {
+                let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
+                if !(dt > 0.0 && dt < self.cfg.policy.max_step_s) {
+                    lag.restart();
+                }
+                matched = lag.apply(s);
+                &matched
+            }
+            None => s,
+        };
         let Some(prev) = self.previous else {
             self.motion_reset(s);
             self.previous = Some(*s);
@@ -709,12 +822,52 @@ impl Identifier for Ekf {
             self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
         let d_prev = self.disturbance.map_or(0.0, |d| d.value);
         if let Some(d) = &mut self.disturbance {
-            let (_, _, m1, mu) = (self.x[WN], self.x[XI], self.x[M1].exp(), self.x[MU].exp());
+            let (m1, mu) = (self.x[M1].exp(), self.x[MU].exp());
             let a = s.ddy.unwrap_or(0.0);
+            let v = self.x[DU];
+            let sgn = (v / self.cfg.coulomb_smoothing_m_s).tanh();
             d.f.step(s.f, dt);
             d.u.step(s.u, dt);
             d.a.step(a, dt);
-            d.value = d.f.x[0] - m1 * d.u.second_derivative(s.u) - m1 * mu * d.a.x[0];
+            d.sgn.step(sgn, dt);
+            let balance = d.f.x[0] - m1 * d.u.second_derivative(s.u) - m1 * mu * d.a.x[0];
+            let phi = nalgebra::Vector3::new(1.0, d.sgn.x[0], d.u.x[1]);
+            let lambda = (-dt / self.cfg.friction_memory_s).exp();
+            d.fit.update(&phi, balance, lambda);
+            // The low-passed balance as before, plus the part of the Coulomb friction the
+            // low-pass has not caught up with yet: `Fc (sgn - L(sgn))`.
+            // While the slide travels, `sgn` is settled and this is the low-pass's lag after
+            // a reversal; parked, `sgn` follows the excitation's micro-motion and the
+            // Coulomb model says nothing (a small axis motion sticks or rolls).
+            let speed = d.u.x[1].abs();
+            let moving = speed > self.cfg.reversal_gate_m_s;
+            // The split between the offset and the Coulomb level is learnt at a reversal:
+            // before the slide has travelled both ways, `Fc` is not known.
+            let direction = d.u.x[1].signum();
+            if moving {
+                d.both_ways |= d.direction.is_some_and(|w| w != direction);
+                d.direction = Some(direction);
+            }
+            d.value = balance
+                + if moving && d.both_ways {
+                    d.fit.theta[1] * (sgn - d.sgn.x[0])
+                } else {
+                    0.0
+                };
+            // Slowing down after travel (a stop or a reversal): friction passes through
+            // stick and break-away, which no smooth model follows; the parameters are held
+            // until the slide travels again or `reversal_hold_s` has passed.
+            if moving {
+                self.slowed_s = None;
+            } else if d.travelled {
+                let held = self.slowed_s.get_or_insert(0.0);
+                *held += dt;
+                if *held > self.cfg.reversal_hold_s {
+                    d.travelled = false;
+                    self.slowed_s = None;
+                }
+            }
+            d.travelled |= moving;
         }
         let d_now = self.disturbance.map_or(0.0, |d| d.value);
         let prev_eff = Sample {
@@ -732,7 +885,7 @@ impl Identifier for Ekf {
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let hold = !excited || self.disturbed;
+        let hold = !excited || self.disturbed || self.reversing();
         let mut nis = self.correct(&h, e, r_scale, hold).min(clip);
         // Accelerometer, as a measurement of the spring acceleration.
         if let Some(a) = s.ddy {

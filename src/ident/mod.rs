@@ -9,6 +9,7 @@
 pub mod consistency;
 pub mod drift;
 pub mod ekf;
+pub mod lag;
 pub mod modal;
 pub mod rls;
 pub mod svf;

@@ -116,6 +116,42 @@ pub struct ModalFit {
     pub band_hz: (f64, f64),
     /// Bins used.
     pub bins: usize,
+    /// A second resonance above the first that the two-mass model does not explain [Hz]:
+    /// the peak of the measured over the fitted accelerance, when it is at least
+    /// [`SECOND_MODE_RATIO`]. Found, the fit is repeated below it (the first mode's
+    /// equivalent two-mass parameters).
+    pub second_mode_hz: Option<f64>,
+}
+
+/// How far the measured accelerance must rise above the fitted two-mass one (a factor on
+/// the magnitude) for a second mode to be named. Coherent bins of a clean two-mass axis
+/// stay within about 20 % of the fit.
+pub const SECOND_MODE_RATIO: f64 = 2.0;
+
+/// Bins above the first resonance times this are searched for a second mode.
+const SECOND_MODE_ABOVE: f64 = 1.5;
+
+/// The bin frequency [rad/s] of the largest `|measured / fitted|` accelerance above
+/// `SECOND_MODE_ABOVE` times the fitted resonance, when it reaches `SECOND_MODE_RATIO`.
+fn second_mode(bins: &[Bin], p: &ModalParams) -> Option<f64> {
+    let above = SECOND_MODE_ABOVE * p.resonance_rad_s();
+    let (w, _) = bins
+        .iter()
+        .filter(|b| b.w > above)
+        .map(|b| {
+            (
+                b.w,
+                b.ga.norm() / p.ddy_over_f(b.w).norm().max(f64::MIN_POSITIVE),
+            )
+        })
+        .filter(|(_, r)| *r >= SECOND_MODE_RATIO)
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    // The ratio peaks beside the mode (where the fitted response falls); the mode itself is
+    // the peak of the measured accelerance near it.
+    bins.iter()
+        .filter(|b| (b.w / w - 1.0).abs() <= 0.15)
+        .max_by(|a, b| a.ga.norm().total_cmp(&b.ga.norm()))
+        .map(|b| b.w)
 }
 
 fn segment_length(period: f64, cfg: &ModalConfig) -> usize {
@@ -211,6 +247,7 @@ pub fn welch_frf(samples: &[Sample], period: f64, segment_len: usize) -> Result<
 }
 
 /// One bin of the fit: `jw`, the two measured responses (`Y''/F` and `U''/F`), a weight.
+#[derive(Debug, Clone, Copy)]
 struct Bin {
     w: f64,
     ga: Complex<f64>,
@@ -250,7 +287,20 @@ pub fn fit_two_mass(
         });
     }
     let first = linear_fit(&bins)?;
-    let (params, jtj, rss) = refine(&bins, first);
+    let (mut params, mut jtj, mut rss) = refine(&bins, first);
+    // A second mode in the band: named, and the first mode fitted again below it (up to
+    // 0.6 times its frequency, where its own response has not risen yet).
+    let second = second_mode(&bins, &params);
+    let mut bins = bins;
+    if let Some(w2) = second {
+        let below: Vec<Bin> = bins.iter().copied().filter(|b| b.w < 0.6 * w2).collect();
+        if below.len() >= 8
+            && let Ok(start) = linear_fit(&below)
+        {
+            (params, jtj, rss) = refine(&below, start);
+            bins = below;
+        }
+    }
     // The flexible mode must be in the data: the anti-resonance (wn) and the resonance
     // (wn sqrt(1 + mu)) inside the coherent band. Outside it, wn and mu are extrapolations
     // of a curve that never bends there (a sweep that stops short of the resonance).
@@ -283,6 +333,7 @@ pub fn fit_two_mass(
         fit_error,
         band_hz: (bins[0].w / (2.0 * PI), bins[bins.len() - 1].w / (2.0 * PI)),
         bins: bins.len(),
+        second_mode_hz: second.map(|w| w / (2.0 * PI)),
     })
 }
 

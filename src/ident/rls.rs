@@ -17,6 +17,7 @@
 //! `F = Mt u'' + Fv u' + Fc sgn(u') + offset` (what load-adaptive control identifies).
 #![allow(non_snake_case)]
 
+use super::lag::LagMatch;
 use super::svf::{Svf, SvfDesign};
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
@@ -368,7 +369,7 @@ impl Filtered {
 }
 
 /// The force balance, the flexible mode and the parameters they gave.
-type Snapshot = (RlsCore<5>, RlsCore<2>, ModalParams);
+type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams);
 
 /// The two-mass RLS identifier.
 #[derive(Debug, Clone)]
@@ -376,8 +377,10 @@ pub struct Rls {
     cfg: RlsConfig,
     period: f64,
     filtered: Filtered,
+    /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
+    lag: Option<LagMatch>,
     force: RlsCore<5>,
-    mode: RlsCore<2>,
+    mode: RlsCore<3>,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
@@ -428,8 +431,9 @@ impl Rls {
         )
         .with_block(block);
         let mode = RlsCore::new(
-            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
-            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn()]),
+            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn(), 0.0]),
+            // The third figure is `wn² b` for an accelerometer bias `b` (0.1 m/s² scale).
+            SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn(), 0.1 * sq(p.wn())]),
             forget,
         )
         .with_block(block);
@@ -449,6 +453,7 @@ impl Rls {
             period: period_s,
             correlation: 1.0 / (lambda_svf * period_s),
             filtered,
+            lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
             force,
             mode,
             floor,
@@ -483,6 +488,9 @@ impl Rls {
     /// with them; the estimate is held.
     fn restart_filters(&mut self) {
         self.filtered.restart();
+        if let Some(lag) = &mut self.lag {
+            lag.restart();
+        }
         self.power = [0.0; 3];
         self.residual_ratio = 1.0;
         self.started_at = self.samples;
@@ -536,7 +544,7 @@ impl Rls {
     }
 
     /// The covariances of both regressions (scaled units; for checks).
-    pub fn covariances(&self) -> (SMatrix<f64, 5, 5>, SMatrix<f64, 2, 2>) {
+    pub fn covariances(&self) -> (SMatrix<f64, 5, 5>, SMatrix<f64, 3, 3>) {
         (self.force.covariance(), self.mode.covariance())
     }
 }
@@ -550,6 +558,14 @@ impl Identifier for Rls {
         if !finite || s.ddy.is_none() {
             return;
         }
+        let matched;
+        let s = match &mut self.lag {
+            Some(lag) => {
+                matched = lag.apply(s);
+                &matched
+            }
+            None => s,
+        };
         if !self.filtered.step(s, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
             self.started_at = self.samples;
@@ -581,7 +597,7 @@ impl Identifier for Rls {
         if exc[2] >= threshold {
             // The flexible mode's a-priori residual against what the noise alone gives.
             let th = self.mode.theta();
-            let e = a2 - (th[0] * rel.0 + th[1] * rel.1);
+            let e = a2 - (th[0] * rel.0 + th[1] * rel.1 + th[2]);
             let ratio = (e * e / self.mode_noise_variance()).min(1e12);
             let beta = (self.period / DISTURBANCE_WINDOW_S).min(1.0);
             if ratio.is_finite() {
@@ -613,7 +629,7 @@ impl Identifier for Rls {
             self.force.update(&phi, fl.f.d(0));
         }
         if exc[2] >= threshold {
-            self.mode.update(&SVector::from([rel.0, rel.1]), a2);
+            self.mode.update(&SVector::from([rel.0, rel.1, 1.0]), a2);
         }
         let th_f = self.force.theta();
         let th_m = self.mode.theta();

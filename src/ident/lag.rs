@@ -1,0 +1,142 @@
+//! The accelerometer's bandwidth, matched: a sensor with a first-order bandwidth reports
+//! `a_m = L(y'')`, `L(s) = 1/(1 + τ s)`, `τ = 1/(2π f_bw)`. The axis is linear in its
+//! states, so passing the scale and the motor force through the same `L` gives three
+//! signals `L(u), L(F), a_m` that obey the two-mass equations exactly as `u, F, y''` do
+//! (`docs/model.md`, "The accelerometer's bandwidth"). The identifiers then run their own
+//! equations unchanged on the matched signals: no extra state, no phase error (a 300 Hz
+//! sensor lags a 40 Hz resonance by 7.6°, which the damping reads as a 50-90 % error).
+//!
+//! Every signal is stepped with the exact response of `L` to an input linear between two
+//! samples (first-order hold), over the true interval since the previous sample, so
+//! dropped samples and irregular time stamps are integrated over, not assumed away.
+//! Friction and other slide forces are filtered with the force: they stay unknown inputs,
+//! now low-passed, and the identifiers treat them as before.
+
+use crate::sample::Sample;
+
+/// One first-order low-pass `1/(1 + τ s)` on a signal linear between samples.
+#[derive(Debug, Clone, Copy)]
+struct FirstOrder {
+    x: f64,
+    last_in: f64,
+}
+
+impl FirstOrder {
+    fn start(v: f64) -> Self {
+        Self { x: v, last_in: v }
+    }
+
+    /// `x(t + dt)` for an input going linearly from the last one to `v`; `e = exp(-dt/τ)`,
+    /// `g = τ (1 - e) / dt`.
+    fn step(&mut self, v: f64, e: f64, g: f64) -> f64 {
+        let v0 = self.last_in;
+        self.x = e * self.x + v - e * v0 - g * (v - v0);
+        self.last_in = v;
+        self.x
+    }
+}
+
+/// The scale and the force passed through the accelerometer's lag.
+#[derive(Debug, Clone, Copy)]
+pub struct LagMatch {
+    tau: f64,
+    /// The filters and the time of the previous sample; `None` before the first one.
+    state: Option<(FirstOrder, FirstOrder, f64)>,
+    /// `(dt, e, g)` of the last step (a constant period computes them once).
+    coeffs: (f64, f64, f64),
+}
+
+impl LagMatch {
+    /// The matched filter of a first-order sensor with bandwidth `bandwidth_hz`.
+    pub fn new(bandwidth_hz: f64) -> Self {
+        Self {
+            tau: 1.0 / (2.0 * std::f64::consts::PI * bandwidth_hz),
+            state: None,
+            coeffs: (f64::NAN, 0.0, 0.0),
+        }
+    }
+
+    /// Starts again at the next sample (after a gap the identifier does not bridge).
+    pub fn restart(&mut self) {
+        self.state = None;
+    }
+
+    /// The sample with its scale and force passed through the lag (the accelerometer and
+    /// the time stamp unchanged). The first sample, or one whose time does not increase,
+    /// (re)starts the filters at its own values.
+    pub fn apply(&mut self, s: &Sample) -> Sample {
+        let Some((u, f, t)) = &mut self.state else {
+            self.state = Some((FirstOrder::start(s.u), FirstOrder::start(s.f), s.t));
+            return *s;
+        };
+        let dt = s.t - *t;
+        if !(dt > 0.0 && dt.is_finite()) {
+            self.state = Some((FirstOrder::start(s.u), FirstOrder::start(s.f), s.t));
+            return *s;
+        }
+        if dt != self.coeffs.0 {
+            let e = (-dt / self.tau).exp();
+            self.coeffs = (dt, e, self.tau * (1.0 - e) / dt);
+        }
+        let (_, e, g) = self.coeffs;
+        *t = s.t;
+        Sample {
+            u: u.step(s.u, e, g),
+            f: f.step(s.f, e, g),
+            ..*s
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t: f64, u: f64) -> Sample {
+        Sample {
+            t,
+            u,
+            f: 2.0 * u,
+            ddy: None,
+            y: None,
+        }
+    }
+
+    #[test]
+    fn a_ramp_lags_by_tau_and_a_sine_by_its_closed_form() {
+        // Ramp: in steady state the output is v(t) - τ v'.
+        let bw = 50.0;
+        let tau = 1.0 / (2.0 * std::f64::consts::PI * bw);
+        let mut lag = LagMatch::new(bw);
+        let dt = 1e-3;
+        let mut out = sample(0.0, 0.0);
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            out = lag.apply(&sample(t, 3.0 * t));
+        }
+        let t = 1999.0 * dt;
+        assert!(
+            (out.u - 3.0 * (t - tau)).abs() < 1e-12,
+            "{} vs {}",
+            out.u,
+            3.0 * (t - tau)
+        );
+        assert!((out.f - 2.0 * out.u).abs() < 1e-12);
+        // Sine at 30 Hz, sampled at 1 kHz with irregular steps: the steady-state response
+        // of 1/(1 + τ s) is |H| sin(w t - atan(w τ)); linear interpolation between samples
+        // errs by O((w dt)²).
+        let w = 2.0 * std::f64::consts::PI * 30.0;
+        let mut lag = LagMatch::new(bw);
+        let mut t = 0.0;
+        let mut worst: f64 = 0.0;
+        for k in 0..4000 {
+            t += if k % 3 == 0 { 0.5e-3 } else { 1.0e-3 };
+            let o = lag.apply(&sample(t, (w * t).sin()));
+            if t > 0.5 {
+                let exact = (w * t - (w * tau).atan()).sin() / (1.0 + (w * tau).powi(2)).sqrt();
+                worst = worst.max((o.u - exact).abs());
+            }
+        }
+        assert!(worst < 5e-3, "worst error {worst} (amplitude 0.73)");
+    }
+}
