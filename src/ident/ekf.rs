@@ -280,11 +280,13 @@ impl LowPass2 {
 
 /// The slide disturbance from the low-passed force balance: every signal through the same
 /// low-pass `L`, the balance `L(F) - M1 L(u)'' - M2 L(y'')` is `L(d)` with `d` the forces
-/// the model leaves out. A Coulomb step at a reversal is faster than `L`: `d` is modelled as
-/// `d0 + Fc sgn(u') + Fv u'` and its three figures fitted by least squares to the balance
-/// against the same low-passed regressors `[1, L(sgn u'), L(u')]` (`L` commutes with the
-/// fit, so the figures are unbiased), then `d` is evaluated at the current velocity: the
-/// learned friction flips with the velocity's sign, without the low-pass's lag.
+/// the model leaves out (`docs/model.md` §11). A Coulomb step at a reversal is faster than
+/// `L`: `d` is modelled as `d0 + Fc sgn(u') + Fv u'`, its three figures fitted by least
+/// squares to the balance against the same low-passed regressors `[1, L(sgn u'), L(u')]`
+/// (`L` commutes with the fit), and the disturbance taken off the force is the balance plus
+/// the part of the Coulomb step the low-pass has not caught up with, `Fc (sgn u' - L(sgn
+/// u'))` — only while the slide travels and once it has travelled both ways (before a
+/// reversal the split between `d0` and `Fc` is not known).
 #[derive(Debug, Clone, Copy)]
 struct Disturbance {
     f: LowPass2,
