@@ -50,9 +50,9 @@ const FORBIDDEN: &[&str] = &[
 /// The one exception, written in ARCHITECTURE.md: a scenario file is read and parsed behind
 /// `Scenario::from_path`.
 const EXCEPTIONS: &[(&str, &str)] = &[
-    ("src/sim/scenario.rs", "std::fs"),
-    ("src/sim/scenario.rs", "std::io"),
-    ("src/sim/scenario.rs", "serde_json"),
+    ("src/sim/scenario/mod.rs", "std::fs"),
+    ("src/sim/scenario/mod.rs", "std::io"),
+    ("src/sim/scenario/mod.rs", "serde_json"),
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {

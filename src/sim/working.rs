@@ -1,6 +1,6 @@
 //! The imperfections of a working machine, as scenario data: Stribeck friction, a second
 //! structural mode, lost samples, and the force of a cutting process (`TcpForce::Machining`
-//! lives with the other TCP forces in `scenario.rs`; its checks are here).
+//! lives with the other TCP forces in `scenario/types.rs`; its checks are here).
 //!
 //! Each type is plain serde data like the rest of a [`Scenario`](super::Scenario); the
 //! checks name the offending field.
