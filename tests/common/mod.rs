@@ -2,6 +2,7 @@
 //! simulated samples in each body format, and requests.
 #![allow(dead_code)] // each test file uses a part
 
+pub mod ident;
 pub mod openapi;
 
 use flexid::Sample;
