@@ -1,7 +1,7 @@
 //! flexid identifies, online, the flexible dynamics of machine-tool feed axes and keeps a
 //! state observer of the tool centre point (TCP) tuned to them.
 //!
-//! The axis is the two-mass model of `MODEL.md` ([`model`]): a slide measured by the
+//! The axis is the two-mass model of `docs/model.md` §1 ([`model`]): a slide measured by the
 //! linear scale, a headstock carrying the tool, a spring and a damper between them. The
 //! modal parameters `wn, xi, M1, mu` are what flexid identifies.
 //!

@@ -1,4 +1,4 @@
-//! The two-mass model of a feed axis (`MODEL.md` sections 1 and 2).
+//! The two-mass model of a feed axis (`docs/model.md` §§1–2).
 //!
 //! The slide (mass `M1`, measured by the linear scale, position `u`) is driven by the
 //! motor force `F`; the headstock / tool centre point (mass `M2`, position `y`) hangs on
@@ -71,7 +71,7 @@ pub fn check_damping_ratio(field: &str, value: f64) -> Result<f64, ParamError> {
     }
 }
 
-/// The modal parameters of the two-mass axis (`MODEL.md` section 1).
+/// The modal parameters of the two-mass axis (`docs/model.md` §1).
 ///
 /// The fields are private: a value of this type is always physical (finite, `wn, M1,
 /// mu > 0`, `0 <= xi < 1`).
@@ -171,7 +171,7 @@ pub struct PhysicalParams {
     pub c: f64,
 }
 
-/// The continuous matrices of the paper's equation (3) (`MODEL.md` section 2).
+/// The continuous matrices of the paper's equation (3) (`docs/model.md` §2).
 ///
 /// State `x = [u, y, u', y']`, input `v = [F, y''_meas]`, output `z = [u, y'']`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -272,7 +272,7 @@ impl ModalParams {
         self.xi * (1.0 + self.mu).sqrt()
     }
 
-    /// The continuous matrices `A, B, C` of equation (3) (`MODEL.md` section 2).
+    /// The continuous matrices `A, B, C` of equation (3) (`docs/model.md` §2).
     pub fn continuous(&self) -> ContinuousModel {
         let (wn, xi, mu) = (self.wn, self.xi, self.mu);
         let w2 = wn * wn;
@@ -305,13 +305,13 @@ impl ModalParams {
         self.numerator(s) / self.zeros_poly(s)
     }
 
-    /// Slide receptance `U/F (jw)` [m/N] (`MODEL.md` section 1).
+    /// Slide receptance `U/F (jw)` [m/N] (`docs/model.md` §1).
     pub fn u_over_f(&self, w: f64) -> Complex<f64> {
         let s = Complex::new(0.0, w);
         self.zeros_poly(s) / (self.poles_poly(s) * s * s * self.m1)
     }
 
-    /// TCP accelerance `Y''/F (jw)` [m/s²/N] (`MODEL.md` section 1).
+    /// TCP accelerance `Y''/F (jw)` [m/s²/N] (`docs/model.md` §1).
     pub fn ddy_over_f(&self, w: f64) -> Complex<f64> {
         let s = Complex::new(0.0, w);
         self.numerator(s) / (self.poles_poly(s) * self.m1)

@@ -66,7 +66,7 @@ fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s() {
 #[test]
 fn xi_is_not_biased_by_the_discretisation() {
     // Quiet sensors and a long run: what is left is the filter's own bias. Forward Euler
-    // with held inputs is off by some 20 % here (MODEL.md 4a).
+    // with held inputs is off by some 20 % here (docs/model.md §7.2).
     let mut s = builtin::by_name("parked_prbs").unwrap();
     s.sensors.acc_noise_m_s2 = 0.01;
     s.sensors.force_noise_n = 0.1;

@@ -6,7 +6,7 @@
 //! `tests/observer.rs` check against them). Two checks keep the file and the script from
 //! drifting apart:
 //! - always: every number the script derives by a closed form or a product (the inputs
-//!   of MODEL.md section 2 from `parameters`; `S`, `K`, `Kf`, `P_post` from `G` and `P`;
+//!   of docs/model.md §2 from `parameters`; `S`, `K`, `Kf`, `P_post` from `G` and `P`;
 //!   the DARE residual of the 50-digit `P`; the observer step; the error statistics of
 //!   scipy against the 50-digit figures) is recomputed here in plain float64 from the
 //!   file's own inputs, with the script's formulas, within the tolerances stated below;

@@ -1,4 +1,4 @@
-//! The simulated axis against closed forms (`MODEL.md` section 1) and its own contracts.
+//! The simulated axis against closed forms (`docs/model.md` §1) and its own contracts.
 
 use flexid::model::ModalParams;
 use flexid::sim::scenario::*;

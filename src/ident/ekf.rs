@@ -1,4 +1,4 @@
-//! The 8-state extended Kalman filter of `MODEL.md` section 4a (the paper's equations
+//! The 8-state extended Kalman filter of `docs/model.md` §7 (the paper's equations
 //! (4)–(5), corrected).
 //!
 //! State `X = [u, y, u', y', ln wn, ln xi, ln M1, ln mu]`; positions are kept relative to
@@ -9,7 +9,7 @@
 //! Math notes:
 //! - Mean propagation: fourth-order Runge-Kutta over the sample interval with the inputs
 //!   interpolated linearly between consecutive samples (first-order hold). Forward Euler
-//!   with held inputs biases `xi` by some 20 % (`MODEL.md` 4a); this does not.
+//!   with held inputs biases `xi` by some 20 % (`docs/model.md` §7.2); this does not.
 //! - Covariance: `P ← Φ P Φᵀ + Qd`, `Φ = I + Fc T + (Fc T)²/2` from the continuous
 //!   Jacobian `Fc` (the Jacobian only feeds the gain). The two measurements are applied
 //!   one at a time (their noises are independent), each in Joseph form

@@ -1,4 +1,4 @@
-//! Online identification of the modal parameters `wn, xi, M1, mu` (`MODEL.md` section 4):
+//! Online identification of the modal parameters `wn, xi, M1, mu` (`docs/model.md` §§6–13):
 //! the 8-state extended Kalman filter, recursive least squares, and modal analysis, behind
 //! one interface.
 //!

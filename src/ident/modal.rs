@@ -1,4 +1,4 @@
-//! Modal analysis (`MODEL.md` section 4c, the paper's first method): frequency responses
+//! Modal analysis (`docs/model.md` §9, the paper's first method): frequency responses
 //! from a sweep or PRBS recording, and a least-squares fit of the two-mass transfer
 //! functions giving all four parameters.
 //!

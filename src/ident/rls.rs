@@ -1,4 +1,4 @@
-//! Recursive least squares on state-variable-filtered signals (`MODEL.md` section 4b).
+//! Recursive least squares on state-variable-filtered signals (`docs/model.md` §8).
 //!
 //! Two regressions, linear in physical parameters, neither needing the TCP position:
 //!

@@ -1,4 +1,4 @@
-//! The state-variable filter `L(s) = λ⁴ / (s + λ)⁴` of `MODEL.md` section 4b: a low-pass
+//! The state-variable filter `L(s) = λ⁴ / (s + λ)⁴` of `docs/model.md` §8.1: a low-pass
 //! whose states are the filtered signal and its first three derivatives, so that
 //! regressions can use derivatives of noisy measurements without differentiating them.
 //!

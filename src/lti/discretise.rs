@@ -1,4 +1,4 @@
-//! Zero-order-hold discretisation (`MODEL.md` section 3).
+//! Zero-order-hold discretisation (`docs/model.md` §3.1).
 //!
 //! Math note: with the input held over one period,
 //! `exp([[A, B], [0, 0]] T) = [[G, H], [0, I]]`, `G = exp(A T)`,

@@ -1,5 +1,5 @@
 //! The steady-state Kalman gain from the discrete algebraic Riccati equation
-//! (`MODEL.md` section 3), by the structure-preserving doubling algorithm.
+//! (`docs/model.md` §3.4), by the structure-preserving doubling algorithm.
 //!
 //! Math note: the filter DARE
 //! `P = G P Gᵀ - G P Cᵀ (C P Cᵀ + R)⁻¹ C P Gᵀ + Q`

@@ -1,4 +1,4 @@
-//! The observer closing the loop of the simulated axis (`MODEL.md` section 6), through
+//! The observer closing the loop of the simulated axis (`docs/model.md` §5), through
 //! the seam `sim` leaves: the estimated TCP position to the position loop and the
 //! estimated TCP acceleration to the velocity loop (gain `Ka` in the controller).
 

@@ -1,5 +1,5 @@
 //! The sensitivity of the TCP estimate to parameter errors: the paper's figure 5
-//! (`MODEL.md` section 5).
+//! (`docs/model.md` §4).
 //!
 //! For each parameter `p` in `{wn, xi, M1, M2}` and error `e`, the observer runs over the
 //! same samples with `p` scaled by `1 + e` (an error in `M2` scales `mu` with `M1` and `wn`
@@ -40,7 +40,7 @@ impl Parameter {
         }
     }
 
-    /// `params` with this parameter scaled by `1 + e`, the others as `MODEL.md` section 5
+    /// `params` with this parameter scaled by `1 + e`, the others as `docs/model.md` §4
     /// says. `None` when the result is not physical (`xi >= 1`, a mass `<= 0`).
     pub fn scaled(self, p: &ModalParams, e: f64) -> Option<ModalParams> {
         let f = 1.0 + e;

@@ -1,4 +1,4 @@
-//! The two-mass plant of `MODEL.md` section 1 with position-dependent stiffness,
+//! The two-mass plant of `docs/model.md` §1 with position-dependent stiffness,
 //! friction (Coulomb, viscous, Stribeck), TCP forces, an optional third mass (a second
 //! mode), the current loop and the accelerometer's bandwidth, integrated by fixed-step
 //! fourth-order Runge-Kutta.
@@ -237,7 +237,7 @@ impl Plant {
         }
     }
 
-    /// Time derivative of the state (`MODEL.md` section 1), with the force command held.
+    /// Time derivative of the state (`docs/model.md` §1), with the force command held.
     /// Returns it with the true TCP acceleration.
     #[inline]
     pub(crate) fn derivative(&self, t: f64, x: &State, f_cmd: f64, slow: Slowly) -> State {

@@ -16,7 +16,7 @@ within the tolerances of `TOLERANCES` below, printing the worst deviation per bl
 committed layout). `cargo test --test reference_data -- --ignored` runs `--check` (set
 FLEXID_REFERENCE_PYTHON to the interpreter that has the packages).
 
-What is computed (MODEL.md sections 2 and 3, for the paper's axis):
+What is computed (docs/model.md §§2-3, for the paper's axis):
 - inputs: wn = 2 pi 40 rad/s, xi = 0.05, M1 = 50 kg, mu = 0.6, T = 100 us; Q, R diagonal;
   A, B, C of equation (3) from the closed forms; one observer step's x0, v, z.
 - `scipy`: G, H from `scipy.linalg.expm` of the 6x6 block matrix [[A, B], [0, 0]] T;
@@ -68,7 +68,7 @@ TOLERANCES = {
 
 
 def modal_matrices(wn, xi, M1, mu):
-    """A, B, C of MODEL.md section 2, equation (3)."""
+    """A, B, C of docs/model.md §2, equation (3)."""
     w2 = wn**2
     A = [
         [0.0, 0.0, 1.0, 0.0],

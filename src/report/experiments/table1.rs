@@ -5,7 +5,7 @@
 //! Both experiments run a parked axis of a [`Scenario`] (its plant, drive and sensors)
 //! and measure the simulated truth, not the sensors:
 //! - [`compliance`]: amplitude of the slide's motion under a slow sinusoidal TCP force.
-//!   The stiffness of the control loops is its inverse; `MODEL.md` section 6 predicts it
+//!   The stiffness of the control loops is its inverse; `docs/model.md` §5 predicts it
 //!   rises by `1 + Ka/(M1+M2)` when the velocity gain is raised by the same factor (the
 //!   rigid-body figure, valid well below the resonance).
 //! - [`velocity_loop_mode`]: the flexible pole of the closed velocity loop (position loop

@@ -335,7 +335,7 @@ fn default_prbs_order() -> u32 {
     15
 }
 
-/// An external force on the TCP (the disturbance `P` of `MODEL.md` section 1).
+/// An external force on the TCP (the disturbance `P` of `docs/model.md` §1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum TcpForce {
