@@ -387,8 +387,9 @@ impl AxisPipeline {
 
     /// Whether the EKF and a trusted RLS disagree on `wn`, `M1` or `mu` by more than
     /// [`DISAGREEMENT_SIGMA`] combined standard deviations plus 1 %: one of them is wrong
-    /// (the EKF's slide equation has no Coulomb friction, so a start of motion or a
-    /// reversal can throw its `M1` off), and neither is acted on.
+    /// (the EKF's friction model learns the Coulomb level only at a reversal and knows no
+    /// Stribeck break-away, so a start of motion or a reversal can still throw its `M1`
+    /// off), and neither is acted on.
     pub fn identifiers_disagree(&self) -> bool {
         let (Some(a), Some(b)) = (self.ekf(), self.rls()) else {
             return false;
