@@ -481,8 +481,8 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
 /// The principle where it holds today, per parameter (issue 13 item 2): over the seeds and
 /// every look in the tail whose status claims trust, ±2σ covers the truth at least 90 % of
 /// the time, for both identifiers, on the parked and the dropped-sample axis. Measured over
-/// 20 seeds: EKF 100 % on all four; RLS wn 99, xi 94-95, M1 92-93, mu 92-93 %. On
-/// `machining` neither identifier claims trust at any look (both `disturbed`).
+/// 20 seeds: EKF 100 % on all four; RLS wn 99, xi 96, M1 94-95, mu 94 %. On `machining`
+/// neither identifier claims trust at any look (both `disturbed`).
 #[test]
 fn where_trusted_the_sigma_covers_the_truth() {
     for scenario in ["parked_prbs", "dropouts"] {
@@ -505,5 +505,20 @@ fn where_trusted_the_sigma_covers_the_truth() {
     for (i, id) in IDENTIFIERS.iter().enumerate() {
         let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
         assert_eq!(trusted, 0, "machining {id}: trusted while cutting");
+    }
+    // Along the travel the resonance moves 45 -> 27 Hz: the RLS's σ carries its
+    // forgetting's lag (memory times the rate of change), the EKF's its random walk.
+    // Measured over 20 seeds: wn covered in 96 % of the trusted looks by both (the RLS
+    // 74 % before the lag allowance). M1 and mu on `traverse` are not yet (BENCHMARKS.md).
+    let runs = &sweep()["traverse"];
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+        let c: u32 = runs.iter().map(|r| r[i].trusted_covered[0]).sum();
+        let share = c as f64 / trusted.max(1) as f64;
+        assert!(
+            trusted > 0 && share >= 0.90,
+            "traverse {id} wn: ±2σ covers {:.1} % of {trusted} trusted looks",
+            100.0 * share
+        );
     }
 }

@@ -406,6 +406,20 @@ pub struct Rls {
     t: f64,
     correlation: f64,
     last_valid: ModalParams,
+    /// The logarithms of the parameters at the last trend point, and their rate of change
+    /// [1/s], averaged over `TREND_WINDOW_S`: the forgetting lags a moving parameter by
+    /// about its memory times this rate, an allowance added to the stated σ.
+    trend_from: Option<(f64, [f64; 4])>,
+    trend: [f64; 4],
+}
+
+/// Interval between two points of the parameters' trend [s].
+const TREND_STEP_S: f64 = 0.1;
+/// Averaging window of the trend [s].
+const TREND_WINDOW_S: f64 = 1.0;
+
+fn logs(p: &ModalParams) -> [f64; 4] {
+    [p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln()]
 }
 
 fn sq(v: f64) -> f64 {
@@ -469,6 +483,8 @@ impl Rls {
             restarts: 0,
             t: 0.0,
             last_valid: p,
+            trend_from: None,
+            trend: [0.0; 4],
             cfg,
         }
     }
@@ -541,6 +557,24 @@ impl Rls {
         let th = self.mode.theta();
         (sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]))
             .max(f64::MIN_POSITIVE)
+    }
+
+    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
+    /// averaged over `TREND_WINDOW_S`).
+    fn follow_trend(&mut self) {
+        let now = logs(&self.last_valid);
+        match self.trend_from {
+            None => self.trend_from = Some((self.t, now)),
+            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
+                let dt = self.t - t0;
+                let w = (dt / TREND_WINDOW_S).min(1.0);
+                for i in 0..4 {
+                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
+                }
+                self.trend_from = Some((self.t, now));
+            }
+            Some(_) => {}
+        }
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -644,6 +678,7 @@ impl Identifier for Rls {
                 self.last_valid = p;
             }
         }
+        self.follow_trend();
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0
             && self.residual_ratio < self.cfg.disturbed_ratio_below
@@ -663,16 +698,23 @@ impl Identifier for Rls {
         let std_wn = sm[0] / (2.0 * wn);
         let std_xi = ((sq(sm[1] / (2.0 * wn))) + sq(p.xi() * std_wn / wn)).sqrt();
         let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
+        // The forgetting's lag behind a moving parameter, about its memory times the rate
+        // of change, added to the statistical σ (relative, on the logarithm).
+        let lag: [f64; 4] =
+            std::array::from_fn(|i| self.trend[i].abs() * self.cfg.forgetting_time_s);
+        let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
+        let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
+        let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
         let std = ParamStd {
             wn_rad_s: std_wn,
             xi: std_xi,
-            m1_kg: sf[0],
+            m1_kg: std_m1,
             mu: std_mu,
         };
         let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
         let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
-        let rel = [std_wn / wn, std_xi / p.xi(), sf[0] / m1, std_mu / p.mu()];
+        let rel = [std_wn / wn, std_xi / p.xi(), std_m1 / m1, std_mu / p.mu()];
         let status = if self.disturbed {
             Status::Disturbed
         } else if min_exc < threshold {
