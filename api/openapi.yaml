@@ -101,7 +101,7 @@ paths:
       summary: Ingest samples.
       description: |
         Bodies are parsed as they stream in. `application/json` (an array) and `text/csv`
-        (header `t,u,f,ddy[,y]`, columns in any order, `ddy` and `y` optional) are all or
+        (header `t,u,f,ddy[,y][,tooth_hz]`, columns in any order, `ddy`, `y` and `tooth_hz` optional) are all or
         nothing. `application/x-ndjson` (one record per line) and
         `application/octet-stream` (packed little-endian f64 records, fields named by the
         `X-Flexid-Fields` header, default `t,u,f,ddy`) are streams: they stop at the first
@@ -358,6 +358,7 @@ components:
         f: {type: number, description: "motor force [N]"}
         ddy: {type: number, description: "TCP acceleration [m/s²]"}
         y: {type: number, description: "TCP position from a reference encoder [m]"}
+        tooth_hz: {type: number, description: "fundamental of a periodic process force [Hz] (spindle speed × teeth); optional in every format, accepted and not yet used by the identifiers"}
     CreateAxis:
       type: object
       required: [id, sample_period_s]

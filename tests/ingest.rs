@@ -153,3 +153,36 @@ fn a_bad_column_mapping_is_a_bad_request() {
         "column mapping: 'u=X[V]': 'V' is not a unit of length (use m, mm, um, µm, nm)"
     );
 }
+
+/// Issue 13's contract: an optional `tooth_hz` field or column in every ingestion format is
+/// accepted (not noted as unknown, not refused) and the samples are those without it.
+#[test]
+fn tooth_hz_is_accepted_in_every_format() {
+    let expect = |out: &[Sample]| {
+        assert_eq!(out.len(), 2);
+        assert_eq!(
+            (out[1].t, out[1].u, out[1].f, out[1].ddy),
+            (1e-4, 2.0, 3.0, Some(4.0))
+        );
+    };
+    let json = br#"[{"t":0,"u":1,"f":2,"ddy":3,"tooth_hz":200},{"t":1e-4,"u":2,"f":3,"ddy":4,"tooth_hz":200.5}]"#;
+    expect(&parse_in_chunks_with(Format::Json, None, json).unwrap());
+    let ndjson = b"{\"t\":0,\"u\":1,\"f\":2,\"ddy\":3,\"tooth_hz\":200}\n{\"t\":1e-4,\"u\":2,\"f\":3,\"ddy\":4}\n";
+    expect(&parse_in_chunks_with(Format::Ndjson, None, ndjson).unwrap());
+    let mut binary = Vec::new();
+    for rec in [[0.0f64, 1.0, 2.0, 3.0, 200.0], [1e-4, 2.0, 3.0, 4.0, 200.0]] {
+        rec.iter()
+            .for_each(|v| binary.extend_from_slice(&v.to_le_bytes()));
+    }
+    expect(&parse_in_chunks_with(Format::Binary, Some("t,u,f,ddy,tooth_hz"), &binary).unwrap());
+    let mut p = BodyParser::new(Format::Csv, None, None).unwrap();
+    let mut out = Vec::new();
+    p.feed(
+        b"t,u,f,ddy,tooth_hz\n0,1,2,3,200\n1e-4,2,3,4,200\n",
+        &mut out,
+    )
+    .unwrap();
+    p.finish(&mut out).unwrap();
+    expect(&out);
+    assert!(p.notes().is_empty(), "{:?}", p.notes());
+}

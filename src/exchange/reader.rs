@@ -287,7 +287,8 @@ impl CsvReader {
         let ignored: Vec<String> = names
             .iter()
             .zip(&used)
-            .filter(|(n, u)| !**u && !n.is_empty())
+            // `tooth_hz` (issue 13's optional column) is known and not yet used: no note.
+            .filter(|(n, u)| !**u && !n.is_empty() && !n.eq_ignore_ascii_case("tooth_hz"))
             .map(|(n, _)| n.clone())
             .collect();
         if !ignored.is_empty() {

@@ -7,12 +7,14 @@ use super::error::{ParseError, ParseErrorKind, body_error, fields_error, record_
 use crate::exchange::{ColumnMap, CsvReader, Note};
 use crate::sample::Sample;
 
-const COLUMNS: [&str; 5] = ["t", "u", "f", "ddy", "y"];
+/// The binary record's fields; `tooth_hz` (the periodic process force's fundamental, issue
+/// 13's optional field) is accepted and not yet used by the identifiers.
+const COLUMNS: [&str; 6] = ["t", "u", "f", "ddy", "y", "tooth_hz"];
 
 /// Maps the binary field list to the five sample fields (every name must be known: a
 /// binary record has no header to skip a column by).
-fn binary_fields(names: &[&str]) -> Result<[Option<usize>; 5], ParseError> {
-    let mut index = [None; 5];
+fn binary_fields(names: &[&str]) -> Result<[Option<usize>; 6], ParseError> {
+    let mut index = [None; 6];
     for (i, name) in names.iter().enumerate() {
         let name = name.trim();
         match COLUMNS.iter().position(|&c| c == name) {
@@ -22,7 +24,7 @@ fn binary_fields(names: &[&str]) -> Result<[Option<usize>; 5], ParseError> {
             Some(c) => index[c] = Some(i),
             None => {
                 return Err(fields_error(format!(
-                    "unknown column '{name}' (known: t,u,f,ddy,y)"
+                    "unknown column '{name}' (known: t,u,f,ddy,y,tooth_hz)"
                 )));
             }
         }
@@ -41,7 +43,7 @@ pub struct BodyParser {
     /// Bytes of an incomplete line or record.
     pending: Vec<u8>,
     /// Binary field map.
-    index: [Option<usize>; 5],
+    index: [Option<usize>; 6],
     fields: usize,
     records: usize,
     /// Where an incremental scan of a JSON array stands.
@@ -65,7 +67,7 @@ struct JsonScan {
 /// Largest JSON element [bytes] (a record is some 100).
 const MAX_ELEMENT: usize = 64 << 10;
 
-fn sample_from(values: &[f64], index: &[Option<usize>; 5]) -> Sample {
+fn sample_from(values: &[f64], index: &[Option<usize>; 6]) -> Sample {
     let get = |c: usize| index[c].map(|i| values[i]);
     Sample {
         t: get(0).unwrap_or(f64::NAN),
@@ -87,7 +89,7 @@ impl BodyParser {
         let mut p = Self {
             format,
             pending: Vec::new(),
-            index: [None; 5],
+            index: [None; 6],
             fields: 0,
             records: 0,
             json: JsonScan::default(),

@@ -34,6 +34,11 @@ pub struct WireSample {
     ddy: Option<f64>,
     #[serde(default)]
     y: Option<f64>,
+    /// The periodic process force's fundamental [Hz] (spindle speed times teeth), issue
+    /// 13's optional field: accepted, not yet used by the identifiers.
+    #[serde(default)]
+    #[allow(dead_code)]
+    tooth_hz: Option<f64>,
 }
 
 impl From<WireSample> for Sample {
