@@ -2,6 +2,8 @@
 //! restart's uncertainty, the retuner's thresholds) and one `validate`.
 
 use super::retune::RetuneConfig;
+use crate::ident::ekf::EkfConfig;
+use crate::ident::rls::RlsConfig;
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 
 /// The settings of one axis.
@@ -35,6 +37,9 @@ pub struct AxisConfig {
     pub restart_rel_std: PerParam<f64>,
     /// When to swap the observer, and the gain design of the swapped-in sets.
     pub retune: RetuneConfig,
+    /// The accelerometer's first-order bandwidth [Hz] (`None`: far above the resonance):
+    /// the identifiers match its lag (`ident::lag`).
+    pub acc_bandwidth_hz: Option<f64>,
 }
 
 /// How often, in samples, the pipeline acts on the active estimate.
@@ -57,6 +62,20 @@ impl Default for Cadence {
 }
 
 impl AxisConfig {
+    /// The EKF's settings for this axis around `initial`.
+    pub fn ekf_config(&self, initial: ModalParams) -> EkfConfig {
+        let mut cfg = EkfConfig::new(initial);
+        cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
+        cfg
+    }
+
+    /// The RLS's settings for this axis around `initial`.
+    pub fn rls_config(&self, initial: ModalParams) -> RlsConfig {
+        let mut cfg = RlsConfig::new(initial);
+        cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
+        cfg
+    }
+
     /// The defaults for an axis sampled at `sample_period_s`.
     pub fn new(sample_period_s: f64, initial: ModalParams) -> Self {
         Self {
@@ -73,6 +92,7 @@ impl AxisConfig {
             cadence: Cadence::default(),
             restart_rel_std: [0.05, 0.5, 0.05, 0.1].into(),
             retune: RetuneConfig::default(),
+            acc_bandwidth_hz: None,
         }
     }
 
@@ -98,6 +118,9 @@ impl AxisConfig {
         positive_count("axis.history_len", self.history_len as u64)?;
         positive_count("axis.recent_len", self.recent_len as u64)?;
         check_positive("axis.stuck_after_s", self.stuck_after_s)?;
+        if let Some(hz) = self.acc_bandwidth_hz {
+            check_positive("axis.acc_bandwidth_hz", hz)?;
+        }
         positive_count("axis.cadence.retune_every", self.cadence.retune_every)?;
         positive_count("axis.cadence.drift_every", self.cadence.drift_every)?;
         if !self

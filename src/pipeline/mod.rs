@@ -26,7 +26,7 @@ pub use validate::{RejectReason, Rejection, Timeline};
 
 use crate::ident::drift::{DriftConfig, DriftTracker};
 use crate::ident::ekf::{Ekf, EkfConfig};
-use crate::ident::rls::{Rls, RlsConfig};
+use crate::ident::rls::Rls;
 use crate::ident::{Estimate, Identifier};
 use crate::observer::{ObserverSet, ObserverSlot, TcpEstimate, TcpObserver};
 use crate::sample::Sample;
@@ -140,10 +140,10 @@ impl AxisPipeline {
         Ok(Self {
             observer: TcpObserver::with_slot(slot.clone(), 0.0),
             retuner: Retuner::new(cfg.retune.clone(), slot, cfg.initial, cfg.sample_period_s),
-            ekf: cfg.ekf.then(|| Ekf::new(EkfConfig::new(cfg.initial))),
+            ekf: cfg.ekf.then(|| Ekf::new(cfg.ekf_config(cfg.initial))),
             rls: cfg
                 .rls
-                .then(|| Rls::new(RlsConfig::new(cfg.initial), cfg.sample_period_s)),
+                .then(|| Rls::new(cfg.rls_config(cfg.initial), cfg.sample_period_s)),
             tracker: DriftTracker::new(DriftConfig::default()),
             samples: 0,
             last: None,
@@ -351,11 +351,11 @@ impl AxisPipeline {
             let p = ekf.estimate().params;
             *ekf = Ekf::new(EkfConfig {
                 initial_rel_std: self.cfg.restart_rel_std,
-                ..EkfConfig::new(p)
+                ..self.cfg.ekf_config(p)
             });
         }
         if let Some(rls) = &mut self.rls {
-            *rls = Rls::new(RlsConfig::new(rls.estimate().params), period);
+            *rls = Rls::new(self.cfg.rls_config(rls.estimate().params), period);
         }
         self.observer.reset(s.u);
         self.health.restart();
