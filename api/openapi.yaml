@@ -18,8 +18,16 @@ info:
     Limits (each a flag of `flexid serve`): body size (413 `body_too_large`), records per
     request (413 `too_many_records`), axes (403 `axis_limit`), length of a streamed request
     (408 `stream_too_long`), a stalled body (408 `idle_timeout`), ingestion requests per
-    axis at once (429 `busy`, with `Retry-After`). During shutdown a stream in progress is
-    answered 503 `shutting_down` after the records parsed so far are applied.
+    axis at once (429 `busy`, with `Retry-After`), a whole body's time to arrive (408
+    `body_timeout`), connections at once (503 `too_many_connections`, once no idle one can
+    be closed for it). During shutdown a stream in progress is answered 503 `shutting_down`
+    after the records parsed so far are applied.
+
+    Durability: an answer's `snapshot_samples` is committed (synchronously) in the store.
+    When the store cannot write (507 `store_full`: disk full, file-size limit; 503
+    `store_unavailable`: read-only, locked) nothing of the request is kept and the axis is
+    back at its last snapshot: send again from its `samples`. A request on an axis deleted
+    meanwhile ends with 410 `axis_deleted`, nothing of it kept.
 servers:
   - url: http://127.0.0.1:8080
 security:
@@ -162,7 +170,9 @@ paths:
           content:
             application/json:
               schema: {$ref: "#/components/schemas/ErrorBody"}
+        "410": {$ref: "#/components/responses/Error"}
         "503": {$ref: "#/components/responses/Error"}
+        "507": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/parameters:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
@@ -338,7 +348,9 @@ components:
                  not_found, stream_too_long, idle_timeout, conflict, not_enough_data,
                  not_computable, body_too_large, too_many_records, unsupported_media_type,
                  non_finite, time_not_increasing, period_mismatch, time_out_of_range,
-                 upgrade_required, busy, internal, shutting_down]
+                 upgrade_required, busy, internal, shutting_down, axis_deleted,
+                 body_timeout, store_unavailable, store_full, too_many_connections,
+                 method_not_allowed]
         detail: {type: string, description: what went wrong, in words}
         index: {type: integer, description: "the offending record of the request (0-based)"}
         accepted: {type: integer, description: records a stream applied before it stopped}

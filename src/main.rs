@@ -194,6 +194,7 @@ fn run(command: Command) -> Result<(), BoxError> {
             init_logging(log_json, "info");
             let cfg = access.config(bind, Some(db))?;
             runtime()?.block_on(async move {
+                flexid::service::ignore_file_size_signal();
                 let state = tokio::task::spawn_blocking(move || cfg.open_state()).await??;
                 let listener = tokio::net::TcpListener::bind(bind)
                     .await

@@ -13,7 +13,6 @@ use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 async fn create(client: &reqwest::Client, base: &str, id: &str, token: Option<&str>) -> u16 {
     create_axis(
@@ -23,53 +22,6 @@ async fn create(client: &reqwest::Client, base: &str, id: &str, token: Option<&s
         token,
     )
     .await
-}
-
-/// A request whose chunked body the test writes piece by piece over a raw socket.
-struct RawStream {
-    socket: tokio::net::TcpStream,
-}
-
-impl RawStream {
-    async fn open(addr: std::net::SocketAddr, path: &str, ct: &str) -> Self {
-        let mut socket = tokio::net::TcpStream::connect(addr).await.unwrap();
-        let head = format!(
-            "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: {ct}\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n"
-        );
-        socket.write_all(head.as_bytes()).await.unwrap();
-        Self { socket }
-    }
-
-    async fn send(&mut self, data: &[u8]) -> bool {
-        let mut chunk = format!("{:x}\r\n", data.len()).into_bytes();
-        chunk.extend_from_slice(data);
-        chunk.extend_from_slice(b"\r\n");
-        self.socket.write_all(&chunk).await.is_ok()
-    }
-
-    /// Ends the body (unless `end` is false) and reads the answer: status and JSON body.
-    async fn answer(mut self, end: bool) -> (u16, Value) {
-        if end {
-            let _ = self.socket.write_all(b"0\r\n\r\n").await;
-        }
-        let mut raw = Vec::new();
-        let _ =
-            tokio::time::timeout(Duration::from_secs(20), self.socket.read_to_end(&mut raw)).await;
-        let text = String::from_utf8_lossy(&raw);
-        let status = text
-            .split_whitespace()
-            .nth(1)
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(0);
-        let body = text.split("\r\n\r\n").nth(1).unwrap_or("");
-        // The body may itself be chunked: take the JSON object in it.
-        let json = body
-            .find('{')
-            .and_then(|a| body.rfind('}').map(|b| &body[a..=b]))
-            .and_then(|j| serde_json::from_str(j).ok())
-            .unwrap_or(Value::Null);
-        (status, json)
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -179,6 +131,7 @@ async fn every_limit_is_answered_with_a_json_error() {
         max_stream_s: 0.6,
         idle_timeout_s: 0.3,
         queue_depth: 1,
+        ..Default::default()
     };
     let server = Server::start(None, limits, None).await;
     let client = reqwest::Client::new();

@@ -119,3 +119,128 @@ async fn rejected_requests_were_counted_as_samples() {
     assert!(help("flexid_requests_rejected_total").contains("Requests"));
     server.stop().await;
 }
+
+// Issue 14, "small things": one test each.
+
+/// Issue 14: an NDJSON record that does not parse was echoed in the error (a 62.9 MB
+/// error body for one long string). Now the detail is cut at 512 bytes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_ndjson_error_echoed_the_offending_string_whole() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    axis(&client, &server.base, "e").await;
+    let long = "x".repeat(2_000_000);
+    let body = format!("{{\"t\":0,\"u\":0,\"f\":0,\"{long}\":1}}\n");
+    let url = format!("{}/v1/axes/e/samples", server.base);
+    let r = client
+        .post(&url)
+        .header("content-type", "application/x-ndjson")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    let text = r.text().await.unwrap();
+    assert!(text.len() < 1024, "an error body of {} bytes", text.len());
+    let doc: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(doc["error"], "malformed_record", "{doc}");
+    server.stop().await;
+}
+
+/// Issue 14: the framework's own errors (404 of an unknown route, 405, a path that does
+/// not decode, 413 on create) had no JSON body. Now each has the API's error body.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn framework_errors_had_no_json_body() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    axis(&client, &server.base, "a").await;
+    let base = &server.base;
+    let cases = [
+        (client.get(format!("{base}/v1/nothing")), 404, "not_found"),
+        (
+            client.put(format!("{base}/v1/axes/a")),
+            405,
+            "method_not_allowed",
+        ),
+        (
+            client.get(format!("{base}/v1/axes/%FF%FE")),
+            400,
+            "bad_request",
+        ),
+        (
+            client
+                .post(format!("{base}/v1/axes"))
+                .header("content-type", "application/json")
+                .body(vec![b' '; 3 << 20]),
+            413,
+            "body_too_large",
+        ),
+    ];
+    for (request, status, code) in cases {
+        let r = request.send().await.unwrap();
+        assert_eq!(r.status().as_u16(), status);
+        let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+        assert!(ct.starts_with("application/json"), "{ct}");
+        let doc: Value = r.json().await.unwrap();
+        assert_eq!(doc["error"], code, "{doc}");
+        assert!(doc["detail"].as_str().is_some_and(|d| !d.is_empty()));
+    }
+    server.stop().await;
+}
+
+/// Issue 14: `bearer` and `BEARER` were refused; the scheme is case-insensitive
+/// (RFC 7235). The token itself is not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lower_case_bearer_scheme_was_refused() {
+    let server = Server::start(None, Default::default(), Some("Tok3n")).await;
+    let client = reqwest::Client::new();
+    for (header, status) in [
+        ("Bearer Tok3n", 200),
+        ("bearer Tok3n", 200),
+        ("BEARER Tok3n", 200),
+        ("bearer tok3n", 401),
+        ("Basic Tok3n", 401),
+    ] {
+        let r = client
+            .get(format!("{}/v1/axes", server.base))
+            .header("authorization", header)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), status, "{header}");
+    }
+    server.stop().await;
+}
+
+/// Issue 14: ids `.` and `..` were accepted, and then unreachable (a path resolves them
+/// away). Now they are refused; `.a` and `a..b` are fine.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dot_ids_were_accepted_and_unreachable() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    for (id, status) in [(".", 400), ("..", 400), (".a", 201), ("a..b", 201)] {
+        let body = json!({"id": id, "sample_period_s": 1e-4});
+        assert_eq!(
+            create_axis(&client, &server.base, &body, None).await,
+            status,
+            "{id}"
+        );
+    }
+    server.stop().await;
+}
+
+/// Issue 14: a zero-byte store was silently treated as a new one (a truncated store lost
+/// every axis without a word). Now it is refused at start, saying what to do.
+#[test]
+fn a_zero_byte_store_was_taken_for_a_new_one() {
+    let db = temp_db("zero-byte");
+    std::fs::write(&db, b"").unwrap();
+    let out = serve_command(&db, &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("empty file") && err.contains("remove it"),
+        "{err}"
+    );
+    assert_eq!(std::fs::metadata(&db).unwrap().len(), 0, "left as it was");
+}

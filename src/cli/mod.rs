@@ -203,6 +203,35 @@ pub struct AccessArgs {
     /// Ingestion requests per axis at once, applying or waiting (429 beyond).
     #[arg(long, default_value_t = flexid::service::Limits::default().queue_depth)]
     pub queue_depth: usize,
+    /// Samples between two snapshots of an axis (each an acknowledged, durable commit).
+    #[arg(long, default_value_t = flexid::service::Limits::default().snapshot_every)]
+    pub snapshot_every: u64,
+    /// Longest a whole (not streamed) body may take to arrive [s].
+    #[arg(long, default_value_t = flexid::service::Limits::default().max_body_s)]
+    pub max_body_s: f64,
+    /// Most connections at once (default: the descriptor limit, raised at start, less 64).
+    #[arg(long)]
+    pub max_connections: Option<usize>,
+    /// Longest a connection may wait for a whole request head [s] (a half-sent head, or
+    /// idle between two requests).
+    #[arg(long, default_value_t = flexid::service::Limits::default().header_timeout_s)]
+    pub header_timeout: f64,
+    /// Longest the connections may take to finish at shutdown before they are closed and
+    /// the final snapshots taken [s].
+    #[arg(long, default_value_t = flexid::service::Limits::default().shutdown_grace_s)]
+    pub shutdown_grace: f64,
+    /// Snapshots kept per axis (the newest).
+    #[arg(long, default_value_t = flexid::service::Limits::default().retention.snapshots)]
+    pub keep_snapshots: u64,
+    /// Besides, one snapshot per hour (of the axis's time) kept for this many days.
+    #[arg(long, default_value_t = flexid::service::Limits::default().retention.hourly_days)]
+    pub keep_hourly_days: f64,
+    /// Observer swaps kept per axis (the newest).
+    #[arg(long, default_value_t = flexid::service::Limits::default().retention.swaps)]
+    pub keep_swaps: u64,
+    /// Drift alarms kept per axis (the newest).
+    #[arg(long, default_value_t = flexid::service::Limits::default().retention.alarms)]
+    pub keep_alarms: u64,
 }
 
 impl AccessArgs {
@@ -223,6 +252,17 @@ impl AccessArgs {
                 max_stream_s: self.max_stream_s,
                 idle_timeout_s: self.idle_timeout,
                 queue_depth: self.queue_depth,
+                snapshot_every: self.snapshot_every,
+                max_body_s: self.max_body_s,
+                max_connections: self.max_connections,
+                header_timeout_s: self.header_timeout,
+                shutdown_grace_s: self.shutdown_grace,
+                retention: flexid::service::store::Retention {
+                    snapshots: self.keep_snapshots,
+                    hourly_days: self.keep_hourly_days,
+                    swaps: self.keep_swaps,
+                    alarms: self.keep_alarms,
+                },
             },
         };
         cfg.validate()?;

@@ -3,6 +3,7 @@
 //! [`super::simulate`].
 
 use super::AppState;
+use super::error::{ApiError, ErrorCode};
 use super::routes::{axes, events, reads, samples};
 use axum::Router;
 use std::sync::Arc;
@@ -21,6 +22,9 @@ macro_rules! routes {
             Router::new()
                 $(.route($path, axum::routing::$method($handler)))*
                 .merge(super::page::router())
+                .fallback(not_found)
+                .method_not_allowed_fallback(method_not_allowed)
+                .layer(axum::middleware::from_fn(json_errors))
                 .layer(axum::middleware::from_fn_with_state(state.clone(), super::auth::require_token))
                 .layer(axum::middleware::from_fn(trace_request))
                 .with_state(state)
@@ -69,4 +73,54 @@ async fn trace_request(
     }
     .instrument(span)
     .await
+}
+
+/// 404 `not_found` for a path no route takes.
+async fn not_found(uri: axum::http::Uri) -> ApiError {
+    ApiError::not_found(format!("no route {}", uri.path()))
+}
+
+/// 405 `method_not_allowed`.
+async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        ErrorCode::MethodNotAllowed,
+        format!("{} does not take {method}", uri.path()),
+    )
+}
+
+/// The framework's own refusals (a path that does not decode, a body over axum's limit…)
+/// answered with the API's JSON error body, like every other error.
+async fn json_errors(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let response = next.run(req).await;
+    let status = response.status();
+    let is_json = response
+        .headers()
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    let code = match status.as_u16() {
+        400 => ErrorCode::BadRequest,
+        404 => ErrorCode::NotFound,
+        405 => ErrorCode::MethodNotAllowed,
+        413 => ErrorCode::BodyTooLarge,
+        415 => ErrorCode::UnsupportedMediaType,
+        _ => return response,
+    };
+    if is_json {
+        return response;
+    }
+    let text = axum::body::to_bytes(response.into_body(), 4096)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).into_owned())
+        .unwrap_or_default();
+    let detail = if text.trim().is_empty() {
+        status.canonical_reason().unwrap_or("refused").to_string()
+    } else {
+        text
+    };
+    ApiError::new(code, detail).into_response()
 }

@@ -11,10 +11,8 @@ use crate::model::ModalParams;
 use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Rejection};
 use crate::sample::Sample;
 use crate::sim::Truth;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-
-/// Samples between two snapshots.
-const SNAPSHOT_EVERY: u64 = 10_000;
 
 /// One axis of the service.
 pub struct Axis {
@@ -22,6 +20,13 @@ pub struct Axis {
     pub id: String,
     /// The creation request, as JSON (what the store keeps).
     pub config_json: String,
+    /// Its generation in the store: every store write for this axis names it, and is
+    /// refused once the axis was deleted (even if an axis of the same id was created
+    /// since).
+    pub generation: u64,
+    /// Set (before its rows leave the store) when the axis is deleted: a request still
+    /// using it ends with 410 `axis_deleted`.
+    pub deleted: AtomicBool,
     /// The pipeline.
     pub pipeline: Mutex<AxisPipeline>,
     /// The truth of a simulated axis, at its last sample.
@@ -37,7 +42,41 @@ pub struct Axis {
     pub queue: tokio::sync::Semaphore,
     /// Its counters.
     pub metrics: metrics::AxisMetrics,
+    /// Held by one ingestion (and by a snapshot) at a time, on a blocking thread: a batch
+    /// applied in chunks is not interleaved with another, nor snapshotted half-way.
+    pub ingest: Mutex<()>,
+    /// What the ingest side publishes after each chunk, read without locking the pipeline.
+    pub published: Published,
+    /// Its sample period [s] (fixed at creation).
+    pub period_s: f64,
 }
+
+/// Figures of an axis published by the ingest side (after each chunk applied), so that
+/// `/metrics` and the like never wait for the pipeline's lock.
+#[derive(Debug, Default)]
+pub struct Published {
+    samples: AtomicU64,
+    swaps: AtomicU64,
+    swaps_refused: AtomicU64,
+    alarms: AtomicU64,
+    ekf_resets: AtomicU64,
+    events_end: AtomicU64,
+}
+
+impl Published {
+    fn publish(&self, p: &AxisPipeline) {
+        let set = |a: &AtomicU64, v: u64| a.store(v, Ordering::Relaxed);
+        set(&self.samples, p.samples());
+        set(&self.swaps, p.observer().swaps());
+        set(&self.swaps_refused, p.retuner().refused().total());
+        set(&self.alarms, p.tracker().alarms().len() as u64);
+        set(&self.ekf_resets, p.ekf().map_or(0, |e| e.figures.resets));
+        set(&self.events_end, p.events_since(u64::MAX).1);
+    }
+}
+
+/// Records applied under one hold of the pipeline's lock: readers wait at most this long.
+const APPLY_CHUNK: usize = 4096;
 
 /// How a batch meets a bad record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,7 +90,7 @@ pub enum Delivery {
 /// When [`snapshot`] writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SnapshotPolicy {
-    /// Once [`SNAPSHOT_EVERY`] samples came since the last one.
+    /// Once [`Limits::snapshot_every`] samples came since the last one.
     WhenDue,
     /// Whenever a sample came since the last one (shutdown).
     Always,
@@ -72,7 +111,10 @@ pub fn default_initial() -> ModalParams {
 }
 
 fn valid_id(id: &str) -> bool {
+    // `.` and `..` would never be reached: a path resolves them away.
     (1..=64).contains(&id.len())
+        && id != "."
+        && id != ".."
         && id
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
@@ -83,7 +125,7 @@ fn valid_id(id: &str) -> bool {
 fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<AxisConfig, ApiError> {
     if !valid_id(&req.id) {
         return Err(ApiError::bad_request(
-            "id: 1 to 64 characters from A-Z a-z 0-9 _ . -",
+            "id: 1 to 64 characters from A-Z a-z 0-9 _ . -, not `.` or `..`",
         ));
     }
     if !(req.sample_period_s.is_finite() && req.sample_period_s > 0.0 && req.sample_period_s <= 1.0)
@@ -119,12 +161,25 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
 }
 
 impl Axis {
-    fn new(req: &CreateAxis, cfg: AxisConfig, limits: &Limits) -> Result<Self, ApiError> {
+    fn new(
+        req: &CreateAxis,
+        cfg: AxisConfig,
+        limits: &Limits,
+        generation: u64,
+    ) -> Result<Self, ApiError> {
+        let period_s = cfg.sample_period_s;
         let pipeline = AxisPipeline::new(cfg)
             .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
+        let published = Published::default();
+        published.publish(&pipeline);
         Ok(Self {
+            ingest: Mutex::new(()),
+            published,
+            period_s,
             id: req.id.clone(),
             config_json: serde_json::to_string(req).map_err(ApiError::internal)?,
+            generation,
+            deleted: AtomicBool::new(false),
             pipeline: Mutex::new(pipeline),
             truth: Mutex::new(None),
             snapshot_samples: Mutex::new(0),
@@ -142,15 +197,90 @@ impl Axis {
         limits: &Limits,
     ) -> Result<Self, ServiceError> {
         let req: CreateAxis = serde_json::from_str(&stored.config)?;
+        let axis = Self::new(
+            &req,
+            pipeline_config(&req, None)?,
+            limits,
+            stored.generation,
+        )?;
+        axis.resume_from(snapshot)?;
+        Ok(axis)
+    }
+
+    /// Puts the axis back where `snapshot` (its last in the store) left it: what a restart
+    /// would find. The pipeline is rebuilt, warm-started from the snapshot's observer.
+    fn resume_from(&self, snapshot: Option<&Snapshot>) -> Result<(), ServiceError> {
+        let req: CreateAxis = serde_json::from_str(&self.config_json)?;
         let warm = snapshot
             .and_then(|s| s.record.as_ref())
             .and_then(|r| r.observer.params());
-        let axis = Self::new(&req, pipeline_config(&req, warm)?, limits)?;
+        let mut pipeline = AxisPipeline::new(pipeline_config(&req, warm)?)
+            .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
         if let Some(s) = snapshot {
-            axis.pipeline.lock()?.resume(s.samples, s.t);
-            *axis.snapshot_samples.lock()? = s.samples;
+            pipeline.resume(s.samples, s.t);
         }
-        Ok(axis)
+        self.published.publish(&pipeline);
+        *self.pipeline.lock()? = pipeline;
+        *self.snapshot_samples.lock()? = snapshot.map_or(0, |s| s.samples);
+        *self.stored.lock()? = (0, 0);
+        *self.truth.lock()? = None;
+        Ok(())
+    }
+
+    /// After a failed store write: back to the last snapshot the store holds, so that what
+    /// the axis serves is what a restart would serve and a retry of the refused request
+    /// applies. Logged; a store that cannot even be read leaves the axis as it is.
+    fn roll_back(&self, st: &AppState) {
+        match st.store.last_snapshot(&self.id) {
+            Ok(s) => {
+                if let Err(e) = self.resume_from(s.as_ref()) {
+                    tracing::error!(axis = %self.id, error = %e, "could not roll back");
+                } else {
+                    tracing::warn!(
+                        axis = %self.id,
+                        samples = s.as_ref().map_or(0, |s| s.samples),
+                        "rolled back to the last snapshot in the store"
+                    );
+                }
+            }
+            Err(e) => {
+                tracing::error!(axis = %self.id, error = %e, "could not read the last snapshot to roll back")
+            }
+        }
+    }
+
+    /// The gauges of `/metrics` as last published (the queue depth aside).
+    pub fn gauges(&self) -> metrics::AxisGauges {
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let p = &self.published;
+        metrics::AxisGauges {
+            queue_depth: 0,
+            swaps: get(&p.swaps),
+            swaps_refused: get(&p.swaps_refused),
+            alarms: get(&p.alarms),
+            ekf_resets: get(&p.ekf_resets),
+            samples: get(&p.samples),
+        }
+    }
+
+    /// The sequence number the next event will have, as last published.
+    pub fn published_events(&self) -> u64 {
+        self.published.events_end.load(Ordering::Relaxed)
+    }
+
+    /// 410 `axis_deleted` when the axis was deleted.
+    pub fn check_live(&self) -> Result<(), ApiError> {
+        if self.deleted.load(Ordering::Acquire) {
+            Err(ApiError::new(
+                ErrorCode::AxisDeleted,
+                format!(
+                    "axis '{}' was deleted while this request used it: nothing of it was kept",
+                    self.id
+                ),
+            ))
+        } else {
+            Ok(())
+        }
     }
 
     /// Its summary.
@@ -175,11 +305,13 @@ impl Axis {
     }
 }
 
-/// Creates an axis (the store write is synchronous: call from a blocking context).
+/// Creates an axis (the store write is synchronous: call from a blocking context). Creates
+/// and deletes are ordered by the service's lifecycle lock; the store row is written before
+/// the axis is served.
 pub fn create(st: &AppState, req: &CreateAxis) -> Result<AxisSummary, ApiError> {
     let cfg = pipeline_config(req, None)?;
-    let axis = Arc::new(Axis::new(req, cfg, &st.limits)?);
-    let mut axes = st.axes.write().map_err(ApiError::internal)?;
+    let _life = st.lifecycle.lock().map_err(ApiError::internal)?;
+    let axes = st.axes.read().map_err(ApiError::internal)?;
     if axes.contains_key(&req.id) {
         return Err(ApiError::new(
             ErrorCode::Conflict,
@@ -195,11 +327,42 @@ pub fn create(st: &AppState, req: &CreateAxis) -> Result<AxisSummary, ApiError> 
             ),
         ));
     }
-    st.store.add_axis(&axis.id, &axis.config_json)?;
+    drop(axes);
+    let config_json = serde_json::to_string(req).map_err(ApiError::internal)?;
+    let generation = st.store.add_axis(&req.id, &config_json)?;
+    let axis = Arc::new(Axis::new(req, cfg, &st.limits, generation)?);
     let summary = axis.summary()?;
-    axes.insert(req.id.clone(), axis);
-    tracing::info!(axis = %req.id, "axis created");
+    st.axes
+        .write()
+        .map_err(ApiError::internal)?
+        .insert(req.id.clone(), axis);
+    tracing::info!(axis = %req.id, generation, "axis created");
     Ok(summary)
+}
+
+/// Deletes an axis (synchronous: call from a blocking context): marked deleted (requests
+/// still using it end with 410), its rows removed from the store in one transaction, then
+/// no longer served. A store that refuses the delete leaves the axis as it was.
+pub fn delete(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
+    let _life = st.lifecycle.lock().map_err(ApiError::internal)?;
+    let axis = st.axis(id).ok_or_else(|| ApiError::no_axis(id))?;
+    // Taken with the pipeline's lock: no batch is half-way through while the mark is set.
+    {
+        let _p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        axis.deleted.store(true, Ordering::Release);
+    }
+    if let Err(e) = st.store.remove_axis(id) {
+        axis.deleted.store(false, Ordering::Release);
+        return Err(e.into());
+    }
+    st.axes.write().map_err(ApiError::internal)?.remove(id);
+    if let Ok(mut sim) = axis.simulation.lock()
+        && let Some(task) = sim.take()
+    {
+        task.abort();
+    }
+    tracing::info!(axis = %id, generation = axis.generation, "axis deleted");
+    Ok(axis)
 }
 
 /// Applies `batch` now (call from a blocking context), counts it and, for a simulated axis
@@ -212,33 +375,59 @@ pub fn apply_now(
     truth: Option<Truth>,
 ) -> Result<Outcome, ApiError> {
     let _span = tracing::info_span!("axis", axis = %axis.id).entered();
-    let (applied, rejection) = {
+    let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
+    // A batch is checked whole first (all or nothing); then batch and stream alike are
+    // applied in chunks, the pipeline's lock let go between two, so that readers and a
+    // delete wait for one chunk at most.
+    if delivery == Delivery::Batch {
+        let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        axis.check_live()?;
+        if let Err(r) = p.validate(batch) {
+            drop(p);
+            st.metrics
+                .reject_samples(Reason::from(&r), batch.len() as u64);
+            return Ok(Outcome {
+                applied: Applied::default(),
+                rejection: Some(r),
+            });
+        }
+    }
+    let start = std::time::Instant::now();
+    let mut applied = Applied::default();
+    let mut rejection = None;
+    for (k, chunk) in batch.chunks(APPLY_CHUNK).enumerate() {
         let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
-        let start = std::time::Instant::now();
-        let out = match delivery {
-            Delivery::Stream => p.apply_stream(batch),
-            Delivery::Batch => match p.apply(batch) {
+        // Deleted half-way: the axis is gone, and what was applied with it.
+        axis.check_live()?;
+        let (a, r) = match delivery {
+            Delivery::Stream => p.apply_stream(chunk),
+            Delivery::Batch => match p.apply(chunk) {
                 Ok(a) => (a, None),
                 Err(r) => (Applied::default(), Some(r)),
             },
         };
-        axis.metrics
-            .step
-            .observe_batch(out.0.accepted, start.elapsed().as_secs_f64());
-        out
-    };
+        axis.published.publish(&p);
+        drop(p);
+        applied.accepted += a.accepted;
+        applied.gaps_bridged += a.gaps_bridged;
+        applied.restarts += a.restarts;
+        applied.swaps += a.swaps;
+        if let Some(r) = r {
+            rejection = Some(super::error::shifted(&r, k * APPLY_CHUNK));
+            break;
+        }
+    }
+    axis.metrics
+        .step
+        .observe_batch(applied.accepted, start.elapsed().as_secs_f64());
     axis.metrics.accepted.fetch_add(
         applied.accepted as u64,
         std::sync::atomic::Ordering::Relaxed,
     );
     match &rejection {
         Some(r) => {
-            // A stream stops at the bad record; a batch is turned away whole.
-            let turned_away = match delivery {
-                Delivery::Stream => 1,
-                Delivery::Batch => batch.len() as u64,
-            };
-            st.metrics.reject_samples(Reason::from(r), turned_away);
+            // A stream stops at the bad record (a batch was checked whole before).
+            st.metrics.reject_samples(Reason::from(r), 1);
         }
         None => {
             if let Some(t) = truth {
@@ -263,42 +452,59 @@ pub async fn apply(
 }
 
 /// Writes a snapshot (and the swaps and alarms that came since the last one) as `policy`
-/// says. Synchronous: call from a blocking context.
+/// says, in one store transaction for this axis's generation. Synchronous: call from a
+/// blocking context.
+///
+/// When the write fails the axis is rolled back to the last snapshot the store holds (what
+/// a restart would find): nothing the store could not keep stays applied. An axis deleted
+/// meanwhile fails with [`StoreError::Gone`](super::error::StoreError::Gone) and nothing is
+/// written.
 pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<(), ServiceError> {
-    let (samples, t, record) = {
+    // Never half-way through a batch; one snapshot of an axis at a time.
+    let _ingest = axis.ingest.lock()?;
+    let mut stored = axis.stored.lock()?;
+    let (samples, t, record, swaps, alarms, totals) = {
         let p = axis.pipeline.lock()?;
-        (p.samples(), p.last_t(), SnapshotRecord::of(&p))
-    };
-    let Some(t) = t else { return Ok(()) };
-    {
+        let Some(t) = p.last_t() else { return Ok(()) };
+        let samples = p.samples();
         let last = *axis.snapshot_samples.lock()?;
         let due = match policy {
-            SnapshotPolicy::WhenDue => samples >= last + SNAPSHOT_EVERY,
+            SnapshotPolicy::WhenDue => samples >= last + st.limits.snapshot_every,
             SnapshotPolicy::Always => true,
         };
         if samples == last || !due {
             return Ok(());
         }
-    }
-    st.store.add_snapshot(&axis.id, t, samples, &record)?;
-    let mut stored = axis.stored.lock()?;
-    // Only what came since the last snapshot is copied out of the pipeline.
-    let ((swaps, swaps_total), alarms, alarms_total) = {
-        let p = axis.pipeline.lock()?;
+        // Only what came since the last snapshot is copied out of the pipeline.
+        let (swaps, swaps_total) = p.swaps_since(stored.0);
         let all = p.tracker().alarms();
+        let alarms = all[(stored.1 as usize).min(all.len())..].to_vec();
+        let swaps: Vec<_> = swaps.iter().map(|s| (s.t, s.version, s.params)).collect();
         (
-            p.swaps_since(stored.0),
-            all[(stored.1 as usize).min(all.len())..].to_vec(),
-            all.len() as u64,
+            samples,
+            t,
+            SnapshotRecord::of(&p),
+            swaps,
+            alarms,
+            (swaps_total, all.len() as u64),
         )
     };
-    for s in &swaps {
-        st.store.add_swap(&axis.id, s.t, s.version, &s.params)?;
+    let written = st.store.commit_snapshot(
+        &axis.id,
+        axis.generation,
+        (t, samples, &record),
+        &swaps,
+        &alarms,
+    );
+    if let Err(e) = written {
+        drop(stored);
+        if e.failure() != super::error::StoreFailure::Gone {
+            tracing::error!(axis = %axis.id, samples, error = %e, "snapshot failed");
+            axis.roll_back(st);
+        }
+        return Err(e.into());
     }
-    for a in &alarms {
-        st.store.add_alarm(&axis.id, a)?;
-    }
-    *stored = (swaps_total, alarms_total);
+    *stored = totals;
     *axis.snapshot_samples.lock()? = samples;
     Ok(())
 }
@@ -306,8 +512,11 @@ pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<()
 /// [`snapshot`] when due, on a blocking thread: what an acknowledgement waits for.
 pub async fn commit(st: &Arc<AppState>, axis: &Arc<Axis>) -> Result<(), ApiError> {
     let (st, axis) = (st.clone(), axis.clone());
-    tokio::task::spawn_blocking(move || snapshot(&st, &axis, SnapshotPolicy::WhenDue))
-        .await
-        .map_err(ApiError::internal)??;
-    Ok(())
+    tokio::task::spawn_blocking(move || {
+        axis.check_live()?;
+        snapshot(&st, &axis, SnapshotPolicy::WhenDue)?;
+        axis.check_live()
+    })
+    .await
+    .map_err(ApiError::internal)?
 }

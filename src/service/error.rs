@@ -24,14 +24,21 @@ pub enum ErrorCode {
     Unauthorized,
     /// 403: `--max-axes` reached.
     AxisLimit,
-    /// 404: no such axis.
+    /// 404: no such axis (or no such route).
     NotFound,
+    /// 405: a route that does not take this method.
+    MethodNotAllowed,
     /// 408: a streamed request or WebSocket lasted past `--max-stream-s`.
     StreamTooLong,
     /// 408: no byte for `--idle-timeout`.
     IdleTimeout,
+    /// 408: a whole body (not a stream) took longer than `--max-body-s` to arrive.
+    BodyTimeout,
     /// 409: the axis exists.
     Conflict,
+    /// 410: the axis was deleted while this request used it; nothing of the request is
+    /// kept.
+    AxisDeleted,
     /// 409: the sensitivity needs more contiguous samples.
     NotEnoughData,
     /// 409: the sensitivity could not be computed.
@@ -58,6 +65,14 @@ pub enum ErrorCode {
     Internal,
     /// 503: the service is shutting down.
     ShuttingDown,
+    /// 503: the store cannot be written now (read-only, locked); nothing of the request
+    /// is kept.
+    StoreUnavailable,
+    /// 503: `--max-connections` connections are open, each with a request in flight.
+    TooManyConnections,
+    /// 507: the store is full (disk full, file-size limit); nothing of the request is
+    /// kept.
+    StoreFull,
 }
 
 impl ErrorCode {
@@ -70,6 +85,7 @@ impl ErrorCode {
             ErrorCode::Unauthorized => "unauthorized",
             ErrorCode::AxisLimit => "axis_limit",
             ErrorCode::NotFound => "not_found",
+            ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::StreamTooLong => "stream_too_long",
             ErrorCode::IdleTimeout => "idle_timeout",
             ErrorCode::Conflict => "conflict",
@@ -86,6 +102,11 @@ impl ErrorCode {
             ErrorCode::Busy => "busy",
             ErrorCode::Internal => "internal",
             ErrorCode::ShuttingDown => "shutting_down",
+            ErrorCode::AxisDeleted => "axis_deleted",
+            ErrorCode::BodyTimeout => "body_timeout",
+            ErrorCode::TooManyConnections => "too_many_connections",
+            ErrorCode::StoreUnavailable => "store_unavailable",
+            ErrorCode::StoreFull => "store_full",
         }
     }
 
@@ -98,7 +119,10 @@ impl ErrorCode {
             ErrorCode::Unauthorized => StatusCode::UNAUTHORIZED,
             ErrorCode::AxisLimit => StatusCode::FORBIDDEN,
             ErrorCode::NotFound => StatusCode::NOT_FOUND,
-            ErrorCode::StreamTooLong | ErrorCode::IdleTimeout => StatusCode::REQUEST_TIMEOUT,
+            ErrorCode::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            ErrorCode::StreamTooLong | ErrorCode::IdleTimeout | ErrorCode::BodyTimeout => {
+                StatusCode::REQUEST_TIMEOUT
+            }
             ErrorCode::Conflict | ErrorCode::NotEnoughData | ErrorCode::NotComputable => {
                 StatusCode::CONFLICT
             }
@@ -111,7 +135,11 @@ impl ErrorCode {
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
             ErrorCode::Busy => StatusCode::TOO_MANY_REQUESTS,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
-            ErrorCode::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::ShuttingDown
+            | ErrorCode::StoreUnavailable
+            | ErrorCode::TooManyConnections => StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::AxisDeleted => StatusCode::GONE,
+            ErrorCode::StoreFull => StatusCode::INSUFFICIENT_STORAGE,
         }
     }
 }
@@ -162,12 +190,26 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    /// A new error, with the status of its code.
+    /// The longest `detail` [bytes].
+    pub const MAX_DETAIL: usize = 512;
+
+    /// A new error, with the status of its code. A detail longer than
+    /// [`ApiError::MAX_DETAIL`] bytes (one that quotes the offending input, say) is cut
+    /// there.
     pub fn new(code: ErrorCode, detail: impl Into<String>) -> Self {
+        let mut detail = detail.into();
+        if detail.len() > Self::MAX_DETAIL {
+            let mut end = Self::MAX_DETAIL;
+            while !detail.is_char_boundary(end) {
+                end -= 1;
+            }
+            detail.truncate(end);
+            detail.push_str("… (cut)");
+        }
         Self {
             status: code.status(),
             error: code,
-            detail: detail.into(),
+            detail,
             index: None,
             accepted: None,
         }
@@ -198,14 +240,7 @@ impl ApiError {
     /// of the first record of the batch the pipeline saw; the error names the record by
     /// its index in the request, `accepted` says how many records were applied.
     pub fn rejected(r: &Rejection, offset: usize, accepted: Option<usize>) -> Self {
-        let mut r = r.clone();
-        match &mut r {
-            Rejection::NonFinite { index, .. }
-            | Rejection::TimeNotIncreasing { index, .. }
-            | Rejection::PeriodMismatch { index, .. }
-            | Rejection::ForeignPeriod { index, .. }
-            | Rejection::TimeOutOfRange { index, .. } => *index += offset,
-        }
+        let r = shifted(r, offset);
         let mut e = Self::new(ErrorCode::from(&r), r.to_string()).at(r.index());
         e.accepted = accepted;
         e
@@ -216,6 +251,19 @@ impl ApiError {
         self.index = Some(index);
         self
     }
+}
+
+/// `r` with its record counted `offset` further (its index in a larger whole).
+pub fn shifted(r: &Rejection, offset: usize) -> Rejection {
+    let mut r = r.clone();
+    match &mut r {
+        Rejection::NonFinite { index, .. }
+        | Rejection::TimeNotIncreasing { index, .. }
+        | Rejection::PeriodMismatch { index, .. }
+        | Rejection::ForeignPeriod { index, .. }
+        | Rejection::TimeOutOfRange { index, .. } => *index += offset,
+    }
+    r
 }
 
 impl IntoResponse for ApiError {
@@ -240,6 +288,64 @@ pub enum StoreError {
     /// A snapshot record of a version this build does not read.
     #[error("store: snapshot record version {0} is unknown")]
     UnknownVersion(u32),
+    /// The axis has no row of the generation written for: it was deleted (and perhaps
+    /// created again) meanwhile.
+    #[error("store: axis '{0}' was deleted")]
+    Gone(String),
+    /// A zero-byte file where a store was expected.
+    #[error(
+        "store: {} is an empty file, not a database (truncated?); remove it to start a new store",
+        .0.display()
+    )]
+    Empty(std::path::PathBuf),
+    /// Another process serves this store.
+    #[error("store: {0}")]
+    Locked(String),
+    /// The store opened but refused the first write.
+    #[error(
+        "store: {} cannot be written ({cause}); flexid needs a writable store (and directory, for its -wal and -shm files)",
+        path.display()
+    )]
+    NotWritable {
+        /// The store.
+        path: std::path::PathBuf,
+        /// What SQLite said.
+        cause: rusqlite::Error,
+    },
+}
+
+/// What kind of failure a store error is, for the answer to a client.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StoreFailure {
+    /// No room: disk full, a file-size limit (`EFBIG`), a write that failed.
+    Full,
+    /// Cannot be written now: read-only, locked, busy.
+    Unavailable,
+    /// The axis was deleted meanwhile.
+    Gone,
+    /// Anything else (a fault of the service).
+    Other,
+}
+
+impl StoreError {
+    /// The kind of this failure.
+    pub fn failure(&self) -> StoreFailure {
+        use rusqlite::ErrorCode as C;
+        match self {
+            StoreError::Gone(_) => StoreFailure::Gone,
+            StoreError::Locked(_) | StoreError::NotWritable { .. } => StoreFailure::Unavailable,
+            StoreError::Sqlite(rusqlite::Error::SqliteFailure(e, _)) => match e.code {
+                C::DiskFull | C::SystemIoFailure => StoreFailure::Full,
+                C::ReadOnly
+                | C::DatabaseBusy
+                | C::DatabaseLocked
+                | C::CannotOpen
+                | C::PermissionDenied => StoreFailure::Unavailable,
+                _ => StoreFailure::Other,
+            },
+            _ => StoreFailure::Other,
+        }
+    }
 }
 
 /// A setting `flexid serve` refuses to start with.
@@ -300,6 +406,7 @@ impl From<ServiceError> for ApiError {
     fn from(e: ServiceError) -> Self {
         match e {
             ServiceError::Refused(e) => e,
+            ServiceError::Store(e) => e.into(),
             e => ApiError::internal(e),
         }
     }
@@ -307,7 +414,33 @@ impl From<ServiceError> for ApiError {
 
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
-        ApiError::internal(e)
+        match e.failure() {
+            StoreFailure::Gone => ApiError::new(
+                ErrorCode::AxisDeleted,
+                "the axis was deleted while this request used it: nothing of it was kept",
+            ),
+            StoreFailure::Full => {
+                tracing::error!(cause = %e, "store write failed: no room");
+                ApiError::new(
+                    ErrorCode::StoreFull,
+                    format!(
+                        "the store has no room ({e}): nothing of this request was kept, the axis is \
+                         back at its last snapshot; send again from its `samples` when there is room"
+                    ),
+                )
+            }
+            StoreFailure::Unavailable => {
+                tracing::error!(cause = %e, "store write failed: unavailable");
+                ApiError::new(
+                    ErrorCode::StoreUnavailable,
+                    format!(
+                        "the store cannot be written ({e}): nothing of this request was kept, the \
+                         axis is back at its last snapshot; send again from its `samples` later"
+                    ),
+                )
+            }
+            StoreFailure::Other => ApiError::internal(e),
+        }
     }
 }
 
@@ -380,6 +513,12 @@ mod tests {
             (ErrorCode::Busy, 429, "busy"),
             (ErrorCode::Internal, 500, "internal"),
             (ErrorCode::ShuttingDown, 503, "shutting_down"),
+            (ErrorCode::AxisDeleted, 410, "axis_deleted"),
+            (ErrorCode::StoreUnavailable, 503, "store_unavailable"),
+            (ErrorCode::StoreFull, 507, "store_full"),
+            (ErrorCode::BodyTimeout, 408, "body_timeout"),
+            (ErrorCode::TooManyConnections, 503, "too_many_connections"),
+            (ErrorCode::MethodNotAllowed, 405, "method_not_allowed"),
         ] {
             let e = ApiError::new(code, "x");
             assert_eq!((e.status.as_u16(), e.error.as_str()), (status, text));

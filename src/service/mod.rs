@@ -12,6 +12,7 @@
 pub mod api;
 pub mod auth;
 pub mod axis;
+pub mod conn;
 pub mod demo;
 pub mod error;
 pub mod ingest;
@@ -30,7 +31,7 @@ use error::{ConfigError, ServiceError};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 use store::Store;
 use tokio::net::TcpListener;
 
@@ -51,6 +52,21 @@ pub struct Limits {
     pub idle_timeout_s: f64,
     /// Ingestion requests per axis at once, applying or waiting (429 `busy` beyond).
     pub queue_depth: usize,
+    /// Samples between two snapshots of an axis.
+    pub snapshot_every: u64,
+    /// Longest a whole body (JSON, CSV, an axis, a simulation) may take to arrive [s]
+    /// (408 `body_timeout`); streams have `max_stream_s`.
+    pub max_body_s: f64,
+    /// Most connections at once (`None`: the descriptor limit, raised at start, less a
+    /// reserve).
+    pub max_connections: Option<usize>,
+    /// Longest a connection may wait for a whole request head [s]: a half-sent head or an
+    /// idle keep-alive connection.
+    pub header_timeout_s: f64,
+    /// Longest the connections may take to finish at shutdown [s].
+    pub shutdown_grace_s: f64,
+    /// What the store keeps of each axis.
+    pub retention: store::Retention,
 }
 
 impl Default for Limits {
@@ -62,6 +78,12 @@ impl Default for Limits {
             max_stream_s: 3600.0,
             idle_timeout_s: 30.0,
             queue_depth: 4,
+            snapshot_every: 10_000,
+            max_body_s: 120.0,
+            max_connections: None,
+            header_timeout_s: 10.0,
+            shutdown_grace_s: 3.0,
+            retention: store::Retention::default(),
         }
     }
 }
@@ -82,6 +104,20 @@ impl Limits {
         positive("max_stream_s", self.max_stream_s)?;
         positive("idle_timeout_s", self.idle_timeout_s)?;
         positive("queue_depth", self.queue_depth as f64)?;
+        positive("snapshot_every", self.snapshot_every as f64)?;
+        positive("max_body_s", self.max_body_s)?;
+        positive("header_timeout_s", self.header_timeout_s)?;
+        positive("shutdown_grace_s", self.shutdown_grace_s)?;
+        if let Some(n) = self.max_connections {
+            positive("max_connections", n as f64)?;
+        }
+        positive("keep_snapshots", self.retention.snapshots as f64)?;
+        if !(self.retention.hourly_days.is_finite() && self.retention.hourly_days >= 0.0) {
+            return Err(ConfigError::NotPositive {
+                name: "keep_hourly_days",
+                value: self.retention.hourly_days,
+            });
+        }
         if self.queue_depth > tokio::sync::Semaphore::MAX_PERMITS {
             return Err(ConfigError::QueueTooDeep(self.queue_depth));
         }
@@ -93,6 +129,9 @@ impl Limits {
 pub struct AppState {
     /// The axes by id.
     pub axes: RwLock<BTreeMap<String, Arc<Axis>>>,
+    /// Orders the creation and deletion of axes (with their store writes); held only on
+    /// blocking threads.
+    pub lifecycle: Mutex<()>,
     /// The store.
     pub store: Store,
     /// Becomes `true` when the service shuts down (endless responses end on it).
@@ -103,6 +142,8 @@ pub struct AppState {
     pub token: Option<String>,
     /// Service-wide counters.
     pub metrics: metrics::Metrics,
+    /// The exclusive hold of the store (the binary's; absent in memory or in tests).
+    pub lock: Option<StoreLock>,
 }
 
 /// Settings of `flexid serve`.
@@ -143,10 +184,67 @@ impl ServeConfig {
         self.limits.validate()
     }
 
-    /// Opens the store and restores the axes with these limits and token.
+    /// Takes the store for this process (see [`StoreLock`]), opens it and restores the axes
+    /// with these limits and token.
     pub fn open_state(&self) -> Result<Arc<AppState>, ServiceError> {
         self.validate()?;
-        AppState::open_with(self.db.as_deref(), self.limits, self.token.clone())
+        let lock = self.db.as_deref().map(StoreLock::take).transpose()?;
+        AppState::open_inner(self.db.as_deref(), self.limits, self.token.clone(), lock)
+    }
+}
+
+/// The exclusive hold of a store by one process: an advisory lock (`flock`) on
+/// `<db>.lock`, held for the life of the process (the kernel lets it go however the
+/// process ends), the file naming the holder's pid. A second `flexid serve` on the same
+/// store is refused at start, naming the holder.
+#[derive(Debug)]
+pub struct StoreLock {
+    _file: std::fs::File,
+    /// The lock file.
+    pub path: PathBuf,
+}
+
+impl StoreLock {
+    /// Takes the lock of the store at `db`.
+    pub fn take(db: &std::path::Path) -> Result<Self, error::StoreError> {
+        use std::io::{Read, Seek, Write};
+        let mut name = db.as_os_str().to_owned();
+        name.push(".lock");
+        let path = PathBuf::from(name);
+        let locked = |detail: String| error::StoreError::Locked(detail);
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| locked(format!("cannot open the lock file {}: {e}", path.display())))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = holder.trim();
+                let holder = if holder.is_empty() { "unknown" } else { holder };
+                return Err(locked(format!(
+                    "{} is in use by another flexid process (pid {holder}, holding {}); \
+                     stop it first, or give this one another --db",
+                    db.display(),
+                    path.display()
+                )));
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(locked(format!("cannot lock {}: {e}", path.display())));
+            }
+        }
+        let pid = std::process::id();
+        let write = file
+            .set_len(0)
+            .and_then(|_| file.rewind())
+            .and_then(|_| writeln!(file, "{pid}"))
+            .and_then(|_| file.sync_all());
+        write.map_err(|e| locked(format!("cannot write {}: {e}", path.display())))?;
+        Ok(Self { _file: file, path })
     }
 }
 
@@ -163,15 +261,27 @@ impl AppState {
         limits: Limits,
         token: Option<String>,
     ) -> Result<Arc<Self>, ServiceError> {
+        Self::open_inner(db, limits, token, None)
+    }
+
+    fn open_inner(
+        db: Option<&std::path::Path>,
+        limits: Limits,
+        token: Option<String>,
+        lock: Option<StoreLock>,
+    ) -> Result<Arc<Self>, ServiceError> {
         limits.validate()?;
         let store = Store::open(db)?;
+        store.set_retention(limits.retention);
         let state = Arc::new(Self {
             axes: RwLock::new(BTreeMap::new()),
+            lifecycle: Mutex::new(()),
             store,
             closing: tokio::sync::watch::Sender::new(false),
             limits,
             token,
             metrics: metrics::Metrics::default(),
+            lock,
         });
         for stored in state.store.axes()? {
             let snapshot = state.store.last_snapshot(&stored.id)?;
@@ -197,18 +307,26 @@ impl AppState {
         self.axes.read().ok()?.get(id).cloned()
     }
 
-    /// Writes a snapshot of every axis (on shutdown).
-    pub fn snapshot_all(&self) {
+    /// Writes a snapshot of every axis (on shutdown); the ids of the axes whose snapshot
+    /// failed (logged).
+    pub fn snapshot_all(&self) -> Vec<String> {
         let axes: Vec<Arc<Axis>> = self
             .axes
             .read()
             .map(|a| a.values().cloned().collect())
             .unwrap_or_default();
+        let mut failed = vec![];
         for axis in axes {
-            if let Err(e) = axis::snapshot(self, &axis, SnapshotPolicy::Always) {
-                tracing::warn!(axis = %axis.id, error = %e, "snapshot failed");
+            match axis::snapshot(self, &axis, SnapshotPolicy::Always) {
+                Ok(()) => {}
+                Err(ServiceError::Store(e)) if e.failure() == error::StoreFailure::Gone => {}
+                Err(e) => {
+                    tracing::error!(axis = %axis.id, error = %e, "final snapshot failed");
+                    failed.push(axis.id.clone());
+                }
             }
         }
+        failed
     }
 }
 
@@ -223,12 +341,16 @@ pub async fn serve(
     let shutdown = async move {
         shutdown.await;
         // Endless responses (SSE, WebSocket, streamed bodies) and simulations end on this;
-        // axum stops accepting and waits for the requests in flight.
+        // the accept loop stops and the connections finish (see `conn`).
         signalled.closing.send_replace(true);
     };
-    axum::serve(listener, app)
-        .with_graceful_shutdown(shutdown)
-        .await?;
+    let limits = conn::ConnLimits {
+        max_connections: state.limits.max_connections,
+        header_timeout_s: state.limits.header_timeout_s,
+        shutdown_grace_s: state.limits.shutdown_grace_s,
+    };
+    // Idle and half-open connections are closed at once, the others within the grace.
+    conn::serve(listener, app, limits, shutdown).await;
     let simulations: Vec<_> = state
         .axes
         .read()
@@ -242,13 +364,46 @@ pub async fn serve(
         let _ = task.await;
     }
     let s = state.clone();
-    let _ = tokio::task::spawn_blocking(move || {
-        s.snapshot_all();
-        s.store.checkpoint()
+    let failed = tokio::task::spawn_blocking(move || {
+        let failed = s.snapshot_all();
+        if let Err(e) = s.store.checkpoint() {
+            tracing::warn!(error = %e, "final checkpoint failed (the WAL keeps every commit)");
+        }
+        failed
     })
-    .await;
+    .await
+    .map_err(std::io::Error::other)?;
+    if !failed.is_empty() {
+        return Err(std::io::Error::other(format!(
+            "the final snapshot of {} axes failed ({}): their samples since their last snapshot are lost",
+            failed.len(),
+            failed.join(", ")
+        )));
+    }
     tracing::info!("stopped: queues drained, every axis snapshotted, store flushed");
     Ok(())
+}
+
+/// Makes `SIGXFSZ` harmless: past a file-size limit (`ulimit -f`) a write then fails with
+/// `EFBIG`, which the store answers as 507 `store_full`, instead of the signal ending the
+/// process without a word. Each signal is logged. Call inside the runtime, at start.
+pub fn ignore_file_size_signal() {
+    #[cfg(target_os = "linux")]
+    {
+        const SIGXFSZ: i32 = 25;
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::from_raw(SIGXFSZ)) {
+            Ok(mut s) => {
+                tokio::spawn(async move {
+                    while s.recv().await.is_some() {
+                        tracing::error!(
+                            "SIGXFSZ: a write went past the file-size limit (ulimit -f); the store refuses it"
+                        );
+                    }
+                });
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot catch SIGXFSZ"),
+        }
+    }
 }
 
 /// Completes on Ctrl-C or SIGTERM.

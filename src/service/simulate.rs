@@ -44,12 +44,7 @@ pub fn spawn_simulation(
             "duration_s = {d}: must be finite and > 0"
         )));
     }
-    let period = axis
-        .pipeline
-        .lock()
-        .map_err(ApiError::internal)?
-        .config()
-        .sample_period_s;
+    let period = axis.period_s;
     if (period / scenario.sample_period_s - 1.0).abs() > 1e-9 {
         return Err(ApiError::bad_request(format!(
             "scenario '{}' samples at {} s, the axis at {period} s",
@@ -65,12 +60,14 @@ pub fn spawn_simulation(
     let per_tick = ((TICK.as_secs_f64() * req.speed / period).round() as u64).max(1);
     let task_axis = axis.clone();
     let task = tokio::spawn(async move {
-        let offset = task_axis
-            .pipeline
-            .lock()
-            .ok()
-            .and_then(|p| p.last_t())
-            .map_or(0.0, |t| t + period);
+        let reader = task_axis.clone();
+        let offset = tokio::task::spawn_blocking(move || {
+            reader.pipeline.lock().ok().and_then(|p| p.last_t())
+        })
+        .await
+        .ok()
+        .flatten()
+        .map_or(0.0, |t| t + period);
         let mut done = 0u64;
         let mut interval = tokio::time::interval(TICK);
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -136,9 +133,10 @@ pub fn spawn_simulation(
 pub async fn start(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
-    body: axum::body::Bytes,
+    body: axum::body::Body,
 ) -> Result<(StatusCode, Json<SimulationStarted>), ApiError> {
     let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
+    let body = super::routes::whole_body(&st, body).await?;
     let req: SimulateRequest = serde_json::from_slice(&body)
         .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("simulate: {e}")))?;
     Ok((

@@ -21,6 +21,31 @@ use std::sync::Mutex;
 /// await.
 pub struct Store {
     conn: Mutex<Connection>,
+    retention: Mutex<Retention>,
+}
+
+/// What the store keeps of each axis; older rows are pruned as each snapshot is committed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Retention {
+    /// The newest snapshots kept.
+    pub snapshots: u64,
+    /// Besides, the first snapshot of each hour (of the axis's time) for this many days.
+    pub hourly_days: f64,
+    /// The newest swaps kept.
+    pub swaps: u64,
+    /// The newest drift alarms kept.
+    pub alarms: u64,
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Self {
+            snapshots: 100,
+            hourly_days: 30.0,
+            swaps: 1000,
+            alarms: 1000,
+        }
+    }
 }
 
 /// An axis as stored: its id and its creation request (JSON).
@@ -30,6 +55,8 @@ pub struct StoredAxis {
     pub id: String,
     /// The creation request, as JSON.
     pub config: String,
+    /// Its generation: a number given once per creation (0 for axes of before).
+    pub generation: u64,
 }
 
 /// Modal parameters as a snapshot keeps them (SI, the names of the wire).
@@ -153,16 +180,62 @@ pub struct Snapshot {
     pub record: Option<SnapshotRecord>,
 }
 
+/// One alarm as the store keeps it (what [`Store::commit_snapshot`] writes).
+pub type AlarmRow = crate::ident::drift::Alarm;
+
+/// One swap as the store keeps it: `(t, version, params)`.
+pub type SwapRow = (f64, u64, ModalParams);
+
 impl Store {
-    /// Opens (creating if needed) the database at `path`, or an in-memory one.
+    /// Opens (creating if needed) the database at `path`, or an in-memory one, and proves
+    /// it writable: a store that cannot take a write is refused here, at start, rather than
+    /// at the first acknowledgement.
+    ///
+    /// Commits are `synchronous = FULL`: in WAL mode each commit (a created or deleted axis,
+    /// an acknowledged snapshot) is on disk when it returns, across a power loss too.
     pub fn open(path: Option<&Path>) -> Result<Self, StoreError> {
+        if let Some(p) = path
+            && let Ok(meta) = std::fs::metadata(p)
+            && meta.is_file()
+            && meta.len() == 0
+        {
+            // SQLite takes a zero-byte file for a new database: it is more likely a store
+            // lost (truncated) than one never used.
+            return Err(StoreError::Empty(p.to_path_buf()));
+        }
         let conn = match path {
             Some(p) => Connection::open(p)?,
             None => Connection::open_in_memory()?,
         };
+        let not_writable = |e: rusqlite::Error| match path {
+            Some(p) => StoreError::NotWritable {
+                path: p.to_path_buf(),
+                cause: e,
+            },
+            None => StoreError::Sqlite(e),
+        };
+        conn.busy_timeout(std::time::Duration::from_secs(2))?;
+        Self::prepare(&conn).map_err(not_writable)?;
+        Ok(Self {
+            conn: Mutex::new(conn),
+            retention: Mutex::new(Retention::default()),
+        })
+    }
+
+    /// Keeps what `retention` says from the next snapshot on.
+    pub fn set_retention(&self, retention: Retention) {
+        if let Ok(mut r) = self.retention.lock() {
+            *r = retention;
+        }
+    }
+
+    /// The schema (created or migrated) and the proof of writability: a committed write.
+    fn prepare(conn: &Connection) -> rusqlite::Result<()> {
         conn.execute_batch(
-            "PRAGMA journal_mode = WAL;
-             PRAGMA synchronous = NORMAL;
+            "PRAGMA auto_vacuum = INCREMENTAL;
+             PRAGMA journal_mode = WAL;
+             PRAGMA synchronous = FULL;
+             PRAGMA foreign_keys = OFF;
              CREATE TABLE IF NOT EXISTS axes (id TEXT PRIMARY KEY, config TEXT NOT NULL);
              CREATE TABLE IF NOT EXISTS snapshots (
                  axis TEXT NOT NULL, t REAL NOT NULL, samples INTEGER NOT NULL, params TEXT NOT NULL,
@@ -171,11 +244,26 @@ impl Store {
                  axis TEXT NOT NULL, t REAL NOT NULL, version INTEGER NOT NULL, params TEXT NOT NULL);
              CREATE TABLE IF NOT EXISTS alarms (
                  axis TEXT NOT NULL, t REAL NOT NULL, parameter TEXT NOT NULL, z REAL NOT NULL,
-                 expected REAL NOT NULL, observed REAL NOT NULL, position_m REAL NOT NULL);",
+                 expected REAL NOT NULL, observed REAL NOT NULL, position_m REAL NOT NULL);
+             CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
+             CREATE INDEX IF NOT EXISTS swaps_axis ON swaps (axis);
+             CREATE INDEX IF NOT EXISTS alarms_axis ON alarms (axis);",
         )?;
-        Ok(Self {
-            conn: Mutex::new(conn),
-        })
+        // Stores of before generations: every axis is of generation 0.
+        let has_generation = conn
+            .prepare("SELECT 1 FROM pragma_table_info('axes') WHERE name = 'generation'")?
+            .exists([])?;
+        if !has_generation {
+            conn.execute_batch(
+                "ALTER TABLE axes ADD COLUMN generation INTEGER NOT NULL DEFAULT 0;",
+            )?;
+        }
+        conn.execute(
+            "INSERT INTO meta (key, value) VALUES ('opened', 1)
+             ON CONFLICT (key) DO UPDATE SET value = value + 1",
+            [],
+        )?;
+        Ok(())
     }
 
     fn with<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T, StoreError> {
@@ -183,61 +271,154 @@ impl Store {
         Ok(f(&conn)?)
     }
 
-    /// Records a new axis.
-    pub fn add_axis(&self, id: &str, config: &str) -> Result<(), StoreError> {
-        self.with(|c| {
-            c.execute(
-                "INSERT OR REPLACE INTO axes (id, config) VALUES (?1, ?2)",
-                params![id, config],
-            )
-            .map(|_| ())
+    fn with_mut<T>(
+        &self,
+        f: impl FnOnce(&mut Connection) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
+        f(&mut conn)
+    }
+
+    /// Records a new axis and returns its generation, a number never given before in this
+    /// store. Whatever rows an earlier axis of the same id left are removed with it: a new
+    /// axis starts empty.
+    pub fn add_axis(&self, id: &str, config: &str) -> Result<u64, StoreError> {
+        self.with_mut(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            let generation: i64 = tx.query_row(
+                "INSERT INTO meta (key, value) VALUES ('generation', 1)
+                 ON CONFLICT (key) DO UPDATE SET value = value + 1 RETURNING value",
+                [],
+                |r| r.get(0),
+            )?;
+            for table in ["snapshots", "swaps", "alarms"] {
+                tx.execute(&format!("DELETE FROM {table} WHERE axis = ?1"), params![id])?;
+            }
+            tx.execute(
+                "INSERT OR REPLACE INTO axes (id, config, generation) VALUES (?1, ?2, ?3)",
+                params![id, config, generation],
+            )?;
+            tx.commit()?;
+            Ok(generation as u64)
         })
     }
 
-    /// Forgets an axis and everything about it.
+    /// Forgets an axis and everything about it, in one transaction.
     pub fn remove_axis(&self, id: &str) -> Result<(), StoreError> {
-        self.with(|c| {
+        self.with_mut(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             for table in [
                 "axes WHERE id",
                 "snapshots WHERE axis",
                 "swaps WHERE axis",
                 "alarms WHERE axis",
             ] {
-                c.execute(&format!("DELETE FROM {table} = ?1"), params![id])?;
+                tx.execute(&format!("DELETE FROM {table} = ?1"), params![id])?;
             }
+            tx.commit()?;
             Ok(())
         })
+    }
+
+    /// The generation of the axis `id` in the store, `None` when it has no row.
+    pub fn generation(&self, id: &str) -> Result<Option<u64>, StoreError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT generation FROM axes WHERE id = ?1",
+                params![id],
+                |r| r.get::<_, i64>(0),
+            )
+            .optional()
+            .map(|g| g.map(|g| g as u64))
+        })
+    }
+
+    /// Commits a snapshot of the axis `id` of `generation`, with the swaps and alarms that
+    /// came since the last one, in one transaction (all or nothing; durable when this
+    /// returns). [`StoreError::Gone`] when the store holds no axis `id` of that generation
+    /// (deleted, or deleted and created again): nothing is written for it.
+    pub fn commit_snapshot(
+        &self,
+        id: &str,
+        generation: u64,
+        snapshot: (f64, u64, &SnapshotRecord),
+        swaps: &[SwapRow],
+        alarms: &[AlarmRow],
+    ) -> Result<(), StoreError> {
+        let (t, samples, record) = snapshot;
+        let text = serde_json::to_string(record)?;
+        let keep = self.retention.lock().map(|r| *r).unwrap_or_default();
+        let swap_texts = swaps
+            .iter()
+            .map(|(_, _, p)| serde_json::to_string(&Params::from(p)))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.with_mut(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            let stored: Option<i64> = tx
+                .query_row(
+                    "SELECT generation FROM axes WHERE id = ?1",
+                    params![id],
+                    |r| r.get(0),
+                )
+                .optional()?;
+            if stored != Some(generation as i64) {
+                return Err(StoreError::Gone(id.to_string()));
+            }
+            tx.execute(
+                "INSERT OR REPLACE INTO snapshots (axis, t, samples, params) VALUES (?1, ?2, ?3, ?4)",
+                params![id, t, samples as i64, text],
+            )?;
+            for ((t, version, _), text) in swaps.iter().zip(&swap_texts) {
+                tx.execute(
+                    "INSERT INTO swaps (axis, t, version, params) VALUES (?1, ?2, ?3, ?4)",
+                    params![id, t, *version as i64, text],
+                )?;
+            }
+            for a in alarms {
+                tx.execute(
+                    "INSERT INTO alarms (axis, t, parameter, z, expected, observed, position_m) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                    params![id, a.t, a.parameter, a.z, a.expected, a.observed, a.position_m],
+                )?;
+            }
+            Self::prune(&tx, id, t, &keep)?;
+            tx.commit()?;
+            Ok(())
+        })
+    }
+
+    /// Removes what `keep` does not keep of the axis `id`, whose last sample is at `t`.
+    fn prune(c: &Connection, id: &str, t: f64, keep: &Retention) -> rusqlite::Result<()> {
+        c.execute(
+            "DELETE FROM snapshots WHERE axis = ?1
+               AND samples NOT IN (SELECT samples FROM snapshots WHERE axis = ?1 ORDER BY samples DESC LIMIT ?2)
+               AND NOT (t >= ?3 AND samples IN
+                   (SELECT MIN(samples) FROM snapshots WHERE axis = ?1 GROUP BY CAST(t / 3600 AS INTEGER)))",
+            params![id, keep.snapshots as i64, t - keep.hourly_days * 86_400.0],
+        )?;
+        for (table, n) in [("swaps", keep.swaps), ("alarms", keep.alarms)] {
+            c.execute(
+                &format!(
+                    "DELETE FROM {table} WHERE axis = ?1 AND rowid NOT IN
+                       (SELECT rowid FROM {table} WHERE axis = ?1 ORDER BY rowid DESC LIMIT ?2)"
+                ),
+                params![id, n as i64],
+            )?;
+        }
+        Ok(())
     }
 
     /// Every axis.
     pub fn axes(&self) -> Result<Vec<StoredAxis>, StoreError> {
         self.with(|c| {
-            let mut st = c.prepare("SELECT id, config FROM axes ORDER BY id")?;
+            let mut st = c.prepare("SELECT id, config, generation FROM axes ORDER BY id")?;
             let rows = st.query_map([], |r| {
                 Ok(StoredAxis {
                     id: r.get(0)?,
                     config: r.get(1)?,
+                    generation: r.get::<_, i64>(2)? as u64,
                 })
             })?;
             rows.collect()
-        })
-    }
-
-    /// Stores a snapshot (committed when this returns).
-    pub fn add_snapshot(
-        &self,
-        axis: &str,
-        t: f64,
-        samples: u64,
-        record: &SnapshotRecord,
-    ) -> Result<(), StoreError> {
-        let text = serde_json::to_string(record)?;
-        self.with(|c| {
-            c.execute(
-                "INSERT OR REPLACE INTO snapshots (axis, t, samples, params) VALUES (?1, ?2, ?3, ?4)",
-                params![axis, t, samples as i64, text],
-            )
-            .map(|_| ())
         })
     }
 
@@ -266,38 +447,11 @@ impl Store {
         }))
     }
 
-    /// Stores a swap (its parameters as on the wire).
-    pub fn add_swap(
-        &self,
-        axis: &str,
-        t: f64,
-        version: u64,
-        params: &ModalParams,
-    ) -> Result<(), StoreError> {
-        let text = serde_json::to_string(&Params::from(params))?;
-        self.with(|c| {
-            c.execute(
-                "INSERT INTO swaps (axis, t, version, params) VALUES (?1, ?2, ?3, ?4)",
-                params![axis, t, version as i64, text],
-            )
-            .map(|_| ())
-        })
-    }
-
-    /// Stores an alarm.
-    pub fn add_alarm(&self, axis: &str, a: &crate::ident::drift::Alarm) -> Result<(), StoreError> {
-        self.with(|c| {
-            c.execute(
-                "INSERT INTO alarms (axis, t, parameter, z, expected, observed, position_m) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![axis, a.t, a.parameter, a.z, a.expected, a.observed, a.position_m],
-            )
-            .map(|_| ())
-        })
-    }
-
     /// Moves the write-ahead log into the database file (on shutdown).
     pub fn checkpoint(&self) -> Result<(), StoreError> {
-        self.with(|c| c.execute_batch("PRAGMA wal_checkpoint(TRUNCATE);"))
+        self.with(|c| {
+            c.execute_batch("PRAGMA incremental_vacuum; PRAGMA wal_checkpoint(TRUNCATE);")
+        })
     }
 
     /// Every snapshot of an axis as `(samples, t)`, oldest first.

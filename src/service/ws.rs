@@ -173,11 +173,16 @@ async fn frame(
         ));
     }
     axis::commit(st, axis).await?;
-    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(FrameAnswer {
-        accepted: out.applied.accepted,
-        samples: p.samples(),
-        latest: p.last_tcp().as_ref().map(Tcp::from),
-        ekf: p.ekf().as_ref().map(EstimateWire::from),
+    let (axis, accepted) = (axis.clone(), out.applied.accepted);
+    tokio::task::spawn_blocking(move || {
+        let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        Ok(FrameAnswer {
+            accepted,
+            samples: p.samples(),
+            latest: p.last_tcp().as_ref().map(Tcp::from),
+            ekf: p.ekf().as_ref().map(EstimateWire::from),
+        })
     })
+    .await
+    .map_err(ApiError::internal)?
 }

@@ -11,6 +11,9 @@ use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::Mutex;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::oneshot;
 
 /// A service in this process on 127.0.0.1:0.
@@ -200,4 +203,135 @@ pub fn spawn_binary(db: &Path, extra: &[&str]) -> (Child, String) {
 /// GETs `url` and parses the JSON answer.
 pub async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> Value {
     client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+/// A request whose chunked body the test writes piece by piece over a raw socket.
+pub struct RawStream {
+    pub socket: tokio::net::TcpStream,
+}
+
+impl RawStream {
+    pub async fn open(addr: std::net::SocketAddr, path: &str, ct: &str) -> Self {
+        let mut socket = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let head = format!(
+            "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: {ct}\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n"
+        );
+        socket.write_all(head.as_bytes()).await.unwrap();
+        Self { socket }
+    }
+
+    pub async fn send(&mut self, data: &[u8]) -> bool {
+        let mut chunk = format!("{:x}\r\n", data.len()).into_bytes();
+        chunk.extend_from_slice(data);
+        chunk.extend_from_slice(b"\r\n");
+        self.socket.write_all(&chunk).await.is_ok()
+    }
+
+    /// Ends the body (unless `end` is false) and reads the answer: status and JSON body.
+    pub async fn answer(mut self, end: bool) -> (u16, Value) {
+        if end {
+            let _ = self.socket.write_all(b"0\r\n\r\n").await;
+        }
+        let mut raw = Vec::new();
+        let _ =
+            tokio::time::timeout(Duration::from_secs(20), self.socket.read_to_end(&mut raw)).await;
+        let text = String::from_utf8_lossy(&raw);
+        let status = text
+            .split_whitespace()
+            .nth(1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0);
+        let body = text.split("\r\n\r\n").nth(1).unwrap_or("");
+        // The body may itself be chunked: take the JSON object in it.
+        let json = body
+            .find('{')
+            .and_then(|a| body.rfind('}').map(|b| &body[a..=b]))
+            .and_then(|j| serde_json::from_str(j).ok())
+            .unwrap_or(Value::Null);
+        (status, json)
+    }
+}
+
+/// A server process started from `command` (which ends in `flexid serve … --log-json`),
+/// its log lines kept.
+pub struct Served {
+    pub child: Child,
+    pub base: String,
+    pub addr: std::net::SocketAddr,
+    pub log: Arc<Mutex<Vec<String>>>,
+}
+
+impl Served {
+    /// The log so far, one string.
+    pub fn log_text(&self) -> String {
+        self.log.lock().unwrap().join("\n")
+    }
+
+    /// Sends SIGTERM and waits at most `within` for the exit; the exit code and how long
+    /// it took.
+    pub fn terminate(&mut self, within: Duration) -> (Option<i32>, Duration) {
+        let pid = self.child.id().to_string();
+        assert!(
+            std::process::Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return (s.code(), start.elapsed());
+            }
+            assert!(
+                start.elapsed() < within,
+                "did not exit within {within:?} of SIGTERM; log:\n{}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// `flexid serve --bind 127.0.0.1:0 --log-json --db DB EXTRA…` as a command.
+pub fn serve_command(db: &Path, extra: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_flexid"));
+    c.args(["serve", "--bind", "127.0.0.1:0", "--log-json", "--db"])
+        .arg(db)
+        .args(extra);
+    c
+}
+
+/// Starts `command` (a `flexid serve … --log-json`, perhaps behind `prlimit` or a shell)
+/// and waits for its address; every log line is kept.
+pub fn spawn_served(mut command: std::process::Command) -> Served {
+    let mut child = command
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let address = loop {
+        let Some(line) = lines.next() else {
+            panic!("server exited: {}", log.lock().unwrap().join("\n"));
+        };
+        let line = line.unwrap();
+        let v: Value = serde_json::from_str(&line).unwrap_or(Value::Null);
+        log.lock().unwrap().push(line);
+        if let Some(a) = v["fields"]["address"].as_str() {
+            break a.to_string();
+        }
+    };
+    let kept = log.clone();
+    std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            kept.lock().unwrap().push(line);
+        }
+    });
+    Served {
+        child: Child(child),
+        base: format!("http://{address}"),
+        addr: address.parse().unwrap(),
+        log,
+    }
 }

@@ -1,6 +1,6 @@
 //! `/healthz`, `/metrics` and the axes themselves: create, list, read, delete.
 
-use super::{all_axes, axis_or_404};
+use super::{all_axes, axis_or_404, blocking};
 use crate::service::AppState;
 use crate::service::axis;
 use crate::service::error::{ApiError, ErrorCode};
@@ -23,17 +23,11 @@ pub async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, Ap
     let gauges: Vec<(String, &AxisMetrics, AxisGauges)> = axes
         .iter()
         .map(|a| {
-            let mut g = AxisGauges {
+            // The gauges the ingest side published: no pipeline is locked here.
+            let g = AxisGauges {
                 queue_depth: st.limits.queue_depth - a.queue.available_permits(),
-                ..Default::default()
+                ..a.gauges()
             };
-            if let Ok(p) = a.pipeline.lock() {
-                g.swaps = p.observer().swaps();
-                g.swaps_refused = p.retuner().refused().total();
-                g.alarms = p.tracker().alarms().len() as u64;
-                g.ekf_resets = p.ekf().map_or(0, |e| e.figures.resets);
-                g.samples = p.samples();
-            }
             (a.id.clone(), &a.metrics, g)
         })
         .collect();
@@ -51,8 +45,9 @@ pub async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, Ap
 /// `POST /v1/axes`.
 pub async fn create_axis(
     State(st): State<Arc<AppState>>,
-    body: axum::body::Bytes,
+    body: axum::body::Body,
 ) -> Result<(StatusCode, Json<AxisSummary>), ApiError> {
+    let body = super::whole_body(&st, body).await?;
     let req: CreateAxis = serde_json::from_slice(&body)
         .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("axis: {e}")))?;
     let summary = tokio::task::spawn_blocking(move || axis::create(&st, &req))
@@ -63,10 +58,8 @@ pub async fn create_axis(
 
 /// `GET /v1/axes`.
 pub async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Json<AxisList>, ApiError> {
-    let axes = all_axes(&st)?
-        .iter()
-        .map(|a| a.summary())
-        .collect::<Result<_, _>>()?;
+    let axes = all_axes(&st)?;
+    let axes = blocking(move || axes.iter().map(|a| a.summary()).collect()).await?;
     Ok(Json(AxisList { axes }))
 }
 
@@ -75,26 +68,16 @@ pub async fn get_axis(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Json<AxisSummary>, ApiError> {
-    Ok(Json(axis_or_404(&st, &id)?.summary()?))
+    let axis = axis_or_404(&st, &id)?;
+    Ok(Json(blocking(move || axis.summary()).await?))
 }
 
-/// `DELETE /v1/axes/{id}`.
+/// `DELETE /v1/axes/{id}`: memory and store together (see [`axis::delete`]).
 pub async fn delete_axis(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
-    let axis = st
-        .axes
-        .write()
-        .map_err(ApiError::internal)?
-        .remove(&id)
-        .ok_or_else(|| ApiError::no_axis(&id))?;
-    if let Ok(mut sim) = axis.simulation.lock()
-        && let Some(task) = sim.take()
-    {
-        task.abort();
-    }
-    tokio::task::spawn_blocking(move || st.store.remove_axis(&id))
+    tokio::task::spawn_blocking(move || axis::delete(&st, &id))
         .await
         .map_err(ApiError::internal)??;
     Ok(StatusCode::NO_CONTENT)

@@ -33,12 +33,7 @@ pub async fn get_events(
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<u64>().ok())
-        .unwrap_or_else(|| {
-            axis.pipeline
-                .lock()
-                .map(|p| p.events_since(u64::MAX).1)
-                .unwrap_or(0)
-        });
+        .unwrap_or_else(|| axis.published_events());
     let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
     let stream = futures_util::stream::unfold(
         state,
@@ -56,11 +51,16 @@ pub async fn get_events(
                     return None;
                 }
                 ticks += 1;
-                let (events, end) = axis
-                    .pipeline
-                    .lock()
-                    .map(|p| p.events_since(next))
-                    .unwrap_or((vec![], next));
+                let reader = axis.clone();
+                let (events, end) = tokio::task::spawn_blocking(move || {
+                    reader
+                        .pipeline
+                        .lock()
+                        .map(|p| p.events_since(next))
+                        .unwrap_or((vec![], next))
+                })
+                .await
+                .unwrap_or((vec![], next));
                 next = end;
                 for (seq, e) in events.iter().rev() {
                     let e = EventWire::from(e);
@@ -73,8 +73,10 @@ pub async fn get_events(
                         );
                     }
                 }
+                let reader = axis.clone();
                 if ticks % PARAMETERS_EVERY == 0
-                    && let Ok(doc) = axis.parameters()
+                    && let Ok(Ok(doc)) =
+                        tokio::task::spawn_blocking(move || reader.parameters()).await
                     && let Ok(data) = serde_json::to_string(&doc)
                 {
                     queue.insert(0, Sse::default().event("parameters").data(data));

@@ -1,6 +1,6 @@
 //! What an axis knows: `parameters`, `estimates`, `observer`, `drift`, `sensitivity`.
 
-use super::axis_or_404;
+use super::{axis_or_404, blocking};
 use crate::service::AppState;
 use crate::service::error::{ApiError, ErrorCode};
 use crate::service::wire::{
@@ -46,7 +46,8 @@ pub async fn get_parameters(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Json<ParametersDoc>, ApiError> {
-    Ok(Json(axis_or_404(&st, &id)?.parameters()?))
+    let axis = axis_or_404(&st, &id)?;
+    Ok(Json(blocking(move || axis.parameters()).await?))
 }
 
 /// `GET /v1/axes/{id}/estimates[?since=T&limit=N]`.
@@ -57,8 +58,13 @@ pub async fn get_estimates(
 ) -> Result<Json<EstimatesDoc>, ApiError> {
     let page = page(&query)?;
     let axis = axis_or_404(&st, &id)?;
-    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(Json(EstimatesDoc::new(&axis.id, &p, &page)))
+    Ok(Json(
+        blocking(move || {
+            let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+            Ok(EstimatesDoc::new(&axis.id, &p, &page))
+        })
+        .await?,
+    ))
 }
 
 /// `GET /v1/axes/{id}/observer`.
@@ -67,8 +73,13 @@ pub async fn get_observer(
     Path(id): Path<String>,
 ) -> Result<Json<ObserverDoc>, ApiError> {
     let axis = axis_or_404(&st, &id)?;
-    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(Json(ObserverDoc::new(&axis.id, &p)))
+    Ok(Json(
+        blocking(move || {
+            let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+            Ok(ObserverDoc::new(&axis.id, &p))
+        })
+        .await?,
+    ))
 }
 
 /// `GET /v1/axes/{id}/drift[?since=T&limit=N]`.
@@ -79,8 +90,13 @@ pub async fn get_drift(
 ) -> Result<Json<DriftDoc>, ApiError> {
     let page = page(&query)?;
     let axis = axis_or_404(&st, &id)?;
-    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-    Ok(Json(DriftDoc::new(&axis.id, &p, &page)))
+    Ok(Json(
+        blocking(move || {
+            let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+            Ok(DriftDoc::new(&axis.id, &p, &page))
+        })
+        .await?,
+    ))
 }
 
 /// `GET /v1/axes/{id}/sensitivity`: the figure-5 sensitivity over the recent window, the

@@ -32,6 +32,8 @@ async fn flush_stream(
 ) -> Result<(), ApiError> {
     let out = axis::apply(st, axis, std::mem::take(pending), Delivery::Stream).await?;
     add(total, &out.applied);
+    // A long stream is made durable as it goes (a snapshot when one is due).
+    axis::commit(st, axis).await?;
     match out.rejection {
         Some(r) => Err(ApiError::rejected(
             &r,
@@ -80,10 +82,46 @@ enum Interrupt {
     Failed(ApiError),
 }
 
+/// When a body must have arrived whole, and what to answer past it.
+#[derive(Clone, Copy)]
+struct Deadline {
+    at: tokio::time::Instant,
+    code: ErrorCode,
+}
+
+impl Deadline {
+    fn of(limits: &crate::service::Limits, format: Format) -> Self {
+        let (s, code) = if format.is_batch() {
+            (limits.max_body_s, ErrorCode::BodyTimeout)
+        } else {
+            (limits.max_stream_s, ErrorCode::StreamTooLong)
+        };
+        Self {
+            at: tokio::time::Instant::now() + std::time::Duration::from_secs_f64(s),
+            code,
+        }
+    }
+
+    fn error(&self, st: &AppState) -> ApiError {
+        let detail = match self.code {
+            ErrorCode::BodyTimeout => format!(
+                "the body did not arrive whole within {} s (--max-body-s); send it faster, or as a stream",
+                st.limits.max_body_s
+            ),
+            _ => format!(
+                "a streamed request may last {} s (--max-stream-s); open a new one",
+                st.limits.max_stream_s
+            ),
+        };
+        limit_error(st, self.code, detail)
+    }
+}
+
 async fn next_chunk(
     st: &AppState,
     stream: &mut axum::body::BodyDataStream,
     closing: &mut tokio::sync::watch::Receiver<bool>,
+    deadline: Deadline,
 ) -> Interrupt {
     let idle = std::time::Duration::from_secs_f64(st.limits.idle_timeout_s);
     tokio::select! {
@@ -97,6 +135,7 @@ async fn next_chunk(
             Ok(Some(Err(e))) => Interrupt::Failed(ApiError::bad_request(format!("reading the body: {e}"))),
             Ok(None) => Interrupt::Chunk(None),
         },
+        _ = tokio::time::sleep_until(deadline.at) => Interrupt::Failed(deadline.error(st)),
         _ = closing.wait_for(|c| *c) => Interrupt::Failed(ApiError::new(
             ErrorCode::ShuttingDown,
             "the service is shutting down; the records before this point were applied if the body is a stream",
@@ -104,15 +143,17 @@ async fn next_chunk(
     }
 }
 
-/// Reads the rest of a body away, unparsed and unkept, up to the body limit: a client still
-/// sending then reads the answer instead of a broken connection.
+/// Reads the rest of a body away, unparsed and unkept, up to the body limit and within
+/// `--max-body-s`: a client still sending then reads the answer instead of a broken
+/// connection.
 async fn drain(
     st: &AppState,
     stream: &mut axum::body::BodyDataStream,
     closing: &mut tokio::sync::watch::Receiver<bool>,
     mut read: u64,
 ) {
-    while let Interrupt::Chunk(Some(c)) = next_chunk(st, stream, closing).await {
+    let deadline = Deadline::of(&st.limits, Format::Json);
+    while let Interrupt::Chunk(Some(c)) = next_chunk(st, stream, closing, deadline).await {
         read += c.len() as u64;
         if read > st.limits.max_body_bytes {
             break;
@@ -196,8 +237,9 @@ pub async fn post_samples(
     let mut total = Applied::default();
     let mut pending = Vec::new();
     let mut bytes = 0u64;
+    let deadline = Deadline::of(&limits, format);
     loop {
-        let mut stop = match next_chunk(&st, &mut stream, &mut closing).await {
+        let mut stop = match next_chunk(&st, &mut stream, &mut closing, deadline).await {
             Interrupt::Failed(e) => Err(e),
             Interrupt::Chunk(chunk) => {
                 bytes += chunk.as_ref().map_or(0, |c| c.len() as u64);
@@ -255,13 +297,23 @@ pub async fn post_samples(
             Ok(false) => continue,
             Ok(true) => break,
             Err(mut e) => {
-                if !format.is_batch() && e.accepted.is_none() {
+                // After a store failure or a delete nothing unsnapshotted is applied: the
+                // axis's `samples` says where to resume, not `accepted`.
+                let kept = !matches!(
+                    e.error,
+                    ErrorCode::StoreFull | ErrorCode::StoreUnavailable | ErrorCode::AxisDeleted
+                );
+                if kept && !format.is_batch() && e.accepted.is_none() {
                     e.accepted = Some(total.accepted);
                 }
                 // What already stopped reading (or must not wait) is not drained.
                 if !matches!(
                     e.error,
-                    ErrorCode::BodyTooLarge | ErrorCode::IdleTimeout | ErrorCode::ShuttingDown
+                    ErrorCode::BodyTooLarge
+                        | ErrorCode::IdleTimeout
+                        | ErrorCode::ShuttingDown
+                        | ErrorCode::BodyTimeout
+                        | ErrorCode::StreamTooLong
                 ) {
                     drain(&st, &mut stream, &mut closing, bytes).await;
                 }

@@ -1,0 +1,467 @@
+//! Issue 14, "nothing acknowledged is ever lost": one owner of an axis's life (creates,
+//! deletes and ingests racing on one axis; a delete during a large ingest), only what the
+//! store keeps is applied (a full store, a read-only store, a shutdown whose last snapshot
+//! fails), an exclusive store. Each on the real binary where it is the process's behaviour.
+
+mod common;
+
+use common::*;
+use flexid::service::store::Store;
+use rand::{RngExt, SeedableRng};
+use serde_json::{Value, json};
+use std::sync::Arc;
+use std::time::Duration;
+
+async fn create(client: &reqwest::Client, base: &str, id: &str) -> u16 {
+    create_axis(
+        client,
+        base,
+        &json!({"id": id, "sample_period_s": 1e-4}),
+        None,
+    )
+    .await
+}
+
+/// The axis's `samples`, `None` when it is not served.
+async fn served_samples(client: &reqwest::Client, base: &str, id: &str) -> Option<u64> {
+    let r = client
+        .get(format!("{base}/v1/axes/{id}"))
+        .send()
+        .await
+        .unwrap();
+    match r.status().as_u16() {
+        200 => r.json::<Value>().await.unwrap()["samples"].as_u64(),
+        404 => None,
+        s => panic!("GET axis: {s}"),
+    }
+}
+
+fn open_store(db: &std::path::Path) -> Store {
+    Store::open(Some(db)).unwrap()
+}
+
+/// The probe of issue 14: ten clients creating, feeding and deleting the same axis. In
+/// 19 of 300 rounds the axis used to be served with no row in the store, and an
+/// acknowledged ingest was gone after a restart. Now: whatever the interleaving, the
+/// store holds the axis exactly when the service serves it, its last snapshot is what was
+/// served at shutdown, and after a restart the axis takes the next samples of its own
+/// timeline (no rows of a deleted generation came back).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn creates_deletes_and_ingests_racing_on_one_axis_leave_memory_and_store_agreeing() {
+    let rounds: usize = std::env::var("FLEXID_RACE_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    let db = temp_db("race");
+    // A snapshot every 200 samples: most ingests commit one.
+    let mut server = spawn_served(serve_command(
+        &db,
+        &["--snapshot-every", "200", "--queue-depth", "16"],
+    ));
+    let samples = Arc::new(traverse(0.5));
+    let started = std::time::Instant::now();
+    let mut tasks = vec![];
+    for thread in 0..10u64 {
+        let (base, samples) = (server.base.clone(), samples.clone());
+        tasks.push(tokio::spawn(async move {
+            let client = reqwest::Client::new();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(thread);
+            // created, acknowledged ingests, deleted, refused 404 / 410 / 422 / 429
+            let mut counts = [0usize; 7];
+            for _ in 0..rounds {
+                if create(&client, &base, "r").await == 201 {
+                    counts[0] += 1;
+                }
+                if let Some(n) = served_samples(&client, &base, "r").await {
+                    let n = n as usize;
+                    let end = (n + 250).min(samples.len());
+                    let (code, doc) = post(
+                        &client,
+                        &format!("{base}/v1/axes/r/samples"),
+                        "application/octet-stream",
+                        binary(&samples[n..end]),
+                    )
+                    .await;
+                    match code {
+                        200 => counts[1] += 1,
+                        // Deleted meanwhile (404 before, 410 during), or another client
+                        // fed the same samples first (422), or the queue was full.
+                        404 => counts[3] += 1,
+                        410 => counts[4] += 1,
+                        422 => counts[5] += 1,
+                        429 => counts[6] += 1,
+                        c => panic!("ingest answered {c}: {doc}"),
+                    }
+                }
+                if rng.random_bool(0.15) {
+                    let r = client
+                        .delete(format!("{base}/v1/axes/r"))
+                        .send()
+                        .await
+                        .unwrap();
+                    match r.status().as_u16() {
+                        204 => counts[2] += 1,
+                        404 => {}
+                        c => panic!("delete answered {c}"),
+                    }
+                }
+            }
+            counts
+        }));
+    }
+    let mut totals = [0usize; 7];
+    for t in tasks {
+        for (a, b) in totals.iter_mut().zip(t.await.unwrap()) {
+            *a += b;
+        }
+    }
+    let client = reqwest::Client::new();
+    let served = served_samples(&client, &server.base, "r").await;
+    let raced = started.elapsed();
+    let (code, _) = server.terminate(Duration::from_secs(10));
+    assert_eq!(code, Some(0), "{}", server.log_text());
+    // The store, read after the clean exit.
+    let store = open_store(&db);
+    let stored = store.generation("r").unwrap();
+    let last_snapshot = store.last_snapshot("r").unwrap();
+    let last = last_snapshot.as_ref().map(|s| s.samples);
+    assert_eq!(
+        stored.is_some(),
+        served.is_some(),
+        "served {served:?}, stored generation {stored:?}"
+    );
+    if stored.is_none() {
+        assert_eq!(
+            store.counts("r").unwrap(),
+            (0, 0, 0),
+            "rows of a deleted axis"
+        );
+    } else if served != Some(0) {
+        assert_eq!(last, served, "the shutdown snapshot is what was served");
+    }
+    drop(store);
+    // After a restart the axis is what was served, and takes its own next samples.
+    let mut server = spawn_served(serve_command(&db, &[]));
+    let restored = served_samples(&client, &server.base, "r").await;
+    assert_eq!(restored, served);
+    if let (Some(n), Some(last)) = (restored, &last_snapshot) {
+        // The next samples of the timeline the last snapshot ends (each generation began
+        // wherever the client that fed it first stood).
+        let next = samples.iter().position(|s| s.t > last.t + 1e-9).unwrap();
+        let (code, doc) = post(
+            &client,
+            &format!("{}/v1/axes/r/samples", server.base),
+            "application/octet-stream",
+            binary(&samples[next..next + 100]),
+        )
+        .await;
+        assert_eq!(code, 200, "{doc}");
+        assert_eq!(doc["samples"], n + 100);
+    }
+    assert_eq!(server.terminate(Duration::from_secs(10)).0, Some(0));
+    println!(
+        "10 clients x {rounds} rounds in {raced:.1?}: {} creates, {} acknowledged ingests, {} deletes; ingests refused 404: {}, 410: {}, 422: {}, 429: {}; served at the end {served:?}, restored {restored:?}",
+        totals[0], totals[1], totals[2], totals[3], totals[4], totals[5], totals[6]
+    );
+    // The race meant something: the axis was created and deleted many times, and fed.
+    assert!(
+        totals[0] >= rounds && totals[2] >= rounds && totals[1] >= rounds / 2,
+        "{totals:?}"
+    );
+}
+
+/// The probe of issue 14: `DELETE` while a 200 000-record NDJSON ingest ran answered 204,
+/// then the ingest answered 200 and its snapshot and swaps came back when the axis was
+/// created again. Now the ingest ends with 410 `axis_deleted`, nothing of it is in the
+/// store, and the axis created again starts from nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_delete_during_a_large_ingest_ends_it_and_leaves_nothing() {
+    let db = temp_db("delete-during");
+    let server = Server::open(&db).await;
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "d").await, 201);
+    let samples = traverse(20.0);
+    let mut raw = RawStream::open(server.addr, "/v1/axes/d/samples", "application/x-ndjson").await;
+    for part in samples[..120_000].chunks(20_000) {
+        assert!(raw.send(ndjson(part).as_bytes()).await);
+    }
+    // Wait until the stream is being applied (and snapshots committed) before deleting.
+    let t0 = std::time::Instant::now();
+    while served_samples(&client, &server.base, "d")
+        .await
+        .unwrap_or(0)
+        < 30_000
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "the stream is not applied"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let r = client
+        .delete(format!("{}/v1/axes/d", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    // The rest of the body goes on arriving; the ingest is over all the same.
+    for part in samples[120_000..200_000].chunks(20_000) {
+        if !raw.send(ndjson(part).as_bytes()).await {
+            break;
+        }
+    }
+    let (code, doc) = raw.answer(true).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (410, Some("axis_deleted")),
+        "{doc}"
+    );
+    assert_eq!(
+        server.state.store.counts("d").unwrap(),
+        (0, 0, 0),
+        "no snapshot, swap or alarm of the deleted axis"
+    );
+    assert_eq!(server.state.store.generation("d").unwrap(), None);
+    // Created again: empty, and its timeline starts anew.
+    assert_eq!(create(&client, &server.base, "d").await, 201);
+    assert_eq!(served_samples(&client, &server.base, "d").await, Some(0));
+    let (code, doc) = post(
+        &client,
+        &format!("{}/v1/axes/d/samples", server.base),
+        "text/csv",
+        csv(&samples[..1000]),
+    )
+    .await;
+    assert_eq!((code, doc["samples"].as_u64()), (200, Some(1000)), "{doc}");
+    server.stop().await;
+    // After a restart too.
+    let server = Server::open(&db).await;
+    assert_eq!(served_samples(&client, &server.base, "d").await, Some(1000));
+    server.stop().await;
+}
+
+/// Issue 14, "disk full / `ulimit -f`": 500 was answered after the batch was applied in
+/// memory, so an identical retry was refused; SIGXFSZ killed the process without a log
+/// line; SIGTERM exited 0 after "snapshot failed". Now, under a file-size limit: the
+/// process lives on (SIGXFSZ ignored, `EFBIG` handled), the refused batch is answered 507
+/// `store_full` with the cause logged and the axis at its last snapshot; a shutdown whose
+/// last snapshot fails exits non-zero; restarted with room, the same batch is applied.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot() {
+    let db = temp_db("fsize");
+    let client = reqwest::Client::new();
+    let samples = traverse(30.0);
+    // 192 KiB per file: the store opens, and fills after some dozens of snapshots.
+    let mut limited = std::process::Command::new("prlimit");
+    limited.arg("--fsize=196608").arg("--");
+    let serve = serve_command(&db, &["--snapshot-every", "1000"]);
+    limited.arg(serve.get_program()).args(serve.get_args());
+    let mut server = spawn_served(limited);
+    assert_eq!(create(&client, &server.base, "f").await, 201);
+    let url = format!("{}/v1/axes/f/samples", server.base);
+    let mut acked = 0u64;
+    let mut refused = None;
+    for batch in samples.chunks(1000).take(300) {
+        let (code, doc) = post(&client, &url, "application/octet-stream", binary(batch)).await;
+        match code {
+            200 => {
+                assert_eq!(doc["snapshot_samples"], doc["samples"], "{doc}");
+                acked = doc["snapshot_samples"].as_u64().unwrap();
+            }
+            507 => {
+                refused = Some(doc);
+                break;
+            }
+            c => panic!("answered {c}: {doc}"),
+        }
+    }
+    let doc = refused.expect("the store never filled");
+    assert_eq!(doc["error"], "store_full", "{doc}");
+    assert!(
+        acked >= 5_000,
+        "the limit left room for only {acked} samples"
+    );
+    // Still alive, at its last snapshot: the refused batch is not applied.
+    assert_eq!(
+        served_samples(&client, &server.base, "f").await,
+        Some(acked)
+    );
+    let log = server.log_text();
+    assert!(
+        log.contains("snapshot failed") && log.contains("rolled back"),
+        "the cause is logged:\n{log}"
+    );
+    // The same batch again: the same answer, nothing changed.
+    let next = &samples[acked as usize..acked as usize + 1000];
+    let (code, doc) = post(&client, &url, "application/octet-stream", binary(next)).await;
+    assert_eq!((code, doc["error"].as_str()), (507, Some("store_full")));
+    assert_eq!(
+        served_samples(&client, &server.base, "f").await,
+        Some(acked)
+    );
+    // Samples below the snapshot cadence are applied (acknowledged, not yet durable)...
+    let (code, doc) = post(&client, &url, "text/csv", csv(&next[..300])).await;
+    assert_eq!(
+        (code, doc["snapshot_samples"].as_u64()),
+        (200, Some(acked)),
+        "{doc}"
+    );
+    // ...and the shutdown, which cannot write their snapshot, says so by its exit code.
+    let (code, _) = server.terminate(Duration::from_secs(10));
+    assert_ne!(code, Some(0), "{}", server.log_text());
+    assert!(server.log_text().contains("final snapshot failed"));
+    // With room again: back at the last acknowledged snapshot, and the batch goes in.
+    let mut server = spawn_served(serve_command(&db, &["--snapshot-every", "1000"]));
+    assert_eq!(
+        served_samples(&client, &server.base, "f").await,
+        Some(acked)
+    );
+    let url = format!("{}/v1/axes/f/samples", server.base);
+    let (code, doc) = post(&client, &url, "application/octet-stream", binary(next)).await;
+    assert_eq!(code, 200, "{doc}");
+    assert_eq!(doc["snapshot_samples"], acked + 1000);
+    assert_eq!(server.terminate(Duration::from_secs(10)).0, Some(0));
+}
+
+/// Issue 14: a read-only store was not noticed at start. Now `flexid serve` refuses it,
+/// saying so, with a non-zero exit. (As root, whom permissions do not stop, the service is
+/// started as `nobody` on a store that is not theirs.)
+#[test]
+fn a_read_only_store_is_refused_at_start() {
+    let db = temp_db("read-only");
+    drop(open_store(&db));
+    let dir = db.parent().unwrap();
+    let mut lock = db.as_os_str().to_owned();
+    lock.push(".lock");
+    std::fs::write(&lock, "").unwrap();
+    let root = std::process::Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false);
+    let serve = serve_command(&db, &[]);
+    let mut command = if root {
+        // The lock file may be taken by anyone; the store and its directory are root's.
+        std::process::Command::new("chmod")
+            .arg("666")
+            .arg(&lock)
+            .status()
+            .unwrap();
+        let mut c = std::process::Command::new("setpriv");
+        c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+            .arg(serve.get_program())
+            .args(serve.get_args());
+        c
+    } else {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o444)).unwrap();
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o555)).unwrap();
+        serve
+    };
+    let out = command.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("cannot be written") && err.contains(&db.display().to_string()),
+        "{err}"
+    );
+    if !root {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+}
+
+/// Issue 14: two `flexid serve` on the same `--db` both ran, overwriting each other. Now
+/// the second is refused at start, naming the first's pid.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_process_on_the_same_store_is_refused_naming_the_holder() {
+    let db = temp_db("second");
+    let mut first = spawn_served(serve_command(&db, &[]));
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &first.base, "a").await, 201);
+    let start = std::time::Instant::now();
+    let out = serve_command(&db, &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains(&format!("pid {}", first.child.id())) && err.contains("in use"),
+        "{err}"
+    );
+    assert!(start.elapsed() < Duration::from_secs(5));
+    // The first is untouched and still serves; once it is gone the store may be taken.
+    assert_eq!(served_samples(&client, &first.base, "a").await, Some(0));
+    assert_eq!(first.terminate(Duration::from_secs(10)).0, Some(0));
+    let mut second = spawn_served(serve_command(&db, &[]));
+    assert_eq!(served_samples(&client, &second.base, "a").await, Some(0));
+    assert_eq!(second.terminate(Duration::from_secs(10)).0, Some(0));
+}
+
+/// The lock outlives no process: after a SIGKILL the next start takes the store.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_store_lock_dies_with_its_process() {
+    let db = temp_db("lock-kill");
+    let mut first = spawn_served(serve_command(&db, &[]));
+    first.child.kill().unwrap();
+    first.child.wait().unwrap();
+    let mut second = spawn_served(serve_command(&db, &[]));
+    assert_eq!(second.terminate(Duration::from_secs(10)).0, Some(0));
+}
+
+/// The probe of issue 14: five minutes at full rate into three axes left 10 491 snapshots
+/// and 186 567 swap rows, nothing pruned (~386 MB per axis per day projected). Now each
+/// commit prunes what the retention policy does not keep: the newest N snapshots, one per
+/// hour of the axis's time for the days configured, the newest swaps and alarms. Ten hours
+/// of an axis's time (batches 10 min apart, a snapshot every 500 samples) stay bounded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn retention_keeps_the_store_bounded_over_a_long_run() {
+    use flexid::service::Limits;
+    use flexid::service::store::Retention;
+    let db = temp_db("retention");
+    let limits = Limits {
+        snapshot_every: 500,
+        retention: Retention {
+            snapshots: 20,
+            hourly_days: 30.0,
+            swaps: 10,
+            alarms: 10,
+        },
+        ..Default::default()
+    };
+    let server = Server::start(Some(&db), limits, None).await;
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "long").await, 201);
+    let base = traverse(0.1);
+    let url = format!("{}/v1/axes/long/samples", server.base);
+    let mut most = 0;
+    for k in 0..60 {
+        let shifted: Vec<_> = base
+            .iter()
+            .map(|s| flexid::Sample {
+                t: s.t + k as f64 * 600.0,
+                ..*s
+            })
+            .collect();
+        let (code, doc) = post(&client, &url, "application/octet-stream", binary(&shifted)).await;
+        assert_eq!(code, 200, "batch {k}: {doc}");
+        let (snapshots, swaps, alarms) = server.state.store.counts("long").unwrap();
+        assert!(
+            swaps <= 10 && alarms <= 10,
+            "{swaps} swaps, {alarms} alarms kept"
+        );
+        most = most.max(snapshots);
+    }
+    let kept = server.state.store.snapshots("long").unwrap();
+    let hours: std::collections::BTreeSet<i64> =
+        kept.iter().map(|(_, t)| (t / 3600.0) as i64).collect();
+    println!(
+        "60 snapshots over 10 h of axis time: {} kept (at most {most} at once), covering {} hours",
+        kept.len(),
+        hours.len()
+    );
+    // The newest 20, and the first of each of the 10 earlier hours.
+    assert!(most <= 20 + 11, "{most} snapshots at once");
+    assert!(kept.len() >= 20);
+    assert_eq!(hours.len(), 10, "one per hour kept: {kept:?}");
+    assert_eq!(kept.last().unwrap().0, 60_000, "the newest is kept");
+    server.stop().await;
+}
