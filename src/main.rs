@@ -195,12 +195,14 @@ fn run(command: Command) -> Result<(), BoxError> {
             let cfg = access.config(bind, Some(db))?;
             runtime()?.block_on(async move {
                 flexid::service::ignore_file_size_signal();
+                // Before "serving": a SIGTERM from then on is a clean shutdown.
+                let shutdown = flexid::service::shutdown_signal();
                 let state = tokio::task::spawn_blocking(move || cfg.open_state()).await??;
                 let listener = tokio::net::TcpListener::bind(bind)
                     .await
                     .map_err(|e| format!("cannot listen on {bind}: {e}"))?;
                 tracing::info!(address = %listener.local_addr()?, token = state.token.is_some(), "serving");
-                flexid::service::serve(listener, state, flexid::service::shutdown_signal()).await?;
+                flexid::service::serve(listener, state, shutdown).await?;
                 Ok::<(), BoxError>(())
             })
         }

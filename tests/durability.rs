@@ -286,10 +286,10 @@ async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot(
         served_samples(&client, &server.base, "f").await,
         Some(acked)
     );
-    let log = server.log_text();
     assert!(
-        log.contains("snapshot failed") && log.contains("rolled back"),
-        "the cause is logged:\n{log}"
+        server.log_has(&["snapshot failed", "rolled back"], Duration::from_secs(5)),
+        "the cause is logged:\n{}",
+        server.log_text()
     );
     // The same batch again: the same answer, nothing changed.
     let next = &samples[acked as usize..acked as usize + 1000];
@@ -309,7 +309,11 @@ async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot(
     // ...and the shutdown, which cannot write their snapshot, says so by its exit code.
     let (code, _) = server.terminate(Duration::from_secs(10));
     assert_ne!(code, Some(0), "{}", server.log_text());
-    assert!(server.log_text().contains("final snapshot failed"));
+    assert!(
+        server.log_has(&["final snapshot failed"], Duration::from_secs(5)),
+        "{}",
+        server.log_text()
+    );
     // With room again: back at the last acknowledged snapshot, and the batch goes in.
     let mut server = spawn_served(serve_command(&db, &["--snapshot-every", "1000"]));
     assert_eq!(

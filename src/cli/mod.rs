@@ -232,6 +232,10 @@ pub struct AccessArgs {
     /// Drift alarms kept per axis (the newest).
     #[arg(long, default_value_t = flexid::service::Limits::default().retention.alarms)]
     pub keep_alarms: u64,
+    /// How the store commits: `full` (on disk before the answer, survives a power loss) or
+    /// `normal` (survives a crash of the process, not a power loss; cheaper).
+    #[arg(long, default_value = "full", value_parser = ["full", "normal"])]
+    pub synchronous: String,
 }
 
 impl AccessArgs {
@@ -263,6 +267,7 @@ impl AccessArgs {
                     swaps: self.keep_swaps,
                     alarms: self.keep_alarms,
                 },
+                durable: self.synchronous == "full",
             },
         };
         cfg.validate()?;

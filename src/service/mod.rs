@@ -67,6 +67,9 @@ pub struct Limits {
     pub shutdown_grace_s: f64,
     /// What the store keeps of each axis.
     pub retention: store::Retention,
+    /// Commits on disk before they are acknowledged (`synchronous = FULL`); `false`:
+    /// `NORMAL`, which a power failure (not a crash) can undo.
+    pub durable: bool,
 }
 
 impl Default for Limits {
@@ -84,6 +87,7 @@ impl Default for Limits {
             header_timeout_s: 10.0,
             shutdown_grace_s: 3.0,
             retention: store::Retention::default(),
+            durable: true,
         }
     }
 }
@@ -273,6 +277,7 @@ impl AppState {
         limits.validate()?;
         let store = Store::open(db)?;
         store.set_retention(limits.retention);
+        store.set_durable(limits.durable)?;
         let state = Arc::new(Self {
             axes: RwLock::new(BTreeMap::new()),
             lifecycle: Mutex::new(()),
@@ -406,23 +411,38 @@ pub fn ignore_file_size_signal() {
     }
 }
 
-/// Completes on Ctrl-C or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// Completes on Ctrl-C or SIGTERM. The handlers are installed when this is called (not when
+/// the future is first polled): call it before announcing the service, so that a SIGTERM
+/// right after start is a clean shutdown rather than the default death.
+pub fn shutdown_signal() -> impl std::future::Future<Output = ()> + Send + 'static {
     #[cfg(unix)]
-    let term = async {
-        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        {
-            s.recv().await;
-        }
+    let (term, int) = {
+        use tokio::signal::unix::{SignalKind, signal};
+        (
+            signal(SignalKind::terminate()).ok(),
+            signal(SignalKind::interrupt()).ok(),
+        )
     };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term => {},
+    async move {
+        #[cfg(unix)]
+        {
+            let wait = |s: Option<tokio::signal::unix::Signal>| async move {
+                match s {
+                    Some(mut s) => {
+                        s.recv().await;
+                    }
+                    None => std::future::pending::<()>().await,
+                }
+            };
+            tokio::select! {
+                _ = wait(term) => {},
+                _ = wait(int) => {},
+            }
+        }
+        #[cfg(not(unix))]
+        {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+        tracing::info!("shutting down");
     }
-    tracing::info!("shutting down");
 }

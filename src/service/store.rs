@@ -222,6 +222,14 @@ impl Store {
         })
     }
 
+    /// `synchronous = FULL` (`true`, the default: each commit on disk when it returns) or
+    /// `NORMAL` (`false`: a commit can be lost on power failure, not on a crash of the
+    /// process; about 400 times cheaper on this project's machine, see BENCHMARKS.md).
+    pub fn set_durable(&self, durable: bool) -> Result<(), StoreError> {
+        let mode = if durable { "FULL" } else { "NORMAL" };
+        self.with(|c| c.execute_batch(&format!("PRAGMA synchronous = {mode};")))
+    }
+
     /// Keeps what `retention` says from the next snapshot on.
     pub fn set_retention(&self, retention: Retention) {
         if let Ok(mut r) = self.retention.lock() {
@@ -485,6 +493,22 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn commits_are_full_unless_told_normal() {
+        let dir = std::env::temp_dir().join(format!("flexid-store-sync-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(Some(&dir.join("s.db"))).unwrap();
+        let mode = |s: &Store| {
+            s.with(|c| c.query_row("PRAGMA synchronous", [], |r| r.get::<_, i64>(0)))
+                .unwrap()
+        };
+        assert_eq!(mode(&store), 2, "FULL");
+        store.set_durable(false).unwrap();
+        assert_eq!(mode(&store), 1, "NORMAL");
+        drop(store);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn a_record_reads_back_and_a_parameters_document_is_migrated() {

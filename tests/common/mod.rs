@@ -267,6 +267,22 @@ impl Served {
         self.log.lock().unwrap().join("\n")
     }
 
+    /// Whether the log has a line containing each of `needles` within `within` (the log
+    /// is read by a thread of its own: a line may come a little after the answer).
+    pub fn log_has(&self, needles: &[&str], within: Duration) -> bool {
+        let start = std::time::Instant::now();
+        loop {
+            let text = self.log_text();
+            if needles.iter().all(|n| text.contains(n)) {
+                return true;
+            }
+            if start.elapsed() > within {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
     /// Sends SIGTERM and waits at most `within` for the exit; the exit code and how long
     /// it took.
     pub fn terminate(&mut self, within: Duration) -> (Option<i32>, Duration) {
