@@ -393,6 +393,12 @@ components:
           type: array
           description: the identifiers to run (default both)
           items: {type: string, enum: [ekf, rls]}
+        sensors:
+          type: object
+          description: what the identifiers should know of the sensors
+          additionalProperties: false
+          properties:
+            acc_bandwidth_hz: {type: number, exclusiveMinimum: 0, description: "the accelerometer's first-order bandwidth [Hz]; the EKF and the RLS pass the scale and the force through the same lag"}
     SimulateRequest:
       type: object
       required: [scenario]

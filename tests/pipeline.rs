@@ -207,3 +207,40 @@ fn a_recording_at_another_period_is_refused_naming_both_periods() {
     assert_eq!(short.len(), 8);
     assert_eq!(axis.apply(&short).unwrap().gaps_bridged, 7);
 }
+
+/// The accelerometer's bandwidth set on the axis reaches its identifiers: on `slow_drive`
+/// (a 300 Hz sensor at 1 kHz) the pipeline's EKF, told the bandwidth, finds the damping
+/// closer than the same pipeline blind (measured on the default seed, 8 s: +3.5 % against
+/// -47.7 %).
+#[test]
+fn the_axis_s_accelerometer_bandwidth_reaches_its_identifiers() {
+    let s = Scenario {
+        duration_s: 8.0,
+        ..builtin::by_name("slow_drive").unwrap()
+    };
+    let records: Vec<_> = Simulator::new(&s).unwrap().collect();
+    let batch: Vec<Sample> = records.iter().map(|r| r.sample).collect();
+    let t = records.last().unwrap().truth;
+    let guess = ModalParams::new(t.wn_rad_s * 1.1, t.xi * 1.3, t.m1_kg * 0.9, t.mu * 1.1).unwrap();
+    let xi_error = |bandwidth: Option<f64>| {
+        let mut cfg = AxisConfig::new(1e-3, guess);
+        cfg.acc_bandwidth_hz = bandwidth;
+        let mut p = AxisPipeline::new(cfg).unwrap();
+        p.apply(&batch).unwrap();
+        p.ekf().unwrap().params.xi() / t.xi - 1.0
+    };
+    let (given, blind) = (xi_error(Some(300.0)), xi_error(None));
+    println!(
+        "slow_drive xi: {:+.2} % given the bandwidth, {:+.2} % blind",
+        100.0 * given,
+        100.0 * blind
+    );
+    assert!(given.abs() < 0.10, "xi {given:+.4} with the bandwidth");
+    assert!(
+        given.abs() < blind.abs(),
+        "given {given:+.4}, blind {blind:+.4}"
+    );
+    let mut bad = AxisConfig::new(1e-3, guess);
+    bad.acc_bandwidth_hz = Some(0.0);
+    assert!(AxisPipeline::new(bad).is_err());
+}

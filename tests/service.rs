@@ -245,6 +245,8 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
         json!({"id": "b c", "sample_period_s": 1e-4}),
         json!({"id": "b", "sample_period_s": 1e-4, "initial": {"fn_hz": 40, "xi": 1.5, "m1_kg": 1, "mu": 1}}),
         json!({"id": "a", "sample_period_s": 1e-4}),
+        json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"acc_bandwidth_hz": -300}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"bandwidth": 300}}),
     ] {
         let r = client
             .post(format!("{base}/v1/axes"))
@@ -259,6 +261,16 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
             "{bad}: {code} {doc}"
         );
     }
+    // Issue 13's contract: the accelerometer's bandwidth on creation.
+    let r = client
+        .post(format!("{base}/v1/axes"))
+        .json(
+            &json!({"id": "lagged", "sample_period_s": 1e-3, "sensors": {"acc_bandwidth_hz": 300}}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201, "{:?}", r.text().await);
     server.stop().await;
 }
 

@@ -157,6 +157,14 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
         cfg.ekf = ids.iter().any(|i| i == "ekf");
         cfg.rls = ids.iter().any(|i| i == "rls");
     }
+    if let Some(hz) = req.sensors.as_ref().and_then(|s| s.acc_bandwidth_hz) {
+        if !(hz.is_finite() && hz > 0.0) {
+            return Err(ApiError::bad_request(format!(
+                "sensors.acc_bandwidth_hz = {hz}: must be a positive frequency [Hz]"
+            )));
+        }
+        cfg.acc_bandwidth_hz = Some(hz);
+    }
     Ok(cfg)
 }
 

@@ -25,6 +25,7 @@ pub async fn run(
             sample_period_s: 1e-4,
             initial: None,
             identifiers: None,
+            sensors: None,
         };
         super::axis::create(&state, &req)?;
     }

@@ -53,6 +53,18 @@ pub struct CreateAxis {
     /// Identifiers to run (default both).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identifiers: Option<Vec<String>>,
+    /// What the identifiers should know of the sensors (default: ideal bandwidth).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<SensorsWire>,
+}
+
+/// The sensors of an axis, as far as the identifiers model them.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsWire {
+    /// The accelerometer's first-order bandwidth [Hz]: the EKF and the RLS match its lag.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acc_bandwidth_hz: Option<f64>,
 }
 
 /// `POST /v1/axes/{id}/simulate`.
