@@ -17,18 +17,21 @@
 //! `F = Mt u'' + Fv u' + Fc sgn(u') + offset` (what load-adaptive control identifies).
 #![allow(non_snake_case)]
 
+mod filtered;
+mod least_squares;
+mod rigid;
+
+pub use least_squares::RlsCore;
+pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
+
 use super::lag::LagMatch;
-use super::svf::{Svf, SvfDesign};
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 use crate::sample::Sample;
 use crate::sensors::SensorNoise;
+use filtered::Filtered;
 use nalgebra::{SMatrix, SVector};
 
-/// A-priori residuals beyond this many standard deviations are outliers.
-const OUTLIER_GATE: f64 = 8.0;
-/// Largest `φᵀ P φ / λ` of an update.
-const MAX_SHRINK: f64 = 1e10;
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
 const EXTREME_RATIO: f64 = 1e8;
 /// Longest gap the filters bridge by interpolation [missing samples]; a longer one
@@ -36,166 +39,6 @@ const EXTREME_RATIO: f64 = 1e8;
 pub const MAX_BRIDGED_SAMPLES: usize = 20;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
-/// Updates before the outlier gate applies (the residual power is known by then).
-const GATE_AFTER_UPDATES: u64 = 200;
-
-/// One exponentially weighted least-squares problem in `N` scaled parameters.
-#[derive(Debug, Clone, Copy)]
-pub struct RlsCore<const N: usize> {
-    /// Estimate, in units of `scale`.
-    theta: SVector<f64, N>,
-    scale: SVector<f64, N>,
-    P: SMatrix<f64, N, N>,
-    lambda: f64,
-    trace_max: f64,
-    /// Exponentially weighted mean of the squared a-priori residual.
-    residual_power: f64,
-    updates: u64,
-    /// The score `φ e` (scaled) summed over the current block of `block` updates.
-    block_sum: SVector<f64, N>,
-    block_len: usize,
-    block: usize,
-    /// The long-run covariance of the score per update, `E[G Gᵀ] / block` over blocks
-    /// (batch means), exponentially weighted like the estimate itself.
-    omega: SMatrix<f64, N, N>,
-    blocks: u64,
-    /// `Σ λ^(2(n-k))` over the updates: the effective number of them in the estimate.
-    n_eff: f64,
-}
-
-/// Blocks of scores before the batch-means covariance replaces the white-residual formula.
-const MIN_BLOCKS: u64 = 8;
-
-impl<const N: usize> RlsCore<N> {
-    /// Starts from `theta0` (physical units), each with relative uncertainty about 1,
-    /// forgetting factor `lambda`.
-    pub fn new(theta0: SVector<f64, N>, scale: SVector<f64, N>, lambda: f64) -> Self {
-        Self {
-            theta: theta0.component_div(&scale),
-            scale,
-            P: SMatrix::identity(),
-            lambda,
-            trace_max: 100.0 * N as f64,
-            residual_power: 0.0,
-            updates: 0,
-            block_sum: SVector::zeros(),
-            block_len: 0,
-            block: 64,
-            omega: SMatrix::zeros(),
-            blocks: 0,
-            n_eff: 0.0,
-        }
-    }
-
-    /// Sets the block length of the batch-means covariance [updates]: several times the
-    /// residuals' correlation time, so that block sums are nearly independent.
-    pub fn with_block(mut self, block: usize) -> Self {
-        self.block = block.max(2);
-        self
-    }
-
-    /// The estimate in physical units.
-    pub fn theta(&self) -> SVector<f64, N> {
-        self.theta.component_mul(&self.scale)
-    }
-
-    /// One observation `y = φᵀ θ + e` (physical regressors). Returns the a-priori residual.
-    #[inline]
-    pub fn update(&mut self, phi: &SVector<f64, N>, y: f64) -> f64 {
-        let phi = phi.component_mul(&self.scale);
-        let e = y - phi.dot(&self.theta);
-        let p_phi = self.P * phi;
-        let s = self.lambda + phi.dot(&p_phi);
-        if !(s > 0.0 && s.is_finite() && e.is_finite()) {
-            return 0.0;
-        }
-        // The a-priori residual's variance is about σ² s / λ. Beyond the gate it is an
-        // outlier (a sensor's jump, an impact): no update, and it enters the residual
-        // power clipped at g² σ², so that a lasting change opens the gate again within
-        // some hundreds of samples (the power grows by 1 + (1 - λ)(g² - 1) a sample).
-        let limit = sq(OUTLIER_GATE) * self.residual_power;
-        // A sample that alone would shrink the variance along its regressor by more than
-        // MAX_SHRINK is no measurement (an extreme input): it would leave P numerically
-        // singular (correlations of 1 - 1e-16), from which forgetting takes minutes.
-        let outlier = (self.updates >= GATE_AFTER_UPDATES && e * e * self.lambda / s > limit)
-            || (s - self.lambda) / self.lambda > MAX_SHRINK;
-        let a = 1.0 - self.lambda;
-        let weight = a.max(1.0 / (self.updates + 1) as f64);
-        // A finite residual can still overflow its square.
-        let e2 = if outlier { limit } else { e * e }.min(f64::MAX);
-        self.residual_power += weight * (e2 - self.residual_power);
-        if outlier {
-            return e;
-        }
-        let k = p_phi / s;
-        let theta = self.theta + k * e;
-        // Joseph form, (I - k φᵀ) P (I - k φᵀ)ᵀ + λ k kᵀ: a sum of positive semi-definite
-        // terms, which stays so in floating point also when φᵀ P φ ≫ λ (the short form
-        // P - k φᵀ P then cancels catastrophically and can lose definiteness).
-        let I_kphi = SMatrix::<f64, N, N>::identity() - k * phi.transpose();
-        let P =
-            (I_kphi * self.P * I_kphi.transpose() + k * k.transpose() * self.lambda) / self.lambda;
-        let mut P = (P + P.transpose()) * 0.5;
-        let trace = P.trace();
-        if trace > self.trace_max {
-            P *= self.trace_max / trace;
-        }
-        // A regressor far beyond anything seen (an extreme input) can still round P out of
-        // positive definiteness: such an update is discarded whole. Only an update that
-        // shrinks the variance along φ a thousand-fold or more can do that (the Joseph form
-        // is a sum of positive semi-definite terms): the Cholesky check runs for those.
-        let risky = (s - self.lambda) / self.lambda > 1e3 || (0..N).any(|i| !(P[(i, i)] > 0.0));
-        if !theta.iter().all(|v| v.is_finite()) || (risky && nalgebra::Cholesky::new(P).is_none()) {
-            return e;
-        }
-        self.theta = theta;
-        self.P = P;
-        self.updates += 1;
-        self.n_eff = self.lambda * self.lambda * self.n_eff + 1.0;
-        self.block_sum += phi * e;
-        self.block_len += 1;
-        if self.block_len == self.block {
-            let g = self.block_sum;
-            let sample = g * g.transpose() / self.block as f64;
-            let forget = 1.0 - self.lambda.powi(self.block as i32);
-            let w = forget.max(1.0 / (self.blocks + 1) as f64);
-            self.omega += (sample - self.omega) * w;
-            self.blocks += 1;
-            self.block_sum = SVector::zeros();
-            self.block_len = 0;
-        }
-        e
-    }
-
-    /// Standard deviations of the estimate (physical units), for residuals correlated over
-    /// about `correlation` samples.
-    ///
-    /// Math note: the error of the (exponentially weighted) estimate is
-    /// `P Σ λ^(n-k) φ_k e_k`. With the score `g = φ e` correlated over some samples (every
-    /// signal is filtered) its covariance is `P Ω P · Σ λ^(2(n-k))`, the sandwich, with `Ω`
-    /// the score's long-run covariance per sample, estimated by batch means (block sums of
-    /// `g` over blocks several correlation times long). Until enough blocks are in, the
-    /// white-residual formula `σ² τ P / (1 + λ)` with `τ = correlation` stands in.
-    pub fn std(&self, correlation: f64) -> SVector<f64, N> {
-        if self.blocks >= MIN_BLOCKS {
-            let cov = self.P * self.omega * self.P * self.n_eff;
-            return SVector::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt() * self.scale[i].abs());
-        }
-        // Exponentially weighted LS: Cov θ ≈ σ² P / (1 + λ).
-        let var = self.residual_power * correlation.max(1.0) / (1.0 + self.lambda);
-        SVector::from_fn(|i, _| (var * self.P[(i, i)].max(0.0)).sqrt() * self.scale[i].abs())
-    }
-
-    /// The covariance of the scaled estimate (for checks).
-    pub fn covariance(&self) -> SMatrix<f64, N, N> {
-        self.P
-    }
-
-    /// Updates so far.
-    pub fn updates(&self) -> u64 {
-        self.updates
-    }
-}
 
 /// Settings of the two-mass RLS.
 #[derive(Debug, Clone, PartialEq)]
@@ -279,92 +122,6 @@ impl RlsConfig {
         crate::model::check_non_negative("rls.disturbed_clear_s", self.disturbed_clear_s)?;
         check_positive("rls.remember_every_s", self.remember_every_s)?;
         Ok(())
-    }
-}
-
-/// The signals of one recording through the filter.
-#[derive(Debug, Clone)]
-struct Filtered {
-    design: SvfDesign,
-    u: Svf,
-    f: Svf,
-    a: Svf,
-    sgn: Svf,
-    origin: f64,
-    previous: Option<Sample>,
-    smoothing: f64,
-}
-
-impl Filtered {
-    fn new(lambda: f64, period: f64, smoothing: f64) -> Self {
-        Self {
-            design: SvfDesign::new(lambda, period),
-            u: Svf::default(),
-            f: Svf::default(),
-            a: Svf::default(),
-            sgn: Svf::default(),
-            origin: 0.0,
-            previous: None,
-            smoothing,
-        }
-    }
-
-    /// Steps every filter over the true interval since the previous sample; `false` when
-    /// the filters (re)start at `s`: the first sample, or after a gap longer than
-    /// [`MAX_BRIDGED_SAMPLES`] (or a time that does not increase). A shorter gap is bridged
-    /// by stepping through the missing instants with the readings interpolated linearly.
-    fn step(&mut self, s: &Sample, period: f64) -> bool {
-        let a = s.ddy.unwrap_or(0.0);
-        let missing = self
-            .previous
-            .map(|p| ((s.t - p.t) / period).round())
-            .filter(|m| (1.0..=MAX_BRIDGED_SAMPLES as f64 + 1.0).contains(m));
-        let (Some(prev), Some(steps)) = (self.previous, missing) else {
-            self.origin = s.u;
-            self.u.start(0.0);
-            self.f.start(s.f);
-            self.a.start(a);
-            self.sgn.start(0.0);
-            self.previous = Some(*s);
-            return false;
-        };
-        let steps = steps as usize;
-        let a_prev = prev.ddy.unwrap_or(a);
-        let mut u_last = prev.u;
-        for j in 1..=steps {
-            let w = j as f64 / steps as f64;
-            let (u, f, acc) = if j == steps {
-                (s.u, s.f, a)
-            } else {
-                (
-                    prev.u + w * (s.u - prev.u),
-                    prev.f + w * (s.f - prev.f),
-                    a_prev + w * (a - a_prev),
-                )
-            };
-            let v = (u - u_last) / period;
-            u_last = u;
-            let d = &self.design;
-            self.u.step(d, u - self.origin);
-            self.f.step(d, f);
-            self.a.step(d, acc);
-            self.sgn.step(d, (v / self.smoothing).tanh());
-        }
-        self.previous = Some(*s);
-        true
-    }
-
-    /// Whether every filter state is finite (an extreme but finite input can overflow
-    /// them, and a filter never recovers from infinity by itself).
-    fn finite(&self) -> bool {
-        [&self.u, &self.f, &self.a, &self.sgn]
-            .iter()
-            .all(|f| (0..4).all(|k| f.d(k).is_finite()))
-    }
-
-    /// Starts the filters again at the next sample.
-    fn restart(&mut self) {
-        self.previous = None;
     }
 }
 
@@ -738,112 +495,6 @@ impl Identifier for Rls {
                 excitation_threshold: threshold,
                 resets: self.restarts,
             },
-        }
-    }
-}
-
-/// Settings of the rigid-axis RLS.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RigidConfig {
-    /// Initial guess of the total mass [kg].
-    pub initial_mass_kg: f64,
-    /// Memory of the forgetting [s] (infinite: plain least squares).
-    pub forgetting_time_s: f64,
-    /// Corner of the state-variable filter [Hz].
-    pub svf_corner_hz: f64,
-    /// Velocity over which `sgn` changes sign [m/s].
-    pub coulomb_smoothing_m_s: f64,
-}
-
-impl Default for RigidConfig {
-    fn default() -> Self {
-        Self {
-            initial_mass_kg: 100.0,
-            forgetting_time_s: f64::INFINITY,
-            svf_corner_hz: 20.0,
-            coulomb_smoothing_m_s: 1e-3,
-        }
-    }
-}
-
-/// The rigid-axis estimate: `F = Mt u'' + Fv u' + Fc sgn(u') + offset`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RigidEstimate {
-    /// Samples used.
-    pub samples: u64,
-    /// Total moving mass [kg].
-    pub mt_kg: f64,
-    /// Viscous friction [N s/m].
-    pub fv_n_s_per_m: f64,
-    /// Coulomb friction [N].
-    pub fc_n: f64,
-    /// Force offset [N].
-    pub offset_n: f64,
-    /// Standard deviations, in the same order.
-    pub std: [f64; 4],
-}
-
-/// The rigid-axis RLS identifier (no accelerometer needed).
-#[derive(Debug, Clone)]
-pub struct RigidRls {
-    period: f64,
-    filtered: Filtered,
-    core: RlsCore<4>,
-    samples: u64,
-    correlation: f64,
-}
-
-impl RigidRls {
-    /// A rigid-axis RLS for samples at period `period_s`.
-    pub fn new(cfg: RigidConfig, period_s: f64) -> Self {
-        let lambda_svf = 2.0 * std::f64::consts::PI * cfg.svf_corner_hz;
-        let forget = if cfg.forgetting_time_s.is_finite() {
-            (-period_s / cfg.forgetting_time_s).exp()
-        } else {
-            1.0
-        };
-        Self {
-            period: period_s,
-            filtered: Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s),
-            core: RlsCore::new(
-                SVector::from([cfg.initial_mass_kg, 0.0, 0.0, 0.0]),
-                SVector::from([cfg.initial_mass_kg, 100.0, 20.0, 10.0]),
-                forget,
-            )
-            .with_block((8.0 / (lambda_svf * period_s)).ceil() as usize),
-            samples: 0,
-            correlation: 1.0 / (lambda_svf * period_s),
-        }
-    }
-
-    /// Uses one more sample (the accelerometer, if any, is ignored).
-    pub fn update(&mut self, s: &Sample) {
-        if !(s.t.is_finite() && s.u.is_finite() && s.f.is_finite()) {
-            return;
-        }
-        if !self.filtered.step(s, self.period) {
-            return;
-        }
-        self.samples += 1;
-        if self.samples < (4.0 * self.correlation) as u64 + 1 {
-            return;
-        }
-        let fl = &self.filtered;
-        let phi = SVector::from([fl.u.d(2), fl.u.d(1), fl.sgn.d(0), 1.0]);
-        self.core.update(&phi, fl.f.d(0));
-    }
-
-    /// The current estimate.
-    pub fn estimate(&self) -> RigidEstimate {
-        let th = self.core.theta();
-        let sd = self.core.std(self.correlation);
-        RigidEstimate {
-            samples: self.samples,
-            mt_kg: th[0],
-            fv_n_s_per_m: th[1],
-            fc_n: th[2],
-            offset_n: th[3],
-            std: [sd[0], sd[1], sd[2], sd[3]],
         }
     }
 }

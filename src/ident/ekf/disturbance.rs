@@ -1,0 +1,126 @@
+//! The slide disturbance beside the filter: the low-passed force balance and the friction
+//! fitted to it (`docs/model.md` §11).
+#![allow(non_snake_case)]
+
+/// A critically damped second-order low-pass `ω²/(s + ω)²` with its states, stepped with
+/// the input held (exact discretisation of the 2x2 system).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LowPass2 {
+    /// `[x, x']` of the filtered signal.
+    pub(super) x: [f64; 2],
+    pub(super) omega: f64,
+    /// Transition and input matrices for the current step.
+    pub(super) g: [[f64; 2]; 2],
+    pub(super) h: [f64; 2],
+    pub(super) dt: f64,
+}
+
+impl LowPass2 {
+    pub(super) fn new(omega: f64) -> Self {
+        Self {
+            x: [0.0; 2],
+            omega,
+            g: [[1.0, 0.0], [0.0, 1.0]],
+            h: [0.0; 2],
+            dt: 0.0,
+        }
+    }
+
+    pub(super) fn start(&mut self, v: f64) {
+        self.x = [v, 0.0];
+    }
+
+    pub(super) fn step(&mut self, v: f64, dt: f64) {
+        if dt != self.dt {
+            // exp([[0, 1], [-w², -2w]] dt) in closed form (double pole at -w).
+            let w = self.omega;
+            let e = (-w * dt).exp();
+            self.g = [
+                [e * (1.0 + w * dt), e * dt],
+                [-w * w * dt * e, e * (1.0 - w * dt)],
+            ];
+            self.h = [1.0 - e * (1.0 + w * dt), w * w * dt * e];
+            self.dt = dt;
+        }
+        let [x0, x1] = self.x;
+        self.x = [
+            self.g[0][0] * x0 + self.g[0][1] * x1 + self.h[0] * v,
+            self.g[1][0] * x0 + self.g[1][1] * x1 + self.h[1] * v,
+        ];
+    }
+
+    /// The second derivative of the filtered signal for the current input `v`.
+    pub(super) fn second_derivative(&self, v: f64) -> f64 {
+        let w = self.omega;
+        w * w * (v - self.x[0]) - 2.0 * w * self.x[1]
+    }
+}
+
+/// The slide disturbance from the low-passed force balance: every signal through the same
+/// low-pass `L`, the balance `L(F) - M1 L(u)'' - M2 L(y'')` is `L(d)` with `d` the forces
+/// the model leaves out (`docs/model.md` §11). A Coulomb step at a reversal is faster than
+/// `L`: `d` is modelled as `d0 + Fc sgn(u') + Fv u'`, its three figures fitted by least
+/// squares to the balance against the same low-passed regressors `[1, L(sgn u'), L(u')]`
+/// (`L` commutes with the fit), and the disturbance taken off the force is the balance plus
+/// the part of the Coulomb step the low-pass has not caught up with, `Fc (sgn u' - L(sgn
+/// u'))` — only while the slide travels and once it has travelled both ways (before a
+/// reversal the split between `d0` and `Fc` is not known).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Disturbance {
+    pub(super) f: LowPass2,
+    pub(super) u: LowPass2,
+    pub(super) a: LowPass2,
+    pub(super) sgn: LowPass2,
+    pub(super) fit: FrictionFit,
+    pub(super) value: f64,
+    /// The slide travelled faster than the reversal gate since it last rested long enough.
+    pub(super) travelled: bool,
+    /// The direction of the last travel, and whether the slide has travelled both ways
+    /// since the filter started (the fit has seen a reversal).
+    pub(super) direction: Option<f64>,
+    pub(super) both_ways: bool,
+}
+
+/// Least squares with forgetting for `d = d0 + Fc sgn(u') + Fv u'` (3 figures).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FrictionFit {
+    pub(super) theta: nalgebra::Vector3<f64>,
+    pub(super) P: nalgebra::Matrix3<f64>,
+}
+
+/// Initial (and largest) variances of the friction figures: (100 N)², (100 N)²,
+/// (1000 N s/m)².
+const FRICTION_P0: [f64; 3] = [1e4, 1e4, 1e6];
+
+impl FrictionFit {
+    pub(super) fn new() -> Self {
+        Self {
+            theta: nalgebra::Vector3::zeros(),
+            P: nalgebra::Matrix3::from_diagonal(&FRICTION_P0.into()),
+        }
+    }
+
+    pub(super) fn update(&mut self, phi: &nalgebra::Vector3<f64>, y: f64, lambda: f64) {
+        let pphi = self.P * phi;
+        let s = lambda + phi.dot(&pphi);
+        let e = y - phi.dot(&self.theta);
+        if !(s > 0.0 && s.is_finite() && e.is_finite()) {
+            return;
+        }
+        let k = pphi / s;
+        self.theta += k * e;
+        let mut P = (self.P - k * pphi.transpose()) / lambda;
+        P = (P + P.transpose()) * 0.5;
+        // No wind-up along a direction the data do not excite (no reversal yet).
+        for i in 0..3 {
+            if P[(i, i)] > FRICTION_P0[i] {
+                let r = (FRICTION_P0[i] / P[(i, i)]).sqrt();
+                for j in 0..3 {
+                    P[(i, j)] *= r;
+                    P[(j, i)] *= r;
+                }
+            }
+        }
+        self.P = P;
+    }
+}
