@@ -12,8 +12,10 @@
 //! FLEXID_SEEDS=20 cargo test --test production -- --nocapture --include-ignored
 //! ```
 //!
-//! The principle (issue 13: never a confident wrong answer) is [`trustworthy`]; the test
-//! that holds every run to it is ignored until the estimators meet it.
+//! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
+//! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
+//! every scenario but the pairs in `NOT_YET`, and the ignored
+//! `no_scenario_gives_a_confident_wrong_answer` on all of them.
 
 use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::rls::{Rls, RlsConfig};
@@ -370,32 +372,100 @@ fn the_threshold_logic_tells_a_confident_wrong_answer_from_an_honest_one() {
     assert!(trustworthy(&estimate(1.03, Status::Diverged), &truth));
 }
 
-/// Issue 13: never a confident wrong answer. Expected to fail today (the estimators are
-/// confidently wrong on the hostile scenarios, see the tables); the lead turns it on once
-/// they are fixed.
+/// Per scenario, identifier and parameter: the share of the looks whose status claims
+/// trust that have the truth within ±2σ (`None`: no trusted look).
+fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32)> {
+    let runs = &sweep()[scenario];
+    let trusted: u32 = runs.iter().map(|r| r[id].trusted).sum();
+    let covered: u32 = runs.iter().map(|r| r[id].trusted_covered[param]).sum();
+    (trusted > 0).then(|| (covered as f64 / trusted as f64, trusted))
+}
+
+/// Where ±2σ covers the truth less than 90 % of the trusted looks today (issue 13 item 2
+/// not yet met), with the share measured over 20 seeds. Everything else is asserted.
+const NOT_YET: [(&str, usize, usize, &str); 7] = [
+    ("slow_drive", 0, 1, "EKF xi 78 %"),
+    ("slow_drive", 1, 0, "RLS wn 87 %"),
+    ("second_mode", 0, 1, "EKF xi 52 %"),
+    ("second_mode", 1, 0, "RLS wn 81 %"),
+    ("second_mode", 1, 1, "RLS xi 29 %"),
+    // The second mode's share of the accelerometer biases the RLS's mass split as it
+    // biases the damping.
+    ("second_mode", 1, 2, "RLS M1 66 %"),
+    ("second_mode", 1, 3, "RLS mu 69 %"),
+];
+
+fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
+    NOT_YET
+        .iter()
+        .any(|&(s, i, p, _)| s == scenario && i == id && p == param)
+}
+
+/// The principle in the issue's terms, per parameter (issue 13 item 2): on every scenario,
+/// for both identifiers, the truth lies within ±2σ in at least 90 % of the looks whose
+/// status claims trust — but for the pairs in [`NOT_YET`], which the ignored test below
+/// holds too. A status that says why not (`disturbed`, `insufficient_excitation`,
+/// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
+/// (both `disturbed` or `diverged`: measured 0 trusted looks in 20 seeds).
+///
+/// The joint per-look figure in the tables (all four within ±2σ at once) is stricter: four
+/// calibrated parameters give about 81 % there, so it is shown, not asserted.
 #[test]
-#[ignore = "issue 13: the estimators do not meet the principle yet"]
-fn no_scenario_and_seed_gives_a_confident_wrong_answer() {
-    let mut broken = vec![];
-    for (name, runs) in sweep() {
-        for (seed, r) in runs.iter().enumerate() {
-            for (i, id) in IDENTIFIERS.iter().enumerate() {
-                if r[i].broken > 0 {
-                    broken.push(format!(
-                        "{name} seed {seed} {id}: {} of {} looks (end: {:?}, z {:?})",
-                        r[i].broken, r[i].looks, r[i].status, r[i].z
+fn where_trusted_the_sigma_covers_the_truth() {
+    let mut short = vec![];
+    for scenario in SCENARIOS {
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            for (j, name) in PARAMS.iter().enumerate() {
+                let Some((share, looks)) = trusted_coverage(scenario, i, j) else {
+                    continue;
+                };
+                if share < 0.90 && !not_yet(scenario, i, j) {
+                    short.push(format!(
+                        "{scenario} {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
+                        100.0 * share
                     ));
                 }
             }
         }
     }
-    let shown = broken.len().min(40);
-    assert!(
-        broken.is_empty(),
-        "{} runs break the principle; the first {shown}:\n{}",
-        broken.len(),
-        broken[..shown].join("\n")
-    );
+    assert!(short.is_empty(), "{}", short.join("\n"));
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        assert!(
+            trusted_coverage("machining", i, 0).is_none(),
+            "machining {id}: trusted while cutting"
+        );
+        // The benign scenarios must be trusted somewhere, or the assertion above is empty.
+        for scenario in ["parked_prbs", "traverse", "dropouts"] {
+            assert!(
+                trusted_coverage(scenario, i, 0).is_some(),
+                "{scenario} {id}: no trusted look"
+            );
+        }
+    }
+}
+
+/// Issue 13's principle without exemptions. Fails today on the pairs in [`NOT_YET`] (the
+/// second mode biases the damping; the 1 kHz drive's band-limited accelerometer the EKF's
+/// damping and the RLS's frequency); turned on once they are fixed.
+#[test]
+#[ignore = "issue 13: slow_drive and second_mode are not yet honest (NOT_YET)"]
+fn no_scenario_gives_a_confident_wrong_answer() {
+    let mut short = vec![];
+    for scenario in SCENARIOS {
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            for (j, name) in PARAMS.iter().enumerate() {
+                if let Some((share, looks)) = trusted_coverage(scenario, i, j)
+                    && share < 0.90
+                {
+                    short.push(format!(
+                        "{scenario} {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
+                        100.0 * share
+                    ));
+                }
+            }
+        }
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
 }
 
 /// What holds today of the principle: the EKF on the parked axis never gives a confident
@@ -475,50 +545,5 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
                 "{scenario} RLS {name}: median |z| {med:.2}"
             );
         }
-    }
-}
-
-/// The principle where it holds today, per parameter (issue 13 item 2): over the seeds and
-/// every look in the tail whose status claims trust, ±2σ covers the truth at least 90 % of
-/// the time, for both identifiers, on the parked and the dropped-sample axis. Measured over
-/// 20 seeds: EKF 100 % on all four; RLS wn 99, xi 96, M1 94-95, mu 94 %. On `machining`
-/// neither identifier claims trust at any look (both `disturbed`).
-#[test]
-fn where_trusted_the_sigma_covers_the_truth() {
-    for scenario in ["parked_prbs", "dropouts"] {
-        let runs = &sweep()[scenario];
-        for (i, id) in IDENTIFIERS.iter().enumerate() {
-            let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
-            assert!(trusted > 0, "{scenario} {id}: no trusted look");
-            for (j, name) in PARAMS.iter().enumerate() {
-                let c: u32 = runs.iter().map(|r| r[i].trusted_covered[j]).sum();
-                let share = c as f64 / trusted as f64;
-                assert!(
-                    share >= 0.90,
-                    "{scenario} {id} {name}: ±2σ covers {:.1} % of {trusted} trusted looks",
-                    100.0 * share
-                );
-            }
-        }
-    }
-    let runs = &sweep()["machining"];
-    for (i, id) in IDENTIFIERS.iter().enumerate() {
-        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
-        assert_eq!(trusted, 0, "machining {id}: trusted while cutting");
-    }
-    // Along the travel the resonance moves 45 -> 27 Hz: the RLS's σ carries its
-    // forgetting's lag (memory times the rate of change), the EKF's its random walk.
-    // Measured over 20 seeds: wn covered in 96 % of the trusted looks by both (the RLS
-    // 74 % before the lag allowance). M1 and mu on `traverse` are not yet (BENCHMARKS.md).
-    let runs = &sweep()["traverse"];
-    for (i, id) in IDENTIFIERS.iter().enumerate() {
-        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
-        let c: u32 = runs.iter().map(|r| r[i].trusted_covered[0]).sum();
-        let share = c as f64 / trusted.max(1) as f64;
-        assert!(
-            trusted > 0 && share >= 0.90,
-            "traverse {id} wn: ±2σ covers {:.1} % of {trusted} trusted looks",
-            100.0 * share
-        );
     }
 }

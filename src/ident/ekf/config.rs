@@ -48,7 +48,8 @@ pub struct EkfConfig {
     /// holds the parameters (stick and break-away at a reversal are in no model).
     pub reversal_gate_m_s: f64,
     /// Longest hold after the slide slowed below the gate [s]: a slide that stays parked
-    /// is learnt from again after this.
+    /// gives `wn` and `xi` again after this; the masses stay held while it is slow (once
+    /// it has travelled, friction is known to act, and stuck it is in no model).
     pub reversal_hold_s: f64,
     /// Innovations beyond this many standard deviations do not move the parameters (the
     /// motion states are still corrected): an impact or a cutting force on the TCP is not

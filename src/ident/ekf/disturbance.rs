@@ -79,6 +79,8 @@ pub(super) struct Disturbance {
     /// since the filter started (the fit has seen a reversal).
     pub(super) direction: Option<f64>,
     pub(super) both_ways: bool,
+    /// The slide has travelled faster than the gate since the filter started.
+    pub(super) moved: bool,
 }
 
 /// Least squares with forgetting for `d = d0 + Fc sgn(u') + Fv u'` (3 figures).

@@ -59,6 +59,16 @@ pub struct Ekf {
     cfg: EkfConfig,
     x: Vector8,
     P: Matrix8,
+    /// The covariance of the estimate's error given the axis does not change: `P`'s
+    /// recursion with the gains the filter actually applied but without the parameters'
+    /// random walk (`docs/model.md` §6.4). `P` sets the gains (the filter must be ready for a
+    /// change); `Pe`, with the lag behind a parameter that does move, is what is reported.
+    Pe: Matrix8,
+    /// The parameters' logarithms at the last trend point, and their rate of change [1/s]
+    /// averaged over `TREND_WINDOW_S`: the filter lags a moving parameter by about its
+    /// memory times this rate.
+    trend_from: Option<(f64, [f64; 4])>,
+    trend: [f64; 4],
     origin: f64,
     previous: Option<Sample>,
     samples: u64,
@@ -83,10 +93,43 @@ pub struct Ekf {
     /// How long the slide has been slow since it last travelled [s] (`None`: travelling,
     /// or parked since long enough): the parameters are held around a reversal.
     slowed_s: Option<f64>,
+    /// The slide is slow after it has travelled: friction is known to act on it, and below
+    /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
+    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
+    stuck: bool,
 }
 
 fn sq(v: f64) -> f64 {
     v * v
+}
+
+/// Interval between two points of the parameters' trend [s].
+const TREND_STEP_S: f64 = 0.1;
+/// Averaging window of the trend [s].
+const TREND_WINDOW_S: f64 = 1.0;
+
+/// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
+/// learnt again after a reversal: 5 % of the Coulomb step left to the low-pass.
+const COULOMB_SETTLED: f64 = 0.1;
+
+/// Which parameters a measurement may not move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Held {
+    None,
+    /// `M1` and `mu`: the slide's force balance is not to be trusted.
+    Masses,
+    /// All four.
+    All,
+}
+
+impl Held {
+    fn states(self) -> std::ops::Range<usize> {
+        match self {
+            Held::None => 8..8,
+            Held::Masses => M1..8,
+            Held::All => WN..8,
+        }
+    }
 }
 
 /// The rows where the Jacobian of the continuous dynamics has entries: the slide and TCP
@@ -157,6 +200,7 @@ impl Ekf {
                 travelled: false,
                 direction: None,
                 both_ways: false,
+                moved: false,
             }
         });
         let mut ekf = Self {
@@ -164,6 +208,9 @@ impl Ekf {
             lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
+            Pe: Matrix8::zeros(),
+            trend_from: None,
+            trend: [0.0; 4],
             origin: 0.0,
             previous: None,
             samples: 0,
@@ -179,6 +226,7 @@ impl Ekf {
             disturbed: false,
             calm_s: 0.0,
             slowed_s: None,
+            stuck: false,
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -199,6 +247,17 @@ impl Ekf {
             // Relative std s on θ is about s on ln θ for small s; ln(1 + s) otherwise.
             self.P[(4 + i, 4 + i)] = sq((1.0 + rel_std[i]).ln());
         }
+        self.copy_block(4..8);
+    }
+
+    /// `Pe` takes `P`'s rows and columns `block` (after `P` was set there).
+    fn copy_block(&mut self, block: std::ops::Range<usize>) {
+        for i in block {
+            for j in 0..8 {
+                self.Pe[(i, j)] = self.P[(i, j)];
+                self.Pe[(j, i)] = self.P[(j, i)];
+            }
+        }
     }
 
     fn motion_reset(&mut self, s: &Sample) {
@@ -209,6 +268,7 @@ impl Ekf {
             d.sgn.start(0.0);
             d.value = 0.0;
             d.travelled = false;
+            d.moved = false;
         }
         self.slowed_s = None;
         self.origin = s.u;
@@ -225,6 +285,7 @@ impl Ekf {
             }
             self.P[(i, i)] = var[i];
         }
+        self.copy_block(0..4);
     }
 
     fn params(&self) -> (f64, f64, f64, f64) {
@@ -245,7 +306,7 @@ impl Ekf {
     }
 
     /// Propagates the mean and the covariance from the previous sample to `s`.
-    fn predict(&mut self, prev: &Sample, s: &Sample, dt: f64, excited: bool) {
+    fn predict(&mut self, prev: &Sample, s: &Sample, dt: f64, excited: bool, held: Held) {
         let k = self.params();
         let (wn, xi, m1, mu) = k;
         let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
@@ -314,24 +375,35 @@ impl Ekf {
         Fc[(DU, XI)] = -mu * 2.0 * xi * wn * v;
         Fc[(DU, M1)] = -f_mid / m1;
         Fc[(DU, MU)] = -mu * spring;
-        let mut P = propagate(&self.P, &(Fc * dt));
+        let Fd = Fc * dt;
+        let mut P = propagate(&self.P, &Fd);
+        let mut Pe = propagate(&self.Pe, &Fd);
         // Process noise, each acceleration held over the sample.
         let noise = &self.cfg.noise;
         let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
         let q_tcp = sq(noise.acc_noise_m_s2);
         let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
         for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
-            P[(p, p)] += q * d4;
-            P[(p, v)] += q * d3;
-            P[(v, p)] += q * d3;
-            P[(v, v)] += q * d2;
+            for C in [&mut P, &mut Pe] {
+                C[(p, p)] += q * d4;
+                C[(p, v)] += q * d3;
+                C[(v, p)] += q * d3;
+                C[(v, v)] += q * d2;
+            }
         }
         if excited {
+            let walk = self.cfg.random_walk_per_sqrt_s.to_array();
             for i in 0..4 {
-                P[(4 + i, 4 + i)] += sq(self.cfg.random_walk_per_sqrt_s.to_array()[i]) * dt;
+                P[(4 + i, 4 + i)] += sq(walk[i]) * dt;
+            }
+            // A held parameter is not watched: what the axis may have done meanwhile
+            // widens the estimate's error too.
+            for i in held.states() {
+                Pe[(i, i)] += sq(walk[i - 4]) * dt;
             }
         }
         self.P = (P + P.transpose()) * 0.5;
+        self.Pe = (Pe + Pe.transpose()) * 0.5;
         self.x[U] = m[0];
         self.x[Y] = m[1];
         self.x[DU] = m[2];
@@ -339,9 +411,9 @@ impl Ekf {
     }
 
     /// One scalar measurement `z = h x + ...` with row `h`, innovation `e`, variance `r`,
-    /// in Joseph form. With `hold`, or for an innovation beyond the outlier gate, the
-    /// parameters are not corrected. Returns `e²/S`.
-    fn correct(&mut self, h: &SMatrix<f64, 1, 8>, e: f64, r: f64, hold: bool) -> f64 {
+    /// in Joseph form. The `held` parameters are not corrected, none of them for an
+    /// innovation beyond the outlier gate. Returns `e²/S`.
+    fn correct(&mut self, h: &SMatrix<f64, 1, 8>, e: f64, r: f64, held: Held) -> f64 {
         let ph = self.P * h.transpose(); // P hᵀ
         let s = (h * ph)[0] + r;
         if !(s > 0.0) {
@@ -352,16 +424,20 @@ impl Ekf {
         let outlier = e * e > gate * gate * s;
         // An outlier is where rounding can break the covariance: checked this sample.
         self.check_covariance |= outlier;
-        if hold || outlier {
-            for i in 4..8 {
-                k[i] = 0.0;
-            }
+        let held = if outlier { Held::All } else { held };
+        for i in held.states() {
+            k[i] = 0.0;
         }
         self.x += k * e;
         // (I - k h) P (I - k h)ᵀ + k r kᵀ = P - k (hP) - (P hᵀ) kᵀ + k (h P hᵀ + r) kᵀ.
         let hp = ph.transpose();
         let P = self.P - k * hp - ph * k.transpose() + k * k.transpose() * s;
         self.P = (P + P.transpose()) * 0.5;
+        // The same with `Pe` and the gain applied (not `Pe`'s own optimal gain).
+        let peh = self.Pe * h.transpose();
+        let se = (h * peh)[0] + r;
+        let Pe = self.Pe - k * peh.transpose() - peh * k.transpose() + k * k.transpose() * se;
+        self.Pe = (Pe + Pe.transpose()) * 0.5;
         e * e / s
     }
 
@@ -376,6 +452,7 @@ impl Ekf {
             }
             self.P[(i, i)] *= widen;
         }
+        self.copy_block(4..8);
     }
 
     /// Follows the mean NIS into and out of the `disturbed` state: in, the parameters go
@@ -420,6 +497,9 @@ impl Ekf {
             if self.P[(i, i)] < 1e-30 {
                 self.P[(i, i)] = 1e-30;
             }
+            if self.Pe[(i, i)] < 1e-30 {
+                self.Pe[(i, i)] = 1e-30;
+            }
         }
     }
 
@@ -431,6 +511,11 @@ impl Ekf {
     fn reset(&mut self, s: &Sample) {
         self.resets += 1;
         self.since_reset = 0;
+        // Whatever looked like travel may have been the fault.
+        if let Some(d) = &mut self.disturbance {
+            d.moved = false;
+        }
+        self.stuck = false;
         let motion_ok = (0..4).all(|i| self.x[i].is_finite())
             && positive_definite(&self.P.fixed_view::<4, 4>(0, 0).into_owned());
         match self.last_good {
@@ -452,11 +537,43 @@ impl Ekf {
         } else {
             self.motion_reset(s);
         }
+        self.Pe = self.P;
         self.nis = 1.0;
     }
 
+    /// The relative standard deviations reported: the estimate's error if the axis holds
+    /// still (`Pe`), and the lag behind a parameter that moves — the filter's memory for it
+    /// (`P / q`, its variance over the random walk's rate) times the observed rate of change.
     fn rel_std(&self) -> [f64; 4] {
-        std::array::from_fn(|i| self.P[(4 + i, 4 + i)].sqrt())
+        let walk = self.cfg.random_walk_per_sqrt_s.to_array();
+        std::array::from_fn(|i| {
+            let memory_s = if walk[i] > 0.0 {
+                self.P[(4 + i, 4 + i)] / sq(walk[i])
+            } else {
+                0.0
+            };
+            self.Pe[(4 + i, 4 + i)]
+                .sqrt()
+                .hypot(self.trend[i].abs() * memory_s)
+        })
+    }
+
+    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
+    /// averaged over `TREND_WINDOW_S`).
+    fn follow_trend(&mut self) {
+        let now = [self.x[WN], self.x[XI], self.x[M1], self.x[MU]];
+        match self.trend_from {
+            None => self.trend_from = Some((self.t, now)),
+            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
+                let dt = self.t - t0;
+                let w = (dt / TREND_WINDOW_S).min(1.0);
+                for i in 0..4 {
+                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
+                }
+                self.trend_from = Some((self.t, now));
+            }
+            Some(_) => {}
+        }
     }
 
     /// The a-posteriori state, positions in absolute coordinates: `[u, y, u', y']`.
@@ -573,6 +690,13 @@ impl Identifier for Ekf {
                 }
             }
             d.travelled |= moving;
+            d.moved |= moving;
+            // The low-passed speed lags a stop by tens of milliseconds, the slide's own
+            // does not: slow by either, the masses are held.
+            // After a reversal the low-passed balance lags the Coulomb step for a few
+            // tenths of a second: the masses wait until it has caught up.
+            let settled = (sgn - d.sgn.x[0]).abs() < COULOMB_SETTLED;
+            self.stuck = d.moved && !(moving && v.abs() > self.cfg.reversal_gate_m_s && settled);
         }
         let d_now = self.disturbance.map_or(0.0, |d| d.value);
         let prev_eff = Sample {
@@ -583,14 +707,20 @@ impl Identifier for Ekf {
             f: s.f - d_now,
             ..*s
         };
-        self.predict(&prev_eff, &now_eff, dt, excited);
+        let hold = if !excited || self.disturbed || self.reversing() {
+            Held::All
+        } else if self.stuck {
+            Held::Masses
+        } else {
+            Held::None
+        };
+        self.predict(&prev_eff, &now_eff, dt, excited, hold);
         // Scale.
         let mut h = SMatrix::<f64, 1, 8>::zeros();
         h[U] = 1.0;
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let hold = !excited || self.disturbed || self.reversing();
         let mut nis = self.correct(&h, e, r_scale, hold).min(clip);
         // Accelerometer, as a measurement of the spring acceleration.
         if let Some(a) = s.ddy {
@@ -627,6 +757,7 @@ impl Identifier for Ekf {
         }
         self.nis += alpha * (nis - self.nis);
         self.watch_disturbance(dt);
+        self.follow_trend();
         if self.nis > self.cfg.nis_limit {
             self.reset(s);
             return;
@@ -650,7 +781,10 @@ impl Identifier for Ekf {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i]) {
+        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+            && self.nis < self.cfg.policy.remember_nis_below
+        {
+            // Every σ under its threshold and the innovations consistent.
             Status::Converged
         } else {
             Status::Converging

@@ -63,8 +63,18 @@ pub struct RlsConfig {
     pub friction: bool,
     /// Velocity over which `sgn` changes sign [m/s].
     pub coulomb_smoothing_m_s: f64,
+    /// Slide speed under which, once the slide has travelled faster, the force balance
+    /// is not learnt from [m/s]: stuck or creeping, friction (stick, pre-sliding,
+    /// break-away) is in no model here. The flexible mode is learnt on.
+    pub reversal_gate_m_s: f64,
     /// Relative standard deviations under which the estimate is `converged`.
     pub converged_rel_std: PerParam<f64>,
+    /// The smallest relative standard deviation stated. On a traversing axis the force
+    /// balance's masses wander by a few tenths of a percent over seconds, with or without
+    /// friction, while its statistics (batch means over the filter's correlation time)
+    /// say a few hundredths: an error the data do not show (cause not found yet; see
+    /// `docs/model.md` §8). The floor keeps the stated ±2σ honest there.
+    pub min_rel_std: PerParam<f64>,
     /// The flexible mode's squared residual over its noise floor (averaged over 20 ms)
     /// above which the accelerometer holds a force the model does not explain: the RLS is
     /// `disturbed`, goes back to its last consistent regressions and stops learning.
@@ -91,7 +101,9 @@ impl RlsConfig {
             excitation_window_s: 0.05,
             friction: true,
             coulomb_smoothing_m_s: 1e-3,
+            reversal_gate_m_s: 5e-3,
             converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
+            min_rel_std: [0.0, 0.0, 0.003, 0.006].into(),
             disturbed_ratio_above: 12.0,
             disturbed_ratio_below: 3.0,
             disturbed_clear_s: 0.2,
@@ -109,8 +121,10 @@ impl RlsConfig {
         crate::model::check_non_negative("rls.excitation_threshold", self.excitation_threshold)?;
         check_positive("rls.excitation_window_s", self.excitation_window_s)?;
         check_positive("rls.coulomb_smoothing_m_s", self.coulomb_smoothing_m_s)?;
+        check_positive("rls.reversal_gate_m_s", self.reversal_gate_m_s)?;
         self.converged_rel_std
             .check_positive("rls.converged_rel_std")?;
+        self.min_rel_std.check_non_negative("rls.min_rel_std")?;
         check_positive("rls.disturbed_ratio_below", self.disturbed_ratio_below)?;
         if !(self.disturbed_ratio_above > self.disturbed_ratio_below) {
             return Err(ParamError::new(
@@ -168,8 +182,15 @@ pub struct Rls {
     /// about its memory times this rate, an allowance added to the stated σ.
     trend_from: Option<(f64, [f64; 4])>,
     trend: [f64; 4],
+    /// The slide's velocity low-passed over `TRAVEL_WINDOW_S` [m/s]: travel, not the
+    /// excitation's micro-motion.
+    travel_m_s: f64,
+    /// The slide has travelled faster than `reversal_gate_m_s`.
+    moved: bool,
 }
 
+/// Averaging window of the slide's travel speed [s] (the EKF's 2 Hz low-pass, about).
+const TRAVEL_WINDOW_S: f64 = 0.03;
 /// Interval between two points of the parameters' trend [s].
 const TREND_STEP_S: f64 = 0.1;
 /// Averaging window of the trend [s].
@@ -242,6 +263,8 @@ impl Rls {
             last_valid: p,
             trend_from: None,
             trend: [0.0; 4],
+            travel_m_s: 0.0,
+            moved: false,
             cfg,
         }
     }
@@ -268,6 +291,9 @@ impl Rls {
         self.residual_ratio = 1.0;
         self.started_at = self.samples;
         self.restarts += 1;
+        // Whatever looked like travel may have been the extreme reading.
+        self.travel_m_s = 0.0;
+        self.moved = false;
     }
 
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
@@ -407,8 +433,15 @@ impl Identifier for Rls {
         if self.disturbed {
             return;
         }
+        // Once the slide has travelled, the force balance waits while it is slow by its
+        // travel speed (a stop) or by its own (a reversal's zero crossing).
+        let v = self.filtered.u.d(1);
+        let gate = self.cfg.reversal_gate_m_s;
+        self.travel_m_s += (self.period / TRAVEL_WINDOW_S).min(1.0) * (v - self.travel_m_s);
+        self.moved |= self.travel_m_s.abs() > gate;
+        let stuck = self.moved && (self.travel_m_s.abs() <= gate || v.abs() <= gate);
         let fl = &self.filtered;
-        if exc[0] >= threshold && exc[1] >= threshold {
+        if exc[0] >= threshold && exc[1] >= threshold && !stuck {
             let friction = if self.cfg.friction { 1.0 } else { 0.0 };
             let phi = SVector::from([
                 u2,
@@ -462,6 +495,9 @@ impl Identifier for Rls {
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
         let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
+        let floor = self.cfg.min_rel_std.to_array();
+        let (std_wn, std_xi) = (std_wn.max(floor[0] * wn), std_xi.max(floor[1] * p.xi()));
+        let (std_m1, std_mu) = (std_m1.max(floor[2] * m1), std_mu.max(floor[3] * p.mu()));
         let std = ParamStd {
             wn_rad_s: std_wn,
             xi: std_xi,
