@@ -27,7 +27,8 @@ pub use validate::{RejectReason, Rejection, Timeline};
 use crate::ident::drift::{DriftConfig, DriftTracker};
 use crate::ident::ekf::{Ekf, EkfConfig};
 use crate::ident::rls::Rls;
-use crate::ident::{Estimate, Identifier};
+use crate::ident::{Estimate, Identifier, Status};
+use crate::model::ModalParams;
 use crate::observer::{ObserverSet, ObserverSlot, TcpEstimate, TcpObserver};
 use crate::sample::Sample;
 use health::HealthMonitor;
@@ -81,6 +82,10 @@ pub enum Event {
         /// Whether the estimators restarted.
         restarted: bool,
     },
+}
+
+fn std_array(s: &crate::ident::ParamStd) -> [f64; 4] {
+    [s.wn_rad_s, s.xi, s.m1_kg, s.mu]
 }
 
 /// A point of the decimated estimate history.
@@ -306,7 +311,7 @@ impl AxisPipeline {
         self.last_tcp = Some(tcp);
         let cadence = self.cfg.cadence;
         if self.samples.is_multiple_of(cadence.retune_every)
-            && let Some(mut e) = self.active_estimate()
+            && let Some(mut e) = self.acted_estimate()
         {
             // A disturbance is a property of the data: when either identifier sees one,
             // the active estimate is not acted on either (the EKF notices a slowly rising
@@ -377,6 +382,49 @@ impl AxisPipeline {
             Active::Ekf => self.ekf(),
             Active::Rls => self.rls(),
         }
+    }
+
+    /// What the retuner and the drift tracker act on: the active estimate, or — when both
+    /// identifiers run, both are trusted and they agree ([`Self::identifiers_disagree`]) —
+    /// each parameter from the identifier that states the smaller σ for it, with that σ
+    /// (both see the same data, so the σ's are not combined). On a traversing axis the
+    /// EKF knows `wn` best and the RLS the masses (its force balance is not lagged by a
+    /// low-passed friction estimate at the reversals; `docs/model.md` §13.3).
+    fn acted_estimate(&self) -> Option<Estimate> {
+        let active = self.active_estimate()?;
+        let (Some(a), Some(b)) = (self.ekf(), self.rls()) else {
+            return Some(active);
+        };
+        if !(a.status.is_trusted() && b.status.is_trusted()) || self.identifiers_disagree() {
+            return Some(active);
+        }
+        let (pa, pb) = (
+            a.params.per_param().to_array(),
+            b.params.per_param().to_array(),
+        );
+        let (sa, sb) = (std_array(&a.std), std_array(&b.std));
+        let pick: [bool; 4] = std::array::from_fn(|i| sb[i] < sa[i]);
+        let value = |i: usize| if pick[i] { pb[i] } else { pa[i] };
+        let sd = |i: usize| if pick[i] { sb[i] } else { sa[i] };
+        let Ok(params) = ModalParams::new(value(0), value(1), value(2), value(3)) else {
+            return Some(active);
+        };
+        let status = if a.status == Status::Converged && b.status == Status::Converged {
+            Status::Converged
+        } else {
+            active.status
+        };
+        Some(Estimate {
+            status,
+            params,
+            std: crate::ident::ParamStd {
+                wn_rad_s: sd(0),
+                xi: sd(1),
+                m1_kg: sd(2),
+                mu: sd(3),
+            },
+            ..active
+        })
     }
 
     /// Whether any identifier says the data hold what the model does not explain.
