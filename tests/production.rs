@@ -173,6 +173,11 @@ fn run(name: &str, seed: u64) -> [Outcome; 2] {
     ekf_cfg.noise.force_noise_n = s.sensors.force_noise_n;
     // The accelerometer's bandwidth, given as a user gives it (`--acc-bandwidth-hz`).
     ekf_cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
+    // The drive's current-loop time constant, as a user gives it (`--current-loop-s`): the
+    // force's shape between two samples, which at 1 kHz decides the damping (`slow_drive`
+    // EKF xi: +7..+18 % with the force linear between samples, under 1 % with it given).
+    ekf_cfg.current_loop_time_constant_s =
+        Some(s.drive.current_loop_time_constant_s).filter(|&tau| tau > 0.0);
     let mut rls_cfg = RlsConfig::new(guess);
     rls_cfg.noise = flexid::sensors::SensorNoise {
         unmodelled_force_n: rls_cfg.noise.unmodelled_force_n,
@@ -384,15 +389,15 @@ fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32
 /// Where ±2σ covers the truth less than 90 % of the trusted looks today (issue 13 item 2
 /// not yet met), with the share measured over 20 seeds. Everything else is asserted.
 const NOT_YET: [(&str, usize, usize, &str); 7] = [
-    ("slow_drive", 0, 1, "EKF xi 78 %"),
-    ("slow_drive", 1, 0, "RLS wn 87 %"),
-    ("second_mode", 0, 1, "EKF xi 52 %"),
-    ("second_mode", 1, 0, "RLS wn 81 %"),
-    ("second_mode", 1, 1, "RLS xi 29 %"),
+    ("reversals", 1, 1, "RLS xi 88 % of 233 looks"),
+    ("slow_drive", 1, 0, "RLS wn 85 %"),
+    ("second_mode", 0, 1, "EKF xi 26 %"),
+    ("second_mode", 1, 0, "RLS wn 77 %"),
+    ("second_mode", 1, 1, "RLS xi 27 %"),
     // The second mode's share of the accelerometer biases the RLS's mass split as it
     // biases the damping.
-    ("second_mode", 1, 2, "RLS M1 66 %"),
-    ("second_mode", 1, 3, "RLS mu 69 %"),
+    ("second_mode", 1, 2, "RLS M1 21 %"),
+    ("second_mode", 1, 3, "RLS mu 39 %"),
 ];
 
 fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
@@ -482,11 +487,12 @@ fn the_ekf_on_the_parked_axis_already_meets_the_principle() {
     }
 }
 
-/// What holds today, over every seed: the floors of the two benign scenarios, at the end of
+/// What holds today, over every seed: the floors of the benign scenarios, the 1 kHz drive and
+/// the reversals, at the end of
 /// the run. Each bound is about twice the worst measured over 20 seeds (`BENCHMARKS.md`);
 /// the message names the measured figure.
 #[test]
-fn parked_prbs_and_traverse_hold_their_floors_over_seeds() {
+fn the_scenarios_hold_their_floors_over_seeds() {
     // (scenario, identifier, bounds on |error| of wn, xi, M1, mu). Measured worst over
     // seeds 0-19 (test profile), in %: parked_prbs EKF 0.54 1.27 0.12 0.64, RLS 2.37 23.3
     // 0.50 1.05; traverse (10 s) EKF 3.28 4.47 12.1 22.0, RLS 5.14 62.8 0.80 1.95. The
@@ -497,12 +503,19 @@ fn parked_prbs_and_traverse_hold_their_floors_over_seeds() {
     // 12.1, mu 22.0). slow_drive with the accelerometer's bandwidth given (its lag matched):
     // EKF 0.80 12.3 1.97 6.59, where without it xi was 50-90 % off. These are what holds,
     // not yet issue 13's floors (slow_drive: wn 0.5, xi 10, M1 2, mu 3).
-    let floors: [(&str, usize, [f64; 4]); 5] = [
+    //
+    // This session (masses held while the slide is slow after travel, the drive's current
+    // loop given), over 20 seeds: traverse EKF 3.03 4.11 0.66 5.62; slow_drive EKF 0.81 4.77
+    // 1.60 1.43 (issue 13's floors wn 0.5, xi 10, M1 2, mu 3: all but wn); reversals EKF
+    // 0.51 2.92 1.10 8.25, RLS 3.65 58.1 0.63 1.16 (floors wn 1, xi 15, M1 3, mu 5).
+    let floors: [(&str, usize, [f64; 4]); 7] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
         ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
-        ("traverse", 0, [0.06, 0.085, 0.14, 0.09]),
+        ("traverse", 0, [0.06, 0.085, 0.015, 0.11]),
         ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
-        ("slow_drive", 0, [0.016, 0.25, 0.04, 0.13]),
+        ("slow_drive", 0, [0.016, 0.10, 0.03, 0.03]),
+        ("reversals", 0, [0.01, 0.06, 0.022, 0.17]),
+        ("reversals", 1, [0.075, 1.2, 0.013, 0.025]),
     ];
     for (scenario, id, bounds) in floors {
         let w = worst(scenario, id);

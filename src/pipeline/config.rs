@@ -40,6 +40,10 @@ pub struct AxisConfig {
     /// The accelerometer's first-order bandwidth [Hz] (`None`: far above the resonance):
     /// the identifiers match its lag (`ident::lag`).
     pub acc_bandwidth_hz: Option<f64>,
+    /// The drive's current loop as a first-order lag [s] (`None`: the force is taken as
+    /// linear between samples): the force's shape between two samples, which the EKF
+    /// integrates (at 1 kHz it decides the damping; `docs/model.md` §7.2).
+    pub current_loop_time_constant_s: Option<f64>,
 }
 
 /// How often, in samples, the pipeline acts on the active estimate.
@@ -66,6 +70,7 @@ impl AxisConfig {
     pub fn ekf_config(&self, initial: ModalParams) -> EkfConfig {
         let mut cfg = EkfConfig::new(initial);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
+        cfg.current_loop_time_constant_s = self.current_loop_time_constant_s;
         cfg
     }
 
@@ -93,6 +98,7 @@ impl AxisConfig {
             restart_rel_std: [0.05, 0.5, 0.05, 0.1].into(),
             retune: RetuneConfig::default(),
             acc_bandwidth_hz: None,
+            current_loop_time_constant_s: None,
         }
     }
 
@@ -120,6 +126,9 @@ impl AxisConfig {
         check_positive("axis.stuck_after_s", self.stuck_after_s)?;
         if let Some(hz) = self.acc_bandwidth_hz {
             check_positive("axis.acc_bandwidth_hz", hz)?;
+        }
+        if let Some(tau) = self.current_loop_time_constant_s {
+            check_positive("axis.current_loop_time_constant_s", tau)?;
         }
         positive_count("axis.cadence.retune_every", self.cadence.retune_every)?;
         positive_count("axis.cadence.drift_every", self.cadence.drift_every)?;

@@ -69,7 +69,8 @@ pub struct RlsConfig {
     pub reversal_gate_m_s: f64,
     /// Relative standard deviations under which the estimate is `converged`.
     pub converged_rel_std: PerParam<f64>,
-    /// The smallest relative standard deviation stated. On a traversing axis the force
+    /// The smallest relative standard deviation stated once the slide has travelled. On a
+    /// traversing axis the force
     /// balance's masses wander by a few tenths of a percent over seconds, with or without
     /// friction, while its statistics (batch means over the filter's correlation time)
     /// say a few hundredths: an error the data do not show (cause not found yet; see
@@ -495,7 +496,12 @@ impl Identifier for Rls {
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
         let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
-        let floor = self.cfg.min_rel_std.to_array();
+        // The floor is for what a travelling axis adds; parked, the statistics hold.
+        let floor = if self.moved {
+            self.cfg.min_rel_std.to_array()
+        } else {
+            [0.0; 4]
+        };
         let (std_wn, std_xi) = (std_wn.max(floor[0] * wn), std_xi.max(floor[1] * p.xi()));
         let (std_m1, std_mu) = (std_m1.max(floor[2] * m1), std_mu.max(floor[3] * p.mu()));
         let std = ParamStd {
