@@ -319,3 +319,42 @@ fn an_impact_on_the_tcp_does_not_wreck_the_estimate() {
     assert!((after.params.mu() / t.mu - 1.0).abs() < 0.25);
     assert!((after.params.wn() / t.wn_rad_s - 1.0).abs() < 0.03);
 }
+
+/// Issue 15: the EKF says `converged` on a parked PRBS (it never did: its σ was the random
+/// walk's, 4-10 times the scatter). Over 8 seeds of 10 s from 30 % off, the end status is
+/// `converged` in at least 6, and every `converged` estimate has the truth within ±2σ in
+/// all four parameters.
+#[test]
+fn a_parked_prbs_ends_converged_and_right() {
+    let seeds = 8;
+    let mut converged = 0;
+    for seed in 0..seeds {
+        let s = Scenario {
+            duration_s: 10.0,
+            seed: 200 + seed,
+            ..builtin::by_name("parked_prbs").unwrap()
+        };
+        let records = run(&s);
+        let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+        let e = feed(&mut ekf, &records);
+        let t = records.last().unwrap().truth;
+        let z = [
+            (e.params.wn() - t.wn_rad_s) / e.std.wn_rad_s,
+            (e.params.xi() - t.xi) / e.std.xi,
+            (e.params.m1() - t.m1_kg) / e.std.m1_kg,
+            (e.params.mu() - t.mu) / e.std.mu,
+        ];
+        println!("seed {seed}: {:?}, z {z:.2?}", e.status);
+        if e.status == Status::Converged {
+            converged += 1;
+            assert!(
+                z.iter().all(|z| z.abs() <= 2.0),
+                "seed {seed}: converged but z {z:?}"
+            );
+        }
+    }
+    assert!(
+        converged >= 6,
+        "converged at the end of {converged} of {seeds} runs"
+    );
+}

@@ -117,7 +117,9 @@ impl EkfConfig {
                 unmodelled_force_n: 20.0,
                 ..SensorNoise::default()
             },
-            converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
+            // `mu` at 2.5 %: two σ within the retuner's 5 % tolerance, a change the
+            // observer is insensitive to (figure 5; `docs/model.md` §13.2).
+            converged_rel_std: [0.005, 0.1, 0.01, 0.025].into(),
             nis_window_s: 0.05,
             nis_limit: 20.0,
             excitation_threshold: 2.0,

@@ -103,7 +103,9 @@ impl RlsConfig {
             friction: true,
             coulomb_smoothing_m_s: 1e-3,
             reversal_gate_m_s: 5e-3,
-            converged_rel_std: [0.005, 0.1, 0.01, 0.02].into(),
+            // `mu` at 2.5 %: two σ within the retuner's 5 % tolerance, a change the
+            // observer is insensitive to (figure 5; `docs/model.md` §13.2).
+            converged_rel_std: [0.005, 0.1, 0.01, 0.025].into(),
             min_rel_std: [0.0, 0.0, 0.003, 0.006].into(),
             disturbed_ratio_above: 12.0,
             disturbed_ratio_below: 3.0,
