@@ -315,9 +315,74 @@ fn an_impact_on_the_tcp_does_not_wreck_the_estimate() {
         after.figures.resets
     );
     assert_eq!(after.figures.resets, 0);
-    assert!((after.params.m1() / t.m1_kg - 1.0).abs() < 0.15);
-    assert!((after.params.mu() / t.mu - 1.0).abs() < 0.25);
+    // Issue 17: the shift across the impact bounded (it was M1 +8 %, mu -15 %: the ringing
+    // after the impact was learnt from). Measured now: no shift (the outlier makes the
+    // filter `disturbed`; the free decay after it does not excite it enough to learn again).
+    let shift = |a: f64, b: f64| (b / a - 1.0).abs();
+    assert!(shift(before.params.m1(), after.params.m1()) < 0.02);
+    assert!(shift(before.params.mu(), after.params.mu()) < 0.03);
     assert!((after.params.wn() / t.wn_rad_s - 1.0).abs() < 0.03);
+}
+
+/// An impact on the TCP of a parked axis under PRBS, over seeds: within 0.5 s of it the
+/// filter says `disturbed`; across it the masses move by less than 2 % (`M1`) and 3 %
+/// (`mu`); and it learns again afterwards, ending trusted within the parked floors. Measured
+/// over the 5 seeds: `disturbed` on the impact's first sample, shifts at most 0.14 % (`M1`) and
+/// 0.75 % (`mu`), all five end `converged`.
+#[test]
+fn across_an_impact_the_parameters_hold_and_learning_resumes() {
+    for seed in 0..5u64 {
+        let mut s = Scenario {
+            duration_s: 8.0,
+            seed: 300 + seed,
+            ..builtin::by_name("parked_prbs").unwrap()
+        };
+        s.tcp_forces = vec![flexid::sim::scenario::TcpForce::Impact {
+            t_s: 4.0,
+            peak_n: 300.0,
+            duration_s: 2e-3,
+        }];
+        let records = run(&s);
+        let at = records.iter().position(|r| r.truth.t >= 4.0).unwrap();
+        let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
+        let before = feed(&mut ekf, &records[..at]);
+        let mut said = None;
+        let mut worst = [0.0f64; 2];
+        for r in &records[at..at + 5000] {
+            ekf.update(&r.sample);
+            let e = ekf.estimate();
+            if said.is_none() && e.status == Status::Disturbed {
+                said = Some(r.truth.t - 4.0);
+            }
+            worst[0] = worst[0].max((e.params.m1() / before.params.m1() - 1.0).abs());
+            worst[1] = worst[1].max((e.params.mu() / before.params.mu() - 1.0).abs());
+        }
+        let end = feed(&mut ekf, &records[at + 5000..]);
+        let err = rel_errors(&end, records.last().unwrap());
+        println!(
+            "seed {seed}: disturbed {said:?} s after the impact; largest shift in the 0.5 s after: M1 {:.2} %, mu {:.2} %; end {:?} err {:.3?} %",
+            100.0 * worst[0],
+            100.0 * worst[1],
+            end.status,
+            err.map(|e| 100.0 * e)
+        );
+        assert!(
+            said.is_some_and(|dt| dt < 0.5),
+            "seed {seed}: said {said:?}"
+        );
+        assert!(
+            worst[0] < 0.02 && worst[1] < 0.03,
+            "seed {seed}: shift {worst:?}"
+        );
+        assert!(
+            end.status.is_trusted(),
+            "seed {seed}: ends {:?}",
+            end.status
+        );
+        for (i, floor) in [0.003, 0.05, 0.01, 0.02].iter().enumerate() {
+            assert!(err[i].abs() <= *floor, "seed {seed}: end error {err:?}");
+        }
+    }
 }
 
 /// Issue 15: the EKF says `converged` on a parked PRBS (it never did: its σ was the random

@@ -80,6 +80,8 @@ pub struct Ekf {
     resets: u64,
     /// An outlier this sample: check the covariance is still positive definite.
     check_covariance: bool,
+    /// An innovation beyond the outlier gate this sample (a disturbance).
+    outlier: bool,
     /// Samples since the last reset (for the `diverged` status hold).
     since_reset: u64,
     /// The newest state remembered as consistent, and the one before it (0.1–0.2 s older:
@@ -220,6 +222,7 @@ impl Ekf {
             excitation_power: 0.0,
             resets: 0,
             check_covariance: false,
+            outlier: false,
             since_reset: u64::MAX,
             last_good: None,
             older_good: None,
@@ -424,6 +427,7 @@ impl Ekf {
         let outlier = e * e > gate * gate * s;
         // An outlier is where rounding can break the covariance: checked this sample.
         self.check_covariance |= outlier;
+        self.outlier |= outlier;
         let held = if outlier { Held::All } else { held };
         for i in held.states() {
             k[i] = 0.0;
@@ -461,8 +465,13 @@ impl Ekf {
     /// consistent innovations.
     fn watch_disturbance(&mut self, dt: f64) {
         let p = self.cfg.policy;
+        // An innovation beyond the outlier gate is a force the model does not have (an
+        // impact on the TCP): the structure rings after it with motion states the filter
+        // did not predict, and learning from the ringing would explain it with the
+        // parameters. It counts as a disturbance at once.
+        let outlier = std::mem::take(&mut self.outlier);
         if !self.disturbed {
-            if self.nis > p.disturbed_nis_above {
+            if self.nis > p.disturbed_nis_above || outlier {
                 self.disturbed = true;
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
@@ -471,7 +480,7 @@ impl Ekf {
                     self.older_good = None;
                 }
             }
-        } else if self.nis < p.disturbed_nis_below {
+        } else if self.nis < p.disturbed_nis_below && !outlier {
             self.calm_s += dt;
             if self.calm_s >= p.disturbed_clear_s {
                 self.disturbed = false;
