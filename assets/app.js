@@ -12,13 +12,27 @@ const state = {
   truthMap: new Map(), // position bin [mm] -> truth fn [Hz] (simulated axes)
   mapDoc: null,
   versions: [],
+  status: new Map(), // axis id -> {samples, active, status}: the newest word, for table and badge
+  backfilled: 0, // points the backfill drew
 };
 
 // What a test (or a curious operator) can read: how many points each chart has.
+function seriesOf(name, which) { return (state.series && state.series[name + ":" + which]) || []; }
 window.flexid = {
-  points: (name) => (state.series && state.series[name + ":ekf"] ? state.series[name + ":ekf"].filter((v) => v != null).length : 0),
+  points: (name, which = "ekf") => seriesOf(name, which).filter((v) => v != null).length,
+  // The time of the first point `which` draws on chart `name` (null: none).
+  firstT: (name, which = "ekf") => {
+    const i = seriesOf(name, which).findIndex((v) => v != null);
+    return i < 0 ? null : state.series.t[i];
+  },
+  backfilled: () => state.backfilled,
+  // The legend entries a chart shows ("fn_hz", …, "map").
+  legend: (name) => [...state.charts[name].root.querySelectorAll(".u-legend .u-series")]
+    .filter((el) => getComputedStyle(el).display !== "none")
+    .map((el) => el.textContent.trim()),
   version: () => Number(document.getElementById("obs-version").textContent) || 0,
   axis: () => state.axis,
+  explainSensitivity: (doc, simulated) => explainSensitivity(doc, simulated),
 };
 
 const PARAMS = {
@@ -66,6 +80,25 @@ $("token").addEventListener("keydown", (e) => { if (e.key === "Enter") $("token-
 
 // ---- axes list -------------------------------------------------------------------------
 
+// The status of an axis as the table and the badge show it: the newest of what the axes
+// list and the parameters events said (by samples applied), in the API's own words.
+function noteStatus(id, samples, active, status) {
+  const old = state.status.get(id);
+  if (!old || samples >= old.samples) state.status.set(id, { samples, active, status });
+  return state.status.get(id);
+}
+
+function showStatus(id) {
+  const s = state.status.get(id);
+  if (!s) return;
+  const row = document.querySelector(`#axes tbody tr[data-axis="${CSS.escape(id)}"]`);
+  if (row) {
+    row.children[1].textContent = s.status || "–";
+    row.children[2].textContent = s.active || "–";
+  }
+  if (id === state.axis) $("axis-status").textContent = s.active ? `${s.active}: ${s.status}` : "";
+}
+
 async function refreshAxes() {
   const doc = await json("/v1/axes");
   $("token-box").hidden = true;
@@ -76,6 +109,7 @@ async function refreshAxes() {
   for (const a of doc.axes) {
     const tr = document.createElement("tr");
     tr.className = a.id === state.axis ? "selected" : "";
+    tr.dataset.axis = a.id;
     const health = (a.health || []).map((h) => h.issue).join(", ") || "ok";
     for (const v of [a.id, a.status || "–", a.active || "–", a.samples, a.simulated ? "yes" : "no", health]) {
       const td = document.createElement("td");
@@ -84,6 +118,8 @@ async function refreshAxes() {
     }
     tr.onclick = () => select(a.id);
     body.appendChild(tr);
+    noteStatus(a.id, a.samples, a.active, a.status);
+    showStatus(a.id);
   }
   if (!state.axis && doc.axes.length) select(doc.axes[0].id);
 }
@@ -122,6 +158,8 @@ function select(id) {
     for (const k of ["ekf", "ekf_lo", "ekf_hi", "rls", "rls_lo", "rls_hi", "truth"]) state.series[p + ":" + k] = [];
   }
   state.truthMap = new Map();
+  state.mapDoc = null;
+  state.backfilled = 0;
   $("axis-id").textContent = id;
   $("axis-panel").hidden = false;
   buildCharts();
@@ -161,6 +199,7 @@ function buildCharts() {
         { series: [6, 5], fill: "rgba(214,39,40,0.15)" },
       ],
     }, chartData(name), el);
+    syncLegend(state.charts[name], chartData(name));
   }
   const el = $("chart-map");
   el.innerHTML = "";
@@ -180,6 +219,27 @@ function buildCharts() {
     ],
     bands: [{ series: [3, 2], fill: "rgba(31,119,180,0.15)" }],
   }, [[], [], [], [], []], el);
+  syncLegend(state.charts.map, [[], [], [], [], []]);
+}
+
+// Legend entries only for what a chart draws: the ±2σ bounds draw the bands (their entries
+// would only repeat the colour), and a series without a single point (no RLS on this axis,
+// no truth on a measured one) has none.
+function syncLegend(chart, data) {
+  const rows = [...chart.root.querySelectorAll(".u-legend .u-series")];
+  const offset = rows.length - chart.series.length; // 0: the x series has a row too
+  chart.series.forEach((s, i) => {
+    const row = rows[i + offset];
+    if (i === 0 || !row) return;
+    const bound = /[−+]2σ$/.test(s.label);
+    const empty = !(data[i] || []).some((v) => v != null);
+    row.style.display = bound || empty ? "none" : "";
+  });
+}
+
+function setChart(name, data) {
+  state.charts[name].setData(data);
+  syncLegend(state.charts[name], data);
 }
 
 function chartData(name) {
@@ -187,24 +247,37 @@ function chartData(name) {
   return [s.t, ...["ekf", "ekf_lo", "ekf_hi", "rls", "rls_lo", "rls_hi", "truth"].map((k) => s[name + ":" + k])];
 }
 
-// The last minute of the active identifier's estimates (the drift history), so that a
-// page opened on a running axis does not start empty.
+// What the axis said before the page opened: every identifier's estimate and, on a
+// simulated axis, the simulator's truth, once per second of sample time (the page's own
+// history, GET /page/axes/{id}/history), so that nothing starts empty.
 async function backfill(id) {
   try {
-    const [drift, params] = await Promise.all([json(`/v1/axes/${id}/drift`), json(`/v1/axes/${id}/parameters`)]);
-    if (id !== state.axis || !params.active) return;
-    const points = drift.history.filter((_, i) => i % 10 === 0); // oldest first
+    const doc = await json(`/page/axes/${encodeURIComponent(id)}/history`);
+    if (id !== state.axis) return;
+    const points = doc.points.slice(-KEEP); // oldest first
     for (const h of points) {
-      const doc = { t: h.t, ekf: null, rls: null, truth: null };
-      doc[params.active] = h;
-      addParameters(doc, false);
+      addParameters(h, false);
+      if (h.truth && h.u_m != null) state.truthMap.set(Math.round(h.u_m * 1000), h.truth.fn_hz);
     }
+    state.backfilled = points.length;
+    if (points.some((h) => h.truth)) $("sim-note").hidden = false;
+    redraw();
+    drawMap(state.mapDoc || []);
   } catch (e) { /* the live events fill the charts anyway */ }
+}
+
+function redraw() {
+  for (const name in PARAMS) setChart(name, chartData(name));
 }
 
 function addParameters(doc, live = true) {
   if (doc.t == null) return;
   const s = state.series;
+  // A live event at or before the last point drawn (the backfill's) adds nothing new.
+  if (s.t.length && doc.t <= s.t[s.t.length - 1]) {
+    if (live) showLive(doc);
+    return;
+  }
   s.t.push(doc.t);
   for (const [name, p] of Object.entries(PARAMS)) {
     for (const id of ["ekf", "rls"]) {
@@ -218,12 +291,18 @@ function addParameters(doc, live = true) {
     s[name + ":truth"].push(doc.truth ? doc.truth[name] : null);
   }
   if (s.t.length > KEEP) for (const k in s) s[k].shift();
-  for (const name in PARAMS) state.charts[name].setData(chartData(name));
   if (!live) return;
+  redraw();
   if (doc.truth && doc.u_m != null) {
     state.truthMap.set(Math.round(doc.u_m * 1000), doc.truth.fn_hz);
   }
-  $("axis-status").textContent = doc.active ? `${doc.active}: ${(doc[doc.active] || {}).status}` : "";
+  showLive(doc);
+}
+
+// What a parameters event says besides the charts: status, health, observer.
+function showLive(doc) {
+  noteStatus(doc.axis || state.axis, doc.samples, doc.active, doc.active ? (doc[doc.active] || {}).status : null);
+  showStatus(doc.axis || state.axis);
   $("sim-note").hidden = !doc.truth;
   showHealth(doc.health || []);
   const o = doc.observer;
@@ -317,10 +396,11 @@ async function refreshAxisDetails() {
 }
 
 function drawMap(map) {
+  state.mapDoc = map;
   const learned = new Map(map.map((b) => [Math.round(b.position_m * 1000), b]));
   const xs = [...new Set([...learned.keys(), ...state.truthMap.keys()])].sort((a, b) => a - b);
   const f = (b, k) => (b ? (b.wn_rad_s + k * 2 * b.wn_std_rad_s) / (2 * Math.PI) : null);
-  state.charts.map.setData([
+  setChart("map", [
     xs,
     xs.map((x) => f(learned.get(x), 0)),
     xs.map((x) => f(learned.get(x), -1)),
@@ -329,18 +409,90 @@ function drawMap(map) {
   ]);
 }
 
+const PARAM_WORDS = { wn: "wn", xi: "ξ", m1: "M1", m2: "M2" };
+// How the table scales each parameter (the observer's docs/model.md §4).
+const SCALED = { wn: "", xi: "", m1: " (M2 kept)", m2: " (M1 kept)" };
+const pct = (e) => `${e > 0 ? "+" : "−"}${Math.abs(e * 100).toFixed(0)} %`;
+// Ratios within this of 1 are no sign of anything (the window's noise).
+const RATIO_TOL = 0.05;
+
+// The figure-5 table in words: which parameter looks off, by how much, in which direction
+// (with the TCP reference), or how far each error moves the TCP estimate (without it).
+function explainSensitivity(doc, simulated) {
+  const lines = [];
+  const source = simulated ? "the simulator's TCP position (simulated, not measured)" : "the TCP reference the stream carries";
+  if (doc.kind === "ratio") {
+    lines.push(`Measured over the last ${doc.samples} samples against ${source}. Each cell is the observer's TCP error ` +
+      "(std) with the identified parameters divided by its error with that one parameter changed by the column's amount: " +
+      "below 1 the change makes the TCP estimate worse, so the identified value is the better one; above 1 the change " +
+      "makes it better, so the identified value looks off in that direction.");
+    const off = [];
+    let worst = null;
+    for (const r of doc.rows) {
+      const cells = r.values.map((v, i) => ({ v, e: doc.errors[i] })).filter((c) => c.v != null && isFinite(c.v));
+      if (!cells.length) continue;
+      const best = cells.reduce((a, b) => (b.v > a.v ? b : a));
+      const low = cells.reduce((a, b) => (b.v < a.v ? b : a));
+      if (!worst || low.v < worst.v) worst = { p: r.parameter, ...low };
+      if (best.v > 1 + RATIO_TOL) off.push({ p: r.parameter, ...best, edge: Math.abs(best.e) >= Math.max(...cells.map((c) => Math.abs(c.e))) });
+    }
+    off.sort((a, b) => b.v - a.v);
+    for (const o of off) {
+      const name = PARAM_WORDS[o.p] || o.p;
+      lines.push(`${name} looks off: with ${name} ${pct(o.e)}${SCALED[o.p] || ""} the TCP error falls to ` +
+        `${(100 / o.v).toFixed(0)} % of that with the identified value (ratio ${o.v.toFixed(2)}), so the identified ${name} ` +
+        `is probably too ${o.e > 0 ? "low" : "high"}, ` +
+        (o.edge ? `by ${Math.abs(o.e * 100).toFixed(0)} % or more (the largest change tried).` : `by about ${Math.abs(o.e * 100).toFixed(0)} %.`));
+    }
+    if (!off.length) {
+      lines.push("No parameter looks off: no change tried makes the TCP estimate better by more than " +
+        `${(RATIO_TOL * 100).toFixed(0)} % (every ratio is at most ${(1 + RATIO_TOL).toFixed(2)}).`);
+    }
+    if (worst && worst.v < 1) {
+      const name = PARAM_WORDS[worst.p] || worst.p;
+      lines.push(`The TCP estimate is most sensitive to ${name}: ${name} ${pct(worst.e)} makes its error ` +
+        `${(1 / worst.v).toFixed(1)} times larger.`);
+    }
+  } else {
+    lines.push(`No TCP reference in this stream, so the table cannot tell which parameter is off. It shows how far the ` +
+      `TCP estimate moves (std over the last ${doc.samples} samples, in µm) when one parameter is changed by the ` +
+      "column's amount: how much an error in that parameter would matter.");
+    let most = null;
+    for (const r of doc.rows) {
+      r.values.forEach((v, i) => { if (v != null && (!most || v > most.v)) most = { p: r.parameter, v, e: doc.errors[i] }; });
+    }
+    if (most) {
+      const name = PARAM_WORDS[most.p] || most.p;
+      lines.push(`It moves most for ${name} ${pct(most.e)}: ${(most.v * 1e6).toPrecision(3)} µm.`);
+    }
+  }
+  return lines;
+}
+
 async function refreshSensitivity() {
   const id = state.axis;
   const table = $("sensitivity");
   try {
     const doc = await json(`/v1/axes/${id}/sensitivity`);
     if (id !== state.axis) return;
-    $("sens-note").textContent = doc.description + ` (${doc.samples} recent samples)`;
-    const head = "<tr><th>parameter</th>" + doc.errors.map((e) => `<th>${e > 0 ? "+" : ""}${(e * 100).toFixed(0)} %</th>`).join("") + "</tr>";
-    const fmt = (v) => (v == null ? "–" : doc.kind === "ratio" ? v.toFixed(3) : v.toExponential(2));
-    table.innerHTML = head + doc.rows.map((r) => `<tr><th>${r.parameter}</th>${r.values.map((v) => `<td>${fmt(v)}</td>`).join("")}</tr>`).join("");
+    const simulated = !$("sim-note").hidden;
+    const lines = explainSensitivity(doc, simulated);
+    $("sens-note").textContent = lines[0];
+    const ul = $("sens-explain");
+    ul.innerHTML = "";
+    for (const l of lines.slice(1)) {
+      const li = document.createElement("li");
+      li.textContent = l;
+      ul.appendChild(li);
+    }
+    const head = "<tr><th>parameter</th>" + doc.errors.map((e) => `<th>${pct(e)}</th>`).join("") + "</tr>";
+    const fmt = (v) => (v == null ? "–" : doc.kind === "ratio" ? v.toFixed(3) : (v * 1e6).toPrecision(3));
+    const cls = (v) => (doc.kind === "ratio" && v != null && v > 1 + RATIO_TOL ? ' class="better"' : "");
+    table.innerHTML = head + doc.rows.map((r) => `<tr><th>${PARAM_WORDS[r.parameter] || r.parameter}</th>` +
+      `${r.values.map((v) => `<td${cls(v)}>${fmt(v)}</td>`).join("")}</tr>`).join("");
   } catch (e) {
     $("sens-note").textContent = "not yet: " + e.message;
+    $("sens-explain").innerHTML = "";
     table.innerHTML = "";
     setTimeout(() => { if (id === state.axis) refreshSensitivity(); }, 3000);
   }

@@ -49,6 +49,9 @@ pub struct Axis {
     pub published: Published,
     /// Its sample period [s] (fixed at creation).
     pub period_s: f64,
+    /// Every identifier's estimate and the truth once a second, for the live page
+    /// (locked after the pipeline, never before).
+    pub page_history: Mutex<super::page::ParamHistory>,
 }
 
 /// Figures of an axis published by the ingest side (after each chunk applied), so that
@@ -195,6 +198,7 @@ impl Axis {
             stored: Mutex::new((0, 0)),
             queue: tokio::sync::Semaphore::new(limits.queue_depth),
             metrics: Default::default(),
+            page_history: Default::default(),
         })
     }
 
@@ -232,6 +236,7 @@ impl Axis {
         *self.snapshot_samples.lock()? = snapshot.map_or(0, |s| s.samples);
         *self.stored.lock()? = (0, 0);
         *self.truth.lock()? = None;
+        self.page_history.lock()?.rewind(snapshot.map(|s| s.t));
         Ok(())
     }
 
@@ -415,6 +420,12 @@ pub fn apply_now(
             },
         };
         axis.published.publish(&p);
+        // The truth is that of the batch's last sample: on its last chunk, applied whole.
+        let last = (k + 1) * APPLY_CHUNK >= batch.len() && r.is_none();
+        axis.page_history
+            .lock()
+            .map_err(ApiError::internal)?
+            .record(&p, truth.as_ref().filter(|_| last));
         drop(p);
         applied.accepted += a.accepted;
         applied.gaps_bridged += a.gaps_bridged;

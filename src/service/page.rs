@@ -1,11 +1,23 @@
 //! The live page at `/`: static assets compiled into the binary (no CDN, nothing fetched at
 //! run time). The page itself is open; everything it shows comes from `/v1`, which needs
-//! the token when the service has one (the page asks for it).
+//! the token when the service has one (the page asks for it), and from its own
+//! `GET /page/axes/{id}/history` (behind the token too): every identifier's estimate and
+//! the simulated truth once per second of sample time ([`ParamHistory`]), so that a page
+//! opened on a running axis draws all of them from before it opened.
 
+use super::AppState;
+use super::error::ApiError;
+use super::wire::{EstimateWire, Params, Std};
+use crate::ident::Estimate;
+use crate::pipeline::AxisPipeline;
+use crate::sim::Truth;
 use axum::Router;
-use axum::extract::Path;
+use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use std::collections::VecDeque;
+use std::sync::Arc;
 
 /// `(name, content type, bytes)` of every asset.
 const ASSETS: [(&str, &str, &[u8]); 4] = [
@@ -39,10 +51,129 @@ pub fn is_open(path: &str) -> bool {
 }
 
 /// The page's routes.
-pub fn router<S: Clone + Send + Sync + 'static>() -> Router<S> {
+pub fn router() -> Router<Arc<AppState>> {
     Router::new()
         .route("/", axum::routing::get(index))
         .route("/assets/{name}", axum::routing::get(asset))
+        .route("/page/axes/{id}/history", axum::routing::get(history))
+}
+
+/// An identifier's estimate in the page's history: status, parameters, standard deviations
+/// (the fields of [`EstimateWire`] the charts draw, under the same names).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HistoryEstimate {
+    /// The status word, as everywhere (`converging`, …).
+    pub status: &'static str,
+    /// The parameters.
+    #[serde(flatten)]
+    pub params: Params,
+    /// Their standard deviations.
+    pub std: Std,
+}
+
+impl From<&Estimate> for HistoryEstimate {
+    fn from(e: &Estimate) -> Self {
+        let w = EstimateWire::from(e);
+        Self {
+            status: w.status,
+            params: w.params,
+            std: w.std,
+        }
+    }
+}
+
+/// One point of the page's history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HistoryPoint {
+    /// Time of the last sample [s].
+    pub t: f64,
+    /// Slide position there [m].
+    pub u_m: f64,
+    /// The EKF's estimate, when it runs.
+    pub ekf: Option<HistoryEstimate>,
+    /// The RLS's estimate, when it runs.
+    pub rls: Option<HistoryEstimate>,
+    /// The simulator's truth on a simulated axis (never a measurement).
+    pub truth: Option<Params>,
+}
+
+/// The page's history of an axis: a point after each applied chunk that ends at least
+/// [`ParamHistory::EVERY_S`] of sample time after the last point, the newest
+/// [`ParamHistory::LEN`] kept (30 min at one a second, some 0.4 MB).
+#[derive(Debug, Default)]
+pub struct ParamHistory {
+    points: VecDeque<HistoryPoint>,
+}
+
+impl ParamHistory {
+    /// Points kept.
+    pub const LEN: usize = 1800;
+    /// Least sample time between two points [s].
+    pub const EVERY_S: f64 = 1.0;
+
+    /// Records where `p` stands (with `truth`, the truth at its last sample, on a
+    /// simulated axis), if due.
+    pub fn record(&mut self, p: &AxisPipeline, truth: Option<&Truth>) {
+        let Some(s) = p.last_sample() else { return };
+        if self
+            .points
+            .back()
+            .is_some_and(|last| s.t < last.t + Self::EVERY_S)
+        {
+            return;
+        }
+        if self.points.len() == Self::LEN {
+            self.points.pop_front();
+        }
+        self.points.push_back(HistoryPoint {
+            t: s.t,
+            u_m: s.u,
+            ekf: p.ekf().as_ref().map(HistoryEstimate::from),
+            rls: p.rls().as_ref().map(HistoryEstimate::from),
+            truth: truth.map(|t| crate::service::wire::TruthWire::from(t).params),
+        });
+    }
+
+    /// Forgets the points after `t` (all of them for `None`): the axis went back there.
+    pub fn rewind(&mut self, t: Option<f64>) {
+        let t = t.unwrap_or(f64::NEG_INFINITY);
+        self.points.retain(|h| h.t <= t);
+    }
+
+    /// The points, oldest first.
+    pub fn points(&self) -> impl Iterator<Item = &HistoryPoint> {
+        self.points.iter()
+    }
+}
+
+/// `GET /page/axes/{id}/history`.
+#[derive(Debug, Clone, Serialize)]
+pub struct HistoryDoc {
+    /// Axis id.
+    pub axis: String,
+    /// Least sample time between two points [s].
+    pub every_s: f64,
+    /// The points, oldest first.
+    pub points: Vec<HistoryPoint>,
+}
+
+async fn history(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<HistoryDoc>, ApiError> {
+    let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
+    let points = axis
+        .page_history
+        .lock()
+        .map_err(ApiError::internal)?
+        .points()
+        .copied()
+        .collect();
+    Ok(axum::Json(HistoryDoc {
+        axis: id,
+        every_s: ParamHistory::EVERY_S,
+        points,
+    }))
 }
 
 async fn index() -> Response {
