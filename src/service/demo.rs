@@ -49,10 +49,12 @@ pub async fn run(
         "simulated axis 'traverse' streaming into axis '{AXIS}' at {speed}x real time; Ctrl-C stops"
     );
     println!(
-        "{:>6}  {:>28}  {:>28}  {:>28}  {:>7}",
+        "{:>6}  {:>28} {:<23}  {:>28} {:<23}  {:>28}  {:>7}",
         "t [s]",
         "EKF fn [Hz] xi M1 [kg] mu",
+        "status",
         "RLS fn [Hz] xi M1 [kg] mu",
+        "status",
         "truth fn [Hz] xi M1 [kg] mu",
         "obs.ver"
     );
@@ -99,15 +101,10 @@ fn triple(p: Option<&Params>) -> String {
 }
 
 fn line(doc: &ParametersDoc) -> String {
-    let status = |e: &Option<EstimateWire>| -> String {
-        e.as_ref()
-            .map_or("-", |e| e.status)
-            .chars()
-            .take(4)
-            .collect()
-    };
+    // The full status word, as the API and the live page say it (never cut).
+    let status = |e: &Option<EstimateWire>| e.as_ref().map_or("-", |e| e.status);
     format!(
-        "{:>6.1}  {} {:<4}  {} {:<4}  {}  {:>7}",
+        "{:>6.1}  {} {:<23}  {} {:<23}  {}  {:>7}",
         doc.truth.map_or(f64::NAN, |t| t.t),
         triple(doc.ekf.as_ref().map(|e| &e.params)),
         status(&doc.ekf),
