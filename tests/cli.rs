@@ -338,6 +338,17 @@ fn demo_serves_and_prints_the_parameters_as_they_converge() {
         (ekf_fn / truth_fn - 1.0).abs() < 0.05,
         "EKF {ekf_fn} Hz vs truth {truth_fn} Hz:\n{text}"
     );
+    // Issue 15: the statuses in full, the API's words (they were cut to `conv`).
+    let words = [
+        "converging",
+        "converged",
+        "insufficient_excitation",
+        "diverged",
+        "disturbed",
+    ];
+    for status in [last[5], last[10]] {
+        assert!(words.contains(&status), "status '{status}':\n{text}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
