@@ -53,8 +53,12 @@ fn the_python_client_passes_its_tests_against_the_real_server() {
             return skip_or_fail(
                 required,
                 &format!(
-                    "{python} lacks flexid_client, numpy, pandas or pytest: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
+                    "{python} lacks flexid_client, numpy, pandas or pytest ({})",
+                    String::from_utf8_lossy(&o.stderr)
+                        .lines()
+                        .last()
+                        .unwrap_or("")
+                        .trim()
                 ),
             );
         }
