@@ -38,8 +38,8 @@ def test_ndarray_is_applied_and_the_ekf_moves_to_the_truth(client, recording):
         check_estimate(getattr(p, label), truth, label)
     fn_true = truth["wn_rad_s"] / (2 * math.pi)
     # 2 s of PRBS from a start 15-20 % off: both identifiers within 1 % of the simulated
-    # truth in fn, 10 % in xi, 2 % in M1 and 5 % in mu (measured: 0.2-0.3 %, 2 %, 0.1 %
-    # and 0.6 %, see the README).
+    # truth in fn, 10 % in xi, 2 % in M1 and 5 % in mu (measured: at most 0.25 %, 1.6 %,
+    # 0.06 % and 0.6 %, see the README).
     for label in ("ekf", "rls"):
         e = getattr(p, label)
         assert abs(e.fn_hz / fn_true - 1) < 0.01, (label, e.fn_hz, fn_true)
@@ -134,7 +134,8 @@ def test_estimates_since_passes_through(client, recording):
     assert [h.t for h in client.estimates("est", since=mid, limit=3).history] == ts[-3:]
     cols = full.columns()
     assert np.array_equal(cols["t"], np.array(ts)) and np.all(np.isfinite(cols["y_reference_m"]))
-    # The observer's TCP estimate follows the simulated TCP reference within 20 µm here.
+    # The observer's TCP estimate follows the simulated TCP reference within 20 µm here
+    # (measured: 9.4 µm at most).
     assert np.max(np.abs(cols["y_m"] - cols["y_reference_m"])) < 20e-6
 
 
