@@ -118,7 +118,8 @@ impl ParamHistory {
         if self
             .points
             .back()
-            .is_some_and(|last| s.t < last.t + Self::EVERY_S)
+            // Within a part in 1e9: sample times k T carry rounding.
+            .is_some_and(|last| s.t < last.t + Self::EVERY_S * (1.0 - 1e-9))
         {
             return;
         }
@@ -191,5 +192,87 @@ async fn asset(Path(name): Path<String>) -> Response {
     match ASSETS.iter().find(|(n, _, _)| *n == name) {
         Some((_, ct, bytes)) => ([(header::CONTENT_TYPE, *ct)], *bytes).into_response(),
         None => super::error::ApiError::not_found(format!("no asset '{name}'")).into_response(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModalParams;
+    use crate::pipeline::AxisConfig;
+    use crate::sample::Sample;
+
+    /// A slow EKF-only axis (fn 0.5 Hz at 20 Hz), so that half an hour of it is cheap.
+    fn slow_axis() -> AxisPipeline {
+        let initial = ModalParams::new(std::f64::consts::PI, 0.05, 50.0, 0.6).unwrap();
+        let mut cfg = AxisConfig::new(0.05, initial);
+        cfg.rls = false;
+        AxisPipeline::new(cfg).unwrap()
+    }
+
+    fn chunk(from: u64, n: u64) -> Vec<Sample> {
+        (from..from + n)
+            .map(|k| Sample {
+                t: k as f64 * 0.05,
+                u: 1e-3 * (k as f64 * 0.3).sin(),
+                f: (k as f64 * 0.7).sin(),
+                ddy: Some(0.0),
+                y: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_point_a_second_of_samples_the_newest_kept_and_rewound_with_the_axis() {
+        let mut p = slow_axis();
+        let mut h = ParamHistory::default();
+        h.record(&p, None);
+        assert_eq!(h.points().count(), 0, "no sample, no point");
+        let truth = Truth {
+            t: 0.0,
+            wn_rad_s: std::f64::consts::PI,
+            xi: 0.05,
+            m1_kg: 50.0,
+            mu: 0.6,
+            second_mode_rad_s: None,
+            u: 0.0,
+            du: 0.0,
+            y: 0.0,
+            dy: 0.0,
+            ddy: 0.0,
+            tcp_force_n: 0.0,
+            motor_force_n: 0.0,
+        };
+        // Chunks of 0.25 s for 1900 s: a point every 4th chunk, the newest 1800 kept.
+        let mut k = 0;
+        for i in 0..7600 {
+            let (a, r) = p.apply_stream(&chunk(k, 5));
+            assert!(r.is_none() && a.accepted == 5);
+            k += 5;
+            h.record(&p, (i % 8 == 0).then_some(&truth));
+        }
+        let points: Vec<_> = h.points().copied().collect();
+        assert_eq!(points.len(), ParamHistory::LEN);
+        for w in points.windows(2) {
+            assert!(
+                (w[1].t - w[0].t - 1.0).abs() < 1e-9,
+                "{} -> {}",
+                w[0].t,
+                w[1].t
+            );
+        }
+        let last = points.last().unwrap();
+        assert!((last.t - 1899.2).abs() < 1e-9, "{}", last.t);
+        assert!(last.ekf.is_some() && last.rls.is_none());
+        // The truth was given with every 8th chunk: every other point has it.
+        for (j, x) in points.iter().enumerate() {
+            assert_eq!(x.truth.is_some(), j % 2 == 0, "point {j} at {}", x.t);
+        }
+        assert_eq!(points[0].truth.unwrap().m1_kg, 50.0);
+        h.rewind(Some(1500.0));
+        assert!(h.points().all(|x| x.t <= 1500.0));
+        assert_eq!(h.points().count(), ParamHistory::LEN - 400);
+        h.rewind(None);
+        assert_eq!(h.points().count(), 0);
     }
 }
