@@ -81,6 +81,101 @@ pub(super) struct Disturbance {
     pub(super) both_ways: bool,
     /// The slide has travelled faster than the gate since the filter started.
     pub(super) moved: bool,
+    /// How long the slide has been slow since it last travelled [s] (`None`: travelling,
+    /// or parked since long enough): the parameters are held around a reversal.
+    pub(super) slowed_s: Option<f64>,
+    /// The slide is slow after it has travelled: friction is known to act on it, and below
+    /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
+    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
+    pub(super) stuck: bool,
+}
+
+/// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
+/// learnt again after a reversal: 5 % of the Coulomb step left to the low-pass.
+const COULOMB_SETTLED: f64 = 0.1;
+
+impl Disturbance {
+    /// At rest, every low-pass at corner `omega` [rad/s].
+    pub(super) fn new(omega: f64) -> Self {
+        Self {
+            f: LowPass2::new(omega),
+            u: LowPass2::new(omega),
+            a: LowPass2::new(omega),
+            sgn: LowPass2::new(omega),
+            fit: FrictionFit::new(),
+            value: 0.0,
+            travelled: false,
+            direction: None,
+            both_ways: false,
+            moved: false,
+            slowed_s: None,
+            stuck: false,
+        }
+    }
+
+    /// One sample `s`, `dt` after the last, with the filter's slide velocity `v` and masses
+    /// `(M1, mu)`: the low-passes, the friction fit, the disturbance `value` to take off
+    /// the force, and whether the parameters are held around a reversal (`slowed_s`) or
+    /// the masses while the slide is slow (`stuck`).
+    pub(super) fn step(
+        &mut self,
+        s: &crate::sample::Sample,
+        dt: f64,
+        v: f64,
+        (m1, mu): (f64, f64),
+        cfg: &super::EkfConfig,
+    ) {
+        let gate = cfg.reversal_gate_m_s;
+        let sgn = (v / cfg.coulomb_smoothing_m_s).tanh();
+        self.f.step(s.f, dt);
+        self.u.step(s.u, dt);
+        self.a.step(s.ddy.unwrap_or(0.0), dt);
+        self.sgn.step(sgn, dt);
+        let balance = self.f.x[0] - m1 * self.u.second_derivative(s.u) - m1 * mu * self.a.x[0];
+        let phi = nalgebra::Vector3::new(1.0, self.sgn.x[0], self.u.x[1]);
+        let lambda = (-dt / cfg.friction_memory_s).exp();
+        self.fit.update(&phi, balance, lambda);
+        // The low-passed balance, plus the part of the Coulomb friction the low-pass has
+        // not caught up with yet: `Fc (sgn - L(sgn))`. While the slide travels, `sgn` is
+        // settled and this is the low-pass's lag after a reversal; parked, `sgn` follows
+        // the excitation's micro-motion and the Coulomb model says nothing (a small axis
+        // motion sticks or rolls).
+        let moving = self.u.x[1].abs() > gate;
+        // The split between the offset and the Coulomb level is learnt at a reversal:
+        // before the slide has travelled both ways, `Fc` is not known.
+        let direction = self.u.x[1].signum();
+        if moving {
+            self.both_ways |= self.direction.is_some_and(|w| w != direction);
+            self.direction = Some(direction);
+        }
+        self.value = balance
+            + if moving && self.both_ways {
+                self.fit.theta[1] * (sgn - self.sgn.x[0])
+            } else {
+                0.0
+            };
+        // Slowing down after travel (a stop or a reversal): friction passes through stick
+        // and break-away, which no smooth model follows; the parameters are held until the
+        // slide travels again or `reversal_hold_s` has passed.
+        if moving {
+            self.slowed_s = None;
+        } else if self.travelled {
+            let held = self.slowed_s.get_or_insert(0.0);
+            *held += dt;
+            if *held > cfg.reversal_hold_s {
+                self.travelled = false;
+                self.slowed_s = None;
+            }
+        }
+        self.travelled |= moving;
+        self.moved |= moving;
+        // The low-passed speed lags a stop by tens of milliseconds, the slide's own does
+        // not: slow by either, the masses are held. After a reversal the low-passed
+        // balance lags the Coulomb step for a few tenths of a second: the masses wait
+        // until it has caught up.
+        let settled = (sgn - self.sgn.x[0]).abs() < COULOMB_SETTLED;
+        self.stuck = self.moved && !(moving && v.abs() > gate && settled);
+    }
 }
 
 /// Least squares with forgetting for `d = d0 + Fc sgn(u') + Fv u'` (3 figures).

@@ -18,19 +18,21 @@
 //!   acceleration, accelerometer noise on the TCP acceleration, each held over a sample;
 //!   each parameter is a random walk with `σ` per square-root second on its logarithm.
 //!
-//! This file is one filter (its state, prediction, correction, resets and statuses, some
-//! 700 lines): they share the state indices and the covariance's structure and are read
-//! together. The settings are in `config.rs`, the slide disturbance in `disturbance.rs`.
+//! This file is one filter (its state, prediction, correction and resets, some 700
+//! lines): they share the state indices and the covariance's structure and are read
+//! together. The settings are in `config.rs`, the slide disturbance in `disturbance.rs`,
+//! what it reports (σ, status) in `report.rs`.
 #![allow(non_snake_case)]
 
 mod config;
 mod disturbance;
+mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
-use disturbance::{Disturbance, FrictionFit, LowPass2};
+use disturbance::Disturbance;
 
 use super::lag::LagMatch;
-use super::{Estimate, Figures, Identifier, ParamStd, Status};
+use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
 use crate::sample::Sample;
 use nalgebra::{SMatrix, SVector};
@@ -92,27 +94,11 @@ pub struct Ekf {
     disturbed: bool,
     /// How long the innovations have been consistent again while disturbed [s].
     calm_s: f64,
-    /// How long the slide has been slow since it last travelled [s] (`None`: travelling,
-    /// or parked since long enough): the parameters are held around a reversal.
-    slowed_s: Option<f64>,
-    /// The slide is slow after it has travelled: friction is known to act on it, and below
-    /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
-    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
-    stuck: bool,
 }
 
 fn sq(v: f64) -> f64 {
     v * v
 }
-
-/// Interval between two points of the parameters' trend [s].
-const TREND_STEP_S: f64 = 0.1;
-/// Averaging window of the trend [s].
-const TREND_WINDOW_S: f64 = 1.0;
-
-/// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
-/// learnt again after a reversal: 5 % of the Coulomb step left to the low-pass.
-const COULOMB_SETTLED: f64 = 0.1;
 
 /// Which parameters a measurement may not move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -192,18 +178,7 @@ impl Ekf {
     pub fn new(cfg: EkfConfig) -> Self {
         let disturbance = cfg.disturbance_bandwidth_hz.map(|hz| {
             let w = 2.0 * std::f64::consts::PI * hz;
-            Disturbance {
-                f: LowPass2::new(w),
-                u: LowPass2::new(w),
-                a: LowPass2::new(w),
-                sgn: LowPass2::new(w),
-                fit: FrictionFit::new(),
-                value: 0.0,
-                travelled: false,
-                direction: None,
-                both_ways: false,
-                moved: false,
-            }
+            Disturbance::new(w)
         });
         let mut ekf = Self {
             disturbance,
@@ -228,8 +203,6 @@ impl Ekf {
             older_good: None,
             disturbed: false,
             calm_s: 0.0,
-            slowed_s: None,
-            stuck: false,
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -272,8 +245,8 @@ impl Ekf {
             d.value = 0.0;
             d.travelled = false;
             d.moved = false;
+            d.slowed_s = None;
         }
-        self.slowed_s = None;
         self.origin = s.u;
         self.x[U] = 0.0;
         self.x[Y] = 0.0;
@@ -492,7 +465,7 @@ impl Ekf {
 
     /// Whether the slide is slowing through a stop or a reversal (parameters held).
     fn reversing(&self) -> bool {
-        self.slowed_s.is_some()
+        self.disturbance.is_some_and(|d| d.slowed_s.is_some())
     }
 
     /// Whether the innovations hold what the model does not explain (parameters held).
@@ -523,8 +496,8 @@ impl Ekf {
         // Whatever looked like travel may have been the fault.
         if let Some(d) = &mut self.disturbance {
             d.moved = false;
+            d.stuck = false;
         }
-        self.stuck = false;
         let motion_ok = (0..4).all(|i| self.x[i].is_finite())
             && positive_definite(&self.P.fixed_view::<4, 4>(0, 0).into_owned());
         match self.last_good {
@@ -548,41 +521,6 @@ impl Ekf {
         }
         self.Pe = self.P;
         self.nis = 1.0;
-    }
-
-    /// The relative standard deviations reported: the estimate's error if the axis holds
-    /// still (`Pe`), and the lag behind a parameter that moves — the filter's memory for it
-    /// (`P / q`, its variance over the random walk's rate) times the observed rate of change.
-    fn rel_std(&self) -> [f64; 4] {
-        let walk = self.cfg.random_walk_per_sqrt_s.to_array();
-        std::array::from_fn(|i| {
-            let memory_s = if walk[i] > 0.0 {
-                self.P[(4 + i, 4 + i)] / sq(walk[i])
-            } else {
-                0.0
-            };
-            self.Pe[(4 + i, 4 + i)]
-                .sqrt()
-                .hypot(self.trend[i].abs() * memory_s)
-        })
-    }
-
-    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
-    /// averaged over `TREND_WINDOW_S`).
-    fn follow_trend(&mut self) {
-        let now = [self.x[WN], self.x[XI], self.x[M1], self.x[MU]];
-        match self.trend_from {
-            None => self.trend_from = Some((self.t, now)),
-            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
-                let dt = self.t - t0;
-                let w = (dt / TREND_WINDOW_S).min(1.0);
-                for i in 0..4 {
-                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
-                }
-                self.trend_from = Some((self.t, now));
-            }
-            Some(_) => {}
-        }
     }
 
     /// The a-posteriori state, positions in absolute coordinates: `[u, y, u', y']`.
@@ -653,59 +591,8 @@ impl Identifier for Ekf {
             self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
         let d_prev = self.disturbance.map_or(0.0, |d| d.value);
         if let Some(d) = &mut self.disturbance {
-            let (m1, mu) = (self.x[M1].exp(), self.x[MU].exp());
-            let a = s.ddy.unwrap_or(0.0);
-            let v = self.x[DU];
-            let sgn = (v / self.cfg.coulomb_smoothing_m_s).tanh();
-            d.f.step(s.f, dt);
-            d.u.step(s.u, dt);
-            d.a.step(a, dt);
-            d.sgn.step(sgn, dt);
-            let balance = d.f.x[0] - m1 * d.u.second_derivative(s.u) - m1 * mu * d.a.x[0];
-            let phi = nalgebra::Vector3::new(1.0, d.sgn.x[0], d.u.x[1]);
-            let lambda = (-dt / self.cfg.friction_memory_s).exp();
-            d.fit.update(&phi, balance, lambda);
-            // The low-passed balance as before, plus the part of the Coulomb friction the
-            // low-pass has not caught up with yet: `Fc (sgn - L(sgn))`.
-            // While the slide travels, `sgn` is settled and this is the low-pass's lag after
-            // a reversal; parked, `sgn` follows the excitation's micro-motion and the
-            // Coulomb model says nothing (a small axis motion sticks or rolls).
-            let speed = d.u.x[1].abs();
-            let moving = speed > self.cfg.reversal_gate_m_s;
-            // The split between the offset and the Coulomb level is learnt at a reversal:
-            // before the slide has travelled both ways, `Fc` is not known.
-            let direction = d.u.x[1].signum();
-            if moving {
-                d.both_ways |= d.direction.is_some_and(|w| w != direction);
-                d.direction = Some(direction);
-            }
-            d.value = balance
-                + if moving && d.both_ways {
-                    d.fit.theta[1] * (sgn - d.sgn.x[0])
-                } else {
-                    0.0
-                };
-            // Slowing down after travel (a stop or a reversal): friction passes through
-            // stick and break-away, which no smooth model follows; the parameters are held
-            // until the slide travels again or `reversal_hold_s` has passed.
-            if moving {
-                self.slowed_s = None;
-            } else if d.travelled {
-                let held = self.slowed_s.get_or_insert(0.0);
-                *held += dt;
-                if *held > self.cfg.reversal_hold_s {
-                    d.travelled = false;
-                    self.slowed_s = None;
-                }
-            }
-            d.travelled |= moving;
-            d.moved |= moving;
-            // The low-passed speed lags a stop by tens of milliseconds, the slide's own
-            // does not: slow by either, the masses are held.
-            // After a reversal the low-passed balance lags the Coulomb step for a few
-            // tenths of a second: the masses wait until it has caught up.
-            let settled = (sgn - d.sgn.x[0]).abs() < COULOMB_SETTLED;
-            self.stuck = d.moved && !(moving && v.abs() > self.cfg.reversal_gate_m_s && settled);
+            let masses = (self.x[M1].exp(), self.x[MU].exp());
+            d.step(s, dt, self.x[DU], masses, &self.cfg);
         }
         let d_now = self.disturbance.map_or(0.0, |d| d.value);
         let prev_eff = Sample {
@@ -718,7 +605,7 @@ impl Identifier for Ekf {
         };
         let hold = if !excited || self.disturbed || self.reversing() {
             Held::All
-        } else if self.stuck {
+        } else if self.disturbance.is_some_and(|d| d.stuck) {
             Held::Masses
         } else {
             Held::None
@@ -778,44 +665,7 @@ impl Identifier for Ekf {
     }
 
     fn estimate(&self) -> Estimate {
-        let (wn, xi, m1, mu) = self.params();
-        let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
-        let rel = self.rel_std();
-        let excitation = self.excitation_power.sqrt() / self.cfg.noise.acc_noise_m_s2;
-        // A reset is reported for a while.
-        let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
-        let status = if self.since_reset < hold {
-            Status::Diverged
-        } else if self.disturbed {
-            Status::Disturbed
-        } else if excitation < self.cfg.excitation_threshold {
-            Status::InsufficientExcitation
-        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
-            && self.nis < self.cfg.policy.remember_nis_below
-        {
-            // Every σ under its threshold and the innovations consistent.
-            Status::Converged
-        } else {
-            Status::Converging
-        };
-        Estimate {
-            t: self.t,
-            samples: self.samples,
-            status,
-            params,
-            std: ParamStd {
-                wn_rad_s: wn * rel[0],
-                xi: xi * rel[1],
-                m1_kg: m1 * rel[2],
-                mu: mu * rel[3],
-            },
-            figures: Figures {
-                nis: self.nis,
-                excitation,
-                excitation_threshold: self.cfg.excitation_threshold,
-                resets: self.resets,
-            },
-        }
+        self.report()
     }
 }
 

@@ -1,0 +1,90 @@
+//! What the EKF reports: the standard deviations of its parameters (the estimation part
+//! `Pe` and the tracking lag, `docs/model.md` §13.1) and its status (§13.2).
+
+use super::{Ekf, M1, MU, WN, XI, XI_MAX, sq};
+use crate::ident::{Estimate, Figures, ParamStd, Status};
+use crate::model::ModalParams;
+
+/// Interval between two points of the parameters' trend [s].
+const TREND_STEP_S: f64 = 0.1;
+/// Averaging window of the trend [s].
+const TREND_WINDOW_S: f64 = 1.0;
+
+impl Ekf {
+    /// The relative standard deviations reported: the estimate's error if the axis holds
+    /// still (`Pe`), and the lag behind a parameter that moves — the filter's memory for it
+    /// (`P / q`, its variance over the random walk's rate) times the observed rate of change.
+    pub(super) fn rel_std(&self) -> [f64; 4] {
+        let walk = self.cfg.random_walk_per_sqrt_s.to_array();
+        std::array::from_fn(|i| {
+            let memory_s = if walk[i] > 0.0 {
+                self.P[(4 + i, 4 + i)] / sq(walk[i])
+            } else {
+                0.0
+            };
+            self.Pe[(4 + i, 4 + i)]
+                .sqrt()
+                .hypot(self.trend[i].abs() * memory_s)
+        })
+    }
+
+    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
+    /// averaged over `TREND_WINDOW_S`).
+    pub(super) fn follow_trend(&mut self) {
+        let now = [self.x[WN], self.x[XI], self.x[M1], self.x[MU]];
+        match self.trend_from {
+            None => self.trend_from = Some((self.t, now)),
+            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
+                let dt = self.t - t0;
+                let w = (dt / TREND_WINDOW_S).min(1.0);
+                for i in 0..4 {
+                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
+                }
+                self.trend_from = Some((self.t, now));
+            }
+            Some(_) => {}
+        }
+    }
+
+    /// The estimate: parameters, their σ (`Pe` and the tracking lag) and the status.
+    pub(super) fn report(&self) -> Estimate {
+        let (wn, xi, m1, mu) = self.params();
+        let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
+        let rel = self.rel_std();
+        let excitation = self.excitation_power.sqrt() / self.cfg.noise.acc_noise_m_s2;
+        // A reset is reported for a while.
+        let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
+        let status = if self.since_reset < hold {
+            Status::Diverged
+        } else if self.disturbed {
+            Status::Disturbed
+        } else if excitation < self.cfg.excitation_threshold {
+            Status::InsufficientExcitation
+        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+            && self.nis < self.cfg.policy.remember_nis_below
+        {
+            // Every σ under its threshold and the innovations consistent.
+            Status::Converged
+        } else {
+            Status::Converging
+        };
+        Estimate {
+            t: self.t,
+            samples: self.samples,
+            status,
+            params,
+            std: ParamStd {
+                wn_rad_s: wn * rel[0],
+                xi: xi * rel[1],
+                m1_kg: m1 * rel[2],
+                mu: mu * rel[3],
+            },
+            figures: Figures {
+                nis: self.nis,
+                excitation,
+                excitation_threshold: self.cfg.excitation_threshold,
+                resets: self.resets,
+            },
+        }
+    }
+}
