@@ -562,41 +562,9 @@ fn sse_events(text: &str) -> Vec<(String, String)> {
         .collect()
 }
 
-#[test]
-fn the_schema_checker_refuses_what_the_document_does_not_say() {
-    let doc = openapi::document();
-    let params = openapi::schema(&doc, "Params");
-    let good = json!({"wn_rad_s": 250.0, "fn_hz": 39.8, "xi": 0.05, "m1_kg": 40.0, "mu": 0.8});
-    assert_eq!(openapi::check(&doc, params, &good, "p"), Ok(()));
-    let mut extra = good.clone();
-    extra["q"] = json!(1);
-    let mut missing = good.clone();
-    missing.as_object_mut().unwrap().remove("xi");
-    let mut wrong = good.clone();
-    wrong["xi"] = json!("0.05");
-    for bad in [extra, missing, wrong, json!([good])] {
-        assert!(openapi::check(&doc, params, &bad, "p").is_err(), "{bad}");
-    }
-    // Through a $ref, a oneOf and items.
-    let health = openapi::schema(&doc, "Health");
-    let stuck =
-        json!([{"issue": "stuck", "channel": "ddy", "since_t": 1.0, "samples": 10, "detail": "d"}]);
-    assert_eq!(openapi::check(&doc, health, &stuck, "h"), Ok(()));
-    let odd = json!([{"issue": "stuck", "channel": "ddy", "since_t": 1.0, "detail": "d"}]);
-    assert!(openapi::check(&doc, health, &odd, "h").is_err());
-    let integer = openapi::schema(&doc, "Ingested");
-    let mut answer = json!({"accepted": 1, "samples": 1, "snapshot_samples": 0, "gaps_bridged": 0, "restarts": 0, "swaps": 0});
-    assert_eq!(openapi::check(&doc, integer, &answer, "a"), Ok(()));
-    answer["samples"] = json!(1.5);
-    assert!(openapi::check(&doc, integer, &answer, "a").is_err());
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_answer_has_the_shape_api_openapi_yaml_writes_out() {
-    let doc = openapi::document();
-    let mut bare = vec![];
-    openapi::bare_objects(&doc, "", &mut bare);
-    assert!(bare.is_empty(), "objects without properties: {bare:?}");
+    let doc = openapi::document(); // its own shape: tests/openapi.rs
     let ok = |method: &str, path: &str, status: &str, v: &Value| {
         let schema = openapi::response(&doc, method, path, status);
         if let Err(e) = openapi::check(&doc, schema, v, "$") {

@@ -1,6 +1,5 @@
-//! `api/openapi.yaml`, parsed, and a small checker of JSON values against its schemas:
-//! `$ref`, `type` (one or several), `const`, `enum`, `oneOf`, `required`, `properties`
-//! (every field of an object must be documented), `items`.
+//! `api/openapi.yaml`, parsed, and JSON values checked against its schemas by the
+//! `jsonschema` crate (JSON Schema 2020-12, the dialect of OpenAPI 3.1).
 
 use serde_json::Value;
 
@@ -35,75 +34,53 @@ fn resolve<'a>(doc: &'a Value, to: &str) -> &'a Value {
         .unwrap_or_else(|| panic!("$ref {to} leads nowhere"))
 }
 
-fn has_type(v: &Value, t: &str) -> bool {
-    match t {
-        "null" => v.is_null(),
-        "boolean" => v.is_boolean(),
-        "string" => v.is_string(),
-        "integer" => v.is_u64() || v.is_i64(),
-        "number" => v.is_number(),
-        "array" => v.is_array(),
-        "object" => v.is_object(),
-        other => panic!("unknown type {other}"),
+/// Checks `v` against `schema` (a schema of `doc`, whose `$ref`s point into
+/// `doc`'s `components`) with a real JSON Schema 2020-12 validator (the `jsonschema`
+/// crate: OpenAPI 3.1's dialect; its own keywords such as `example` are annotations).
+/// Undocumented fields are refused by the document itself: every object schema in it says
+/// `additionalProperties: false` ([`open_objects`] holds it to that). Every error, each
+/// named by its JSON path under `at`.
+pub fn check(doc: &Value, schema: &Value, v: &Value, at: &str) -> Result<(), String> {
+    let mut root = match schema {
+        Value::Object(m) => m.clone(),
+        other => panic!("{at}: a schema is an object, not {other}"),
+    };
+    root.insert("components".into(), doc["components"].clone());
+    let validator = jsonschema::draft202012::new(&Value::Object(root))
+        .unwrap_or_else(|e| panic!("{at}: the schema does not compile: {e}"));
+    let errors: Vec<String> = validator
+        .iter_errors(v)
+        .map(|e| format!("{at}{}: {e}", e.instance_path()))
+        .collect();
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(errors.join("; "))
     }
 }
 
-/// Checks `v` against `schema`; the first mismatch, named by its JSON path (`at`).
-pub fn check(doc: &Value, schema: &Value, v: &Value, at: &str) -> Result<(), String> {
-    if let Some(Value::String(to)) = schema.get("$ref") {
-        return check(doc, resolve(doc, to), v, at);
-    }
-    match schema.get("type") {
-        Some(Value::String(t)) if !has_type(v, t) => {
-            return Err(format!("{at}: {v} is not of type {t}"));
+/// Every object schema in `v` (the whole document, say) that has `properties` but does
+/// not say `additionalProperties: false`: where a field the document does not name would
+/// pass. Their JSON paths.
+pub fn open_objects(v: &Value, at: &str, out: &mut Vec<String>) {
+    match v {
+        Value::Object(m) => {
+            if m.contains_key("properties")
+                && m.get("additionalProperties") != Some(&Value::Bool(false))
+            {
+                out.push(at.to_string());
+            }
+            for (k, x) in m {
+                open_objects(x, &format!("{at}/{k}"), out);
+            }
         }
-        Some(Value::Array(ts)) if !ts.iter().any(|t| has_type(v, t.as_str().unwrap())) => {
-            return Err(format!("{at}: {v} is none of the types {ts:?}"));
+        Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                open_objects(x, &format!("{at}/{i}"), out);
+            }
         }
         _ => {}
     }
-    if let Some(c) = schema.get("const")
-        && c != v
-    {
-        return Err(format!("{at}: {v} is not {c}"));
-    }
-    if let Some(Value::Array(e)) = schema.get("enum")
-        && !e.contains(v)
-    {
-        return Err(format!("{at}: {v} is not one of {e:?}"));
-    }
-    if let Some(Value::Array(alternatives)) = schema.get("oneOf") {
-        let fits: Vec<Result<(), String>> =
-            alternatives.iter().map(|s| check(doc, s, v, at)).collect();
-        let n = fits.iter().filter(|r| r.is_ok()).count();
-        if n != 1 {
-            return Err(format!(
-                "{at}: {v} fits {n} of the oneOf alternatives, not 1: {:?}",
-                fits.into_iter().filter_map(Result::err).collect::<Vec<_>>()
-            ));
-        }
-    }
-    if let (Some(props), Value::Object(fields)) = (schema.get("properties"), v) {
-        let props = props.as_object().unwrap();
-        for r in schema["required"].as_array().into_iter().flatten() {
-            let r = r.as_str().unwrap();
-            if !fields.contains_key(r) {
-                return Err(format!("{at}: required field '{r}' missing in {v}"));
-            }
-        }
-        for (k, field) in fields {
-            let Some(s) = props.get(k) else {
-                return Err(format!("{at}: field '{k}' is not documented"));
-            };
-            check(doc, s, field, &format!("{at}.{k}"))?;
-        }
-    }
-    if let (Some(items), Value::Array(elements)) = (schema.get("items"), v) {
-        for (i, e) in elements.iter().enumerate() {
-            check(doc, items, e, &format!("{at}[{i}]"))?;
-        }
-    }
-    Ok(())
 }
 
 /// Every schema in `v` (the whole document, say) that says `type: object` without
