@@ -116,9 +116,10 @@ paths:
         bad record, and the error says how many were applied. Time must increase by whole
         sample periods; a short gap is bridged by prediction, a long one restarts the
         estimators (both reported). A body whose first 8 steps are all the same multiple
-        (2 or more) of the axis's period was recorded at another period and is refused as
-        `period_mismatch`, naming both periods (a 1 kHz recording posted to a 10 kHz axis);
-        a few such steps among steps of one period are a gap. 422 codes: `non_finite`,
+        (2 or more) of the axis's period, or all the same fraction (1/2 or less) of it, was
+        recorded at another period and is refused whole as `period_mismatch`, naming both
+        periods (a 1 kHz recording posted to a 10 kHz axis, or a 10 kHz one to a 1 kHz
+        axis), in every body format; a few long steps among steps of one period are a gap. 422 codes: `non_finite`,
         `time_not_increasing`, `period_mismatch`, `time_out_of_range` (a time too large for
         a double to resolve the period).
       parameters:

@@ -206,6 +206,22 @@ fn a_recording_at_another_period_is_refused_naming_both_periods() {
     let short: Vec<Sample> = good[500..580].iter().step_by(10).copied().collect();
     assert_eq!(short.len(), 8);
     assert_eq!(axis.apply(&short).unwrap().gaps_bridged, 7);
+    // The other way: 10 kHz posted to a 1 kHz axis, steps of a tenth of its period.
+    let mut slow_axis = AxisPipeline::new(AxisConfig::new(
+        1e-3,
+        flexid::service::api::default_initial(),
+    ))
+    .unwrap();
+    let r = slow_axis.apply(&good[..100]).unwrap_err();
+    assert_eq!(
+        r.to_string(),
+        "record 0: time steps of 1e-4 s: the recording's period, not the axis's 1e-3 s"
+    );
+    assert_eq!(r.code(), "period_mismatch");
+    let (applied, rejection) = slow_axis.apply_stream(&good[..100]);
+    assert_eq!(applied.accepted, 0);
+    assert!(matches!(rejection, Some(Rejection::ForeignPeriod { .. })));
+    assert_eq!(slow_axis.samples(), 0);
 }
 
 /// The accelerometer's bandwidth set on the axis reaches its identifiers: on `slow_drive`

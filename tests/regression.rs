@@ -35,6 +35,76 @@ async fn a_recording_at_another_period_was_accepted_as_gaps() {
     server.stop().await;
 }
 
+/// Issue 15, item 2, in every ingestion format and both ways: a 1 kHz recording posted to
+/// a 10 kHz axis (steps of 10 periods) and a 10 kHz one posted to a 1 kHz axis (steps of a
+/// tenth of a period) are both 422 `period_mismatch` naming the two periods; nothing is
+/// applied; the axis then takes a batch at its own period.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_at_another_period_is_refused_in_every_format_both_ways() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let fast = traverse(0.05); // 10 kHz
+    let slow: Vec<_> = traverse(0.5).into_iter().step_by(10).collect(); // 1 kHz
+    let json = |s: &[flexid::Sample]| {
+        serde_json::to_string(
+            &s.iter()
+                .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap()
+        .into_bytes()
+    };
+    // (axis period, its own samples, the foreign recording, the two periods as written)
+    let cases = [
+        (1e-4, &fast, &slow, ("1e-3 s", "1e-4 s")),
+        (1e-3, &slow, &fast, ("1e-4 s", "1e-3 s")),
+    ];
+    for (k, (period, own, foreign, (step, axis_period))) in cases.into_iter().enumerate() {
+        for (format, ct) in [
+            ("csv", "text/csv"),
+            ("ndjson", "application/x-ndjson"),
+            ("json", "application/json"),
+            ("binary", "application/octet-stream"),
+        ] {
+            let body = |s: &[flexid::Sample]| match format {
+                "csv" => csv(s).into_bytes(),
+                "ndjson" => ndjson(s).into_bytes(),
+                "json" => json(s),
+                _ => binary(s),
+            };
+            let id = format!("p{k}{format}");
+            let create = json!({"id": id, "sample_period_s": period});
+            assert_eq!(create_axis(&client, &server.base, &create, None).await, 201);
+            let url = format!("{}/v1/axes/{id}/samples", server.base);
+            let (status, doc) = post(&client, &url, ct, body(foreign)).await;
+            assert_eq!(
+                (status, doc["error"].as_str()),
+                (422, Some("period_mismatch")),
+                "{format} at {period} s: {doc}"
+            );
+            let detail = doc["detail"].as_str().unwrap();
+            assert!(
+                detail.contains(&format!("time steps of {step}"))
+                    && detail.contains(&format!("not the axis's {axis_period}")),
+                "{format}: {detail}"
+            );
+            let parameters = format!("{}/v1/axes/{id}/parameters", server.base);
+            assert_eq!(
+                get_json(&client, &parameters).await["samples"],
+                0,
+                "{format}"
+            );
+            let (status, doc) = post(&client, &url, ct, body(own)).await;
+            assert_eq!(
+                (status, doc["accepted"].as_u64()),
+                (200, Some(own.len() as u64))
+            );
+            assert_eq!(doc["gaps_bridged"], 0, "{format}: {doc}");
+        }
+    }
+    server.stop().await;
+}
+
 /// Issue 15, item 2: `flexid identify --period` that the time stamps contradict warned and
 /// went on, printing `"status": "diverged"`; now it exits 2 naming both periods.
 #[test]

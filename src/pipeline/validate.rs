@@ -37,8 +37,9 @@ pub enum Rejection {
         period: f64,
     },
     /// The batch's first [`STEADY_STEPS`] steps are all the same multiple `m >= 2` of the
-    /// axis's period: the recording was made at another period (a 1 kHz recording posted
-    /// to a 10 kHz axis), not with gaps. Its wire code is `period_mismatch`.
+    /// axis's period, or the same fraction `1/m` of it: the recording was made at another
+    /// period (a 1 kHz recording posted to a 10 kHz axis, or a 10 kHz one to a 1 kHz
+    /// axis), not with gaps. Its wire code is `period_mismatch`.
     #[error(
         "record {index}: time steps of {} s: the recording's period, not the axis's {} s",
         short(*step),
@@ -168,27 +169,34 @@ fn short(x: f64) -> String {
 }
 
 impl Timeline {
-    /// Checks a batch, record by record, without applying anything; then, once its first
-    /// [`STEADY_STEPS`] + 1 records passed, that its steps are not steadily a multiple of
-    /// the period ([`Timeline::check_steady`]).
+    /// Checks a batch without applying anything: first that its steps are not steadily a
+    /// multiple or a fraction of the period ([`Timeline::check_steady`]: the whole batch
+    /// was recorded at another period), then record by record.
     pub fn check(&self, batch: &[Sample]) -> Result<(), Rejection> {
-        self.check_records(batch)?;
-        self.check_steady(batch)
+        self.check_steady(batch)?;
+        self.check_records(batch)
     }
 
     /// Refuses a batch whose first [`STEADY_STEPS`] steps are all the same multiple
-    /// `m >= 2` of the period (within the tolerance): a recording made at another period.
-    /// A real gap (a few steps of `m >= 2` among steps of one period) passes, and so does a
-    /// batch of [`STEADY_STEPS`] records or fewer (too few to tell). Checks nothing else.
+    /// `m >= 2` of the period, or all the same fraction `1/m` of it (within the
+    /// tolerance): a recording made at another period (1 kHz posted to a 10 kHz axis, or
+    /// 10 kHz to a 1 kHz one). A real gap (a few steps of `m >= 2` among steps of one
+    /// period) passes, and so does a batch of [`STEADY_STEPS`] records or fewer (too few to
+    /// tell). Checks nothing else.
     pub fn check_steady(&self, batch: &[Sample]) -> Result<(), Rejection> {
         let Some(head) = batch.get(..=STEADY_STEPS) else {
             return Ok(());
         };
         let period = self.period_s;
+        // `m` for a step of `m` periods, `-m` for one of `1/m` of a period.
         let multiple = |w: &[Sample]| {
             let r = (w[1].t - w[0].t) / period;
-            let m = r.round();
-            (m >= 2.0 && (r - m).abs() <= self.tolerance * m).then_some(m)
+            if !(r > 0.0 && r.is_finite()) {
+                return None;
+            }
+            let (q, sign) = if r >= 1.0 { (r, 1.0) } else { (1.0 / r, -1.0) };
+            let m = q.round();
+            (m >= 2.0 && (q - m).abs() <= self.tolerance * m).then_some(sign * m)
         };
         let mut steps = head.windows(2).map(multiple);
         let Some(Some(m)) = steps.next() else {
