@@ -151,7 +151,7 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("flexid: {e}");
             // A usage error the input reveals (as clap's own usage errors): 2.
-            if e.is::<cli::PeriodContradiction>() {
+            if e.is::<cli::PeriodContradiction>() || e.is::<cli::UsageError>() {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

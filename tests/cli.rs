@@ -279,6 +279,25 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
     );
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(doc["model"], "rigid");
+    assert_eq!(doc["method"], "rls");
+    // The flexible-mode methods are refused there, not run as the rigid fit under their
+    // name (issue 15, item 7).
+    for method in ["ekf", "modal"] {
+        let out = flexid()
+            .args(["identify", "--method", method, "--json", "--input"])
+            .arg(&rigid)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{method}: {err}");
+        assert!(out.stdout.is_empty(), "{method}: printed a result");
+        assert!(
+            err.contains(&format!("--method {method} identifies the flexible mode"))
+                && err.contains("has no ddy column")
+                && err.contains("--method rls"),
+            "{method}: {err}"
+        );
+    }
     for key in [
         "samples",
         "status",
@@ -716,4 +735,54 @@ fn identify_takes_the_accelerometer_bandwidth() {
         );
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Issue 15, item 7: `identify --method modal` on a traverse (the resonance moving
+/// 45 -> 27 Hz and back) answered `converged`. Now its split windows disagree: `disturbed`,
+/// and `consistency` says why, window by window; a parked axis of the same length is
+/// `converged` with consistent windows.
+#[test]
+fn identify_modal_says_when_the_resonance_moved() {
+    let dir = std::env::temp_dir().join(format!("flexid-moved-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (scenario, status, consistent) in [
+        ("traverse", "disturbed", false),
+        ("parked_prbs", "converged", true),
+    ] {
+        let samples = dir.join(format!("{scenario}.csv"));
+        assert!(
+            flexid()
+                .args(["simulate", "--scenario", scenario, "--duration", "30"])
+                .arg("--out")
+                .arg(&samples)
+                .status()
+                .unwrap()
+                .success()
+        );
+        let out = flexid()
+            .args(["identify", "--method", "modal", "--json", "--input"])
+            .arg(&samples)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{scenario}: {err}");
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let c = &doc["consistency"];
+        println!("{scenario}: {} {c}", doc["status"]);
+        assert_eq!(doc["status"], status, "{scenario}: {doc}");
+        assert_eq!(c["consistent"], consistent, "{scenario}: {c}");
+        let windows = c["windows"].as_array().unwrap();
+        assert_eq!(windows.len(), 4, "{scenario}: {c}");
+        for w in windows {
+            assert!(w["fn_hz"].as_f64().unwrap() > 20.0, "{scenario}: {w}");
+            assert!(w["std_fn_hz"].as_f64().unwrap() > 0.0, "{scenario}: {w}");
+        }
+        if consistent {
+            assert!(c["reason"].is_null(), "{c}");
+        } else {
+            let reason = c["reason"].as_str().unwrap();
+            assert!(reason.contains("the resonance moved"), "{reason}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

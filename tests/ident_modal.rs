@@ -169,3 +169,96 @@ fn a_second_mode_is_named_and_the_first_still_fitted() {
         );
     }
 }
+
+/// `samples` of `name` (a draw of its plant for `seed`, or the built-in for `None`) over
+/// `duration_s`.
+fn recording(name: &str, seed: Option<u64>, duration_s: f64) -> (Vec<Sample>, f64) {
+    let s = match seed {
+        Some(seed) => builtin::draw(name, seed).unwrap(),
+        None => builtin::by_name(name).unwrap(),
+    };
+    let s = flexid::sim::Scenario { duration_s, ..s };
+    let samples = Simulator::new(&s).unwrap().map(|r| r.sample).collect();
+    (samples, s.sample_period_s)
+}
+
+fn check_of(samples: &[Sample], period: f64) -> flexid::ident::modal::SplitCheck {
+    let cfg = ModalConfig::default();
+    let seg = flexid::ident::modal::segment_length(period, &cfg);
+    flexid::ident::modal::split_check(samples, period, seg, &cfg)
+}
+
+/// Issue 15, item 7: one modal fit of a traverse (the resonance moving 45 -> 27 Hz and
+/// back) answered `converged` with a small σ. The split-window check: on a parked axis
+/// (six draws of the plant, 30 s, four windows of 6.6 s) the windows agree (χ² under its
+/// 0.1 % threshold; measured in the test's output); on the traverse they do not, by far,
+/// and the reason names the moving resonance and its range.
+#[test]
+fn split_windows_agree_on_a_parked_axis_and_not_on_a_traverse() {
+    for seed in 0..6 {
+        let (samples, period) = recording("parked_prbs", Some(seed), 30.0);
+        let c = check_of(&samples, period);
+        let fitted = c.fitted().count();
+        println!(
+            "parked_prbs seed {seed}: {fitted}/{} windows, chi2 {:.2} (threshold {:.2})",
+            c.windows.len(),
+            c.chi2,
+            c.threshold
+        );
+        assert_eq!(
+            (c.windows.len(), fitted),
+            (4, 4),
+            "seed {seed}: {:?}",
+            c.reason
+        );
+        assert!(
+            c.consistent && c.chi2 <= c.threshold,
+            "seed {seed}: {:?}",
+            c.reason
+        );
+    }
+    let (samples, period) = recording("traverse", None, 30.0);
+    let c = check_of(&samples, period);
+    let fn_hz: Vec<f64> = c
+        .fitted()
+        .map(|(_, f)| f.params.wn() / std::f64::consts::TAU)
+        .collect();
+    println!(
+        "traverse: windows fn {fn_hz:.1?} Hz, chi2 {:.1} (threshold {:.2}): {:?}",
+        c.chi2, c.threshold, c.reason
+    );
+    assert!(!c.consistent && c.chi2 > 10.0 * c.threshold, "{c:?}");
+    let spread = fn_hz.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - fn_hz.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(spread > 3.0, "windows fn {fn_hz:?}");
+    let reason = c.reason.unwrap();
+    assert!(
+        reason.starts_with("the resonance moved: wn / 2π"),
+        "{reason}"
+    );
+    // Too short to cut: not checked, said so.
+    let c = check_of(&samples[..50_000], period);
+    assert!(c.windows.is_empty() && c.consistent);
+    assert!(c.reason.unwrap().starts_with("not checked"));
+}
+
+/// The streaming identifier says the same: `disturbed` on 30 s of the traverse, where the
+/// window it fits holds a moving resonance; `converged` on a parked axis.
+#[test]
+fn modal_identifier_is_not_converged_on_a_moving_resonance() {
+    use flexid::ident::modal::ModalIdentifier;
+    use flexid::ident::{Identifier, Status};
+    let guess = ModalParams::from_fn_hz(35.0, 0.05, 40.0, 0.8).unwrap();
+    for (name, want) in [
+        ("traverse", Status::Disturbed),
+        ("parked_prbs", Status::Converged),
+    ] {
+        let (samples, period) = recording(name, None, 30.0);
+        let mut id = ModalIdentifier::new(ModalConfig::default(), period, 30.0, 30.0, guess);
+        for s in &samples {
+            id.update(s);
+        }
+        id.refit();
+        assert_eq!(id.estimate().status, want, "{name}: {:?}", id.split());
+    }
+}

@@ -1,10 +1,12 @@
 //! `flexid identify`: the identifiers over a whole recording.
 
-use super::{BoxError, create, period_of, read_mapped};
+use super::{BoxError, UsageError, create, period_of, read_mapped};
 use clap::{Args, ValueEnum};
 use flexid::Sample;
 use flexid::ident::ekf::{Ekf, EkfConfig};
-use flexid::ident::modal::{ModalConfig, fit_two_mass, welch_frf};
+use flexid::ident::modal::{
+    ModalConfig, SplitCheck, fit_two_mass, segment_length, split_check, welch_frf,
+};
 use flexid::ident::rls::{RigidConfig, RigidRls, Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
 use flexid::model::ModalParams;
@@ -174,7 +176,20 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
         None => None,
     };
     let doc = if !has_ddy {
-        rigid(args.method, &samples, period, trace.as_mut())?
+        if args.method != Method::Rls {
+            // The flexible mode needs the TCP acceleration; the rigid fit is another model,
+            // not this method on less data: refused rather than run under its name.
+            return Err(UsageError(format!(
+                "--method {} identifies the flexible mode from the TCP acceleration, and {} \
+                 has no ddy column (map it with --columns ddy=HEADER); without an \
+                 accelerometer only the rigid-axis fit (mass, friction) can be made: \
+                 --method rls",
+                args.method.name(),
+                args.input.display()
+            ))
+            .into());
+        }
+        rigid(&samples, period, trace.as_mut())?
     } else {
         if let Some(hz) = args.acc_bandwidth_hz
             && !(hz.is_finite() && hz > 0.0)
@@ -186,6 +201,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
         }
         let initial = initial_guess(args, &samples, period)?;
         let mut second_mode_hz = None;
+        let mut consistency = None;
         let estimate = match args.method {
             Method::Ekf => {
                 let mut cfg = EkfConfig::new(initial.params);
@@ -198,12 +214,17 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
                 run(&mut Rls::new(cfg, period), &samples, trace.as_mut())?
             }
             Method::Modal => {
-                let (e, second) = modal(&samples, period)?;
+                let (e, second, split) = modal(&samples, period)?;
                 second_mode_hz = second;
+                consistency = Some(split_json(&split));
                 e
             }
         };
-        two_mass_json(args.method, &estimate, &initial, second_mode_hz)
+        let mut doc = two_mass_json(args.method, &estimate, &initial, second_mode_hz);
+        if let Some(c) = consistency {
+            doc["consistency"] = c;
+        }
+        doc
     };
     if let Some(mut w) = trace {
         w.flush()?;
@@ -248,14 +269,22 @@ fn run(
 }
 
 /// The modal fit as an estimate, with the second mode it found (if any).
-fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>), BoxError> {
-    let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);
+/// The modal fit of the whole recording, checked over split windows: `converged` when the
+/// windows agree, `disturbed` when the resonance moved (the fit is then an average).
+fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, SplitCheck), BoxError> {
+    let cfg = ModalConfig::default();
+    let seg = segment_length(period, &cfg);
     let frf = welch_frf(samples, period, seg)?;
-    let fit = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period)?;
+    let fit = fit_two_mass(&frf, &cfg, 1.0 / period)?;
+    let split = split_check(samples, period, seg, &cfg);
     let estimate = Estimate {
         t: samples.last().map_or(0.0, |s| s.t),
         samples: samples.len() as u64,
-        status: Status::Converged,
+        status: if split.consistent {
+            Status::Converged
+        } else {
+            Status::Disturbed
+        },
         params: fit.params,
         std: fit.std,
         figures: flexid::ident::Figures {
@@ -265,11 +294,36 @@ fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>), Box
             resets: 0,
         },
     };
-    Ok((estimate, fit.second_mode_hz))
+    Ok((estimate, fit.second_mode_hz, split))
+}
+
+/// The split-window check as JSON: `{consistent, chi2, chi2_threshold, reason, windows:
+/// [{t_start_s, t_end_s, fn_hz, std_fn_hz} | {t_start_s, t_end_s, error}]}`.
+fn split_json(c: &SplitCheck) -> Value {
+    let hz = std::f64::consts::TAU.recip();
+    let windows: Vec<Value> = c
+        .windows
+        .iter()
+        .map(|w| match &w.fit {
+            Ok(f) => json!({
+                "t_start_s": w.t_start,
+                "t_end_s": w.t_end,
+                "fn_hz": f.params.wn() * hz,
+                "std_fn_hz": f.std.wn_rad_s * hz,
+            }),
+            Err(e) => json!({"t_start_s": w.t_start, "t_end_s": w.t_end, "error": e.to_string()}),
+        })
+        .collect();
+    json!({
+        "consistent": c.consistent,
+        "chi2": c.chi2,
+        "chi2_threshold": c.threshold,
+        "reason": c.reason,
+        "windows": windows,
+    })
 }
 
 fn rigid(
-    method: Method,
     samples: &[Sample],
     period: f64,
     mut trace: Option<&mut impl Write>,
@@ -291,7 +345,7 @@ fn rigid(
         Status::Converging
     };
     Ok(json!({
-        "method": method.name(),
+        "method": "rls",
         "model": "rigid",
         "note": "no ddy column: rigid-axis fit F = Mt u'' + Fv u' + Fc sgn(u') + offset",
         "samples": e.samples,

@@ -120,6 +120,12 @@ pub struct PeriodArgs {
     pub force_period: bool,
 }
 
+/// A usage error that the input reveals, as clap's own usage errors (exit status 2): a
+/// method the recording cannot feed.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
 /// A `--period` the recording's time stamps contradict (exit status 2).
 #[derive(Debug, thiserror::Error)]
 #[error(

@@ -13,13 +13,19 @@
 //!    responses, which makes the five coefficients one consistent two-mass model; the
 //!    parameter standard deviations come from its Jacobian.
 //!
-//! `welch.rs` holds step 1, `fit.rs` steps 2 and 3 and the second mode; this file the
-//! errors, the settings and the streaming [`ModalIdentifier`].
+//! 4. The split-window check (`split.rs`): the recording cut into windows fitted alone,
+//!    whose `wn` must agree within their standard deviations; a resonance that moved makes
+//!    the status `disturbed` instead of `converged`.
+//!
+//! `welch.rs` holds step 1, `fit.rs` steps 2 and 3 and the second mode, `split.rs` step 4;
+//! this file the errors, the settings and the streaming [`ModalIdentifier`].
 
 mod fit;
+mod split;
 mod welch;
 
 pub use fit::{ModalFit, SECOND_MODE_RATIO, fit_two_mass};
+pub use split::{MIN_HALF_SEGMENTS, SplitCheck, WINDOW_SEGMENTS, WindowFit, split_check};
 pub use welch::{Frf, welch_frf};
 
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
@@ -90,7 +96,9 @@ impl Default for ModalConfig {
     }
 }
 
-fn segment_length(period: f64, cfg: &ModalConfig) -> usize {
+/// The Welch segment length [samples] of `cfg` at `period`: its own, or the power of two
+/// nearest 1.6 s (at least 256).
+pub fn segment_length(period: f64, cfg: &ModalConfig) -> usize {
     cfg.segment_len.unwrap_or_else(|| {
         let n = (1.6 / period).max(256.0);
         1usize << (n.log2().round() as u32)
@@ -110,6 +118,7 @@ pub struct ModalIdentifier {
     samples: u64,
     last: Option<ModalFit>,
     last_error: Option<ModalError>,
+    last_split: Option<SplitCheck>,
     initial: ModalParams,
     t: f64,
 }
@@ -133,28 +142,32 @@ impl ModalIdentifier {
             samples: 0,
             last: None,
             last_error: None,
+            last_split: None,
             initial,
             t: 0.0,
         }
     }
 
-    /// Fits now on the buffered samples.
+    /// Fits now on the buffered samples, and checks the fit over split windows.
     pub fn refit(&mut self) {
         self.since_fit = 0;
         let samples: Vec<Sample> = self.buffer.iter().copied().collect();
-        let result = welch_frf(
-            &samples,
-            self.period,
-            segment_length(self.period, &self.cfg),
-        )
-        .and_then(|frf| fit_two_mass(&frf, &self.cfg, 1.0 / self.period));
+        let segment = segment_length(self.period, &self.cfg);
+        let result = welch_frf(&samples, self.period, segment)
+            .and_then(|frf| fit_two_mass(&frf, &self.cfg, 1.0 / self.period));
         match result {
             Ok(fit) => {
                 self.last = Some(fit);
                 self.last_error = None;
+                self.last_split = Some(split_check(&samples, self.period, segment, &self.cfg));
             }
             Err(e) => self.last_error = Some(e),
         }
+    }
+
+    /// The split-window check of the last fit, if any.
+    pub fn split(&self) -> Option<&SplitCheck> {
+        self.last_split.as_ref()
     }
 
     /// The last fit, if any.
@@ -191,7 +204,16 @@ impl Identifier for ModalIdentifier {
 
     fn estimate(&self) -> Estimate {
         let (params, std, status, excitation) = match (&self.last, &self.last_error) {
-            (Some(fit), None) => (fit.params, fit.std, Status::Converged, 1.0 - fit.fit_error),
+            (Some(fit), None) => {
+                // A resonance that moved within the window: the fit is an average.
+                let moved = self.last_split.as_ref().is_some_and(|c| !c.consistent);
+                let status = if moved {
+                    Status::Disturbed
+                } else {
+                    Status::Converged
+                };
+                (fit.params, fit.std, status, 1.0 - fit.fit_error)
+            }
             (Some(fit), Some(_)) => (fit.params, fit.std, Status::InsufficientExcitation, 0.0),
             (None, Some(_)) => (
                 self.initial,
