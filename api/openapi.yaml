@@ -394,6 +394,14 @@ components:
           type: array
           description: the identifiers to run (default both)
           items: {type: string, enum: [ekf, rls]}
+        columns:
+          type: string
+          description: |
+            The column mapping of this axis's `text/csv` bodies, the syntax of the command
+            line's `--columns` and of the `X-Flexid-Columns` header (which takes its place
+            for one request): e.g. `t=t_s,u=qm_m,f=vir_V*35.15`. One that does not parse is
+            400 `bad_request` at creation. Other body formats ignore it.
+          example: "t=t_s,u=qm_m,f=vir_V*35.15"
         sensors:
           type: object
           description: what the identifiers should know of the sensors

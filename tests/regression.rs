@@ -314,3 +314,99 @@ fn a_zero_byte_store_was_taken_for_a_new_one() {
     );
     assert_eq!(std::fs::metadata(&db).unwrap().len(), 0, "left as it was");
 }
+
+/// Issue 15, item 6: a real machine's CSV needed a conversion script; the
+/// `X-Flexid-Columns` header mapped one request. An axis created with `columns` reads
+/// every CSV body under the machine's own names and units (the same estimates as the same
+/// samples in SI), also after a restart (the mapping is kept with the axis in the store);
+/// the header still takes its place for one request; a mapping that does not parse is 400
+/// at creation and nothing is created.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_axis_reads_its_csv_bodies_through_the_columns_of_its_config() {
+    let db = temp_db("axis-columns");
+    let server = Server::open(&db).await;
+    let client = reqwest::Client::new();
+    let samples = traverse(0.6);
+    // The machine's own names, `;`, decimal commas, positions in mm, force in volts.
+    let own = |part: &[flexid::Sample]| {
+        let mut out = String::from("Zeit_s;Lage [mm];Strom_V;Beschl\n");
+        for s in part {
+            let row = format!("{};{};{};{}", s.t, s.u * 1e3, s.f / 35.15, s.ddy.unwrap());
+            out += &(row.replace('.', ",") + "\n");
+        }
+        out
+    };
+    let mapping = "t=zeit_s,u=lage,f=strom_v*35.15,ddy=beschl";
+    let created = json!({"id": "own", "sample_period_s": 1e-4, "columns": mapping});
+    assert_eq!(
+        create_axis(&client, &server.base, &created, None).await,
+        201
+    );
+    axis(&client, &server.base, "si").await;
+    let url = |id: &str| format!("{}/v1/axes/{id}/samples", server.base);
+    let (half, rest) = samples.split_at(3000);
+    let (status, doc) = post(&client, &url("own"), "text/csv", own(half)).await;
+    assert_eq!(
+        (status, doc["accepted"].as_u64()),
+        (200, Some(3000)),
+        "{doc}"
+    );
+    assert_eq!(
+        post(&client, &url("si"), "text/csv", csv(half)).await.0,
+        200
+    );
+    let read = |id: &str| get_json(&client, format!("{}/v1/axes/{id}/parameters", server.base));
+    let (si, mapped) = (read("si").await, read("own").await);
+    for identifier in ["ekf", "rls"] {
+        for k in ["wn_rad_s", "xi", "m1_kg", "mu"] {
+            let (a, b) = (
+                si[identifier][k].as_f64().unwrap(),
+                mapped[identifier][k].as_f64().unwrap(),
+            );
+            assert!((a / b - 1.0).abs() < 1e-6, "{identifier}.{k}: {a} vs {b}");
+        }
+    }
+    // A CSV body in SI under the field names is refused by the axis's mapping, naming the
+    // header it found; with the request's own header it is read.
+    let (status, doc) = post(&client, &url("own"), "text/csv", csv(&rest[..10])).await;
+    assert_eq!((status, doc["error"].as_str()), (400, Some("bad_request")));
+    assert!(
+        doc["detail"].as_str().unwrap().contains("f, t, u, ddy"),
+        "{doc}"
+    );
+    let r = client
+        .post(url("own"))
+        .header("content-type", "text/csv")
+        .header("x-flexid-columns", "t=t,u=u,f=f,ddy=ddy")
+        .body(csv(&rest[..10]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    server.stop().await;
+    // After a restart the axis still reads its own format.
+    let server = Server::open(&db).await;
+    let url = |id: &str| format!("{}/v1/axes/{id}/samples", server.base);
+    let (status, doc) = post(&client, &url("own"), "text/csv", own(&rest[10..])).await;
+    let n = rest.len() as u64 - 10;
+    assert_eq!((status, doc["accepted"].as_u64()), (200, Some(n)), "{doc}");
+    let r = client
+        .post(format!("{}/v1/axes", server.base))
+        .json(&json!({"id": "bad", "sample_period_s": 1e-4, "columns": "t=t_s,u=qm_m[V]"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    let doc: Value = r.json().await.unwrap();
+    assert!(
+        doc["detail"].as_str().unwrap().starts_with("columns: "),
+        "{doc}"
+    );
+    let r = client
+        .get(format!("{}/v1/axes/bad", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    server.stop().await;
+}

@@ -7,6 +7,7 @@ use super::metrics::{self, Reason};
 use super::store::{Snapshot, SnapshotRecord, StoredAxis};
 use super::wire::{AxisSummary, CreateAxis, Ingested, ParametersDoc};
 use super::{AppState, Limits};
+use crate::exchange::ColumnMap;
 use crate::model::ModalParams;
 use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Rejection};
 use crate::sample::Sample;
@@ -49,6 +50,9 @@ pub struct Axis {
     pub published: Published,
     /// Its sample period [s] (fixed at creation).
     pub period_s: f64,
+    /// The column mapping of its CSV bodies (the creation's `columns`), where a request
+    /// gives none.
+    pub columns: Option<ColumnMap>,
 }
 
 /// Figures of an axis published by the ingest side (after each chunk applied), so that
@@ -165,6 +169,11 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
         }
         cfg.acc_bandwidth_hz = Some(hz);
     }
+    // Checked here, before the store is written; kept on the `Axis`.
+    if let Some(text) = &req.columns {
+        text.parse::<ColumnMap>()
+            .map_err(|e| ApiError::bad_request(format!("columns: {e}")))?;
+    }
     Ok(cfg)
 }
 
@@ -176,6 +185,13 @@ impl Axis {
         generation: u64,
     ) -> Result<Self, ApiError> {
         let period_s = cfg.sample_period_s;
+        let columns = match &req.columns {
+            None => None,
+            Some(text) => Some(
+                text.parse::<ColumnMap>()
+                    .map_err(|e| ApiError::bad_request(format!("columns: {e}")))?,
+            ),
+        };
         let pipeline = AxisPipeline::new(cfg)
             .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
         let published = Published::default();
@@ -184,6 +200,7 @@ impl Axis {
             ingest: Mutex::new(()),
             published,
             period_s,
+            columns,
             id: req.id.clone(),
             config_json: serde_json::to_string(req).map_err(ApiError::internal)?,
             generation,

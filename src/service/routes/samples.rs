@@ -162,7 +162,8 @@ async fn drain(
 }
 
 /// The `X-Flexid-Columns` header (a CSV body's column mapping, the syntax of the command
-/// line's `--columns`): 400 `bad_request` when it does not parse or the body is not CSV.
+/// line's `--columns`; it takes the place of the axis's own `columns`): 400 `bad_request`
+/// when it does not parse or the body is not CSV.
 fn columns(headers: &HeaderMap, format: Format) -> Result<Option<ColumnMap>, ApiError> {
     let Some(value) = headers.get("x-flexid-columns") else {
         return Ok(None);
@@ -207,7 +208,12 @@ pub async fn post_samples(
             ));
         }
     };
-    let columns = columns(&headers, format)?;
+    // The request's own mapping, else the axis's (for CSV bodies only).
+    let columns = match columns(&headers, format)? {
+        Some(c) => Some(c),
+        None if format == Format::Csv => axis.columns.clone(),
+        None => None,
+    };
     let mut parser = Parser::with_columns(format, fields, columns)?;
     let Ok(_permit) = axis.queue.try_acquire() else {
         // Read the body away (without parsing or keeping it) so that the client, still

@@ -56,6 +56,10 @@ pub struct CreateAxis {
     /// What the identifiers should know of the sensors (default: ideal bandwidth).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensors: Option<SensorsWire>,
+    /// The column mapping of this axis's CSV bodies (the `--columns` syntax,
+    /// `t=t_s,u=qm_m,f=vir_V*35.15`), used where a request sends no `X-Flexid-Columns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub columns: Option<String>,
 }
 
 /// The sensors of an axis, as far as the identifiers model them.
