@@ -116,9 +116,10 @@ paths:
         bad record, and the error says how many were applied. Time must increase by whole
         sample periods; a short gap is bridged by prediction, a long one restarts the
         estimators (both reported). A body whose first 8 steps are all the same multiple
-        (2 or more) of the axis's period was recorded at another period and is refused as
-        `period_mismatch`, naming both periods (a 1 kHz recording posted to a 10 kHz axis);
-        a few such steps among steps of one period are a gap. 422 codes: `non_finite`,
+        (2 or more) of the axis's period, or all the same fraction (1/2 or less) of it, was
+        recorded at another period and is refused whole as `period_mismatch`, naming both
+        periods (a 1 kHz recording posted to a 10 kHz axis, or a 10 kHz one to a 1 kHz
+        axis), in every body format; a few long steps among steps of one period are a gap. 422 codes: `non_finite`,
         `time_not_increasing`, `period_mismatch`, `time_out_of_range` (a time too large for
         a double to resolve the period).
       parameters:
@@ -393,6 +394,14 @@ components:
           type: array
           description: the identifiers to run (default both)
           items: {type: string, enum: [ekf, rls]}
+        columns:
+          type: string
+          description: |
+            The column mapping of this axis's `text/csv` bodies, the syntax of the command
+            line's `--columns` and of the `X-Flexid-Columns` header (which takes its place
+            for one request): e.g. `t=t_s,u=qm_m,f=vir_V*35.15`. One that does not parse is
+            400 `bad_request` at creation. Other body formats ignore it.
+          example: "t=t_s,u=qm_m,f=vir_V*35.15"
         sensors:
           type: object
           description: what the identifiers should know of the sensors

@@ -35,6 +35,76 @@ async fn a_recording_at_another_period_was_accepted_as_gaps() {
     server.stop().await;
 }
 
+/// Issue 15, item 2, in every ingestion format and both ways: a 1 kHz recording posted to
+/// a 10 kHz axis (steps of 10 periods) and a 10 kHz one posted to a 1 kHz axis (steps of a
+/// tenth of a period) are both 422 `period_mismatch` naming the two periods; nothing is
+/// applied; the axis then takes a batch at its own period.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_at_another_period_is_refused_in_every_format_both_ways() {
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    let fast = traverse(0.05); // 10 kHz
+    let slow: Vec<_> = traverse(0.5).into_iter().step_by(10).collect(); // 1 kHz
+    let json = |s: &[flexid::Sample]| {
+        serde_json::to_string(
+            &s.iter()
+                .map(|s| json!({"t": s.t, "u": s.u, "f": s.f, "ddy": s.ddy}))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap()
+        .into_bytes()
+    };
+    // (axis period, its own samples, the foreign recording, the two periods as written)
+    let cases = [
+        (1e-4, &fast, &slow, ("1e-3 s", "1e-4 s")),
+        (1e-3, &slow, &fast, ("1e-4 s", "1e-3 s")),
+    ];
+    for (k, (period, own, foreign, (step, axis_period))) in cases.into_iter().enumerate() {
+        for (format, ct) in [
+            ("csv", "text/csv"),
+            ("ndjson", "application/x-ndjson"),
+            ("json", "application/json"),
+            ("binary", "application/octet-stream"),
+        ] {
+            let body = |s: &[flexid::Sample]| match format {
+                "csv" => csv(s).into_bytes(),
+                "ndjson" => ndjson(s).into_bytes(),
+                "json" => json(s),
+                _ => binary(s),
+            };
+            let id = format!("p{k}{format}");
+            let create = json!({"id": id, "sample_period_s": period});
+            assert_eq!(create_axis(&client, &server.base, &create, None).await, 201);
+            let url = format!("{}/v1/axes/{id}/samples", server.base);
+            let (status, doc) = post(&client, &url, ct, body(foreign)).await;
+            assert_eq!(
+                (status, doc["error"].as_str()),
+                (422, Some("period_mismatch")),
+                "{format} at {period} s: {doc}"
+            );
+            let detail = doc["detail"].as_str().unwrap();
+            assert!(
+                detail.contains(&format!("time steps of {step}"))
+                    && detail.contains(&format!("not the axis's {axis_period}")),
+                "{format}: {detail}"
+            );
+            let parameters = format!("{}/v1/axes/{id}/parameters", server.base);
+            assert_eq!(
+                get_json(&client, &parameters).await["samples"],
+                0,
+                "{format}"
+            );
+            let (status, doc) = post(&client, &url, ct, body(own)).await;
+            assert_eq!(
+                (status, doc["accepted"].as_u64()),
+                (200, Some(own.len() as u64))
+            );
+            assert_eq!(doc["gaps_bridged"], 0, "{format}: {doc}");
+        }
+    }
+    server.stop().await;
+}
+
 /// Issue 15, item 2: `flexid identify --period` that the time stamps contradict warned and
 /// went on, printing `"status": "diverged"`; now it exits 2 naming both periods.
 #[test]
@@ -243,4 +313,100 @@ fn a_zero_byte_store_was_taken_for_a_new_one() {
         "{err}"
     );
     assert_eq!(std::fs::metadata(&db).unwrap().len(), 0, "left as it was");
+}
+
+/// Issue 15, item 6: a real machine's CSV needed a conversion script; the
+/// `X-Flexid-Columns` header mapped one request. An axis created with `columns` reads
+/// every CSV body under the machine's own names and units (the same estimates as the same
+/// samples in SI), also after a restart (the mapping is kept with the axis in the store);
+/// the header still takes its place for one request; a mapping that does not parse is 400
+/// at creation and nothing is created.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_axis_reads_its_csv_bodies_through_the_columns_of_its_config() {
+    let db = temp_db("axis-columns");
+    let server = Server::open(&db).await;
+    let client = reqwest::Client::new();
+    let samples = traverse(0.6);
+    // The machine's own names, `;`, decimal commas, positions in mm, force in volts.
+    let own = |part: &[flexid::Sample]| {
+        let mut out = String::from("Zeit_s;Lage [mm];Strom_V;Beschl\n");
+        for s in part {
+            let row = format!("{};{};{};{}", s.t, s.u * 1e3, s.f / 35.15, s.ddy.unwrap());
+            out += &(row.replace('.', ",") + "\n");
+        }
+        out
+    };
+    let mapping = "t=zeit_s,u=lage,f=strom_v*35.15,ddy=beschl";
+    let created = json!({"id": "own", "sample_period_s": 1e-4, "columns": mapping});
+    assert_eq!(
+        create_axis(&client, &server.base, &created, None).await,
+        201
+    );
+    axis(&client, &server.base, "si").await;
+    let url = |id: &str| format!("{}/v1/axes/{id}/samples", server.base);
+    let (half, rest) = samples.split_at(3000);
+    let (status, doc) = post(&client, &url("own"), "text/csv", own(half)).await;
+    assert_eq!(
+        (status, doc["accepted"].as_u64()),
+        (200, Some(3000)),
+        "{doc}"
+    );
+    assert_eq!(
+        post(&client, &url("si"), "text/csv", csv(half)).await.0,
+        200
+    );
+    let read = |id: &str| get_json(&client, format!("{}/v1/axes/{id}/parameters", server.base));
+    let (si, mapped) = (read("si").await, read("own").await);
+    for identifier in ["ekf", "rls"] {
+        for k in ["wn_rad_s", "xi", "m1_kg", "mu"] {
+            let (a, b) = (
+                si[identifier][k].as_f64().unwrap(),
+                mapped[identifier][k].as_f64().unwrap(),
+            );
+            assert!((a / b - 1.0).abs() < 1e-6, "{identifier}.{k}: {a} vs {b}");
+        }
+    }
+    // A CSV body in SI under the field names is refused by the axis's mapping, naming the
+    // header it found; with the request's own header it is read.
+    let (status, doc) = post(&client, &url("own"), "text/csv", csv(&rest[..10])).await;
+    assert_eq!((status, doc["error"].as_str()), (400, Some("bad_request")));
+    assert!(
+        doc["detail"].as_str().unwrap().contains("f, t, u, ddy"),
+        "{doc}"
+    );
+    let r = client
+        .post(url("own"))
+        .header("content-type", "text/csv")
+        .header("x-flexid-columns", "t=t,u=u,f=f,ddy=ddy")
+        .body(csv(&rest[..10]))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    server.stop().await;
+    // After a restart the axis still reads its own format.
+    let server = Server::open(&db).await;
+    let url = |id: &str| format!("{}/v1/axes/{id}/samples", server.base);
+    let (status, doc) = post(&client, &url("own"), "text/csv", own(&rest[10..])).await;
+    let n = rest.len() as u64 - 10;
+    assert_eq!((status, doc["accepted"].as_u64()), (200, Some(n)), "{doc}");
+    let r = client
+        .post(format!("{}/v1/axes", server.base))
+        .json(&json!({"id": "bad", "sample_period_s": 1e-4, "columns": "t=t_s,u=qm_m[V]"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    let doc: Value = r.json().await.unwrap();
+    assert!(
+        doc["detail"].as_str().unwrap().starts_with("columns: "),
+        "{doc}"
+    );
+    let r = client
+        .get(format!("{}/v1/axes/bad", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    server.stop().await;
 }
