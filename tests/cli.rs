@@ -745,6 +745,31 @@ fn identify_takes_the_accelerometer_bandwidth() {
             String::from_utf8_lossy(&out.stderr)
         );
     }
+    // The drive's current loop (0.2 ms in the simulated drive): the force's shape between
+    // two samples, which at 1 kHz decides the damping (docs/model.md §7.2).
+    let with_loop = xi_of(&["--acc-bandwidth-hz", "300", "--current-loop-s", "2e-4"]);
+    println!(
+        "slow_drive EKF xi: blind {blind}, bandwidth {given}, and current loop {with_loop}; truth {xi_true}"
+    );
+    assert!(
+        (with_loop / xi_true - 1.0).abs() < 0.05,
+        "xi {with_loop} with the current loop, truth {xi_true}"
+    );
+    for (method, value) in [("rls", "2e-4"), ("modal", "2e-4"), ("ekf", "0")] {
+        let out = flexid()
+            .args(["identify", "--method", method])
+            .arg(format!("--current-loop-s={value}"))
+            .arg("--input")
+            .arg(&samples)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{method} {value} accepted");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("current-loop-s"),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -247,6 +247,8 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
         json!({"id": "a", "sample_period_s": 1e-4}),
         json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"acc_bandwidth_hz": -300}}),
         json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"bandwidth": 300}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "drive": {"current_loop_time_constant_s": 0}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "drive": {"current_loop_ms": 0.2}}),
     ] {
         let r = client
             .post(format!("{base}/v1/axes"))
@@ -265,7 +267,7 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
     let r = client
         .post(format!("{base}/v1/axes"))
         .json(
-            &json!({"id": "lagged", "sample_period_s": 1e-3, "sensors": {"acc_bandwidth_hz": 300}}),
+            &json!({"id": "lagged", "sample_period_s": 1e-3, "sensors": {"acc_bandwidth_hz": 300}, "drive": {"current_loop_time_constant_s": 2e-4}}),
         )
         .send()
         .await

@@ -58,6 +58,11 @@ pub struct IdentifyArgs {
     /// faster than the resonance. Not taken by `--method modal` (refused).
     #[arg(long, value_name = "HZ")]
     acc_bandwidth_hz: Option<f64>,
+    /// The drive's current loop as a first-order lag [s]: the force's shape between two
+    /// samples, which the EKF integrates (at 1 kHz it decides the damping). Leave it out to
+    /// take the force as linear between samples. Taken by `--method ekf` only.
+    #[arg(long, value_name = "SECONDS")]
+    current_loop_s: Option<f64>,
     /// Print the result as one JSON object (the default output is the same object).
     #[arg(long)]
     json: bool,
@@ -196,6 +201,14 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
         {
             return Err(format!("--acc-bandwidth-hz {hz}: must be a positive frequency").into());
         }
+        if let Some(tau) = args.current_loop_s {
+            if !(tau.is_finite() && tau > 0.0) {
+                return Err(format!("--current-loop-s {tau}: must be a positive time [s]").into());
+            }
+            if args.method != Method::Ekf {
+                return Err("--current-loop-s is taken by --method ekf only: the RLS's filters and modal analysis take the force as it is sampled (leave it out, or use ekf)".into());
+            }
+        }
         if args.acc_bandwidth_hz.is_some() && args.method == Method::Modal {
             return Err("--acc-bandwidth-hz is taken by --method ekf and rls; modal analysis does not model the accelerometer's lag (leave it out, or use ekf or rls)".into());
         }
@@ -206,6 +219,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
             Method::Ekf => {
                 let mut cfg = EkfConfig::new(initial.params);
                 cfg.noise.acc_bandwidth_hz = args.acc_bandwidth_hz;
+                cfg.current_loop_time_constant_s = args.current_loop_s;
                 run(&mut Ekf::new(cfg), &samples, trace.as_mut())?
             }
             Method::Rls => {

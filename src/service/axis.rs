@@ -172,6 +172,18 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
         }
         cfg.acc_bandwidth_hz = Some(hz);
     }
+    if let Some(tau) = req
+        .drive
+        .as_ref()
+        .and_then(|d| d.current_loop_time_constant_s)
+    {
+        if !(tau.is_finite() && tau > 0.0) {
+            return Err(ApiError::bad_request(format!(
+                "drive.current_loop_time_constant_s = {tau}: must be a positive time [s]"
+            )));
+        }
+        cfg.current_loop_time_constant_s = Some(tau);
+    }
     // Checked here, before the store is written; kept on the `Axis`.
     if let Some(text) = &req.columns {
         text.parse::<ColumnMap>()

@@ -26,6 +26,7 @@ pub async fn run(
             initial: None,
             identifiers: None,
             sensors: None,
+            drive: None,
             columns: None,
         };
         super::axis::create(&state, &req)?;

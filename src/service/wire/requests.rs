@@ -60,6 +60,19 @@ pub struct CreateAxis {
     /// `t=t_s,u=qm_m,f=vir_V*35.15`), used where a request sends no `X-Flexid-Columns`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub columns: Option<String>,
+    /// What the EKF should know of the drive (default: the force linear between samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<DriveWire>,
+}
+
+/// The drive of an axis, as far as the identifiers model it.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveWire {
+    /// The current loop as a first-order lag [s]: the force's shape between two samples,
+    /// which the EKF integrates (at 1 kHz it decides the damping).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub current_loop_time_constant_s: Option<f64>,
 }
 
 /// The sensors of an axis, as far as the identifiers model them.
