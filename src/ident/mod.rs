@@ -13,6 +13,7 @@ pub mod lag;
 pub mod modal;
 pub mod rls;
 pub mod svf;
+pub mod trend;
 
 use crate::model::ModalParams;
 use crate::sample::Sample;

@@ -32,6 +32,7 @@ pub use config::{EkfConfig, EkfPolicy};
 use disturbance::Disturbance;
 
 use super::lag::LagMatch;
+use super::trend::Trend;
 use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
 use crate::sample::Sample;
@@ -66,11 +67,8 @@ pub struct Ekf {
     /// random walk (`docs/model.md` §6.4). `P` sets the gains (the filter must be ready for a
     /// change); `Pe`, with the lag behind a parameter that does move, is what is reported.
     Pe: Matrix8,
-    /// The parameters' logarithms at the last trend point, and their rate of change [1/s]
-    /// averaged over `TREND_WINDOW_S`: the filter lags a moving parameter by about its
-    /// memory times this rate.
-    trend_from: Option<(f64, [f64; 4])>,
-    trend: [f64; 4],
+    /// How fast the parameters move (the tracking lag in the stated σ).
+    trend: Trend,
     origin: f64,
     previous: Option<Sample>,
     samples: u64,
@@ -186,8 +184,7 @@ impl Ekf {
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
-            trend_from: None,
-            trend: [0.0; 4],
+            trend: Trend::default(),
             origin: 0.0,
             previous: None,
             samples: 0,
@@ -653,7 +650,8 @@ impl Identifier for Ekf {
         }
         self.nis += alpha * (nis - self.nis);
         self.watch_disturbance(dt);
-        self.follow_trend();
+        self.trend
+            .follow(self.t, [self.x[WN], self.x[XI], self.x[M1], self.x[MU]]);
         if self.nis > self.cfg.nis_limit {
             self.reset(s);
             return;

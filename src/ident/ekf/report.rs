@@ -1,14 +1,9 @@
 //! What the EKF reports: the standard deviations of its parameters (the estimation part
 //! `Pe` and the tracking lag, `docs/model.md` §13.1) and its status (§13.2).
 
-use super::{Ekf, M1, MU, WN, XI, XI_MAX, sq};
+use super::{Ekf, XI_MAX, sq};
 use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
-
-/// Interval between two points of the parameters' trend [s].
-const TREND_STEP_S: f64 = 0.1;
-/// Averaging window of the trend [s].
-const TREND_WINDOW_S: f64 = 1.0;
 
 impl Ekf {
     /// The relative standard deviations reported: the estimate's error if the axis holds
@@ -24,26 +19,8 @@ impl Ekf {
             };
             self.Pe[(4 + i, 4 + i)]
                 .sqrt()
-                .hypot(self.trend[i].abs() * memory_s)
+                .hypot(self.trend.rate()[i].abs() * memory_s)
         })
-    }
-
-    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
-    /// averaged over `TREND_WINDOW_S`).
-    pub(super) fn follow_trend(&mut self) {
-        let now = [self.x[WN], self.x[XI], self.x[M1], self.x[MU]];
-        match self.trend_from {
-            None => self.trend_from = Some((self.t, now)),
-            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
-                let dt = self.t - t0;
-                let w = (dt / TREND_WINDOW_S).min(1.0);
-                for i in 0..4 {
-                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
-                }
-                self.trend_from = Some((self.t, now));
-            }
-            Some(_) => {}
-        }
     }
 
     /// The estimate: parameters, their σ (`Pe` and the tracking lag) and the status.

@@ -25,6 +25,7 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
 
 use super::lag::LagMatch;
+use super::trend::Trend;
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
 use crate::sample::Sample;
@@ -180,11 +181,9 @@ pub struct Rls {
     t: f64,
     correlation: f64,
     last_valid: ModalParams,
-    /// The logarithms of the parameters at the last trend point, and their rate of change
-    /// [1/s], averaged over `TREND_WINDOW_S`: the forgetting lags a moving parameter by
-    /// about its memory times this rate, an allowance added to the stated σ.
-    trend_from: Option<(f64, [f64; 4])>,
-    trend: [f64; 4],
+    /// How fast the parameters move: the forgetting lags a moving parameter by about its
+    /// memory times this rate, an allowance added to the stated σ.
+    trend: Trend,
     /// The slide's velocity low-passed over `TRAVEL_WINDOW_S` [m/s]: travel, not the
     /// excitation's micro-motion.
     travel_m_s: f64,
@@ -194,10 +193,6 @@ pub struct Rls {
 
 /// Averaging window of the slide's travel speed [s] (the EKF's 2 Hz low-pass, about).
 const TRAVEL_WINDOW_S: f64 = 0.03;
-/// Interval between two points of the parameters' trend [s].
-const TREND_STEP_S: f64 = 0.1;
-/// Averaging window of the trend [s].
-const TREND_WINDOW_S: f64 = 1.0;
 
 fn logs(p: &ModalParams) -> [f64; 4] {
     [p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln()]
@@ -264,8 +259,7 @@ impl Rls {
             restarts: 0,
             t: 0.0,
             last_valid: p,
-            trend_from: None,
-            trend: [0.0; 4],
+            trend: Trend::default(),
             travel_m_s: 0.0,
             moved: false,
             cfg,
@@ -343,24 +337,6 @@ impl Rls {
         let th = self.mode.theta();
         (sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]))
             .max(f64::MIN_POSITIVE)
-    }
-
-    /// Follows the rate of change of the parameters' logarithms (every `TREND_STEP_S`,
-    /// averaged over `TREND_WINDOW_S`).
-    fn follow_trend(&mut self) {
-        let now = logs(&self.last_valid);
-        match self.trend_from {
-            None => self.trend_from = Some((self.t, now)),
-            Some((t0, from)) if self.t - t0 >= TREND_STEP_S => {
-                let dt = self.t - t0;
-                let w = (dt / TREND_WINDOW_S).min(1.0);
-                for i in 0..4 {
-                    self.trend[i] += w * ((now[i] - from[i]) / dt - self.trend[i]);
-                }
-                self.trend_from = Some((self.t, now));
-            }
-            Some(_) => {}
-        }
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -471,7 +447,7 @@ impl Identifier for Rls {
                 self.last_valid = p;
             }
         }
-        self.follow_trend();
+        self.trend.follow(self.t, logs(&self.last_valid));
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0
             && self.residual_ratio < self.cfg.disturbed_ratio_below
@@ -494,7 +470,7 @@ impl Identifier for Rls {
         // The forgetting's lag behind a moving parameter, about its memory times the rate
         // of change, added to the statistical σ (relative, on the logarithm).
         let lag: [f64; 4] =
-            std::array::from_fn(|i| self.trend[i].abs() * self.cfg.forgetting_time_s);
+            std::array::from_fn(|i| self.trend.rate()[i].abs() * self.cfg.forgetting_time_s);
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
         let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
