@@ -84,6 +84,23 @@ pub enum Event {
     },
 }
 
+/// Whether two trusted estimates disagree ([`AxisPipeline::identifiers_disagree`]).
+fn disagree(a: &Estimate, b: &Estimate) -> bool {
+    if !(a.status.is_trusted() && b.status.is_trusted()) {
+        return false;
+    }
+    let (pa, pb) = (a.params, b.params);
+    [
+        (pa.wn(), pb.wn(), a.std.wn_rad_s, b.std.wn_rad_s),
+        (pa.m1(), pb.m1(), a.std.m1_kg, b.std.m1_kg),
+        (pa.mu(), pb.mu(), a.std.mu, b.std.mu),
+    ]
+    .into_iter()
+    .any(|(x, y, sx, sy)| {
+        (x - y).abs() > DISAGREEMENT_SIGMA * sx.hypot(sy) + 0.01 * x.abs().max(y.abs())
+    })
+}
+
 fn std_array(s: &crate::ident::ParamStd) -> [f64; 4] {
     [s.wn_rad_s, s.xi, s.m1_kg, s.mu]
 }
@@ -311,12 +328,12 @@ impl AxisPipeline {
         self.last_tcp = Some(tcp);
         let cadence = self.cfg.cadence;
         if self.samples.is_multiple_of(cadence.retune_every)
-            && let Some(mut e) = self.acted_estimate()
+            && let Some((mut e, disagree)) = self.acted_estimate()
         {
             // A disturbance is a property of the data: when either identifier sees one,
             // the active estimate is not acted on either (the EKF notices a slowly rising
             // cutting force later than the RLS's residual monitor does).
-            if self.data_disturbed() || self.identifiers_disagree() {
+            if self.data_disturbed() || disagree {
                 e.status = crate::ident::Status::Disturbed;
             }
             let recent = &mut self.recent;
@@ -377,26 +394,25 @@ impl AxisPipeline {
         }
     }
 
-    fn active_estimate(&self) -> Option<Estimate> {
-        match self.active()? {
-            Active::Ekf => self.ekf(),
-            Active::Rls => self.rls(),
-        }
-    }
-
     /// What the retuner and the drift tracker act on: the active estimate, or — when both
     /// identifiers run, both are trusted and they agree ([`Self::identifiers_disagree`]) —
     /// each parameter from the identifier that states the smaller σ for it, with that σ
     /// (both see the same data, so the σ's are not combined). On a traversing axis the
     /// EKF knows `wn` best and the RLS the masses (its force balance is not lagged by a
     /// low-passed friction estimate at the reversals; `docs/model.md` §13.3).
-    fn acted_estimate(&self) -> Option<Estimate> {
-        let active = self.active_estimate()?;
-        let (Some(a), Some(b)) = (self.ekf(), self.rls()) else {
-            return Some(active);
+    /// Also says whether the identifiers disagree (each estimate is computed once).
+    fn acted_estimate(&self) -> Option<(Estimate, bool)> {
+        let (ekf, rls) = (self.ekf(), self.rls());
+        let active = match self.active()? {
+            Active::Ekf => ekf?,
+            Active::Rls => rls?,
         };
-        if !(a.status.is_trusted() && b.status.is_trusted()) || self.identifiers_disagree() {
-            return Some(active);
+        let (Some(a), Some(b)) = (ekf, rls) else {
+            return Some((active, false));
+        };
+        let disagree = disagree(&a, &b);
+        if !(a.status.is_trusted() && b.status.is_trusted()) || disagree {
+            return Some((active, disagree));
         }
         let (pa, pb) = (
             a.params.per_param().to_array(),
@@ -407,24 +423,27 @@ impl AxisPipeline {
         let value = |i: usize| if pick[i] { pb[i] } else { pa[i] };
         let sd = |i: usize| if pick[i] { sb[i] } else { sa[i] };
         let Ok(params) = ModalParams::new(value(0), value(1), value(2), value(3)) else {
-            return Some(active);
+            return Some((active, false));
         };
         let status = if a.status == Status::Converged && b.status == Status::Converged {
             Status::Converged
         } else {
             active.status
         };
-        Some(Estimate {
-            status,
-            params,
-            std: crate::ident::ParamStd {
-                wn_rad_s: sd(0),
-                xi: sd(1),
-                m1_kg: sd(2),
-                mu: sd(3),
+        Some((
+            Estimate {
+                status,
+                params,
+                std: crate::ident::ParamStd {
+                    wn_rad_s: sd(0),
+                    xi: sd(1),
+                    m1_kg: sd(2),
+                    mu: sd(3),
+                },
+                ..active
             },
-            ..active
-        })
+            false,
+        ))
     }
 
     /// Whether any identifier says the data hold what the model does not explain.
@@ -439,22 +458,10 @@ impl AxisPipeline {
     /// Stribeck break-away, so a start of motion or a reversal can still throw its `M1`
     /// off), and neither is acted on.
     pub fn identifiers_disagree(&self) -> bool {
-        let (Some(a), Some(b)) = (self.ekf(), self.rls()) else {
-            return false;
-        };
-        if !(a.status.is_trusted() && b.status.is_trusted()) {
-            return false;
+        match (self.ekf(), self.rls()) {
+            (Some(a), Some(b)) => disagree(&a, &b),
+            _ => false,
         }
-        let (pa, pb) = (a.params, b.params);
-        [
-            (pa.wn(), pb.wn(), a.std.wn_rad_s, b.std.wn_rad_s),
-            (pa.m1(), pb.m1(), a.std.m1_kg, b.std.m1_kg),
-            (pa.mu(), pb.mu(), a.std.mu, b.std.mu),
-        ]
-        .into_iter()
-        .any(|(x, y, sx, sy)| {
-            (x - y).abs() > DISAGREEMENT_SIGMA * sx.hypot(sy) + 0.01 * x.abs().max(y.abs())
-        })
     }
 
     /// Samples applied so far.
