@@ -1,6 +1,10 @@
 //! One axis of the service and the one ingestion path every source of samples takes
 //! (`POST …/samples`, the WebSocket, a simulation): apply on a blocking thread, count,
 //! keep the truth of a simulated axis, and snapshot when due.
+//!
+//! Some 570 lines, one purpose: an axis's creation from its request (checked), restore,
+//! ingestion and snapshot share its locks and their order (pipeline, then the page's
+//! history), which is why they are read together.
 
 use super::error::{ApiError, ErrorCode, ServiceError};
 use super::metrics::{self, Reason};

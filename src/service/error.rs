@@ -2,6 +2,8 @@
 //! accepted?}` answered to a client, its code an [`ErrorCode`]), [`StoreError`] (the
 //! store), [`ConfigError`] (settings refused at start) and [`ServiceError`] (what opening
 //! the service or writing a snapshot can meet).
+//!
+//! About 450 lines of errors and 80 of their tests.
 
 use crate::pipeline::Rejection;
 use axum::Json;

@@ -6,6 +6,8 @@
 //! A snapshot row holds a [`SnapshotRecord`] (versioned JSON, independent of any HTTP
 //! body). Rows written before it existed hold the `/parameters` document; they are
 //! migrated when read.
+//!
+//! About 490 lines of store and 60 of its tests.
 
 use super::error::StoreError;
 use super::wire::Params;

@@ -4,6 +4,11 @@
 //! holds real answers to that document. Field names carry their units (`wn_rad_s`, `y_m`).
 //!
 //! No IO and no locking here: the routes lock an axis's pipeline and hand it over.
+//!
+//! Some 550 lines: the response types of the reads (parameters, estimates, observer, drift,
+//! health, events, axis summary) and their `From` impls, kept together so that they read
+//! against one part of `api/openapi.yaml`; the requests are in `requests.rs`, the analysis
+//! answers in `analysis.rs`.
 
 mod analysis;
 mod requests;
