@@ -13,6 +13,8 @@
 //! biased accelerometer and a coarse scale), `dropouts` (lost samples and two gaps) and
 //! `second_mode` (a third mass: a second mode at 3.2 times the first).
 //! [`draw`] redraws the plant, the force levels and the noise of any of them.
+//!
+//! Some 500 lines: one short constructor per scenario, read as a catalogue.
 
 use super::scenario::*;
 use rand::{RngExt, SeedableRng};

@@ -15,6 +15,9 @@
 //!
 //! [`RigidRls`] is the force balance of an axis without accelerometer:
 //! `F = Mt u'' + Fv u' + Fc sgn(u') + offset` (what load-adaptive control identifies).
+//!
+//! Some 520 lines: the two-mass RLS's update, its gates and its σ share its state; the
+//! least squares, the filters and the rigid fit are in their own files.
 #![allow(non_snake_case)]
 
 mod filtered;
