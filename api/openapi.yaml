@@ -561,13 +561,14 @@ components:
         figures:
           type: object
           description: the figures behind the status
-          required: [nis, excitation, excitation_threshold, resets]
+          required: [nis, excitation, excitation_threshold, resets, tcp_force]
           additionalProperties: false
           properties:
             nis: {type: number, description: "mean normalised innovation squared (1 when consistent) [-]"}
             excitation: {type: number, description: "excitation measure (identifier-specific)"}
             excitation_threshold: {type: number, description: the excitation below which it is insufficient}
             resets: {type: integer, description: resets after a divergence}
+            tcp_force: {type: boolean, description: "a force on the TCP (a cut, an impact) keeps the accelerometer out of the update; the EKF learns on from the slide's equation (M1, stiffness and damping over M1); status disturbed"}
     Parameters:
       type: object
       required: [axis, samples, t, active, ekf, rls, observer, truth, u_m, health]

@@ -1,6 +1,8 @@
 //! The `disturbed` status (issue 13): a force on the TCP that the model does not explain is
-//! recognised within 0.5 s, the estimate is held at its last consistent value and is not
-//! trusted; clean recordings never raise it.
+//! recognised within 0.5 s and the estimate is not trusted; the RLS holds its last
+//! consistent value, the EKF learns on from the slide's equation alone, which that force
+//! does not enter (`docs/model.md` §7.4), its σ saying how well; clean recordings never
+//! raise it.
 
 use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::rls::{Rls, RlsConfig};
@@ -26,7 +28,7 @@ fn seeds() -> u64 {
 }
 
 #[test]
-fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_holds_them() {
+fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_neither_wrong() {
     // `cutting`: 150 N mean + 80 N at 120 Hz on the TCP from 1 s to 11 s while feeding.
     for seed in 1..=seeds() {
         let s = Scenario {
@@ -38,10 +40,11 @@ fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_hol
         let start = truth(&records[0]);
         let mut ekf = Ekf::new(EkfConfig::new(start));
         let mut rls = Rls::new(RlsConfig::new(start), s.sample_period_s);
-        let (mut ekf_before, mut rls_before) = (None, None);
+        let mut rls_before = None;
         let (mut ekf_flagged, mut rls_flagged) = (None::<f64>, None::<f64>);
-        let (mut ekf_held, mut rls_held) = (None, None);
-        let (mut ekf_constant, mut rls_constant) = (true, true);
+        let mut rls_held = None;
+        let mut rls_constant = true;
+        let mut ekf_under_force = true;
         let mut ekf_untrusted_after = true;
         let mut rls_untrusted_after = true;
         for r in &records {
@@ -50,7 +53,6 @@ fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_hol
             let t = r.sample.t;
             let (e, q) = (ekf.estimate(), rls.estimate());
             if t < 1.0 {
-                ekf_before = Some(e.params);
                 rls_before = Some(q.params);
                 continue;
             }
@@ -63,7 +65,7 @@ fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_hol
             if t > 1.5 {
                 ekf_untrusted_after &= !e.status.is_trusted();
                 rls_untrusted_after &= !q.status.is_trusted();
-                ekf_constant &= *ekf_held.get_or_insert(e.params) == e.params;
+                ekf_under_force &= e.figures.tcp_force;
                 rls_constant &= *rls_held.get_or_insert(q.params) == q.params;
             }
         }
@@ -86,22 +88,40 @@ fn a_cutting_force_makes_both_identifiers_disturbed_within_half_a_second_and_hol
             rls_untrusted_after,
             "seed {seed}: RLS trusted while cutting"
         );
-        // Held at the last consistent value (the state remembered 0.1-0.2 s before the cut,
-        // so within 2 % of the last estimate before it), constant while the force lasts.
+        // The RLS: held at the last consistent value (the state remembered 0.1-0.2 s before
+        // the cut, so within 2 % of the last estimate before it), constant while it lasts.
+        assert!(rls_constant, "seed {seed}: RLS estimate moved while held");
+        let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+        let (before, now) = (rls_before.unwrap(), rls.estimate().params);
         assert!(
-            ekf_constant && rls_constant,
-            "seed {seed}: estimate moved while held"
+            rel(now.wn(), before.wn()) < 0.02 && rel(now.m1(), before.m1()) < 0.02,
+            "seed {seed}: RLS held far from its pre-cut value: {before:?} -> {now:?}"
         );
-        for (name, before, now) in [
-            ("EKF", ekf_before.unwrap(), ekf.estimate().params),
-            ("RLS", rls_before.unwrap(), rls.estimate().params),
-        ] {
-            let rel = |a: f64, b: f64| (a / b - 1.0).abs();
-            assert!(
-                rel(now.wn(), before.wn()) < 0.02 && rel(now.m1(), before.m1()) < 0.02,
-                "seed {seed}: {name} held far from its pre-cut value: {before:?} -> {now:?}"
-            );
-        }
+        // The EKF: the force seen as on the TCP throughout, and what it learnt meanwhile
+        // within ±2σ of the truth (the slide's equation gives M1 well: within 1 %).
+        assert!(ekf_under_force, "seed {seed}: EKF lost the TCP force");
+        let (e, truth) = (ekf.estimate(), truth(records.last().unwrap()));
+        let z = [
+            (e.params.wn() - truth.wn()) / e.std.wn_rad_s,
+            (e.params.xi() - truth.xi()) / e.std.xi,
+            (e.params.m1() - truth.m1()) / e.std.m1_kg,
+            (e.params.mu() - truth.mu()) / e.std.mu,
+        ];
+        println!(
+            "seed {seed}: EKF at the end M1 {:+.2} %, wn {:+.2} %, z {z:+.2?}",
+            100.0 * (e.params.m1() / truth.m1() - 1.0),
+            100.0 * (e.params.wn() / truth.wn() - 1.0)
+        );
+        assert!(
+            z.iter().all(|z| z.abs() <= 2.0),
+            "seed {seed}: EKF beyond 2σ under the cut: z {z:?}"
+        );
+        assert!(
+            rel(e.params.m1(), truth.m1()) < 0.01,
+            "seed {seed}: EKF M1 {} against {}",
+            e.params.m1(),
+            truth.m1()
+        );
     }
 }
 

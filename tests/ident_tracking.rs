@@ -216,6 +216,7 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
                 excitation: 10.0,
                 excitation_threshold: 1.0,
                 resets: 0,
+                tcp_force: false,
             },
         };
         assert!(retuner.offer(&e, || &[]).is_some());

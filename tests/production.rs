@@ -411,7 +411,7 @@ fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
 /// status claims trust — but for the pairs in [`NOT_YET`], which the ignored test below
 /// holds too. A status that says why not (`disturbed`, `insufficient_excitation`,
 /// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
-/// (both `disturbed` or `diverged`: measured 0 trusted looks in 20 seeds).
+/// (both `disturbed`: measured 0 trusted looks in 20 seeds).
 ///
 /// The joint per-look figure in the tables (all four within ±2σ at once) is stricter: four
 /// calibrated parameters give about 81 % there, so it is shown, not asserted.
@@ -530,6 +530,46 @@ fn the_scenarios_hold_their_floors_over_seeds() {
                 100.0 * bounds[j]
             );
         }
+    }
+}
+
+/// Under a cut the EKF learns what the slide's equation gives (`docs/model.md` §12.4) and
+/// says `disturbed` throughout: at the end of `machining` (9 s of cutting, from 30 % off)
+/// every seed is `disturbed`, `M1` is within issue 13's 2 % and `xi` within its 20 %, and
+/// the stated ±2σ covers the truth of every parameter in at least 90 % of the seeds — `wn`
+/// and `mu` included, whose split that equation does not give (they are as good as the
+/// second before the cut made them: issue 13's 1 % and 4 % are not met). Measured over 20
+/// seeds: worst end error wn 6.0, xi 16.2, M1 0.16, mu 13.5 %; before this, held (`M1`
+/// 72 %, `wn` 13 % off at the end).
+#[test]
+fn under_a_cut_the_ekf_learns_the_slide_s_equation_and_says_how_well() {
+    let runs = &sweep()["machining"];
+    for r in runs {
+        assert_eq!(
+            r[0].status,
+            Status::Disturbed,
+            "machining EKF ends {:?}",
+            r[0].status
+        );
+    }
+    let w = worst("machining", 0);
+    assert!(
+        w[2] <= 0.02,
+        "machining EKF M1: worst {:.2} %",
+        100.0 * w[2]
+    );
+    assert!(
+        w[1] <= 0.20,
+        "machining EKF xi: worst {:.2} %",
+        100.0 * w[1]
+    );
+    for (p, name) in PARAMS.iter().enumerate() {
+        let covered = runs.iter().filter(|r| r[0].z[p].abs() <= 2.0).count();
+        assert!(
+            covered as f64 >= 0.9 * runs.len() as f64,
+            "machining EKF {name}: ±2σ covers {covered} of {} seeds",
+            runs.len()
+        );
     }
 }
 

@@ -153,6 +153,7 @@ fn two_mass_json(
             "nis": e.figures.nis,
             "excitation": e.figures.excitation,
             "excitation_threshold": e.figures.excitation_threshold,
+            "tcp_force": e.figures.tcp_force,
             "resets": e.figures.resets,
         },
         "initial": {
@@ -305,6 +306,7 @@ fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, Spli
             nis: fit.fit_error,
             excitation: fit.bins as f64,
             excitation_threshold: 8.0,
+            tcp_force: false,
             resets: 0,
         },
     };

@@ -83,6 +83,10 @@ pub struct Figures {
     pub excitation_threshold: f64,
     /// Times the identifier was reset after a divergence.
     pub resets: u64,
+    /// A force on the TCP (a cut, an impact) keeps the accelerometer out of the parameters'
+    /// update (EKF, `docs/model.md` §12.4): the status says `disturbed`, and what the slide's
+    /// equation gives (`M1`, the stiffness and damping over `M1`) is still learnt.
+    pub tcp_force: bool,
 }
 
 /// An identifier's estimate at one instant.

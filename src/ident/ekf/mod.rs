@@ -92,6 +92,26 @@ pub struct Ekf {
     disturbed: bool,
     /// How long the innovations have been consistent again while disturbed [s].
     calm_s: f64,
+    /// The mean NIS of the scale and of the accelerometer alone (same window as `nis`).
+    nis_scale: f64,
+    nis_acc: f64,
+    /// An innovation of the accelerometer beyond the outlier gate this sample.
+    acc_outlier: bool,
+    /// A force on the TCP (`docs/model.md` §12.4): the accelerometer's innovations are
+    /// inconsistent while the scale's are not. The accelerometer then only drives the TCP's
+    /// motion; the parameters learn from the slide's equation, which that force does not
+    /// enter.
+    tcp_force: bool,
+    /// How long the accelerometer has been consistent again under a TCP force [s].
+    tcp_calm_s: f64,
+    /// The variance of `ln mu` when the TCP force began, grown by `mu`'s random walk since:
+    /// the slide's equation says nothing of how `mu` and `wn` share the stiffness, so
+    /// neither may be reported better known than this (`docs/model.md` §12.4).
+    ratio_var: f64,
+    /// Time since the last interval longer than 1.5 times the one before [s]: across
+    /// dropped samples the TCP's motion is integrated from an interpolated acceleration, so
+    /// an inconsistent accelerometer just after a gap is no sign of a TCP force.
+    since_gap_s: f64,
 }
 
 fn sq(v: f64) -> f64 {
@@ -200,6 +220,13 @@ impl Ekf {
             older_good: None,
             disturbed: false,
             calm_s: 0.0,
+            nis_scale: 1.0,
+            nis_acc: 1.0,
+            acc_outlier: false,
+            tcp_force: false,
+            tcp_calm_s: 0.0,
+            ratio_var: 0.0,
+            since_gap_s: 0.0,
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -460,6 +487,58 @@ impl Ekf {
         }
     }
 
+    /// Follows the two channels' mean NIS into and out of the TCP-force state: in when the
+    /// accelerometer's innovations are inconsistent (or beyond the outlier gate) while the
+    /// scale's are not, the parameters going back to the older remembered consistent state
+    /// (as for a disturbance); out after `disturbed_clear_s` of a consistent accelerometer.
+    fn watch_tcp_force(&mut self, dt: f64, scale_outlier: bool) {
+        let p = self.cfg.policy;
+        let acc_outlier = std::mem::take(&mut self.acc_outlier);
+        if self.disturbed {
+            return;
+        }
+        if !self.tcp_force {
+            let scale_ok = self.nis_scale < p.disturbed_nis_above && !scale_outlier;
+            let after_gap = self.since_gap_s < self.cfg.nis_window_s;
+            // Through a stop or a reversal the slide's friction misleads both rows: that is
+            // not a force on the TCP (the combined NIS decides whether it is a disturbance).
+            let slide_slow = self.reversing() || self.disturbance.is_some_and(|d| d.stuck);
+            if scale_ok
+                && !after_gap
+                && !slide_slow
+                && (self.nis_acc > p.disturbed_nis_above || acc_outlier)
+            {
+                self.tcp_force = true;
+                self.tcp_calm_s = 0.0;
+                // The accelerometer's outlier is explained: not a disturbance of the slide.
+                self.outlier = false;
+                self.nis = self.nis_scale;
+                if let Some(good) = self.older_good.or(self.last_good) {
+                    self.restore_parameters(&good, 1.0);
+                    self.last_good = Some(good);
+                    self.older_good = None;
+                }
+                self.ratio_var = self.Pe[(MU, MU)];
+            }
+            return;
+        }
+        let walk = self.cfg.random_walk_per_sqrt_s.to_array()[MU - 4];
+        self.ratio_var += sq(walk) * dt;
+        if self.nis_acc < p.disturbed_nis_below && !acc_outlier {
+            self.tcp_calm_s += dt;
+            if self.tcp_calm_s >= p.disturbed_clear_s {
+                self.tcp_force = false;
+            }
+        } else {
+            self.tcp_calm_s = 0.0;
+        }
+    }
+
+    /// Whether a force on the TCP keeps the accelerometer out of the parameters' update.
+    pub fn tcp_force(&self) -> bool {
+        self.tcp_force
+    }
+
     /// Whether the slide is slowing through a stop or a reversal (parameters held).
     fn reversing(&self) -> bool {
         self.disturbance.is_some_and(|d| d.slowed_s.is_some())
@@ -518,6 +597,9 @@ impl Ekf {
         }
         self.Pe = self.P;
         self.nis = 1.0;
+        self.nis_scale = 1.0;
+        self.nis_acc = 1.0;
+        self.tcp_force = false;
     }
 
     /// The a-posteriori state, positions in absolute coordinates: `[u, y, u', y']`.
@@ -575,6 +657,11 @@ impl Identifier for Ekf {
         }
         self.samples += 1;
         self.t = s.t;
+        self.since_gap_s = if dt > 1.5 * self.dt {
+            0.0
+        } else {
+            self.since_gap_s + dt
+        };
         self.dt = dt;
         self.since_reset = self.since_reset.saturating_add(1);
         let noise = self.cfg.noise;
@@ -600,9 +687,11 @@ impl Identifier for Ekf {
             f: s.f - d_now,
             ..*s
         };
-        let hold = if !excited || self.disturbed || self.reversing() {
+        let stuck = self.disturbance.is_some_and(|d| d.stuck);
+        // Under a TCP force the slide's equation is all there is: not trusted, nothing moves.
+        let hold = if !excited || self.disturbed || self.reversing() || (self.tcp_force && stuck) {
             Held::All
-        } else if self.disturbance.is_some_and(|d| d.stuck) {
+        } else if stuck {
             Held::Masses
         } else {
             Held::None
@@ -615,6 +704,8 @@ impl Identifier for Ekf {
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
         let mut nis = self.correct(&h, e, r_scale, hold).min(clip);
+        self.nis_scale += alpha * (nis - self.nis_scale);
+        let scale_outlier = self.outlier;
         // Accelerometer, as a measurement of the spring acceleration.
         if let Some(a) = s.ddy {
             let (wn, xi, _, _) = self.params();
@@ -628,11 +719,24 @@ impl Identifier for Ekf {
             h[DY] = -2.0 * xi * wn;
             h[WN] = 2.0 * wn * wn * d + 2.0 * xi * wn * v;
             h[XI] = 2.0 * xi * wn * v;
-            // The worse of the two measurements counts.
-            nis = nis.max(
-                self.correct(&h, a - predicted, sq(noise.acc_noise_m_s2), hold)
-                    .min(clip),
-            );
+            let (e, r) = (a - predicted, sq(noise.acc_noise_m_s2));
+            let nis_acc = if self.tcp_force {
+                // Watched, not applied: under a TCP force it is not the spring's.
+                let s = (h * self.P * h.transpose())[0] + r;
+                self.acc_outlier = e * e > clip * s;
+                (e * e / s).min(clip)
+            } else {
+                let before = std::mem::take(&mut self.outlier);
+                let nis = self.correct(&h, e, r, hold).min(clip);
+                self.acc_outlier = self.outlier;
+                self.outlier |= before;
+                nis
+            };
+            self.nis_acc += alpha * (nis_acc - self.nis_acc);
+            if !self.tcp_force {
+                // The worse of the two measurements counts.
+                nis = nis.max(nis_acc);
+            }
         }
         self.keep_physical();
         self.previous = Some(*s);
@@ -649,6 +753,7 @@ impl Identifier for Ekf {
             return;
         }
         self.nis += alpha * (nis - self.nis);
+        self.watch_tcp_force(dt, scale_outlier);
         self.watch_disturbance(dt);
         self.trend
             .follow(self.t, [self.x[WN], self.x[XI], self.x[M1], self.x[MU]]);

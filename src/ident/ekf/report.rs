@@ -11,6 +11,15 @@ impl Ekf {
     /// (`P / q`, its variance over the random walk's rate) times the observed rate of change.
     pub(super) fn rel_std(&self) -> [f64; 4] {
         let walk = self.cfg.random_walk_per_sqrt_s.to_array();
+        // Under a TCP force `mu wn²` and `mu xi wn` are known and how `mu` shares them is
+        // not: `mu` is no better known than when the force began, `wn` and `xi` (each
+        // `∓ δmu / 2` when the two products hold) half as well.
+        let ratio = if self.tcp_force {
+            let r = self.ratio_var.sqrt();
+            [0.5 * r, 0.5 * r, 0.0, r]
+        } else {
+            [0.0; 4]
+        };
         std::array::from_fn(|i| {
             let memory_s = if walk[i] > 0.0 {
                 self.P[(4 + i, 4 + i)] / sq(walk[i])
@@ -19,6 +28,7 @@ impl Ekf {
             };
             self.Pe[(4 + i, 4 + i)]
                 .sqrt()
+                .max(ratio[i])
                 .hypot(self.trend.rate()[i].abs() * memory_s)
         })
     }
@@ -33,7 +43,7 @@ impl Ekf {
         let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
         let status = if self.since_reset < hold {
             Status::Diverged
-        } else if self.disturbed {
+        } else if self.disturbed || self.tcp_force {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
@@ -61,6 +71,7 @@ impl Ekf {
                 excitation,
                 excitation_threshold: self.cfg.excitation_threshold,
                 resets: self.resets,
+                tcp_force: self.tcp_force,
             },
         }
     }

@@ -233,6 +233,7 @@ impl Identifier for ModalIdentifier {
                 nis: self.last.map_or(f64::NAN, |f| f.fit_error),
                 excitation,
                 excitation_threshold: 0.0,
+                tcp_force: false,
                 resets: 0,
             },
         }

@@ -516,6 +516,7 @@ impl Identifier for Rls {
                 nis: self.residual_ratio,
                 excitation: min_exc,
                 excitation_threshold: threshold,
+                tcp_force: false,
                 resets: self.restarts,
             },
         }

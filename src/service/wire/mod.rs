@@ -92,6 +92,8 @@ pub struct FiguresWire {
     pub excitation_threshold: f64,
     /// Resets after a divergence.
     pub resets: u64,
+    /// A force on the TCP keeps the accelerometer out of the parameters' update.
+    pub tcp_force: bool,
 }
 
 impl From<&Figures> for FiguresWire {
@@ -101,6 +103,7 @@ impl From<&Figures> for FiguresWire {
             excitation: f.excitation,
             excitation_threshold: f.excitation_threshold,
             resets: f.resets,
+            tcp_force: f.tcp_force,
         }
     }
 }

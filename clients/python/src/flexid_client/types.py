@@ -67,6 +67,8 @@ class Figures:
     excitation: float
     excitation_threshold: float
     resets: int
+    #: a force on the TCP keeps the accelerometer out of the update (status ``disturbed``)
+    tcp_force: bool = False
 
     @classmethod
     def from_json(cls, d: Dict[str, Any]) -> "Figures":
@@ -75,6 +77,7 @@ class Figures:
             float(d["excitation"]),
             float(d["excitation_threshold"]),
             int(d["resets"]),
+            bool(d.get("tcp_force", False)),
         )
 
 
