@@ -351,7 +351,7 @@ components:
                  non_finite, time_not_increasing, period_mismatch, time_out_of_range,
                  upgrade_required, busy, internal, shutting_down, axis_deleted,
                  body_timeout, store_unavailable, store_full, too_many_connections,
-                 method_not_allowed]
+                 method_not_allowed, uri_too_long, headers_too_large]
         detail: {type: string, description: what went wrong, in words}
         index: {type: integer, description: "the offending record of the request (0-based)"}
         accepted: {type: integer, description: records a stream applied before it stopped}

@@ -218,7 +218,8 @@ async fn an_ndjson_error_echoed_the_offending_string_whole() {
 }
 
 /// Issue 14: the framework's own errors (404 of an unknown route, 405, a path that does
-/// not decode, 413 on create) had no JSON body. Now each has the API's error body.
+/// not decode, 413 on create, 414, 431) had no JSON body. Now each has the API's error
+/// body (a head beyond hyper's own read buffer, some 400 KB, still gets hyper's bare 431).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn framework_errors_had_no_json_body() {
     let server = Server::start(None, Default::default(), None).await;
@@ -237,6 +238,19 @@ async fn framework_errors_had_no_json_body() {
             400,
             "bad_request",
         ),
+        (
+            client.get(format!("{base}/v1/axes?{}", "q".repeat(9000))),
+            414,
+            "uri_too_long",
+        ),
+        (
+            client
+                .get(format!("{base}/v1/axes"))
+                .header("x-big", "b".repeat(70_000)),
+            431,
+            "headers_too_large",
+        ),
+        // Last: the server closes this connection after its early answer.
         (
             client
                 .post(format!("{base}/v1/axes"))
@@ -408,5 +422,37 @@ async fn an_axis_reads_its_csv_bodies_through_the_columns_of_its_config() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 404);
+    server.stop().await;
+}
+
+/// Issue 14: a WebSocket frame over the size limit got a connection reset. Now the
+/// session answers it with an error frame (`body_too_large`, what was applied before)
+/// and closes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_over_limit_websocket_frame_got_a_reset() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let server = Server::start(None, Default::default(), None).await;
+    let client = reqwest::Client::new();
+    axis(&client, &server.base, "w").await;
+    let url = format!("{}/v1/axes/w/ws", server.base.replace("http://", "ws://"));
+    let (mut socket, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    // One good frame (two records), then one of 17 MiB (the limit is 16 MiB).
+    let good: Vec<u8> = [0.0f64, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    socket.send(Message::Binary(good.into())).await.unwrap();
+    let reply = socket.next().await.unwrap().unwrap();
+    let doc: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
+    assert_eq!(doc["accepted"], 2, "{doc}");
+    let _ = socket
+        .send(Message::Binary(vec![0u8; 17 << 20].into()))
+        .await;
+    let reply = socket.next().await.unwrap().unwrap();
+    let doc: Value = serde_json::from_str(reply.to_text().unwrap()).unwrap();
+    assert_eq!(doc["error"], "body_too_large", "{doc}");
+    assert_eq!(doc["accepted"], 2, "{doc}");
+    assert!(matches!(socket.next().await, Some(Ok(Message::Close(_)))));
     server.stop().await;
 }

@@ -26,6 +26,7 @@ macro_rules! routes {
                 .method_not_allowed_fallback(method_not_allowed)
                 .layer(axum::middleware::from_fn(json_errors))
                 .layer(axum::middleware::from_fn_with_state(state.clone(), super::auth::require_token))
+                .layer(axum::middleware::from_fn(request_limits))
                 .layer(axum::middleware::from_fn(trace_request))
                 .with_state(state)
         }
@@ -73,6 +74,37 @@ async fn trace_request(
     }
     .instrument(span)
     .await
+}
+
+/// The longest request target answered [bytes]; a longer one is 414 `uri_too_long`.
+pub const MAX_URI_BYTES: usize = 8 * 1024;
+/// The largest request head's header fields answered [bytes, names and values]; larger is
+/// 431 `headers_too_large`. (A head beyond hyper's read buffer, some 400 KB, is closed by
+/// hyper itself with a bare 431.)
+pub const MAX_HEADER_BYTES: usize = 64 * 1024;
+
+/// 414 and 431 as JSON errors, before authentication: a head this large is refused
+/// whoever sends it.
+async fn request_limits(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let uri = req.uri().to_string().len();
+    if uri > MAX_URI_BYTES {
+        let detail = format!("request target of {uri} bytes, at most {MAX_URI_BYTES}");
+        return ApiError::new(ErrorCode::UriTooLong, detail).into_response();
+    }
+    let headers: usize = req
+        .headers()
+        .iter()
+        .map(|(k, v)| k.as_str().len() + v.len())
+        .sum();
+    if headers > MAX_HEADER_BYTES {
+        let detail = format!("header fields of {headers} bytes, at most {MAX_HEADER_BYTES}");
+        return ApiError::new(ErrorCode::HeadersTooLarge, detail).into_response();
+    }
+    next.run(req).await
 }
 
 /// 404 `not_found` for a path no route takes.

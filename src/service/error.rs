@@ -65,6 +65,10 @@ pub enum ErrorCode {
     Busy,
     /// 500: a fault of the service (logged, not detailed).
     Internal,
+    /// 414: a request target longer than [`MAX_URI_BYTES`](super::api::MAX_URI_BYTES).
+    UriTooLong,
+    /// 431: request headers larger than [`MAX_HEADER_BYTES`](super::api::MAX_HEADER_BYTES).
+    HeadersTooLarge,
     /// 503: the service is shutting down.
     ShuttingDown,
     /// 503: the store cannot be written now (read-only, locked); nothing of the request
@@ -103,6 +107,8 @@ impl ErrorCode {
             ErrorCode::UpgradeRequired => "upgrade_required",
             ErrorCode::Busy => "busy",
             ErrorCode::Internal => "internal",
+            ErrorCode::UriTooLong => "uri_too_long",
+            ErrorCode::HeadersTooLarge => "headers_too_large",
             ErrorCode::ShuttingDown => "shutting_down",
             ErrorCode::AxisDeleted => "axis_deleted",
             ErrorCode::BodyTimeout => "body_timeout",
@@ -135,6 +141,8 @@ impl ErrorCode {
             | ErrorCode::PeriodMismatch
             | ErrorCode::TimeOutOfRange => StatusCode::UNPROCESSABLE_ENTITY,
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
+            ErrorCode::UriTooLong => StatusCode::URI_TOO_LONG,
+            ErrorCode::HeadersTooLarge => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
             ErrorCode::Busy => StatusCode::TOO_MANY_REQUESTS,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
             ErrorCode::ShuttingDown
@@ -521,6 +529,8 @@ mod tests {
             (ErrorCode::BodyTimeout, 408, "body_timeout"),
             (ErrorCode::TooManyConnections, 503, "too_many_connections"),
             (ErrorCode::MethodNotAllowed, 405, "method_not_allowed"),
+            (ErrorCode::UriTooLong, 414, "uri_too_long"),
+            (ErrorCode::HeadersTooLarge, 431, "headers_too_large"),
         ] {
             let e = ApiError::new(code, "x");
             assert_eq!((e.status.as_u16(), e.error.as_str()), (status, text));

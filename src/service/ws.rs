@@ -66,7 +66,25 @@ async fn session(
         let msg = tokio::select! {
             m = tokio::time::timeout(idle, socket.recv()) => match m {
                 Ok(Some(Ok(m))) => m,
-                Ok(_) => break,
+                Ok(Some(Err(e))) => {
+                    // A frame the socket could not take (over `MAX_FRAME`, or not a
+                    // WebSocket frame): said in an error frame before the close, not a reset.
+                    let text = e.to_string();
+                    let e = if text.contains("too long") {
+                        let mut e = ApiError::new(
+                            ErrorCode::BodyTooLarge,
+                            format!("a frame may hold {MAX_FRAME} bytes: {text}"),
+                        );
+                        e.accepted = Some(total);
+                        e
+                    } else {
+                        ApiError::new(ErrorCode::MalformedBody, text)
+                    };
+                    st.metrics.reject_request(Reason::Limit);
+                    finish(&mut socket, &e).await;
+                    break;
+                }
+                Ok(None) => break,
                 Err(_) => {
                     let e = ApiError::new(ErrorCode::IdleTimeout, "no frame for too long");
                     finish(&mut socket, &e).await;
