@@ -18,17 +18,23 @@
 //!   acceleration, accelerometer noise on the TCP acceleration, each held over a sample;
 //!   each parameter is a random walk with `σ` per square-root second on its logarithm.
 //!
-//! This file is one filter (its state, prediction, correction and resets, some 700
-//! lines): they share the state indices and the covariance's structure and are read
-//! together. The settings are in `config.rs`, the slide disturbance in `disturbance.rs`,
-//! what it reports (σ, status) in `report.rs`.
+//! This file is the filter's state, its per-sample update, correction and resets (some
+//! 500 lines, read together: they share the state indices and the covariance's
+//! structure). The prediction is in `predict.rs`, the structured covariance product in
+//! `covariance.rs`, the innovation monitor (`disturbed`, the TCP force) in `monitor.rs`,
+//! the settings in `config.rs`, the slide disturbance in `disturbance.rs`, what it reports
+//! (σ, status) in `report.rs`.
 #![allow(non_snake_case)]
 
 mod config;
+mod covariance;
 mod disturbance;
+mod monitor;
+mod predict;
 mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
+use covariance::{PD_CHECK_EVERY, positive_definite};
 use disturbance::Disturbance;
 
 use super::lag::LagMatch;
@@ -138,59 +144,6 @@ impl Held {
     }
 }
 
-/// The rows where the Jacobian of the continuous dynamics has entries: the slide and TCP
-/// positions (their velocities) and the slide acceleration. The TCP velocity is driven by
-/// the measured acceleration and the parameters are random walks, so their rows are zero.
-const ACTIVE: [usize; 3] = [U, Y, DU];
-
-/// `Φ P Φᵀ` with `Φ = I + F + F²/2` (`F` the Jacobian times the period), using that `F`
-/// has rows only in [`ACTIVE`]: `Φ = I + E` with `E` nonzero in those three rows, and
-/// `Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. About 300 multiplications instead of 1500.
-fn propagate(P: &Matrix8, F: &Matrix8) -> Matrix8 {
-    // E's rows: F + F²/2, where (F²)[i, :] = Σ_k F[i, k] F[k, :] over the active k.
-    let mut E = [[0.0; 8]; 3];
-    for (r, &i) in ACTIVE.iter().enumerate() {
-        for j in 0..8 {
-            let f2: f64 = ACTIVE.iter().map(|&k| F[(i, k)] * F[(k, j)]).sum();
-            E[r][j] = F[(i, j)] + 0.5 * f2;
-        }
-    }
-    // A = E P (3 x 8).
-    let mut A = [[0.0; 8]; 3];
-    for r in 0..3 {
-        for j in 0..8 {
-            A[r][j] = (0..8).map(|k| E[r][k] * P[(k, j)]).sum();
-        }
-    }
-    let mut out = *P;
-    for (r, &i) in ACTIVE.iter().enumerate() {
-        for j in 0..8 {
-            out[(i, j)] += A[r][j];
-            out[(j, i)] += A[r][j];
-        }
-        for (q, &j) in ACTIVE.iter().enumerate() {
-            out[(i, j)] += (0..8).map(|k| A[r][k] * E[q][k]).sum::<f64>();
-        }
-    }
-    out
-}
-
-/// Samples between two checks that the covariance is positive definite.
-const PD_CHECK_EVERY: u64 = 64;
-
-/// Whether a covariance is finite and positive definite: its correlation matrix
-/// `D^-1/2 P D^-1/2` has a Cholesky factor (scaled first: the states' variances span 1e-18
-/// m² to 1). Extreme inputs (a scale jumping by 1e6 m a sample) can round an update out of
-/// definiteness while every element stays finite.
-fn positive_definite<const N: usize>(P: &SMatrix<f64, N, N>) -> bool {
-    if !P.iter().all(|v| v.is_finite()) || !(0..N).all(|i| P[(i, i)] > 0.0) {
-        return false;
-    }
-    let d = SVector::<f64, N>::from_fn(|i, _| 1.0 / P[(i, i)].sqrt());
-    let corr = SMatrix::<f64, N, N>::from_fn(|i, j| P[(i, j)] * d[i] * d[j]);
-    corr.cholesky().is_some()
-}
-
 impl Ekf {
     /// A filter that starts from `cfg.initial`.
     pub fn new(cfg: EkfConfig) -> Self {
@@ -297,119 +250,6 @@ impl Ekf {
         )
     }
 
-    /// The first four state derivatives for inputs `f`, `a`.
-    #[inline]
-    fn motion(&self, m: &[f64; 4], f: f64, a: f64, k: (f64, f64, f64, f64)) -> [f64; 4] {
-        let (wn, xi, m1, mu) = k;
-        let spring = wn * wn * (m[U] - m[Y]) + 2.0 * xi * wn * (m[DU] - m[DY]);
-        [m[DU], m[DY], f / m1 - mu * spring, a]
-    }
-
-    /// Propagates the mean and the covariance from the previous sample to `s`.
-    fn predict(&mut self, prev: &Sample, s: &Sample, dt: f64, excited: bool, held: Held) {
-        let k = self.params();
-        let (wn, xi, m1, mu) = k;
-        let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
-        let a0 = prev.ddy.unwrap_or_else(|| model_acc(&self.x));
-        let a1 = s.ddy.unwrap_or(a0);
-        let (f0, f1) = (prev.f, s.f);
-        // RK4 with first-order-hold inputs; substeps keep wr h <= 0.2.
-        let wr = wn * (1.0 + mu).sqrt();
-        let n = ((wr * dt / 0.2).ceil() as usize).clamp(1, 64);
-        let h = dt / n as f64;
-        let mut m = [self.x[U], self.x[Y], self.x[DU], self.x[DY]];
-        // The motor force inside the interval: linear, or the current loop's exponential.
-        let lag = self
-            .cfg
-            .current_loop_time_constant_s
-            .filter(|&tau| tau > 0.0);
-        let (beta, f_cmd) = match lag {
-            Some(tau) => {
-                let beta = (-dt / tau).exp();
-                (Some(tau), (f1 - f0 * beta) / (1.0 - beta))
-            }
-            None => (None, 0.0),
-        };
-        for i in 0..n {
-            let at = |t: f64| {
-                let w = t / dt;
-                let f = match beta {
-                    Some(tau) => f_cmd + (f0 - f_cmd) * (-t / tau).exp(),
-                    None => f0 + (f1 - f0) * w,
-                };
-                (f, a0 + (a1 - a0) * w)
-            };
-            let t0 = i as f64 * h;
-            let add = |m: &[f64; 4], d: &[f64; 4], c: f64| -> [f64; 4] {
-                [
-                    m[0] + c * d[0],
-                    m[1] + c * d[1],
-                    m[2] + c * d[2],
-                    m[3] + c * d[3],
-                ]
-            };
-            let (fa, aa) = at(t0);
-            let (fb, ab) = at(t0 + 0.5 * h);
-            let (fc, ac) = at(t0 + h);
-            let k1 = self.motion(&m, fa, aa, k);
-            let k2 = self.motion(&add(&m, &k1, 0.5 * h), fb, ab, k);
-            let k3 = self.motion(&add(&m, &k2, 0.5 * h), fb, ab, k);
-            let k4 = self.motion(&add(&m, &k3, h), fc, ac, k);
-            for j in 0..4 {
-                m[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
-            }
-        }
-        // Jacobian of the continuous dynamics at the start of the step.
-        let x = &self.x;
-        let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
-        let spring = wn * wn * d + 2.0 * xi * wn * v;
-        let f_mid = 0.5 * (f0 + f1);
-        let mut Fc = Matrix8::zeros();
-        Fc[(U, DU)] = 1.0;
-        Fc[(Y, DY)] = 1.0;
-        Fc[(DU, U)] = -mu * wn * wn;
-        Fc[(DU, Y)] = mu * wn * wn;
-        Fc[(DU, DU)] = -2.0 * mu * xi * wn;
-        Fc[(DU, DY)] = 2.0 * mu * xi * wn;
-        Fc[(DU, WN)] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v);
-        Fc[(DU, XI)] = -mu * 2.0 * xi * wn * v;
-        Fc[(DU, M1)] = -f_mid / m1;
-        Fc[(DU, MU)] = -mu * spring;
-        let Fd = Fc * dt;
-        let mut P = propagate(&self.P, &Fd);
-        let mut Pe = propagate(&self.Pe, &Fd);
-        // Process noise, each acceleration held over the sample.
-        let noise = &self.cfg.noise;
-        let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
-        let q_tcp = sq(noise.acc_noise_m_s2);
-        let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
-        for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
-            for C in [&mut P, &mut Pe] {
-                C[(p, p)] += q * d4;
-                C[(p, v)] += q * d3;
-                C[(v, p)] += q * d3;
-                C[(v, v)] += q * d2;
-            }
-        }
-        if excited {
-            let walk = self.cfg.random_walk_per_sqrt_s.to_array();
-            for i in 0..4 {
-                P[(4 + i, 4 + i)] += sq(walk[i]) * dt;
-            }
-            // A held parameter is not watched: what the axis may have done meanwhile
-            // widens the estimate's error too.
-            for i in held.states() {
-                Pe[(i, i)] += sq(walk[i - 4]) * dt;
-            }
-        }
-        self.P = (P + P.transpose()) * 0.5;
-        self.Pe = (Pe + Pe.transpose()) * 0.5;
-        self.x[U] = m[0];
-        self.x[Y] = m[1];
-        self.x[DU] = m[2];
-        self.x[DY] = m[3];
-    }
-
     /// One scalar measurement `z = h x + ...` with row `h`, innovation `e`, variance `r`,
     /// in Joseph form. The `held` parameters are not corrected, none of them for an
     /// innovation beyond the outlier gate. Returns `e²/S`.
@@ -454,99 +294,6 @@ impl Ekf {
             self.P[(i, i)] *= widen;
         }
         self.copy_block(4..8);
-    }
-
-    /// Follows the mean NIS into and out of the `disturbed` state: in, the parameters go
-    /// back to the older remembered consistent state (the newer one may already hold the
-    /// disturbance's first samples) and are held; out after `disturbed_clear_s` of
-    /// consistent innovations.
-    fn watch_disturbance(&mut self, dt: f64) {
-        let p = self.cfg.policy;
-        // An innovation beyond the outlier gate is a force the model does not have (an
-        // impact on the TCP): the structure rings after it with motion states the filter
-        // did not predict, and learning from the ringing would explain it with the
-        // parameters. It counts as a disturbance at once.
-        let outlier = std::mem::take(&mut self.outlier);
-        if !self.disturbed {
-            if self.nis > p.disturbed_nis_above || outlier {
-                self.disturbed = true;
-                self.calm_s = 0.0;
-                if let Some(good) = self.older_good.or(self.last_good) {
-                    self.restore_parameters(&good, 1.0);
-                    self.last_good = Some(good);
-                    self.older_good = None;
-                }
-            }
-        } else if self.nis < p.disturbed_nis_below && !outlier {
-            self.calm_s += dt;
-            if self.calm_s >= p.disturbed_clear_s {
-                self.disturbed = false;
-            }
-        } else {
-            self.calm_s = 0.0;
-        }
-    }
-
-    /// Follows the two channels' mean NIS into and out of the TCP-force state: in when the
-    /// accelerometer's innovations are inconsistent (or beyond the outlier gate) while the
-    /// scale's are not, the parameters going back to the older remembered consistent state
-    /// (as for a disturbance); out after `disturbed_clear_s` of a consistent accelerometer.
-    fn watch_tcp_force(&mut self, dt: f64, scale_outlier: bool) {
-        let p = self.cfg.policy;
-        let acc_outlier = std::mem::take(&mut self.acc_outlier);
-        if self.disturbed {
-            return;
-        }
-        if !self.tcp_force {
-            let scale_ok = self.nis_scale < p.disturbed_nis_above && !scale_outlier;
-            let after_gap = self.since_gap_s < self.cfg.nis_window_s;
-            // Through a stop or a reversal the slide's friction misleads both rows: that is
-            // not a force on the TCP (the combined NIS decides whether it is a disturbance).
-            let slide_slow = self.reversing() || self.disturbance.is_some_and(|d| d.stuck);
-            if scale_ok
-                && !after_gap
-                && !slide_slow
-                && (self.nis_acc > p.disturbed_nis_above || acc_outlier)
-            {
-                self.tcp_force = true;
-                self.tcp_calm_s = 0.0;
-                // The accelerometer's outlier is explained: not a disturbance of the slide.
-                self.outlier = false;
-                self.nis = self.nis_scale;
-                if let Some(good) = self.older_good.or(self.last_good) {
-                    self.restore_parameters(&good, 1.0);
-                    self.last_good = Some(good);
-                    self.older_good = None;
-                }
-                self.ratio_var = self.Pe[(MU, MU)];
-            }
-            return;
-        }
-        let walk = self.cfg.random_walk_per_sqrt_s.to_array()[MU - 4];
-        self.ratio_var += sq(walk) * dt;
-        if self.nis_acc < p.disturbed_nis_below && !acc_outlier {
-            self.tcp_calm_s += dt;
-            if self.tcp_calm_s >= p.disturbed_clear_s {
-                self.tcp_force = false;
-            }
-        } else {
-            self.tcp_calm_s = 0.0;
-        }
-    }
-
-    /// Whether a force on the TCP keeps the accelerometer out of the parameters' update.
-    pub fn tcp_force(&self) -> bool {
-        self.tcp_force
-    }
-
-    /// Whether the slide is slowing through a stop or a reversal (parameters held).
-    fn reversing(&self) -> bool {
-        self.disturbance.is_some_and(|d| d.slowed_s.is_some())
-    }
-
-    /// Whether the innovations hold what the model does not explain (parameters held).
-    pub fn disturbed(&self) -> bool {
-        self.disturbed
     }
 
     fn keep_physical(&mut self) {
@@ -769,35 +516,5 @@ impl Identifier for Ekf {
 
     fn estimate(&self) -> Estimate {
         self.report()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_structured_propagation_is_the_dense_product() {
-        // A random symmetric positive definite P and a Jacobian with the EKF's pattern.
-        let mut seed = 12345u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let B = Matrix8::from_fn(|_, _| rnd());
-        let P = B * B.transpose() + Matrix8::identity() * 0.1;
-        let mut F = Matrix8::zeros();
-        for &i in &ACTIVE {
-            for j in 0..8 {
-                F[(i, j)] = rnd() * 0.1;
-            }
-        }
-        let Phi = Matrix8::identity() + F + F * F * 0.5;
-        let dense = Phi * P * Phi.transpose();
-        let fast = propagate(&P, &F);
-        let err = (dense - fast).abs().max() / dense.abs().max();
-        assert!(err < 1e-14, "relative difference {err:e}");
     }
 }

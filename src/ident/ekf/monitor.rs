@@ -1,0 +1,99 @@
+//! The innovation monitor: the mean NIS of each row into and out of `disturbed` and of the
+//! TCP-force state (`docs/model.md` §7.6, §12.4).
+
+use super::{Ekf, MU, sq};
+
+impl Ekf {
+    /// Follows the mean NIS into and out of the `disturbed` state: in, the parameters go
+    /// back to the older remembered consistent state (the newer one may already hold the
+    /// disturbance's first samples) and are held; out after `disturbed_clear_s` of
+    /// consistent innovations.
+    pub(super) fn watch_disturbance(&mut self, dt: f64) {
+        let p = self.cfg.policy;
+        // An innovation beyond the outlier gate is a force the model does not have (an
+        // impact on the TCP): the structure rings after it with motion states the filter
+        // did not predict, and learning from the ringing would explain it with the
+        // parameters. It counts as a disturbance at once.
+        let outlier = std::mem::take(&mut self.outlier);
+        if !self.disturbed {
+            if self.nis > p.disturbed_nis_above || outlier {
+                self.disturbed = true;
+                self.calm_s = 0.0;
+                if let Some(good) = self.older_good.or(self.last_good) {
+                    self.restore_parameters(&good, 1.0);
+                    self.last_good = Some(good);
+                    self.older_good = None;
+                }
+            }
+        } else if self.nis < p.disturbed_nis_below && !outlier {
+            self.calm_s += dt;
+            if self.calm_s >= p.disturbed_clear_s {
+                self.disturbed = false;
+            }
+        } else {
+            self.calm_s = 0.0;
+        }
+    }
+
+    /// Follows the two channels' mean NIS into and out of the TCP-force state: in when the
+    /// accelerometer's innovations are inconsistent (or beyond the outlier gate) while the
+    /// scale's are not, the parameters going back to the older remembered consistent state
+    /// (as for a disturbance); out after `disturbed_clear_s` of a consistent accelerometer.
+    pub(super) fn watch_tcp_force(&mut self, dt: f64, scale_outlier: bool) {
+        let p = self.cfg.policy;
+        let acc_outlier = std::mem::take(&mut self.acc_outlier);
+        if self.disturbed {
+            return;
+        }
+        if !self.tcp_force {
+            let scale_ok = self.nis_scale < p.disturbed_nis_above && !scale_outlier;
+            let after_gap = self.since_gap_s < self.cfg.nis_window_s;
+            // Through a stop or a reversal the slide's friction misleads both rows: that is
+            // not a force on the TCP (the combined NIS decides whether it is a disturbance).
+            let slide_slow = self.reversing() || self.disturbance.is_some_and(|d| d.stuck);
+            if scale_ok
+                && !after_gap
+                && !slide_slow
+                && (self.nis_acc > p.disturbed_nis_above || acc_outlier)
+            {
+                self.tcp_force = true;
+                self.tcp_calm_s = 0.0;
+                // The accelerometer's outlier is explained: not a disturbance of the slide.
+                self.outlier = false;
+                self.nis = self.nis_scale;
+                if let Some(good) = self.older_good.or(self.last_good) {
+                    self.restore_parameters(&good, 1.0);
+                    self.last_good = Some(good);
+                    self.older_good = None;
+                }
+                self.ratio_var = self.Pe[(MU, MU)];
+            }
+            return;
+        }
+        let walk = self.cfg.random_walk_per_sqrt_s.to_array()[MU - 4];
+        self.ratio_var += sq(walk) * dt;
+        if self.nis_acc < p.disturbed_nis_below && !acc_outlier {
+            self.tcp_calm_s += dt;
+            if self.tcp_calm_s >= p.disturbed_clear_s {
+                self.tcp_force = false;
+            }
+        } else {
+            self.tcp_calm_s = 0.0;
+        }
+    }
+
+    /// Whether a force on the TCP keeps the accelerometer out of the parameters' update.
+    pub fn tcp_force(&self) -> bool {
+        self.tcp_force
+    }
+
+    /// Whether the slide is slowing through a stop or a reversal (parameters held).
+    pub(super) fn reversing(&self) -> bool {
+        self.disturbance.is_some_and(|d| d.slowed_s.is_some())
+    }
+
+    /// Whether the innovations hold what the model does not explain (parameters held).
+    pub fn disturbed(&self) -> bool {
+        self.disturbed
+    }
+}

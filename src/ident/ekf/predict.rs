@@ -1,0 +1,129 @@
+//! The prediction: the mean by Runge–Kutta with first-order-hold inputs, the covariance
+//! through the Jacobian, the process noise (`docs/model.md` §7.2–§7.4).
+#![allow(non_snake_case)]
+
+use super::covariance::propagate;
+use super::{DU, DY, Ekf, Held, M1, MU, Matrix8, U, Vector8, WN, XI, Y, sq};
+use crate::sample::Sample;
+
+impl Ekf {
+    /// The first four state derivatives for inputs `f`, `a`.
+    #[inline]
+    fn motion(&self, m: &[f64; 4], f: f64, a: f64, k: (f64, f64, f64, f64)) -> [f64; 4] {
+        let (wn, xi, m1, mu) = k;
+        let spring = wn * wn * (m[U] - m[Y]) + 2.0 * xi * wn * (m[DU] - m[DY]);
+        [m[DU], m[DY], f / m1 - mu * spring, a]
+    }
+
+    /// Propagates the mean and the covariance from the previous sample to `s`.
+    pub(super) fn predict(
+        &mut self,
+        prev: &Sample,
+        s: &Sample,
+        dt: f64,
+        excited: bool,
+        held: Held,
+    ) {
+        let k = self.params();
+        let (wn, xi, m1, mu) = k;
+        let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
+        let a0 = prev.ddy.unwrap_or_else(|| model_acc(&self.x));
+        let a1 = s.ddy.unwrap_or(a0);
+        let (f0, f1) = (prev.f, s.f);
+        // RK4 with first-order-hold inputs; substeps keep wr h <= 0.2.
+        let wr = wn * (1.0 + mu).sqrt();
+        let n = ((wr * dt / 0.2).ceil() as usize).clamp(1, 64);
+        let h = dt / n as f64;
+        let mut m = [self.x[U], self.x[Y], self.x[DU], self.x[DY]];
+        // The motor force inside the interval: linear, or the current loop's exponential.
+        let lag = self
+            .cfg
+            .current_loop_time_constant_s
+            .filter(|&tau| tau > 0.0);
+        let (beta, f_cmd) = match lag {
+            Some(tau) => {
+                let beta = (-dt / tau).exp();
+                (Some(tau), (f1 - f0 * beta) / (1.0 - beta))
+            }
+            None => (None, 0.0),
+        };
+        for i in 0..n {
+            let at = |t: f64| {
+                let w = t / dt;
+                let f = match beta {
+                    Some(tau) => f_cmd + (f0 - f_cmd) * (-t / tau).exp(),
+                    None => f0 + (f1 - f0) * w,
+                };
+                (f, a0 + (a1 - a0) * w)
+            };
+            let t0 = i as f64 * h;
+            let add = |m: &[f64; 4], d: &[f64; 4], c: f64| -> [f64; 4] {
+                [
+                    m[0] + c * d[0],
+                    m[1] + c * d[1],
+                    m[2] + c * d[2],
+                    m[3] + c * d[3],
+                ]
+            };
+            let (fa, aa) = at(t0);
+            let (fb, ab) = at(t0 + 0.5 * h);
+            let (fc, ac) = at(t0 + h);
+            let k1 = self.motion(&m, fa, aa, k);
+            let k2 = self.motion(&add(&m, &k1, 0.5 * h), fb, ab, k);
+            let k3 = self.motion(&add(&m, &k2, 0.5 * h), fb, ab, k);
+            let k4 = self.motion(&add(&m, &k3, h), fc, ac, k);
+            for j in 0..4 {
+                m[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+            }
+        }
+        // Jacobian of the continuous dynamics at the start of the step.
+        let x = &self.x;
+        let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
+        let spring = wn * wn * d + 2.0 * xi * wn * v;
+        let f_mid = 0.5 * (f0 + f1);
+        let mut Fc = Matrix8::zeros();
+        Fc[(U, DU)] = 1.0;
+        Fc[(Y, DY)] = 1.0;
+        Fc[(DU, U)] = -mu * wn * wn;
+        Fc[(DU, Y)] = mu * wn * wn;
+        Fc[(DU, DU)] = -2.0 * mu * xi * wn;
+        Fc[(DU, DY)] = 2.0 * mu * xi * wn;
+        Fc[(DU, WN)] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v);
+        Fc[(DU, XI)] = -mu * 2.0 * xi * wn * v;
+        Fc[(DU, M1)] = -f_mid / m1;
+        Fc[(DU, MU)] = -mu * spring;
+        let Fd = Fc * dt;
+        let mut P = propagate(&self.P, &Fd);
+        let mut Pe = propagate(&self.Pe, &Fd);
+        // Process noise, each acceleration held over the sample.
+        let noise = &self.cfg.noise;
+        let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
+        let q_tcp = sq(noise.acc_noise_m_s2);
+        let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
+        for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
+            for C in [&mut P, &mut Pe] {
+                C[(p, p)] += q * d4;
+                C[(p, v)] += q * d3;
+                C[(v, p)] += q * d3;
+                C[(v, v)] += q * d2;
+            }
+        }
+        if excited {
+            let walk = self.cfg.random_walk_per_sqrt_s.to_array();
+            for i in 0..4 {
+                P[(4 + i, 4 + i)] += sq(walk[i]) * dt;
+            }
+            // A held parameter is not watched: what the axis may have done meanwhile
+            // widens the estimate's error too.
+            for i in held.states() {
+                Pe[(i, i)] += sq(walk[i - 4]) * dt;
+            }
+        }
+        self.P = (P + P.transpose()) * 0.5;
+        self.Pe = (Pe + Pe.transpose()) * 0.5;
+        self.x[U] = m[0];
+        self.x[Y] = m[1];
+        self.x[DU] = m[2];
+        self.x[DY] = m[3];
+    }
+}
