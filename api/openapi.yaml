@@ -475,7 +475,9 @@ components:
         readings), `observer_restarted` (`t` [s]: extreme input overflowed the observer),
         `accelerometer_sign_flipped` (`correlation` with the scale's acceleration below
         2 Hz), `accelerometer_gain` (`gain` against the scale), `accelerometer_unrelated`
-        (`correlation`), `accelerometer` (undecided); `detail` says it in words.
+        (`correlation`), `accelerometer` (undecided), `tcp_force` (`since_t` [s]: a force
+        acts on the TCP, a cut or an impact; the EKF learns from the slide's equation alone,
+        says `disturbed`, and nothing is retuned meanwhile); `detail` says it in words.
       items: {$ref: "#/components/schemas/HealthEntry"}
     HealthEntry:
       oneOf:
@@ -494,6 +496,13 @@ components:
           properties:
             issue: {const: observer_restarted}
             t: {type: number, description: "when [s]"}
+            detail: {type: string}
+        - type: object
+          required: [issue, since_t, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: tcp_force}
+            since_t: {type: number, description: "when the EKF first saw the force on the TCP [s]"}
             detail: {type: string}
         - type: object
           required: [issue, correlation, detail]

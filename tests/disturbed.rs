@@ -185,11 +185,33 @@ fn on_a_machining_axis_every_swapped_in_observer_is_close_to_the_truth() {
             ModalParams::new(t0.wn() * 1.1, t0.xi() * 1.3, t0.m1() * 0.9, t0.mu() * 1.1).unwrap();
         let mut axis = AxisPipeline::new(AxisConfig::new(s.sample_period_s, start)).unwrap();
         let mut truth_at = Vec::with_capacity(records.len());
+        // The health names the force on the TCP while the cut lasts (1-11 s, full from
+        // 1.5 s to 10.5 s), and not before it.
+        let (mut named_in_cut, mut batches_in_cut, mut named_before) = (0, 0, false);
         for chunk in records.chunks(4096) {
             let batch: Vec<_> = chunk.iter().map(|r| r.sample).collect();
             axis.apply(&batch).unwrap();
             truth_at.extend(chunk.iter().map(|r| (r.sample.t, truth(r))));
+            let t = batch.last().unwrap().t;
+            let named = axis
+                .health()
+                .iter()
+                .any(|h| matches!(h, flexid::pipeline::HealthIssue::TcpForce { .. }));
+            if t < 0.9 {
+                named_before |= named;
+            } else if (2.0..10.5).contains(&t) {
+                batches_in_cut += 1;
+                named_in_cut += usize::from(named);
+            }
         }
+        assert!(
+            !named_before,
+            "seed {seed}: a TCP force named before the cut"
+        );
+        assert!(
+            named_in_cut * 10 >= batches_in_cut * 9,
+            "seed {seed}: the TCP force named after {named_in_cut} of {batches_in_cut} batches in the cut"
+        );
         let log = axis.swap_log();
         let refused = axis.retuner().refused();
         let mut worst: (f64, f64) = (0.0, 0.0);

@@ -1,5 +1,6 @@
 //! What looks wrong with an axis's data that validation cannot see: a channel stuck, the
-//! accelerometer against the scale, an observer restarted after extreme input.
+//! accelerometer against the scale, an observer restarted after extreme input, a force on
+//! the TCP.
 
 use crate::ident::consistency::{AccelerometerCheck, ConsistencyConfig, Verdict};
 use crate::sample::Sample;
@@ -36,6 +37,14 @@ pub enum HealthIssue {
         /// What the check concluded.
         verdict: Verdict,
     },
+    /// A force acts on the TCP (a cut, an impact) since `since_t`: the EKF's accelerometer
+    /// innovations are inconsistent and its scale's are not (`docs/model.md` §12.4). The
+    /// EKF learns from the slide's equation alone and says `disturbed`; nothing is retuned
+    /// on it meanwhile.
+    TcpForce {
+        /// When the EKF first saw it [s].
+        since_t: f64,
+    },
 }
 
 impl std::fmt::Display for HealthIssue {
@@ -52,6 +61,10 @@ impl std::fmt::Display for HealthIssue {
             HealthIssue::ObserverRestarted { t } => {
                 write!(f, "the observer overflowed and restarted at t = {t} s")
             }
+            HealthIssue::TcpForce { since_t } => write!(
+                f,
+                "a force acts on the TCP since t = {since_t} s (a cut, an impact): the EKF learns M1 and the stiffness over M1 from the slide alone and nothing is retuned meanwhile"
+            ),
             HealthIssue::Accelerometer { verdict } => match verdict {
                 Verdict::SignFlipped { correlation } => write!(
                     f,
@@ -112,6 +125,8 @@ pub(super) struct HealthMonitor {
     acc_check: AccelerometerCheck,
     /// Time of the last observer restart after an overflow.
     observer_restarted_at: Option<f64>,
+    /// Since when the EKF sees a force on the TCP, while it does.
+    tcp_force_since: Option<f64>,
     /// Readings a stuck channel repeats before it is reported.
     stuck_samples: u64,
 }
@@ -122,6 +137,7 @@ impl HealthMonitor {
             repeats: [None; 2],
             acc_check: AccelerometerCheck::new(ConsistencyConfig::default(), period_s),
             observer_restarted_at: None,
+            tcp_force_since: None,
             stuck_samples: (stuck_after_s / period_s).ceil().max(2.0) as u64,
         }
     }
@@ -144,6 +160,16 @@ impl HealthMonitor {
     /// The estimators restarted (a long gap): the accelerometer check starts over.
     pub(super) fn restart(&mut self) {
         self.acc_check.restart();
+        self.tcp_force_since = None;
+    }
+
+    /// Whether the EKF sees a force on the TCP at the sample at `t`.
+    pub(super) fn tcp_force(&mut self, t: f64, on: bool) {
+        if !on {
+            self.tcp_force_since = None;
+        } else if self.tcp_force_since.is_none() {
+            self.tcp_force_since = Some(t);
+        }
     }
 
     /// What looks wrong at time `now` (empty: nothing). Not latched.
@@ -166,6 +192,9 @@ impl HealthMonitor {
         match self.acc_check.verdict() {
             Verdict::Undecided | Verdict::Consistent { .. } => {}
             verdict => issues.push(HealthIssue::Accelerometer { verdict }),
+        }
+        if let Some(since_t) = self.tcp_force_since {
+            issues.push(HealthIssue::TcpForce { since_t });
         }
         issues
     }

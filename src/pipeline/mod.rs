@@ -317,6 +317,7 @@ impl AxisPipeline {
         self.bridge(s, applied);
         if let Some(ekf) = &mut self.ekf {
             ekf.update(s);
+            self.health.tcp_force(s.t, ekf.tcp_force());
         }
         if let Some(rls) = &mut self.rls {
             rls.update(s);

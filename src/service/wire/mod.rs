@@ -245,6 +245,11 @@ pub enum Issue {
     },
     /// Something else about the accelerometer.
     Accelerometer,
+    /// A force on the TCP: the EKF learns from the slide alone, nothing is retuned.
+    TcpForce {
+        /// Since when [s].
+        since_t: f64,
+    },
 }
 
 impl From<&HealthIssue> for HealthEntry {
@@ -269,6 +274,7 @@ impl From<&HealthIssue> for HealthEntry {
                 Verdict::Unrelated { correlation } => Issue::AccelerometerUnrelated { correlation },
                 Verdict::Undecided | Verdict::Consistent { .. } => Issue::Accelerometer,
             },
+            HealthIssue::TcpForce { since_t } => Issue::TcpForce { since_t },
         };
         Self {
             issue,
