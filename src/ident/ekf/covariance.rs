@@ -1,5 +1,12 @@
-//! The covariance's structured propagation and its definiteness check (`docs/model.md`
-//! §7.3, §7.6).
+//! The covariance's structured propagation, the scalar Joseph update and the definiteness
+//! check (`docs/model.md` §7.3, §7.5, §7.6).
+//!
+//! The covariances are symmetric and kept exactly so: every update below computes each
+//! element `(i, j)` with an expression symmetric in `i` and `j` (floating-point addition
+//! and multiplication commute), so no `(P + Pᵀ)/2` is needed, and a symmetric matrix's
+//! column `j` is its row `j` (nalgebra stores columns: `P.data.0[j][i]` is `P[(i, j)]`).
+//! The loops run over fixed-size arrays, the inner one along a column, so that the compiler
+//! unrolls and vectorises them.
 #![allow(non_snake_case)]
 
 use super::{DU, Matrix8, U, Y};
@@ -8,38 +15,83 @@ use nalgebra::{SMatrix, SVector};
 /// The rows where the Jacobian of the continuous dynamics has entries: the slide and TCP
 /// positions (their velocities) and the slide acceleration. The TCP velocity is driven by
 /// the measured acceleration and the parameters are random walks, so their rows are zero.
-const ACTIVE: [usize; 3] = [U, Y, DU];
+pub(super) const ACTIVE: [usize; 3] = [U, Y, DU];
 
-/// `Φ P Φᵀ` with `Φ = I + F + F²/2` (`F` the Jacobian times the period), using that `F`
-/// has rows only in [`ACTIVE`]: `Φ = I + E` with `E` nonzero in those three rows, and
-/// `Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. About 300 multiplications instead of 1500.
-pub(super) fn propagate(P: &Matrix8, F: &Matrix8) -> Matrix8 {
-    // E's rows: F + F²/2, where (F²)[i, :] = Σ_k F[i, k] F[k, :] over the active k.
+/// The rows of `E = Φ - I = F + F²/2` in [`ACTIVE`], from `F`'s rows there (`F` the
+/// Jacobian times the period): `(F²)[i, :] = Σ_k F[i, k] F[k, :]` over the active `k`.
+/// Computed once a sample, for `P` and `Pe` alike.
+pub(super) fn transition(F: &[[f64; 8]; 3]) -> [[f64; 8]; 3] {
     let mut E = [[0.0; 8]; 3];
-    for (r, &i) in ACTIVE.iter().enumerate() {
-        for j in 0..8 {
-            let f2: f64 = ACTIVE.iter().map(|&k| F[(i, k)] * F[(k, j)]).sum();
-            E[r][j] = F[(i, j)] + 0.5 * f2;
-        }
-    }
-    // A = E P (3 x 8).
-    let mut A = [[0.0; 8]; 3];
     for r in 0..3 {
         for j in 0..8 {
-            A[r][j] = (0..8).map(|k| E[r][k] * P[(k, j)]).sum();
+            let f2: f64 = (0..3).map(|q| F[r][ACTIVE[q]] * F[q][j]).sum();
+            E[r][j] = F[r][j] + 0.5 * f2;
         }
     }
-    let mut out = *P;
-    for (r, &i) in ACTIVE.iter().enumerate() {
+    E
+}
+
+/// `P ← Φ P Φᵀ` with `Φ = I + E`, `E` nonzero in the [`ACTIVE`] rows only:
+/// `Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. With `A = E P` (3 x 8), `A` is added to the
+/// active rows and columns (each element gets the same two terms in the same order, so
+/// the result stays symmetric), and `(A Eᵀ)[r, q]`, symmetric in exact arithmetic, is
+/// computed for `q ≥ r` only and added to both `(i, j)` and `(j, i)`. Some 250
+/// multiplications instead of the dense product's 1500.
+pub(super) fn propagate(P: &mut Matrix8, E: &[[f64; 8]; 3]) {
+    let p = &mut P.data.0;
+    // A[r][j] = Σ_k E[r][k] P[k][j]; P's row k is its column k.
+    let mut A = [[0.0; 8]; 3];
+    for r in 0..3 {
+        for k in 0..8 {
+            let e = E[r][k];
+            for j in 0..8 {
+                A[r][j] += e * p[k][j];
+            }
+        }
+    }
+    for r in 0..3 {
+        let i = ACTIVE[r];
         for j in 0..8 {
-            out[(i, j)] += A[r][j];
-            out[(j, i)] += A[r][j];
-        }
-        for (q, &j) in ACTIVE.iter().enumerate() {
-            out[(i, j)] += (0..8).map(|k| A[r][k] * E[q][k]).sum::<f64>();
+            p[i][j] += A[r][j];
+            p[j][i] += A[r][j];
         }
     }
-    out
+    for r in 0..3 {
+        for q in r..3 {
+            let c: f64 = (0..8).map(|k| A[r][k] * E[q][k]).sum();
+            let (i, j) = (ACTIVE[r], ACTIVE[q]);
+            p[i][j] += c;
+            if i != j {
+                p[j][i] += c;
+            }
+        }
+    }
+}
+
+/// `P hᵀ` for a measurement row `h` whose nonzeros are at `nz` (the scale's one, the
+/// accelerometer's six): `P`'s columns `nz` weighted, in the order of a dense product.
+pub(super) fn times_row(P: &Matrix8, h: &[f64; 8], nz: &[usize]) -> [f64; 8] {
+    let p = &P.data.0;
+    let mut ph = [0.0; 8];
+    for &j in nz {
+        for i in 0..8 {
+            ph[i] += p[j][i] * h[j];
+        }
+    }
+    ph
+}
+
+/// The Joseph form of a scalar update with the applied gain `k`, `ph = P hᵀ` and
+/// `s = h P hᵀ + r`: `(I - k h) P (I - k h)ᵀ + k r kᵀ = P - k (P hᵀ)ᵀ - (P hᵀ) kᵀ + k s kᵀ`,
+/// element `(i, j)`: `P_ij - (k_i ph_j + ph_i k_j) + k_i k_j s`, symmetric in `i`, `j`.
+/// Positive semi-definite for any `k` (a gain with held components is not optimal).
+pub(super) fn joseph(P: &mut Matrix8, k: &[f64; 8], ph: &[f64; 8], s: f64) {
+    let p = &mut P.data.0;
+    for j in 0..8 {
+        for i in 0..8 {
+            p[j][i] = p[j][i] - (k[i] * ph[j] + ph[i] * k[j]) + k[i] * k[j] * s;
+        }
+    }
 }
 
 /// Samples between two checks that the covariance is positive definite.
@@ -62,28 +114,89 @@ pub(super) fn positive_definite<const N: usize>(P: &SMatrix<f64, N, N>) -> bool 
 mod tests {
     use super::*;
 
+    /// A random symmetric positive definite matrix and a generator for more numbers.
+    fn random_spd(seed: &mut u64) -> Matrix8 {
+        let B = Matrix8::from_fn(|_, _| rnd(seed));
+        B * B.transpose() + Matrix8::identity() * 0.1
+    }
+
+    fn rnd(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    fn rel(a: &Matrix8, b: &Matrix8) -> f64 {
+        (a - b).abs().max() / b.abs().max()
+    }
+
     #[test]
     fn the_structured_propagation_is_the_dense_product() {
-        // A random symmetric positive definite P and a Jacobian with the EKF's pattern.
+        // A Jacobian with the EKF's pattern: nonzero in the active rows only.
         let mut seed = 12345u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let B = Matrix8::from_fn(|_, _| rnd());
-        let P = B * B.transpose() + Matrix8::identity() * 0.1;
-        let mut F = Matrix8::zeros();
-        for &i in &ACTIVE {
-            for j in 0..8 {
-                F[(i, j)] = rnd() * 0.1;
+        for _ in 0..20 {
+            let P = random_spd(&mut seed);
+            let mut rows = [[0.0; 8]; 3];
+            let mut F = Matrix8::zeros();
+            for (r, &i) in ACTIVE.iter().enumerate() {
+                for j in 0..8 {
+                    rows[r][j] = rnd(&mut seed) * 0.1;
+                    F[(i, j)] = rows[r][j];
+                }
             }
+            let Phi = Matrix8::identity() + F + F * F * 0.5;
+            let dense = Phi * P * Phi.transpose();
+            let mut fast = P;
+            propagate(&mut fast, &transition(&rows));
+            assert!(
+                rel(&fast, &dense) < 1e-14,
+                "relative difference {:e}",
+                rel(&fast, &dense)
+            );
+            assert_eq!(fast, fast.transpose(), "exactly symmetric");
         }
-        let Phi = Matrix8::identity() + F + F * F * 0.5;
-        let dense = Phi * P * Phi.transpose();
-        let fast = propagate(&P, &F);
-        let err = (dense - fast).abs().max() / dense.abs().max();
-        assert!(err < 1e-14, "relative difference {err:e}");
+    }
+
+    #[test]
+    fn the_expanded_joseph_form_is_the_dense_one() {
+        let mut seed = 777u64;
+        for trial in 0..20 {
+            let P = random_spd(&mut seed);
+            // The accelerometer's pattern, or the scale's single 1.
+            let (h, nz): ([f64; 8], &[usize]) = if trial % 2 == 0 {
+                let mut h = [0.0; 8];
+                for j in [0, 1, 2, 3, 4, 5] {
+                    h[j] = rnd(&mut seed) * 10.0;
+                }
+                (h, &[0, 1, 2, 3, 4, 5])
+            } else {
+                ([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[0])
+            };
+            let hv = SMatrix::<f64, 1, 8>::from_row_slice(&h);
+            let r = rnd(&mut seed).abs() + 1e-3;
+            let ph = times_row(&P, &h, nz);
+            let ph_dense = P * hv.transpose();
+            assert!((0..8).all(|i| (ph[i] - ph_dense[i]).abs() <= 1e-14 * ph_dense.abs().max()));
+            let s = (hv * ph_dense)[0] + r;
+            // The optimal gain, the parameters' components held at zero every fourth trial.
+            let mut k = ph_dense / s;
+            if trial % 4 == 1 {
+                for i in 4..8 {
+                    k[i] = 0.0;
+                }
+            }
+            let I = Matrix8::identity();
+            let dense = (I - k * hv) * P * (I - k * hv).transpose() + k * k.transpose() * r;
+            let mut fast = P;
+            let k: [f64; 8] = k.as_slice().try_into().unwrap();
+            joseph(&mut fast, &k, &ph, s);
+            assert!(
+                rel(&fast, &dense) < 1e-12,
+                "relative difference {:e}",
+                rel(&fast, &dense)
+            );
+            assert_eq!(fast, fast.transpose(), "exactly symmetric");
+        }
     }
 }

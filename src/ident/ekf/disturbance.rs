@@ -88,6 +88,8 @@ pub(super) struct Disturbance {
     /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
     /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
     pub(super) stuck: bool,
+    /// The interval of the last step and the friction fit's forgetting factor for it.
+    forgetting: (f64, f64),
 }
 
 /// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
@@ -110,6 +112,7 @@ impl Disturbance {
             moved: false,
             slowed_s: None,
             stuck: false,
+            forgetting: (f64::NAN, 1.0),
         }
     }
 
@@ -133,8 +136,11 @@ impl Disturbance {
         self.sgn.step(sgn, dt);
         let balance = self.f.x[0] - m1 * self.u.second_derivative(s.u) - m1 * mu * self.a.x[0];
         let phi = nalgebra::Vector3::new(1.0, self.sgn.x[0], self.u.x[1]);
-        let lambda = (-dt / cfg.friction_memory_s).exp();
-        self.fit.update(&phi, balance, lambda);
+        // The forgetting factor for this interval (a constant period computes it once).
+        if dt != self.forgetting.0 {
+            self.forgetting = (dt, (-dt / cfg.friction_memory_s).exp());
+        }
+        self.fit.update(&phi, balance, self.forgetting.1);
         // The low-passed balance, plus the part of the Coulomb friction the low-pass has
         // not caught up with yet: `Fc (sgn - L(sgn))`. While the slide travels, `sgn` is
         // settled and this is the low-pass's lag after a reversal; parked, `sgn` follows

@@ -34,7 +34,7 @@ mod predict;
 mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
-use covariance::{PD_CHECK_EVERY, positive_definite};
+use covariance::{PD_CHECK_EVERY, joseph, positive_definite, times_row};
 use disturbance::Disturbance;
 
 use super::lag::LagMatch;
@@ -55,6 +55,9 @@ const WN: usize = 4;
 const XI: usize = 5;
 const M1: usize = 6;
 const MU: usize = 7;
+
+/// Where the accelerometer's row `∂y''/∂X` has entries.
+const ACC_ROW: [usize; 6] = [U, Y, DU, DY, WN, XI];
 
 /// Largest damping ratio the filter will hold.
 const XI_MAX: f64 = 0.99;
@@ -250,16 +253,16 @@ impl Ekf {
         )
     }
 
-    /// One scalar measurement `z = h x + ...` with row `h`, innovation `e`, variance `r`,
-    /// in Joseph form. The `held` parameters are not corrected, none of them for an
-    /// innovation beyond the outlier gate. Returns `e²/S`.
-    fn correct(&mut self, h: &SMatrix<f64, 1, 8>, e: f64, r: f64, held: Held) -> f64 {
-        let ph = self.P * h.transpose(); // P hᵀ
-        let s = (h * ph)[0] + r;
+    /// One scalar measurement `z = h x + ...` with row `h` (nonzero at `nz`), innovation
+    /// `e`, variance `r`, in Joseph form. The `held` parameters are not corrected, none of
+    /// them for an innovation beyond the outlier gate. Returns `e²/S`.
+    fn correct(&mut self, h: &[f64; 8], nz: &[usize], e: f64, r: f64, held: Held) -> f64 {
+        let ph = times_row(&self.P, h, nz); // P hᵀ
+        let s = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r;
         if !(s > 0.0) {
             return 0.0;
         }
-        let mut k = ph / s;
+        let mut k = ph.map(|v| v / s);
         let gate = self.cfg.outlier_gate_sigma;
         let outlier = e * e > gate * gate * s;
         // An outlier is where rounding can break the covariance: checked this sample.
@@ -269,16 +272,17 @@ impl Ekf {
         for i in held.states() {
             k[i] = 0.0;
         }
-        self.x += k * e;
-        // (I - k h) P (I - k h)ᵀ + k r kᵀ = P - k (hP) - (P hᵀ) kᵀ + k (h P hᵀ + r) kᵀ.
-        let hp = ph.transpose();
-        let P = self.P - k * hp - ph * k.transpose() + k * k.transpose() * s;
-        self.P = (P + P.transpose()) * 0.5;
+        for i in 0..8 {
+            self.x[i] += k[i] * e;
+        }
+        // The Joseph form even with the optimal gain (where it is `P - ph phᵀ/s` in exact
+        // arithmetic): the scale's variance is tiny against `P[U, U]` after a gap, and the
+        // short form would cancel catastrophically there.
+        joseph(&mut self.P, &k, &ph, s);
         // The same with `Pe` and the gain applied (not `Pe`'s own optimal gain).
-        let peh = self.Pe * h.transpose();
-        let se = (h * peh)[0] + r;
-        let Pe = self.Pe - k * peh.transpose() - peh * k.transpose() + k * k.transpose() * se;
-        self.Pe = (Pe + Pe.transpose()) * 0.5;
+        let peh = times_row(&self.Pe, h, nz);
+        let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
+        joseph(&mut self.Pe, &k, &peh, se);
         e * e / s
     }
 
@@ -420,9 +424,12 @@ impl Identifier for Ekf {
         }
         let excited =
             self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
+        // The parameters before this sample's corrections, for the disturbance and the
+        // prediction alike (four exponentials a sample, not six).
+        let params = self.params();
         let d_prev = self.disturbance.map_or(0.0, |d| d.value);
         if let Some(d) = &mut self.disturbance {
-            let masses = (self.x[M1].exp(), self.x[MU].exp());
+            let masses = (params.2, params.3);
             d.step(s, dt, self.x[DU], masses, &self.cfg);
         }
         let d_now = self.disturbance.map_or(0.0, |d| d.value);
@@ -443,14 +450,14 @@ impl Identifier for Ekf {
         } else {
             Held::None
         };
-        self.predict(&prev_eff, &now_eff, dt, excited, hold);
+        self.predict(&prev_eff, &now_eff, dt, excited, hold, params);
         // Scale.
-        let mut h = SMatrix::<f64, 1, 8>::zeros();
+        let mut h = [0.0; 8];
         h[U] = 1.0;
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let mut nis = self.correct(&h, e, r_scale, hold).min(clip);
+        let mut nis = self.correct(&h, &[U], e, r_scale, hold).min(clip);
         self.nis_scale += alpha * (nis - self.nis_scale);
         let scale_outlier = self.outlier;
         // Accelerometer, as a measurement of the spring acceleration.
@@ -459,7 +466,7 @@ impl Identifier for Ekf {
             let x = &self.x;
             let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
             let predicted = wn * wn * d + 2.0 * xi * wn * v;
-            let mut h = SMatrix::<f64, 1, 8>::zeros();
+            let mut h = [0.0; 8];
             h[U] = wn * wn;
             h[Y] = -wn * wn;
             h[DU] = 2.0 * xi * wn;
@@ -469,12 +476,13 @@ impl Identifier for Ekf {
             let (e, r) = (a - predicted, sq(noise.acc_noise_m_s2));
             let nis_acc = if self.tcp_force {
                 // Watched, not applied: under a TCP force it is not the spring's.
-                let s = (h * self.P * h.transpose())[0] + r;
+                let ph = times_row(&self.P, &h, &ACC_ROW);
+                let s = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r;
                 self.acc_outlier = e * e > clip * s;
                 (e * e / s).min(clip)
             } else {
                 let before = std::mem::take(&mut self.outlier);
-                let nis = self.correct(&h, e, r, hold).min(clip);
+                let nis = self.correct(&h, &ACC_ROW, e, r, hold).min(clip);
                 self.acc_outlier = self.outlier;
                 self.outlier |= before;
                 nis

@@ -2,8 +2,8 @@
 //! through the Jacobian, the process noise (`docs/model.md` §7.2–§7.4).
 #![allow(non_snake_case)]
 
-use super::covariance::propagate;
-use super::{DU, DY, Ekf, Held, M1, MU, Matrix8, U, Vector8, WN, XI, Y, sq};
+use super::covariance::{propagate, transition};
+use super::{DU, DY, Ekf, Held, M1, MU, U, Vector8, WN, XI, Y, sq};
 use crate::sample::Sample;
 
 impl Ekf {
@@ -15,7 +15,8 @@ impl Ekf {
         [m[DU], m[DY], f / m1 - mu * spring, a]
     }
 
-    /// Propagates the mean and the covariance from the previous sample to `s`.
+    /// Propagates the mean and the covariance from the previous sample to `s`, with the
+    /// parameters `k = (wn, xi, M1, mu)` of the current state.
     pub(super) fn predict(
         &mut self,
         prev: &Sample,
@@ -23,8 +24,8 @@ impl Ekf {
         dt: f64,
         excited: bool,
         held: Held,
+        k: (f64, f64, f64, f64),
     ) {
-        let k = self.params();
         let (wn, xi, m1, mu) = k;
         let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
         let a0 = prev.ddy.unwrap_or_else(|| model_acc(&self.x));
@@ -81,27 +82,29 @@ impl Ekf {
         let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
         let spring = wn * wn * d + 2.0 * xi * wn * v;
         let f_mid = 0.5 * (f0 + f1);
-        let mut Fc = Matrix8::zeros();
-        Fc[(U, DU)] = 1.0;
-        Fc[(Y, DY)] = 1.0;
-        Fc[(DU, U)] = -mu * wn * wn;
-        Fc[(DU, Y)] = mu * wn * wn;
-        Fc[(DU, DU)] = -2.0 * mu * xi * wn;
-        Fc[(DU, DY)] = 2.0 * mu * xi * wn;
-        Fc[(DU, WN)] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v);
-        Fc[(DU, XI)] = -mu * 2.0 * xi * wn * v;
-        Fc[(DU, M1)] = -f_mid / m1;
-        Fc[(DU, MU)] = -mu * spring;
-        let Fd = Fc * dt;
-        let mut P = propagate(&self.P, &Fd);
-        let mut Pe = propagate(&self.Pe, &Fd);
+        // Its rows `U, Y, DU` (the others are zero, `covariance::ACTIVE`), times the period.
+        let mut F = [[0.0; 8]; 3];
+        F[0][DU] = dt;
+        F[1][DY] = dt;
+        let slide = &mut F[2];
+        slide[U] = -mu * wn * wn * dt;
+        slide[Y] = mu * wn * wn * dt;
+        slide[DU] = -2.0 * mu * xi * wn * dt;
+        slide[DY] = 2.0 * mu * xi * wn * dt;
+        slide[WN] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v) * dt;
+        slide[XI] = -mu * 2.0 * xi * wn * v * dt;
+        slide[M1] = -f_mid / m1 * dt;
+        slide[MU] = -mu * spring * dt;
+        let E = transition(&F);
+        propagate(&mut self.P, &E);
+        propagate(&mut self.Pe, &E);
         // Process noise, each acceleration held over the sample.
         let noise = &self.cfg.noise;
         let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
         let q_tcp = sq(noise.acc_noise_m_s2);
         let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
         for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
-            for C in [&mut P, &mut Pe] {
+            for C in [&mut self.P, &mut self.Pe] {
                 C[(p, p)] += q * d4;
                 C[(p, v)] += q * d3;
                 C[(v, p)] += q * d3;
@@ -111,16 +114,15 @@ impl Ekf {
         if excited {
             let walk = self.cfg.random_walk_per_sqrt_s.to_array();
             for i in 0..4 {
-                P[(4 + i, 4 + i)] += sq(walk[i]) * dt;
+                self.P[(4 + i, 4 + i)] += sq(walk[i]) * dt;
             }
             // A held parameter is not watched: what the axis may have done meanwhile
             // widens the estimate's error too.
             for i in held.states() {
-                Pe[(i, i)] += sq(walk[i - 4]) * dt;
+                self.Pe[(i, i)] += sq(walk[i - 4]) * dt;
             }
         }
-        self.P = (P + P.transpose()) * 0.5;
-        self.Pe = (Pe + Pe.transpose()) * 0.5;
+        // Both still exactly symmetric (`covariance.rs`): no `(P + Pᵀ)/2`.
         self.x[U] = m[0];
         self.x[Y] = m[1];
         self.x[DU] = m[2];
