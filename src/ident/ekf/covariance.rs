@@ -9,7 +9,7 @@
 //! unrolls and vectorises them.
 #![allow(non_snake_case)]
 
-use super::{DU, Matrix8, U, Y};
+use super::{DU, DY, Matrix8, U, Y};
 use nalgebra::{SMatrix, SVector};
 
 /// The rows where the Jacobian of the continuous dynamics has entries: the slide and TCP
@@ -17,52 +17,70 @@ use nalgebra::{SMatrix, SVector};
 /// the measured acceleration and the parameters are random walks, so their rows are zero.
 pub(super) const ACTIVE: [usize; 3] = [U, Y, DU];
 
-/// The rows of `E = Φ - I = F + F²/2` in [`ACTIVE`], from `F`'s rows there (`F` the
-/// Jacobian times the period): `(F²)[i, :] = Σ_k F[i, k] F[k, :]` over the active `k`.
-/// Computed once a sample, for `P` and `Pe` alike.
-pub(super) fn transition(F: &[[f64; 8]; 3]) -> [[f64; 8]; 3] {
-    let mut E = [[0.0; 8]; 3];
-    for r in 0..3 {
-        for j in 0..8 {
-            let f2: f64 = (0..3).map(|q| F[r][ACTIVE[q]] * F[q][j]).sum();
-            E[r][j] = F[r][j] + 0.5 * f2;
-        }
-    }
-    E
+/// `Φ = I + F + F²/2` for the EKF's `F` (the Jacobian times the period `T`): `F[U, DU] =
+/// F[Y, DY] = T`, the slide acceleration's row `f` at `DU`, zero elsewhere. Computed once
+/// a sample, for `P` and `Pe` alike.
+pub(super) struct Transition {
+    T: f64,
+    f: [f64; 8],
+    /// The rows of `E = Φ - I` in [`ACTIVE`].
+    E: [[f64; 8]; 3],
 }
 
-/// `P ← Φ P Φᵀ` with `Φ = I + E`, `E` nonzero in the [`ACTIVE`] rows only:
-/// `Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. With `A = E P` (3 x 8), `A` is added to the
-/// active rows and columns (each element gets the same two terms in the same order, so
-/// the result stays symmetric), and `(A Eᵀ)[r, q]`, symmetric in exact arithmetic, is
-/// computed for `q ≥ r` only and added to both `(i, j)` and `(j, i)`. Some 250
-/// multiplications instead of the dense product's 1500.
-pub(super) fn propagate(P: &mut Matrix8, E: &[[f64; 8]; 3]) {
-    let p = &mut P.data.0;
-    // A[r][j] = Σ_k E[r][k] P[k][j]; P's row k is its column k.
-    let mut A = [[0.0; 8]; 3];
-    for r in 0..3 {
+impl Transition {
+    /// `(F²)[i, :] = Σ_k F[i, k] F[k, :]` over the active `k`: `T f` in row `U`, zero in row
+    /// `Y` (`F[DY, :]` is zero), `f_U T e_DU + f_Y T e_DY + f_DU f` in row `DU`.
+    pub(super) fn new(T: f64, f: [f64; 8]) -> Self {
+        let mut E = [[0.0; 8]; 3];
+        for j in 0..8 {
+            E[0][j] = 0.5 * (T * f[j]);
+            E[2][j] = f[j] + 0.5 * (f[DU] * f[j]);
+        }
+        E[0][DU] += T;
+        E[1][DY] = T;
+        E[2][DU] += 0.5 * (f[U] * T);
+        E[2][DY] += 0.5 * (f[Y] * T);
+        Self { T, f, E }
+    }
+
+    /// `P ← Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. The rows of `A = E P` (3 x 8) from the one
+    /// product `B = f P` (`P`'s row `k` is its column `k`): `A_U = T P_DU + T B / 2`,
+    /// `A_Y = T P_DY`, `A_DU = B + (f_U T P_DU + f_Y T P_DY + f_DU B) / 2`. `A` is added to
+    /// the active rows and columns (each element gets the same two terms in the same
+    /// order, so the result stays symmetric), and `(A Eᵀ)[r, q]`, symmetric in exact
+    /// arithmetic, is computed for `q ≥ r` only and added to both `(i, j)` and `(j, i)`.
+    /// Some 170 multiplications instead of the dense product's 1500.
+    pub(super) fn propagate(&self, P: &mut Matrix8) {
+        let (T, f, E) = (self.T, &self.f, &self.E);
+        let p = &mut P.data.0;
+        let mut B = [0.0; 8];
         for k in 0..8 {
-            let e = E[r][k];
             for j in 0..8 {
-                A[r][j] += e * p[k][j];
+                B[j] += f[k] * p[k][j];
             }
         }
-    }
-    for r in 0..3 {
-        let i = ACTIVE[r];
+        let mut A = [[0.0; 8]; 3];
         for j in 0..8 {
-            p[i][j] += A[r][j];
-            p[j][i] += A[r][j];
+            let (du, dy) = (p[DU][j], p[DY][j]);
+            A[0][j] = T * du + 0.5 * (T * B[j]);
+            A[1][j] = T * dy;
+            A[2][j] = B[j] + 0.5 * (f[U] * T * du + f[Y] * T * dy + f[DU] * B[j]);
         }
-    }
-    for r in 0..3 {
-        for q in r..3 {
-            let c: f64 = (0..8).map(|k| A[r][k] * E[q][k]).sum();
-            let (i, j) = (ACTIVE[r], ACTIVE[q]);
-            p[i][j] += c;
-            if i != j {
-                p[j][i] += c;
+        for r in 0..3 {
+            let i = ACTIVE[r];
+            for j in 0..8 {
+                p[i][j] += A[r][j];
+                p[j][i] += A[r][j];
+            }
+        }
+        for r in 0..3 {
+            for q in r..3 {
+                let c: f64 = (0..8).map(|k| A[r][k] * E[q][k]).sum();
+                let (i, j) = (ACTIVE[r], ACTIVE[q]);
+                p[i][j] += c;
+                if i != j {
+                    p[j][i] += c;
+                }
             }
         }
     }
@@ -82,16 +100,23 @@ pub(super) fn times_row(P: &Matrix8, h: &[f64; 8], nz: &[usize]) -> [f64; 8] {
 }
 
 /// The Joseph form of a scalar update with the applied gain `k`, `ph = P hᵀ` and
-/// `s = h P hᵀ + r`: `(I - k h) P (I - k h)ᵀ + k r kᵀ = P - k (P hᵀ)ᵀ - (P hᵀ) kᵀ + k s kᵀ`,
-/// element `(i, j)`: `P_ij - (k_i ph_j + ph_i k_j) + k_i k_j s`, symmetric in `i`, `j`.
-/// Positive semi-definite for any `k` (a gain with held components is not optimal).
+/// `s = h P hᵀ + r`: `(I - k h) P (I - k h)ᵀ + k r kᵀ = P - k phᵀ - ph kᵀ + k s kᵀ
+/// = P - (k wᵀ + w kᵀ)` with `w = ph - s k / 2` (the `k s kᵀ` split evenly between the two
+/// outer products), element `(i, j)`: `P_ij - (k_i w_j + w_i k_j)`, symmetric in `i`, `j`.
+/// Exact for any `k` (a gain with held components is not optimal, nor is `Pe`'s).
 pub(super) fn joseph(P: &mut Matrix8, k: &[f64; 8], ph: &[f64; 8], s: f64) {
+    let w: [f64; 8] = std::array::from_fn(|i| ph[i] - 0.5 * s * k[i]);
     let p = &mut P.data.0;
     for j in 0..8 {
         for i in 0..8 {
-            p[j][i] = p[j][i] - (k[i] * ph[j] + ph[i] * k[j]) + k[i] * k[j] * s;
+            p[j][i] -= k[i] * w[j] + w[i] * k[j];
         }
     }
+}
+
+/// Whether every value is finite (no short cut: the loop vectorises).
+pub(super) fn all_finite(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, v| ok & v.is_finite())
 }
 
 /// Samples between two checks that the covariance is positive definite.
@@ -133,22 +158,22 @@ mod tests {
 
     #[test]
     fn the_structured_propagation_is_the_dense_product() {
-        // A Jacobian with the EKF's pattern: nonzero in the active rows only.
+        // A Jacobian with the EKF's pattern: the velocities in rows U and Y, a full row DU.
         let mut seed = 12345u64;
         for _ in 0..20 {
             let P = random_spd(&mut seed);
-            let mut rows = [[0.0; 8]; 3];
+            let T = rnd(&mut seed).abs() * 0.1 + 1e-3;
+            let f: [f64; 8] = std::array::from_fn(|_| rnd(&mut seed) * 0.1);
             let mut F = Matrix8::zeros();
-            for (r, &i) in ACTIVE.iter().enumerate() {
-                for j in 0..8 {
-                    rows[r][j] = rnd(&mut seed) * 0.1;
-                    F[(i, j)] = rows[r][j];
-                }
+            F[(U, DU)] = T;
+            F[(Y, DY)] = T;
+            for j in 0..8 {
+                F[(DU, j)] = f[j];
             }
             let Phi = Matrix8::identity() + F + F * F * 0.5;
             let dense = Phi * P * Phi.transpose();
             let mut fast = P;
-            propagate(&mut fast, &transition(&rows));
+            Transition::new(T, f).propagate(&mut fast);
             assert!(
                 rel(&fast, &dense) < 1e-14,
                 "relative difference {:e}",

@@ -34,7 +34,7 @@ mod predict;
 mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
-use covariance::{PD_CHECK_EVERY, joseph, positive_definite, times_row};
+use covariance::{PD_CHECK_EVERY, all_finite, joseph, positive_definite, times_row};
 use disturbance::Disturbance;
 
 use super::lag::LagMatch;
@@ -313,7 +313,7 @@ impl Ekf {
     }
 
     fn healthy(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite()) && positive_definite(&self.P)
+        all_finite(self.x.as_slice()) && positive_definite(&self.P)
     }
 
     /// Back to the last good estimate (or the initial guess), motion restarted at `s`.
@@ -499,7 +499,7 @@ impl Identifier for Ekf {
         // outlier, every `PD_CHECK_EVERY` samples and before a state is remembered as good.
         let every = ((self.cfg.policy.remember_every_s / dt) as u64).max(1);
         let remember = self.samples.is_multiple_of(every);
-        let finite = self.x.iter().all(|v| v.is_finite()) && self.P.iter().all(|v| v.is_finite());
+        let finite = all_finite(self.x.as_slice()) & all_finite(self.P.as_slice());
         let check = std::mem::take(&mut self.check_covariance)
             || remember
             || self.samples.is_multiple_of(PD_CHECK_EVERY);

@@ -2,7 +2,7 @@
 //! through the Jacobian, the process noise (`docs/model.md` §7.2–§7.4).
 #![allow(non_snake_case)]
 
-use super::covariance::{propagate, transition};
+use super::covariance::Transition;
 use super::{DU, DY, Ekf, Held, M1, MU, U, Vector8, WN, XI, Y, sq};
 use crate::sample::Sample;
 
@@ -82,22 +82,19 @@ impl Ekf {
         let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
         let spring = wn * wn * d + 2.0 * xi * wn * v;
         let f_mid = 0.5 * (f0 + f1);
-        // Its rows `U, Y, DU` (the others are zero, `covariance::ACTIVE`), times the period.
-        let mut F = [[0.0; 8]; 3];
-        F[0][DU] = dt;
-        F[1][DY] = dt;
-        let slide = &mut F[2];
-        slide[U] = -mu * wn * wn * dt;
-        slide[Y] = mu * wn * wn * dt;
-        slide[DU] = -2.0 * mu * xi * wn * dt;
-        slide[DY] = 2.0 * mu * xi * wn * dt;
-        slide[WN] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v) * dt;
-        slide[XI] = -mu * 2.0 * xi * wn * v * dt;
-        slide[M1] = -f_mid / m1 * dt;
-        slide[MU] = -mu * spring * dt;
-        let E = transition(&F);
-        propagate(&mut self.P, &E);
-        propagate(&mut self.Pe, &E);
+        // Its only row besides the velocities' (`covariance::Transition`), times the period.
+        let mut f = [0.0; 8];
+        f[U] = -mu * wn * wn * dt;
+        f[Y] = mu * wn * wn * dt;
+        f[DU] = -2.0 * mu * xi * wn * dt;
+        f[DY] = 2.0 * mu * xi * wn * dt;
+        f[WN] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v) * dt;
+        f[XI] = -mu * 2.0 * xi * wn * v * dt;
+        f[M1] = -f_mid / m1 * dt;
+        f[MU] = -mu * spring * dt;
+        let phi = Transition::new(dt, f);
+        phi.propagate(&mut self.P);
+        phi.propagate(&mut self.Pe);
         // Process noise, each acceleration held over the sample.
         let noise = &self.cfg.noise;
         let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
