@@ -103,13 +103,27 @@ pub(super) fn times_row(P: &Matrix8, h: &[f64; 8], nz: &[usize]) -> [f64; 8] {
 /// `s = h P hᵀ + r`: `(I - k h) P (I - k h)ᵀ + k r kᵀ = P - k phᵀ - ph kᵀ + k s kᵀ
 /// = P - (k wᵀ + w kᵀ)` with `w = ph - s k / 2` (the `k s kᵀ` split evenly between the two
 /// outer products), element `(i, j)`: `P_ij - (k_i w_j + w_i k_j)`, symmetric in `i`, `j`.
-/// Exact for any `k` (a gain with held components is not optimal, nor is `Pe`'s).
-pub(super) fn joseph(P: &mut Matrix8, k: &[f64; 8], ph: &[f64; 8], s: f64) {
+/// Exact for any `k` (a gain with held components is not optimal, nor is `Pe`'s). Both
+/// covariances with the same gain in one pass, `ph`, `s` for `P`, `peh`, `se` for `Pe`,
+/// over one triangle, mirrored.
+pub(super) fn joseph_pair(
+    P: &mut Matrix8,
+    (ph, s): (&[f64; 8], f64),
+    Pe: &mut Matrix8,
+    (peh, se): (&[f64; 8], f64),
+    k: &[f64; 8],
+) {
     let w: [f64; 8] = std::array::from_fn(|i| ph[i] - 0.5 * s * k[i]);
-    let p = &mut P.data.0;
+    let we: [f64; 8] = std::array::from_fn(|i| peh[i] - 0.5 * se * k[i]);
+    let (p, pe) = (&mut P.data.0, &mut Pe.data.0);
     for j in 0..8 {
-        for i in 0..8 {
-            p[j][i] -= k[i] * w[j] + w[i] * k[j];
+        for i in 0..=j {
+            let v = p[j][i] - (k[i] * w[j] + w[i] * k[j]);
+            p[j][i] = v;
+            p[i][j] = v;
+            let v = pe[j][i] - (k[i] * we[j] + we[i] * k[j]);
+            pe[j][i] = v;
+            pe[i][j] = v;
         }
     }
 }
@@ -139,7 +153,7 @@ pub(super) fn positive_definite<const N: usize>(P: &SMatrix<f64, N, N>) -> bool 
 mod tests {
     use super::*;
 
-    /// A random symmetric positive definite matrix and a generator for more numbers.
+    /// A random symmetric positive definite matrix.
     fn random_spd(seed: &mut u64) -> Matrix8 {
         let B = Matrix8::from_fn(|_, _| rnd(seed));
         B * B.transpose() + Matrix8::identity() * 0.1
@@ -211,17 +225,22 @@ mod tests {
                     k[i] = 0.0;
                 }
             }
+            // `Pe`: another covariance, the same gain (not its own optimal one).
+            let Pe = random_spd(&mut seed);
+            let peh = times_row(&Pe, &h, nz);
+            let se = (hv * Pe * hv.transpose())[0] + r;
             let I = Matrix8::identity();
-            let dense = (I - k * hv) * P * (I - k * hv).transpose() + k * k.transpose() * r;
-            let mut fast = P;
+            let joseph_dense =
+                |C: &Matrix8| (I - k * hv) * C * (I - k * hv).transpose() + k * k.transpose() * r;
+            let (dense, dense_e) = (joseph_dense(&P), joseph_dense(&Pe));
+            let (mut fast, mut fast_e) = (P, Pe);
             let k: [f64; 8] = k.as_slice().try_into().unwrap();
-            joseph(&mut fast, &k, &ph, s);
-            assert!(
-                rel(&fast, &dense) < 1e-12,
-                "relative difference {:e}",
-                rel(&fast, &dense)
-            );
-            assert_eq!(fast, fast.transpose(), "exactly symmetric");
+            joseph_pair(&mut fast, (&ph, s), &mut fast_e, (&peh, se), &k);
+            for (fast, dense) in [(&fast, &dense), (&fast_e, &dense_e)] {
+                let err = rel(fast, dense);
+                assert!(err < 1e-12, "relative difference {err:e}");
+                assert_eq!(fast, &fast.transpose(), "exactly symmetric");
+            }
         }
     }
 }

@@ -34,7 +34,7 @@ mod predict;
 mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
-use covariance::{PD_CHECK_EVERY, all_finite, joseph, positive_definite, times_row};
+use covariance::{PD_CHECK_EVERY, all_finite, joseph_pair, positive_definite, times_row};
 use disturbance::Disturbance;
 
 use super::lag::LagMatch;
@@ -278,11 +278,10 @@ impl Ekf {
         // The Joseph form even with the optimal gain (where it is `P - ph phᵀ/s` in exact
         // arithmetic): the scale's variance is tiny against `P[U, U]` after a gap, and the
         // short form would cancel catastrophically there.
-        joseph(&mut self.P, &k, &ph, s);
         // The same with `Pe` and the gain applied (not `Pe`'s own optimal gain).
         let peh = times_row(&self.Pe, h, nz);
         let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
-        joseph(&mut self.Pe, &k, &peh, se);
+        joseph_pair(&mut self.P, (&ph, s), &mut self.Pe, (&peh, se), &k);
         e * e / s
     }
 
