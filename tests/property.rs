@@ -594,14 +594,21 @@ fn the_pipeline_refuses_or_survives_pathological_batches_and_then_works_on_good_
 
 #[test]
 fn the_pipeline_reports_stuck_sensors_and_observer_restarts_and_nothing_on_good_data() {
-    // No false alarm on any built-in scenario (2 s each), checked every 10 ms.
+    // No false alarm on any built-in scenario (2 s each), checked every 10 ms; a force on
+    // the TCP is named only where the scenario has one (an impact, a cut).
     for name in builtin::NAMES {
-        let records = run(&scenario(name, 2.0, 1));
+        let s = scenario(name, 2.0, 1);
+        let records = run(&s);
         let mut axis = pipeline(guess(&records[0], [1.0; 4]));
         for chunk in records.chunks(100) {
             let batch: Vec<Sample> = chunk.iter().map(|r| r.sample).collect();
             axis.apply(&batch).unwrap();
-            assert!(axis.health().is_empty(), "{name}: {:?}", axis.health());
+            let unexpected: Vec<_> = axis
+                .health()
+                .into_iter()
+                .filter(|h| !matches!(h, HealthIssue::TcpForce { .. }) || s.tcp_forces.is_empty())
+                .collect();
+            assert!(unexpected.is_empty(), "{name}: {unexpected:?}");
         }
     }
     let records = run(&scenario("parked_prbs", 1.0, 2));

@@ -91,6 +91,11 @@ pub const OBSERVER_RESTART_INNOVATION_M: f64 = 1.0;
 /// How long an observer restart stays in the health report [s].
 pub const OBSERVER_RESTART_REPORTED_S: f64 = 1.0;
 
+/// A TCP force the EKF sees within this long of the accelerometer's last reported fault
+/// (stuck, sign, gain, unrelated) is that fault's doing — the filter re-syncing its TCP
+/// motion — and not named as a force [s].
+pub const TCP_FORCE_AFTER_SENSOR_FAULT_S: f64 = 0.5;
+
 /// A run of bit-identical readings of one channel.
 #[derive(Debug, Clone, Copy)]
 struct Repeat {
@@ -127,6 +132,8 @@ pub(super) struct HealthMonitor {
     observer_restarted_at: Option<f64>,
     /// Since when the EKF sees a force on the TCP, while it does.
     tcp_force_since: Option<f64>,
+    /// The last sample at which an accelerometer fault was reported.
+    acc_fault_t: Option<f64>,
     /// Readings a stuck channel repeats before it is reported.
     stuck_samples: u64,
 }
@@ -138,6 +145,7 @@ impl HealthMonitor {
             acc_check: AccelerometerCheck::new(ConsistencyConfig::default(), period_s),
             observer_restarted_at: None,
             tcp_force_since: None,
+            acc_fault_t: None,
             stuck_samples: (stuck_after_s / period_s).ceil().max(2.0) as u64,
         }
     }
@@ -148,6 +156,14 @@ impl HealthMonitor {
         Repeat::update(&mut self.repeats[1], s.ddy, s.t);
         if let Some(a) = s.ddy {
             self.acc_check.update(s.u, a);
+        }
+        let stuck = self.repeats[1].is_some_and(|r| r.samples >= self.stuck_samples);
+        let wrong = !matches!(
+            self.acc_check.verdict(),
+            Verdict::Undecided | Verdict::Consistent { .. }
+        );
+        if stuck || wrong {
+            self.acc_fault_t = Some(s.t);
         }
     }
 
@@ -193,7 +209,11 @@ impl HealthMonitor {
             Verdict::Undecided | Verdict::Consistent { .. } => {}
             verdict => issues.push(HealthIssue::Accelerometer { verdict }),
         }
-        if let Some(since_t) = self.tcp_force_since {
+        if let Some(since_t) = self.tcp_force_since
+            && self
+                .acc_fault_t
+                .is_none_or(|f| since_t > f + TCP_FORCE_AFTER_SENSOR_FAULT_S)
+        {
             issues.push(HealthIssue::TcpForce { since_t });
         }
         issues
