@@ -113,3 +113,15 @@ pub trait Identifier {
     /// The current estimate.
     fn estimate(&self) -> Estimate;
 }
+
+/// Leaving a state after `clear_s` of calm (`disturbed`, the EKF's TCP force): adds `dt` to
+/// `calm_s` when `calm`, starts it over otherwise; whether `clear_s` has been reached.
+pub(crate) fn calm_for(calm_s: &mut f64, calm: bool, dt: f64, clear_s: f64) -> bool {
+    if calm {
+        *calm_s += dt;
+        *calm_s >= clear_s
+    } else {
+        *calm_s = 0.0;
+        false
+    }
+}

@@ -157,12 +157,9 @@ impl HealthMonitor {
         if let Some(a) = s.ddy {
             self.acc_check.update(s.u, a);
         }
-        let stuck = self.repeats[1].is_some_and(|r| r.samples >= self.stuck_samples);
-        let wrong = !matches!(
-            self.acc_check.verdict(),
-            Verdict::Undecided | Verdict::Consistent { .. }
-        );
-        if stuck || wrong {
+        // A wrong verdict lasts its check's memory (seconds), so it is asked for when a TCP
+        // force begins ([`Self::tcp_force`]), not every sample.
+        if self.repeats[1].is_some_and(|r| r.samples >= self.stuck_samples) {
             self.acc_fault_t = Some(s.t);
         }
     }
@@ -185,6 +182,12 @@ impl HealthMonitor {
             self.tcp_force_since = None;
         } else if self.tcp_force_since.is_none() {
             self.tcp_force_since = Some(t);
+            if !matches!(
+                self.acc_check.verdict(),
+                Verdict::Undecided | Verdict::Consistent { .. }
+            ) {
+                self.acc_fault_t = Some(t);
+            }
         }
     }
 
@@ -205,11 +208,15 @@ impl HealthMonitor {
         {
             issues.push(HealthIssue::ObserverRestarted { t });
         }
-        match self.acc_check.verdict() {
-            Verdict::Undecided | Verdict::Consistent { .. } => {}
-            verdict => issues.push(HealthIssue::Accelerometer { verdict }),
-        }
+        let acc_wrong = match self.acc_check.verdict() {
+            Verdict::Undecided | Verdict::Consistent { .. } => false,
+            verdict => {
+                issues.push(HealthIssue::Accelerometer { verdict });
+                true
+            }
+        };
         if let Some(since_t) = self.tcp_force_since
+            && !acc_wrong
             && self
                 .acc_fault_t
                 .is_none_or(|f| since_t > f + TCP_FORCE_AFTER_SENSOR_FAULT_S)

@@ -2,8 +2,19 @@
 //! TCP-force state (`docs/model.md` §7.6, §12.4).
 
 use super::{Ekf, MU, sq};
+use crate::ident::calm_for;
 
 impl Ekf {
+    /// The parameters back to the older remembered consistent state (the newer one may
+    /// already hold the first samples of what the innovations now show).
+    fn back_to_consistent(&mut self) {
+        if let Some(good) = self.older_good.or(self.last_good) {
+            self.restore_parameters(&good, 1.0);
+            self.last_good = Some(good);
+            self.older_good = None;
+        }
+    }
+
     /// Follows the mean NIS into and out of the `disturbed` state: in, the parameters go
     /// back to the older remembered consistent state (the newer one may already hold the
     /// disturbance's first samples) and are held; out after `disturbed_clear_s` of
@@ -19,19 +30,13 @@ impl Ekf {
             if self.nis > p.disturbed_nis_above || outlier {
                 self.disturbed = true;
                 self.calm_s = 0.0;
-                if let Some(good) = self.older_good.or(self.last_good) {
-                    self.restore_parameters(&good, 1.0);
-                    self.last_good = Some(good);
-                    self.older_good = None;
-                }
-            }
-        } else if self.nis < p.disturbed_nis_below && !outlier {
-            self.calm_s += dt;
-            if self.calm_s >= p.disturbed_clear_s {
-                self.disturbed = false;
+                self.back_to_consistent();
             }
         } else {
-            self.calm_s = 0.0;
+            let calm = self.nis < p.disturbed_nis_below && !outlier;
+            if calm_for(&mut self.calm_s, calm, dt, p.disturbed_clear_s) {
+                self.disturbed = false;
+            }
         }
     }
 
@@ -61,24 +66,16 @@ impl Ekf {
                 // The accelerometer's outlier is explained: not a disturbance of the slide.
                 self.outlier = false;
                 self.nis = self.nis_scale;
-                if let Some(good) = self.older_good.or(self.last_good) {
-                    self.restore_parameters(&good, 1.0);
-                    self.last_good = Some(good);
-                    self.older_good = None;
-                }
+                self.back_to_consistent();
                 self.ratio_var = self.Pe[(MU, MU)];
             }
             return;
         }
         let walk = self.cfg.random_walk_per_sqrt_s.to_array()[MU - 4];
         self.ratio_var += sq(walk) * dt;
-        if self.nis_acc < p.disturbed_nis_below && !acc_outlier {
-            self.tcp_calm_s += dt;
-            if self.tcp_calm_s >= p.disturbed_clear_s {
-                self.tcp_force = false;
-            }
-        } else {
-            self.tcp_calm_s = 0.0;
+        let calm = self.nis_acc < p.disturbed_nis_below && !acc_outlier;
+        if calm_for(&mut self.tcp_calm_s, calm, dt, p.disturbed_clear_s) {
+            self.tcp_force = false;
         }
     }
 

@@ -311,13 +311,11 @@ impl Rls {
                     self.older_good = None;
                 }
             }
-        } else if self.residual_ratio < cfg.disturbed_ratio_below {
-            self.calm_s += self.period;
-            if self.calm_s >= cfg.disturbed_clear_s {
+        } else {
+            let calm = self.residual_ratio < cfg.disturbed_ratio_below;
+            if crate::ident::calm_for(&mut self.calm_s, calm, self.period, cfg.disturbed_clear_s) {
                 self.disturbed = false;
             }
-        } else {
-            self.calm_s = 0.0;
         }
     }
 
