@@ -90,6 +90,16 @@ enum Command {
         /// Log as JSON lines instead of text.
         #[arg(long)]
         log_json: bool,
+        /// Be a worker of a flexid cluster on these NATS JetStream servers (comma-separated,
+        /// e.g. nats://10.0.0.1:4222,nats://10.0.0.2:4222): samples also arrive on
+        /// flexid.samples.<axis>, axes are created cluster-wide, parameters go out on
+        /// flexid.params.<axis>. Without it: a single process.
+        #[arg(long, value_name = "URL[,URL…]", env = "FLEXID_NATS")]
+        nats: Option<String>,
+        /// The worker's name in the cluster (its durable consumer is flexid_<NAME>); a
+        /// worker restarted with the same name goes on where it stopped.
+        #[arg(long, value_name = "NAME", env = "FLEXID_WORKER", requires = "nats")]
+        worker: Option<String>,
         #[command(flatten)]
         access: cli::AccessArgs,
     },
@@ -189,15 +199,28 @@ fn run(command: Command) -> Result<(), BoxError> {
             bind,
             db,
             log_json,
+            nats,
+            worker,
             access,
         } => {
             init_logging(log_json, "info");
             let cfg = access.config(bind, Some(db))?;
+            let cluster = nats
+                .map(|urls| {
+                    flexid::service::cluster::ClusterConfig::new(
+                        &urls,
+                        worker.as_deref().unwrap_or("flexid"),
+                    )
+                })
+                .transpose()?;
             runtime()?.block_on(async move {
                 flexid::service::ignore_file_size_signal();
                 // Before "serving": a SIGTERM from then on is a clean shutdown.
                 let shutdown = flexid::service::shutdown_signal();
                 let state = tokio::task::spawn_blocking(move || cfg.open_state()).await??;
+                if let Some(c) = cluster {
+                    flexid::service::cluster::start(state.clone(), c).await?;
+                }
                 let listener = tokio::net::TcpListener::bind(bind)
                     .await
                     .map_err(|e| format!("cannot listen on {bind}: {e}"))?;

@@ -60,6 +60,10 @@ pub struct Axis {
     /// The column mapping of its CSV bodies (the creation's `columns`), where a request
     /// gives none.
     pub columns: Option<ColumnMap>,
+    /// The stream sequence of the last message applied to it (a worker of a cluster,
+    /// [`super::cluster`]; 0: none), moved under the `ingest` lock with the samples it
+    /// brought, so that a snapshot carries the sequence its samples cover.
+    pub stream_seq: AtomicU64,
 }
 
 /// Figures of an axis published by the ingest side (after each chunk applied), so that
@@ -232,6 +236,7 @@ impl Axis {
             queue: tokio::sync::Semaphore::new(limits.queue_depth),
             metrics: Default::default(),
             page_history: Default::default(),
+            stream_seq: AtomicU64::new(0),
         })
     }
 
@@ -270,6 +275,13 @@ impl Axis {
         *self.stored.lock()? = (0, 0);
         *self.truth.lock()? = None;
         self.page_history.lock()?.rewind(snapshot.map(|s| s.t));
+        let seq = snapshot
+            .and_then(|s| s.record.as_ref())
+            .and_then(|r| r.stream_seq);
+        // An axis restored without a sequence keeps the one it was created at.
+        if let Some(seq) = seq {
+            self.stream_seq.store(seq, Ordering::Release);
+        }
         Ok(())
     }
 
@@ -355,6 +367,21 @@ impl Axis {
 /// and deletes are ordered by the service's lifecycle lock; the store row is written before
 /// the axis is served.
 pub fn create(st: &AppState, req: &CreateAxis) -> Result<AxisSummary, ApiError> {
+    create_at(st, req, 0)
+}
+
+/// Checks a creation request as [`create`] would, without creating anything.
+pub fn check(req: &CreateAxis) -> Result<(), ApiError> {
+    pipeline_config(req, None).map(|_| ())
+}
+
+/// [`create`], the axis taking the messages of its stream after sequence `stream_seq`
+/// only (a worker of a cluster: what was published before the axis existed is not its).
+pub fn create_at(
+    st: &AppState,
+    req: &CreateAxis,
+    stream_seq: u64,
+) -> Result<AxisSummary, ApiError> {
     let cfg = pipeline_config(req, None)?;
     let _life = st.lifecycle.lock().map_err(ApiError::internal)?;
     let axes = st.axes.read().map_err(ApiError::internal)?;
@@ -377,6 +404,7 @@ pub fn create(st: &AppState, req: &CreateAxis) -> Result<AxisSummary, ApiError> 
     let config_json = serde_json::to_string(req).map_err(ApiError::internal)?;
     let generation = st.store.add_axis(&req.id, &config_json)?;
     let axis = Arc::new(Axis::new(req, cfg, &st.limits, generation)?);
+    axis.stream_seq.store(stream_seq, Ordering::Release);
     let summary = axis.summary()?;
     st.axes
         .write()
@@ -422,6 +450,53 @@ pub fn apply_now(
 ) -> Result<Outcome, ApiError> {
     let _span = tracing::info_span!("axis", axis = %axis.id).entered();
     let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
+    apply_locked(st, axis, batch, delivery, truth)
+}
+
+/// What a message of the stream did to an axis ([`apply_sequenced`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Sequenced {
+    /// Applied (or refused whole: `rejection`); the axis's sequence moved to the
+    /// message's.
+    Done(Outcome),
+    /// The axis already holds this message (its sequence is past it): nothing done.
+    Duplicate {
+        /// The axis's sequence.
+        at: u64,
+    },
+}
+
+/// Applies the samples of the stream's message `seq` whole ([`Delivery::Batch`]) and moves
+/// the axis's [`Axis::stream_seq`] to `seq`, both under the `ingest` lock (call from a
+/// blocking context): a snapshot holds the samples and the sequence they reach, or neither.
+/// A message at or before the axis's sequence is a [`Sequenced::Duplicate`] and changes
+/// nothing; a batch refused whole moves the sequence too (it is consumed: refused again on
+/// a replay).
+pub fn apply_sequenced(
+    st: &AppState,
+    axis: &Axis,
+    batch: &[Sample],
+    seq: u64,
+) -> Result<Sequenced, ApiError> {
+    let _span = tracing::info_span!("axis", axis = %axis.id).entered();
+    let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
+    let at = axis.stream_seq.load(Ordering::Acquire);
+    if seq <= at {
+        return Ok(Sequenced::Duplicate { at });
+    }
+    let out = apply_locked(st, axis, batch, Delivery::Batch, None)?;
+    axis.stream_seq.store(seq, Ordering::Release);
+    Ok(Sequenced::Done(out))
+}
+
+/// [`apply_now`] with the `ingest` lock held.
+fn apply_locked(
+    st: &AppState,
+    axis: &Axis,
+    batch: &[Sample],
+    delivery: Delivery,
+    truth: Option<Truth>,
+) -> Result<Outcome, ApiError> {
     // A batch is checked whole first (all or nothing); then batch and stream alike are
     // applied in chunks, the pipeline's lock let go between two, so that readers and a
     // delete wait for one chunk at most.
@@ -532,10 +607,13 @@ pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<()
         let all = p.tracker().alarms();
         let alarms = all[(stored.1 as usize).min(all.len())..].to_vec();
         let swaps: Vec<_> = swaps.iter().map(|s| (s.t, s.version, s.params)).collect();
+        let mut record = SnapshotRecord::of(&p);
+        let seq = axis.stream_seq.load(Ordering::Acquire);
+        record.stream_seq = (seq > 0).then_some(seq);
         (
             samples,
             t,
-            SnapshotRecord::of(&p),
+            record,
             swaps,
             alarms,
             (swaps_total, all.len() as u64),

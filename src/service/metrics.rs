@@ -301,3 +301,86 @@ pub fn render(m: &Metrics, axes: &[(String, &AxisMetrics, AxisGauges)]) -> Strin
     let _ = writeln!(out, "flexid_axes {}", axes.len());
     out
 }
+
+/// Renders a worker's figures (`flexid serve --nats`).
+pub fn render_cluster(f: &super::cluster::Figures) -> String {
+    let mut out = String::new();
+    let header = |out: &mut String, name: &str, kind: &str, help: &str| {
+        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+    };
+    let worker = label(&f.worker);
+    header(
+        &mut out,
+        "flexid_cluster_owned_axes",
+        "gauge",
+        "Axes this worker applies the samples of.",
+    );
+    let _ = writeln!(
+        out,
+        "flexid_cluster_owned_axes{{worker=\"{worker}\"}} {}",
+        f.axes.len()
+    );
+    let counters = [
+        (
+            "flexid_cluster_messages_applied_total",
+            "Messages of flexid.samples.* whose samples were applied (then acknowledged).",
+            f.applied,
+        ),
+        (
+            "flexid_cluster_messages_unknown_axis_total",
+            "Messages for an axis this worker does not have (logged, acknowledged, not applied).",
+            f.unknown_axis,
+        ),
+        (
+            "flexid_cluster_messages_duplicate_total",
+            "Messages delivered again that the axis already held (acknowledged, not applied again).",
+            f.duplicates,
+        ),
+        (
+            "flexid_cluster_params_published_total",
+            "Parameter documents published on flexid.params.*.",
+            f.params_published,
+        ),
+    ];
+    for (name, help, v) in counters {
+        header(&mut out, name, "counter", help);
+        let _ = writeln!(out, "{name}{{worker=\"{worker}\"}} {v}");
+    }
+    header(
+        &mut out,
+        "flexid_cluster_messages_refused_total",
+        "counter",
+        "Messages refused (terminated, never delivered again), by the wire code of the reason.",
+    );
+    for (reason, n) in &f.refused {
+        let _ = writeln!(
+            out,
+            "flexid_cluster_messages_refused_total{{worker=\"{worker}\",reason=\"{reason}\"}} {n}"
+        );
+    }
+    header(
+        &mut out,
+        "flexid_cluster_consumer_pending",
+        "gauge",
+        "The consumer's lag: messages in the stream not yet delivered to this worker (as the last delivery said).",
+    );
+    let _ = writeln!(
+        out,
+        "flexid_cluster_consumer_pending{{worker=\"{worker}\"}} {}",
+        f.pending
+    );
+    header(
+        &mut out,
+        "flexid_cluster_axis_stream_seq",
+        "gauge",
+        "The stream sequence of the last message applied to the axis.",
+    );
+    for (id, seq) in &f.axes {
+        let _ = writeln!(
+            out,
+            "flexid_cluster_axis_stream_seq{{axis=\"{}\"}} {seq}",
+            label(id)
+        );
+    }
+    out
+}

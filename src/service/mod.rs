@@ -12,6 +12,7 @@
 pub mod api;
 pub mod auth;
 pub mod axis;
+pub mod cluster;
 pub mod conn;
 pub mod demo;
 pub mod error;
@@ -148,6 +149,9 @@ pub struct AppState {
     pub metrics: metrics::Metrics,
     /// The exclusive hold of the store (the binary's; absent in memory or in tests).
     pub lock: Option<StoreLock>,
+    /// The cluster this process is a worker of (`flexid serve --nats`); unset: a single
+    /// process.
+    pub cluster: std::sync::OnceLock<Arc<cluster::Cluster>>,
 }
 
 /// Settings of `flexid serve`.
@@ -287,6 +291,7 @@ impl AppState {
             token,
             metrics: metrics::Metrics::default(),
             lock,
+            cluster: std::sync::OnceLock::new(),
         });
         for stored in state.store.axes()? {
             let snapshot = state.store.last_snapshot(&stored.id)?;
@@ -367,6 +372,14 @@ pub async fn serve(
         .unwrap_or_default();
     for task in simulations {
         let _ = task.await;
+    }
+    // A worker stops taking messages: the one being applied is acknowledged, the others
+    // stay in the stream for the next start.
+    if let Some(c) = state.cluster.get() {
+        c.stop(std::time::Duration::from_secs_f64(
+            state.limits.shutdown_grace_s,
+        ))
+        .await;
     }
     let s = state.clone();
     let failed = tokio::task::spawn_blocking(move || {

@@ -106,6 +106,10 @@ pub struct SnapshotRecord {
     pub ekf: Option<ModalRecord>,
     /// The RLS's parameters, when it runs.
     pub rls: Option<ModalRecord>,
+    /// The stream sequence of the last message its samples include (a worker of a
+    /// cluster): where a replay of the stream resumes. Absent in single-process mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stream_seq: Option<u64>,
 }
 
 /// A row of before [`SnapshotRecord`]: the `/parameters` document (only what restoring
@@ -146,6 +150,7 @@ impl SnapshotRecord {
             observer_version: set.version,
             ekf: modal(p.ekf()),
             rls: modal(p.rls()),
+            stream_seq: None,
         }
     }
 
@@ -163,6 +168,7 @@ impl SnapshotRecord {
                     observer_version: old.observer.version,
                     ekf: old.ekf,
                     rls: old.rls,
+                    stream_seq: None,
                 })
             }
         }
@@ -521,9 +527,18 @@ mod tests {
             observer_version: 7,
             ekf: Some(ModalRecord::from(&p)),
             rls: None,
+            stream_seq: None,
         };
         let text = serde_json::to_string(&r).unwrap();
         assert_eq!(SnapshotRecord::read(&text).unwrap(), r);
+        // A worker's record carries the stream sequence its samples reach.
+        let seq = SnapshotRecord {
+            stream_seq: Some(4711),
+            ..r.clone()
+        };
+        let text = serde_json::to_string(&seq).unwrap();
+        assert!(text.contains("\"stream_seq\":4711"), "{text}");
+        assert_eq!(SnapshotRecord::read(&text).unwrap(), seq);
         // What a row held before records: the `/parameters` document.
         let old = r#"{"axis":"a","samples":20000,"t":1.9999,"active":"ekf",
             "ekf":{"status":"converged","wn_rad_s":251.3,"fn_hz":40.0,"xi":0.06,"m1_kg":40.0,"mu":0.8,"m2_kg":32.0,

@@ -31,7 +31,10 @@ pub async fn get_metrics(State(st): State<Arc<AppState>>) -> Result<Response, Ap
             (a.id.clone(), &a.metrics, g)
         })
         .collect();
-    let text = crate::service::metrics::render(&st.metrics, &gauges);
+    let mut text = crate::service::metrics::render(&st.metrics, &gauges);
+    if let Some(c) = st.cluster.get() {
+        text.push_str(&crate::service::metrics::render_cluster(&c.figures(&st)));
+    }
     Ok((
         [(
             axum::http::header::CONTENT_TYPE,
@@ -50,6 +53,10 @@ pub async fn create_axis(
     let body = super::whole_body(&st, body).await?;
     let req: CreateAxis = serde_json::from_slice(&body)
         .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("axis: {e}")))?;
+    if let Some(c) = st.cluster.get() {
+        let summary = crate::service::cluster::axes::create(&st, c, req).await?;
+        return Ok((StatusCode::CREATED, Json(summary)));
+    }
     let summary = tokio::task::spawn_blocking(move || axis::create(&st, &req))
         .await
         .map_err(ApiError::internal)??;
@@ -77,6 +84,10 @@ pub async fn delete_axis(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
+    if let Some(c) = st.cluster.get() {
+        crate::service::cluster::axes::delete(&st, c, id).await?;
+        return Ok(StatusCode::NO_CONTENT);
+    }
     tokio::task::spawn_blocking(move || axis::delete(&st, &id))
         .await
         .map_err(ApiError::internal)??;

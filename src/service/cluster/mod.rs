@@ -1,0 +1,419 @@
+//! A worker of a flexid cluster on NATS JetStream (`flexid serve --nats URL[,URL…]`,
+//! issue 16's first step).
+//!
+//! - Samples for axis `<axis>` arrive on `flexid.samples.<axis>` (the stream
+//!   [`STREAM`], created if absent: file storage, `min(3, cluster size)` replicas). The
+//!   worker's durable pull consumer ([`ingest`]) hands each message to its axis, where it
+//!   goes through the service's one ingestion path ([`super::axis::apply_sequenced`]: the
+//!   body decoded by [`super::ingest`], applied whole, the axis's stream sequence moved
+//!   with it); the message is acknowledged after that, a refused one terminated (the reason
+//!   logged and counted), a message for no axis counted and acknowledged.
+//! - Axes are created cluster-wide: `POST /v1/axes` on a worker writes the creation
+//!   request into the KV bucket [`AXES_BUCKET`] and every worker watching it creates the
+//!   axis locally ([`axes`]); `DELETE` removes the entry and the axis everywhere.
+//! - Parameters go out on `flexid.params.<axis>` (the `/parameters` body) once a second
+//!   and after every message that swapped the observer ([`params`]).
+//!
+//! Not yet: leases (every worker applies every sample of every axis, each with its own
+//! consumer), failover, replay from a snapshot's sequence, MQTT, credentials and TLS
+//! settings (a `tls://` URL is handed to the client as it is).
+//!
+//! Architecture invariant: only this module knows NATS; what crosses the wire is in
+//! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
+//! the service.
+
+pub mod axes;
+pub mod ingest;
+pub mod params;
+pub mod wire;
+
+use super::AppState;
+use super::error::{ApiError, ErrorCode};
+use async_nats::jetstream;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// The JetStream stream of the samples.
+pub const STREAM: &str = "FLEXID_SAMPLES";
+/// The subjects of the samples: `flexid.samples.<axis>`.
+pub const SAMPLES_PREFIX: &str = "flexid.samples.";
+/// The subjects of the parameters: `flexid.params.<axis>`.
+pub const PARAMS_PREFIX: &str = "flexid.params.";
+/// The KV bucket of the axes' creation requests, by axis id.
+pub const AXES_BUCKET: &str = "flexid_axes";
+
+/// How a worker joins the cluster.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClusterConfig {
+    /// The NATS servers (`nats://host:port`, `tls://…`), any of the cluster's.
+    pub urls: Vec<String>,
+    /// The worker's name: its durable consumer is `flexid_<name>`. A worker restarted
+    /// with the same name continues where its consumer stood.
+    pub worker: String,
+}
+
+impl ClusterConfig {
+    /// `--nats a,b,c` and `--worker NAME`, checked.
+    pub fn new(urls: &str, worker: &str) -> Result<Self, String> {
+        let urls: Vec<String> = urls
+            .split(',')
+            .map(str::trim)
+            .filter(|u| !u.is_empty())
+            .map(String::from)
+            .collect();
+        if urls.is_empty() {
+            return Err("--nats: give at least one URL, e.g. nats://127.0.0.1:4222".into());
+        }
+        if !(1..=32).contains(&worker.len())
+            || !worker
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(format!(
+                "--worker '{worker}': 1 to 32 characters from A-Z a-z 0-9 - _"
+            ));
+        }
+        Ok(Self {
+            urls,
+            worker: worker.to_string(),
+        })
+    }
+
+    /// The worker's durable consumer.
+    pub fn consumer(&self) -> String {
+        format!("flexid_{}", self.worker)
+    }
+}
+
+/// Whether `id` (a valid axis id) is also the tail of a NATS subject and a KV key: no
+/// empty token (a leading, trailing or doubled `.`).
+pub fn subject_safe(id: &str) -> bool {
+    !id.is_empty() && id.split('.').all(|t| !t.is_empty())
+}
+
+/// Completes once the service closes (a `()`, so that no guard of the channel is held
+/// across the `select!` it ends).
+pub async fn closed(closing: &mut tokio::sync::watch::Receiver<bool>) {
+    let _ = closing.wait_for(|c| *c).await;
+}
+
+/// The counters of a worker, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct ClusterMetrics {
+    /// Messages whose samples were applied.
+    pub applied: AtomicU64,
+    /// Messages refused, by the wire code of the reason (`malformed_record`,
+    /// `time_not_increasing`, `unsupported_media_type`…).
+    pub refused: Mutex<BTreeMap<&'static str, u64>>,
+    /// Messages for an axis this worker does not have (logged, acknowledged).
+    pub unknown_axis: AtomicU64,
+    /// Messages the axis already held (a redelivery): acknowledged, not applied again.
+    pub duplicates: AtomicU64,
+    /// Messages published to the consumer and not yet delivered to it, as the last
+    /// message delivered said (`num_pending`).
+    pub pending: AtomicU64,
+    /// Parameter documents published.
+    pub params_published: AtomicU64,
+}
+
+impl ClusterMetrics {
+    /// Counts a message refused for `code`.
+    pub fn refuse(&self, code: ErrorCode) {
+        if let Ok(mut m) = self.refused.lock() {
+            *m.entry(code.as_str()).or_default() += 1;
+        }
+    }
+}
+
+/// A worker's hold on the cluster.
+pub struct Cluster {
+    /// How it joined.
+    pub config: ClusterConfig,
+    /// The connection.
+    pub client: async_nats::Client,
+    /// JetStream on it.
+    pub js: jetstream::Context,
+    /// The axes bucket.
+    pub axes: jetstream::kv::Store,
+    /// The replicas of the stream and the bucket.
+    pub replicas: usize,
+    /// Its counters.
+    pub metrics: ClusterMetrics,
+    tasks: Mutex<Vec<tokio::task::JoinHandle<()>>>,
+}
+
+/// A NATS failure as the API answers it: 503 `store_unavailable` (the cluster is where a
+/// worker keeps its axes).
+pub fn unavailable(what: &str, e: impl std::fmt::Display) -> ApiError {
+    ApiError::new(
+        ErrorCode::StoreUnavailable,
+        format!("the cluster could not {what}: {e}"),
+    )
+}
+
+/// Joins the cluster: connects, creates the stream and the bucket where absent, then
+/// starts the axes watcher, the consumer and the parameter publisher. A cluster that
+/// cannot be reached fails here, at start.
+pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Cluster>, String> {
+    let client = async_nats::ConnectOptions::new()
+        .name(format!("flexid worker {}", config.worker))
+        .connection_timeout(Duration::from_secs(5))
+        .connect(config.urls.as_slice())
+        .await
+        .map_err(|e| format!("cannot reach NATS at {}: {e}", config.urls.join(",")))?;
+    let js = jetstream::new(client.clone());
+    let replicas = ensure_stream(&client, &js).await?;
+    let axes = ensure_bucket(&js, replicas).await?;
+    let cluster = Arc::new(Cluster {
+        config,
+        client,
+        js,
+        axes,
+        replicas,
+        metrics: ClusterMetrics::default(),
+        tasks: Mutex::new(vec![]),
+    });
+    st.cluster
+        .set(cluster.clone())
+        .map_err(|_| "this service already has a cluster".to_string())?;
+    // The axes first: a message for an axis the bucket holds finds it.
+    let watcher = axes::watch(st.clone(), cluster.clone()).await?;
+    let consumer = ingest::start(st.clone(), cluster.clone()).await?;
+    let publisher = tokio::spawn(params::publish_every_second(st.clone(), cluster.clone()));
+    if let Ok(mut t) = cluster.tasks.lock() {
+        t.extend([watcher, consumer, publisher]);
+    }
+    tracing::info!(
+        worker = %cluster.config.worker,
+        consumer = %cluster.config.consumer(),
+        replicas,
+        "joined the cluster"
+    );
+    Ok(cluster)
+}
+
+impl Cluster {
+    /// Stops taking messages (at shutdown, once `closing` is set): the message being
+    /// applied finishes and is acknowledged, the others stay in the stream. Waits at most
+    /// `grace`.
+    pub async fn stop(&self, grace: Duration) {
+        let tasks: Vec<_> = self
+            .tasks
+            .lock()
+            .map(|mut t| t.drain(..).collect())
+            .unwrap_or_default();
+        let all = futures_util::future::join_all(tasks);
+        if tokio::time::timeout(grace, all).await.is_err() {
+            tracing::warn!("the cluster's tasks did not stop within the grace");
+        }
+        if let Err(e) = self.client.flush().await {
+            tracing::warn!(error = %e, "could not flush the NATS connection");
+        }
+    }
+
+    /// The figures of `/metrics`.
+    pub fn figures(&self, st: &AppState) -> Figures {
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let m = &self.metrics;
+        let axes: Vec<(String, u64)> = st
+            .axes
+            .read()
+            .map(|a| {
+                a.values()
+                    .map(|x| (x.id.clone(), x.stream_seq.load(Ordering::Relaxed)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        Figures {
+            worker: self.config.worker.clone(),
+            applied: get(&m.applied),
+            refused: m
+                .refused
+                .lock()
+                .map(|r| r.iter().map(|(k, v)| (*k, *v)).collect())
+                .unwrap_or_default(),
+            unknown_axis: get(&m.unknown_axis),
+            duplicates: get(&m.duplicates),
+            pending: get(&m.pending),
+            params_published: get(&m.params_published),
+            axes,
+        }
+    }
+}
+
+/// What `/metrics` shows of a worker.
+#[derive(Debug, Clone, Default)]
+pub struct Figures {
+    /// The worker's name.
+    pub worker: String,
+    /// Messages applied.
+    pub applied: u64,
+    /// Messages refused, by reason.
+    pub refused: Vec<(&'static str, u64)>,
+    /// Messages for no axis.
+    pub unknown_axis: u64,
+    /// Redelivered messages already applied.
+    pub duplicates: u64,
+    /// The consumer's lag: messages not yet delivered to it.
+    pub pending: u64,
+    /// Parameter documents published.
+    pub params_published: u64,
+    /// The axes this worker applies samples to, with the stream sequence each reached.
+    pub axes: Vec<(String, u64)>,
+}
+
+/// Whether a JetStream error is "not found" (stream 10059, consumer 10014).
+fn not_found(e: &jetstream::Error) -> bool {
+    matches!(e.code(), 10059 | 10014) || e.code() == 404
+}
+
+/// The servers of the cluster the client is connected to, as its INFO says (the client
+/// URLs of every server of the cluster; a lone server has no cluster).
+fn cluster_size(info: &async_nats::ServerInfo) -> usize {
+    if info.cluster.is_none() {
+        return 1;
+    }
+    let mut urls: Vec<&str> = info.connect_urls.iter().map(String::as_str).collect();
+    urls.sort_unstable();
+    urls.dedup();
+    urls.len().max(1)
+}
+
+/// JetStream's "insufficient resources" (10023) and "replicas > 1 not supported in
+/// non-clustered mode" (10074): fewer servers than replicas asked for.
+fn too_few_servers(e: &jetstream::Error) -> bool {
+    matches!(e.code(), 10023 | 10074)
+}
+
+/// The samples stream, created if absent (`min(3, cluster size)` replicas, fewer if the
+/// cluster says it has fewer servers with JetStream); its replicas.
+async fn ensure_stream(
+    client: &async_nats::Client,
+    js: &jetstream::Context,
+) -> Result<usize, String> {
+    use jetstream::context::{CreateStreamErrorKind, GetStreamErrorKind};
+    let subject = format!("{SAMPLES_PREFIX}>");
+    match js.get_stream(STREAM).await {
+        Ok(mut s) => {
+            let info = s
+                .info()
+                .await
+                .map_err(|e| format!("stream {STREAM}: {e}"))?;
+            if !info.config.subjects.contains(&subject) {
+                return Err(format!(
+                    "the stream {STREAM} exists without the subjects {subject} (it has {:?}); \
+                     fix or delete it",
+                    info.config.subjects
+                ));
+            }
+            return Ok(info.config.num_replicas);
+        }
+        Err(e) => match e.kind() {
+            GetStreamErrorKind::JetStream(j) if not_found(&j) => {}
+            _ => return Err(format!("stream {STREAM}: {e} (is JetStream enabled?)")),
+        },
+    }
+    let size = cluster_size(&client.server_info());
+    let mut replicas = size.min(3);
+    loop {
+        let config = jetstream::stream::Config {
+            name: STREAM.to_string(),
+            subjects: vec![subject.clone()],
+            storage: jetstream::stream::StorageType::File,
+            num_replicas: replicas,
+            description: Some("flexid: the samples of every axis".into()),
+            ..Default::default()
+        };
+        match js.create_stream(config).await {
+            Ok(_) => {
+                tracing::info!(
+                    stream = STREAM,
+                    replicas,
+                    cluster_size = size,
+                    "stream created"
+                );
+                return Ok(replicas);
+            }
+            Err(e) => match e.kind() {
+                // Created meanwhile by another worker.
+                CreateStreamErrorKind::JetStream(j) if j.code() == 10058 => {
+                    let mut s = js
+                        .get_stream(STREAM)
+                        .await
+                        .map_err(|e| format!("stream {STREAM}: {e}"))?;
+                    let info = s
+                        .info()
+                        .await
+                        .map_err(|e| format!("stream {STREAM}: {e}"))?;
+                    return Ok(info.config.num_replicas);
+                }
+                CreateStreamErrorKind::JetStream(j) if too_few_servers(&j) && replicas > 1 => {
+                    tracing::warn!(replicas, error = %e, "the cluster cannot hold this many replicas; one fewer");
+                    replicas -= 1;
+                }
+                _ => return Err(format!("cannot create the stream {STREAM}: {e}")),
+            },
+        }
+    }
+}
+
+/// The axes bucket, created if absent. Its stream is made here as the client's
+/// `create_key_value` would (`KV_<bucket>` on `$KV.<bucket>.>`, rollups, direct gets, one
+/// value per key): that call first asks for the account's limits, whose answer from a
+/// 2.9 server (Debian's) the client cannot read.
+async fn ensure_bucket(
+    js: &jetstream::Context,
+    replicas: usize,
+) -> Result<jetstream::kv::Store, String> {
+    if let Ok(kv) = js.get_key_value(AXES_BUCKET).await {
+        return Ok(kv);
+    }
+    let created = js
+        .create_stream(jetstream::stream::Config {
+            name: format!("KV_{AXES_BUCKET}"),
+            description: Some("flexid: the creation request of every axis, by id".into()),
+            subjects: vec![format!("$KV.{AXES_BUCKET}.>")],
+            max_messages_per_subject: 1,
+            storage: jetstream::stream::StorageType::File,
+            allow_rollup: true,
+            deny_delete: true,
+            allow_direct: true,
+            discard: jetstream::stream::DiscardPolicy::New,
+            num_replicas: replicas,
+            ..Default::default()
+        })
+        .await;
+    if let Err(e) = created {
+        // Created meanwhile by another worker?
+        tracing::debug!(error = %e, "bucket stream not created; reading it");
+    }
+    js.get_key_value(AXES_BUCKET)
+        .await
+        .map_err(|e| format!("cannot create the KV bucket {AXES_BUCKET}: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_needs_a_url_and_a_plain_worker_name() {
+        let c = ClusterConfig::new("nats://a:1, nats://b:2,", "w-1").unwrap();
+        assert_eq!(c.urls, ["nats://a:1", "nats://b:2"]);
+        assert_eq!(c.consumer(), "flexid_w-1");
+        assert!(ClusterConfig::new(" , ", "w").is_err());
+        assert!(ClusterConfig::new("nats://a:1", "a.b").is_err());
+        assert!(ClusterConfig::new("nats://a:1", "").is_err());
+    }
+
+    #[test]
+    fn an_id_is_a_subject_when_no_token_is_empty() {
+        assert!(subject_safe("x1"));
+        assert!(subject_safe("machine-3.x"));
+        for bad in [".x", "x.", "a..b", ""] {
+            assert!(!subject_safe(bad), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,422 @@
+//! Issue 16, first step: `flexid serve --nats` on a real three-node NATS JetStream cluster
+//! (three `nats-server` processes on loopback, routes between them, a temporary directory
+//! each), the real binary as worker.
+//!
+//! Without `nats-server` on PATH the test says so and passes, unless `FLEXID_NATS_TEST`
+//! is set (CI sets it): then a missing server fails it.
+
+mod common;
+
+use async_nats::jetstream;
+use common::{Child, Served, binary, csv, get_json, serve_command, spawn_served, temp_db};
+use flexid::Sample;
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Whether the test can run: `nats-server` on PATH. Missing, it is a skip (said on stderr)
+/// unless `FLEXID_NATS_TEST` is set, when it is a failure.
+fn nats_server_available() -> bool {
+    let found = std::process::Command::new("nats-server")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(
+            std::env::var_os("FLEXID_NATS_TEST").is_none(),
+            "FLEXID_NATS_TEST is set but nats-server is not on PATH (apt-get install nats-server)"
+        );
+        eprintln!(
+            "SKIPPED tests/nats.rs: nats-server is not on PATH (apt-get install nats-server; \
+             set FLEXID_NATS_TEST=1 to make its absence a failure)"
+        );
+    }
+    found
+}
+
+/// A free loopback port (bound, then let go).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Three `nats-server`s with JetStream, routed to each other, stopped when dropped.
+struct NatsCluster {
+    urls: Vec<String>,
+    _nodes: Vec<Child>,
+    dir: PathBuf,
+}
+
+impl NatsCluster {
+    fn start(dir: &Path) -> Self {
+        let client: Vec<u16> = (0..3).map(|_| free_port()).collect();
+        let routes: Vec<u16> = (0..3).map(|_| free_port()).collect();
+        let all_routes = routes
+            .iter()
+            .map(|p| format!("nats://127.0.0.1:{p}"))
+            .collect::<Vec<_>>()
+            .join(",");
+        let nodes = (0..3)
+            .map(|i| {
+                let store = dir.join(format!("n{i}"));
+                std::fs::create_dir_all(&store).unwrap();
+                let log = std::fs::File::create(dir.join(format!("n{i}.log"))).unwrap();
+                Child(
+                    std::process::Command::new("nats-server")
+                        .args(["-a", "127.0.0.1", "-p", &client[i].to_string()])
+                        .args(["-n", &format!("n{i}"), "-js", "-sd"])
+                        .arg(&store)
+                        .args(["--cluster_name", "flexid-test"])
+                        .args(["--cluster", &format!("nats://127.0.0.1:{}", routes[i])])
+                        .args(["--routes", &all_routes])
+                        .stdout(std::process::Stdio::null())
+                        .stderr(log)
+                        .spawn()
+                        .expect("nats-server starts"),
+                )
+            })
+            .collect();
+        Self {
+            urls: client
+                .iter()
+                .map(|p| format!("nats://127.0.0.1:{p}"))
+                .collect(),
+            _nodes: nodes,
+            dir: dir.to_path_buf(),
+        }
+    }
+
+    fn logs(&self) -> String {
+        (0..3)
+            .map(|i| {
+                std::fs::read_to_string(self.dir.join(format!("n{i}.log"))).unwrap_or_default()
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// Connected once JetStream takes a three-replica stream (a meta leader elected and
+    /// every peer known): then ready for the worker.
+    async fn ready(&self) -> async_nats::Client {
+        let start = Instant::now();
+        loop {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "JetStream not ready within 30 s; logs:\n{}",
+                self.logs()
+            );
+            let Ok(client) = async_nats::connect(self.urls.as_slice()).await else {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                continue;
+            };
+            let js = jetstream::new(client.clone());
+            let probe = js
+                .create_stream(jetstream::stream::Config {
+                    name: "READY_PROBE".into(),
+                    subjects: vec!["ready.probe".into()],
+                    num_replicas: 3,
+                    ..Default::default()
+                })
+                .await;
+            if probe.is_ok() {
+                js.delete_stream("READY_PROBE").await.unwrap();
+                return client;
+            }
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        }
+    }
+}
+
+/// `seconds` of the built-in `parked_prbs` (10 kHz).
+fn recording(seconds: f64) -> (Vec<Sample>, flexid::sim::Truth) {
+    let s = flexid::sim::Scenario {
+        duration_s: seconds,
+        ..flexid::sim::builtin::by_name("parked_prbs").unwrap()
+    };
+    let records: Vec<_> = flexid::sim::Simulator::new(&s).unwrap().collect();
+    let truth = records.last().unwrap().truth;
+    (records.iter().map(|r| r.sample).collect(), truth)
+}
+
+/// A worker: the real binary with `--nats`.
+fn worker(db: &Path, urls: &[String], name: &str) -> Served {
+    let nats = urls.join(",");
+    spawn_served(serve_command(db, &["--nats", &nats, "--worker", name]))
+}
+
+/// Polls `url` until `done` holds for its JSON, within `within`.
+async fn until(
+    http: &reqwest::Client,
+    url: &str,
+    within: Duration,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
+    let start = Instant::now();
+    loop {
+        let r = http.get(url).send().await.unwrap();
+        let v: Value = r.json().await.unwrap_or(Value::Null);
+        if done(&v) || start.elapsed() > within {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// One `name{labels} value` of a Prometheus text, 0 when absent.
+fn metric(text: &str, name_and_labels: &str) -> f64 {
+    text.lines()
+        .find_map(|l| l.strip_prefix(name_and_labels)?.trim().parse().ok())
+        .unwrap_or(0.0)
+}
+
+/// The keys of a JSON object, recursively (`a.b.c`), values aside: a document's shape.
+fn shape(v: &Value, prefix: &str, out: &mut Vec<String>) {
+    if let Value::Object(m) = v {
+        for (k, x) in m {
+            let p = format!("{prefix}{k}");
+            out.push(p.clone());
+            shape(x, &format!("{p}."), out);
+        }
+    }
+}
+
+fn shape_of(v: &Value) -> Vec<String> {
+    let mut out = vec![];
+    shape(v, "", &mut out);
+    out.sort();
+    out
+}
+
+/// Samples published as messages of `flexid.samples.<axis>` (packed f64 without headers,
+/// one batch as CSV, with a malformed message, a batch whose time does not increase and
+/// samples for an axis that does not exist in between) reach the axis exactly once, and
+/// its parameters are those of the same batches posted over HTTP to a single process;
+/// the parameters go out on `flexid.params.<axis>`; a second worker has the axis from the
+/// bucket and a delete there removes it everywhere.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats").parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+
+    // Worker one on node 0, worker two on node 2; a single process beside them.
+    let w1 = worker(&dir.join("w1.db"), &nats.urls[..1], "w1");
+    let single = spawn_served(serve_command(&dir.join("single.db"), &[]));
+    let http = reqwest::Client::new();
+
+    // The stream, as flexid created it.
+    let mut stream = js.get_stream("FLEXID_SAMPLES").await.unwrap();
+    let info = stream.info().await.unwrap().clone();
+    assert_eq!(info.config.subjects, ["flexid.samples.>"]);
+    assert_eq!(info.config.storage, jetstream::stream::StorageType::File);
+    assert_eq!(info.config.num_replicas, 3, "min(3, cluster size)");
+
+    let axis = json!({"id": "x1", "sample_period_s": 1e-4});
+    for base in [&w1.base, &single.base] {
+        let r = http
+            .post(format!("{base}/v1/axes"))
+            .json(&axis)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 201, "{base}");
+    }
+    // The cluster has it once: a second create anywhere is a conflict.
+    let again = http
+        .post(format!("{}/v1/axes", w1.base))
+        .json(&axis)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(again.status().as_u16(), 409);
+    // An id that is no subject is refused on a worker.
+    let bad = http
+        .post(format!("{}/v1/axes", w1.base))
+        .json(&json!({"id": "a..b", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(bad.status().as_u16(), 400);
+
+    let w2 = worker(&dir.join("w2.db"), &nats.urls[2..], "w2");
+    let mut params = client.subscribe("flexid.params.x1").await.unwrap();
+
+    let (samples, truth) = recording(6.0);
+    let batches: Vec<&[Sample]> = samples.chunks(2000).collect();
+    let n_batches = batches.len();
+    let publish = |subject: &'static str, headers: Option<async_nats::HeaderMap>, body: Vec<u8>| {
+        let js = js.clone();
+        async move {
+            let ack = match headers {
+                Some(h) => js.publish_with_headers(subject, h, body.into()).await,
+                None => js.publish(subject, body.into()).await,
+            };
+            ack.unwrap().await.unwrap();
+        }
+    };
+    for (k, batch) in batches.iter().enumerate() {
+        // Over HTTP to the single process: the same batches, the same formats.
+        if k == 1 {
+            let mut h = async_nats::HeaderMap::new();
+            h.insert("Content-Type", "text/csv");
+            publish("flexid.samples.x1", Some(h), csv(batch).into_bytes()).await;
+            let (status, _) = common::post(
+                &http,
+                &format!("{}/v1/axes/x1/samples", single.base),
+                "text/csv",
+                csv(batch),
+            )
+            .await;
+            assert_eq!(status, 200);
+        } else {
+            publish("flexid.samples.x1", None, binary(batch)).await;
+            let (status, _) = common::post(
+                &http,
+                &format!("{}/v1/axes/x1/samples", single.base),
+                "application/octet-stream",
+                binary(batch),
+            )
+            .await;
+            assert_eq!(status, 200);
+        }
+        if k == 3 {
+            // Twelve bytes: not a whole record of four f64.
+            publish("flexid.samples.x1", None, vec![0u8; 12]).await;
+            // The batch before again: time does not increase.
+            publish("flexid.samples.x1", None, binary(batches[2])).await;
+            // An axis nobody created.
+            publish("flexid.samples.nobody", None, binary(batch)).await;
+        }
+    }
+    let total = samples.len() as u64;
+
+    // Every sample once, on both workers (each applies every axis in this step).
+    for w in [&w1, &w2] {
+        let url = format!("{}/v1/axes/x1/parameters", w.base);
+        let doc = until(&http, &url, Duration::from_secs(60), |v| {
+            v["samples"].as_u64() == Some(total)
+        })
+        .await;
+        assert_eq!(
+            doc["samples"].as_u64(),
+            Some(total),
+            "{}: {doc}\n{}",
+            w.base,
+            w.log_text()
+        );
+    }
+    // And not once more: nothing is delivered again.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let over_nats = get_json(&http, format!("{}/v1/axes/x1/parameters", w1.base)).await;
+    assert_eq!(over_nats["samples"].as_u64(), Some(total));
+    let over_http = get_json(&http, format!("{}/v1/axes/x1/parameters", single.base)).await;
+    assert_eq!(over_http["samples"].as_u64(), Some(total));
+    // The one ingestion path: the same samples in the same order give the same estimate,
+    // bit for bit.
+    assert_eq!(over_nats, over_http, "NATS and HTTP differ");
+    // And it converged to the plant.
+    let fn_true = truth.wn_rad_s / std::f64::consts::TAU;
+    let fn_ekf = over_nats["ekf"]["fn_hz"].as_f64().unwrap();
+    assert!(
+        (fn_ekf / fn_true - 1.0).abs() < 0.02,
+        "EKF {fn_ekf} Hz, plant {fn_true} Hz: {over_nats}"
+    );
+
+    // What /metrics says of the worker.
+    let text = http
+        .get(format!("{}/metrics", w1.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let w = "{worker=\"w1\"}";
+    assert_eq!(
+        metric(&text, &format!("flexid_cluster_messages_applied_total{w}")),
+        n_batches as f64,
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            "flexid_cluster_messages_refused_total{worker=\"w1\",reason=\"malformed_record\"}"
+        ),
+        1.0,
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            "flexid_cluster_messages_refused_total{worker=\"w1\",reason=\"time_not_increasing\"}"
+        ),
+        1.0,
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            &format!("flexid_cluster_messages_unknown_axis_total{w}")
+        ),
+        1.0,
+        "{text}"
+    );
+    assert_eq!(metric(&text, &format!("flexid_cluster_owned_axes{w}")), 1.0);
+    assert_eq!(
+        metric(&text, &format!("flexid_cluster_consumer_pending{w}")),
+        0.0
+    );
+    assert_eq!(
+        metric(&text, "flexid_cluster_axis_stream_seq{axis=\"x1\"}"),
+        stream.info().await.unwrap().state.last_sequence as f64,
+        "the last message published is the axis's last batch: {text}"
+    );
+    // The refusals were terminated, not left to be delivered again.
+    let consumer: jetstream::consumer::PullConsumer =
+        stream.get_consumer("flexid_w1").await.unwrap();
+    let ci = consumer.cached_info();
+    assert_eq!((ci.num_pending, ci.num_ack_pending), (0, 0), "{ci:?}");
+
+    // The parameters as published: the /parameters body, the last at all samples.
+    let start = Instant::now();
+    let mut last = Value::Null;
+    while start.elapsed() < Duration::from_secs(5) {
+        match tokio::time::timeout(Duration::from_secs(3), params.next()).await {
+            Ok(Some(m)) => {
+                last = serde_json::from_slice(&m.payload).unwrap();
+                if last["samples"].as_u64() == Some(total) {
+                    break;
+                }
+            }
+            _ => break,
+        }
+    }
+    assert_eq!(last["samples"].as_u64(), Some(total), "{last}");
+    assert_eq!(shape_of(&last), shape_of(&over_http));
+
+    // A delete on worker two removes the axis from the cluster: worker one too.
+    let r = http
+        .delete(format!("{}/v1/axes/x1", w2.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    let gone = until(
+        &http,
+        &format!("{}/v1/axes/x1", w1.base),
+        Duration::from_secs(10),
+        |v| v["error"] == "not_found",
+    )
+    .await;
+    assert_eq!(gone["error"], "not_found", "{gone}");
+    drop((w1, w2, single, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
