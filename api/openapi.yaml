@@ -65,6 +65,13 @@ paths:
   /v1/axes:
     post:
       summary: Create an axis.
+      description: |
+        On a worker of a cluster (`flexid serve --nats`) the axis is created cluster-wide:
+        its request goes into the cluster's KV bucket `flexid_axes` and every worker
+        creates it from there. There the id is also the tail of the subject
+        `flexid.samples.<id>` (400 for a leading, trailing or doubled `.`), 409 means the
+        cluster has the axis, and 503 `store_unavailable` that the cluster could not be
+        written (nothing created).
       requestBody:
         required: true
         content:
@@ -79,6 +86,7 @@ paths:
         "400": {$ref: "#/components/responses/Error"}
         "403": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
+        "503": {$ref: "#/components/responses/Error"}
     get:
       summary: List the axes.
       responses:
@@ -100,9 +108,14 @@ paths:
         "404": {$ref: "#/components/responses/Error"}
     delete:
       summary: Delete an axis and everything stored about it.
+      description: |
+        On a worker of a cluster the axis leaves the KV bucket `flexid_axes`, and every
+        worker deletes it; 503 `store_unavailable` when the bucket could not be written
+        (nothing deleted).
       responses:
         "204": {description: Deleted.}
         "404": {$ref: "#/components/responses/Error"}
+        "503": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/samples:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     post:

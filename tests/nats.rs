@@ -27,7 +27,10 @@ fn nats_server_available() -> bool {
             std::env::var_os("FLEXID_NATS_TEST").is_none(),
             "FLEXID_NATS_TEST is set but nats-server is not on PATH (apt-get install nats-server)"
         );
-        eprintln!(
+        // Written to stderr itself, past the harness's capture: seen in every run.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
             "SKIPPED tests/nats.rs: nats-server is not on PATH (apt-get install nats-server; \
              set FLEXID_NATS_TEST=1 to make its absence a failure)"
         );
@@ -418,5 +421,110 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     .await;
     assert_eq!(gone["error"], "not_found", "{gone}");
     drop((w1, w2, single, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A worker SIGKILLed mid-stream and started again with the same name and store: back at
+/// its last snapshot, it replays its axis's messages from the snapshot's sequence, and the
+/// messages its consumer then delivers again are duplicates: every sample once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats-kill").parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+    let db = dir.join("w.db");
+    let mut w = worker(&db, &nats.urls, "w");
+    let http = reqwest::Client::new();
+    let r = http
+        .post(format!("{}/v1/axes", w.base))
+        .json(&json!({"id": "k", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+
+    let (samples, truth) = recording(6.0);
+    // 3000 a message, a snapshot every 10 000 samples (the default): after seven messages
+    // the last snapshot holds 12 000 samples and 9000 more were acknowledged.
+    let batches: Vec<&[Sample]> = samples.chunks(3000).collect();
+    let (before, after) = batches.split_at(7);
+    for b in before {
+        js.publish("flexid.samples.k", binary(b).into())
+            .await
+            .unwrap()
+            .await
+            .unwrap();
+    }
+    let url = format!("{}/v1/axes/k/parameters", w.base);
+    let doc = until(&http, &url, Duration::from_secs(60), |v| {
+        v["samples"].as_u64() == Some(21_000)
+    })
+    .await;
+    assert_eq!(doc["samples"].as_u64(), Some(21_000), "{doc}");
+    // The last acknowledgement on its way (it follows the samples).
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    w.child.kill().unwrap();
+    w.child.wait().unwrap();
+    // Published while no worker runs: the stream holds them.
+    for b in after {
+        js.publish("flexid.samples.k", binary(b).into())
+            .await
+            .unwrap()
+            .await
+            .unwrap();
+    }
+
+    let w = worker(&db, &nats.urls[1..], "w");
+    let url = format!("{}/v1/axes/k/parameters", w.base);
+    let total = samples.len() as u64;
+    let doc = until(&http, &url, Duration::from_secs(60), |v| {
+        v["samples"].as_u64() == Some(total)
+    })
+    .await;
+    assert_eq!(
+        doc["samples"].as_u64(),
+        Some(total),
+        "{doc}\n{}",
+        w.log_text()
+    );
+    // The replay began after the snapshot (12 000 samples: four messages) and reached the
+    // last message published.
+    assert!(
+        w.log_has(&["replayed", "\"messages\":16"], Duration::from_secs(1)),
+        "{}",
+        w.log_text()
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let doc = get_json(&http, &url).await;
+    assert_eq!(doc["samples"].as_u64(), Some(total), "{doc}");
+    let text = http
+        .get(format!("{}/metrics", w.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    // What the consumer delivered again (the messages published while the worker was
+    // down) the replay had applied.
+    assert_eq!(
+        metric(
+            &text,
+            "flexid_cluster_messages_duplicate_total{worker=\"w\"}"
+        ),
+        after.len() as f64,
+        "{text}"
+    );
+    let fn_true = truth.wn_rad_s / std::f64::consts::TAU;
+    let fn_ekf = doc["ekf"]["fn_hz"].as_f64().unwrap();
+    assert!(
+        (fn_ekf / fn_true - 1.0).abs() < 0.02,
+        "EKF {fn_ekf} Hz, plant {fn_true} Hz: {doc}"
+    );
+    drop((w, nats));
     std::fs::remove_dir_all(&dir).ok();
 }

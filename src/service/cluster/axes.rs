@@ -11,6 +11,7 @@ use crate::service::wire::{AxisSummary, CreateAxis};
 use async_nats::jetstream::kv::{CreateErrorKind, Operation};
 use futures_util::StreamExt;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// `POST /v1/axes` on a worker: checked, written into the bucket (409 `conflict` when the
@@ -204,7 +205,10 @@ async fn apply(st: &Arc<AppState>, entry: &async_nats::jetstream::kv::Entry) {
                 tracing::error!(axis = %id, entry = %e.axis.id, "an entry of the axes bucket names another axis; ignored");
                 return;
             }
-            if st.axis(&id).is_some() {
+            if let Some(a) = st.axis(&id) {
+                // Restored from this worker's store without a snapshot: it starts where the
+                // cluster created it, not at the stream's beginning.
+                a.stream_seq.fetch_max(e.stream_seq, Ordering::AcqRel);
                 return;
             }
             let s = st.clone();

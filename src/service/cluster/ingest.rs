@@ -165,68 +165,157 @@ async fn run_axis(
     mut rx: tokio::sync::mpsc::Receiver<jetstream::Message>,
 ) {
     while let Some(msg) = rx.recv().await {
-        let Some(axis) = st.axis(&id) else {
-            unknown(&cluster, &id, &msg).await;
+        if !process(&st, &cluster, &id, &msg).await {
             rx.close();
-            continue;
-        };
-        let Ok(info) = msg.info() else {
-            tracing::error!(subject = %msg.subject, "a message without JetStream metadata; terminated");
-            ack(&msg, AckKind::Term).await;
-            continue;
-        };
-        let seq = info.stream_sequence;
-        let samples = match decode(&st, &msg, axis.columns.clone()) {
-            Ok(s) => s,
-            Err(e) => {
-                st.metrics.reject_samples(Reason::Malformed, 1);
-                refuse(&cluster, &id, seq, &e, &msg).await;
-                continue;
-            }
-        };
-        let (s, a) = (st.clone(), axis.clone());
-        let done =
-            tokio::task::spawn_blocking(move || axis::apply_sequenced(&s, &a, &samples, seq))
-                .await
-                .map_err(ApiError::internal)
-                .and_then(|r| r);
-        match done {
-            Ok(Sequenced::Duplicate { at }) => {
-                cluster.metrics.duplicates.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(axis = %id, seq, at, "a message the axis already holds; acknowledged");
-                ack(&msg, AckKind::Ack).await;
-            }
-            Ok(Sequenced::Done(out)) => {
-                if let Some(r) = &out.rejection {
-                    let e = ApiError::rejected(r, 0, Some(0));
-                    refuse(&cluster, &id, seq, &e, &msg).await;
-                    continue;
-                }
-                // The snapshot these samples make due, committed before the ack.
-                if let Err(e) = axis::commit(&st, &axis).await {
-                    // The axis went back to its last snapshot: redelivered later, the
-                    // message applies again. (What was acknowledged since that snapshot
-                    // is replayed from its sequence in a later step.)
-                    tracing::error!(axis = %id, seq, error = %e.detail, "snapshot failed; message to be redelivered");
-                    ack(&msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
-                    continue;
-                }
-                cluster.metrics.applied.fetch_add(1, Ordering::Relaxed);
-                ack(&msg, AckKind::Ack).await;
-                if out.applied.swaps > 0 {
-                    params::publish(&cluster, &axis).await;
-                }
-            }
-            Err(e) if e.error == ErrorCode::AxisDeleted => {
-                unknown(&cluster, &id, &msg).await;
-            }
-            Err(e) => {
-                // Not the message's fault (a poisoned lock): delivered again later.
-                tracing::error!(axis = %id, seq, error = %e.detail, "could not apply; message to be redelivered");
-                ack(&msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
-            }
         }
     }
+}
+
+/// Applies one message of axis `id` and acknowledges it as it deserves (applied, a
+/// duplicate: acknowledged; refused: terminated; not applied for a reason of this worker:
+/// delivered again later). `false` when the axis is gone.
+async fn process(
+    st: &Arc<AppState>,
+    cluster: &Arc<Cluster>,
+    id: &str,
+    msg: &jetstream::Message,
+) -> bool {
+    let Some(axis) = st.axis(id) else {
+        unknown(cluster, id, msg).await;
+        return false;
+    };
+    let Ok(info) = msg.info() else {
+        tracing::error!(subject = %msg.subject, "a message without JetStream metadata; terminated");
+        ack(msg, AckKind::Term).await;
+        return true;
+    };
+    let seq = info.stream_sequence;
+    let samples = match decode(st, msg, axis.columns.clone()) {
+        Ok(s) => s,
+        Err(e) => {
+            st.metrics.reject_samples(Reason::Malformed, 1);
+            refuse(cluster, id, seq, &e, msg).await;
+            return true;
+        }
+    };
+    let (s, a) = (st.clone(), axis.clone());
+    let done = tokio::task::spawn_blocking(move || axis::apply_sequenced(&s, &a, &samples, seq))
+        .await
+        .map_err(ApiError::internal)
+        .and_then(|r| r);
+    match done {
+        Ok(Sequenced::Duplicate { at }) => {
+            cluster.metrics.duplicates.fetch_add(1, Ordering::Relaxed);
+            tracing::debug!(axis = %id, seq, at, "a message the axis already holds; acknowledged");
+            ack(msg, AckKind::Ack).await;
+        }
+        Ok(Sequenced::Done(out)) => {
+            if let Some(r) = &out.rejection {
+                let e = ApiError::rejected(r, 0, Some(0));
+                refuse(cluster, id, seq, &e, msg).await;
+                return true;
+            }
+            // The snapshot these samples make due, committed before the ack.
+            if let Err(e) = axis::commit(st, &axis).await {
+                // The axis went back to its last snapshot: the message is delivered
+                // again (and what was acknowledged since that snapshot is replayed at
+                // the next start, from the snapshot's sequence).
+                tracing::error!(axis = %id, seq, error = %e.detail, "snapshot failed; message to be redelivered");
+                ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
+                return true;
+            }
+            cluster.metrics.applied.fetch_add(1, Ordering::Relaxed);
+            ack(msg, AckKind::Ack).await;
+            if out.applied.swaps > 0 {
+                params::publish(cluster, &axis).await;
+            }
+        }
+        Err(e) if e.error == ErrorCode::AxisDeleted => {
+            unknown(cluster, id, msg).await;
+            return false;
+        }
+        Err(e) => {
+            // Not the message's fault (a poisoned lock): delivered again later.
+            tracing::error!(axis = %id, seq, error = %e.detail, "could not apply; message to be redelivered");
+            ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
+        }
+    }
+    true
+}
+
+/// At start, before the worker's consumer: every axis given again the messages of its
+/// subject after its [`Axis::stream_seq`](crate::service::Axis::stream_seq) (restored from
+/// its last snapshot) up to the stream's last message now, through the same path, from a
+/// consumer of its own. After a crash the axis is back at its last snapshot while the
+/// worker's consumer acknowledged what came after; the replay applies that, and what the
+/// consumer then delivers again is a duplicate. Every sample once.
+pub async fn replay(st: &Arc<AppState>, cluster: &Arc<Cluster>) -> Result<(), String> {
+    let mut stream = cluster
+        .js
+        .get_stream(STREAM)
+        .await
+        .map_err(|e| format!("stream {STREAM}: {e}"))?;
+    let last = stream
+        .info()
+        .await
+        .map_err(|e| format!("stream {STREAM}: {e}"))?
+        .state
+        .last_sequence;
+    let axes: Vec<_> = st
+        .axes
+        .read()
+        .map(|a| a.values().cloned().collect())
+        .unwrap_or_default();
+    for axis in axes {
+        let from = axis.stream_seq.load(Ordering::Acquire) + 1;
+        if from > last {
+            continue;
+        }
+        let consumer: jetstream::consumer::Consumer<pull::Config> = stream
+            .create_consumer(pull::Config {
+                description: Some(format!("flexid replay of {}", axis.id)),
+                filter_subject: format!("{SAMPLES_PREFIX}{}", axis.id),
+                ack_policy: jetstream::consumer::AckPolicy::Explicit,
+                deliver_policy: jetstream::consumer::DeliverPolicy::ByStartSequence {
+                    start_sequence: from,
+                },
+                inactive_threshold: Duration::from_secs(60),
+                ..Default::default()
+            })
+            .await
+            .map_err(|e| format!("replay of {}: {e}", axis.id))?;
+        let name = consumer.cached_info().name.clone();
+        let mut left = consumer.cached_info().num_pending;
+        let started = std::time::Instant::now();
+        let mut replayed = 0u64;
+        if left > 0 {
+            let mut messages = consumer
+                .messages()
+                .await
+                .map_err(|e| format!("replay of {}: {e}", axis.id))?;
+            while left > 0 {
+                let msg = match messages.next().await {
+                    Some(Ok(m)) => m,
+                    Some(Err(e)) => {
+                        tracing::warn!(axis = %axis.id, error = %e, "replaying");
+                        continue;
+                    }
+                    None => break,
+                };
+                let Ok(info) = msg.info() else { continue };
+                let (seq, pending) = (info.stream_sequence, info.pending);
+                if seq > last {
+                    break;
+                }
+                process(st, cluster, &axis.id, &msg).await;
+                replayed += 1;
+                left = pending;
+            }
+        }
+        let _ = stream.delete_consumer(&name).await;
+        tracing::info!(axis = %axis.id, from, to = last, messages = replayed, seconds = started.elapsed().as_secs_f64(), "replayed");
+    }
+    Ok(())
 }
 
 /// A message that can never be applied: terminated, logged and counted.

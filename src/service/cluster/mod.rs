@@ -14,8 +14,12 @@
 //! - Parameters go out on `flexid.params.<axis>` (the `/parameters` body) once a second
 //!   and after every message that swapped the observer ([`params`]).
 //!
+//! - At start each axis is given again what its subject holds after the sequence of its
+//!   last snapshot ([`ingest::replay`]): a worker back from a crash applies every sample
+//!   once.
+//!
 //! Not yet: leases (every worker applies every sample of every axis, each with its own
-//! consumer), failover, replay from a snapshot's sequence, MQTT, credentials and TLS
+//! consumer), failover to another worker, MQTT, credentials and TLS
 //! settings (a `tls://` URL is handed to the client as it is).
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
@@ -180,6 +184,8 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
         .map_err(|_| "this service already has a cluster".to_string())?;
     // The axes first: a message for an axis the bucket holds finds it.
     let watcher = axes::watch(st.clone(), cluster.clone()).await?;
+    // What the axes missed since their last snapshot, before anything new.
+    ingest::replay(&st, &cluster).await?;
     let consumer = ingest::start(st.clone(), cluster.clone()).await?;
     let publisher = tokio::spawn(params::publish_every_second(st.clone(), cluster.clone()));
     if let Ok(mut t) = cluster.tasks.lock() {
