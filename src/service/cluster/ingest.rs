@@ -8,7 +8,9 @@
 //! unknown type) is terminated, logged and counted, never redelivered; one for an axis
 //! this worker does not have is logged, counted and acknowledged. A redelivered message
 //! the axis already holds (its sequence at or before the axis's) is acknowledged and not
-//! applied again.
+//! applied again. An axis that went back to its last snapshot (at start, or after a store
+//! write failed) is given again what its subject holds after the snapshot's sequence
+//! ([`replay`]), before it takes anything new.
 
 use super::{Cluster, SAMPLES_PREFIX, STREAM, params};
 use crate::exchange::ColumnMap;
@@ -165,29 +167,60 @@ async fn run_axis(
     mut rx: tokio::sync::mpsc::Receiver<jetstream::Message>,
 ) {
     while let Some(msg) = rx.recv().await {
-        if !process(&st, &cluster, &id, &msg).await {
-            rx.close();
+        match process(&st, &cluster, &id, &msg).await {
+            Verdict::Done => {}
+            Verdict::Gone => rx.close(),
+            Verdict::Retry => {
+                // The axis went back to its last snapshot (a store write failed): all that
+                // came after it again from the stream, until that works; meanwhile this
+                // axis takes nothing new (its messages wait in the stream).
+                let mut closing = st.closing.subscribe();
+                loop {
+                    match replay_axis(&st, &cluster, &id).await {
+                        Ok(_) => break,
+                        Err(e) => {
+                            tracing::error!(axis = %id, error = %e, "replay after a failed snapshot; again in 1 s");
+                            tokio::select! {
+                                _ = super::closed(&mut closing) => return,
+                                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                            }
+                        }
+                    }
+                }
+            }
         }
     }
 }
 
+/// What became of a message ([`process`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Applied, refused or a duplicate: acknowledged as such.
+    Done,
+    /// The axis is gone (acknowledged as for no axis).
+    Gone,
+    /// Not applied for a reason of this worker (a store write failed and the axis went
+    /// back to its last snapshot): to be delivered again, after a replay.
+    Retry,
+}
+
 /// Applies one message of axis `id` and acknowledges it as it deserves (applied, a
 /// duplicate: acknowledged; refused: terminated; not applied for a reason of this worker:
-/// delivered again later). `false` when the axis is gone.
+/// delivered again later).
 async fn process(
     st: &Arc<AppState>,
     cluster: &Arc<Cluster>,
     id: &str,
     msg: &jetstream::Message,
-) -> bool {
+) -> Verdict {
     let Some(axis) = st.axis(id) else {
         unknown(cluster, id, msg).await;
-        return false;
+        return Verdict::Gone;
     };
     let Ok(info) = msg.info() else {
         tracing::error!(subject = %msg.subject, "a message without JetStream metadata; terminated");
         ack(msg, AckKind::Term).await;
-        return true;
+        return Verdict::Done;
     };
     let seq = info.stream_sequence;
     let samples = match decode(st, msg, axis.columns.clone()) {
@@ -195,7 +228,7 @@ async fn process(
         Err(e) => {
             st.metrics.reject_samples(Reason::Malformed, 1);
             refuse(cluster, id, seq, &e, msg).await;
-            return true;
+            return Verdict::Done;
         }
     };
     let (s, a) = (st.clone(), axis.clone());
@@ -213,16 +246,15 @@ async fn process(
             if let Some(r) = &out.rejection {
                 let e = ApiError::rejected(r, 0, Some(0));
                 refuse(cluster, id, seq, &e, msg).await;
-                return true;
+                return Verdict::Done;
             }
             // The snapshot these samples make due, committed before the ack.
             if let Err(e) = axis::commit(st, &axis).await {
-                // The axis went back to its last snapshot: the message is delivered
-                // again (and what was acknowledged since that snapshot is replayed at
-                // the next start, from the snapshot's sequence).
+                // The axis went back to its last snapshot: what came after it is
+                // replayed from the stream (see `run_axis`), this message delivered again.
                 tracing::error!(axis = %id, seq, error = %e.detail, "snapshot failed; message to be redelivered");
                 ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
-                return true;
+                return Verdict::Retry;
             }
             cluster.metrics.applied.fetch_add(1, Ordering::Relaxed);
             ack(msg, AckKind::Ack).await;
@@ -232,24 +264,47 @@ async fn process(
         }
         Err(e) if e.error == ErrorCode::AxisDeleted => {
             unknown(cluster, id, msg).await;
-            return false;
+            return Verdict::Gone;
         }
         Err(e) => {
             // Not the message's fault (a poisoned lock): delivered again later.
             tracing::error!(axis = %id, seq, error = %e.detail, "could not apply; message to be redelivered");
             ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
+            return Verdict::Retry;
         }
     }
-    true
+    Verdict::Done
 }
 
 /// At start, before the worker's consumer: every axis given again the messages of its
 /// subject after its [`Axis::stream_seq`](crate::service::Axis::stream_seq) (restored from
-/// its last snapshot) up to the stream's last message now, through the same path, from a
-/// consumer of its own. After a crash the axis is back at its last snapshot while the
-/// worker's consumer acknowledged what came after; the replay applies that, and what the
-/// consumer then delivers again is a duplicate. Every sample once.
+/// its last snapshot) up to the stream's last message now ([`replay_axis`]). After a crash
+/// the axis is back at its last snapshot while the worker's consumer acknowledged what came
+/// after; the replay applies that, and what the consumer then delivers again is a
+/// duplicate. Every sample once.
 pub async fn replay(st: &Arc<AppState>, cluster: &Arc<Cluster>) -> Result<(), String> {
+    let ids: Vec<String> = st
+        .axes
+        .read()
+        .map(|a| a.keys().cloned().collect())
+        .unwrap_or_default();
+    for id in ids {
+        replay_axis(st, cluster, &id).await?;
+    }
+    Ok(())
+}
+
+/// How long a replay may wait for its next message.
+const REPLAY_STALL: Duration = Duration::from_secs(30);
+
+/// Gives axis `id` the messages of its subject after its sequence up to the stream's last
+/// now, through [`process`], from a consumer of its own (deleted after); the messages
+/// given. An error when a message could not be applied (the axis is back at its last
+/// snapshot: replay again) or the stream stalls.
+async fn replay_axis(st: &Arc<AppState>, cluster: &Arc<Cluster>, id: &str) -> Result<u64, String> {
+    let Some(axis) = st.axis(id) else {
+        return Ok(0);
+    };
     let mut stream = cluster
         .js
         .get_stream(STREAM)
@@ -261,61 +316,72 @@ pub async fn replay(st: &Arc<AppState>, cluster: &Arc<Cluster>) -> Result<(), St
         .map_err(|e| format!("stream {STREAM}: {e}"))?
         .state
         .last_sequence;
-    let axes: Vec<_> = st
-        .axes
-        .read()
-        .map(|a| a.values().cloned().collect())
-        .unwrap_or_default();
-    for axis in axes {
-        let from = axis.stream_seq.load(Ordering::Acquire) + 1;
-        if from > last {
-            continue;
-        }
-        let consumer: jetstream::consumer::Consumer<pull::Config> = stream
-            .create_consumer(pull::Config {
-                description: Some(format!("flexid replay of {}", axis.id)),
-                filter_subject: format!("{SAMPLES_PREFIX}{}", axis.id),
-                ack_policy: jetstream::consumer::AckPolicy::Explicit,
-                deliver_policy: jetstream::consumer::DeliverPolicy::ByStartSequence {
-                    start_sequence: from,
-                },
-                inactive_threshold: Duration::from_secs(60),
-                ..Default::default()
-            })
+    let from = axis.stream_seq.load(Ordering::Acquire) + 1;
+    if from > last {
+        return Ok(0);
+    }
+    let consumer: jetstream::consumer::Consumer<pull::Config> = stream
+        .create_consumer(pull::Config {
+            description: Some(format!("flexid replay of {id}")),
+            filter_subject: format!("{SAMPLES_PREFIX}{id}"),
+            ack_policy: jetstream::consumer::AckPolicy::Explicit,
+            deliver_policy: jetstream::consumer::DeliverPolicy::ByStartSequence {
+                start_sequence: from,
+            },
+            inactive_threshold: Duration::from_secs(60),
+            ..Default::default()
+        })
+        .await
+        .map_err(|e| format!("replay of {id}: {e}"))?;
+    let name = consumer.cached_info().name.clone();
+    let mut left = consumer.cached_info().num_pending;
+    let started = std::time::Instant::now();
+    let mut replayed = 0u64;
+    let mut outcome = Ok(());
+    if left > 0 {
+        let mut messages = consumer
+            .messages()
             .await
-            .map_err(|e| format!("replay of {}: {e}", axis.id))?;
-        let name = consumer.cached_info().name.clone();
-        let mut left = consumer.cached_info().num_pending;
-        let started = std::time::Instant::now();
-        let mut replayed = 0u64;
-        if left > 0 {
-            let mut messages = consumer
-                .messages()
-                .await
-                .map_err(|e| format!("replay of {}: {e}", axis.id))?;
-            while left > 0 {
-                let msg = match messages.next().await {
-                    Some(Ok(m)) => m,
-                    Some(Err(e)) => {
-                        tracing::warn!(axis = %axis.id, error = %e, "replaying");
-                        continue;
-                    }
-                    None => break,
-                };
-                let Ok(info) = msg.info() else { continue };
-                let (seq, pending) = (info.stream_sequence, info.pending);
-                if seq > last {
+            .map_err(|e| format!("replay of {id}: {e}"))?;
+        while left > 0 {
+            let msg = match tokio::time::timeout(REPLAY_STALL, messages.next()).await {
+                Ok(Some(Ok(m))) => m,
+                Ok(Some(Err(e))) => {
+                    tracing::warn!(axis = %id, error = %e, "replaying");
+                    continue;
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    outcome = Err(format!(
+                        "replay of {id}: no message for {} s with {left} to come",
+                        REPLAY_STALL.as_secs()
+                    ));
                     break;
                 }
-                process(st, cluster, &axis.id, &msg).await;
-                replayed += 1;
-                left = pending;
+            };
+            let Ok(info) = msg.info() else { continue };
+            let (seq, pending) = (info.stream_sequence, info.pending);
+            if seq > last {
+                break;
             }
+            match process(st, cluster, id, &msg).await {
+                Verdict::Done => {}
+                Verdict::Gone => break,
+                Verdict::Retry => {
+                    outcome = Err(format!("replay of {id}: message {seq} not applied"));
+                    break;
+                }
+            }
+            replayed += 1;
+            left = pending;
         }
-        let _ = stream.delete_consumer(&name).await;
-        tracing::info!(axis = %axis.id, from, to = last, messages = replayed, seconds = started.elapsed().as_secs_f64(), "replayed");
     }
-    Ok(())
+    if let Err(e) = stream.delete_consumer(&name).await {
+        tracing::debug!(axis = %id, error = %e, "replay consumer not deleted (it expires)");
+    }
+    outcome?;
+    tracing::info!(axis = %id, from, to = last, messages = replayed, seconds = started.elapsed().as_secs_f64(), "replayed");
+    Ok(replayed)
 }
 
 /// A message that can never be applied: terminated, logged and counted.

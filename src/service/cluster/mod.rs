@@ -13,14 +13,14 @@
 //!   axis locally ([`axes`]); `DELETE` removes the entry and the axis everywhere.
 //! - Parameters go out on `flexid.params.<axis>` (the `/parameters` body) once a second
 //!   and after every message that swapped the observer ([`params`]).
-//!
-//! - At start each axis is given again what its subject holds after the sequence of its
-//!   last snapshot ([`ingest::replay`]): a worker back from a crash applies every sample
-//!   once.
+//! - At start (and after a failed store write) each axis is given again what its subject
+//!   holds after the sequence of its last snapshot ([`ingest::replay`]): a worker back
+//!   from a crash applies every sample once.
 //!
 //! Not yet: leases (every worker applies every sample of every axis, each with its own
-//! consumer), failover to another worker, MQTT, credentials and TLS
-//! settings (a `tls://` URL is handed to the client as it is).
+//! consumer), failover to another worker (the snapshots stay in each worker's SQLite
+//! store), MQTT, credentials and TLS settings (a `tls://` URL is handed to the client as it
+//! is), the stream's retention (it keeps every message).
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
 //! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
