@@ -420,6 +420,10 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     )
     .await;
     assert_eq!(gone["error"], "not_found", "{gone}");
+    // SIGTERM: the worker stops taking messages and exits cleanly.
+    let mut w1 = w1;
+    let (code, _) = w1.terminate(Duration::from_secs(15));
+    assert_eq!(code, Some(0), "{}", w1.log_text());
     drop((w1, w2, single, nats));
     std::fs::remove_dir_all(&dir).ok();
 }
