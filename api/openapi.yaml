@@ -477,7 +477,9 @@ components:
         2 Hz), `accelerometer_gain` (`gain` against the scale), `accelerometer_unrelated`
         (`correlation`), `accelerometer` (undecided), `tcp_force` (`since_t` [s]: a force
         acts on the TCP, a cut or an impact; the EKF learns from the slide's equation alone,
-        says `disturbed`, and nothing is retuned meanwhile); `detail` says it in words.
+        says `disturbed`, and nothing is retuned meanwhile), `second_mode` (`hz`: a second
+        structural mode above the first; the identifiers learn the first mode's equivalent
+        two-mass axis from the signals below it); `detail` says it in words.
       items: {$ref: "#/components/schemas/HealthEntry"}
     HealthEntry:
       oneOf:
@@ -503,6 +505,13 @@ components:
           properties:
             issue: {const: tcp_force}
             since_t: {type: number, description: "when the EKF first saw the force on the TCP [s]"}
+            detail: {type: string}
+        - type: object
+          required: [issue, hz, detail]
+          additionalProperties: false
+          properties:
+            issue: {const: second_mode}
+            hz: {type: number, description: "the second mode's frequency [Hz]"}
             detail: {type: string}
         - type: object
           required: [issue, correlation, detail]
@@ -570,7 +579,7 @@ components:
         figures:
           type: object
           description: the figures behind the status
-          required: [nis, excitation, excitation_threshold, resets, tcp_force]
+          required: [nis, excitation, excitation_threshold, resets, tcp_force, second_mode_hz]
           additionalProperties: false
           properties:
             nis: {type: number, description: "mean normalised innovation squared (1 when consistent) [-]"}
@@ -578,6 +587,7 @@ components:
             excitation_threshold: {type: number, description: the excitation below which it is insufficient}
             resets: {type: integer, description: resets after a divergence}
             tcp_force: {type: boolean, description: "a force on the TCP (a cut, an impact) keeps the accelerometer out of the update; the EKF learns on from the slide's equation (M1, stiffness and damping over M1); status disturbed"}
+            second_mode_hz: {type: [number, "null"], description: "a second structural mode above the first [Hz], null while none is named; named, the identifier learns from the signals below it (the first mode's equivalent two-mass axis)"}
     Parameters:
       type: object
       required: [axis, samples, t, active, ekf, rls, observer, truth, u_m, health]

@@ -217,6 +217,7 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
                 excitation_threshold: 1.0,
                 resets: 0,
                 tcp_force: false,
+                second_mode_hz: None,
             },
         };
         assert!(retuner.offer(&e, || &[]).is_some());

@@ -119,6 +119,9 @@ struct Outcome {
     trusted: u32,
     trusted_covered: [u32; 4],
     statuses: Vec<Status>,
+    /// The second mode named at the end [Hz], and the truth's [Hz].
+    second_mode_hz: Option<f64>,
+    true_second_mode_hz: Option<f64>,
 }
 
 impl Outcome {
@@ -135,6 +138,10 @@ impl Outcome {
             trusted: 0,
             trusted_covered: [0; 4],
             statuses: vec![],
+            second_mode_hz: e.figures.second_mode_hz,
+            true_second_mode_hz: t
+                .second_mode_rad_s
+                .map(|w| w / (2.0 * std::f64::consts::PI)),
         }
     }
 
@@ -209,6 +216,8 @@ fn run(name: &str, seed: u64) -> [Outcome; 2] {
             .unwrap_or_else(|| Outcome::new(&e, &last));
         let end = Outcome::new(&e, &last);
         (out.err, out.z, out.status, out.nis) = (end.err, end.z, end.status, end.nis);
+        (out.second_mode_hz, out.true_second_mode_hz) =
+            (end.second_mode_hz, end.true_second_mode_hz);
         out.look(&e, &last);
         out
     })
@@ -328,12 +337,22 @@ fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
                 )
             })
             .collect();
+        let named = runs
+            .iter()
+            .filter(|r| r[i].second_mode_hz.is_some())
+            .count();
+        let off = runs
+            .iter()
+            .filter_map(|r| Some(r[i].second_mode_hz? / r[i].true_second_mode_hz? - 1.0))
+            .fold(0.0_f64, |m, x| m.max(x.abs()));
         t += &format!(
-            "{id}: end status {}; median NIS {nis:.2}; tail all-4-within-2σ {:.0} %; principle broken in {runs_broken}/{} runs ({broken}/{looks} looks); trusted looks {trusted}, ±2σ coverage among them: {}\n",
+            "{id}: end status {}; median NIS {nis:.2}; tail all-4-within-2σ {:.0} %; principle broken in {runs_broken}/{} runs ({broken}/{looks} looks); trusted looks {trusted}, ±2σ coverage among them: {}; a second mode named in {named}/{} runs (worst {:.1} % off the truth's)\n",
             statuses.join(", "),
             100.0 * covered as f64 / looks.max(1) as f64,
             runs.len(),
             per.join(", "),
+            runs.len(),
+            100.0 * off,
         );
     }
     t
@@ -388,16 +407,15 @@ fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32
 
 /// Where ±2σ covers the truth less than 90 % of the trusted looks today (issue 13 item 2
 /// not yet met), with the share measured over 20 seeds. Everything else is asserted.
-const NOT_YET: [(&str, usize, usize, &str); 7] = [
+const NOT_YET: [(&str, usize, usize, &str); 5] = [
     ("reversals", 1, 1, "RLS xi 88 % of 233 looks"),
     ("slow_drive", 1, 0, "RLS wn 85 %"),
-    ("second_mode", 0, 1, "EKF xi 26 %"),
-    ("second_mode", 1, 0, "RLS wn 77 %"),
-    ("second_mode", 1, 1, "RLS xi 27 %"),
-    // The second mode's share of the accelerometer biases the RLS's mass split as it
-    // biases the damping.
-    ("second_mode", 1, 2, "RLS M1 21 %"),
-    ("second_mode", 1, 3, "RLS mu 39 %"),
+    // Below the second mode (`docs/model.md` §12.5) both identifiers' `mu` stays 1-1.4 %
+    // high (the third mass seen heavier near the first resonance); the RLS's σ of `wn`,
+    // `M1`, `mu` does not cover it. Its `xi` (27 % before the band limit) is covered now.
+    ("second_mode", 1, 0, "RLS wn 38 %"),
+    ("second_mode", 1, 2, "RLS M1 59 %"),
+    ("second_mode", 1, 3, "RLS mu 40 %"),
 ];
 
 fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
@@ -449,11 +467,11 @@ fn where_trusted_the_sigma_covers_the_truth() {
     }
 }
 
-/// Issue 13's principle without exemptions. Fails today on the pairs in [`NOT_YET`] (the
-/// second mode biases the damping; the 1 kHz drive's band-limited accelerometer the EKF's
-/// damping and the RLS's frequency); turned on once they are fixed.
+/// Issue 13's principle without exemptions. Fails today on the pairs in [`NOT_YET`] (all
+/// the RLS's: its damping through reversals, its frequency on the 1 kHz drive, its mass
+/// split below a second mode); turned on once they are fixed.
 #[test]
-#[ignore = "issue 13: slow_drive and second_mode are not yet honest (NOT_YET)"]
+#[ignore = "issue 13: the RLS on reversals, slow_drive and second_mode is not yet honest (NOT_YET)"]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
     for scenario in SCENARIOS {
@@ -599,4 +617,56 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
             );
         }
     }
+}
+
+/// A second mode above the first (`docs/model.md` §12.5): named by both identifiers on
+/// every seed of `second_mode`, within 6 % of the truth's frequency (measured over 20
+/// seeds: 3.9 % at worst, about a bin of the 0.4 s segments), and on no seed of any other
+/// scenario; below it, issue 13's floors for the first mode's equivalent axis: `wn` within
+/// 2 %, `mu` within 5 % (measured worst: EKF 0.36 % and 1.36 %, RLS 0.95 % and 1.70 %), and
+/// the EKF's damping within 10 % (measured 8.3 %; 17.4 % before the band limit).
+#[test]
+fn a_second_mode_is_named_and_the_first_is_learnt_below_it() {
+    for (name, runs) in sweep() {
+        for (seed, r) in runs.iter().enumerate() {
+            for (i, id) in IDENTIFIERS.iter().enumerate() {
+                let (named, truth) = (r[i].second_mode_hz, r[i].true_second_mode_hz);
+                match truth {
+                    Some(hz) => {
+                        let named = named.unwrap_or_else(|| {
+                            panic!("{name} seed {seed} {id}: no second mode named ({hz:.1} Hz)")
+                        });
+                        assert!(
+                            (named / hz - 1.0).abs() <= 0.06,
+                            "{name} seed {seed} {id}: named {named:.1} Hz, truth {hz:.1} Hz"
+                        );
+                    }
+                    None => assert_eq!(named, None, "{name} seed {seed} {id}: a mode named"),
+                }
+            }
+        }
+    }
+    let Some(runs) = sweep().get("second_mode") else {
+        return;
+    };
+    assert!(!runs.is_empty());
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        let w = worst("second_mode", i);
+        assert!(
+            w[0] <= 0.02,
+            "second_mode {id} wn: worst {:.2} %",
+            100.0 * w[0]
+        );
+        assert!(
+            w[3] <= 0.05,
+            "second_mode {id} mu: worst {:.2} %",
+            100.0 * w[3]
+        );
+    }
+    let w = worst("second_mode", 0);
+    assert!(
+        w[1] <= 0.10,
+        "second_mode EKF xi: worst {:.2} %",
+        100.0 * w[1]
+    );
 }

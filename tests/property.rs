@@ -595,8 +595,13 @@ fn the_pipeline_refuses_or_survives_pathological_batches_and_then_works_on_good_
 #[test]
 fn the_pipeline_reports_stuck_sensors_and_observer_restarts_and_nothing_on_good_data() {
     // No false alarm on any built-in scenario (2 s each), checked every 10 ms; a force on
-    // the TCP is named only where the scenario has one (an impact, a cut).
-    for name in builtin::NAMES {
+    // the TCP is named only where the scenario has one (an impact, a cut), a second mode
+    // only where the plant has one (the working-machine scenarios with the default period
+    // and sensors too).
+    for name in builtin::NAMES
+        .into_iter()
+        .chain(["machining", "reversals", "second_mode"])
+    {
         let s = scenario(name, 2.0, 1);
         let records = run(&s);
         let mut axis = pipeline(guess(&records[0], [1.0; 4]));
@@ -606,11 +611,35 @@ fn the_pipeline_reports_stuck_sensors_and_observer_restarts_and_nothing_on_good_
             let unexpected: Vec<_> = axis
                 .health()
                 .into_iter()
-                .filter(|h| !matches!(h, HealthIssue::TcpForce { .. }) || s.tcp_forces.is_empty())
+                .filter(|h| match h {
+                    HealthIssue::TcpForce { .. } => s.tcp_forces.is_empty(),
+                    HealthIssue::SecondMode { .. } => s.plant.second_mode.is_none(),
+                    _ => true,
+                })
                 .collect();
             assert!(unexpected.is_empty(), "{name}: {unexpected:?}");
         }
     }
+    // A second mode is named once an identifier has found it (`docs/model.md` §12.5), at
+    // its frequency (the watch's bins are 2.4 Hz apart).
+    let s = scenario("second_mode", 6.0, 1);
+    let records = run(&s);
+    let mut axis = pipeline(guess(&records[0], [1.0; 4]));
+    let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
+    axis.apply(&samples).unwrap();
+    let truth_hz = records[0].truth.second_mode_rad_s.unwrap() / (2.0 * std::f64::consts::PI);
+    let named: Vec<f64> = axis
+        .health()
+        .into_iter()
+        .filter_map(|h| match h {
+            HealthIssue::SecondMode { hz } => Some(hz),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        named.len() == 1 && (named[0] / truth_hz - 1.0).abs() <= 0.06,
+        "second_mode: named {named:?}, truth {truth_hz:.1} Hz"
+    );
     let records = run(&scenario("parked_prbs", 1.0, 2));
     let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
     let mut axis = pipeline(guess(&records[0], [1.0; 4]));

@@ -308,6 +308,7 @@ fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, Spli
             excitation_threshold: 8.0,
             tcp_force: false,
             resets: 0,
+            second_mode_hz: fit.second_mode_hz,
         },
     };
     Ok((estimate, fit.second_mode_hz, split))

@@ -16,19 +16,19 @@ use crate::sample::Sample;
 
 /// One first-order low-pass `1/(1 + τ s)` on a signal linear between samples.
 #[derive(Debug, Clone, Copy)]
-struct FirstOrder {
+pub(super) struct FirstOrder {
     x: f64,
     last_in: f64,
 }
 
 impl FirstOrder {
-    fn start(v: f64) -> Self {
+    pub(super) fn start(v: f64) -> Self {
         Self { x: v, last_in: v }
     }
 
     /// `x(t + dt)` for an input going linearly from the last one to `v`; `e = exp(-dt/τ)`,
     /// `g = τ (1 - e) / dt`.
-    fn step(&mut self, v: f64, e: f64, g: f64) -> f64 {
+    pub(super) fn step(&mut self, v: f64, e: f64, g: f64) -> f64 {
         let v0 = self.last_in;
         self.x = e * self.x + v - e * v0 - g * (v - v0);
         self.last_in = v;

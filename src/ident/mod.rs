@@ -6,6 +6,7 @@
 //! give [`Estimate`]s; what to do with them (swap observers, store, serve) is decided
 //! elsewhere (the pipeline). `ident` builds on `lti` and `sensors`, never on `observer`.
 
+pub mod band;
 pub mod consistency;
 pub mod drift;
 pub mod ekf;
@@ -87,6 +88,11 @@ pub struct Figures {
     /// update (EKF, `docs/model.md` §12.4): the status says `disturbed`, and what the slide's
     /// equation gives (`M1`, the stiffness and damping over `M1`) is still learnt.
     pub tcp_force: bool,
+    /// A second structural mode above the first [Hz], named from the accelerance the
+    /// two-mass model does not explain (`docs/model.md` §12.5). Named, the identifier learns
+    /// from the signals below it only: the parameters are then the first mode's equivalent
+    /// two-mass axis.
+    pub second_mode_hz: Option<f64>,
 }
 
 /// An identifier's estimate at one instant.

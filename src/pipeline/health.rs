@@ -45,6 +45,14 @@ pub enum HealthIssue {
         /// When the EKF first saw it [s].
         since_t: f64,
     },
+    /// A second structural mode above the first at `hz` (`docs/model.md` §12.5): the
+    /// accelerance rises to a resonance the two-mass model does not have. The identifiers
+    /// learn from the signals below it; their parameters are the first mode's equivalent
+    /// two-mass axis, and the observer does not model the second mode.
+    SecondMode {
+        /// Its frequency [Hz].
+        hz: f64,
+    },
 }
 
 impl std::fmt::Display for HealthIssue {
@@ -61,6 +69,10 @@ impl std::fmt::Display for HealthIssue {
             HealthIssue::ObserverRestarted { t } => {
                 write!(f, "the observer overflowed and restarted at t = {t} s")
             }
+            HealthIssue::SecondMode { hz } => write!(
+                f,
+                "a second mode at {hz:.1} Hz, above the two-mass model's: the identifiers learn the first mode from the signals below it, and the observer does not model it"
+            ),
             HealthIssue::TcpForce { since_t } => write!(
                 f,
                 "a force acts on the TCP since t = {since_t} s (a cut, an impact): the EKF learns M1 and the stiffness over M1 from the slide alone and nothing is retuned meanwhile"
@@ -134,6 +146,8 @@ pub(super) struct HealthMonitor {
     tcp_force_since: Option<f64>,
     /// The last sample at which an accelerometer fault was reported.
     acc_fault_t: Option<f64>,
+    /// A second mode an identifier named [Hz].
+    second_mode_hz: Option<f64>,
     /// Readings a stuck channel repeats before it is reported.
     stuck_samples: u64,
 }
@@ -146,6 +160,7 @@ impl HealthMonitor {
             observer_restarted_at: None,
             tcp_force_since: None,
             acc_fault_t: None,
+            second_mode_hz: None,
             stuck_samples: (stuck_after_s / period_s).ceil().max(2.0) as u64,
         }
     }
@@ -177,6 +192,13 @@ impl HealthMonitor {
     }
 
     /// Whether the EKF sees a force on the TCP at the sample at `t`.
+    /// A second mode an identifier named (the first one named stands).
+    pub(super) fn second_mode(&mut self, hz: Option<f64>) {
+        if self.second_mode_hz.is_none() {
+            self.second_mode_hz = hz;
+        }
+    }
+
     pub(super) fn tcp_force(&mut self, t: f64, on: bool) {
         if !on {
             self.tcp_force_since = None;
@@ -222,6 +244,9 @@ impl HealthMonitor {
                 .is_none_or(|f| since_t > f + TCP_FORCE_AFTER_SENSOR_FAULT_S)
         {
             issues.push(HealthIssue::TcpForce { since_t });
+        }
+        if let Some(hz) = self.second_mode_hz {
+            issues.push(HealthIssue::SecondMode { hz });
         }
         issues
     }

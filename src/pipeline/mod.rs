@@ -318,9 +318,11 @@ impl AxisPipeline {
         if let Some(ekf) = &mut self.ekf {
             ekf.update(s);
             self.health.tcp_force(s.t, ekf.tcp_force());
+            self.health.second_mode(ekf.second_mode_hz());
         }
         if let Some(rls) = &mut self.rls {
             rls.update(s);
+            self.health.second_mode(rls.second_mode_hz());
         }
         let tcp = self.observe(s);
         self.health.update(s);

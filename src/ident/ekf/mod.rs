@@ -37,6 +37,7 @@ pub use config::{EkfConfig, EkfPolicy};
 use covariance::{PD_CHECK_EVERY, all_finite, joseph_pair, positive_definite, times_row};
 use disturbance::Disturbance;
 
+use super::band::{BandLimit, SecondModeWatch};
 use super::lag::LagMatch;
 use super::trend::Trend;
 use super::{Estimate, Identifier};
@@ -59,6 +60,10 @@ const MU: usize = 7;
 /// Where the accelerometer's row `∂y''/∂X` has entries.
 const ACC_ROW: [usize; 6] = [U, Y, DU, DY, WN, XI];
 
+/// After the band limit begins, the motion states settle on the filtered signals for this
+/// long before the parameters learn again [s].
+const BAND_SETTLE_S: f64 = 0.2;
+
 /// Largest damping ratio the filter will hold.
 const XI_MAX: f64 = 0.99;
 
@@ -68,6 +73,17 @@ pub struct Ekf {
     disturbance: Option<Disturbance>,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The accelerance watched for a second mode (`docs/model.md` §12.5), and, once one is
+    /// named, the three signals kept below it; the motion restarts at the next sample.
+    watch: SecondModeWatch,
+    band: Option<BandLimit>,
+    band_engaged: bool,
+    /// How long the parameters are still held after the band limit began [s]: the motion
+    /// states settle on the filtered signals first.
+    band_settle_s: f64,
+    /// The share of a sensor's white-noise variance the band limit lets through (1
+    /// without one).
+    band_var: f64,
     cfg: EkfConfig,
     x: Vector8,
     P: Matrix8,
@@ -157,6 +173,11 @@ impl Ekf {
         let mut ekf = Self {
             disturbance,
             lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            watch: SecondModeWatch::new(),
+            band: None,
+            band_engaged: false,
+            band_settle_s: 0.0,
+            band_var: 1.0,
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
@@ -244,6 +265,16 @@ impl Ekf {
         self.copy_block(0..4);
     }
 
+    /// The accelerometer's noise in the band the filter sees [m/s²]: the sensor's, or, below
+    /// a second mode, what the band limit lets through (the excitation is measured against
+    /// it).
+    pub(super) fn acc_noise_in_band(&self) -> f64 {
+        let noise = self.cfg.noise.acc_noise_m_s2;
+        self.band
+            .as_ref()
+            .map_or(noise, |b| noise * b.noise_gain(self.dt))
+    }
+
     fn params(&self) -> (f64, f64, f64, f64) {
         (
             self.x[WN].exp(),
@@ -256,15 +287,22 @@ impl Ekf {
     /// One scalar measurement `z = h x + ...` with row `h` (nonzero at `nz`), innovation
     /// `e`, variance `r`, in Joseph form. The `held` parameters are not corrected, none of
     /// them for an innovation beyond the outlier gate. Returns `e²/S`.
+    ///
+    /// The gain takes the sensor's variance `r`; the innovation is judged (the outlier gate,
+    /// the returned NIS) against `r` times `band_var` — below a second mode the band limit
+    /// leaves that share of the sensor's white noise in each sample, while its spectrum in
+    /// the band, which sets the gain, is unchanged (`docs/model.md` §12.5).
     fn correct(&mut self, h: &[f64; 8], nz: &[usize], e: f64, r: f64, held: Held) -> f64 {
         let ph = times_row(&self.P, h, nz); // P hᵀ
-        let s = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r;
+        let hph = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>();
+        let s = hph + r;
         if !(s > 0.0) {
             return 0.0;
         }
+        let judged = hph + r * self.band_var;
         let mut k = ph.map(|v| v / s);
         let gate = self.cfg.outlier_gate_sigma;
-        let outlier = e * e > gate * gate * s;
+        let outlier = e * e > gate * gate * judged;
         // An outlier is where rounding can break the covariance: checked this sample.
         self.check_covariance |= outlier;
         self.outlier |= outlier;
@@ -282,7 +320,7 @@ impl Ekf {
         let peh = times_row(&self.Pe, h, nz);
         let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
         joseph_pair(&mut self.P, (&ph, s), &mut self.Pe, (&peh, se), &k);
-        e * e / s
+        e * e / judged
     }
 
     /// The parameters and their covariance from a remembered state, the variances
@@ -379,11 +417,12 @@ impl Identifier for Ekf {
         }
         // The scale and the force through the accelerometer's lag (restarted with the
         // motion states after a gap the filter does not integrate over).
+        let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
+        let bridged = dt > 0.0 && dt < self.cfg.policy.max_step_s;
         let matched;
         let s = match &mut self.lag {
             Some(lag) => {
-                let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
-                if !(dt > 0.0 && dt < self.cfg.policy.max_step_s) {
+                if !bridged {
                     lag.restart();
                 }
                 matched = lag.apply(s);
@@ -391,6 +430,40 @@ impl Identifier for Ekf {
             }
             None => s,
         };
+        // The matched force and acceleration watched for a second mode; once one is
+        // named, all three signals below it.
+        if self.watch.push(s) {
+            let e = self.report();
+            if e.status.is_trusted()
+                && let Some(hz) = self.watch.check(&e.params)
+            {
+                self.band = Some(BandLimit::warmed(hz, self.watch.history()));
+                self.band_engaged = true;
+            }
+        }
+        let banded;
+        let s = match &mut self.band {
+            Some(band) => {
+                if !bridged {
+                    band.restart();
+                }
+                banded = band.apply(s);
+                &banded
+            }
+            None => s,
+        };
+        if std::mem::take(&mut self.band_engaged) && self.previous.is_some() {
+            // The filters start at this sample: so does the motion, as after a gap.
+            self.motion_reset(s);
+            self.previous = Some(*s);
+            self.since_gap_s = 0.0;
+            self.band_settle_s = BAND_SETTLE_S;
+            self.band_var = self
+                .band
+                .as_ref()
+                .map_or(1.0, |b| b.noise_gain(self.dt).powi(2));
+            return;
+        }
         let Some(prev) = self.previous else {
             self.motion_reset(s);
             self.previous = Some(*s);
@@ -421,8 +494,8 @@ impl Identifier for Ekf {
             // would stay infinite, then NaN.
             self.excitation_power += alpha * ((a * a).min(f64::MAX) - self.excitation_power);
         }
-        let excited =
-            self.excitation_power.sqrt() / noise.acc_noise_m_s2 >= self.cfg.excitation_threshold;
+        let excited = self.excitation_power.sqrt() / self.acc_noise_in_band()
+            >= self.cfg.excitation_threshold;
         // The parameters before this sample's corrections, for the disturbance and the
         // prediction alike (four exponentials a sample, not six).
         let params = self.params();
@@ -442,7 +515,14 @@ impl Identifier for Ekf {
         };
         let stuck = self.disturbance.is_some_and(|d| d.stuck);
         // Under a TCP force the slide's equation is all there is: not trusted, nothing moves.
-        let hold = if !excited || self.disturbed || self.reversing() || (self.tcp_force && stuck) {
+        self.band_settle_s = (self.band_settle_s - dt).max(0.0);
+        let settling = self.band_settle_s > 0.0;
+        let hold = if !excited
+            || self.disturbed
+            || self.reversing()
+            || (self.tcp_force && stuck)
+            || settling
+        {
             Held::All
         } else if stuck {
             Held::Masses
@@ -476,7 +556,7 @@ impl Identifier for Ekf {
             let nis_acc = if self.tcp_force {
                 // Watched, not applied: under a TCP force it is not the spring's.
                 let ph = times_row(&self.P, &h, &ACC_ROW);
-                let s = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r;
+                let s = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r * self.band_var;
                 self.acc_outlier = e * e > clip * s;
                 (e * e / s).min(clip)
             } else {

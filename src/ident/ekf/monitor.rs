@@ -84,6 +84,11 @@ impl Ekf {
         self.tcp_force
     }
 
+    /// A second mode above the first, once named [Hz] (`docs/model.md` §12.5).
+    pub fn second_mode_hz(&self) -> Option<f64> {
+        self.watch.named_hz()
+    }
+
     /// Whether the slide is slowing through a stop or a reversal (parameters held).
     pub(super) fn reversing(&self) -> bool {
         self.disturbance.is_some_and(|d| d.slowed_s.is_some())

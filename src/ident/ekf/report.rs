@@ -38,7 +38,7 @@ impl Ekf {
         let (wn, xi, m1, mu) = self.params();
         let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
         let rel = self.rel_std();
-        let excitation = self.excitation_power.sqrt() / self.cfg.noise.acc_noise_m_s2;
+        let excitation = self.excitation_power.sqrt() / self.acc_noise_in_band();
         // A reset is reported for a while.
         let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
         let status = if self.since_reset < hold {
@@ -72,6 +72,7 @@ impl Ekf {
                 excitation_threshold: self.cfg.excitation_threshold,
                 resets: self.resets,
                 tcp_force: self.tcp_force,
+                second_mode_hz: self.watch.named_hz(),
             },
         }
     }

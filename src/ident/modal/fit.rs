@@ -39,26 +39,32 @@ pub const SECOND_MODE_RATIO: f64 = 2.0;
 const SECOND_MODE_ABOVE: f64 = 1.5;
 
 /// The bin frequency [rad/s] of the largest `|measured / fitted|` accelerance above
-/// `SECOND_MODE_ABOVE` times the fitted resonance, when it reaches `SECOND_MODE_RATIO`.
-fn second_mode(bins: &[Bin], p: &ModalParams) -> Option<f64> {
-    let above = SECOND_MODE_ABOVE * p.resonance_rad_s();
+/// `above` times the fitted resonance, when it reaches `ratio`.
+/// `bins` are the coherent bins in the band: `(w, measured y''/F)`. Also the online watch's
+/// rule ([`crate::ident::band::SecondModeWatch`]).
+pub(crate) fn second_mode_among(
+    bins: &[(f64, Complex<f64>)],
+    p: &ModalParams,
+    (ratio, above): (f64, f64),
+) -> Option<f64> {
+    let above = above * p.resonance_rad_s();
     let (w, _) = bins
         .iter()
-        .filter(|b| b.w > above)
-        .map(|b| {
-            (
-                b.w,
-                b.ga.norm() / p.ddy_over_f(b.w).norm().max(f64::MIN_POSITIVE),
-            )
-        })
-        .filter(|(_, r)| *r >= SECOND_MODE_RATIO)
+        .filter(|b| b.0 > above)
+        .map(|&(w, ga)| (w, ga.norm() / p.ddy_over_f(w).norm().max(f64::MIN_POSITIVE)))
+        .filter(|(_, r)| *r >= ratio)
         .max_by(|a, b| a.1.total_cmp(&b.1))?;
     // The ratio peaks beside the mode (where the fitted response falls); the mode itself is
     // the peak of the measured accelerance near it.
     bins.iter()
-        .filter(|b| (b.w / w - 1.0).abs() <= 0.15)
-        .max_by(|a, b| a.ga.norm().total_cmp(&b.ga.norm()))
-        .map(|b| b.w)
+        .filter(|b| (b.0 / w - 1.0).abs() <= 0.15)
+        .max_by(|a, b| a.1.norm().total_cmp(&b.1.norm()))
+        .map(|b| b.0)
+}
+
+fn second_mode(bins: &[Bin], p: &ModalParams) -> Option<f64> {
+    let pairs: Vec<(f64, Complex<f64>)> = bins.iter().map(|b| (b.w, b.ga)).collect();
+    second_mode_among(&pairs, p, (SECOND_MODE_RATIO, SECOND_MODE_ABOVE))
 }
 
 /// One bin of the fit: `jw`, the two measured responses (`Y''/F` and `U''/F`), a weight.

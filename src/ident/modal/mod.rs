@@ -20,7 +20,7 @@
 //! `welch.rs` holds step 1, `fit.rs` steps 2 and 3 and the second mode, `split.rs` step 4;
 //! this file the errors, the settings and the streaming [`ModalIdentifier`].
 
-mod fit;
+pub(super) mod fit;
 mod split;
 mod welch;
 
@@ -235,6 +235,7 @@ impl Identifier for ModalIdentifier {
                 excitation_threshold: 0.0,
                 tcp_force: false,
                 resets: 0,
+                second_mode_hz: self.last.and_then(|f| f.second_mode_hz),
             },
         }
     }

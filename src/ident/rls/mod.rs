@@ -27,6 +27,7 @@ mod rigid;
 pub use least_squares::RlsCore;
 pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
 
+use super::band::{BandLimit, SecondModeWatch};
 use super::lag::LagMatch;
 use super::trend::Trend;
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
@@ -157,6 +158,10 @@ pub struct Rls {
     filtered: Filtered,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The accelerance watched for a second mode (`docs/model.md` §12.5), and, once one is
+    /// named, the three signals kept below it.
+    watch: SecondModeWatch,
+    band: Option<BandLimit>,
     force: RlsCore<5>,
     mode: RlsCore<3>,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
@@ -247,6 +252,8 @@ impl Rls {
             correlation: 1.0 / (lambda_svf * period_s),
             filtered,
             lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            watch: SecondModeWatch::new(),
+            band: None,
             force,
             mode,
             floor,
@@ -272,6 +279,11 @@ impl Rls {
     /// The excitation of each regressor over its noise floor: `[u''_f, y''_f, u''_f - y''_f]`.
     pub fn excitations(&self) -> [f64; 3] {
         std::array::from_fn(|i| self.power[i].sqrt() / self.floor[i].max(f64::MIN_POSITIVE))
+    }
+
+    /// A second mode above the first, once named [Hz] (`docs/model.md` §12.5).
+    pub fn second_mode_hz(&self) -> Option<f64> {
+        self.watch.named_hz()
     }
 
     /// Friction and offset from the force balance: `[Fv, Fc, offset]`.
@@ -360,6 +372,28 @@ impl Identifier for Rls {
             Some(lag) => {
                 matched = lag.apply(s);
                 &matched
+            }
+            None => s,
+        };
+        // The matched force and acceleration watched for a second mode; once one is
+        // named, all three signals below it, the filters started again on them.
+        if self.watch.push(s) {
+            let e = self.estimate();
+            if e.status.is_trusted()
+                && let Some(hz) = self.watch.check(&e.params)
+            {
+                self.band = Some(BandLimit::warmed(hz, self.watch.history()));
+                self.filtered.restart();
+                self.power = [0.0; 3];
+                self.residual_ratio = 1.0;
+                self.started_at = self.samples;
+            }
+        }
+        let banded;
+        let s = match &mut self.band {
+            Some(band) => {
+                banded = band.apply(s);
+                &banded
             }
             None => s,
         };
@@ -516,6 +550,7 @@ impl Identifier for Rls {
                 excitation_threshold: threshold,
                 tcp_force: false,
                 resets: self.restarts,
+                second_mode_hz: self.watch.named_hz(),
             },
         }
     }

@@ -94,6 +94,8 @@ pub struct FiguresWire {
     pub resets: u64,
     /// A force on the TCP keeps the accelerometer out of the parameters' update.
     pub tcp_force: bool,
+    /// A second mode above the first [Hz]; the identifier learns below it.
+    pub second_mode_hz: Option<f64>,
 }
 
 impl From<&Figures> for FiguresWire {
@@ -104,6 +106,7 @@ impl From<&Figures> for FiguresWire {
             excitation_threshold: f.excitation_threshold,
             resets: f.resets,
             tcp_force: f.tcp_force,
+            second_mode_hz: f.second_mode_hz,
         }
     }
 }
@@ -250,6 +253,11 @@ pub enum Issue {
         /// Since when [s].
         since_t: f64,
     },
+    /// A second mode above the first.
+    SecondMode {
+        /// Its frequency [Hz].
+        hz: f64,
+    },
 }
 
 impl From<&HealthIssue> for HealthEntry {
@@ -275,6 +283,7 @@ impl From<&HealthIssue> for HealthEntry {
                 Verdict::Undecided | Verdict::Consistent { .. } => Issue::Accelerometer,
             },
             HealthIssue::TcpForce { since_t } => Issue::TcpForce { since_t },
+            HealthIssue::SecondMode { hz } => Issue::SecondMode { hz },
         };
         Self {
             issue,

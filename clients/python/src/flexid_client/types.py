@@ -69,6 +69,8 @@ class Figures:
     resets: int
     #: a force on the TCP keeps the accelerometer out of the update (status ``disturbed``)
     tcp_force: bool = False
+    #: a second structural mode above the first [Hz] (``None`` while none is named)
+    second_mode_hz: Optional[float] = None
 
     @classmethod
     def from_json(cls, d: Dict[str, Any]) -> "Figures":
@@ -78,6 +80,7 @@ class Figures:
             float(d["excitation_threshold"]),
             int(d["resets"]),
             bool(d.get("tcp_force", False)),
+            None if d.get("second_mode_hz") is None else float(d["second_mode_hz"]),
         )
 
 
