@@ -663,10 +663,13 @@ fn a_second_mode_is_named_and_the_first_is_learnt_below_it() {
             100.0 * w[3]
         );
     }
-    let w = worst("second_mode", 0);
-    assert!(
-        w[1] <= 0.10,
-        "second_mode EKF xi: worst {:.2} %",
-        100.0 * w[1]
-    );
+    // Measured worst over 20 seeds: EKF 8.3 %, RLS 8.6 % (BENCHMARKS.md).
+    for (i, id, bound) in [(0, "EKF", 0.10), (1, "RLS", 0.15)] {
+        let w = worst("second_mode", i);
+        assert!(
+            w[1] <= bound,
+            "second_mode {id} xi: worst {:.2} %",
+            100.0 * w[1]
+        );
+    }
 }

@@ -410,6 +410,65 @@ fn sensor_faults_and_extreme_inputs_keep_the_identifiers_sane_and_they_recover()
     }
 }
 
+/// Below a named second mode the identifiers see their signals through a band limit and
+/// the watch's spectra: an extreme (finite) reading must not leave either at inf or NaN.
+#[test]
+fn an_extreme_reading_below_a_named_second_mode_is_survived() {
+    let records = run(&scenario("second_mode", 14.0, 5));
+    let last = records.last().unwrap();
+    let initial = guess(&records[0], [1.1, 1.3, 0.9, 1.1]);
+    let mut pair = Pair::new(initial);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let mut fault_from = None;
+    for r in &records {
+        let named = pair.ekf.second_mode_hz().is_some() && pair.rls.second_mode_hz().is_some();
+        let s = r.sample;
+        if named && fault_from.is_none() {
+            fault_from = Some(s.t);
+        }
+        let s = match fault_from {
+            // 20 ms at ±1.7e308 on every channel: any difference of two overflows.
+            Some(t0) if s.t < t0 + 0.02 => {
+                let mut big = || 1.7e308 * if rng.random::<bool>() { 1.0 } else { -1.0 };
+                Sample {
+                    u: big(),
+                    f: big(),
+                    ddy: Some(big()),
+                    ..s
+                }
+            }
+            _ => s,
+        };
+        pair.feed(&s, "±1.7e308 below a second mode");
+    }
+    let t0 = fault_from.expect("both identifiers named the second mode");
+    assert!(
+        t0 < 8.0,
+        "named only at {t0:.2} s: too late to see a recovery"
+    );
+    for (who, e) in [("EKF", pair.ekf.estimate()), ("RLS", pair.rls.estimate())] {
+        let err = rel_errors(&e, last);
+        println!(
+            "{who}: fault at {t0:.2} s; end {} ({:?}, second mode {:?} Hz)",
+            fmt_err(err),
+            e.status,
+            e.figures.second_mode_hz
+        );
+        assert!(e.status.is_trusted(), "{who}: still {:?}", e.status);
+        assert!(
+            e.figures.second_mode_hz.is_some(),
+            "{who}: the second mode was forgotten"
+        );
+        for (i, tol) in [0.02, 0.15, 0.05, 0.05].into_iter().enumerate() {
+            assert!(
+                err[i].abs() <= tol,
+                "{who} did not recover: {}",
+                fmt_err(err)
+            );
+        }
+    }
+}
+
 #[test]
 fn without_excitation_the_identifiers_hold_their_parameters() {
     let quiet = run(&scenario("parked_quiet", 2.0, 3));

@@ -50,6 +50,12 @@ const BAND_TOP_OVER_RATE: f64 = 0.25;
 /// Missing samples up to this many in a row are filled by linear interpolation; a longer
 /// gap starts the current segment again.
 const MAX_FILLED: usize = 4;
+/// The longest segment [samples]: a sample interval of nanoseconds must not ask for a
+/// transform of millions of points.
+const MAX_SEGMENT: usize = 1 << 16;
+/// An interval this much shorter than the one planned for is the real sample period (the
+/// first interval spanned a dropped sample): the watch plans again.
+const REPLAN_BELOW: f64 = 0.75;
 /// How far the measured accelerance must rise above the identifier's model to name a mode:
 /// lower than the modal fit's [`SECOND_MODE_RATIO`], because a mode that the fit of a
 /// frequency response shrugs off still biases a time-domain identifier's damping (a ratio
@@ -200,10 +206,16 @@ impl SecondModeWatch {
             self.restart();
             return false;
         }
-        let period = *self.period.get_or_insert(dt);
-        if self.fft.is_none() {
-            self.plan(period);
-        }
+        let period = match self.period {
+            Some(p) if dt >= REPLAN_BELOW * p => p,
+            _ => {
+                // The first interval, or a shorter one than it: the grid is planned (again)
+                // on this one, the segment and the averages begin anew.
+                self.plan(dt);
+                self.clear_segment();
+                dt
+            }
+        };
         let steps = (dt / period).round();
         if steps < 1.0 || (dt / period - steps).abs() > 0.25 || steps as usize > MAX_FILLED + 1 {
             // Off the grid, or too long to fill: this sample begins a new segment.
@@ -236,9 +248,12 @@ impl SecondModeWatch {
     }
 
     fn plan(&mut self, period: f64) {
-        let n = ((SEGMENT_S / period).ceil() as usize)
+        self.period = Some(period);
+        let n = ((SEGMENT_S / period).ceil().min(MAX_SEGMENT as f64) as usize)
             .next_power_of_two()
-            .max(64);
+            .clamp(64, MAX_SEGMENT);
+        self.segments = 0;
+        self.candidate = None;
         self.fft = Some(FftPlanner::<f64>::new().plan_fft_forward(n));
         self.window = (0..n)
             .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / n as f64).cos())
@@ -263,16 +278,33 @@ impl SecondModeWatch {
         if let Some(fft) = &self.fft {
             fft.process(&mut self.scratch);
         }
+        let split = |k: usize| {
+            let (x, y) = (self.scratch[k], self.scratch[n - k].conj());
+            (0.5 * (x + y), Complex::new(0.0, -0.5) * (x - y))
+        };
+        let finite = (1..n / 2).all(|k| {
+            let (fk, ak) = split(k);
+            fk.norm_sqr().is_finite() && ak.norm_sqr().is_finite()
+        });
+        if !finite {
+            // An extreme (finite) reading overflowed the transform: the segment is left
+            // out, the averages stay as they were.
+            return;
+        }
         self.segments = self.segments.saturating_add(1);
         let keep = 1.0 - 1.0 / MEMORY_SEGMENTS.min(self.segments as f64);
         for k in 1..n / 2 {
-            let (x, y) = (self.scratch[k], self.scratch[n - k].conj());
-            let fk = 0.5 * (x + y);
-            let ak = Complex::new(0.0, -0.5) * (x - y);
+            let (fk, ak) = split(k);
             self.sff[k] = keep * self.sff[k] + (1.0 - keep) * fk.norm_sqr();
             self.saa[k] = keep * self.saa[k] + (1.0 - keep) * ak.norm_sqr();
             self.sfa[k] = keep * self.sfa[k] + (1.0 - keep) * fk.conj() * ak;
         }
+    }
+
+    /// A due check was not made (the identifier's estimate was not trusted): the next one
+    /// names nothing on its own.
+    pub fn skip(&mut self) {
+        self.candidate = None;
     }
 
     /// Compares the averaged accelerance with `model` (the identifier's estimate, trusted):
@@ -285,7 +317,8 @@ impl SecondModeWatch {
             .filter_map(|k| {
                 let w = 2.0 * PI * k as f64 / (n as f64 * period);
                 let (sff, saa, sfa) = (self.sff[k], self.saa[k], self.sfa[k]);
-                let coherent = sfa.norm_sqr() >= MIN_COHERENCE * sff * saa && sff > 0.0;
+                let coherent =
+                    sfa.norm_sqr() >= MIN_COHERENCE * sff * saa && sff > 0.0 && saa > 0.0;
                 (w <= top && coherent).then(|| (w, sfa / sff))
             })
             .collect();
@@ -388,6 +421,11 @@ impl BandLimit {
             f = sf.step(f, e, g);
             a = a.map(|a| sa.step(a, e, g));
         }
+        if !(u.is_finite() && f.is_finite() && a.is_none_or(f64::is_finite)) {
+            // Overflowed on an extreme (finite) reading: start again at it.
+            self.state = Some(start(s));
+            return *s;
+        }
         Sample { u, f, ddy: a, ..*s }
     }
 }
@@ -424,5 +462,75 @@ mod tests {
             (peak_out / peak_in - expected).abs() < 2e-3,
             "{peak_out} / {peak_in} vs {expected}"
         );
+    }
+
+    fn at(t: f64, v: f64) -> Sample {
+        Sample {
+            t,
+            u: v,
+            f: v,
+            ddy: Some(v),
+            y: None,
+        }
+    }
+
+    #[test]
+    fn an_overflow_starts_the_band_limit_again_at_the_reading() {
+        let mut b = BandLimit::below(100.0);
+        let dt = 1e-4;
+        let mut k = 0;
+        let mut next = |v: f64| {
+            k += 1;
+            b.apply(&at(k as f64 * dt, v))
+        };
+        for _ in 0..100 {
+            next(1.0);
+        }
+        // The second reading's difference from the first overflows.
+        for (i, v) in [1.7e308, -1.7e308, 1.0].into_iter().enumerate() {
+            let o = next(v);
+            assert!(o.u.is_finite() && o.f.is_finite() && o.ddy.unwrap().is_finite());
+            if i == 1 {
+                assert_eq!((o.u, o.f, o.ddy), (v, v, Some(v)), "not started again");
+            }
+        }
+    }
+
+    #[test]
+    fn the_watch_plans_on_the_sample_period_and_never_past_its_longest_segment() {
+        // The first interval spans a dropped sample: planned again on the real period.
+        let mut w = SecondModeWatch::new();
+        for t in [0.0, 2e-4, 3e-4, 4e-4] {
+            w.push(&at(t, 0.0));
+        }
+        assert!((w.period.unwrap() - 1e-4).abs() < 1e-12, "{:?}", w.period);
+        assert_eq!(w.window.len(), 4096);
+        // A nanosecond interval asks for no more than `MAX_SEGMENT` points.
+        let mut w = SecondModeWatch::new();
+        for k in 0..3 {
+            w.push(&at(k as f64 * 1e-9, 0.0));
+        }
+        assert_eq!(w.window.len(), MAX_SEGMENT);
+    }
+
+    #[test]
+    fn an_overflowing_segment_leaves_the_averages_as_they_were() {
+        let mut w = SecondModeWatch::new();
+        let n = 4096;
+        let mut t = 0.0;
+        for k in 0..2 * n {
+            w.push(&at(t, (k as f64 * 0.3).sin()));
+            t += 1e-4;
+        }
+        let (segments, saa) = (w.segments, w.saa.clone());
+        assert!(segments > 0);
+        for k in 0..n {
+            let v = if k % 2 == 0 { 1.7e308 } else { -1.7e308 };
+            w.push(&at(t, v));
+            t += 1e-4;
+        }
+        assert!(w.saa.iter().all(|v| v.is_finite()));
+        assert_eq!(w.segments, segments);
+        assert_eq!(w.saa, saa);
     }
 }

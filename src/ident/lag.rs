@@ -80,11 +80,13 @@ impl LagMatch {
         }
         let (_, e, g) = self.coeffs;
         *t = s.t;
-        Sample {
-            u: u.step(s.u, e, g),
-            f: f.step(s.f, e, g),
-            ..*s
+        let (u, f) = (u.step(s.u, e, g), f.step(s.f, e, g));
+        if !(u.is_finite() && f.is_finite()) {
+            // Overflowed on an extreme (finite) reading: start again at it.
+            self.state = Some((FirstOrder::start(s.u), FirstOrder::start(s.f), s.t));
+            return *s;
         }
+        Sample { u, f, ..*s }
     }
 }
 
@@ -138,5 +140,24 @@ mod tests {
             }
         }
         assert!(worst < 5e-3, "worst error {worst} (amplitude 0.73)");
+    }
+
+    #[test]
+    fn an_overflow_starts_the_lag_again_at_the_reading() {
+        let mut lag = LagMatch::new(300.0);
+        let dt = 1e-4;
+        for k in 0..3000 {
+            // The force reads twice the scale: ±1.7e308, whose difference overflows.
+            let u = match k {
+                100 => 0.85e308,
+                101 => -0.85e308,
+                _ => 1.0,
+            };
+            let out = lag.apply(&sample(k as f64 * dt, u));
+            assert!(out.u.is_finite() && out.f.is_finite(), "{k}: {out:?}");
+            if k == 101 {
+                assert_eq!((out.u, out.f), (u, 2.0 * u), "not started again");
+            }
+        }
     }
 }

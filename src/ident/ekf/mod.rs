@@ -434,9 +434,9 @@ impl Identifier for Ekf {
         // named, all three signals below it.
         if self.watch.push(s) {
             let e = self.report();
-            if e.status.is_trusted()
-                && let Some(hz) = self.watch.check(&e.params)
-            {
+            if !e.status.is_trusted() {
+                self.watch.skip();
+            } else if let Some(hz) = self.watch.check(&e.params) {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
                 self.band_engaged = true;
             }

@@ -379,9 +379,9 @@ impl Identifier for Rls {
         // named, all three signals below it, the filters started again on them.
         if self.watch.push(s) {
             let e = self.estimate();
-            if e.status.is_trusted()
-                && let Some(hz) = self.watch.check(&e.params)
-            {
+            if !e.status.is_trusted() {
+                self.watch.skip();
+            } else if let Some(hz) = self.watch.check(&e.params) {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
                 self.filtered.restart();
                 self.power = [0.0; 3];
@@ -399,6 +399,9 @@ impl Identifier for Rls {
         };
         if !self.filtered.step(s, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
+            if let Some(band) = &mut self.band {
+                band.restart();
+            }
             self.started_at = self.samples;
             self.power = [0.0; 3];
             return;
