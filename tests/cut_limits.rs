@@ -2,141 +2,171 @@
 //! TCP's equation `y'' = wn² δ + 2 xi wn δ' + P/M2` is the only place `M2` enters, and
 //! under `machining`'s cutting force least squares on it is biased even when it is handed
 //! the simulator's *true* deflection `δ = u - y` and `δ'` — no estimation error at all.
-//! The same regression on the parked axis recovers `wn` and `xi` (the check that the
-//! regression is right). Notching the tooth-passing lines does not help: the broadband
-//! part of the force, correlated with `δ'` within its own correlation time, is the bias.
+//! The same regression on the parked axis recovers `wn` and `2 xi wn` (the check that
+//! the regression is right).
 //!
-//! Measured (8 seeds of `builtin::draw`, steady cut 2-10 s, against the truth's mean over
-//! that window): plain least squares `wn` -3.6…+14.7 %, `2 xi wn` -94…-207 %; with notches
-//! at the first six tooth harmonics (Q 3) `wn` -13…-26 %. Parked: `wn` within 0.11 %,
-//! `2 xi wn` within 2.0 %.
-//! `cargo test --release --test cut_limits -- --nocapture` prints the table.
+//! Three ways of fitting it, each over the steady cut (2-10 s), against the truth's mean
+//! over that window (the resonance follows the slide while it feeds):
+//! - *plain*: `[δ, δ', 1]`;
+//! - *lines*: with a sine and a cosine at each tooth-passing harmonic as regressors (the
+//!   tooth frequency known, as a CNC knows it);
+//! - *oracle*: lines, and every signal first whitened with the broadband force's own pole
+//!   and high-passed (two first-order stages at 2 Hz: the static deflection under the mean
+//!   force follows the travelling slide's stiffness). This uses what the simulator knows
+//!   of the force and no identifier does.
+//!
+//! `cargo test --release --test cut_limits -- --nocapture` prints the table; the figures
+//! are in `docs/model.md` §12.1.
 
+use flexid::sim::scenario::TcpForce;
 use flexid::sim::{Record, Simulator, builtin};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector};
+use std::f64::consts::PI;
 
-/// A second-order notch (the bilinear transform's, RBJ's cookbook form).
+/// How the TCP equation is fitted.
 #[derive(Clone, Copy)]
-struct Notch {
-    b: [f64; 3],
-    a: [f64; 2],
-    x: [f64; 2],
-    y: [f64; 2],
+enum Fit {
+    Plain,
+    Lines,
+    Oracle,
 }
 
-impl Notch {
-    fn new(f0_hz: f64, q: f64, rate_hz: f64) -> Self {
-        let w = 2.0 * std::f64::consts::PI * f0_hz / rate_hz;
-        let alpha = w.sin() / (2.0 * q);
-        let a0 = 1.0 + alpha;
-        Self {
-            b: [1.0 / a0, -2.0 * w.cos() / a0, 1.0 / a0],
-            a: [-2.0 * w.cos() / a0, (1.0 - alpha) / a0],
-            x: [0.0; 2],
-            y: [0.0; 2],
-        }
-    }
-
-    fn step(&mut self, v: f64) -> f64 {
-        let o = self.b[0] * v + self.b[1] * self.x[0] + self.b[2] * self.x[1]
-            - self.a[0] * self.y[0]
-            - self.a[1] * self.y[1];
-        self.x = [v, self.x[0]];
-        self.y = [o, self.y[0]];
-        o
-    }
-}
-
-/// Least squares of the measured `y''` on `[δ, δ', 1]` (the truth's deflection) over
-/// `2 s <= t < 10 s`, each signal through notches at `notch_hz`: the relative errors of
-/// `wn` and `2 xi wn`.
-fn tcp_regression(records: &[Record], period: f64, notch_hz: &[f64]) -> (f64, f64) {
-    let mut chains: Vec<Vec<Notch>> = (0..3)
-        .map(|_| {
-            notch_hz
-                .iter()
-                .map(|&f| Notch::new(f, 3.0, 1.0 / period))
-                .collect()
+/// The relative errors of `wn` and `2 xi wn` fitted from `records` as `fit` says.
+/// `lines_hz` are the tooth-passing harmonics, `pole` the broadband force's AR(1) pole.
+fn tcp_regression(
+    records: &[Record],
+    period: f64,
+    fit: Fit,
+    lines_hz: &[f64],
+    pole: f64,
+) -> (f64, f64) {
+    let lines: &[f64] = if matches!(fit, Fit::Plain) {
+        &[]
+    } else {
+        lines_hz
+    };
+    let mut rows: Vec<(Vec<f64>, f64)> = records
+        .iter()
+        .map(|r| {
+            let t = &r.truth;
+            let mut v = vec![t.u - t.y, t.du - t.dy, 1.0];
+            for &f in lines {
+                v.extend([(2.0 * PI * f * t.t).sin(), (2.0 * PI * f * t.t).cos()]);
+            }
+            (v, r.sample.ddy.expect("an accelerometer"))
         })
         .collect();
-    let (mut a, mut b) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
-    for r in records {
-        let t = &r.truth;
-        let mut v = [
-            t.u - t.y,
-            t.du - t.dy,
-            r.sample.ddy.expect("an accelerometer"),
-        ];
-        for (chain, x) in chains.iter_mut().zip(v.iter_mut()) {
-            for n in chain.iter_mut() {
-                *x = n.step(*x);
+    let n = rows[0].0.len();
+    if matches!(fit, Fit::Oracle) {
+        // Whitened: x_k - a x_(k-1), newest first so each uses the unwhitened one before.
+        for k in (1..rows.len()).rev() {
+            let (before, y0) = rows[k - 1].clone();
+            let (v, y) = &mut rows[k];
+            v.iter_mut()
+                .zip(&before)
+                .for_each(|(x, x0)| *x -= pole * x0);
+            *y -= pole * y0;
+        }
+        // High-passed: two first-order stages, out_k = e (out_(k-1) + in_k - in_(k-1)).
+        let e = (-2.0 * PI * 2.0 * period).exp();
+        for _ in 0..2 {
+            let mut last: Option<((Vec<f64>, f64), (Vec<f64>, f64))> = None;
+            for r in rows.iter_mut() {
+                let input = r.clone();
+                match &last {
+                    Some((inp, out)) => {
+                        for j in 0..n {
+                            r.0[j] = e * (out.0[j] + input.0[j] - inp.0[j]);
+                        }
+                        r.1 = e * (out.1 + input.1 - inp.1);
+                    }
+                    None => *r = (vec![0.0; n], 0.0),
+                }
+                last = Some((input, r.clone()));
             }
         }
-        if (2.0..10.0).contains(&t.t) {
-            let phi = Vector3::new(v[0], v[1], 1.0);
-            a += phi * phi.transpose();
-            b += phi * v[2];
+    }
+    let (mut a, mut b) = (DMatrix::<f64>::zeros(n, n), DVector::<f64>::zeros(n));
+    let (mut wn2, mut c, mut count) = (0.0, 0.0, 0.0);
+    for (r, (v, y)) in records.iter().zip(&rows) {
+        if (2.0..10.0).contains(&r.truth.t) {
+            let phi = DVector::from_column_slice(v);
+            a += &phi * phi.transpose();
+            b += &phi * *y;
+            wn2 += r.truth.wn_rad_s.powi(2);
+            c += 2.0 * r.truth.xi * r.truth.wn_rad_s;
+            count += 1.0;
         }
     }
+    if matches!(fit, Fit::Oracle) {
+        // The offset is high-passed away: its column is zero.
+        a[(2, 2)] += 1.0;
+    }
     let th = a.lu().solve(&b).expect("a regular regression");
-    let wn = th[0].sqrt();
-    // The truth over the window (the resonance follows the slide while it feeds): the
-    // regression's `wn²` and `2 xi wn` against their means.
-    let window: Vec<_> = records
-        .iter()
-        .filter(|r| (2.0..10.0).contains(&r.truth.t))
-        .map(|r| r.truth)
-        .collect();
-    let mean = |f: &dyn Fn(&flexid::sim::Truth) -> f64| {
-        window.iter().map(f).sum::<f64>() / window.len() as f64
-    };
-    let wn2 = mean(&|t| t.wn_rad_s * t.wn_rad_s);
-    let c = mean(&|t| 2.0 * t.xi * t.wn_rad_s);
-    ((th[0] / wn2).sqrt() - 1.0, th[1] / c - 1.0)
+    (
+        (th[0] / (wn2 / count)).sqrt() - 1.0,
+        th[1] / (c / count) - 1.0,
+    )
 }
 
 #[test]
 fn the_tcp_equation_under_a_cut_is_biased_even_with_the_true_deflection() {
-    let mut worst = [0.0_f64; 4];
-    println!(
-        "| seed | parked wn % | parked 2 xi wn % | cut wn % | cut 2 xi wn % | cut, notched wn % |"
-    );
+    let mut worst = [[0.0_f64; 2]; 4];
+    println!("| seed | parked wn, 2 xi wn % | cut, plain | cut, lines | cut, oracle |");
     for seed in 0..8 {
         let run = |name: &str| {
             let s = builtin::draw(name, seed).unwrap();
             let records: Vec<Record> = Simulator::new(&s).unwrap().collect();
-            (records, s.sample_period_s)
+            (s, records)
         };
-        let (parked, period) = run("parked_prbs");
-        let (p_wn, p_xi) = tcp_regression(&parked, period, &[]);
-        let (cut, period) = run("machining");
-        let (c_wn, c_xi) = tcp_regression(&cut, period, &[]);
-        let tooth: Vec<f64> = (1..=6).map(|h| 200.0 * h as f64).collect();
-        let (n_wn, _) = tcp_regression(&cut, period, &tooth);
-        println!(
-            "| {seed} | {:+.2} | {:+.1} | {:+.2} | {:+.0} | {:+.1} |",
-            100.0 * p_wn,
-            100.0 * p_xi,
-            100.0 * c_wn,
-            100.0 * c_xi,
-            100.0 * n_wn
-        );
-        for (w, e) in worst.iter_mut().zip([p_wn, p_xi, c_wn, n_wn]) {
-            *w = w.max(e.abs());
+        let (s, parked) = run("parked_prbs");
+        let mut row = vec![tcp_regression(
+            &parked,
+            s.sample_period_s,
+            Fit::Plain,
+            &[],
+            0.0,
+        )];
+        let (s, cut) = run("machining");
+        let Some(TcpForce::Machining {
+            tooth_hz,
+            harmonics_n,
+            broadband_hz,
+            ..
+        }) = s.tcp_forces.first().cloned()
+        else {
+            panic!("machining cuts");
+        };
+        let lines: Vec<f64> = (1..=harmonics_n.len())
+            .map(|h| h as f64 * tooth_hz)
+            .collect();
+        let pole = (-2.0 * PI * broadband_hz * s.sample_period_s).exp();
+        for fit in [Fit::Plain, Fit::Lines, Fit::Oracle] {
+            row.push(tcp_regression(&cut, s.sample_period_s, fit, &lines, pole));
         }
+        print!("| {seed} |");
+        for (w, (e_wn, e_c)) in worst.iter_mut().zip(&row) {
+            print!(" {:+.2}, {:+.0} |", 100.0 * e_wn, 100.0 * e_c);
+            w[0] = w[0].max(e_wn.abs());
+            w[1] = w[1].max(e_c.abs());
+        }
+        println!();
     }
     // The regression is right where no force acts on the TCP (measured 0.11 %, 2.0 %) ...
-    assert!(worst[0] <= 0.003, "parked wn: {:.2} %", 100.0 * worst[0]);
     assert!(
-        worst[1] <= 0.04,
+        worst[0][0] <= 0.003,
+        "parked wn: {:.2} %",
+        100.0 * worst[0][0]
+    );
+    assert!(
+        worst[0][1] <= 0.04,
         "parked 2 xi wn: {:.1} %",
-        100.0 * worst[1]
+        100.0 * worst[0][1]
     );
-    // ... and misses issue 13's 1 % under the cut, notched or not (measured 14.7 %, 25.7 %).
-    assert!(worst[2] >= 0.05, "cut wn: {:.2} %", 100.0 * worst[2]);
-    assert!(
-        worst[3] >= 0.05,
-        "cut, notched wn: {:.2} %",
-        100.0 * worst[3]
-    );
+    // ... and misses issue 13's 1 % under the cut however it is fitted, even knowing the
+    // force's colour and lines (measured worst 14.7, 24.4, 3.1 %).
+    for (i, fit) in ["plain", "lines", "oracle"].into_iter().enumerate() {
+        let w = worst[i + 1][0];
+        assert!(w >= 0.02, "cut, {fit}: worst wn {:.2} %", 100.0 * w);
+    }
 }
