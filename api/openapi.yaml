@@ -216,6 +216,26 @@ paths:
               schema: {$ref: "#/components/schemas/Estimates"}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/axes/{id}/history:
+    parameters: [{$ref: "#/components/parameters/AxisId"}]
+    get:
+      summary: Every identifier's estimate and the simulated truth, once per second of sample time.
+      description: |
+        What the live page draws from before it opened: a point after each applied chunk
+        that ends at least `every_s` of sample time after the last point, the newest 1800
+        kept (30 minutes). Pages with `since` (points after a time) and `limit` (the newest
+        N); without `limit`, every point kept.
+      parameters:
+        - {$ref: "#/components/parameters/Since"}
+        - {$ref: "#/components/parameters/Limit"}
+      responses:
+        "200":
+          description: The history.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/History"}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
   /v1/axes/{id}/observer:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
@@ -703,6 +723,54 @@ components:
               version: {type: integer}
               u_measured_m: {type: number, description: "the scale's reading [m]"}
               y_reference_m: {type: [number, "null"], description: "the TCP reference, when the stream carries it [m]"}
+    History:
+      type: object
+      required: [axis, every_s, points]
+      additionalProperties: false
+      properties:
+        axis: {type: string}
+        every_s: {type: number, description: "least sample time between two points [s]"}
+        points:
+          type: array
+          description: the points with `t > since`, the newest `limit`, oldest first
+          items:
+            type: object
+            required: [t, u_m, ekf, rls, truth]
+            additionalProperties: false
+            properties:
+              t: {type: number, description: "time of the last sample [s]"}
+              u_m: {type: number, description: "slide position there [m]"}
+              ekf:
+                description: the EKF's estimate, null where it does not run
+                oneOf:
+                  - {$ref: "#/components/schemas/HistoryEstimate"}
+                  - {type: "null"}
+              rls:
+                description: the RLS's estimate, null where it does not run
+                oneOf:
+                  - {$ref: "#/components/schemas/HistoryEstimate"}
+                  - {type: "null"}
+              truth:
+                description: "simulated axes only: the simulator's truth (never a measurement)"
+                oneOf:
+                  - {$ref: "#/components/schemas/Params"}
+                  - {type: "null"}
+    HistoryEstimate:
+      type: object
+      description: an identifier's estimate as the page draws it (the fields of Estimate under the same names)
+      required: [status, wn_rad_s, fn_hz, xi, m1_kg, mu, std]
+      additionalProperties: false
+      properties:
+        status:
+          type: string
+          enum: [converging, converged, insufficient_excitation, diverged, disturbed]
+          description: as in Estimate
+        wn_rad_s: {type: number, description: "natural frequency [rad/s]"}
+        fn_hz: {type: number, description: "natural frequency [Hz]"}
+        xi: {type: number, description: "damping ratio [-]"}
+        m1_kg: {type: number, description: "slide mass [kg]"}
+        mu: {type: number, description: "mass ratio M2/M1 [-]"}
+        std: {$ref: "#/components/schemas/Std"}
     FrameAnswer:
       type: object
       description: the answer to a WebSocket frame

@@ -249,10 +249,10 @@ function chartData(name) {
 
 // What the axis said before the page opened: every identifier's estimate and, on a
 // simulated axis, the simulator's truth, once per second of sample time (the page's own
-// history, GET /page/axes/{id}/history), so that nothing starts empty.
+// history, GET /v1/axes/{id}/history), so that nothing starts empty.
 async function backfill(id) {
   try {
-    const doc = await json(`/page/axes/${encodeURIComponent(id)}/history`);
+    const doc = await json(`/v1/axes/${encodeURIComponent(id)}/history`);
     if (id !== state.axis) return;
     const points = doc.points.slice(-KEEP); // oldest first
     for (const h of points) {

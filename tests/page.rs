@@ -363,16 +363,17 @@ async fn post_measured(
     assert_eq!(r.status().as_u16(), 200, "{}", r.text().await.unwrap());
 }
 
-/// Issue 15: the page's backfill had the active identifier alone. Its history route holds
-/// every identifier and the simulated truth, one point per second of sample time, behind
-/// the token like `/v1`.
+/// Issue 15: the page's backfill had the active identifier alone. Its history route
+/// (`/v1/axes/{id}/history`, in the API document) holds every identifier and the simulated
+/// truth, one point per second of sample time, behind the token, and pages like the other
+/// histories.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_history_holds_every_identifier_and_the_truth() {
     let server = start_server().await;
     let base = server.base.clone();
     let client = reqwest::Client::new();
     simulate(&client, &base, "sim", "traverse", 6.0, 20.0).await;
-    let url = format!("{base}/page/axes/sim/history");
+    let url = format!("{base}/v1/axes/sim/history");
     assert_eq!(
         client.get(&url).send().await.unwrap().status().as_u16(),
         401
@@ -410,6 +411,23 @@ async fn the_page_history_holds_every_identifier_and_the_truth() {
         last_t > 5.0,
         "the newest point is the end of the run: {last_t}"
     );
+    // Paged: after a time, the newest N; a limit out of range is refused.
+    let second = points[1]["t"].as_f64().unwrap();
+    let after = get(&client, &format!("{url}?since={second}")).await;
+    assert_eq!(after["points"].as_array().unwrap().len(), points.len() - 2);
+    assert!(after["points"][0]["t"].as_f64().unwrap() > second);
+    let newest = get(&client, &format!("{url}?limit=2")).await;
+    assert_eq!(
+        newest["points"].as_array().unwrap().as_slice(),
+        &points[points.len() - 2..]
+    );
+    let r = client
+        .get(format!("{url}?limit=0"))
+        .bearer_auth(TOKEN)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
     // A measured (posted) axis has no truth; an EKF-only one no RLS.
     post_measured(
         &client,
@@ -419,7 +437,7 @@ async fn the_page_history_holds_every_identifier_and_the_truth() {
         &common::traverse(3.0),
     )
     .await;
-    let h = get(&client, &format!("{base}/page/axes/posted/history")).await;
+    let h = get(&client, &format!("{base}/v1/axes/posted/history")).await;
     let points = h["points"].as_array().unwrap();
     assert!(points.len() >= 2, "{h}");
     for p in points {
@@ -429,7 +447,7 @@ async fn the_page_history_holds_every_identifier_and_the_truth() {
         );
     }
     let r = client
-        .get(format!("{base}/page/axes/nope/history"))
+        .get(format!("{base}/v1/axes/nope/history"))
         .bearer_auth(TOKEN)
         .send()
         .await

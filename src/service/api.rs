@@ -43,6 +43,7 @@ routes! {
     post "/v1/axes/{id}/samples" => samples::post_samples,
     get "/v1/axes/{id}/parameters" => reads::get_parameters,
     get "/v1/axes/{id}/estimates" => reads::get_estimates,
+    get "/v1/axes/{id}/history" => reads::get_history,
     get "/v1/axes/{id}/observer" => reads::get_observer,
     get "/v1/axes/{id}/drift" => reads::get_drift,
     post "/v1/axes/{id}/simulate" => super::simulate::start,

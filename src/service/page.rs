@@ -1,18 +1,17 @@
 //! The live page at `/`: static assets compiled into the binary (no CDN, nothing fetched at
 //! run time). The page itself is open; everything it shows comes from `/v1`, which needs
-//! the token when the service has one (the page asks for it), and from its own
-//! `GET /page/axes/{id}/history` (behind the token too): every identifier's estimate and
-//! the simulated truth once per second of sample time ([`ParamHistory`]), so that a page
-//! opened on a running axis draws all of them from before it opened.
+//! the token when the service has one (the page asks for it). Its backfill is
+//! `GET /v1/axes/{id}/history`: every identifier's estimate and the simulated truth once
+//! per second of sample time ([`ParamHistory`], kept here), so that a page opened on a
+//! running axis draws all of them from before it opened.
 
 use super::AppState;
-use super::error::ApiError;
 use super::wire::{EstimateWire, Params, Std};
 use crate::ident::Estimate;
 use crate::pipeline::AxisPipeline;
 use crate::sim::Truth;
 use axum::Router;
-use axum::extract::{Path, State};
+use axum::extract::Path;
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
@@ -55,7 +54,6 @@ pub fn router() -> Router<Arc<AppState>> {
     Router::new()
         .route("/", axum::routing::get(index))
         .route("/assets/{name}", axum::routing::get(asset))
-        .route("/page/axes/{id}/history", axum::routing::get(history))
 }
 
 /// An identifier's estimate in the page's history: status, parameters, standard deviations
@@ -142,39 +140,20 @@ impl ParamHistory {
     }
 
     /// The points, oldest first.
-    pub fn points(&self) -> impl Iterator<Item = &HistoryPoint> {
+    pub fn points(&self) -> impl DoubleEndedIterator<Item = &HistoryPoint> {
         self.points.iter()
     }
 }
 
-/// `GET /page/axes/{id}/history`.
+/// `GET /v1/axes/{id}/history`.
 #[derive(Debug, Clone, Serialize)]
 pub struct HistoryDoc {
     /// Axis id.
     pub axis: String,
     /// Least sample time between two points [s].
     pub every_s: f64,
-    /// The points, oldest first.
+    /// The points with `t > since`, the newest `limit`, oldest first.
     pub points: Vec<HistoryPoint>,
-}
-
-async fn history(
-    State(st): State<Arc<AppState>>,
-    Path(id): Path<String>,
-) -> Result<axum::Json<HistoryDoc>, ApiError> {
-    let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
-    let points = axis
-        .page_history
-        .lock()
-        .map_err(ApiError::internal)?
-        .points()
-        .copied()
-        .collect();
-    Ok(axum::Json(HistoryDoc {
-        axis: id,
-        every_s: ParamHistory::EVERY_S,
-        points,
-    }))
 }
 
 async fn index() -> Response {

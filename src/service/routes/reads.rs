@@ -3,6 +3,7 @@
 use super::{axis_or_404, blocking};
 use crate::service::AppState;
 use crate::service::error::{ApiError, ErrorCode};
+use crate::service::page::{HistoryDoc, ParamHistory};
 use crate::service::wire::{
     DriftDoc, EstimatesDoc, ObserverDoc, Page, ParametersDoc, SensitivityDoc,
 };
@@ -65,6 +66,29 @@ pub async fn get_estimates(
         })
         .await?,
     ))
+}
+
+/// `GET /v1/axes/{id}/history[?since=T&limit=N]`: the page's backfill, every point kept
+/// unless `limit` says fewer.
+pub async fn get_history(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Query<HashMap<String, String>>,
+) -> Result<Json<HistoryDoc>, ApiError> {
+    let mut page = page(&query)?;
+    if !query.contains_key("limit") {
+        page.limit = ParamHistory::LEN;
+    }
+    let axis = axis_or_404(&st, &id)?;
+    let points = {
+        let history = axis.page_history.lock().map_err(ApiError::internal)?;
+        page.newest(history.points(), |p| p.t, |p| *p)
+    };
+    Ok(Json(HistoryDoc {
+        axis: id,
+        every_s: ParamHistory::EVERY_S,
+        points,
+    }))
 }
 
 /// `GET /v1/axes/{id}/observer`.
