@@ -23,26 +23,35 @@ fn verdict(samples: &[Sample], ddy: impl Fn(usize, &Sample) -> f64) -> Verdict {
     c.verdict()
 }
 
+/// Every built-in scenario, four parameter draws each: healthy sensors are never flagged.
+/// The check judges only where the slide accelerates (it compares the scale's second
+/// difference with the accelerometer at low frequency): there — `traverse`'s travel and
+/// `reversals`' short moves — it must decide, and find the gain 1 within 1 % (measured:
+/// within 0.3 %). Parked axes and `machining`'s steady feed leave it `Undecided`, which
+/// is asserted too: a verdict there would be a guess.
 #[test]
-fn healthy_sensors_are_never_flagged() {
-    for name in builtin::NAMES {
-        let s = samples(name, 10.0);
-        let v = verdict(&s, |_, s| s.ddy.unwrap());
-        println!("{name}: {v:?}");
-        assert!(
-            matches!(v, Verdict::Undecided | Verdict::Consistent { .. }),
-            "{name}: {v:?}"
-        );
-    }
-    // On the moving axis it decides, and finds gain 1.
-    match verdict(&samples("traverse", 10.0), |_, s| s.ddy.unwrap()) {
-        Verdict::Consistent { correlation, gain } => {
-            assert!(
-                correlation > 0.95 && (gain - 1.0).abs() < 0.05,
-                "{correlation} {gain}"
-            )
+fn healthy_sensors_are_never_flagged_and_an_accelerating_slide_is_judged() {
+    for name in builtin::all_names() {
+        for seed in 0..4 {
+            let mut s = builtin::draw(name, seed).unwrap();
+            s.duration_s = s.duration_s.min(10.0);
+            let samples: Vec<Sample> = Simulator::new(&s).unwrap().map(|r| r.sample).collect();
+            let mut c = AccelerometerCheck::new(ConsistencyConfig::default(), s.sample_period_s);
+            for x in &samples {
+                c.update(x.u, x.ddy.unwrap());
+            }
+            let v = c.verdict();
+            println!("{name} draw {seed}: {v:?}");
+            if ["traverse", "reversals"].contains(&name) {
+                assert!(
+                    matches!(v, Verdict::Consistent { correlation, gain }
+                        if correlation > 0.95 && (gain - 1.0).abs() < 0.01),
+                    "{name} draw {seed}: {v:?}"
+                );
+            } else {
+                assert_eq!(v, Verdict::Undecided, "{name} draw {seed}");
+            }
         }
-        v => panic!("traverse: {v:?}"),
     }
 }
 

@@ -61,15 +61,20 @@ async fn the_page_is_served_open_and_its_data_needs_the_token() {
     }
 }
 
+/// The browser: the first of Debian's and Ubuntu's names on the `PATH` (what `.ci/run`
+/// checks with `command -v chromium`), else at their usual paths.
 fn chromium() -> Option<std::path::PathBuf> {
-    [
-        "/usr/bin/chromium",
-        "/usr/bin/chromium-browser",
-        "/usr/bin/google-chrome",
-    ]
-    .iter()
-    .map(std::path::PathBuf::from)
-    .find(|p| p.exists())
+    const NAMES: [&str; 3] = ["chromium", "chromium-browser", "google-chrome"];
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let on_path = std::env::split_paths(&path)
+        .flat_map(|dir| NAMES.iter().map(move |n| dir.join(n)))
+        .find(|p| p.is_file());
+    on_path.or_else(|| {
+        NAMES
+            .iter()
+            .map(|n| std::path::Path::new("/usr/bin").join(n))
+            .find(|p| p.is_file())
+    })
 }
 
 /// A page of a headless Chromium, driven over the DevTools protocol.
