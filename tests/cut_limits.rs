@@ -23,6 +23,9 @@ use flexid::sim::{Record, Simulator, builtin};
 use nalgebra::{DMatrix, DVector};
 use std::f64::consts::PI;
 
+/// One row of the regression: the regressors and the measured `y''`.
+type Row = (Vec<f64>, f64);
+
 /// How the TCP equation is fitted.
 #[derive(Clone, Copy)]
 enum Fit {
@@ -45,7 +48,7 @@ fn tcp_regression(
     } else {
         lines_hz
     };
-    let mut rows: Vec<(Vec<f64>, f64)> = records
+    let mut rows: Vec<Row> = records
         .iter()
         .map(|r| {
             let t = &r.truth;
@@ -70,7 +73,7 @@ fn tcp_regression(
         // High-passed: two first-order stages, out_k = e (out_(k-1) + in_k - in_(k-1)).
         let e = (-2.0 * PI * 2.0 * period).exp();
         for _ in 0..2 {
-            let mut last: Option<((Vec<f64>, f64), (Vec<f64>, f64))> = None;
+            let mut last: Option<(Row, Row)> = None;
             for r in rows.iter_mut() {
                 let input = r.clone();
                 match &last {
