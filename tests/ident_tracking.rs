@@ -87,21 +87,29 @@ fn load_change_is_flagged_as_an_axis_change() {
     assert!(first.t > 5.0 && first.t < 6.0, "alarm at {}", first.t);
 }
 
-#[test]
-fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
-    let records = run(&builtin::by_name("traverse").unwrap());
+/// The observer kept tuned along `records` (the EKF from the start-of-travel parameters,
+/// offered to the retuner every 10 samples, inline) and one frozen at the start: each
+/// one's `std(ŷ - y) / std(u - y)` overall and in its worst 1 s window after the first
+/// second, and the tuned one's swaps.
+struct Tuned {
+    overall: f64,
+    worst: f64,
+    frozen_overall: f64,
+    frozen_worst: f64,
+    swaps: u64,
+    logged: u64,
+}
+
+fn tuned_along(records: &[Record], cfg: RetuneConfig) -> Tuned {
     let start = records[0].truth;
     let start_params = ModalParams::new(start.wn_rad_s, start.xi, start.m1_kg, start.mu).unwrap();
     let period = 1e-4;
-    let cfg = RetuneConfig::default();
     let design = |p| ObserverSet::design(p, period, &cfg.gain).unwrap();
-    // Tuned: the EKF starts at the start-of-travel parameters and retunes the observer.
     let mut ekf = Ekf::new(EkfConfig::new(start_params));
     let slot = ObserverSlot::new(design(start_params));
     let mut tuned = TcpObserver::with_slot(slot.clone(), 0.0);
-    let mut retuner = Retuner::new(cfg.clone(), slot, start_params, period);
-    // Frozen at the start-of-travel parameters.
     let mut frozen = TcpObserver::new(design(start_params), 0.0);
+    let mut retuner = Retuner::new(cfg.clone(), slot, start_params, period);
     let window = 10_000; // 1 s
     let (mut et, mut ef, mut d) = (vec![], vec![], vec![]);
     let (mut worst_tuned, mut worst_frozen): (f64, f64) = (0.0, 0.0);
@@ -130,27 +138,84 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
             all_d.append(&mut d);
         }
     }
-    let (overall_t, overall_f) = (std(&all_t) / std(&all_d), std(&all_f) / std(&all_d));
+    Tuned {
+        overall: std(&all_t) / std(&all_d),
+        worst: worst_tuned,
+        frozen_overall: std(&all_f) / std(&all_d),
+        frozen_worst: worst_frozen,
+        swaps: tuned.swaps(),
+        logged: retuner.log().len() as u64,
+    }
+}
+
+#[test]
+fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
+    let records = run(&builtin::by_name("traverse").unwrap());
+    let t = tuned_along(&records, RetuneConfig::default());
     println!(
-        "traverse: std(ŷ-y)/std(u-y) tuned {overall_t:.3} (worst 1 s window {worst_tuned:.3}), frozen at start-of-travel {overall_f:.3} (worst {worst_frozen:.3}); {} swaps",
-        tuned.swaps()
+        "traverse: std(ŷ-y)/std(u-y) tuned {:.3} (worst 1 s window {:.3}), frozen at start-of-travel {:.3} (worst {:.3}); {} swaps",
+        t.overall, t.worst, t.frozen_overall, t.frozen_worst, t.swaps
     );
-    // The retuner runs inline (deterministic): measured worst window 0.076, overall 0.070
-    // tuned against 0.555 frozen (7.9x), 88 swaps. Tolerances about 1.3-2x those figures.
+    // The retuner runs inline (deterministic): measured worst window 0.070, overall 0.068
+    // tuned against 0.555 frozen (8.2x), 77 swaps. Tolerances about 1.3-2x those figures.
     assert!(
-        worst_tuned <= 0.10,
-        "tuned observer: worst window {worst_tuned} (measured 0.076)"
-    );
-    assert!(
-        overall_f > 4.0 * overall_t,
-        "frozen {overall_f} vs tuned {overall_t} (measured 7.9x)"
+        t.worst <= 0.10,
+        "tuned observer: worst window {} (measured 0.070)",
+        t.worst
     );
     assert!(
-        (60..=230).contains(&tuned.swaps()),
-        "{} swaps (measured 88)",
-        tuned.swaps()
+        t.frozen_overall > 4.0 * t.overall,
+        "frozen {} vs tuned {} (measured 8.2x)",
+        t.frozen_overall,
+        t.overall
     );
-    assert!(tuned.swaps() >= 5 && retuner.log().len() as u64 >= tuned.swaps());
+    assert!(
+        (50..=230).contains(&t.swaps),
+        "{} swaps (measured 77)",
+        t.swaps
+    );
+    assert!(t.swaps >= 5 && t.logged >= t.swaps);
+}
+
+/// BENCHMARKS.md's table of the retuned sets' unmodelled slide force: on `traverse`
+/// (20 N Coulomb and 50 N s/m viscous friction, which the observer's model leaves out)
+/// 2 N reads the friction as deflection, 20 N does not; without friction in the plant 2 N
+/// is as good. `cargo test --release --test ident_tracking unmodelled -- --nocapture`.
+#[test]
+fn the_retuned_sets_allow_for_the_friction_the_observer_leaves_out() {
+    let traverse = builtin::by_name("traverse").unwrap();
+    let with = run(&traverse);
+    let mut smooth = traverse.clone();
+    smooth.plant.friction = None;
+    let without = run(&smooth);
+    let cfg = |sigma_d: f64| RetuneConfig {
+        gain: flexid::observer::GainDesign::Kalman(flexid::sensors::SensorNoise {
+            unmodelled_force_n: sigma_d,
+            ..Default::default()
+        }),
+        ..RetuneConfig::default()
+    };
+    println!("| unmodelled slide force σd | overall | worst 1 s window | swaps |");
+    println!("|---|---|---|---|");
+    let mut rows = vec![];
+    for (label, records, sigma_d) in [
+        ("2 N", &with, 2.0),
+        ("5 N", &with, 5.0),
+        ("20 N", &with, 20.0),
+        ("2 N, no friction in the plant", &without, 2.0),
+    ] {
+        let t = tuned_along(records, cfg(sigma_d));
+        println!(
+            "| {label} | {:.3} | {:.3} | {} |",
+            t.overall, t.worst, t.swaps
+        );
+        rows.push(t);
+    }
+    // Friction read as deflection: 2 N several times worse than 20 N; without friction
+    // 2 N is within the 20 N figure's reach again.
+    assert!(rows[0].overall > 3.0 * rows[2].overall, "2 N vs 20 N");
+    assert!(rows[1].overall > rows[2].overall, "5 N vs 20 N");
+    assert!(rows[3].overall < 0.5 * rows[0].overall, "no friction, 2 N");
 }
 
 #[test]

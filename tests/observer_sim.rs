@@ -457,3 +457,100 @@ fn the_tcp_acceleration_with_the_residual_follows_a_tcp_force_step() {
     assert!(es.abs() > 0.3 * 100.0 / p.m2());
     assert!(et.abs() < 0.01 * es.abs(), "{et} vs {es}");
 }
+
+/// BENCHMARKS.md's table of the unmodelled slide force `σd` (`SensorNoise::
+/// unmodelled_force_n`, 2 N by default), reproduced: for each `σd`, the observer's
+/// deflection error after `step_impact`'s impact (ratio to the deflection), its TCP
+/// acceleration error on `parked_prbs` (in accelerometer σ), the share of a 100 N static
+/// TCP force's deflection it sees, and figure 5's ratios at -50 / -20 / +20 % for `wn`,
+/// `M1`, `M2`. The trade it shows is asserted: a larger `σd` trusts the force model less —
+/// a worse impact ratio, a quieter acceleration, less static deflection seen, and less
+/// sensitivity to the masses. `cargo test --release --test observer_sim sigma_d --
+/// --nocapture` prints the table.
+#[test]
+fn the_unmodelled_slide_force_trades_the_impact_against_robustness() {
+    let impact = run(&builtin::by_name("step_impact").unwrap());
+    let parked = run(&builtin::by_name("parked_prbs").unwrap());
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.excitation.clear();
+    s.duration_s = 3.0;
+    s.tcp_forces = vec![TcpForce::Step {
+        t_s: 0.5,
+        force_n: 100.0,
+    }];
+    let step = run(&s);
+    let impact_samples: Vec<Sample> = impact.iter().map(|r| r.sample).collect();
+    println!(
+        "| σd [N] | step_impact ratio | parked_prbs acc. | static seen | wn ratios | M1 ratios | M2 ratios |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let mut rows = vec![];
+    for sigma_d in [0.0, 1.0, 2.0, 5.0, 20.0] {
+        let design = GainDesign::Kalman(flexid::sensors::SensorNoise {
+            unmodelled_force_n: sigma_d,
+            ..Default::default()
+        });
+        let make = |records: &[Record]| {
+            TcpObserver::new(
+                ObserverSet::design(true_params(&records[0]), T, &design).unwrap(),
+                records[0].truth.u,
+            )
+        };
+        let (ey, _, d, _) = errors(&impact, &mut make(&impact));
+        let ratio = std(&ey) / std(&d);
+        let (_, ea, _, _) = errors(&parked, &mut make(&parked));
+        let acc = std(&ea) / 0.1;
+        let mut obs = make(&step);
+        let (mut seen_est, mut seen_true) = (vec![], vec![]);
+        for (k, r) in step.iter().enumerate() {
+            let e = obs.step(&r.sample);
+            if k >= step.len() - 5000 {
+                seen_est.push(r.sample.u - e.y);
+                seen_true.push(r.truth.u - r.truth.y);
+            }
+        }
+        let seen = mean(&seen_est) / mean(&seen_true);
+        let table = sensitivity(
+            &impact_samples,
+            true_params(&impact[0]),
+            T,
+            &design,
+            &DEFAULT_ERRORS,
+            2000,
+        )
+        .unwrap();
+        let at = |q: Parameter, e: f64| {
+            let i = DEFAULT_ERRORS.iter().position(|&x| x == e).unwrap();
+            table.rows.iter().find(|r| r.parameter == q).unwrap().ratio[i].unwrap()
+        };
+        let three = |q| [at(q, -0.5), at(q, -0.2), at(q, 0.2)];
+        let (wn, m1, m2) = (
+            three(Parameter::Wn),
+            three(Parameter::M1),
+            three(Parameter::M2),
+        );
+        let f = |v: [f64; 3]| format!("{:.2} / {:.2} / {:.2}", v[0], v[1], v[2]);
+        println!(
+            "| {sigma_d} | {ratio:.3} | {acc:.3} | {:.0} % | {} | {} | {} |",
+            100.0 * seen,
+            f(wn),
+            f(m1),
+            f(m2)
+        );
+        rows.push((ratio, acc, seen, m1[1], m2[1]));
+    }
+    for w in rows.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        assert!(b.0 > a.0, "the impact ratio grows with σd: {a:?} -> {b:?}");
+        assert!(b.2 < a.2, "less static deflection seen: {a:?} -> {b:?}");
+        assert!(
+            b.3 >= a.3 - 0.01 && b.4 >= a.4 - 0.01,
+            "masses matter less: {a:?} -> {b:?}"
+        );
+    }
+    let (first, last) = (rows[0], rows[rows.len() - 1]);
+    assert!(
+        last.1 < first.1,
+        "a quieter acceleration: {first:?} -> {last:?}"
+    );
+}
