@@ -111,9 +111,9 @@ fn best_lag(estimate: &[f64], truth: &[f64], max: usize) -> usize {
         .unwrap()
 }
 
-#[test]
-fn equation_3_sees_static_deflection_and_reacts_without_the_delay_of_equation_1() {
-    // A constant 100 N force on the TCP from 0.5 s on, axis held by the controller.
+/// A constant 100 N force on the TCP from 0.5 s on, the parked axis held by the
+/// controller, no excitation: 3 s.
+fn static_tcp_force() -> Scenario {
     let mut s = builtin::by_name("parked_prbs").unwrap();
     s.excitation.clear();
     s.duration_s = 3.0;
@@ -121,6 +121,12 @@ fn equation_3_sees_static_deflection_and_reacts_without_the_delay_of_equation_1(
         t_s: 0.5,
         force_n: 100.0,
     }];
+    s
+}
+
+#[test]
+fn equation_3_sees_static_deflection_and_reacts_without_the_delay_of_equation_1() {
+    let s = static_tcp_force();
     let records = run(&s);
     let p = true_params(&records[0]);
     let mut eq3 = observer(p, s.setpoint.start_m);
@@ -471,14 +477,7 @@ fn the_tcp_acceleration_with_the_residual_follows_a_tcp_force_step() {
 fn the_unmodelled_slide_force_trades_the_impact_against_robustness() {
     let impact = run(&builtin::by_name("step_impact").unwrap());
     let parked = run(&builtin::by_name("parked_prbs").unwrap());
-    let mut s = builtin::by_name("parked_prbs").unwrap();
-    s.excitation.clear();
-    s.duration_s = 3.0;
-    s.tcp_forces = vec![TcpForce::Step {
-        t_s: 0.5,
-        force_n: 100.0,
-    }];
-    let step = run(&s);
+    let step = run(&static_tcp_force());
     let impact_samples: Vec<Sample> = impact.iter().map(|r| r.sample).collect();
     println!(
         "| σd [N] | step_impact ratio | parked_prbs acc. | static seen | wn ratios | M1 ratios | M2 ratios |"
