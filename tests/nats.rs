@@ -1,6 +1,7 @@
-//! Issue 16, first step: `flexid serve --nats` on a real three-node NATS JetStream cluster
-//! (three `nats-server` processes on loopback, routes between them, a temporary directory
-//! each), the real binary as worker.
+//! Issue 16: `flexid serve --nats` on a real three-node NATS JetStream cluster (three
+//! `nats-server` processes on loopback, routes between them, a temporary directory each),
+//! the real binary as worker: exactly once, a restart with the same name, and leases with
+//! failover between two workers.
 //!
 //! Without `nats-server` on PATH the test says so and passes, unless `FLEXID_NATS_TEST`
 //! is set (CI sets it): then a missing server fails it.
@@ -169,6 +170,32 @@ async fn until(
     }
 }
 
+/// Polls `base`'s `/metrics` until `done` holds for `name_and_labels`, within 20 s; its
+/// last value.
+async fn until_metric(
+    http: &reqwest::Client,
+    base: &str,
+    name_and_labels: &str,
+    done: impl Fn(f64) -> bool,
+) -> f64 {
+    let start = Instant::now();
+    loop {
+        let text = http
+            .get(format!("{base}/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let v = metric(&text, name_and_labels);
+        if done(v) || start.elapsed() > Duration::from_secs(20) {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 /// One `name{labels} value` of a Prometheus text, 0 when absent.
 fn metric(text: &str, name_and_labels: &str) -> f64 {
     text.lines()
@@ -199,7 +226,7 @@ fn shape_of(v: &Value) -> Vec<String> {
 /// samples for an axis that does not exist in between) reach the axis exactly once, and
 /// its parameters are those of the same batches posted over HTTP to a single process;
 /// the parameters go out on `flexid.params.<axis>`; a second worker has the axis from the
-/// bucket and a delete there removes it everywhere.
+/// bucket but not its lease, so applies none of it; a delete there removes it everywhere.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     if !nats_server_available() {
@@ -249,6 +276,15 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         .unwrap();
     assert_eq!(bad.status().as_u16(), 400);
 
+    // Worker one holds the axis's lease before worker two starts.
+    let owned = until_metric(
+        &http,
+        &w1.base,
+        "flexid_cluster_owned_axes{worker=\"w1\"}",
+        |n| n == 1.0,
+    )
+    .await;
+    assert_eq!(owned, 1.0, "{}", w1.log_text());
     let w2 = worker(&dir.join("w2.db"), &nats.urls[2..], "w2");
     let mut params = client.subscribe("flexid.params.x1").await.unwrap();
 
@@ -301,21 +337,21 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     }
     let total = samples.len() as u64;
 
-    // Every sample once, on both workers (each applies every axis in this step).
-    for w in [&w1, &w2] {
-        let url = format!("{}/v1/axes/x1/parameters", w.base);
-        let doc = until(&http, &url, Duration::from_secs(60), |v| {
-            v["samples"].as_u64() == Some(total)
-        })
-        .await;
-        assert_eq!(
-            doc["samples"].as_u64(),
-            Some(total),
-            "{}: {doc}\n{}",
-            w.base,
-            w.log_text()
-        );
-    }
+    // Every sample once, on the worker that holds the axis's lease.
+    let url = format!("{}/v1/axes/x1/parameters", w1.base);
+    let doc = until(&http, &url, Duration::from_secs(60), |v| {
+        v["samples"].as_u64() == Some(total)
+    })
+    .await;
+    assert_eq!(
+        doc["samples"].as_u64(),
+        Some(total),
+        "{doc}\n{}",
+        w1.log_text()
+    );
+    // The other has the axis (it could take it over) and applied none of it.
+    let other = get_json(&http, format!("{}/v1/axes/x1/parameters", w2.base)).await;
+    assert_eq!(other["samples"].as_u64(), Some(0), "{other}");
     // And not once more: nothing is delivered again.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let over_nats = get_json(&http, format!("{}/v1/axes/x1/parameters", w1.base)).await;
@@ -364,29 +400,74 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         1.0,
         "{text}"
     );
+    // The samples for no axis are read by no worker.
     assert_eq!(
         metric(
             &text,
             &format!("flexid_cluster_messages_unknown_axis_total{w}")
         ),
-        1.0,
+        0.0,
         "{text}"
     );
     assert_eq!(metric(&text, &format!("flexid_cluster_owned_axes{w}")), 1.0);
     assert_eq!(
+        metric(&text, &format!("flexid_cluster_leases_acquired_total{w}")),
+        1.0
+    );
+    assert_eq!(
+        metric(&text, &format!("flexid_cluster_takeovers_total{w}")),
+        0.0
+    );
+    assert!(
+        text.contains("flexid_cluster_axis_pending{axis=\"x1\"} 0"),
+        "{text}"
+    );
+    assert_eq!(
         metric(&text, &format!("flexid_cluster_consumer_pending{w}")),
         0.0
+    );
+    let text2 = http
+        .get(format!("{}/metrics", w2.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        metric(&text2, "flexid_cluster_owned_axes{worker=\"w2\"}"),
+        0.0,
+        "{text2}"
+    );
+    assert_eq!(
+        metric(
+            &text2,
+            "flexid_cluster_messages_applied_total{worker=\"w2\"}"
+        ),
+        0.0,
+        "{text2}"
     );
     assert_eq!(
         metric(&text, "flexid_cluster_axis_stream_seq{axis=\"x1\"}"),
         stream.info().await.unwrap().state.last_sequence as f64,
         "the last message published is the axis's last batch: {text}"
     );
-    // The refusals were terminated, not left to be delivered again.
-    let consumer: jetstream::consumer::PullConsumer =
-        stream.get_consumer("flexid_w1").await.unwrap();
-    let ci = consumer.cached_info();
-    assert_eq!((ci.num_pending, ci.num_ack_pending), (0, 0), "{ci:?}");
+    // The refusals were terminated, not left to be delivered again: the owner's consumer
+    // of the axis's subject has nothing pending, acknowledged or not.
+    let mut consumers = stream.consumers();
+    let mut of_x1 = vec![];
+    while let Some(c) = consumers.next().await {
+        let c = c.unwrap();
+        if c.config.filter_subject == "flexid.samples.x1" {
+            of_x1.push(c);
+        }
+    }
+    assert_eq!(of_x1.len(), 1, "one reader of the axis: {of_x1:?}");
+    assert_eq!(
+        (of_x1[0].num_pending, of_x1[0].num_ack_pending),
+        (0, 0),
+        "{of_x1:?}"
+    );
 
     // The parameters as published: the /parameters body, the last at all samples.
     let start = Instant::now();
@@ -428,9 +509,9 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// A worker SIGKILLed mid-stream and started again with the same name and store: back at
-/// its last snapshot, it replays its axis's messages from the snapshot's sequence, and the
-/// messages its consumer then delivers again are duplicates: every sample once.
+/// A worker SIGKILLed mid-stream and started again with the same name: it takes its lease
+/// back at once, restores the axis from the cluster's snapshot and replays the axis's
+/// messages from the snapshot's sequence: every sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
     if !nats_server_available() {
@@ -513,14 +594,24 @@ async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
         .text()
         .await
         .unwrap();
-    // What the consumer delivered again (the messages published while the worker was
-    // down) the replay had applied.
+    // What it applied is what came after the snapshot, each once.
+    assert_eq!(
+        metric(&text, "flexid_cluster_messages_applied_total{worker=\"w\"}"),
+        16.0,
+        "{text}"
+    );
     assert_eq!(
         metric(
             &text,
             "flexid_cluster_messages_duplicate_total{worker=\"w\"}"
         ),
-        after.len() as f64,
+        0.0,
+        "{text}"
+    );
+    // Its own lease, from before the kill: taken back, not taken over.
+    assert_eq!(
+        metric(&text, "flexid_cluster_takeovers_total{worker=\"w\"}"),
+        0.0,
         "{text}"
     );
     let fn_true = truth.wn_rad_s / std::f64::consts::TAU;
@@ -530,5 +621,237 @@ async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
         "EKF {fn_ekf} Hz, plant {fn_true} Hz: {doc}"
     );
     drop((w, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The worker named in the lease of `axis` (none: free or absent).
+async fn lease_holder(leases: &jetstream::kv::Store, axis: &str) -> Option<String> {
+    let v = leases.get(axis).await.ok()??;
+    let e: Value = serde_json::from_slice(&v).ok()?;
+    e["worker"]
+        .as_str()
+        .filter(|w| !w.is_empty())
+        .map(String::from)
+}
+
+/// Two workers, six axes, samples published at 10 kHz per axis (one message of 1000 a
+/// tenth of a second): each axis is applied by one worker only, the axes spread over the
+/// two. The owner of some is SIGKILLed half-way: the other takes them over within 10 s
+/// (measured, printed), restores them from the cluster's snapshots and replays from
+/// there, and in the end every axis holds exactly the samples published, none lost, none
+/// twice, with a finite estimate.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats-failover").parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+    let http = reqwest::Client::new();
+    let mut workers = vec![
+        worker(&dir.join("a.db"), &nats.urls[..1], "a"),
+        worker(&dir.join("b.db"), &nats.urls[1..], "b"),
+    ];
+    let names = ["a", "b"];
+    let ids: Vec<String> = (0..6).map(|k| format!("f{k}")).collect();
+    for id in &ids {
+        let r = http
+            .post(format!("{}/v1/axes", workers[0].base))
+            .json(&json!({"id": id, "sample_period_s": 1e-4}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 201);
+    }
+    let leases = js.get_key_value("flexid_leases").await.unwrap();
+    // Every axis owned, by one or the other, both with some.
+    let start = Instant::now();
+    let holders = loop {
+        let mut h = vec![];
+        for id in &ids {
+            h.push(lease_holder(&leases, id).await);
+        }
+        if h.iter().all(Option::is_some) || start.elapsed() > Duration::from_secs(20) {
+            break h
+                .into_iter()
+                .map(Option::unwrap_or_default)
+                .collect::<Vec<_>>();
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    for n in names {
+        assert!(
+            holders.iter().any(|h| h == n),
+            "the axes spread over both workers: {holders:?}"
+        );
+    }
+    for (k, n) in names.iter().enumerate() {
+        let owned = until_metric(
+            &http,
+            &workers[k].base,
+            &format!("flexid_cluster_owned_axes{{worker=\"{n}\"}}"),
+            |v| v == holders.iter().filter(|h| h == n).count() as f64,
+        )
+        .await;
+        assert_eq!(
+            owned,
+            holders.iter().filter(|h| h == n).count() as f64,
+            "{holders:?}"
+        );
+    }
+    println!("leases before the kill: {holders:?}");
+
+    // 60 messages of 1000 samples per axis, one per axis every 100 ms.
+    let (samples, truth) = recording(6.0);
+    let total = samples.len() as u64;
+    let batches: Vec<Vec<u8>> = samples.chunks(1000).map(binary).collect();
+    let publisher = {
+        let (js, ids) = (js.clone(), ids.clone());
+        tokio::spawn(async move {
+            let t0 = Instant::now();
+            for (k, b) in batches.iter().enumerate() {
+                for id in &ids {
+                    js.publish(format!("flexid.samples.{id}"), b.clone().into())
+                        .await
+                        .unwrap()
+                        .await
+                        .unwrap();
+                }
+                let next = t0 + Duration::from_millis(100 * (k as u64 + 1));
+                tokio::time::sleep_until(next.into()).await;
+            }
+        })
+    };
+
+    // Half-way: each axis applied by its lease holder only.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    for (id, h) in ids.iter().zip(&holders) {
+        for (k, n) in names.iter().enumerate() {
+            let doc = get_json(
+                &http,
+                format!("{}/v1/axes/{id}/parameters", workers[k].base),
+            )
+            .await;
+            let applied = doc["samples"].as_u64().unwrap();
+            if h == n {
+                assert!(applied > 0, "{id} on its owner {n}: {doc}");
+            } else {
+                assert_eq!(applied, 0, "{id} on {n}, which does not own it: {doc}");
+            }
+        }
+    }
+    // The owner of f0 dies.
+    let victim = names.iter().position(|n| *n == holders[0]).unwrap();
+    let survivor = 1 - victim;
+    let theirs: Vec<&String> = ids
+        .iter()
+        .zip(&holders)
+        .filter(|(_, h)| *h == names[victim])
+        .map(|(id, _)| id)
+        .collect();
+    workers[victim].child.kill().unwrap();
+    let killed = Instant::now();
+    workers[victim].child.wait().unwrap();
+    // Every one of its axes held by the survivor within 10 s.
+    let took = loop {
+        let mut all = true;
+        for id in &theirs {
+            all &= lease_holder(&leases, id).await.as_deref() == Some(names[survivor]);
+        }
+        if all || killed.elapsed() > Duration::from_secs(15) {
+            break killed.elapsed();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    println!(
+        "takeover: {} axes of worker {} held by worker {} {:.2} s after its SIGKILL",
+        theirs.len(),
+        names[victim],
+        names[survivor],
+        took.as_secs_f64()
+    );
+    assert!(
+        took < Duration::from_secs(10),
+        "takeover in {took:?}\n{}",
+        workers[survivor].log_text()
+    );
+    publisher.await.unwrap();
+
+    // Every axis on the survivor: exactly what was published, none lost, none twice.
+    let w = &workers[survivor];
+    for id in &ids {
+        let url = format!("{}/v1/axes/{id}/parameters", w.base);
+        let doc = until(&http, &url, Duration::from_secs(60), |v| {
+            v["samples"].as_u64() == Some(total)
+        })
+        .await;
+        assert_eq!(
+            doc["samples"].as_u64(),
+            Some(total),
+            "{id}: {doc}\n{}",
+            w.log_text()
+        );
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let fn_true = truth.wn_rad_s / std::f64::consts::TAU;
+    for id in &ids {
+        let doc = get_json(&http, format!("{}/v1/axes/{id}/parameters", w.base)).await;
+        assert_eq!(doc["samples"].as_u64(), Some(total), "{id}: {doc}");
+        let fn_ekf = doc["ekf"]["fn_hz"].as_f64().unwrap();
+        assert!(fn_ekf.is_finite(), "{id}: {doc}");
+        println!(
+            "{id}: samples {total}, EKF fn {fn_ekf:.3} Hz (plant {fn_true:.3}, {:+.2} %){}",
+            (fn_ekf / fn_true - 1.0) * 100.0,
+            if theirs.contains(&id) {
+                ", taken over"
+            } else {
+                ""
+            }
+        );
+    }
+    let text = http
+        .get(format!("{}/metrics", w.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let n = names[survivor];
+    assert_eq!(
+        metric(
+            &text,
+            &format!("flexid_cluster_owned_axes{{worker=\"{n}\"}}")
+        ),
+        ids.len() as f64,
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            &format!("flexid_cluster_takeovers_total{{worker=\"{n}\"}}")
+        ),
+        theirs.len() as f64,
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            &format!("flexid_cluster_consumer_pending{{worker=\"{n}\"}}")
+        ),
+        0.0,
+        "{text}"
+    );
+    println!(
+        "survivor: {}",
+        w.log_text()
+            .lines()
+            .filter(|l| l.contains("\"replayed\"") || l.contains("restored from"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    drop((workers, nats));
     std::fs::remove_dir_all(&dir).ok();
 }

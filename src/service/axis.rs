@@ -639,6 +639,21 @@ pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<()
     Ok(())
 }
 
+/// Puts the axis where `snapshot` left it (none: as created), at stream sequence
+/// `stream_seq` (call from a blocking context): a worker of a cluster taking the axis over
+/// from the cluster's snapshot, before it replays the stream from `stream_seq + 1`. What
+/// the axis held before is dropped.
+pub fn restore_to(
+    axis: &Axis,
+    snapshot: Option<&Snapshot>,
+    stream_seq: u64,
+) -> Result<(), ServiceError> {
+    let _ingest = axis.ingest.lock()?;
+    axis.resume_from(snapshot)?;
+    axis.stream_seq.store(stream_seq, Ordering::Release);
+    Ok(())
+}
+
 /// [`snapshot`] when due, on a blocking thread: what an acknowledgement waits for.
 pub async fn commit(st: &Arc<AppState>, axis: &Arc<Axis>) -> Result<(), ApiError> {
     let (st, axis) = (st.clone(), axis.clone());

@@ -313,12 +313,12 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
         &mut out,
         "flexid_cluster_owned_axes",
         "gauge",
-        "Axes this worker applies the samples of.",
+        "Axes this worker holds the lease of (applies the samples of).",
     );
     let _ = writeln!(
         out,
         "flexid_cluster_owned_axes{{worker=\"{worker}\"}} {}",
-        f.axes.len()
+        f.owned.len()
     );
     let counters = [
         (
@@ -341,6 +341,26 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
             "Parameter documents published on flexid.params.*.",
             f.params_published,
         ),
+        (
+            "flexid_cluster_leases_acquired_total",
+            "Axis leases taken (free, lapsed, or this worker's own from before a restart).",
+            f.leases_acquired,
+        ),
+        (
+            "flexid_cluster_takeovers_total",
+            "Axis leases taken over from another worker whose lease had lapsed.",
+            f.takeovers,
+        ),
+        (
+            "flexid_cluster_leases_lost_total",
+            "Axis leases lost to another worker while held (a renewal refused).",
+            f.leases_lost,
+        ),
+        (
+            "flexid_cluster_snapshots_shared_total",
+            "Axis snapshots written into the cluster's snapshots bucket.",
+            f.snapshots_shared,
+        ),
     ];
     for (name, help, v) in counters {
         header(&mut out, name, "counter", help);
@@ -362,13 +382,26 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
         &mut out,
         "flexid_cluster_consumer_pending",
         "gauge",
-        "The consumer's lag: messages in the stream not yet delivered to this worker (as the last delivery said).",
+        "The consumers' lag: messages of the owned axes in the stream not yet delivered to this worker (as the last deliveries said).",
     );
     let _ = writeln!(
         out,
         "flexid_cluster_consumer_pending{{worker=\"{worker}\"}} {}",
         f.pending
     );
+    header(
+        &mut out,
+        "flexid_cluster_axis_pending",
+        "gauge",
+        "By owned axis, its consumer's lag: messages of its subject not yet delivered (as the last delivery said).",
+    );
+    for (id, n) in &f.lag {
+        let _ = writeln!(
+            out,
+            "flexid_cluster_axis_pending{{axis=\"{}\"}} {n}",
+            label(id)
+        );
+    }
     header(
         &mut out,
         "flexid_cluster_axis_stream_seq",

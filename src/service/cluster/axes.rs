@@ -84,6 +84,16 @@ pub async fn delete(st: &Arc<AppState>, cluster: &Cluster, id: String) -> Result
             .await
             .map_err(|e| unavailable("take the axis out of its bucket", e))?;
     }
+    // Its snapshot and lease go too (an axis created again with this id starts afresh);
+    // the owner's task ends with the axis.
+    for (bucket, name) in [
+        (&cluster.snapshots, "snapshots"),
+        (&cluster.leases, "leases"),
+    ] {
+        if let Err(e) = bucket.delete(&id).await {
+            tracing::warn!(axis = %id, bucket = name, error = %e, "could not take the axis out of the bucket");
+        }
+    }
     let s = st.clone();
     match tokio::task::spawn_blocking(move || axis::delete(&s, &id))
         .await

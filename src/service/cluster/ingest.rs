@@ -1,17 +1,23 @@
-//! The worker's consumer: messages of `flexid.samples.<axis>` decoded as the body of
-//! `POST /v1/axes/{id}/samples` ([`crate::service::ingest::Parser`]), applied whole
-//! through [`axis::apply_sequenced`], acknowledged after. Messages of one axis are applied
-//! in stream order by one task per axis; the axes run side by side.
+//! An owned axis's ingestion: the worker holding the axis's lease ([`super::lease`])
+//! restores the axis from the cluster's snapshot ([`restore`]), then reads its subject
+//! `flexid.samples.<axis>` from the snapshot's sequence + 1 through a consumer of its own
+//! (ephemeral, filtered on the subject, explicit acknowledgements), each message decoded
+//! as the body of `POST /v1/axes/{id}/samples` ([`crate::service::ingest::Parser`]) and
+//! applied whole through [`axis::apply_sequenced`], in stream order. The replay of what
+//! came after the snapshot and the live samples are the same reading.
 //!
-//! Nothing is acknowledged before its samples are applied (and the snapshot they make due
-//! committed). A message that can never be applied (a bad body, time not increasing, an
-//! unknown type) is terminated, logged and counted, never redelivered; one for an axis
-//! this worker does not have is logged, counted and acknowledged. A redelivered message
-//! the axis already holds (its sequence at or before the axis's) is acknowledged and not
-//! applied again. An axis that went back to its last snapshot (at start, or after a store
-//! write failed) is given again what its subject holds after the snapshot's sequence
-//! ([`replay`]), before it takes anything new.
+//! Every message is applied only while the lease holds ([`Held::valid`], checked before
+//! each), and acknowledged after its samples are applied and the snapshot they make due
+//! committed. A snapshot the axis takes in this worker's store also goes into the cluster
+//! ([`super::SNAPSHOTS_BUCKET`]) by a compare-and-set on the entry's revision: a worker
+//! that lost the axis cannot overwrite what the new owner restored from (the new owner
+//! writes the entry again as it restores, which moves the revision). A message that can
+//! never be applied (a bad body, time not increasing, an unknown type) is refused, logged
+//! and counted. After a failed store write the axis is back at its last snapshot in this
+//! worker's store and the subject is read again from there.
 
+use super::lease::Held;
+use super::wire::{AxisEntry, ClusterSnapshot};
 use super::{Cluster, SAMPLES_PREFIX, STREAM, params};
 use crate::exchange::ColumnMap;
 use crate::sample::Sample;
@@ -20,137 +26,307 @@ use crate::service::axis::{self, Sequenced};
 use crate::service::error::{ApiError, ErrorCode};
 use crate::service::ingest::{Format, Parser};
 use crate::service::metrics::Reason;
+use crate::service::store::Snapshot;
+use async_nats::jetstream::kv::{Operation, UpdateErrorKind};
 use async_nats::jetstream::{self, AckKind, consumer::pull};
 use futures_util::StreamExt;
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Messages delivered and not yet acknowledged, at most (the consumer's `max_ack_pending`).
-const MAX_ACK_PENDING: i64 = 4096;
-/// Messages waiting for one axis's task at most; past it the consumer waits.
-const AXIS_QUEUE: usize = 256;
+const MAX_ACK_PENDING: i64 = 1024;
 /// How long a message may stay unacknowledged before it is delivered again.
 const ACK_WAIT: Duration = Duration::from_secs(60);
+/// How often an idle axis task looks at its lease.
+const LEASE_CHECK: Duration = Duration::from_millis(100);
 
-/// Creates (or takes up again) the worker's durable consumer and starts the task that
-/// pulls from it.
-pub async fn start(
-    st: Arc<AppState>,
-    cluster: Arc<Cluster>,
-) -> Result<tokio::task::JoinHandle<()>, String> {
-    let name = cluster.config.consumer();
+/// The task of an owned axis, from the lease taken until it is lost, the axis deleted or
+/// the service closes: restore from the cluster's snapshot, then the subject from there.
+pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc<Held>) {
+    let taken = Instant::now();
+    let mut closing = st.closing.subscribe();
+    // The cluster snapshot's revision this worker wrote last: its fence.
+    let mut fence = loop {
+        if !held.valid() || *closing.borrow() {
+            return;
+        }
+        match restore(&st, &cluster, &id).await {
+            Ok(Some(rev)) => break rev,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!(axis = %id, error = %e, "cannot restore the axis from the cluster; again in 1 s");
+                tokio::select! {
+                    _ = super::closed(&mut closing) => return,
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                }
+            }
+        }
+    };
+    let Some(axis) = st.axis(&id) else { return };
+    let from = axis.stream_seq.load(Ordering::Acquire) + 1;
+    let mut caught_up = false;
+    let mut given = 0u64;
+    let subject = format!("{SAMPLES_PREFIX}{id}");
+    'consumer: loop {
+        if !held.valid() || *closing.borrow() {
+            break;
+        }
+        let start = axis.stream_seq.load(Ordering::Acquire) + 1;
+        let (stream, consumer) = match open(&cluster, &id, &subject, start).await {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!(axis = %id, error = %e, "cannot read the axis's subject; again in 1 s");
+                tokio::select! {
+                    _ = super::closed(&mut closing) => break,
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => continue,
+                }
+            }
+        };
+        let name = consumer.cached_info().name.clone();
+        if !caught_up && consumer.cached_info().num_pending == 0 {
+            caught_up = true;
+            tracing::info!(axis = %id, from, messages = 0, seconds = taken.elapsed().as_secs_f64(), "replayed");
+        }
+        let mut messages = match consumer.messages().await {
+            Ok(m) => m,
+            Err(e) => {
+                tracing::warn!(axis = %id, error = %e, "cannot pull the axis's subject; again in 1 s");
+                let _ = stream.delete_consumer(&name).await;
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                continue;
+            }
+        };
+        loop {
+            let next = tokio::select! {
+                _ = super::closed(&mut closing) => None,
+                n = tokio::time::timeout(LEASE_CHECK, messages.next()) => Some(n),
+            };
+            let Some(next) = next else { break };
+            if !held.valid() {
+                break;
+            }
+            let msg = match next {
+                Err(_) => continue,
+                Ok(Some(Ok(m))) => m,
+                Ok(Some(Err(e))) => {
+                    // Missed heartbeats, a leader change: the pull goes on.
+                    tracing::warn!(axis = %id, error = %e, "pulling the axis's subject");
+                    continue;
+                }
+                Ok(None) => {
+                    let _ = stream.delete_consumer(&name).await;
+                    continue 'consumer;
+                }
+            };
+            let pending = msg.info().map(|i| i.pending).unwrap_or(0);
+            if let Ok(mut lag) = cluster.metrics.lag.lock() {
+                lag.insert(id.clone(), pending);
+            }
+            let verdict = process(&st, &cluster, &id, &msg, &held, &mut fence).await;
+            given += 1;
+            if !caught_up && pending == 0 {
+                caught_up = true;
+                tracing::info!(axis = %id, from, messages = given, seconds = taken.elapsed().as_secs_f64(), "replayed");
+            }
+            match verdict {
+                Verdict::Done => {}
+                Verdict::Stop => break 'consumer,
+                Verdict::Retry => {
+                    // Back at the last snapshot of this worker's store: read again from
+                    // there.
+                    let _ = stream.delete_consumer(&name).await;
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue 'consumer;
+                }
+            }
+        }
+        if let Err(e) = stream.delete_consumer(&name).await {
+            tracing::debug!(axis = %id, error = %e, "consumer not deleted (it expires)");
+        }
+        break;
+    }
+    if let Ok(mut lag) = cluster.metrics.lag.lock() {
+        lag.remove(&id);
+    }
+    tracing::info!(axis = %id, worker = %cluster.config.worker, "axis no longer applied here");
+}
+
+/// A consumer of the axis's subject from stream sequence `start`.
+async fn open(
+    cluster: &Cluster,
+    id: &str,
+    subject: &str,
+    start: u64,
+) -> Result<
+    (
+        jetstream::stream::Stream,
+        jetstream::consumer::Consumer<pull::Config>,
+    ),
+    String,
+> {
     let stream = cluster
         .js
         .get_stream(STREAM)
         .await
         .map_err(|e| format!("stream {STREAM}: {e}"))?;
     let consumer: jetstream::consumer::Consumer<pull::Config> = stream
-        .get_or_create_consumer(
-            &name,
-            pull::Config {
-                durable_name: Some(name.clone()),
-                description: Some(format!("flexid worker {}", cluster.config.worker)),
-                filter_subject: format!("{SAMPLES_PREFIX}>"),
-                ack_policy: jetstream::consumer::AckPolicy::Explicit,
-                ack_wait: ACK_WAIT,
-                max_ack_pending: MAX_ACK_PENDING,
-                deliver_policy: jetstream::consumer::DeliverPolicy::All,
-                ..Default::default()
+        .create_consumer(pull::Config {
+            description: Some(format!(
+                "flexid worker {}: axis {id}",
+                cluster.config.worker
+            )),
+            filter_subject: subject.to_string(),
+            ack_policy: jetstream::consumer::AckPolicy::Explicit,
+            ack_wait: ACK_WAIT,
+            max_ack_pending: MAX_ACK_PENDING,
+            deliver_policy: jetstream::consumer::DeliverPolicy::ByStartSequence {
+                start_sequence: start,
             },
-        )
+            inactive_threshold: Duration::from_secs(30),
+            ..Default::default()
+        })
         .await
-        .map_err(|e| format!("consumer {name} on {STREAM}: {e}"))?;
-    let mut closing = st.closing.subscribe();
-    Ok(tokio::spawn(async move {
-        let mut axes: HashMap<String, AxisTask> = HashMap::new();
-        loop {
-            let mut messages = match consumer.messages().await {
-                Ok(m) => m,
-                Err(e) => {
-                    tracing::warn!(error = %e, "cannot pull from the consumer; retrying in 1 s");
-                    tokio::select! {
-                        _ = super::closed(&mut closing) => break,
-                        _ = tokio::time::sleep(Duration::from_secs(1)) => continue,
-                    }
-                }
+        .map_err(|e| format!("consumer of {subject}: {e}"))?;
+    Ok((stream, consumer))
+}
+
+/// Puts the axis where the cluster's snapshot left it (none: as the axes bucket created
+/// it) and writes that snapshot back under this worker's name, which moves the entry's
+/// revision: from here a worker that lost the axis cannot write it. The revision written;
+/// `None` when the axis is gone.
+async fn restore(st: &Arc<AppState>, cluster: &Cluster, id: &str) -> Result<Option<u64>, String> {
+    let Some(axis) = st.axis(id) else {
+        return Ok(None);
+    };
+    let entry = cluster
+        .snapshots
+        .entry(id.to_string())
+        .await
+        .map_err(|e| format!("reading the snapshot: {e}"))?;
+    let (revision, found) = match entry {
+        None => (0, None),
+        Some(e) if e.operation == Operation::Put => {
+            let s: ClusterSnapshot = serde_json::from_slice(&e.value)
+                .map_err(|x| format!("an unreadable snapshot (revision {}): {x}", e.revision))?;
+            (e.revision, Some(s))
+        }
+        Some(e) => (e.revision, None),
+    };
+    let snapshot = match found {
+        Some(s) => s,
+        None => {
+            // As created: from the axes bucket's sequence.
+            let created = cluster
+                .axes
+                .get(id)
+                .await
+                .map_err(|e| format!("reading the axes bucket: {e}"))?;
+            let Some(created) = created else {
+                return Ok(None);
             };
-            loop {
-                tokio::select! {
-                    _ = super::closed(&mut closing) => break,
-                    next = messages.next() => match next {
-                        Some(Ok(msg)) => dispatch(&st, &cluster, &mut axes, msg).await,
-                        Some(Err(e)) => {
-                            // Missed heartbeats, a leader change: the pull goes on.
-                            tracing::warn!(error = %e, "pulling from the consumer");
-                        }
-                        None => break,
-                    },
-                }
-            }
-            if *closing.borrow() {
-                break;
+            let e: AxisEntry = serde_json::from_slice(&created)
+                .map_err(|e| format!("an unreadable entry in the axes bucket: {e}"))?;
+            ClusterSnapshot {
+                worker: String::new(),
+                stream_seq: e.stream_seq,
+                samples: 0,
+                t: None,
+                record: None,
             }
         }
-        // What was handed to an axis is applied and acknowledged (its queue's sender
-        // dropped here, each task ends after its queue); the rest stays in the stream.
-        let tasks: Vec<_> = axes.into_values().map(|t| t.task).collect();
-        for t in tasks {
-            let _ = t.await;
-        }
-    }))
+    };
+    let mine = ClusterSnapshot {
+        worker: cluster.config.worker.clone(),
+        ..snapshot.clone()
+    };
+    let value = serde_json::to_vec(&mine).map_err(|e| e.to_string())?;
+    let written = cluster
+        .snapshots
+        .update(id, value.into(), revision)
+        .await
+        .map_err(|e| format!("writing the snapshot back: {e}"))?;
+    let local = match (&snapshot.record, snapshot.t) {
+        (Some(record), Some(t)) => Some(Snapshot {
+            axis: id.to_string(),
+            t,
+            samples: snapshot.samples,
+            record: Some(record.clone()),
+        }),
+        _ => None,
+    };
+    let seq = snapshot.stream_seq;
+    let a = axis.clone();
+    tokio::task::spawn_blocking(move || axis::restore_to(&a, local.as_ref(), seq))
+        .await
+        .map_err(|e| e.to_string())?
+        .map_err(|e| format!("restoring: {e}"))?;
+    tracing::info!(axis = %id, from = %snapshot.worker, samples = snapshot.samples, stream_seq = seq, "restored from the cluster's snapshot");
+    Ok(Some(written))
 }
 
-/// One axis's queue and the task that empties it.
-struct AxisTask {
-    queue: tokio::sync::mpsc::Sender<jetstream::Message>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-/// Hands a message to its axis's task (started on its first message); a message for no
-/// axis is counted and acknowledged here.
-async fn dispatch(
+/// Writes the snapshot just committed in this worker's store into the cluster, after
+/// `fence` (the entry's revision this worker wrote last). `false`: the entry moved (another
+/// worker owns the axis now) or the lease lapsed; the axis stops here.
+async fn share_snapshot(
     st: &Arc<AppState>,
-    cluster: &Arc<Cluster>,
-    axes: &mut HashMap<String, AxisTask>,
-    msg: jetstream::Message,
-) {
-    if let Ok(info) = msg.info() {
-        cluster
-            .metrics
-            .pending
-            .store(info.pending, Ordering::Relaxed);
+    cluster: &Cluster,
+    id: &str,
+    held: &Held,
+    fence: &mut u64,
+) -> bool {
+    let (s, i) = (st.clone(), id.to_string());
+    let snapshot = match tokio::task::spawn_blocking(move || s.store.last_snapshot(&i)).await {
+        Ok(Ok(Some(s))) => s,
+        Ok(Ok(None)) => return true,
+        Ok(Err(e)) => {
+            tracing::warn!(axis = %id, error = %e, "cannot read the snapshot back; not in the cluster");
+            return true;
+        }
+        Err(e) => {
+            tracing::warn!(axis = %id, error = %e, "cannot read the snapshot back; not in the cluster");
+            return true;
+        }
+    };
+    let Some(record) = snapshot.record else {
+        return true;
+    };
+    let Some(stream_seq) = record.stream_seq else {
+        return true;
+    };
+    let value = ClusterSnapshot {
+        worker: cluster.config.worker.clone(),
+        stream_seq,
+        samples: snapshot.samples,
+        t: Some(snapshot.t),
+        record: Some(record),
+    };
+    let Ok(bytes) = serde_json::to_vec(&value) else {
+        return true;
+    };
+    if !held.valid() {
+        return false;
     }
-    let id = msg
-        .subject
-        .as_str()
-        .strip_prefix(SAMPLES_PREFIX)
-        .unwrap_or("")
-        .to_string();
-    if st.axis(&id).is_none() {
-        unknown(cluster, &id, &msg).await;
-        return;
+    match cluster.snapshots.update(id, bytes.into(), *fence).await {
+        Ok(revision) => {
+            *fence = revision;
+            cluster
+                .metrics
+                .snapshots_shared
+                .fetch_add(1, Ordering::Relaxed);
+            true
+        }
+        Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
+            tracing::error!(axis = %id, "the cluster's snapshot was written by another worker: the axis is no longer applied here");
+            held.lose();
+            false
+        }
+        Err(e) => {
+            // The next snapshot tries again; a takeover meanwhile replays more.
+            tracing::warn!(axis = %id, error = %e, "snapshot not written into the cluster");
+            true
+        }
     }
-    if axes.get(&id).is_none_or(|t| t.queue.is_closed()) {
-        let (tx, rx) = tokio::sync::mpsc::channel(AXIS_QUEUE);
-        let task = tokio::spawn(run_axis(st.clone(), cluster.clone(), id.clone(), rx));
-        axes.insert(id.clone(), AxisTask { queue: tx, task });
-    }
-    if let Some(t) = axes.get(&id)
-        && let Err(back) = t.queue.send(msg).await
-    {
-        // The task ended (its axis was deleted): the message is for no axis now.
-        unknown(cluster, &id, &back.0).await;
-    }
-}
-
-/// A message for an axis this worker does not have: logged, counted, acknowledged.
-async fn unknown(cluster: &Cluster, id: &str, msg: &jetstream::Message) {
-    cluster.metrics.unknown_axis.fetch_add(1, Ordering::Relaxed);
-    let seq = msg.info().map(|i| i.stream_sequence).unwrap_or(0);
-    tracing::warn!(axis = %id, seq, subject = %msg.subject, "samples for an axis this worker does not have: acknowledged, not applied");
-    ack(msg, AckKind::Ack).await;
 }
 
 async fn ack(msg: &jetstream::Message, kind: AckKind) {
@@ -159,63 +335,31 @@ async fn ack(msg: &jetstream::Message, kind: AckKind) {
     }
 }
 
-/// Applies one axis's messages in order, until its axis is gone and its queue empty.
-async fn run_axis(
-    st: Arc<AppState>,
-    cluster: Arc<Cluster>,
-    id: String,
-    mut rx: tokio::sync::mpsc::Receiver<jetstream::Message>,
-) {
-    while let Some(msg) = rx.recv().await {
-        match process(&st, &cluster, &id, &msg).await {
-            Verdict::Done => {}
-            Verdict::Gone => rx.close(),
-            Verdict::Retry => {
-                // The axis went back to its last snapshot (a store write failed): all that
-                // came after it again from the stream, until that works; meanwhile this
-                // axis takes nothing new (its messages wait in the stream).
-                let mut closing = st.closing.subscribe();
-                loop {
-                    match replay_axis(&st, &cluster, &id).await {
-                        Ok(_) => break,
-                        Err(e) => {
-                            tracing::error!(axis = %id, error = %e, "replay after a failed snapshot; again in 1 s");
-                            tokio::select! {
-                                _ = super::closed(&mut closing) => return,
-                                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
 /// What became of a message ([`process`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Verdict {
     /// Applied, refused or a duplicate: acknowledged as such.
     Done,
-    /// The axis is gone (acknowledged as for no axis).
-    Gone,
+    /// The axis is gone, or no longer this worker's: nothing more for it here.
+    Stop,
     /// Not applied for a reason of this worker (a store write failed and the axis went
-    /// back to its last snapshot): to be delivered again, after a replay.
+    /// back to its last snapshot): the subject to be read again from there.
     Retry,
 }
 
-/// Applies one message of axis `id` and acknowledges it as it deserves (applied, a
-/// duplicate: acknowledged; refused: terminated; not applied for a reason of this worker:
-/// delivered again later).
+/// Applies one message of axis `id` (while the lease holds) and acknowledges it as it
+/// deserves (applied, a duplicate: acknowledged; refused: terminated).
 async fn process(
     st: &Arc<AppState>,
     cluster: &Arc<Cluster>,
     id: &str,
     msg: &jetstream::Message,
+    held: &Held,
+    fence: &mut u64,
 ) -> Verdict {
     let Some(axis) = st.axis(id) else {
-        unknown(cluster, id, msg).await;
-        return Verdict::Gone;
+        cluster.metrics.unknown_axis.fetch_add(1, Ordering::Relaxed);
+        return Verdict::Stop;
     };
     let Ok(info) = msg.info() else {
         tracing::error!(subject = %msg.subject, "a message without JetStream metadata; terminated");
@@ -231,6 +375,9 @@ async fn process(
             return Verdict::Done;
         }
     };
+    if !held.valid() {
+        return Verdict::Stop;
+    }
     let (s, a) = (st.clone(), axis.clone());
     let done = tokio::task::spawn_blocking(move || axis::apply_sequenced(&s, &a, &samples, seq))
         .await
@@ -249,139 +396,37 @@ async fn process(
                 return Verdict::Done;
             }
             // The snapshot these samples make due, committed before the ack.
+            let before = axis.snapshot_samples.lock().map(|n| *n).unwrap_or(0);
             if let Err(e) = axis::commit(st, &axis).await {
-                // The axis went back to its last snapshot: what came after it is
-                // replayed from the stream (see `run_axis`), this message delivered again.
-                tracing::error!(axis = %id, seq, error = %e.detail, "snapshot failed; message to be redelivered");
-                ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
+                if e.error == ErrorCode::AxisDeleted {
+                    return Verdict::Stop;
+                }
+                // The axis went back to its last snapshot: what came after it is read
+                // again (see `own`).
+                tracing::error!(axis = %id, seq, error = %e.detail, "snapshot failed; the subject to be read again");
                 return Verdict::Retry;
             }
+            let after = axis.snapshot_samples.lock().map(|n| *n).unwrap_or(0);
             cluster.metrics.applied.fetch_add(1, Ordering::Relaxed);
             ack(msg, AckKind::Ack).await;
+            if after != before && !share_snapshot(st, cluster, id, held, fence).await {
+                return Verdict::Stop;
+            }
             if out.applied.swaps > 0 {
                 params::publish(cluster, &axis).await;
             }
         }
         Err(e) if e.error == ErrorCode::AxisDeleted => {
-            unknown(cluster, id, msg).await;
-            return Verdict::Gone;
+            cluster.metrics.unknown_axis.fetch_add(1, Ordering::Relaxed);
+            return Verdict::Stop;
         }
         Err(e) => {
-            // Not the message's fault (a poisoned lock): delivered again later.
-            tracing::error!(axis = %id, seq, error = %e.detail, "could not apply; message to be redelivered");
-            ack(msg, AckKind::Nak(Some(Duration::from_secs(1)))).await;
+            // Not the message's fault (a poisoned lock): read again later.
+            tracing::error!(axis = %id, seq, error = %e.detail, "could not apply; the subject to be read again");
             return Verdict::Retry;
         }
     }
     Verdict::Done
-}
-
-/// At start, before the worker's consumer: every axis given again the messages of its
-/// subject after its [`Axis::stream_seq`](crate::service::Axis::stream_seq) (restored from
-/// its last snapshot) up to the stream's last message now ([`replay_axis`]). After a crash
-/// the axis is back at its last snapshot while the worker's consumer acknowledged what came
-/// after; the replay applies that, and what the consumer then delivers again is a
-/// duplicate. Every sample once.
-pub async fn replay(st: &Arc<AppState>, cluster: &Arc<Cluster>) -> Result<(), String> {
-    let ids: Vec<String> = st
-        .axes
-        .read()
-        .map(|a| a.keys().cloned().collect())
-        .unwrap_or_default();
-    for id in ids {
-        replay_axis(st, cluster, &id).await?;
-    }
-    Ok(())
-}
-
-/// How long a replay may wait for its next message.
-const REPLAY_STALL: Duration = Duration::from_secs(30);
-
-/// Gives axis `id` the messages of its subject after its sequence up to the stream's last
-/// now, through [`process`], from a consumer of its own (deleted after); the messages
-/// given. An error when a message could not be applied (the axis is back at its last
-/// snapshot: replay again) or the stream stalls.
-async fn replay_axis(st: &Arc<AppState>, cluster: &Arc<Cluster>, id: &str) -> Result<u64, String> {
-    let Some(axis) = st.axis(id) else {
-        return Ok(0);
-    };
-    let mut stream = cluster
-        .js
-        .get_stream(STREAM)
-        .await
-        .map_err(|e| format!("stream {STREAM}: {e}"))?;
-    let last = stream
-        .info()
-        .await
-        .map_err(|e| format!("stream {STREAM}: {e}"))?
-        .state
-        .last_sequence;
-    let from = axis.stream_seq.load(Ordering::Acquire) + 1;
-    if from > last {
-        return Ok(0);
-    }
-    let consumer: jetstream::consumer::Consumer<pull::Config> = stream
-        .create_consumer(pull::Config {
-            description: Some(format!("flexid replay of {id}")),
-            filter_subject: format!("{SAMPLES_PREFIX}{id}"),
-            ack_policy: jetstream::consumer::AckPolicy::Explicit,
-            deliver_policy: jetstream::consumer::DeliverPolicy::ByStartSequence {
-                start_sequence: from,
-            },
-            inactive_threshold: Duration::from_secs(60),
-            ..Default::default()
-        })
-        .await
-        .map_err(|e| format!("replay of {id}: {e}"))?;
-    let name = consumer.cached_info().name.clone();
-    let mut left = consumer.cached_info().num_pending;
-    let started = std::time::Instant::now();
-    let mut replayed = 0u64;
-    let mut outcome = Ok(());
-    if left > 0 {
-        let mut messages = consumer
-            .messages()
-            .await
-            .map_err(|e| format!("replay of {id}: {e}"))?;
-        while left > 0 {
-            let msg = match tokio::time::timeout(REPLAY_STALL, messages.next()).await {
-                Ok(Some(Ok(m))) => m,
-                Ok(Some(Err(e))) => {
-                    tracing::warn!(axis = %id, error = %e, "replaying");
-                    continue;
-                }
-                Ok(None) => break,
-                Err(_) => {
-                    outcome = Err(format!(
-                        "replay of {id}: no message for {} s with {left} to come",
-                        REPLAY_STALL.as_secs()
-                    ));
-                    break;
-                }
-            };
-            let Ok(info) = msg.info() else { continue };
-            let (seq, pending) = (info.stream_sequence, info.pending);
-            if seq > last {
-                break;
-            }
-            match process(st, cluster, id, &msg).await {
-                Verdict::Done => {}
-                Verdict::Gone => break,
-                Verdict::Retry => {
-                    outcome = Err(format!("replay of {id}: message {seq} not applied"));
-                    break;
-                }
-            }
-            replayed += 1;
-            left = pending;
-        }
-    }
-    if let Err(e) = stream.delete_consumer(&name).await {
-        tracing::debug!(axis = %id, error = %e, "replay consumer not deleted (it expires)");
-    }
-    outcome?;
-    tracing::info!(axis = %id, from, to = last, messages = replayed, seconds = started.elapsed().as_secs_f64(), "replayed");
-    Ok(replayed)
 }
 
 /// A message that can never be applied: terminated, logged and counted.

@@ -2,25 +2,32 @@
 //! issue 16's first step).
 //!
 //! - Samples for axis `<axis>` arrive on `flexid.samples.<axis>` (the stream
-//!   [`STREAM`], created if absent: file storage, `min(3, cluster size)` replicas). The
-//!   worker's durable pull consumer ([`ingest`]) hands each message to its axis, where it
-//!   goes through the service's one ingestion path ([`super::axis::apply_sequenced`]: the
-//!   body decoded by [`super::ingest`], applied whole, the axis's stream sequence moved
-//!   with it); the message is acknowledged after that, a refused one terminated (the reason
-//!   logged and counted), a message for no axis counted and acknowledged.
+//!   [`STREAM`], created if absent: file storage, `min(3, cluster size)` replicas).
 //! - Axes are created cluster-wide: `POST /v1/axes` on a worker writes the creation
 //!   request into the KV bucket [`AXES_BUCKET`] and every worker watching it creates the
-//!   axis locally ([`axes`]); `DELETE` removes the entry and the axis everywhere.
-//! - Parameters go out on `flexid.params.<axis>` (the `/parameters` body) once a second
-//!   and after every message that swapped the observer ([`params`]).
-//! - At start (and after a failed store write) each axis is given again what its subject
-//!   holds after the sequence of its last snapshot ([`ingest::replay`]): a worker back
-//!   from a crash applies every sample once.
+//!   axis locally ([`axes`]); `DELETE` removes the entry and the axis everywhere. Every
+//!   worker keeps every axis's configuration, so that it can take the axis over.
+//! - Each axis is applied by one worker at a time: the holder of its lease in
+//!   [`LEASES_BUCKET`] ([`lease`]: taken and renewed by compare-and-set on the entry's
+//!   revision, lapsing after [`lease::TTL`]; free and lapsed leases spread over the
+//!   workers, the one with fewer axes first). The others do not read its subject.
+//! - The owner restores the axis from its snapshot in [`SNAPSHOTS_BUCKET`] and reads the
+//!   subject from the snapshot's sequence + 1 with a consumer of its own ([`ingest`]): each
+//!   message goes through the service's one ingestion path
+//!   ([`super::axis::apply_sequenced`]: the body decoded by [`super::ingest`], applied
+//!   whole, the axis's stream sequence moved with it), only while the lease holds, and is
+//!   acknowledged after; a refused one is terminated (the reason logged and counted). Each
+//!   snapshot the owner commits in its SQLite store also goes into [`SNAPSHOTS_BUCKET`]
+//!   (with the stream sequence it covers), fenced by the entry's revision. A worker dead
+//!   (or cut off, or paused) past the TTL loses its axes to the others, which restore and
+//!   replay them: every sample applied once.
+//! - Parameters of the owned axes go out on `flexid.params.<axis>` (the `/parameters`
+//!   body) once a second and after every message that swapped the observer ([`params`]).
 //!
-//! Not yet: leases (every worker applies every sample of every axis, each with its own
-//! consumer), failover to another worker (the snapshots stay in each worker's SQLite
-//! store), MQTT, credentials and TLS settings (a `tls://` URL is handed to the client as it
-//! is), the stream's retention (it keeps every message).
+//! Not yet: answers for an axis from a worker that does not own it (it answers from its
+//! own copy, as it last applied or restored it), rebalancing (a worker with more axes
+//! keeps them), MQTT, credentials and TLS settings (a `tls://` URL is handed to the client
+//! as it is), the stream's retention (it keeps every message).
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
 //! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
@@ -28,6 +35,7 @@
 
 pub mod axes;
 pub mod ingest;
+pub mod lease;
 pub mod params;
 pub mod wire;
 
@@ -36,7 +44,7 @@ use super::error::{ApiError, ErrorCode};
 use async_nats::jetstream;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
 /// The JetStream stream of the samples.
@@ -47,14 +55,18 @@ pub const SAMPLES_PREFIX: &str = "flexid.samples.";
 pub const PARAMS_PREFIX: &str = "flexid.params.";
 /// The KV bucket of the axes' creation requests, by axis id.
 pub const AXES_BUCKET: &str = "flexid_axes";
+/// The KV bucket of the leases ([`wire::LeaseEntry`]), by axis id.
+pub const LEASES_BUCKET: &str = "flexid_leases";
+/// The KV bucket of the owners' last snapshots ([`wire::ClusterSnapshot`]), by axis id.
+pub const SNAPSHOTS_BUCKET: &str = "flexid_snapshots";
 
 /// How a worker joins the cluster.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ClusterConfig {
     /// The NATS servers (`nats://host:port`, `tls://…`), any of the cluster's.
     pub urls: Vec<String>,
-    /// The worker's name: its durable consumer is `flexid_<name>`. A worker restarted
-    /// with the same name continues where its consumer stood.
+    /// The worker's name, in the leases it holds. A worker restarted with the same name
+    /// takes its leases back at once; two workers running with one name would share them.
     pub worker: String,
 }
 
@@ -84,11 +96,6 @@ impl ClusterConfig {
             worker: worker.to_string(),
         })
     }
-
-    /// The worker's durable consumer.
-    pub fn consumer(&self) -> String {
-        format!("flexid_{}", self.worker)
-    }
 }
 
 /// Whether `id` (a valid axis id) is also the tail of a NATS subject and a KV key: no
@@ -111,15 +118,23 @@ pub struct ClusterMetrics {
     /// Messages refused, by the wire code of the reason (`malformed_record`,
     /// `time_not_increasing`, `unsupported_media_type`…).
     pub refused: Mutex<BTreeMap<&'static str, u64>>,
-    /// Messages for an axis this worker does not have (logged, acknowledged).
+    /// Messages of an axis deleted while its owner read them.
     pub unknown_axis: AtomicU64,
     /// Messages the axis already held (a redelivery): acknowledged, not applied again.
     pub duplicates: AtomicU64,
-    /// Messages published to the consumer and not yet delivered to it, as the last
-    /// message delivered said (`num_pending`).
-    pub pending: AtomicU64,
+    /// By owned axis: messages of its subject not yet delivered to its consumer, as the
+    /// last message delivered said (`num_pending`).
+    pub lag: Mutex<BTreeMap<String, u64>>,
     /// Parameter documents published.
     pub params_published: AtomicU64,
+    /// Leases taken (free, lapsed or this worker's own from before a restart).
+    pub leases_acquired: AtomicU64,
+    /// Leases taken from another worker whose lease had lapsed.
+    pub takeovers: AtomicU64,
+    /// Leases lost to another worker while held (a renewal refused).
+    pub leases_lost: AtomicU64,
+    /// Snapshots written into the cluster.
+    pub snapshots_shared: AtomicU64,
 }
 
 impl ClusterMetrics {
@@ -141,6 +156,12 @@ pub struct Cluster {
     pub js: jetstream::Context,
     /// The axes bucket.
     pub axes: jetstream::kv::Store,
+    /// The leases bucket.
+    pub leases: jetstream::kv::Store,
+    /// The snapshots bucket.
+    pub snapshots: jetstream::kv::Store,
+    /// The leases this worker holds, by axis (kept by [`lease::run`]).
+    pub owned: RwLock<BTreeMap<String, Arc<lease::Held>>>,
     /// The replicas of the stream and the bucket.
     pub replicas: usize,
     /// Its counters.
@@ -157,9 +178,9 @@ pub fn unavailable(what: &str, e: impl std::fmt::Display) -> ApiError {
     )
 }
 
-/// Joins the cluster: connects, creates the stream and the bucket where absent, then
-/// starts the axes watcher, the consumer and the parameter publisher. A cluster that
-/// cannot be reached fails here, at start.
+/// Joins the cluster: connects, creates the stream and the buckets where absent, then
+/// starts the axes watcher, the leases (each owned axis its own reader) and the parameter
+/// publisher. A cluster that cannot be reached fails here, at start.
 pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Cluster>, String> {
     let client = async_nats::ConnectOptions::new()
         .name(format!("flexid worker {}", config.worker))
@@ -169,12 +190,35 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
         .map_err(|e| format!("cannot reach NATS at {}: {e}", config.urls.join(",")))?;
     let js = jetstream::new(client.clone());
     let replicas = ensure_stream(&client, &js).await?;
-    let axes = ensure_bucket(&js, replicas).await?;
+    let axes = ensure_bucket(
+        &js,
+        AXES_BUCKET,
+        "flexid: the creation request of every axis, by id",
+        replicas,
+    )
+    .await?;
+    let leases = ensure_bucket(
+        &js,
+        LEASES_BUCKET,
+        "flexid: which worker applies each axis, by id",
+        replicas,
+    )
+    .await?;
+    let snapshots = ensure_bucket(
+        &js,
+        SNAPSHOTS_BUCKET,
+        "flexid: the owner's last snapshot of each axis, by id",
+        replicas,
+    )
+    .await?;
     let cluster = Arc::new(Cluster {
         config,
         client,
         js,
         axes,
+        leases,
+        snapshots,
+        owned: RwLock::new(BTreeMap::new()),
         replicas,
         metrics: ClusterMetrics::default(),
         tasks: Mutex::new(vec![]),
@@ -182,18 +226,15 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
     st.cluster
         .set(cluster.clone())
         .map_err(|_| "this service already has a cluster".to_string())?;
-    // The axes first: a message for an axis the bucket holds finds it.
+    // The axes first: the leases are those of the axes the bucket holds.
     let watcher = axes::watch(st.clone(), cluster.clone()).await?;
-    // What the axes missed since their last snapshot, before anything new.
-    ingest::replay(&st, &cluster).await?;
-    let consumer = ingest::start(st.clone(), cluster.clone()).await?;
+    let leases = tokio::spawn(lease::run(st.clone(), cluster.clone()));
     let publisher = tokio::spawn(params::publish_every_second(st.clone(), cluster.clone()));
     if let Ok(mut t) = cluster.tasks.lock() {
-        t.extend([watcher, consumer, publisher]);
+        t.extend([watcher, leases, publisher]);
     }
     tracing::info!(
         worker = %cluster.config.worker,
-        consumer = %cluster.config.consumer(),
         replicas,
         "joined the cluster"
     );
@@ -202,8 +243,8 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
 
 impl Cluster {
     /// Stops taking messages (at shutdown, once `closing` is set): the message being
-    /// applied finishes and is acknowledged, the others stay in the stream. Waits at most
-    /// `grace`.
+    /// applied finishes and is acknowledged, the others stay in the stream, the leases are
+    /// let go. Waits at most `grace`.
     pub async fn stop(&self, grace: Duration) {
         let tasks: Vec<_> = self
             .tasks
@@ -223,6 +264,16 @@ impl Cluster {
     pub fn figures(&self, st: &AppState) -> Figures {
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let m = &self.metrics;
+        let owned: Vec<String> = self
+            .owned
+            .read()
+            .map(|o| o.keys().cloned().collect())
+            .unwrap_or_default();
+        let lag: Vec<(String, u64)> = m
+            .lag
+            .lock()
+            .map(|l| l.iter().map(|(k, v)| (k.clone(), *v)).collect())
+            .unwrap_or_default();
         let axes: Vec<(String, u64)> = st
             .axes
             .read()
@@ -242,9 +293,15 @@ impl Cluster {
                 .unwrap_or_default(),
             unknown_axis: get(&m.unknown_axis),
             duplicates: get(&m.duplicates),
-            pending: get(&m.pending),
+            pending: lag.iter().map(|(_, n)| n).sum(),
             params_published: get(&m.params_published),
+            leases_acquired: get(&m.leases_acquired),
+            takeovers: get(&m.takeovers),
+            leases_lost: get(&m.leases_lost),
+            snapshots_shared: get(&m.snapshots_shared),
             axes,
+            owned,
+            lag,
         }
     }
 }
@@ -258,16 +315,28 @@ pub struct Figures {
     pub applied: u64,
     /// Messages refused, by reason.
     pub refused: Vec<(&'static str, u64)>,
-    /// Messages for no axis.
+    /// Messages of an axis deleted while read.
     pub unknown_axis: u64,
     /// Redelivered messages already applied.
     pub duplicates: u64,
-    /// The consumer's lag: messages not yet delivered to it.
+    /// The consumers' lag: messages of the owned axes not yet delivered.
     pub pending: u64,
     /// Parameter documents published.
     pub params_published: u64,
-    /// The axes this worker applies samples to, with the stream sequence each reached.
+    /// Leases taken.
+    pub leases_acquired: u64,
+    /// Leases taken from another worker.
+    pub takeovers: u64,
+    /// Leases lost while held.
+    pub leases_lost: u64,
+    /// Snapshots written into the cluster.
+    pub snapshots_shared: u64,
+    /// The axes this worker has, with the stream sequence each reached.
     pub axes: Vec<(String, u64)>,
+    /// The axes whose lease it holds.
+    pub owned: Vec<String>,
+    /// By owned axis, its consumer's lag (messages not yet delivered).
+    pub lag: Vec<(String, u64)>,
 }
 
 /// Whether a JetStream error is "not found" (stream 10059, consumer 10014).
@@ -365,22 +434,24 @@ async fn ensure_stream(
     }
 }
 
-/// The axes bucket, created if absent. Its stream is made here as the client's
+/// A KV bucket, created if absent. Its stream is made here as the client's
 /// `create_key_value` would (`KV_<bucket>` on `$KV.<bucket>.>`, rollups, direct gets, one
 /// value per key): that call first asks for the account's limits, whose answer from a
 /// 2.9 server (Debian's) the client cannot read.
 async fn ensure_bucket(
     js: &jetstream::Context,
+    bucket: &str,
+    description: &str,
     replicas: usize,
 ) -> Result<jetstream::kv::Store, String> {
-    if let Ok(kv) = js.get_key_value(AXES_BUCKET).await {
+    if let Ok(kv) = js.get_key_value(bucket).await {
         return Ok(kv);
     }
     let created = js
         .create_stream(jetstream::stream::Config {
-            name: format!("KV_{AXES_BUCKET}"),
-            description: Some("flexid: the creation request of every axis, by id".into()),
-            subjects: vec![format!("$KV.{AXES_BUCKET}.>")],
+            name: format!("KV_{bucket}"),
+            description: Some(description.into()),
+            subjects: vec![format!("$KV.{bucket}.>")],
             max_messages_per_subject: 1,
             storage: jetstream::stream::StorageType::File,
             allow_rollup: true,
@@ -395,9 +466,9 @@ async fn ensure_bucket(
         // Created meanwhile by another worker?
         tracing::debug!(error = %e, "bucket stream not created; reading it");
     }
-    js.get_key_value(AXES_BUCKET)
+    js.get_key_value(bucket)
         .await
-        .map_err(|e| format!("cannot create the KV bucket {AXES_BUCKET}: {e}"))
+        .map_err(|e| format!("cannot create the KV bucket {bucket}: {e}"))
 }
 
 #[cfg(test)]
@@ -408,7 +479,7 @@ mod tests {
     fn a_config_needs_a_url_and_a_plain_worker_name() {
         let c = ClusterConfig::new("nats://a:1, nats://b:2,", "w-1").unwrap();
         assert_eq!(c.urls, ["nats://a:1", "nats://b:2"]);
-        assert_eq!(c.consumer(), "flexid_w-1");
+        assert_eq!(c.worker, "w-1");
         assert!(ClusterConfig::new(" , ", "w").is_err());
         assert!(ClusterConfig::new("nats://a:1", "a.b").is_err());
         assert!(ClusterConfig::new("nats://a:1", "").is_err());

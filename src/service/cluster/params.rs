@@ -1,5 +1,6 @@
 //! The parameters on `flexid.params.<axis>`: the body of `GET /v1/axes/{id}/parameters`,
-//! once a second for every axis and after every message that swapped the observer.
+//! once a second for every axis this worker owns and after every message that swapped the
+//! observer.
 
 use super::{Cluster, PARAMS_PREFIX};
 use crate::service::{AppState, Axis};
@@ -32,7 +33,7 @@ pub async fn publish(cluster: &Cluster, axis: &Arc<Axis>) {
     }
 }
 
-/// Publishes every axis's parameters once a second until the service closes.
+/// Publishes every owned axis's parameters once a second until the service closes.
 pub async fn publish_every_second(st: Arc<AppState>, cluster: Arc<Cluster>) {
     let mut closing = st.closing.subscribe();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
@@ -42,11 +43,12 @@ pub async fn publish_every_second(st: Arc<AppState>, cluster: Arc<Cluster>) {
             _ = super::closed(&mut closing) => return,
             _ = tick.tick() => {}
         }
-        let axes: Vec<Arc<Axis>> = st
-            .axes
+        let owned: Vec<String> = cluster
+            .owned
             .read()
-            .map(|a| a.values().cloned().collect())
+            .map(|o| o.keys().cloned().collect())
             .unwrap_or_default();
+        let axes: Vec<Arc<Axis>> = owned.iter().filter_map(|id| st.axis(id)).collect();
         for axis in axes {
             publish(&cluster, &axis).await;
         }

@@ -1,0 +1,359 @@
+//! Leases: each axis is applied by one worker at a time, the holder of its entry in the
+//! bucket [`LEASES_BUCKET`](super::LEASES_BUCKET) ([`LeaseEntry`]: the worker's name and
+//! when it lapses).
+//!
+//! - **Taken** by a compare-and-set on the entry's revision (`update` with the revision
+//!   read, 0 for none): of two workers racing, one wins.
+//! - **Renewed** every [`RENEW_EVERY`] the same way. The owner applies the axis's samples
+//!   only until [`TTL`] − [`MARGIN`] after it *sent* its last successful renewal; another
+//!   worker takes the lease only once it has seen the same revision unchanged for [`TTL`]
+//!   on its own clock, which starts after that renewal was written. So the owner stops
+//!   before anyone else starts, with no clocks compared across machines (only their rates,
+//!   within [`MARGIN`] over [`TTL`]). A renewal refused (the revision moved) loses the axis
+//!   at once.
+//! - **Spread**: a worker takes at most one lease per [`TICK`], and only once the lease
+//!   has been free (or lapsed) for [`STAGGER`] per axis it already owns: a worker with
+//!   fewer axes gets there first, so new axes and a dead worker's axes spread over the
+//!   workers alive. Nothing is taken away from a worker that has more (no rebalancing).
+//! - A lease naming this worker that it does not hold (it restarted with the same name)
+//!   is taken back at once.
+//! - **Let go** at shutdown and when its axis task ends (the axis deleted, or the
+//!   cluster's snapshot moved under it): the entry is written with no worker, free for the
+//!   others at once.
+//!
+//! Taking a lease starts the axis's task ([`super::ingest::own`]): it restores the axis
+//! from the cluster's snapshot and replays its subject from there.
+
+use super::wire::LeaseEntry;
+use super::{Cluster, ingest};
+use crate::service::AppState;
+use async_nats::jetstream::kv::{Operation, UpdateErrorKind};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// How long a lease holds unrenewed.
+pub const TTL: Duration = Duration::from_secs(5);
+/// How often the owner renews.
+pub const RENEW_EVERY: Duration = Duration::from_secs(1);
+/// How much sooner than [`TTL`] the owner stops applying after its last renewal.
+pub const MARGIN: Duration = Duration::from_secs(1);
+/// How often the leases are looked at.
+pub const TICK: Duration = Duration::from_millis(500);
+/// How much longer a worker waits before taking a free lease per axis it owns.
+pub const STAGGER: Duration = Duration::from_millis(250);
+
+/// A lease this worker holds, as its axis task sees it.
+#[derive(Debug)]
+pub struct Held {
+    revision: AtomicU64,
+    valid_until: Mutex<Instant>,
+    lost: AtomicBool,
+}
+
+impl Held {
+    fn new(revision: u64, sent_at: Instant) -> Self {
+        Self {
+            revision: AtomicU64::new(revision),
+            valid_until: Mutex::new(sent_at + TTL - MARGIN),
+            lost: AtomicBool::new(false),
+        }
+    }
+
+    /// Whether the axis may still be applied: not lost, and within `TTL − MARGIN` of the
+    /// last renewal sent.
+    pub fn valid(&self) -> bool {
+        !self.lost.load(Ordering::Acquire)
+            && self
+                .valid_until
+                .lock()
+                .map(|u| Instant::now() < *u)
+                .unwrap_or(false)
+    }
+
+    /// The lease's revision (its fencing token).
+    pub fn revision(&self) -> u64 {
+        self.revision.load(Ordering::Acquire)
+    }
+
+    fn renewed(&self, revision: u64, sent_at: Instant) {
+        self.revision.store(revision, Ordering::Release);
+        if let Ok(mut u) = self.valid_until.lock() {
+            *u = sent_at + TTL - MARGIN;
+        }
+    }
+
+    /// The axis is no longer this worker's: its task stops before its next message.
+    pub fn lose(&self) {
+        self.lost.store(true, Ordering::Release);
+    }
+}
+
+/// A lease held, with its axis's task.
+struct Owned {
+    held: Arc<Held>,
+    task: tokio::task::JoinHandle<()>,
+    renewed: Instant,
+}
+
+/// A lease held by another worker (or by none), as last seen.
+struct Seen {
+    revision: u64,
+    since: Instant,
+}
+
+fn entry_bytes(worker: &str) -> Vec<u8> {
+    let now_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0);
+    let e = LeaseEntry {
+        worker: worker.to_string(),
+        ttl_ms: TTL.as_millis() as u64,
+        expires_at_ms: if worker.is_empty() {
+            0
+        } else {
+            now_ms + TTL.as_millis() as u64
+        },
+    };
+    serde_json::to_vec(&e).unwrap_or_default()
+}
+
+/// A stable spread of where each worker starts looking (so that two workers do not race
+/// for the same axis first).
+fn offset(worker: &str, n: usize) -> usize {
+    let h = worker.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    });
+    if n == 0 { 0 } else { (h % n as u64) as usize }
+}
+
+/// Keeps this worker's leases until the service closes, then lets them go.
+pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
+    let me = cluster.config.worker.clone();
+    let mut closing = st.closing.subscribe();
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut owned: HashMap<String, Owned> = HashMap::new();
+    let mut seen: HashMap<String, Seen> = HashMap::new();
+    loop {
+        tokio::select! {
+            _ = super::closed(&mut closing) => break,
+            _ = tick.tick() => {}
+        }
+        let mut local: Vec<String> = st
+            .axes
+            .read()
+            .map(|a| a.keys().cloned().collect())
+            .unwrap_or_default();
+        local.sort_unstable();
+
+        // Tasks that ended (axis deleted, snapshot moved under it, lease run out) and
+        // axes deleted: let go.
+        let ended: Vec<String> = owned
+            .iter()
+            .filter(|(id, o)| o.task.is_finished() || local.binary_search(id).is_err())
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in ended {
+            if let Some(o) = owned.remove(&id) {
+                o.held.lose();
+                release(&cluster, &id, o.held.revision()).await;
+                tracing::info!(axis = %id, worker = %me, "lease let go");
+            }
+        }
+
+        // Renewals, side by side.
+        let due: Vec<(String, Arc<Held>)> = owned
+            .iter()
+            .filter(|(_, o)| o.renewed.elapsed() >= RENEW_EVERY)
+            .map(|(id, o)| (id.clone(), o.held.clone()))
+            .collect();
+        let renewals = due.iter().map(|(id, held)| {
+            let (cluster, me) = (&cluster, &me);
+            async move {
+                let sent_at = Instant::now();
+                let r = cluster
+                    .leases
+                    .update(id, entry_bytes(me).into(), held.revision())
+                    .await;
+                (sent_at, r)
+            }
+        });
+        let results = futures_util::future::join_all(renewals).await;
+        for ((id, held), (sent_at, r)) in due.into_iter().zip(results) {
+            match r {
+                Ok(revision) => {
+                    held.renewed(revision, sent_at);
+                    if let Some(o) = owned.get_mut(&id) {
+                        o.renewed = sent_at;
+                    }
+                }
+                Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
+                    held.lose();
+                    owned.remove(&id);
+                    cluster.metrics.leases_lost.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(axis = %id, worker = %me, "lease lost (taken by another worker): no longer applied here");
+                }
+                Err(e) => {
+                    tracing::warn!(axis = %id, error = %e, "lease not renewed; trying again")
+                }
+            }
+        }
+
+        // At most one lease taken per tick.
+        let n = local.len();
+        let start = offset(&me, n);
+        for k in 0..n {
+            let id = &local[(start + k) % n];
+            if owned.contains_key(id) {
+                continue;
+            }
+            let entry = match cluster.leases.entry(id.clone()).await {
+                Ok(e) => e,
+                Err(e) => {
+                    tracing::warn!(axis = %id, error = %e, "cannot read the lease");
+                    break;
+                }
+            };
+            let (revision, holder) = match entry {
+                None => (0, None),
+                Some(e) if e.operation == Operation::Put => {
+                    let holder = serde_json::from_slice::<LeaseEntry>(&e.value)
+                        .ok()
+                        .map(|l| l.worker)
+                        .filter(|w| !w.is_empty());
+                    (e.revision, holder)
+                }
+                Some(e) => (e.revision, None),
+            };
+            let s = seen.entry(id.clone()).or_insert(Seen {
+                revision,
+                since: Instant::now(),
+            });
+            if s.revision != revision {
+                *s = Seen {
+                    revision,
+                    since: Instant::now(),
+                };
+            }
+            let wait = STAGGER * owned.len() as u32;
+            let takeable = match &holder {
+                None => s.since.elapsed() >= wait,
+                Some(w) if *w == me => true,
+                Some(_) => s.since.elapsed() >= TTL + wait,
+            };
+            if !takeable {
+                continue;
+            }
+            let sent_at = Instant::now();
+            match cluster
+                .leases
+                .update(id, entry_bytes(&me).into(), revision)
+                .await
+            {
+                Ok(revision) => {
+                    let held = Arc::new(Held::new(revision, sent_at));
+                    let from = holder.clone().filter(|w| *w != me);
+                    cluster
+                        .metrics
+                        .leases_acquired
+                        .fetch_add(1, Ordering::Relaxed);
+                    if from.is_some() {
+                        cluster.metrics.takeovers.fetch_add(1, Ordering::Relaxed);
+                    }
+                    tracing::info!(axis = %id, worker = %me, from = from.as_deref().unwrap_or(""), revision, "lease taken");
+                    let task = tokio::spawn(ingest::own(
+                        st.clone(),
+                        cluster.clone(),
+                        id.clone(),
+                        held.clone(),
+                    ));
+                    owned.insert(
+                        id.clone(),
+                        Owned {
+                            held,
+                            task,
+                            renewed: sent_at,
+                        },
+                    );
+                    seen.remove(id);
+                    break;
+                }
+                Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
+                    // Another worker was first.
+                    tracing::debug!(axis = %id, "lease taken by another worker first");
+                }
+                Err(e) => {
+                    tracing::warn!(axis = %id, error = %e, "cannot take the lease");
+                    break;
+                }
+            }
+        }
+        seen.retain(|id, _| local.binary_search(id).is_ok());
+        publish(&cluster, &owned);
+    }
+    // Closing: every axis task stops after its message, then the leases are let go.
+    for o in owned.values() {
+        o.held.lose();
+    }
+    for (id, o) in owned.drain() {
+        let _ = o.task.await;
+        release(&cluster, &id, o.held.revision()).await;
+    }
+    publish(&cluster, &owned);
+}
+
+/// The leases held, where `/metrics` and the parameter publisher read them.
+fn publish(cluster: &Cluster, owned: &HashMap<String, Owned>) {
+    if let Ok(mut o) = cluster.owned.write() {
+        *o = owned
+            .iter()
+            .map(|(id, x)| (id.clone(), x.held.clone()))
+            .collect();
+    }
+}
+
+/// Lets a lease go (written with no worker, if it is still the one held).
+async fn release(cluster: &Cluster, id: &str, revision: u64) {
+    if let Err(e) = cluster
+        .leases
+        .update(id, entry_bytes("").into(), revision)
+        .await
+    {
+        tracing::debug!(axis = %id, error = %e, "lease not let go (it lapses)");
+    }
+    if let Ok(mut lag) = cluster.metrics.lag.lock() {
+        lag.remove(id);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lease_lapses_for_its_owner_a_margin_before_the_others() {
+        let sent = Instant::now();
+        let h = Held::new(7, sent);
+        assert!(h.valid());
+        assert_eq!(h.revision(), 7);
+        h.renewed(9, sent);
+        assert_eq!(h.revision(), 9);
+        let old = Held::new(1, sent - (TTL - MARGIN));
+        assert!(!old.valid(), "past TTL − MARGIN the owner stops");
+        h.lose();
+        assert!(!h.valid());
+        assert!(TTL > MARGIN + RENEW_EVERY * 2, "two renewals may fail");
+    }
+
+    #[test]
+    fn workers_start_looking_at_different_axes() {
+        assert!(offset("w1", 6) < 6);
+        assert_eq!(offset("w", 0), 0);
+        let starts: std::collections::BTreeSet<_> =
+            ["w1", "w2", "w3"].iter().map(|w| offset(w, 1000)).collect();
+        assert_eq!(starts.len(), 3);
+    }
+}
