@@ -855,3 +855,130 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     drop((workers, nats));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The owner of an axis paused (SIGSTOP) past the lease's TTL: the other worker takes the
+/// axis over; the paused one, let go on (SIGCONT), applies nothing more of it (at most the
+/// message it was in the middle of) and ends up owning nothing, while the new owner ends
+/// with every sample once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats-pause").parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+    let http = reqwest::Client::new();
+    let a = worker(&dir.join("a.db"), &nats.urls[..1], "a");
+    let r = http
+        .post(format!("{}/v1/axes", a.base))
+        .json(&json!({"id": "p", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let owned = until_metric(
+        &http,
+        &a.base,
+        "flexid_cluster_owned_axes{worker=\"a\"}",
+        |n| n == 1.0,
+    )
+    .await;
+    assert_eq!(owned, 1.0, "{}", a.log_text());
+    let b = worker(&dir.join("b.db"), &nats.urls[1..], "b");
+    let leases = js.get_key_value("flexid_leases").await.unwrap();
+
+    let (samples, _) = recording(6.0);
+    let total = samples.len() as u64;
+    let batches: Vec<Vec<u8>> = samples.chunks(1000).map(binary).collect();
+    let publisher = {
+        let js = js.clone();
+        tokio::spawn(async move {
+            let t0 = Instant::now();
+            for (k, b) in batches.iter().enumerate() {
+                js.publish("flexid.samples.p", b.clone().into())
+                    .await
+                    .unwrap()
+                    .await
+                    .unwrap();
+                let next = t0 + Duration::from_millis(200 * (k as u64 + 1));
+                tokio::time::sleep_until(next.into()).await;
+            }
+        })
+    };
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let pid = a.child.id().to_string();
+    let before = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
+        .as_u64()
+        .unwrap();
+    assert!(before > 0);
+    let signal = |sig: &str| {
+        assert!(
+            std::process::Command::new("kill")
+                .args([sig, &pid])
+                .status()
+                .unwrap()
+                .success()
+        )
+    };
+    signal("-STOP");
+    let paused = Instant::now();
+    let start = Instant::now();
+    while lease_holder(&leases, "p").await.as_deref() != Some("b")
+        && start.elapsed() < Duration::from_secs(15)
+    {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let took = paused.elapsed();
+    println!(
+        "paused owner: axis held by worker b {:.2} s after SIGSTOP",
+        took.as_secs_f64()
+    );
+    assert!(took < Duration::from_secs(10), "{}", b.log_text());
+    signal("-CONT");
+    // Let go on, the paused worker finds its lease gone: it owns nothing and applies
+    // nothing more of the axis while the samples keep coming.
+    let owned = until_metric(
+        &http,
+        &a.base,
+        "flexid_cluster_owned_axes{worker=\"a\"}",
+        |n| n == 0.0,
+    )
+    .await;
+    assert_eq!(owned, 0.0, "{}", a.log_text());
+    let resumed = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        resumed <= before + 1000,
+        "at most the message in flight: {before} before the pause, {resumed} after\n{}",
+        a.log_text()
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let later = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(
+        later, resumed,
+        "the paused worker applied after losing the lease"
+    );
+    publisher.await.unwrap();
+    let url = format!("{}/v1/axes/p/parameters", b.base);
+    let doc = until(&http, &url, Duration::from_secs(60), |v| {
+        v["samples"].as_u64() == Some(total)
+    })
+    .await;
+    assert_eq!(
+        doc["samples"].as_u64(),
+        Some(total),
+        "{doc}\n{}",
+        b.log_text()
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let doc = get_json(&http, &url).await;
+    assert_eq!(doc["samples"].as_u64(), Some(total), "{doc}");
+    assert_eq!(lease_holder(&leases, "p").await.as_deref(), Some("b"));
+    drop((a, b, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
