@@ -92,12 +92,13 @@ enum Command {
         log_json: bool,
         /// Be a worker of a flexid cluster on these NATS JetStream servers (comma-separated,
         /// e.g. nats://10.0.0.1:4222,nats://10.0.0.2:4222): samples also arrive on
-        /// flexid.samples.<axis>, axes are created cluster-wide, parameters go out on
+        /// flexid.samples.<axis>, axes are created cluster-wide, each applied by the worker
+        /// holding its lease and taken over when that worker dies, parameters go out on
         /// flexid.params.<axis>. Without it: a single process.
         #[arg(long, value_name = "URL[,URL…]", env = "FLEXID_NATS")]
         nats: Option<String>,
-        /// The worker's name in the cluster (its durable consumer is flexid_<NAME>); a
-        /// worker restarted with the same name goes on where it stopped.
+        /// The worker's name in the cluster (in the leases it holds); a worker restarted
+        /// with the same name takes its leases back at once. One name per running worker.
         #[arg(long, value_name = "NAME", env = "FLEXID_WORKER", requires = "nats")]
         worker: Option<String>,
         #[command(flatten)]

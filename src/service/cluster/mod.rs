@@ -1,5 +1,5 @@
 //! A worker of a flexid cluster on NATS JetStream (`flexid serve --nats URL[,URL…]`,
-//! issue 16's first step).
+//! issue 16: ingestion, axes cluster-wide, leases and failover).
 //!
 //! - Samples for axis `<axis>` arrive on `flexid.samples.<axis>` (the stream
 //!   [`STREAM`], created if absent: file storage, `min(3, cluster size)` replicas).
