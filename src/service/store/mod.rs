@@ -1,13 +1,19 @@
 //! The embedded SQLite store (WAL): axes, parameter snapshots, swaps and alarms.
 //!
 //! Every write is a short transaction; a snapshot acknowledged to a client has been
-//! committed. After a restart, clean or not, each axis resumes from its last snapshot.
+//! committed. Snapshot commits of several axes at once share one transaction and its
+//! fsync (`group.rs`: group commit). After a restart, clean or not, each axis resumes from
+//! its last snapshot.
 //!
 //! A snapshot row holds a [`SnapshotRecord`] (versioned JSON, independent of any HTTP
 //! body). Rows written before it existed hold the `/parameters` document; they are
 //! migrated when read.
 //!
-//! About 490 lines of store and 60 of its tests.
+//! About 470 lines of store and 60 of its tests; group commit and its tests in `group/`.
+
+mod group;
+
+pub use group::CommitStats;
 
 use super::error::StoreError;
 use super::wire::Params;
@@ -19,11 +25,13 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Mutex;
 
-/// The store. `std::sync::Mutex`: held only for one short statement, never across an
-/// await.
+/// The store. `std::sync::Mutex`: held only for one short statement or transaction,
+/// never across an await.
 pub struct Store {
     conn: Mutex<Connection>,
     retention: Mutex<Retention>,
+    /// Snapshot commits waiting for, or in, a group transaction (taken before `conn`).
+    group: group::GroupCommit,
 }
 
 /// What the store keeps of each axis; older rows are pruned as each snapshot is committed.
@@ -227,6 +235,7 @@ impl Store {
         Ok(Self {
             conn: Mutex::new(conn),
             retention: Mutex::new(Retention::default()),
+            group: group::GroupCommit::default(),
         })
     }
 
@@ -350,9 +359,13 @@ impl Store {
     }
 
     /// Commits a snapshot of the axis `id` of `generation`, with the swaps and alarms that
-    /// came since the last one, in one transaction (all or nothing; durable when this
-    /// returns). [`StoreError::Gone`] when the store holds no axis `id` of that generation
-    /// (deleted, or deleted and created again): nothing is written for it.
+    /// came since the last one, all or nothing (durable when this returns).
+    /// [`StoreError::Gone`] when the store holds no axis `id` of that generation (deleted,
+    /// or deleted and created again): nothing is written for it.
+    ///
+    /// Concurrent calls (other axes, other threads) share one transaction and its fsync,
+    /// each in its own savepoint (`group.rs`): one caller leads the group, the others
+    /// wait for its commit. The record is serialised here, before any lock.
     pub fn commit_snapshot(
         &self,
         id: &str,
@@ -362,44 +375,26 @@ impl Store {
         alarms: &[AlarmRow],
     ) -> Result<(), StoreError> {
         let (t, samples, record) = snapshot;
-        let text = serde_json::to_string(record)?;
-        let keep = self.retention.lock().map(|r| *r).unwrap_or_default();
-        let swap_texts = swaps
-            .iter()
-            .map(|(_, _, p)| serde_json::to_string(&Params::from(p)))
-            .collect::<Result<Vec<_>, _>>()?;
-        self.with_mut(|c| {
-            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-            let stored: Option<i64> = tx
-                .query_row(
-                    "SELECT generation FROM axes WHERE id = ?1",
-                    params![id],
-                    |r| r.get(0),
-                )
-                .optional()?;
-            if stored != Some(generation as i64) {
-                return Err(StoreError::Gone(id.to_string()));
-            }
-            tx.execute(
-                "INSERT OR REPLACE INTO snapshots (axis, t, samples, params) VALUES (?1, ?2, ?3, ?4)",
-                params![id, t, samples as i64, text],
-            )?;
-            for ((t, version, _), text) in swaps.iter().zip(&swap_texts) {
-                tx.execute(
-                    "INSERT INTO swaps (axis, t, version, params) VALUES (?1, ?2, ?3, ?4)",
-                    params![id, t, *version as i64, text],
-                )?;
-            }
-            for a in alarms {
-                tx.execute(
-                    "INSERT INTO alarms (axis, t, parameter, z, expected, observed, position_m) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                    params![id, a.t, a.parameter, a.z, a.expected, a.observed, a.position_m],
-                )?;
-            }
-            Self::prune(&tx, id, t, &keep)?;
-            tx.commit()?;
-            Ok(())
-        })
+        let job = group::Job {
+            id: id.to_string(),
+            generation,
+            t,
+            samples,
+            record: serde_json::to_string(record)?,
+            swaps: swaps
+                .iter()
+                .map(|(t, v, p)| Ok((*t, *v, serde_json::to_string(&Params::from(p))?)))
+                .collect::<Result<_, serde_json::Error>>()?,
+            alarms: alarms.to_vec(),
+            keep: self.retention.lock().map(|r| *r).unwrap_or_default(),
+        };
+        self.group.submit(job, &self.conn)
+    }
+
+    /// What group commit has done since the store opened: transactions against snapshot
+    /// commits.
+    pub fn commit_stats(&self) -> CommitStats {
+        self.group.stats()
     }
 
     /// Removes what `keep` does not keep of the axis `id`, whose last sample is at `t`.
