@@ -6,14 +6,21 @@
 //! 2. the store's growth per axis per day: one axis fed `--axis-s` seconds of the built-in
 //!    traverse (10 kHz) through the service's own ingestion path and snapshots (every
 //!    10 000 samples, as `flexid serve` does), with the default retention and with none;
-//!    rows and bytes, projected to a day of the axis's time.
+//!    rows and bytes, projected to a day of the axis's time;
+//! 3. with `--concurrent 1,8,32` (instead of 1 and 2): snapshot commits through the
+//!    store's own `Store::commit_snapshot` (`synchronous = FULL`, default retention) from
+//!    K threads at once, one axis each, about `--commits` in all (at least 20 per thread):
+//!    commits per second over the run, and the median and p99 of one call's latency.
+//!    Written against the store's public API of before group commit too, so that the same
+//!    file measures both.
 //!
 //! ```text
 //! cargo run --release --example store_figures -- --dir /var/tmp --commits 500 --axis-s 600
+//! cargo run --release --example store_figures -- --dir /var/tmp --commits 2000 --concurrent 1,8,32
 //! ```
 
 use flexid::service::axis::{self, Delivery, SnapshotPolicy};
-use flexid::service::store::Retention;
+use flexid::service::store::{ModalRecord, Retention, SnapshotRecord, Store};
 use flexid::service::wire::CreateAxis;
 use flexid::service::{AppState, Limits};
 use std::path::{Path, PathBuf};
@@ -120,9 +127,90 @@ fn growth(dir: &Path, name: &str, retention: Retention, axis_s: f64) -> (u64, u6
     (snapshots, swaps, alarms, size(&db))
 }
 
+/// `threads` threads committing `per_thread` snapshots each (one axis each) into a new
+/// store: `(commits/s, p50 ms, p99 ms)`.
+fn concurrent(dir: &Path, threads: usize, per_thread: usize) -> (f64, f64, f64) {
+    let db = dir.join(format!("concurrent-{threads}.db"));
+    let remove = || {
+        for suffix in ["", "-wal", "-shm"] {
+            let mut p = db.as_os_str().to_owned();
+            p.push(suffix);
+            let _ = std::fs::remove_file(PathBuf::from(p));
+        }
+    };
+    remove();
+    let store = Store::open(Some(&db)).unwrap();
+    let generations: Vec<u64> = (0..threads)
+        .map(|i| store.add_axis(&format!("axis-{i}"), "{}").unwrap())
+        .collect();
+    let p = flexid::model::ModalParams::from_fn_hz(40.0, 0.05, 40.0, 0.8).unwrap();
+    let barrier = std::sync::Barrier::new(threads + 1);
+    let (mut ms, wall) = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|i| {
+                let (store, barrier, generation) = (&store, &barrier, generations[i]);
+                s.spawn(move || {
+                    let id = format!("axis-{i}");
+                    barrier.wait();
+                    (0..per_thread)
+                        .map(|k| {
+                            let record = SnapshotRecord {
+                                version: SnapshotRecord::VERSION,
+                                observer: ModalRecord::from(&p),
+                                observer_version: k as u64,
+                                ekf: Some(ModalRecord::from(&p)),
+                                rls: Some(ModalRecord::from(&p)),
+                                stream_seq: None,
+                            };
+                            let (t, samples) = (k as f64, (k as u64 + 1) * 10_000);
+                            let start = Instant::now();
+                            store
+                                .commit_snapshot(
+                                    &id,
+                                    generation,
+                                    (t, samples, &record),
+                                    &[(t, k as u64, p)],
+                                    &[],
+                                )
+                                .unwrap();
+                            start.elapsed().as_secs_f64() * 1e3
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        barrier.wait();
+        let start = Instant::now();
+        let ms: Vec<f64> = workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap())
+            .collect();
+        (ms, start.elapsed().as_secs_f64())
+    });
+    drop(store);
+    remove();
+    let n = ms.len() as f64;
+    (
+        n / wall,
+        percentile(&mut ms, 0.5),
+        percentile(&mut ms, 0.99),
+    )
+}
+
 fn main() {
     let dir = PathBuf::from(arg("--dir", "/var/tmp".to_string()));
     let commits = arg("--commits", 500usize);
+    let list = arg("--concurrent", String::new());
+    if !list.is_empty() {
+        for threads in list.split(',').map(|k| k.trim().parse::<usize>().unwrap()) {
+            let per_thread = (commits / threads).max(20);
+            let (rate, p50, p99) = concurrent(&dir, threads, per_thread);
+            println!(
+                "{threads} threads x {per_thread} snapshot commits, FULL: {rate:.0} commits/s, p50 {p50:.2} ms, p99 {p99:.2} ms"
+            );
+        }
+        return;
+    }
     let axis_s = arg("--axis-s", 600.0f64);
     for sync in ["NORMAL", "FULL"] {
         let (p50, p99) = commit_cost(&dir, sync, commits);
