@@ -17,7 +17,7 @@
 
 use super::{AlarmRow, Retention, Store};
 use crate::service::error::StoreError;
-use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
+use rusqlite::{Connection, OptionalExtension, Transaction, TransactionBehavior, params};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
@@ -176,13 +176,7 @@ fn write_group(
     let mut tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
     let mut results = Vec::with_capacity(jobs.len());
     for (_, job) in jobs {
-        let result = (|| {
-            let sp = tx.savepoint()?;
-            write(&sp, job)?;
-            sp.commit()?;
-            Ok(())
-        })();
-        if let Err(e) = result {
+        if let Err(e) = write_in_savepoint(&mut tx, job) {
             if tx.is_autocommit() {
                 // SQLite rolled the whole transaction back (it may on SQLITE_FULL,
                 // SQLITE_IOERR, ...): the jobs before are undone too.
@@ -195,6 +189,15 @@ fn write_group(
     }
     tx.commit()?;
     Ok(results)
+}
+
+/// One job in a savepoint of `tx`: released when written, rolled back (when dropped)
+/// otherwise.
+fn write_in_savepoint(tx: &mut Transaction<'_>, job: &Job) -> Result<(), StoreError> {
+    let sp = tx.savepoint()?;
+    write(&sp, job)?;
+    sp.commit()?;
+    Ok(())
 }
 
 /// One job's rows, for the axis's current generation only, and its axis's pruning.

@@ -100,6 +100,12 @@ fn swap_versions(store: &Store, id: &str) -> Vec<u64> {
 }
 
 #[test]
+fn the_store_stays_send_and_sync() {
+    fn shared<T: Send + Sync>() {}
+    shared::<Store>();
+}
+
+#[test]
 fn sixteen_threads_commit_in_groups_and_each_axis_keeps_its_last_snapshot() {
     const AXES: u64 = 16;
     const COMMITS: u64 = 40;
