@@ -45,7 +45,9 @@ fn commit(seed: u64, k: u64) -> (f64, u64, SnapshotRecord, Vec<SwapRow>, Vec<Ala
         observer: ModalRecord::from(&p),
         observer_version: k,
         ekf: Some(ModalRecord::from(&params(seed ^ 0xE, k))),
-        rls: (k % 2 == 0).then(|| ModalRecord::from(&params(seed ^ 0x7, k))),
+        rls: k
+            .is_multiple_of(2)
+            .then(|| ModalRecord::from(&params(seed ^ 0x7, k))),
         stream_seq: None,
     };
     let t = (k + 1) as f64;
