@@ -63,17 +63,6 @@ const ACC_ROW: [usize; 6] = [U, Y, DU, DY, WN, XI];
 /// After the band limit begins, the motion states settle on the filtered signals for this
 /// long before the parameters learn again [s].
 const BAND_SETTLE_S: f64 = 0.2;
-/// Then, for this long, the accelerometer's mean NIS is measured, and the variance its
-/// innovations are judged against is scaled by [`BAND_JUDGE_MARGIN`] times it (at most
-/// down to [`BAND_JUDGE_MIN`], never up): the filtered noise is coloured, the filter's
-/// states predict part of it, and the closed-form per-sample variance left the NIS near
-/// 0.1 (`docs/model.md` §12.5). The margin allows for the coloured innovations' wider
-/// swings of their windowed mean: at 1 a clean `second_mode` draw went `disturbed`. The
-/// scale is left as it is: judged more finely, a cut after the mode made both sensors
-/// inconsistent, and the filter reset itself every 80 ms instead of naming the TCP force.
-const BAND_CALIBRATE_S: f64 = 1.0;
-const BAND_JUDGE_MIN: f64 = 0.01;
-const BAND_JUDGE_MARGIN: f64 = 2.0;
 
 /// Largest damping ratio the filter will hold.
 const XI_MAX: f64 = 0.99;
@@ -95,11 +84,6 @@ pub struct Ekf {
     /// The share of a sensor's white-noise variance the band limit lets through (1
     /// without one).
     band_var: f64,
-    /// Below a second mode, the share of `hph + r band_var` that the accelerometer's
-    /// innovations are judged against (see [`BAND_CALIBRATE_S`]; 1 elsewhere).
-    acc_judge: f64,
-    /// The measurement of `acc_judge` under way: time left [s], NIS sum, samples.
-    band_calibration: Option<(f64, f64, u64)>,
     cfg: EkfConfig,
     x: Vector8,
     P: Matrix8,
@@ -194,8 +178,6 @@ impl Ekf {
             band_engaged: false,
             band_settle_s: 0.0,
             band_var: 1.0,
-            acc_judge: 1.0,
-            band_calibration: None,
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
@@ -310,21 +292,14 @@ impl Ekf {
     /// the returned NIS) against `r` times `band_var` — below a second mode the band limit
     /// leaves that share of the sensor's white noise in each sample, while its spectrum in
     /// the band, which sets the gain, is unchanged (`docs/model.md` §12.5).
-    fn correct(
-        &mut self,
-        h: &[f64; 8],
-        nz: &[usize],
-        (e, r): (f64, f64),
-        held: Held,
-        judge: f64,
-    ) -> f64 {
+    fn correct(&mut self, h: &[f64; 8], nz: &[usize], e: f64, r: f64, held: Held) -> f64 {
         let ph = times_row(&self.P, h, nz); // P hᵀ
         let hph = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>();
         let s = hph + r;
         if !(s > 0.0) {
             return 0.0;
         }
-        let judged = judge * (hph + r * self.band_var);
+        let judged = hph + r * self.band_var;
         let mut k = ph.map(|v| v / s);
         let gate = self.cfg.outlier_gate_sigma;
         let outlier = e * e > gate * gate * judged;
@@ -346,26 +321,6 @@ impl Ekf {
         let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
         joseph_pair(&mut self.P, (&ph, s), &mut self.Pe, (&peh, se), &k);
         e * e / judged
-    }
-
-    /// Measures, over [`BAND_CALIBRATE_S`] of consistent data after the band limit settled,
-    /// the accelerometer's mean NIS, and from then on judges its innovations against that
-    /// share of the per-sample variance, with a margin (between [`BAND_JUDGE_MIN`] and 1).
-    fn calibrate_band(&mut self, dt: f64, settling: bool, acc: Option<f64>) {
-        let (Some((left, sum, n)), Some(nis)) = (&mut self.band_calibration, acc) else {
-            return;
-        };
-        if settling || self.disturbed || self.tcp_force || self.outlier {
-            return;
-        }
-        *sum += nis;
-        *n += 1;
-        *left -= dt;
-        if *left <= 0.0 {
-            let mean = *sum / *n as f64;
-            self.acc_judge = (BAND_JUDGE_MARGIN * mean).clamp(BAND_JUDGE_MIN, 1.0);
-            self.band_calibration = None;
-        }
     }
 
     /// The parameters and their covariance from a remembered state, the variances
@@ -507,8 +462,6 @@ impl Identifier for Ekf {
                 .band
                 .as_ref()
                 .map_or(1.0, |b| b.noise_gain(self.dt).powi(2));
-            self.acc_judge = 1.0;
-            self.band_calibration = Some((BAND_CALIBRATE_S, 0.0, 0));
             return;
         }
         let Some(prev) = self.previous else {
@@ -583,8 +536,7 @@ impl Identifier for Ekf {
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let mut nis = self.correct(&h, &[U], (e, r_scale), hold, 1.0).min(clip);
-        let mut nis_acc_now = None;
+        let mut nis = self.correct(&h, &[U], e, r_scale, hold).min(clip);
         self.nis_scale += alpha * (nis - self.nis_scale);
         let scale_outlier = self.outlier;
         // Accelerometer, as a measurement of the spring acceleration.
@@ -604,21 +556,17 @@ impl Identifier for Ekf {
             let nis_acc = if self.tcp_force {
                 // Watched, not applied: under a TCP force it is not the spring's.
                 let ph = times_row(&self.P, &h, &ACC_ROW);
-                let hph = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>();
-                let s = self.acc_judge * (hph + r * self.band_var);
+                let s = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r * self.band_var;
                 self.acc_outlier = e * e > clip * s;
                 (e * e / s).min(clip)
             } else {
                 let before = std::mem::take(&mut self.outlier);
-                let nis = self
-                    .correct(&h, &ACC_ROW, (e, r), hold, self.acc_judge)
-                    .min(clip);
+                let nis = self.correct(&h, &ACC_ROW, e, r, hold).min(clip);
                 self.acc_outlier = self.outlier;
                 self.outlier |= before;
                 nis
             };
             self.nis_acc += alpha * (nis_acc - self.nis_acc);
-            nis_acc_now = Some(nis_acc);
             if !self.tcp_force {
                 // The worse of the two measurements counts.
                 nis = nis.max(nis_acc);
@@ -639,7 +587,6 @@ impl Identifier for Ekf {
             return;
         }
         self.nis += alpha * (nis - self.nis);
-        self.calibrate_band(dt, settling, nis_acc_now);
         self.watch_tcp_force(dt, scale_outlier);
         self.watch_disturbance(dt);
         self.trend
