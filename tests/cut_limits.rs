@@ -115,6 +115,8 @@ fn tcp_regression(
 #[test]
 fn the_tcp_equation_under_a_cut_is_biased_even_with_the_true_deflection() {
     let mut worst = [[0.0_f64; 2]; 4];
+    // Seeds whose `wn` misses by more than 2 %: plain, lines.
+    let mut beyond = [0; 2];
     println!("| seed | parked wn, 2 xi wn % | cut, plain | cut, lines | cut, oracle |");
     for seed in 0..8 {
         let run = |name: &str| {
@@ -148,6 +150,9 @@ fn the_tcp_equation_under_a_cut_is_biased_even_with_the_true_deflection() {
             row.push(tcp_regression(&cut, s.sample_period_s, fit, &lines, pole));
         }
         print!("| {seed} |");
+        for (b, (e_wn, _)) in beyond.iter_mut().zip(&row[1..3]) {
+            *b += usize::from(e_wn.abs() > 0.02);
+        }
         for (w, (e_wn, e_c)) in worst.iter_mut().zip(&row) {
             print!(" {:+.2}, {:+.0} |", 100.0 * e_wn, 100.0 * e_c);
             w[0] = w[0].max(e_wn.abs());
@@ -166,10 +171,19 @@ fn the_tcp_equation_under_a_cut_is_biased_even_with_the_true_deflection() {
         "parked 2 xi wn: {:.1} %",
         100.0 * worst[0][1]
     );
-    // ... and misses issue 13's 1 % under the cut however it is fitted, even knowing the
-    // force's colour and lines (measured worst 14.7, 24.4, 3.1 %).
+    // ... and misses issue 13's 1 %, a floor on the worst seed, under the cut however it is
+    // fitted, even knowing the force's colour and lines (measured worst 14.7, 24.7, 3.1 %).
+    // Plain and with the lines it misses on most seeds too (measured 8 of 8 beyond
+    // 2 % for both); the oracle's median seed is within 1 % (0.7 %).
     for (i, fit) in ["plain", "lines", "oracle"].into_iter().enumerate() {
         let w = worst[i + 1][0];
         assert!(w >= 0.02, "cut, {fit}: worst wn {:.2} %", 100.0 * w);
+    }
+    for (i, fit) in [(2, "plain"), (3, "lines")] {
+        assert!(
+            beyond[i - 2] >= 6,
+            "cut, {fit}: {} of 8 seeds beyond 2 %",
+            beyond[i - 2]
+        );
     }
 }

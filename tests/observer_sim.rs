@@ -542,10 +542,7 @@ fn the_unmodelled_slide_force_trades_the_impact_against_robustness() {
         let (a, b) = (w[0], w[1]);
         assert!(b.0 > a.0, "the impact ratio grows with σd: {a:?} -> {b:?}");
         assert!(b.2 < a.2, "less static deflection seen: {a:?} -> {b:?}");
-        assert!(
-            b.3 >= a.3 - 0.01 && b.4 >= a.4 - 0.01,
-            "masses matter less: {a:?} -> {b:?}"
-        );
+        assert!(b.3 > a.3 && b.4 > a.4, "masses matter less: {a:?} -> {b:?}");
     }
     let (first, last) = (rows[0], rows[rows.len() - 1]);
     assert!(

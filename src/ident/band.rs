@@ -54,8 +54,10 @@ const MAX_FILLED: usize = 4;
 /// transform of millions of points.
 const MAX_SEGMENT: usize = 1 << 16;
 /// An interval this much shorter than the one planned for is the real sample period (the
-/// first interval spanned a dropped sample): the watch plans again.
+/// first interval spanned a dropped sample): the watch plans again ...
 const REPLAN_BELOW: f64 = 0.75;
+/// ... after this many such intervals in a row.
+const REPLAN_AFTER: u32 = 3;
 /// How far the measured accelerance must rise above the identifier's model to name a mode:
 /// lower than the modal fit's [`SECOND_MODE_RATIO`], because a mode that the fit of a
 /// frequency response shrugs off still biases a time-domain identifier's damping (a ratio
@@ -114,6 +116,8 @@ pub struct SecondModeWatch {
     /// The mode the last check named [rad/s], and the one that stands.
     candidate: Option<f64>,
     named: Option<f64>,
+    /// The last interval shorter than planned, and how many came in a row.
+    shorter: Option<(f64, u32)>,
 }
 
 impl std::fmt::Debug for SecondModeWatch {
@@ -152,6 +156,7 @@ impl SecondModeWatch {
             scratch: vec![],
             candidate: None,
             named: None,
+            shorter: None,
         }
     }
 
@@ -207,10 +212,30 @@ impl SecondModeWatch {
             return false;
         }
         let period = match self.period {
-            Some(p) if dt >= REPLAN_BELOW * p => p,
-            _ => {
-                // The first interval, or a shorter one than it: the grid is planned (again)
-                // on this one, the segment and the averages begin anew.
+            Some(p) if dt >= REPLAN_BELOW * p => {
+                self.shorter = None;
+                p
+            }
+            Some(p) => {
+                // Shorter than planned: the real period only when it repeats
+                // (`REPLAN_AFTER` intervals in a row within 10 % of each other); one early
+                // sample of a jittery clock is off the grid, no more.
+                let run = match self.shorter {
+                    Some((d, n)) if (dt / d - 1.0).abs() <= 0.1 => n + 1,
+                    _ => 1,
+                };
+                self.shorter = Some((dt, run));
+                if run >= REPLAN_AFTER {
+                    self.shorter = None;
+                    self.plan(dt);
+                    self.clear_segment();
+                    dt
+                } else {
+                    p
+                }
+            }
+            None => {
+                // The first interval: the grid is planned on it.
                 self.plan(dt);
                 self.clear_segment();
                 dt
@@ -500,8 +525,15 @@ mod tests {
     fn the_watch_plans_on_the_sample_period_and_never_past_its_longest_segment() {
         // The first interval spans a dropped sample: planned again on the real period.
         let mut w = SecondModeWatch::new();
-        for t in [0.0, 2e-4, 3e-4, 4e-4] {
+        for t in [0.0, 2e-4, 3e-4, 4e-4, 5e-4] {
             w.push(&at(t, 0.0));
+        }
+        assert!((w.period.unwrap() - 1e-4).abs() < 1e-12, "{:?}", w.period);
+        // A jittery clock (one early sample among regular ones) does not re-plan.
+        let mut w = SecondModeWatch::new();
+        for k in 0..200 {
+            let jitter = if k % 10 == 5 { -0.3e-4 } else { 0.0 };
+            w.push(&at(k as f64 * 1e-4 + jitter, 0.0));
         }
         assert!((w.period.unwrap() - 1e-4).abs() < 1e-12, "{:?}", w.period);
         assert_eq!(w.window.len(), 4096);
