@@ -18,6 +18,10 @@ use std::time::{Duration, Instant};
 
 /// Whether the test can run: `nats-server` on PATH. Missing, it is a skip (said on stderr)
 /// unless `FLEXID_NATS_TEST` is set, when it is a failure.
+/// One three-node cluster at a time: four started together on two loaded cores took more
+/// than 30 s to elect their JetStream leaders (a CI run failed so).
+static ONE_CLUSTER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 fn nats_server_available() -> bool {
     let found = std::process::Command::new("nats-server")
         .arg("--version")
@@ -109,8 +113,8 @@ impl NatsCluster {
         let start = Instant::now();
         loop {
             assert!(
-                start.elapsed() < Duration::from_secs(30),
-                "JetStream not ready within 30 s; logs:\n{}",
+                start.elapsed() < Duration::from_secs(90),
+                "JetStream not ready within 90 s; logs:\n{}",
                 self.logs()
             );
             let Ok(client) = async_nats::connect(self.urls.as_slice()).await else {
@@ -229,6 +233,7 @@ fn shape_of(v: &Value) -> Vec<String> {
 /// bucket but not its lease, so applies none of it; a delete there removes it everywhere.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
+    let _one = ONE_CLUSTER.lock().await;
     if !nats_server_available() {
         return;
     }
@@ -514,6 +519,7 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
 /// messages from the snapshot's sequence: every sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
+    let _one = ONE_CLUSTER.lock().await;
     if !nats_server_available() {
         return;
     }
@@ -642,6 +648,7 @@ async fn lease_holder(leases: &jetstream::kv::Store, axis: &str) -> Option<Strin
 /// twice, with a finite estimate.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
+    let _one = ONE_CLUSTER.lock().await;
     if !nats_server_available() {
         return;
     }
@@ -862,6 +869,7 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
 /// with every sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
+    let _one = ONE_CLUSTER.lock().await;
     if !nats_server_available() {
         return;
     }
