@@ -176,28 +176,34 @@ fn write_group(
     let mut tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
     let mut results = Vec::with_capacity(jobs.len());
     for (_, job) in jobs {
-        if let Err(e) = write_in_savepoint(&mut tx, job) {
-            if tx.is_autocommit() {
-                // SQLite rolled the whole transaction back (it may on SQLITE_FULL,
-                // SQLITE_IOERR, ...): the jobs before are undone too.
-                return Err(e);
-            }
-            results.push(Err(e));
-        } else {
-            results.push(Ok(()));
-        }
+        results.push(write_in_savepoint(&mut tx, job)?);
     }
     tx.commit()?;
     Ok(results)
 }
 
-/// One job in a savepoint of `tx`: released when written, rolled back (when dropped)
-/// otherwise.
-fn write_in_savepoint(tx: &mut Transaction<'_>, job: &Job) -> Result<(), StoreError> {
+/// One job in a savepoint of `tx`: `Ok(Ok)` written (the savepoint released), `Ok(Err)`
+/// the job failed and its savepoint was rolled back alone; `Err` when the transaction
+/// cannot go on: SQLite rolled all of it back (it may on `SQLITE_FULL`, `SQLITE_IOERR`,
+/// ...: the jobs before are undone too), or releasing or rolling back the savepoint
+/// failed (what it left is not known, so no job of the group commits).
+fn write_in_savepoint(
+    tx: &mut Transaction<'_>,
+    job: &Job,
+) -> Result<Result<(), StoreError>, StoreError> {
     let sp = tx.savepoint()?;
-    write(&sp, job)?;
-    sp.commit()?;
-    Ok(())
+    match write(&sp, job) {
+        Ok(()) => {
+            sp.commit()?;
+            Ok(Ok(()))
+        }
+        Err(e) if sp.is_autocommit() => Err(e),
+        Err(e) => {
+            // Rolled back as it is dropped, with the rollback's own error seen.
+            sp.finish()?;
+            Ok(Err(e))
+        }
+    }
 }
 
 /// One job's rows, for the axis's current generation only, and its axis's pruning.
