@@ -160,6 +160,7 @@ fn concurrent(dir: &Path, threads: usize, per_thread: usize) -> (f64, f64, f64) 
                                 observer_version: k as u64,
                                 ekf: Some(ModalRecord::from(&p)),
                                 rls: Some(ModalRecord::from(&p)),
+                                ekf_rel_std: None,
                                 stream_seq: None,
                             };
                             let (t, samples) = (k as f64, (k as u64 + 1) * 10_000);

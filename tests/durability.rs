@@ -469,3 +469,192 @@ async fn retention_keeps_the_store_bounded_over_a_long_run() {
     assert_eq!(kept.last().unwrap().0, 60_000, "the newest is kept");
     server.stop().await;
 }
+
+/// Issue 16, a review finding: a worker that took an axis over from the cluster's snapshot
+/// and then failed a store write rolled the axis back to its own store's last snapshot —
+/// none — and kept the stream sequence, so what the cluster's snapshot covered and the
+/// samples since were gone (and the next snapshot shared would have put that into the
+/// cluster). Now the restored snapshot is written into the worker's store first: a failed
+/// write rolls back to it, at its sequence, and reading the stream again from there
+/// applies every message once. The same with no snapshot (an axis taken over before its
+/// first): back to its creation's sequence.
+#[test]
+fn a_taken_over_axis_rolls_back_to_the_snapshot_it_was_restored_from() {
+    use flexid::service::axis::{self, Sequenced, SnapshotPolicy};
+    use flexid::service::wire::CreateAxis;
+    use flexid::service::{AppState, Limits};
+    let limits = Limits {
+        snapshot_every: 1000,
+        ..Limits::default()
+    };
+    let req: CreateAxis =
+        serde_json::from_value(json!({"id": "x", "sample_period_s": 1e-4})).unwrap();
+    let samples = traverse(1.0);
+    let messages: Vec<&[flexid::Sample]> = samples.chunks(1000).collect();
+    assert!(messages.len() >= 9);
+    // Stream sequences: the axis created at 10, message k at 11 + k.
+    let seq = |k: usize| 11 + k as u64;
+    let apply = |st: &AppState, a: &axis::Axis, k: usize| match axis::apply_sequenced(
+        st,
+        a,
+        messages[k],
+        seq(k),
+        || true,
+    )
+    .unwrap()
+    {
+        Sequenced::Done(out) => assert!(out.rejection.is_none(), "{out:?}"),
+        other => panic!("message {k}: {other:?}"),
+    };
+    let served = |a: &axis::Axis| {
+        (
+            a.summary().unwrap().samples,
+            a.stream_seq.load(std::sync::atomic::Ordering::Acquire),
+        )
+    };
+
+    // The previous owner: five messages, its snapshot (what the cluster keeps).
+    let theirs = AppState::open_with(Some(&temp_db("taken-theirs")), limits, None).unwrap();
+    axis::create_at(&theirs, &req, 10).unwrap();
+    let a = theirs.axis("x").unwrap();
+    for k in 0..5 {
+        apply(&theirs, &a, k);
+    }
+    axis::snapshot(&theirs, &a, SnapshotPolicy::Always).unwrap();
+    let shared = theirs.store.last_snapshot("x").unwrap().unwrap();
+    assert_eq!(shared.samples, 5000);
+
+    for restored in [Some(&shared), None] {
+        let db = temp_db(&format!("taken-{}", restored.is_some()));
+        let st = AppState::open_with(Some(&db), limits, None).unwrap();
+        axis::create_at(&st, &req, 10).unwrap();
+        let a = st.axis("x").unwrap();
+        let (from, samples) = match restored {
+            Some(s) => (5, s.samples),
+            None => (0, 0),
+        };
+        axis::restore_to(&st, &a, restored, seq(from) - 1).unwrap();
+        assert_eq!(served(&a), (samples, seq(from) - 1));
+        // The store refuses the next snapshot: the message after the restore is applied,
+        // its snapshot fails, the axis goes back.
+        let sql = rusqlite::Connection::open(&db).unwrap();
+        sql.execute_batch(
+            "CREATE TRIGGER refuse AFTER INSERT ON snapshots
+               BEGIN SELECT RAISE(ABORT, 'refused by the test'); END;",
+        )
+        .unwrap();
+        apply(&st, &a, from);
+        assert!(axis::snapshot(&st, &a, SnapshotPolicy::WhenDue).is_err());
+        assert_eq!(
+            served(&a),
+            (samples, seq(from) - 1),
+            "restored from {:?} samples: back where the restore put it",
+            restored.map(|s| s.samples)
+        );
+        // With room again: the stream read again from there, each message once.
+        sql.execute_batch("DROP TRIGGER refuse").unwrap();
+        for k in from..messages.len() {
+            apply(&st, &a, k);
+            axis::snapshot(&st, &a, SnapshotPolicy::WhenDue).unwrap();
+        }
+        assert_eq!(
+            served(&a),
+            (
+                samples + 1000 * (messages.len() - from) as u64,
+                seq(messages.len() - 1)
+            )
+        );
+        assert_eq!(
+            st.store.last_snapshot("x").unwrap().unwrap().samples,
+            samples + 1000 * (messages.len() - from) as u64
+        );
+        // A message the axis holds is a duplicate, nothing applied twice.
+        assert!(matches!(
+            axis::apply_sequenced(&st, &a, messages[from], seq(from), || true).unwrap(),
+            Sequenced::Duplicate { .. }
+        ));
+    }
+}
+
+/// Issue 16, a review finding: an axis task whose lease was lost while it waited for the
+/// axis's ingest lock applied its message onto what the axis's next owner had restored.
+/// The lease is asked again under the lock: nothing is applied.
+#[test]
+fn a_message_of_a_lost_lease_is_not_applied() {
+    use flexid::service::axis::{self, Sequenced};
+    use flexid::service::wire::CreateAxis;
+    let st = flexid::service::AppState::open(None).unwrap();
+    let req: CreateAxis =
+        serde_json::from_value(json!({"id": "x", "sample_period_s": 1e-4})).unwrap();
+    axis::create_at(&st, &req, 0).unwrap();
+    let a = st.axis("x").unwrap();
+    let samples = traverse(0.1);
+    let out = axis::apply_sequenced(&st, &a, &samples, 1, || false).unwrap();
+    assert_eq!(out, Sequenced::NotOwned);
+    assert_eq!(a.summary().unwrap().samples, 0);
+    assert_eq!(a.stream_seq.load(std::sync::atomic::Ordering::Acquire), 0);
+}
+
+/// Issue 16, "the estimate continues": a restored axis (a restart of the process, a
+/// takeover in a cluster) used to start its EKF afresh from the observer's parameters with
+/// the wide prior of a new axis; a taken-over axis ended 1.79 % off the plant's frequency
+/// against 0.11 % on the axes that stayed. Now the snapshot keeps the EKF's σ where its
+/// status was trusted and the resumed EKF starts from its own estimate with twice that σ
+/// as its prior (`docs/model.md` §13.4): at the restore it reports what the snapshot held,
+/// and after the rest of the recording it is as close to the truth as the EKF that never
+/// stopped.
+#[test]
+fn a_restored_axis_continues_its_ekf_estimate() {
+    use flexid::service::axis::{self, Delivery, SnapshotPolicy};
+    use flexid::service::{AppState, Limits};
+    let (samples, truth) = traverse_with_truth(6.0);
+    let half = samples.len() / 2;
+    let req: flexid::service::wire::CreateAxis =
+        serde_json::from_value(json!({"id": "x", "sample_period_s": 1e-4})).unwrap();
+    let db = temp_db("continues");
+    let ekf_of = |a: &axis::Axis| a.pipeline.lock().unwrap().ekf().unwrap();
+
+    let st = AppState::open_with(Some(&db), Limits::default(), None).unwrap();
+    axis::create(&st, &req).unwrap();
+    let a = st.axis("x").unwrap();
+    axis::apply_now(&st, &a, &samples[..half], Delivery::Batch, None).unwrap();
+    axis::snapshot(&st, &a, SnapshotPolicy::Always).unwrap();
+    let before = ekf_of(&a);
+    assert!(before.status.is_trusted(), "{before:?}");
+    // The EKF that never stops.
+    axis::apply_now(&st, &a, &samples[half..], Delivery::Batch, None).unwrap();
+    let straight = ekf_of(&a);
+    drop((a, st));
+
+    let st = AppState::open_with(Some(&db), Limits::default(), None).unwrap();
+    let a = st.axis("x").unwrap();
+    let resumed = ekf_of(&a);
+    let rel = |e: &flexid::ident::Estimate| e.std.wn_rad_s / e.params.wn();
+    assert!(
+        (resumed.params.wn() / before.params.wn() - 1.0).abs() < 1e-9,
+        "resumed at {} rad/s, the snapshot held {}",
+        resumed.params.wn(),
+        before.params.wn()
+    );
+    // Twice the σ held, within [0.5 %, 5 %] of wn (the restart's cap and a tenth of it).
+    let prior = (2.0 * rel(&before)).clamp(0.005, 0.05);
+    assert!(
+        (rel(&resumed) / prior - 1.0).abs() < 0.02,
+        "prior σ {} against {prior}",
+        rel(&resumed)
+    );
+    axis::apply_now(&st, &a, &samples[half..], Delivery::Batch, None).unwrap();
+    let after = ekf_of(&a);
+    let err = |e: &flexid::ident::Estimate| (e.params.wn() / truth.wn_rad_s - 1.0).abs();
+    println!(
+        "wn error at the end: resumed {:.3} %, never stopped {:.3} %",
+        100.0 * err(&after),
+        100.0 * err(&straight)
+    );
+    assert!(
+        err(&after) <= 2.0 * err(&straight) + 0.002,
+        "resumed {:.3} %, never stopped {:.3} %",
+        100.0 * err(&after),
+        100.0 * err(&straight)
+    );
+}

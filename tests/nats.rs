@@ -806,8 +806,20 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     for id in &ids {
         let doc = get_json(&http, format!("{}/v1/axes/{id}/parameters", w.base)).await;
         assert_eq!(doc["samples"].as_u64(), Some(total), "{id}: {doc}");
+        // The count and where it ends: a loss made up by a sample twice would not pass.
+        assert_eq!(
+            doc["t"].as_f64(),
+            samples.last().map(|s| s.t),
+            "{id}: {doc}"
+        );
         let fn_ekf = doc["ekf"]["fn_hz"].as_f64().unwrap();
-        assert!(fn_ekf.is_finite(), "{id}: {doc}");
+        // The estimate continues across the takeover (the EKF resumed from its snapshot's
+        // estimate): measured -0.11 % on every axis, taken over or not (-1.79 % on those
+        // taken over when the EKF started afresh from the observer's parameters).
+        assert!(
+            (fn_ekf / fn_true - 1.0).abs() < 0.005,
+            "{id}: EKF fn {fn_ekf} Hz, plant {fn_true} Hz"
+        );
         println!(
             "{id}: samples {total}, EKF fn {fn_ekf:.3} Hz (plant {fn_true:.3}, {:+.2} %){}",
             (fn_ekf / fn_true - 1.0) * 100.0,
@@ -847,6 +859,21 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         metric(
             &text,
             &format!("flexid_cluster_consumer_pending{{worker=\"{n}\"}}")
+        ),
+        0.0,
+        "{text}"
+    );
+    // Every message applied in order: none refused (a replay from a sequence that does
+    // not match the restored state would refuse its messages as `time_not_increasing`),
+    // every cluster snapshot readable.
+    assert!(
+        !text.contains("flexid_cluster_messages_refused_total{"),
+        "{text}"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            &format!("flexid_cluster_snapshots_unreadable_total{{worker=\"{n}\"}}")
         ),
         0.0,
         "{text}"

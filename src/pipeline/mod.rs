@@ -32,7 +32,7 @@ use crate::ident::drift::{DriftConfig, DriftTracker};
 use crate::ident::ekf::{Ekf, EkfConfig};
 use crate::ident::rls::Rls;
 use crate::ident::{Estimate, Identifier, Status};
-use crate::model::ModalParams;
+use crate::model::{ModalParams, PerParam};
 use crate::observer::{ObserverSet, ObserverSlot, TcpEstimate, TcpObserver};
 use crate::sample::Sample;
 use health::HealthMonitor;
@@ -118,6 +118,16 @@ pub struct HistoryPoint {
     pub sample: Sample,
 }
 
+/// Where the identifiers of a resumed axis start ([`AxisPipeline::resume`]): their own
+/// last estimates, kept by the snapshot.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Warm {
+    /// The EKF's parameters and the relative σ of its prior. (The RLS starts afresh from
+    /// the observer's parameters: its estimate is a regression over its memory, which a
+    /// snapshot does not keep.)
+    pub ekf: Option<(ModalParams, PerParam<f64>)>,
+}
+
 /// One axis.
 #[derive(Debug)]
 pub struct AxisPipeline {
@@ -184,11 +194,18 @@ impl AxisPipeline {
     }
 
     /// Continues an axis restored from a snapshot: `samples` were applied before, the last
-    /// at time `last_t`. The estimators start from `cfg.initial` (the snapshot's
-    /// parameters); the next sample is taken as coming after a gap.
-    pub fn resume(&mut self, samples: u64, last_t: f64) {
+    /// at time `last_t`. The observer and the RLS start from `cfg.initial` (the snapshot's
+    /// observer), the EKF from its own last estimate where `warm` gives one, with the σ
+    /// given as its prior; the next sample is taken as coming after a gap.
+    pub fn resume(&mut self, samples: u64, last_t: f64, warm: &Warm) {
         self.samples = samples;
         self.resumed_at = Some(last_t);
+        if let (Some(ekf), Some((p, rel_std))) = (&mut self.ekf, warm.ekf) {
+            *ekf = Ekf::new(EkfConfig {
+                initial_rel_std: rel_std,
+                ..self.cfg.ekf_config(p)
+            });
+        }
     }
 
     /// The settings.

@@ -12,8 +12,8 @@ use super::store::{Snapshot, SnapshotRecord, StoredAxis};
 use super::wire::{AxisSummary, CreateAxis, Ingested, ParametersDoc};
 use super::{AppState, Limits};
 use crate::exchange::ColumnMap;
-use crate::model::ModalParams;
-use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Rejection};
+use crate::model::{ModalParams, PerParam};
+use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Rejection, Warm};
 use crate::sample::Sample;
 use crate::sim::Truth;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -64,6 +64,10 @@ pub struct Axis {
     /// [`super::cluster`]; 0: none), moved under the `ingest` lock with the samples it
     /// brought, so that a snapshot carries the sequence its samples cover.
     pub stream_seq: AtomicU64,
+    /// The stream sequence the axis starts from with no snapshot: where it was created in
+    /// the cluster's stream, or where the cluster's snapshot-less restore put it (0
+    /// outside a cluster). A roll-back to no snapshot returns here.
+    created_seq: AtomicU64,
 }
 
 /// Figures of an axis published by the ingest side (after each chunk applied), so that
@@ -237,6 +241,7 @@ impl Axis {
             metrics: Default::default(),
             page_history: Default::default(),
             stream_seq: AtomicU64::new(0),
+            created_seq: AtomicU64::new(0),
         })
     }
 
@@ -264,10 +269,14 @@ impl Axis {
         let warm = snapshot
             .and_then(|s| s.record.as_ref())
             .and_then(|r| r.observer.params());
-        let mut pipeline = AxisPipeline::new(pipeline_config(&req, warm)?)
+        let cfg = pipeline_config(&req, warm)?;
+        let prior = snapshot
+            .and_then(|s| s.record.as_ref())
+            .and_then(|r| ekf_prior(r, &cfg.restart_rel_std));
+        let mut pipeline = AxisPipeline::new(cfg)
             .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
         if let Some(s) = snapshot {
-            pipeline.resume(s.samples, s.t);
+            pipeline.resume(s.samples, s.t, &Warm { ekf: prior });
         }
         self.published.publish(&pipeline);
         *self.pipeline.lock()? = pipeline;
@@ -275,13 +284,12 @@ impl Axis {
         *self.stored.lock()? = (0, 0);
         *self.truth.lock()? = None;
         self.page_history.lock()?.rewind(snapshot.map(|s| s.t));
+        // A snapshot without a sequence (or none) is at the axis's creation.
         let seq = snapshot
             .and_then(|s| s.record.as_ref())
-            .and_then(|r| r.stream_seq);
-        // An axis restored without a sequence keeps the one it was created at.
-        if let Some(seq) = seq {
-            self.stream_seq.store(seq, Ordering::Release);
-        }
+            .and_then(|r| r.stream_seq)
+            .unwrap_or_else(|| self.created_seq.load(Ordering::Acquire));
+        self.stream_seq.store(seq, Ordering::Release);
         Ok(())
     }
 
@@ -405,6 +413,7 @@ pub fn create_at(
     let generation = st.store.add_axis(&req.id, &config_json)?;
     let axis = Arc::new(Axis::new(req, cfg, &st.limits, generation)?);
     axis.stream_seq.store(stream_seq, Ordering::Release);
+    axis.created_seq.store(stream_seq, Ordering::Release);
     let summary = axis.summary()?;
     st.axes
         .write()
@@ -439,6 +448,24 @@ pub fn delete(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
     Ok(axis)
 }
 
+/// Where a resumed EKF starts (`docs/model.md` §13.4): its last estimate, where it was
+/// trusted, with twice its σ as the prior (the correlations with the states are not kept),
+/// within a tenth of the restart's `cap` and the cap itself.
+fn ekf_prior(r: &SnapshotRecord, cap: &PerParam<f64>) -> Option<(ModalParams, PerParam<f64>)> {
+    let params = r.ekf.as_ref()?.params()?;
+    let rel = r.ekf_rel_std?;
+    let cap = cap.to_array();
+    let prior: [f64; 4] = std::array::from_fn(|i| {
+        let x = 2.0 * rel[i];
+        if x.is_finite() {
+            x.clamp(0.1 * cap[i], cap[i])
+        } else {
+            cap[i]
+        }
+    });
+    Some((params, prior.into()))
+}
+
 /// Applies `batch` now (call from a blocking context), counts it and, for a simulated axis
 /// whose batch went in whole, keeps `truth` (the truth at its last sample).
 pub fn apply_now(
@@ -464,6 +491,8 @@ pub enum Sequenced {
         /// The axis's sequence.
         at: u64,
     },
+    /// The caller no longer owns the axis (checked under the `ingest` lock): nothing done.
+    NotOwned,
 }
 
 /// Applies the samples of the stream's message `seq` whole ([`Delivery::Batch`]) and moves
@@ -471,15 +500,20 @@ pub enum Sequenced {
 /// blocking context): a snapshot holds the samples and the sequence they reach, or neither.
 /// A message at or before the axis's sequence is a [`Sequenced::Duplicate`] and changes
 /// nothing; a batch refused whole moves the sequence too (it is consumed: refused again on
-/// a replay).
+/// a replay). `owned` is asked under the lock: a caller whose lease was lost while it
+/// waited for the lock applies nothing onto what the axis's next owner restored.
 pub fn apply_sequenced(
     st: &AppState,
     axis: &Axis,
     batch: &[Sample],
     seq: u64,
+    owned: impl Fn() -> bool,
 ) -> Result<Sequenced, ApiError> {
     let _span = tracing::info_span!("axis", axis = %axis.id).entered();
     let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
+    if !owned() {
+        return Ok(Sequenced::NotOwned);
+    }
     let at = axis.stream_seq.load(Ordering::Acquire);
     if seq <= at {
         return Ok(Sequenced::Duplicate { at });
@@ -643,14 +677,42 @@ pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<()
 /// `stream_seq` (call from a blocking context): a worker of a cluster taking the axis over
 /// from the cluster's snapshot, before it replays the stream from `stream_seq + 1`. What
 /// the axis held before is dropped.
+///
+/// The snapshot is first written into this worker's store, so that a failed store write
+/// later rolls the axis back to it (or to a later one), never to an older snapshot of this
+/// store or to none with the sequence kept (which would lose what it covers). A failed
+/// write changes nothing. With no snapshot the axis starts at `stream_seq` as if created
+/// there (a snapshot without its record counts as none).
 pub fn restore_to(
+    st: &AppState,
     axis: &Axis,
     snapshot: Option<&Snapshot>,
     stream_seq: u64,
 ) -> Result<(), ServiceError> {
     let _ingest = axis.ingest.lock()?;
-    axis.resume_from(snapshot)?;
-    axis.stream_seq.store(stream_seq, Ordering::Release);
+    match snapshot.and_then(|s| s.record.as_ref().map(|r| (s, r))) {
+        Some((s, record)) => {
+            let mut record = record.clone();
+            record.stream_seq = Some(stream_seq);
+            st.store.commit_snapshot(
+                &axis.id,
+                axis.generation,
+                (s.t, s.samples, &record),
+                &[],
+                &[],
+            )?;
+            let local = Snapshot {
+                record: Some(record),
+                ..s.clone()
+            };
+            axis.resume_from(Some(&local))?;
+        }
+        None => {
+            axis.created_seq.store(stream_seq, Ordering::Release);
+            axis.resume_from(None)?;
+        }
+    }
+    debug_assert_eq!(axis.stream_seq.load(Ordering::Acquire), stream_seq);
     Ok(())
 }
 

@@ -361,6 +361,11 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
             "Axis snapshots written into the cluster's snapshots bucket.",
             f.snapshots_shared,
         ),
+        (
+            "flexid_cluster_snapshots_unreadable_total",
+            "Cluster snapshots that could not be read at a takeover: the axis replayed its subject from its creation instead.",
+            f.snapshots_unreadable,
+        ),
     ];
     for (name, help, v) in counters {
         header(&mut out, name, "counter", help);

@@ -14,7 +14,10 @@
 //! writes the entry again as it restores, which moves the revision). A message that can
 //! never be applied (a bad body, time not increasing, an unknown type) is refused, logged
 //! and counted. After a failed store write the axis is back at its last snapshot in this
-//! worker's store and the subject is read again from there.
+//! worker's store — the cluster's snapshot it was restored from is written there first
+//! ([`axis::restore_to`]) — and the subject is read again from there. A cluster snapshot
+//! that cannot be read is logged and counted, and the axis replays its subject from its
+//! creation instead (the stream keeps every message).
 
 use super::lease::Held;
 use super::wire::{AxisEntry, ClusterSnapshot};
@@ -207,9 +210,30 @@ async fn restore(st: &Arc<AppState>, cluster: &Cluster, id: &str) -> Result<Opti
     let (revision, found) = match entry {
         None => (0, None),
         Some(e) if e.operation == Operation::Put => {
-            let s: ClusterSnapshot = serde_json::from_slice(&e.value)
-                .map_err(|x| format!("an unreadable snapshot (revision {}): {x}", e.revision))?;
-            (e.revision, Some(s))
+            let read = serde_json::from_slice::<ClusterSnapshot>(&e.value)
+                .map_err(|x| x.to_string())
+                .and_then(|s| {
+                    // A snapshot past the creation carries the state it reached.
+                    if s.samples > 0 && (s.record.is_none() || s.t.is_none()) {
+                        Err("a snapshot of samples without its record".to_string())
+                    } else {
+                        Ok(s)
+                    }
+                });
+            match read {
+                Ok(s) => (e.revision, Some(s)),
+                Err(x) => {
+                    // Waiting would hold the axis for ever: its whole subject, from the
+                    // axis's creation, gives the same state (the stream keeps every
+                    // message).
+                    cluster
+                        .metrics
+                        .snapshots_unreadable
+                        .fetch_add(1, Ordering::Relaxed);
+                    tracing::error!(axis = %id, revision = e.revision, error = %x, "the cluster's snapshot is unreadable: the axis is restored as created and its subject replayed from there");
+                    (e.revision, None)
+                }
+            }
         }
         Some(e) => (e.revision, None),
     };
@@ -256,8 +280,8 @@ async fn restore(st: &Arc<AppState>, cluster: &Cluster, id: &str) -> Result<Opti
         _ => None,
     };
     let seq = snapshot.stream_seq;
-    let a = axis.clone();
-    tokio::task::spawn_blocking(move || axis::restore_to(&a, local.as_ref(), seq))
+    let (s, a) = (st.clone(), axis.clone());
+    tokio::task::spawn_blocking(move || axis::restore_to(&s, &a, local.as_ref(), seq))
         .await
         .map_err(|e| e.to_string())?
         .map_err(|e| format!("restoring: {e}"))?;
@@ -354,7 +378,7 @@ async fn process(
     cluster: &Arc<Cluster>,
     id: &str,
     msg: &jetstream::Message,
-    held: &Held,
+    held: &Arc<Held>,
     fence: &mut u64,
 ) -> Verdict {
     let Some(axis) = st.axis(id) else {
@@ -378,12 +402,15 @@ async fn process(
     if !held.valid() {
         return Verdict::Stop;
     }
-    let (s, a) = (st.clone(), axis.clone());
-    let done = tokio::task::spawn_blocking(move || axis::apply_sequenced(&s, &a, &samples, seq))
-        .await
-        .map_err(ApiError::internal)
-        .and_then(|r| r);
+    let (s, a, h) = (st.clone(), axis.clone(), held.clone());
+    let done = tokio::task::spawn_blocking(move || {
+        axis::apply_sequenced(&s, &a, &samples, seq, || h.valid())
+    })
+    .await
+    .map_err(ApiError::internal)
+    .and_then(|r| r);
     match done {
+        Ok(Sequenced::NotOwned) => return Verdict::Stop,
         Ok(Sequenced::Duplicate { at }) => {
             cluster.metrics.duplicates.fetch_add(1, Ordering::Relaxed);
             tracing::debug!(axis = %id, seq, at, "a message the axis already holds; acknowledged");

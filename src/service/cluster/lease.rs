@@ -16,7 +16,11 @@
 //!   fewer axes gets there first, so new axes and a dead worker's axes spread over the
 //!   workers alive. Nothing is taken away from a worker that has more (no rebalancing).
 //! - A lease naming this worker that it does not hold (it restarted with the same name)
-//!   is taken back at once.
+//!   is taken back at once — but never while the task of a lease of this worker that was
+//!   lost on that axis still runs: one process applies an axis from one task at a time
+//!   (and [`Held::valid`] is asked again under the axis's ingest lock).
+//! - The scan for leases to take reads at most [`SCAN_BUDGET`] per tick and goes on where
+//!   it stopped, so that renewals keep their pace with hundreds of axes.
 //! - **Let go** at shutdown and when its axis task ends (the axis deleted, or the
 //!   cluster's snapshot moved under it): the entry is written with no worker, free for the
 //!   others at once.
@@ -43,6 +47,9 @@ pub const MARGIN: Duration = Duration::from_secs(1);
 pub const TICK: Duration = Duration::from_millis(500);
 /// How much longer a worker waits before taking a free lease per axis it owns.
 pub const STAGGER: Duration = Duration::from_millis(250);
+/// How long one tick's scan for leases to take may read the bucket (one entry per axis
+/// not owned, in series) before the renewals come round again.
+pub const SCAN_BUDGET: Duration = Duration::from_millis(200);
 
 /// A lease this worker holds, as its axis task sees it.
 #[derive(Debug)]
@@ -137,6 +144,11 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut owned: HashMap<String, Owned> = HashMap::new();
     let mut seen: HashMap<String, Seen> = HashMap::new();
+    // The tasks of leases lost, until they end: their axis is not taken again before
+    // (two tasks of this process never apply one axis).
+    let mut retiring: HashMap<String, tokio::task::JoinHandle<()>> = HashMap::new();
+    // Where the scan for leases to take goes on at the next tick.
+    let mut cursor: Option<usize> = None;
     loop {
         tokio::select! {
             _ = super::closed(&mut closing) => break,
@@ -192,7 +204,9 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
                 }
                 Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
                     held.lose();
-                    owned.remove(&id);
+                    if let Some(o) = owned.remove(&id) {
+                        retiring.insert(id.clone(), o.task);
+                    }
                     cluster.metrics.leases_lost.fetch_add(1, Ordering::Relaxed);
                     tracing::warn!(axis = %id, worker = %me, "lease lost (taken by another worker): no longer applied here");
                 }
@@ -202,12 +216,20 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
             }
         }
 
-        // At most one lease taken per tick.
+        retiring.retain(|_, task| !task.is_finished());
+
+        // At most one lease taken per tick, and the scan bounded in time: the renewals
+        // above wait for it. It goes on where it stopped at the next tick.
         let n = local.len();
-        let start = offset(&me, n);
+        let start = cursor.take().unwrap_or_else(|| offset(&me, n)) % n.max(1);
+        let scan_started = Instant::now();
         for k in 0..n {
+            if scan_started.elapsed() >= SCAN_BUDGET {
+                cursor = Some((start + k) % n);
+                break;
+            }
             let id = &local[(start + k) % n];
-            if owned.contains_key(id) {
+            if owned.contains_key(id) || retiring.contains_key(id) {
                 continue;
             }
             let entry = match cluster.leases.entry(id.clone()).await {
@@ -302,6 +324,9 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
         let _ = o.task.await;
         release(&cluster, &id, o.held.revision()).await;
     }
+    for (_, task) in retiring.drain() {
+        let _ = task.await;
+    }
     publish(&cluster, &owned);
 }
 
@@ -346,6 +371,10 @@ mod tests {
         h.lose();
         assert!(!h.valid());
         assert!(TTL > MARGIN + RENEW_EVERY * 2, "two renewals may fail");
+        assert!(
+            TICK + SCAN_BUDGET + RENEW_EVERY * 2 < TTL - MARGIN,
+            "a tick's scan leaves room for two renewals"
+        );
     }
 
     #[test]

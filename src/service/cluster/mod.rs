@@ -135,6 +135,9 @@ pub struct ClusterMetrics {
     pub leases_lost: AtomicU64,
     /// Snapshots written into the cluster.
     pub snapshots_shared: AtomicU64,
+    /// Cluster snapshots this worker could not read as it took an axis over: the axis
+    /// was restored as created and its whole subject replayed instead.
+    pub snapshots_unreadable: AtomicU64,
 }
 
 impl ClusterMetrics {
@@ -299,6 +302,7 @@ impl Cluster {
             takeovers: get(&m.takeovers),
             leases_lost: get(&m.leases_lost),
             snapshots_shared: get(&m.snapshots_shared),
+            snapshots_unreadable: get(&m.snapshots_unreadable),
             axes,
             owned,
             lag,
@@ -331,6 +335,8 @@ pub struct Figures {
     pub leases_lost: u64,
     /// Snapshots written into the cluster.
     pub snapshots_shared: u64,
+    /// Cluster snapshots that could not be read (the axis replayed from its creation).
+    pub snapshots_unreadable: u64,
     /// The axes this worker has, with the stream sequence each reached.
     pub axes: Vec<(String, u64)>,
     /// The axes whose lease it holds.

@@ -114,6 +114,11 @@ pub struct SnapshotRecord {
     pub ekf: Option<ModalRecord>,
     /// The RLS's parameters, when it runs.
     pub rls: Option<ModalRecord>,
+    /// The EKF's relative standard deviations (`wn`, `xi`, `M1`, `mu`), when its status was
+    /// trusted: a resumed EKF starts from [`Self::ekf`] with them as its prior
+    /// (`docs/model.md` §13.4). Absent in records of before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ekf_rel_std: Option<[f64; 4]>,
     /// The stream sequence of the last message its samples include (a worker of a
     /// cluster): where a replay of the stream resumes. Absent in single-process mode.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -158,6 +163,15 @@ impl SnapshotRecord {
             observer_version: set.version,
             ekf: modal(p.ekf()),
             rls: modal(p.rls()),
+            ekf_rel_std: p.ekf().filter(|e| e.status.is_trusted()).map(|e| {
+                let (q, s) = (&e.params, &e.std);
+                [
+                    s.wn_rad_s / q.wn(),
+                    s.xi / q.xi(),
+                    s.m1_kg / q.m1(),
+                    s.mu / q.mu(),
+                ]
+            }),
             stream_seq: None,
         }
     }
@@ -176,6 +190,7 @@ impl SnapshotRecord {
                     observer_version: old.observer.version,
                     ekf: old.ekf,
                     rls: old.rls,
+                    ekf_rel_std: None,
                     stream_seq: None,
                 })
             }
@@ -522,6 +537,7 @@ mod tests {
             observer_version: 7,
             ekf: Some(ModalRecord::from(&p)),
             rls: None,
+            ekf_rel_std: Some([0.001, 0.02, 0.0005, 0.003]),
             stream_seq: None,
         };
         let text = serde_json::to_string(&r).unwrap();
@@ -534,6 +550,14 @@ mod tests {
         let text = serde_json::to_string(&seq).unwrap();
         assert!(text.contains("\"stream_seq\":4711"), "{text}");
         assert_eq!(SnapshotRecord::read(&text).unwrap(), seq);
+        // A record of before the EKF's σ was kept (or of an EKF not trusted) has none.
+        let untrusted = SnapshotRecord {
+            ekf_rel_std: None,
+            ..r.clone()
+        };
+        let text = serde_json::to_string(&untrusted).unwrap();
+        assert!(!text.contains("ekf_rel_std"), "{text}");
+        assert_eq!(SnapshotRecord::read(&text).unwrap(), untrusted);
         // What a row held before records: the `/parameters` document.
         let old = r#"{"axis":"a","samples":20000,"t":1.9999,"active":"ekf",
             "ekf":{"status":"converged","wn_rad_s":251.3,"fn_hz":40.0,"xi":0.06,"m1_kg":40.0,"mu":0.8,"m2_kg":32.0,

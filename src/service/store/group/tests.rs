@@ -48,6 +48,7 @@ fn commit(seed: u64, k: u64) -> (f64, u64, SnapshotRecord, Vec<SwapRow>, Vec<Ala
         rls: k
             .is_multiple_of(2)
             .then(|| ModalRecord::from(&params(seed ^ 0x7, k))),
+        ekf_rel_std: None,
         stream_seq: None,
     };
     let t = (k + 1) as f64;
