@@ -62,9 +62,9 @@ impl LowPass2 {
 /// `L`: `d` is modelled as `d0 + Fc sgn(u') + Fv u'`, its three figures fitted by least
 /// squares to the balance against the same low-passed regressors `[1, L(sgn u'), L(u')]`
 /// (`L` commutes with the fit), and the disturbance taken off the force is the balance plus
-/// the part of the Coulomb step the low-pass has not caught up with, `Fc (sgn u' - L(sgn
-/// u'))` — only while the slide travels and once it has travelled both ways (before a
-/// reversal the split between `d0` and `Fc` is not known).
+/// the part of the friction's flip the low-pass has not caught up with, `(Fc + Fv |u'|)
+/// (sgn u' - L(sgn u'))` — only while the slide travels and once it has travelled both
+/// ways (before a reversal the split between `d0` and `Fc` is not known).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Disturbance {
     pub(super) f: LowPass2,
@@ -141,11 +141,11 @@ impl Disturbance {
             self.forgetting = (dt, (-dt / cfg.friction_memory_s).exp());
         }
         self.fit.update(&phi, balance, self.forgetting.1);
-        // The low-passed balance, plus the part of the Coulomb friction the low-pass has
-        // not caught up with yet: `Fc (sgn - L(sgn))`. While the slide travels, `sgn` is
-        // settled and this is the low-pass's lag after a reversal; parked, `sgn` follows
-        // the excitation's micro-motion and the Coulomb model says nothing (a small axis
-        // motion sticks or rolls).
+        // The low-passed balance, plus the part of the friction's flip the low-pass has
+        // not caught up with yet: `(Fc + Fv |u'|) (sgn - L(sgn))`. While the slide travels,
+        // `sgn` is settled and this is the low-pass's lag after a reversal; parked, `sgn`
+        // follows the excitation's micro-motion and the Coulomb model says nothing (a small
+        // axis motion sticks or rolls).
         let moving = self.u.x[1].abs() > gate;
         // The split between the offset and the Coulomb level is learnt at a reversal:
         // before the slide has travelled both ways, `Fc` is not known.
@@ -154,9 +154,14 @@ impl Disturbance {
             self.both_ways |= self.direction.is_some_and(|w| w != direction);
             self.direction = Some(direction);
         }
+        // The friction that flips at a reversal is the fitted level at the speed travelled,
+        // `Fc + Fv |u'|`, not `Fc` alone: a Stribeck curve (friction falling with speed) is
+        // read by the linear model as a large `Fc` and a negative `Fv`, and `Fc` alone
+        // over-compensated the low-pass's lag by up to `-Fv |u'|` (`docs/model.md` §11.2).
         self.value = balance
             + if moving && self.both_ways {
-                self.fit.theta[1] * (sgn - self.sgn.x[0])
+                let level = (self.fit.theta[1] + self.fit.theta[2] * v.abs()).max(0.0);
+                level * (sgn - self.sgn.x[0])
             } else {
                 0.0
             };
