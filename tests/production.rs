@@ -526,13 +526,17 @@ fn the_scenarios_hold_their_floors_over_seeds() {
     // loop given), over 20 seeds: traverse EKF 3.03 4.11 0.66 5.62; slow_drive EKF 0.81 4.77
     // 1.60 1.43 (issue 13's floors wn 0.5, xi 10, M1 2, mu 3: all but wn); reversals EKF
     // 0.51 2.92 1.10 8.25, RLS 3.65 58.1 0.63 1.16 (floors wn 1, xi 15, M1 3, mu 5).
+    //
+    // The friction's flip sized at the travel speed and the masses held while the speed
+    // changes (`docs/model.md` §11.2), over 20 seeds: reversals EKF 0.50 3.41 1.54 3.68
+    // (mu was 8.25: issue 13's floors met), traverse EKF 2.99 4.02 0.16 1.45.
     let floors: [(&str, usize, [f64; 4]); 7] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
         ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
         ("traverse", 0, [0.06, 0.085, 0.015, 0.11]),
         ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
         ("slow_drive", 0, [0.016, 0.10, 0.03, 0.03]),
-        ("reversals", 0, [0.01, 0.06, 0.022, 0.17]),
+        ("reversals", 0, [0.01, 0.06, 0.022, 0.075]),
         ("reversals", 1, [0.075, 1.2, 0.013, 0.025]),
     ];
     for (scenario, id, bounds) in floors {

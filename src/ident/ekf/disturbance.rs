@@ -86,7 +86,8 @@ pub(super) struct Disturbance {
     pub(super) slowed_s: Option<f64>,
     /// The slide is slow after it has travelled: friction is known to act on it, and below
     /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
-    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
+    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter);
+    /// so they are while the speed changes faster than the balance follows.
     pub(super) stuck: bool,
     /// The interval of the last step and the friction fit's forgetting factor for it.
     forgetting: (f64, f64),
@@ -95,6 +96,12 @@ pub(super) struct Disturbance {
 /// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
 /// learnt again after a reversal: 5 % of the Coulomb step left to the low-pass.
 const COULOMB_SETTLED: f64 = 0.1;
+
+/// How far the slide's speed may be off its low-passed value, in reversal gates, while the
+/// masses are learnt after travel: further, the balance lags the friction's change with
+/// the speed (on `reversals`, 1 gate: too little left to learn `M1` from, 5.6 % off; 2:
+/// `mu` 3.6 %, `M1` 2.1 %; 3: `mu` 3.7 %, `M1` 1.5 %; none: `mu` 6.4 %).
+const SPEED_CHANGE_GATES: f64 = 3.0;
 
 impl Disturbance {
     /// At rest, every low-pass at corner `omega` [rad/s].
@@ -185,7 +192,14 @@ impl Disturbance {
         // balance lags the Coulomb step for a few tenths of a second: the masses wait
         // until it has caught up.
         let settled = (sgn - self.sgn.x[0]).abs() < COULOMB_SETTLED;
-        self.stuck = self.moved && !(moving && v.abs() > gate && settled);
+        // Speeding up or slowing down, the friction changes with the speed (viscous,
+        // Stribeck) and the low-passed balance lags the change; the fitted slope `Fv` may
+        // be a Stribeck curve's, not the viscous one, so it cannot bridge the lag. The
+        // masses wait while the speed is more than `SPEED_CHANGE_GATES` gates off its
+        // low-passed value: the lagged friction would be read as inertia (`docs/model.md`
+        // §11.2).
+        let steady = (v - self.u.x[1]).abs() < SPEED_CHANGE_GATES * gate;
+        self.stuck = self.moved && !(moving && v.abs() > gate && settled && steady);
     }
 }
 
