@@ -62,9 +62,9 @@ impl LowPass2 {
 /// `L`: `d` is modelled as `d0 + Fc sgn(u') + Fv u'`, its three figures fitted by least
 /// squares to the balance against the same low-passed regressors `[1, L(sgn u'), L(u')]`
 /// (`L` commutes with the fit), and the disturbance taken off the force is the balance plus
-/// the part of the Coulomb step the low-pass has not caught up with, `Fc (sgn u' - L(sgn
-/// u'))` — only while the slide travels and once it has travelled both ways (before a
-/// reversal the split between `d0` and `Fc` is not known).
+/// the part of the friction's flip the low-pass has not caught up with, `(Fc + Fv |u'|)
+/// (sgn u' - L(sgn u'))` — only while the slide travels and once it has travelled both
+/// ways (before a reversal the split between `d0` and `Fc` is not known).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Disturbance {
     pub(super) f: LowPass2,
@@ -86,7 +86,8 @@ pub(super) struct Disturbance {
     pub(super) slowed_s: Option<f64>,
     /// The slide is slow after it has travelled: friction is known to act on it, and below
     /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
-    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
+    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter);
+    /// so they are while the speed changes faster than the balance follows.
     pub(super) stuck: bool,
     /// The interval of the last step and the friction fit's forgetting factor for it.
     forgetting: (f64, f64),
@@ -95,6 +96,12 @@ pub(super) struct Disturbance {
 /// How close the low-passed `sgn u'` must be to `sgn u'` (of 2) before the masses are
 /// learnt again after a reversal: 5 % of the Coulomb step left to the low-pass.
 const COULOMB_SETTLED: f64 = 0.1;
+
+/// How far the slide's speed may be off its low-passed value, in reversal gates, while the
+/// masses are learnt after travel: further, the balance lags the friction's change with
+/// the speed (on `reversals`, 1 gate: too little left to learn `M1` from, 5.6 % off; 2:
+/// `mu` 3.6 %, `M1` 2.1 %; 3: `mu` 3.7 %, `M1` 1.5 %; none: `mu` 6.4 %).
+const SPEED_CHANGE_GATES: f64 = 3.0;
 
 impl Disturbance {
     /// At rest, every low-pass at corner `omega` [rad/s].
@@ -141,11 +148,11 @@ impl Disturbance {
             self.forgetting = (dt, (-dt / cfg.friction_memory_s).exp());
         }
         self.fit.update(&phi, balance, self.forgetting.1);
-        // The low-passed balance, plus the part of the Coulomb friction the low-pass has
-        // not caught up with yet: `Fc (sgn - L(sgn))`. While the slide travels, `sgn` is
-        // settled and this is the low-pass's lag after a reversal; parked, `sgn` follows
-        // the excitation's micro-motion and the Coulomb model says nothing (a small axis
-        // motion sticks or rolls).
+        // The low-passed balance, plus the part of the friction's flip the low-pass has
+        // not caught up with yet: `(Fc + Fv |u'|) (sgn - L(sgn))`. While the slide travels,
+        // `sgn` is settled and this is the low-pass's lag after a reversal; parked, `sgn`
+        // follows the excitation's micro-motion and the Coulomb model says nothing (a small
+        // axis motion sticks or rolls).
         let moving = self.u.x[1].abs() > gate;
         // The split between the offset and the Coulomb level is learnt at a reversal:
         // before the slide has travelled both ways, `Fc` is not known.
@@ -154,9 +161,14 @@ impl Disturbance {
             self.both_ways |= self.direction.is_some_and(|w| w != direction);
             self.direction = Some(direction);
         }
+        // The friction that flips at a reversal is the fitted level at the speed travelled,
+        // `Fc + Fv |u'|`, not `Fc` alone: a Stribeck curve (friction falling with speed) is
+        // read by the linear model as a large `Fc` and a negative `Fv`, and `Fc` alone
+        // over-compensated the low-pass's lag by up to `-Fv |u'|` (`docs/model.md` §11.2).
         self.value = balance
             + if moving && self.both_ways {
-                self.fit.theta[1] * (sgn - self.sgn.x[0])
+                let level = (self.fit.theta[1] + self.fit.theta[2] * v.abs()).max(0.0);
+                level * (sgn - self.sgn.x[0])
             } else {
                 0.0
             };
@@ -180,7 +192,14 @@ impl Disturbance {
         // balance lags the Coulomb step for a few tenths of a second: the masses wait
         // until it has caught up.
         let settled = (sgn - self.sgn.x[0]).abs() < COULOMB_SETTLED;
-        self.stuck = self.moved && !(moving && v.abs() > gate && settled);
+        // Speeding up or slowing down, the friction changes with the speed (viscous,
+        // Stribeck) and the low-passed balance lags the change; the fitted slope `Fv` may
+        // be a Stribeck curve's, not the viscous one, so it cannot bridge the lag. The
+        // masses wait while the speed is more than `SPEED_CHANGE_GATES` gates off its
+        // low-passed value: the lagged friction would be read as inertia (`docs/model.md`
+        // §11.2).
+        let steady = (v - self.u.x[1]).abs() < SPEED_CHANGE_GATES * gate;
+        self.stuck = self.moved && !(moving && v.abs() > gate && settled && steady);
     }
 }
 
