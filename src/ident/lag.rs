@@ -90,6 +90,89 @@ impl LagMatch {
     }
 }
 
+/// One signal through the accelerometer's lag as the sensor applies it: to the continuous
+/// signal, not to its linear interpolation (`docs/model.md` §10.3). The linear hold of
+/// [`LagMatch`] multiplies a smooth signal by the hold's `sinc²(ωT/2)` besides the lag
+/// (0.8 % at 50 Hz, 2 % at 80 Hz at 1 kHz), while the sensor's own samples carry none; the
+/// cubic through the last four readings leaves 0.03 % and 0.004° at 50 Hz there. For a
+/// smooth signal (the scale): a force held over each period is not one. On an irregular
+/// grid (the last three intervals not equal) the step is the linear one.
+#[derive(Debug, Clone, Copy)]
+pub struct CubicLag {
+    tau: f64,
+    /// The output, and the last three readings `(t, v)`, oldest first, `n` of them valid.
+    x: f64,
+    last: [(f64, f64); 3],
+    n: usize,
+}
+
+impl CubicLag {
+    /// The lag of a first-order sensor with bandwidth `bandwidth_hz`.
+    pub fn new(bandwidth_hz: f64) -> Self {
+        Self {
+            tau: 1.0 / (2.0 * std::f64::consts::PI * bandwidth_hz),
+            x: 0.0,
+            last: [(0.0, 0.0); 3],
+            n: 0,
+        }
+    }
+
+    /// Starts again at the next reading.
+    pub fn restart(&mut self) {
+        self.n = 0;
+    }
+
+    /// The lagged signal at time `t` for the reading `v`. The first reading, one whose time
+    /// does not increase, or an overflow (re)starts the lag at its own value.
+    pub fn apply(&mut self, t: f64, v: f64) -> f64 {
+        let start = |me: &mut Self| {
+            me.x = v;
+            me.last = [(0.0, 0.0), (0.0, 0.0), (t, v)];
+            me.n = 1;
+            v
+        };
+        if self.n == 0 {
+            return start(self);
+        }
+        let [(ta, va), (tb, vb), (t0, v0)] = self.last;
+        let h = t - t0;
+        if !(h > 0.0 && h.is_finite()) {
+            return start(self);
+        }
+        let e = (-h / self.tau).exp();
+        let regular =
+            self.n >= 3 && ((t0 - tb) / h - 1.0).abs() < 1e-6 && ((tb - ta) / h - 1.0).abs() < 1e-6;
+        let x = if regular {
+            // The cubic through the four readings in Newton's form on the nodes -2h, -h, 0, h
+            // (times from t0). x_p = p - τ p' + τ² p'' - τ³ p''' solves τ x' + x = p, and
+            // x(h) = x_p(h) + e (x(0) - x_p(0)).
+            let d1 = [(vb - va) / h, (v0 - vb) / h, (v - v0) / h];
+            let d2 = [(d1[1] - d1[0]) / (2.0 * h), (d1[2] - d1[1]) / (2.0 * h)];
+            let d3 = (d2[1] - d2[0]) / (3.0 * h);
+            let (a0, a1, a2, a3, tau) = (va, d1[0], d2[0], d3, self.tau);
+            let xp = |s: f64| {
+                let (q1, q2, q3) = (s + 2.0 * h, s + h, s);
+                let p = a0 + a1 * q1 + a2 * q1 * q2 + a3 * q1 * q2 * q3;
+                let p1 = a1 + a2 * (q1 + q2) + a3 * (q1 * q2 + q1 * q3 + q2 * q3);
+                let p2 = 2.0 * a2 + 2.0 * a3 * (q1 + q2 + q3);
+                let p3 = 6.0 * a3;
+                p - tau * p1 + tau * tau * p2 - tau * tau * tau * p3
+            };
+            xp(h) + e * (self.x - xp(0.0))
+        } else {
+            let g = self.tau * (1.0 - e) / h;
+            e * self.x + v - e * v0 - g * (v - v0)
+        };
+        if !x.is_finite() {
+            return start(self);
+        }
+        self.x = x;
+        self.last = [self.last[1], self.last[2], (t, v)];
+        self.n = (self.n + 1).min(3);
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,6 +223,30 @@ mod tests {
             }
         }
         assert!(worst < 5e-3, "worst error {worst} (amplitude 0.73)");
+    }
+
+    #[test]
+    fn the_cubic_lag_of_a_sampled_sine_is_the_sensor_s() {
+        // 80 Hz at 1 kHz through a 300 Hz lag: the linear hold is 2 % low, the cubic
+        // within 0.2 % of |L| sin(w t - atan(w τ)).
+        let (bw, dt, w) = (300.0, 1e-3, 2.0 * std::f64::consts::PI * 80.0);
+        let tau = 1.0 / (2.0 * std::f64::consts::PI * bw);
+        let (mut cubic, mut linear) = (CubicLag::new(bw), LagMatch::new(bw));
+        let (mut worst_c, mut worst_l) = (0.0_f64, 0.0_f64);
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            let c = cubic.apply(t, (w * t).sin());
+            let l = linear.apply(&sample(t, (w * t).sin())).u;
+            if t > 0.5 {
+                let exact = (w * t - (w * tau).atan()).sin() / (1.0 + (w * tau).powi(2)).sqrt();
+                worst_c = worst_c.max((c - exact).abs());
+                worst_l = worst_l.max((l - exact).abs());
+            }
+        }
+        assert!(
+            worst_c < 2e-3 && worst_l > 1e-2,
+            "cubic {worst_c}, linear {worst_l}"
+        );
     }
 
     #[test]

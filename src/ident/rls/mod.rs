@@ -28,7 +28,7 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::LagMatch;
+use super::lag::{CubicLag, LagMatch};
 use super::trend::Trend;
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
@@ -158,6 +158,10 @@ pub struct Rls {
     filtered: Filtered,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The scale through the lag as the sensor applies it, for the flexible mode (whose
+    /// regression holds no force: `docs/model.md` §8.3), with its own band limit.
+    mode_lag: Option<CubicLag>,
+    mode_band: Option<BandLimit>,
     /// The accelerance watched for a second mode (`docs/model.md` §12.5), and, once one is
     /// named, the three signals kept below it.
     watch: SecondModeWatch,
@@ -252,6 +256,8 @@ impl Rls {
             correlation: 1.0 / (lambda_svf * period_s),
             filtered,
             lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            mode_lag: cfg.noise.acc_bandwidth_hz.map(CubicLag::new),
+            mode_band: None,
             watch: SecondModeWatch::new(),
             band: None,
             force,
@@ -297,6 +303,9 @@ impl Rls {
     fn restart_filters(&mut self) {
         self.filtered.restart();
         if let Some(lag) = &mut self.lag {
+            lag.restart();
+        }
+        if let Some(lag) = &mut self.mode_lag {
             lag.restart();
         }
         self.power = [0.0; 3];
@@ -367,6 +376,7 @@ impl Identifier for Rls {
         if !finite || s.ddy.is_none() {
             return;
         }
+        let mut um = self.mode_lag.as_mut().map(|lag| lag.apply(s.t, s.u));
         let matched;
         let s = match &mut self.lag {
             Some(lag) => {
@@ -383,11 +393,15 @@ impl Identifier for Rls {
                 self.watch.skip();
             } else if let Some(hz) = self.watch.check(&e.params) {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
+                self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));
                 self.filtered.restart();
                 self.power = [0.0; 3];
                 self.residual_ratio = 1.0;
                 self.started_at = self.samples;
             }
+        }
+        if let (Some(band), Some(v)) = (&mut self.mode_band, um) {
+            um = Some(band.apply(&Sample { u: v, ..*s }).u);
         }
         let banded;
         let s = match &mut self.band {
@@ -397,9 +411,12 @@ impl Identifier for Rls {
             }
             None => s,
         };
-        if !self.filtered.step(s, self.period) {
+        if !self.filtered.step(s, um, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
             if let Some(band) = &mut self.band {
+                band.restart();
+            }
+            if let Some(band) = &mut self.mode_band {
                 band.restart();
             }
             self.started_at = self.samples;
@@ -409,9 +426,9 @@ impl Identifier for Rls {
         self.samples += 1;
         self.t = s.t;
         let fl = &self.filtered;
-        let (u2, u3) = (fl.u.d(2), fl.u.d(3));
+        let u2 = fl.u.d(2);
         let (a0, a1, a2) = (fl.a.d(0), fl.a.d(1), fl.a.d(2));
-        let rel = (u2 - a0, u3 - a1);
+        let rel = (fl.um(2) - a0, fl.um(3) - a1);
         let alpha = (self.period / self.cfg.excitation_window_s).min(1.0);
         for (p, v) in self.power.iter_mut().zip([u2, a0, rel.0]) {
             *p += alpha * ((v * v).min(f64::MAX) - *p);

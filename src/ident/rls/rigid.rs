@@ -85,7 +85,7 @@ impl RigidRls {
         if !(s.t.is_finite() && s.u.is_finite() && s.f.is_finite()) {
             return;
         }
-        if !self.filtered.step(s, self.period) {
+        if !self.filtered.step(s, None, self.period) {
             return;
         }
         self.samples += 1;
