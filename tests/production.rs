@@ -407,16 +407,13 @@ fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32
 
 /// Where ±2σ covers the truth less than 90 % of the trusted looks today (issue 13 item 2
 /// not yet met), with the share measured over 20 seeds. Everything else is asserted.
-const NOT_YET: [(&str, usize, usize, &str); 5] = [
-    ("reversals", 1, 1, "RLS xi 88 % of 233 looks"),
-    ("slow_drive", 1, 0, "RLS wn 85 %"),
-    // Below the second mode (`docs/model.md` §12.5) both identifiers' `mu` stays 1-1.4 %
-    // high (the third mass seen heavier near the first resonance); the RLS's σ of `wn`,
-    // `M1`, `mu` does not cover it. Its `xi` (27 % before the band limit) is covered now.
-    ("second_mode", 1, 0, "RLS wn 38 %"),
-    ("second_mode", 1, 2, "RLS M1 59 %"),
-    ("second_mode", 1, 3, "RLS mu 40 %"),
-];
+///
+/// Made honest, and out of this list (20 seeds): `slow_drive` RLS `wn` 85 % -> 99 % of 3770
+/// trusted looks (the flexible mode takes the scale through the accelerometer's lag as the
+/// sensor applies it, `docs/model.md` §10.3); `second_mode` RLS `wn` 38 %, `M1` 59 %, `mu`
+/// 40 % of 4646 -> no trusted look (below a mode this near its mass split can be off by
+/// more than its ±2σ, and it says `disturbed`, §12.5; the EKF's σ covers it).
+const NOT_YET: [(&str, usize, usize, &str); 1] = [("reversals", 1, 1, "RLS xi 88 % of 233 looks")];
 
 fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
     NOT_YET
@@ -467,11 +464,10 @@ fn where_trusted_the_sigma_covers_the_truth() {
     }
 }
 
-/// Issue 13's principle without exemptions. Fails today on the pairs in [`NOT_YET`] (all
-/// the RLS's: its damping through reversals, its frequency on the 1 kHz drive, its mass
-/// split below a second mode); turned on once they are fixed.
+/// Issue 13's principle without exemptions. Fails today on the pair in [`NOT_YET`] (the
+/// RLS's damping through reversals); turned on once it is fixed.
 #[test]
-#[ignore = "issue 13: the RLS on reversals, slow_drive and second_mode is not yet honest (NOT_YET)"]
+#[ignore = "issue 13: the RLS's damping on reversals is not yet honest (NOT_YET)"]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
     for scenario in SCENARIOS {
@@ -661,6 +657,17 @@ fn a_second_mode_is_named_and_the_first_is_learnt_below_it() {
             w[3] <= 0.05,
             "second_mode {id} mu: worst {:.2} %",
             100.0 * w[3]
+        );
+    }
+    // Below the mode the RLS learns on but does not claim trust: its mass split may be off
+    // by more than its ±2σ (`docs/model.md` §12.5). Measured: `disturbed` at the end of
+    // 20/20 runs, not held (its estimate is the one checked above).
+    for (seed, r) in runs.iter().enumerate() {
+        assert_eq!(
+            r[1].status,
+            Status::Disturbed,
+            "second_mode seed {seed}: the RLS ends {:?}",
+            r[1].status
         );
     }
     // Measured worst over 20 seeds: EKF 8.3 %, RLS 8.6 % (BENCHMARKS.md).

@@ -454,7 +454,14 @@ fn an_extreme_reading_below_a_named_second_mode_is_survived() {
             e.status,
             e.figures.second_mode_hz
         );
-        assert!(e.status.is_trusted(), "{who}: still {:?}", e.status);
+        // The RLS learns on below the mode but says `disturbed` (its mass split may be off
+        // by more than its ±2σ: `docs/model.md` §12.5); it is not held.
+        let says_why = who == "RLS" && e.status == Status::Disturbed && !pair.rls.disturbed();
+        assert!(
+            e.status.is_trusted() || says_why,
+            "{who}: still {:?}",
+            e.status
+        );
         assert!(
             e.figures.second_mode_hz.is_some(),
             "{who}: the second mode was forgotten"

@@ -165,6 +165,14 @@ impl SecondModeWatch {
         self.named.map(|w| w / (2.0 * PI))
     }
 
+    /// The mode the last check found but no second one has confirmed yet [Hz] (none once
+    /// one is named).
+    pub fn candidate_hz(&self) -> Option<f64> {
+        self.candidate
+            .filter(|_| self.named.is_none())
+            .map(|w| w / (2.0 * PI))
+    }
+
     /// Starts the current segment again at the next sample (a long gap, a restart); the
     /// averaged spectra are kept.
     pub fn restart(&mut self) {

@@ -388,7 +388,8 @@ impl Identifier for Rls {
         // The matched force and acceleration watched for a second mode; once one is
         // named, all three signals below it, the filters started again on them.
         if self.watch.push(s) {
-            let e = self.estimate();
+            // The watch's own sighting is not a reason to skip its check.
+            let e = self.estimate_with(false);
             if !e.status.is_trusted() {
                 self.watch.skip();
             } else if let Some(hz) = self.watch.check(&e.params) {
@@ -515,6 +516,14 @@ impl Identifier for Rls {
     }
 
     fn estimate(&self) -> Estimate {
+        self.estimate_with(true)
+    }
+}
+
+impl Rls {
+    /// The estimate; `mode_watch`: its status says `disturbed` beside a second mode seen
+    /// by the watch (named, or found once and not yet confirmed).
+    fn estimate_with(&self, mode_watch: bool) -> Estimate {
         let p = self.last_valid;
         let sf = self.force.std(self.correlation);
         let sm = self.mode.std(self.correlation);
@@ -547,7 +556,19 @@ impl Identifier for Rls {
         let threshold = self.cfg.excitation_threshold;
         let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
         let rel = [std_wn / wn, std_xi / p.xi(), std_m1 / m1, std_mu / p.mu()];
-        let status = if self.disturbed {
+        // Below a named second mode the force balance sees the mass above the TCP as heavy
+        // as it is near the first resonance, `1/(1 - (f1/f2)²)` times its static weight
+        // (`docs/model.md` §12.5); how much of the TCP's mass that is, the data do not tell.
+        // The split of the masses (and with it `wn`) can be off by up to
+        // `(f1/f2)² / (1 - (f1/f2)²)` of `mu`: where the stated ±2σ of `mu` does not hold
+        // that, the estimate is not to be trusted (learning goes on).
+        let seen = self.watch.named_hz().or(self.watch.candidate_hz());
+        let beside_mode = mode_watch
+            && seen.is_some_and(|f2| {
+                let r2 = sq(p.resonance_rad_s() / (2.0 * std::f64::consts::PI * f2));
+                r2 >= 1.0 || 2.0 * std_mu < r2 / (1.0 - r2) * p.mu()
+            });
+        let status = if self.disturbed || beside_mode {
             Status::Disturbed
         } else if min_exc < threshold {
             Status::InsufficientExcitation
