@@ -11,6 +11,11 @@
 //! dropped samples and irregular time stamps are integrated over, not assumed away.
 //! Friction and other slide forces are filtered with the force: they stay unknown inputs,
 //! now low-passed, and the identifiers treat them as before.
+//!
+//! [`CubicLag`] steps one smooth signal with the response to the cubic through its last
+//! four readings instead: the linear hold multiplies a smooth signal by `sinc²(ωT/2)`
+//! besides the lag, which the sensor's own samples do not carry (2 % at 80 Hz at 1 kHz).
+//! The RLS's flexible mode takes the scale through it (`docs/model.md` §10.3).
 
 use crate::sample::Sample;
 
