@@ -33,7 +33,9 @@ pub enum Status {
     Diverged,
     /// The data hold a force or a dynamic the model does not explain (a cutting force on
     /// the TCP, an impact, an unmodelled sensor lag): the estimate is held at its last
-    /// consistent value and is not to be acted on until the status changes.
+    /// consistent value and is not to be acted on until the status changes. (The RLS also
+    /// says so, learning on, beside a second mode so near that its mass split may be off by
+    /// more than its ±2σ: `docs/model.md` §12.5.)
     Disturbed,
 }
 
