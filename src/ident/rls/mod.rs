@@ -28,7 +28,7 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::LagMatch;
+use super::lag::{CubicLag, LagMatch};
 use super::trend::Trend;
 use super::{Estimate, Figures, Identifier, ParamStd, Status};
 use crate::model::{ModalParams, ParamError, PerParam, check_positive};
@@ -158,6 +158,10 @@ pub struct Rls {
     filtered: Filtered,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The scale through the lag as the sensor applies it, for the flexible mode (whose
+    /// regression holds no force: `docs/model.md` §8.3), with its own band limit.
+    mode_lag: Option<CubicLag>,
+    mode_band: Option<BandLimit>,
     /// The accelerance watched for a second mode (`docs/model.md` §12.5), and, once one is
     /// named, the three signals kept below it.
     watch: SecondModeWatch,
@@ -252,6 +256,8 @@ impl Rls {
             correlation: 1.0 / (lambda_svf * period_s),
             filtered,
             lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            mode_lag: cfg.noise.acc_bandwidth_hz.map(CubicLag::new),
+            mode_band: None,
             watch: SecondModeWatch::new(),
             band: None,
             force,
@@ -297,6 +303,9 @@ impl Rls {
     fn restart_filters(&mut self) {
         self.filtered.restart();
         if let Some(lag) = &mut self.lag {
+            lag.restart();
+        }
+        if let Some(lag) = &mut self.mode_lag {
             lag.restart();
         }
         self.power = [0.0; 3];
@@ -367,6 +376,7 @@ impl Identifier for Rls {
         if !finite || s.ddy.is_none() {
             return;
         }
+        let mut um = self.mode_lag.as_mut().map(|lag| lag.apply(s.t, s.u));
         let matched;
         let s = match &mut self.lag {
             Some(lag) => {
@@ -378,16 +388,21 @@ impl Identifier for Rls {
         // The matched force and acceleration watched for a second mode; once one is
         // named, all three signals below it, the filters started again on them.
         if self.watch.push(s) {
-            let e = self.estimate();
+            // The watch's own sighting is not a reason to skip its check.
+            let e = self.estimate_with(false);
             if !e.status.is_trusted() {
                 self.watch.skip();
             } else if let Some(hz) = self.watch.check(&e.params) {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
+                self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));
                 self.filtered.restart();
                 self.power = [0.0; 3];
                 self.residual_ratio = 1.0;
                 self.started_at = self.samples;
             }
+        }
+        if let (Some(band), Some(v)) = (&mut self.mode_band, um) {
+            um = Some(band.apply(&Sample { u: v, ..*s }).u);
         }
         let banded;
         let s = match &mut self.band {
@@ -397,9 +412,12 @@ impl Identifier for Rls {
             }
             None => s,
         };
-        if !self.filtered.step(s, self.period) {
+        if !self.filtered.step(s, um, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
             if let Some(band) = &mut self.band {
+                band.restart();
+            }
+            if let Some(band) = &mut self.mode_band {
                 band.restart();
             }
             self.started_at = self.samples;
@@ -409,9 +427,9 @@ impl Identifier for Rls {
         self.samples += 1;
         self.t = s.t;
         let fl = &self.filtered;
-        let (u2, u3) = (fl.u.d(2), fl.u.d(3));
+        let u2 = fl.u.d(2);
         let (a0, a1, a2) = (fl.a.d(0), fl.a.d(1), fl.a.d(2));
-        let rel = (u2 - a0, u3 - a1);
+        let rel = (fl.um(2) - a0, fl.um(3) - a1);
         let alpha = (self.period / self.cfg.excitation_window_s).min(1.0);
         for (p, v) in self.power.iter_mut().zip([u2, a0, rel.0]) {
             *p += alpha * ((v * v).min(f64::MAX) - *p);
@@ -498,6 +516,14 @@ impl Identifier for Rls {
     }
 
     fn estimate(&self) -> Estimate {
+        self.estimate_with(true)
+    }
+}
+
+impl Rls {
+    /// The estimate; `mode_watch`: its status says `disturbed` beside a second mode seen
+    /// by the watch (named, or found once and not yet confirmed).
+    fn estimate_with(&self, mode_watch: bool) -> Estimate {
         let p = self.last_valid;
         let sf = self.force.std(self.correlation);
         let sm = self.mode.std(self.correlation);
@@ -530,7 +556,19 @@ impl Identifier for Rls {
         let threshold = self.cfg.excitation_threshold;
         let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
         let rel = [std_wn / wn, std_xi / p.xi(), std_m1 / m1, std_mu / p.mu()];
-        let status = if self.disturbed {
+        // Below a named second mode the force balance sees the mass above the TCP as heavy
+        // as it is near the first resonance, `1/(1 - (f1/f2)²)` times its static weight
+        // (`docs/model.md` §12.5); how much of the TCP's mass that is, the data do not tell.
+        // The split of the masses (and with it `wn`) can be off by up to
+        // `(f1/f2)² / (1 - (f1/f2)²)` of `mu`: where the stated ±2σ of `mu` does not hold
+        // that, the estimate is not to be trusted (learning goes on).
+        let seen = self.watch.named_hz().or(self.watch.candidate_hz());
+        let beside_mode = mode_watch
+            && seen.is_some_and(|f2| {
+                let r2 = sq(p.resonance_rad_s() / (2.0 * std::f64::consts::PI * f2));
+                r2 >= 1.0 || 2.0 * std_mu < r2 / (1.0 - r2) * p.mu()
+            });
+        let status = if self.disturbed || beside_mode {
             Status::Disturbed
         } else if min_exc < threshold {
             Status::InsufficientExcitation
