@@ -2,22 +2,30 @@
 //! (`POST …/samples`, the WebSocket, a simulation): apply on a blocking thread, count,
 //! keep the truth of a simulated axis, and snapshot when due.
 //!
-//! Some 570 lines, one purpose: an axis's creation from its request (checked), restore,
-//! ingestion and snapshot share its locks and their order (pipeline, then the page's
-//! history), which is why they are read together.
+//! - here: the axis (its locks and their order: pipeline, then the page's history), its
+//!   creation from its request (checked), restore from the store and delete;
+//! - [`apply`]: a batch or a stream's message applied under the `ingest` lock;
+//! - [`snapshot`]: the store write when due, the roll-back after a failed one, and the
+//!   restore from a cluster's snapshot.
 
 use super::error::{ApiError, ErrorCode, ServiceError};
-use super::metrics::{self, Reason};
-use super::store::{Snapshot, SnapshotRecord, StoredAxis};
+use super::metrics;
+use super::store::{Snapshot, StoredAxis};
 use super::wire::{AxisSummary, CreateAxis, Ingested, ParametersDoc};
 use super::{AppState, Limits};
 use crate::exchange::ColumnMap;
-use crate::model::{ModalParams, PerParam};
-use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Rejection, Warm};
-use crate::sample::Sample;
+use crate::model::ModalParams;
+use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Warm};
 use crate::sim::Truth;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+
+mod apply;
+mod snapshot;
+
+pub use apply::{Delivery, Outcome, Sequenced, apply, apply_now, apply_sequenced};
+use snapshot::ekf_prior;
+pub use snapshot::{SnapshotPolicy, commit, restore_to, snapshot};
 
 /// One axis of the service.
 pub struct Axis {
@@ -92,36 +100,6 @@ impl Published {
         set(&self.ekf_resets, p.ekf().map_or(0, |e| e.figures.resets));
         set(&self.events_end, p.events_since(u64::MAX).1);
     }
-}
-
-/// Records applied under one hold of the pipeline's lock: readers wait at most this long.
-const APPLY_CHUNK: usize = 4096;
-
-/// How a batch meets a bad record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Delivery {
-    /// All or nothing: a bad record turns the whole batch away.
-    Batch,
-    /// The records before the bad one are applied.
-    Stream,
-}
-
-/// When [`snapshot`] writes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SnapshotPolicy {
-    /// Once [`Limits::snapshot_every`] samples came since the last one.
-    WhenDue,
-    /// Whenever a sample came since the last one (shutdown).
-    Always,
-}
-
-/// What applying a batch did.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Outcome {
-    /// What was applied.
-    pub applied: Applied,
-    /// The record that stopped it (a batch: nothing applied).
-    pub rejection: Option<Rejection>,
 }
 
 /// The generic initial guess of an axis created without one.
@@ -446,284 +424,4 @@ pub fn delete(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
     }
     tracing::info!(axis = %id, generation = axis.generation, "axis deleted");
     Ok(axis)
-}
-
-/// Where a resumed EKF starts (`docs/model.md` §13.4): its last estimate, where it was
-/// trusted, with twice its σ as the prior (the correlations with the states are not kept),
-/// within a tenth of the restart's `cap` and the cap itself.
-fn ekf_prior(r: &SnapshotRecord, cap: &PerParam<f64>) -> Option<(ModalParams, PerParam<f64>)> {
-    let params = r.ekf.as_ref()?.params()?;
-    let rel = r.ekf_rel_std?;
-    let cap = cap.to_array();
-    let prior: [f64; 4] = std::array::from_fn(|i| {
-        let x = 2.0 * rel[i];
-        if x.is_finite() {
-            x.clamp(0.1 * cap[i], cap[i])
-        } else {
-            cap[i]
-        }
-    });
-    Some((params, prior.into()))
-}
-
-/// Applies `batch` now (call from a blocking context), counts it and, for a simulated axis
-/// whose batch went in whole, keeps `truth` (the truth at its last sample).
-pub fn apply_now(
-    st: &AppState,
-    axis: &Axis,
-    batch: &[Sample],
-    delivery: Delivery,
-    truth: Option<Truth>,
-) -> Result<Outcome, ApiError> {
-    let _span = tracing::info_span!("axis", axis = %axis.id).entered();
-    let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
-    apply_locked(st, axis, batch, delivery, truth)
-}
-
-/// What a message of the stream did to an axis ([`apply_sequenced`]).
-#[derive(Debug, Clone, PartialEq)]
-pub enum Sequenced {
-    /// Applied (or refused whole: `rejection`); the axis's sequence moved to the
-    /// message's.
-    Done(Outcome),
-    /// The axis already holds this message (its sequence is past it): nothing done.
-    Duplicate {
-        /// The axis's sequence.
-        at: u64,
-    },
-    /// The caller no longer owns the axis (checked under the `ingest` lock): nothing done.
-    NotOwned,
-}
-
-/// Applies the samples of the stream's message `seq` whole ([`Delivery::Batch`]) and moves
-/// the axis's [`Axis::stream_seq`] to `seq`, both under the `ingest` lock (call from a
-/// blocking context): a snapshot holds the samples and the sequence they reach, or neither.
-/// A message at or before the axis's sequence is a [`Sequenced::Duplicate`] and changes
-/// nothing; a batch refused whole moves the sequence too (it is consumed: refused again on
-/// a replay). `owned` is asked under the lock: a caller whose lease was lost while it
-/// waited for the lock applies nothing onto what the axis's next owner restored.
-pub fn apply_sequenced(
-    st: &AppState,
-    axis: &Axis,
-    batch: &[Sample],
-    seq: u64,
-    owned: impl Fn() -> bool,
-) -> Result<Sequenced, ApiError> {
-    let _span = tracing::info_span!("axis", axis = %axis.id).entered();
-    let _ingest = axis.ingest.lock().map_err(ApiError::internal)?;
-    if !owned() {
-        return Ok(Sequenced::NotOwned);
-    }
-    let at = axis.stream_seq.load(Ordering::Acquire);
-    if seq <= at {
-        return Ok(Sequenced::Duplicate { at });
-    }
-    let out = apply_locked(st, axis, batch, Delivery::Batch, None)?;
-    axis.stream_seq.store(seq, Ordering::Release);
-    Ok(Sequenced::Done(out))
-}
-
-/// [`apply_now`] with the `ingest` lock held.
-fn apply_locked(
-    st: &AppState,
-    axis: &Axis,
-    batch: &[Sample],
-    delivery: Delivery,
-    truth: Option<Truth>,
-) -> Result<Outcome, ApiError> {
-    // A batch is checked whole first (all or nothing); then batch and stream alike are
-    // applied in chunks, the pipeline's lock let go between two, so that readers and a
-    // delete wait for one chunk at most.
-    if delivery == Delivery::Batch {
-        let p = axis.pipeline.lock().map_err(ApiError::internal)?;
-        axis.check_live()?;
-        if let Err(r) = p.validate(batch) {
-            drop(p);
-            st.metrics
-                .reject_samples(Reason::from(&r), batch.len() as u64);
-            return Ok(Outcome {
-                applied: Applied::default(),
-                rejection: Some(r),
-            });
-        }
-    }
-    let start = std::time::Instant::now();
-    let mut applied = Applied::default();
-    let mut rejection = None;
-    for (k, chunk) in batch.chunks(APPLY_CHUNK).enumerate() {
-        let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
-        // Deleted half-way: the axis is gone, and what was applied with it.
-        axis.check_live()?;
-        let (a, r) = match delivery {
-            Delivery::Stream => p.apply_stream(chunk),
-            Delivery::Batch => match p.apply(chunk) {
-                Ok(a) => (a, None),
-                Err(r) => (Applied::default(), Some(r)),
-            },
-        };
-        axis.published.publish(&p);
-        // The truth is that of the batch's last sample: on its last chunk, applied whole.
-        let last = (k + 1) * APPLY_CHUNK >= batch.len() && r.is_none();
-        axis.page_history
-            .lock()
-            .map_err(ApiError::internal)?
-            .record(&p, truth.as_ref().filter(|_| last));
-        drop(p);
-        applied.accepted += a.accepted;
-        applied.gaps_bridged += a.gaps_bridged;
-        applied.restarts += a.restarts;
-        applied.swaps += a.swaps;
-        if let Some(r) = r {
-            rejection = Some(super::error::shifted(&r, k * APPLY_CHUNK));
-            break;
-        }
-    }
-    axis.metrics
-        .step
-        .observe_batch(applied.accepted, start.elapsed().as_secs_f64());
-    axis.metrics.accepted.fetch_add(
-        applied.accepted as u64,
-        std::sync::atomic::Ordering::Relaxed,
-    );
-    match &rejection {
-        Some(r) => {
-            // A stream stops at the bad record (a batch was checked whole before).
-            st.metrics.reject_samples(Reason::from(r), 1);
-        }
-        None => {
-            if let Some(t) = truth {
-                *axis.truth.lock().map_err(ApiError::internal)? = Some(t);
-            }
-        }
-    }
-    Ok(Outcome { applied, rejection })
-}
-
-/// [`apply_now`] on a blocking thread.
-pub async fn apply(
-    st: &Arc<AppState>,
-    axis: &Arc<Axis>,
-    batch: Vec<Sample>,
-    delivery: Delivery,
-) -> Result<Outcome, ApiError> {
-    let (st, axis) = (st.clone(), axis.clone());
-    tokio::task::spawn_blocking(move || apply_now(&st, &axis, &batch, delivery, None))
-        .await
-        .map_err(ApiError::internal)?
-}
-
-/// Writes a snapshot (and the swaps and alarms that came since the last one) as `policy`
-/// says, in one store transaction for this axis's generation. Synchronous: call from a
-/// blocking context.
-///
-/// When the write fails the axis is rolled back to the last snapshot the store holds (what
-/// a restart would find): nothing the store could not keep stays applied. An axis deleted
-/// meanwhile fails with [`StoreError::Gone`](super::error::StoreError::Gone) and nothing is
-/// written.
-pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<(), ServiceError> {
-    // Never half-way through a batch; one snapshot of an axis at a time.
-    let _ingest = axis.ingest.lock()?;
-    let mut stored = axis.stored.lock()?;
-    let (samples, t, record, swaps, alarms, totals) = {
-        let p = axis.pipeline.lock()?;
-        let Some(t) = p.last_t() else { return Ok(()) };
-        let samples = p.samples();
-        let last = *axis.snapshot_samples.lock()?;
-        let due = match policy {
-            SnapshotPolicy::WhenDue => samples >= last + st.limits.snapshot_every,
-            SnapshotPolicy::Always => true,
-        };
-        if samples == last || !due {
-            return Ok(());
-        }
-        // Only what came since the last snapshot is copied out of the pipeline.
-        let (swaps, swaps_total) = p.swaps_since(stored.0);
-        let all = p.tracker().alarms();
-        let alarms = all[(stored.1 as usize).min(all.len())..].to_vec();
-        let swaps: Vec<_> = swaps.iter().map(|s| (s.t, s.version, s.params)).collect();
-        let mut record = SnapshotRecord::of(&p);
-        let seq = axis.stream_seq.load(Ordering::Acquire);
-        record.stream_seq = (seq > 0).then_some(seq);
-        (
-            samples,
-            t,
-            record,
-            swaps,
-            alarms,
-            (swaps_total, all.len() as u64),
-        )
-    };
-    let written = st.store.commit_snapshot(
-        &axis.id,
-        axis.generation,
-        (t, samples, &record),
-        &swaps,
-        &alarms,
-    );
-    if let Err(e) = written {
-        drop(stored);
-        if e.failure() != super::error::StoreFailure::Gone {
-            tracing::error!(axis = %axis.id, samples, error = %e, "snapshot failed");
-            axis.roll_back(st);
-        }
-        return Err(e.into());
-    }
-    *stored = totals;
-    *axis.snapshot_samples.lock()? = samples;
-    Ok(())
-}
-
-/// Puts the axis where `snapshot` left it (none: as created), at stream sequence
-/// `stream_seq` (call from a blocking context): a worker of a cluster taking the axis over
-/// from the cluster's snapshot, before it replays the stream from `stream_seq + 1`. What
-/// the axis held before is dropped.
-///
-/// The snapshot is first written into this worker's store, so that a failed store write
-/// later rolls the axis back to it (or to a later one), never to an older snapshot of this
-/// store or to none with the sequence kept (which would lose what it covers). A failed
-/// write changes nothing. With no snapshot the axis starts at `stream_seq` as if created
-/// there (a snapshot without its record counts as none).
-pub fn restore_to(
-    st: &AppState,
-    axis: &Axis,
-    snapshot: Option<&Snapshot>,
-    stream_seq: u64,
-) -> Result<(), ServiceError> {
-    let _ingest = axis.ingest.lock()?;
-    match snapshot.and_then(|s| s.record.as_ref().map(|r| (s, r))) {
-        Some((s, record)) => {
-            let mut record = record.clone();
-            record.stream_seq = Some(stream_seq);
-            st.store.commit_snapshot(
-                &axis.id,
-                axis.generation,
-                (s.t, s.samples, &record),
-                &[],
-                &[],
-            )?;
-            let local = Snapshot {
-                record: Some(record),
-                ..s.clone()
-            };
-            axis.resume_from(Some(&local))?;
-        }
-        None => {
-            axis.created_seq.store(stream_seq, Ordering::Release);
-            axis.resume_from(None)?;
-        }
-    }
-    debug_assert_eq!(axis.stream_seq.load(Ordering::Acquire), stream_seq);
-    Ok(())
-}
-
-/// [`snapshot`] when due, on a blocking thread: what an acknowledgement waits for.
-pub async fn commit(st: &Arc<AppState>, axis: &Arc<Axis>) -> Result<(), ApiError> {
-    let (st, axis) = (st.clone(), axis.clone());
-    tokio::task::spawn_blocking(move || {
-        axis.check_live()?;
-        snapshot(&st, &axis, SnapshotPolicy::WhenDue)?;
-        axis.check_live()
-    })
-    .await
-    .map_err(ApiError::internal)?
 }
