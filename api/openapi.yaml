@@ -191,9 +191,22 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     get:
       summary: The identified parameters, the observer's, and the truth of a simulated axis.
+      description: |
+        On a worker of a cluster, for an axis another worker owns: that worker's last
+        document published on `flexid.params.<axis>` (about once a second), with the
+        headers `X-Flexid-Answered-By` (the owner) and `X-Flexid-Age-Ms` (how long ago it
+        arrived). Without them the answer is this worker's own copy (it owns the axis, or
+        has heard nothing of it yet).
       responses:
         "200":
           description: Parameters.
+          headers:
+            X-Flexid-Answered-By:
+              description: The worker that owns the axis and published this document (cluster only).
+              schema: {type: string}
+            X-Flexid-Age-Ms:
+              description: Milliseconds since that document arrived (cluster only).
+              schema: {type: integer, minimum: 0}
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Parameters"}

@@ -527,13 +527,18 @@ fn a_taken_over_axis_rolls_back_to_the_snapshot_it_was_restored_from() {
     for restored in [Some(&shared), None] {
         let db = temp_db(&format!("taken-{}", restored.is_some()));
         let st = AppState::open_with(Some(&db), limits, None).unwrap();
-        axis::create_at(&st, &req, 10).unwrap();
+        // Created here at an older sequence than the cluster's creation: a roll-back to
+        // no snapshot must go to where the restore put the axis, not to here.
+        axis::create_at(&st, &req, 3).unwrap();
         let a = st.axis("x").unwrap();
         let (from, samples) = match restored {
             Some(s) => (5, s.samples),
             None => (0, 0),
         };
-        axis::restore_to(&st, &a, restored, seq(from) - 1).unwrap();
+        // A task whose lease was lost meanwhile restores nothing.
+        assert!(!axis::restore_to(&st, &a, restored, seq(from) - 1, || false).unwrap());
+        assert_eq!(served(&a), (0, 3), "a lost lease changes nothing");
+        assert!(axis::restore_to(&st, &a, restored, seq(from) - 1, || true).unwrap());
         assert_eq!(served(&a), (samples, seq(from) - 1));
         // The store refuses the next snapshot: the message after the restore is applied,
         // its snapshot fails, the axis goes back.

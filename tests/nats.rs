@@ -200,6 +200,23 @@ async fn until_metric(
     }
 }
 
+/// The samples a worker's own copy of `axis` went through (`/metrics`), whichever worker
+/// owns it: `GET …/parameters` on a worker that does not own the axis answers with the
+/// owner's document.
+async fn local_samples(http: &reqwest::Client, base: &str, axis: &str) -> u64 {
+    let text = http
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let name = format!("flexid_axis_samples{{axis=\"{axis}\"}}");
+    assert!(text.contains(&name), "{text}");
+    metric(&text, &name) as u64
+}
+
 /// One `name{labels} value` of a Prometheus text, 0 when absent.
 fn metric(text: &str, name_and_labels: &str) -> f64 {
     text.lines()
@@ -354,9 +371,17 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         "{doc}\n{}",
         w1.log_text()
     );
-    // The other has the axis (it could take it over) and applied none of it.
-    let other = get_json(&http, format!("{}/v1/axes/x1/parameters", w2.base)).await;
-    assert_eq!(other["samples"].as_u64(), Some(0), "{other}");
+    // The other has the axis (it could take it over) and applied none of it (its own
+    // copy, in `/metrics`); asked for the axis's parameters it answers with the owner's.
+    assert_eq!(local_samples(&http, &w2.base, "x1").await, 0);
+    let other = until(
+        &http,
+        &format!("{}/v1/axes/x1/parameters", w2.base),
+        Duration::from_secs(10),
+        |v| v["samples"].as_u64() == Some(total),
+    )
+    .await;
+    assert_eq!(other["samples"].as_u64(), Some(total), "{other}");
     // And not once more: nothing is delivered again.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let over_nats = get_json(&http, format!("{}/v1/axes/x1/parameters", w1.base)).await;
@@ -732,22 +757,36 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         })
     };
 
-    // Half-way: each axis applied by its lease holder only.
+    // Half-way: each axis applied by its lease holder only; the other worker answers for
+    // it with the document the owner published last (at most about a second old).
     tokio::time::sleep(Duration::from_secs(3)).await;
     for (id, h) in ids.iter().zip(&holders) {
+        let mut seen = vec![];
         for (k, n) in names.iter().enumerate() {
-            let doc = get_json(
-                &http,
-                format!("{}/v1/axes/{id}/parameters", workers[k].base),
-            )
-            .await;
+            let r = http
+                .get(format!("{}/v1/axes/{id}/parameters", workers[k].base))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status().as_u16(), 200);
+            let by = r
+                .headers()
+                .get("x-flexid-answered-by")
+                .map(|v| v.to_str().unwrap().to_string());
+            let doc: Value = r.json().await.unwrap();
             let applied = doc["samples"].as_u64().unwrap();
+            assert!(applied > 0, "{id} on {n}: {doc}");
             if h == n {
-                assert!(applied > 0, "{id} on its owner {n}: {doc}");
+                assert_eq!(by, None, "{id} on its owner {n}");
             } else {
-                assert_eq!(applied, 0, "{id} on {n}, which does not own it: {doc}");
+                assert_eq!(by.as_deref(), Some(h.as_str()), "{id} on {n}: {doc}");
+                assert_eq!(doc["axis"], id.as_str());
             }
+            seen.push(applied);
         }
+        // Two reads a moment apart, one of a document up to a second old: 10 kHz.
+        let spread = seen.iter().max().unwrap() - seen.iter().min().unwrap();
+        assert!(spread <= 20_000, "{id}: samples {seen:?}");
     }
     // The owner of f0 dies.
     let victim = names.iter().position(|n| *n == holders[0]).unwrap();
@@ -944,9 +983,7 @@ async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
     };
     tokio::time::sleep(Duration::from_secs(2)).await;
     let pid = a.child.id().to_string();
-    let before = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
-        .as_u64()
-        .unwrap();
+    let before = local_samples(&http, &a.base, "p").await;
     assert!(before > 0);
     let signal = |sig: &str| {
         assert!(
@@ -982,18 +1019,14 @@ async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
     )
     .await;
     assert_eq!(owned, 0.0, "{}", a.log_text());
-    let resumed = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
-        .as_u64()
-        .unwrap();
+    let resumed = local_samples(&http, &a.base, "p").await;
     assert!(
         resumed <= before + 1000,
         "at most the message in flight: {before} before the pause, {resumed} after\n{}",
         a.log_text()
     );
     tokio::time::sleep(Duration::from_secs(2)).await;
-    let later = get_json(&http, format!("{}/v1/axes/p/parameters", a.base)).await["samples"]
-        .as_u64()
-        .unwrap();
+    let later = local_samples(&http, &a.base, "p").await;
     assert_eq!(
         later, resumed,
         "the paused worker applied after losing the lease"

@@ -88,14 +88,20 @@ pub fn snapshot(st: &AppState, axis: &Axis, policy: SnapshotPolicy) -> Result<()
 /// later rolls the axis back to it (or to a later one), never to an older snapshot of this
 /// store or to none with the sequence kept (which would lose what it covers). A failed
 /// write changes nothing. With no snapshot the axis starts at `stream_seq` as if created
-/// there (a snapshot without its record counts as none).
+/// there (a snapshot without its record counts as none). `owned` is asked under the
+/// `ingest` lock, as by [`super::apply_sequenced`]: a task whose lease was lost meanwhile
+/// changes nothing (`Ok(false)`).
 pub fn restore_to(
     st: &AppState,
     axis: &Axis,
     snapshot: Option<&Snapshot>,
     stream_seq: u64,
-) -> Result<(), ServiceError> {
+    owned: impl Fn() -> bool,
+) -> Result<bool, ServiceError> {
     let _ingest = axis.ingest.lock()?;
+    if !owned() {
+        return Ok(false);
+    }
     match snapshot.and_then(|s| s.record.as_ref().map(|r| (s, r))) {
         Some((s, record)) => {
             let mut record = record.clone();
@@ -119,7 +125,7 @@ pub fn restore_to(
         }
     }
     debug_assert_eq!(axis.stream_seq.load(Ordering::Acquire), stream_seq);
-    Ok(())
+    Ok(true)
 }
 
 /// [`snapshot`] when due, on a blocking thread: what an acknowledgement waits for.

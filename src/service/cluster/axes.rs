@@ -146,7 +146,7 @@ pub async fn watch(
             match tokio::time::timeout(Duration::from_secs(10), watch.next()).await {
                 Ok(Some(Ok(entry))) => {
                     revision = entry.revision;
-                    apply(&st, &entry).await;
+                    apply(&st, &cluster, &entry).await;
                     if entry.delta == 0 {
                         break;
                     }
@@ -170,7 +170,7 @@ pub async fn watch(
                 next = watch.next() => match next {
                     Some(Ok(entry)) => {
                         revision = entry.revision;
-                        apply(&st, &entry).await;
+                        apply(&st, &cluster, &entry).await;
                     }
                     Some(Err(e)) => {
                         tracing::warn!(error = %e, "watching the axes bucket; watching again");
@@ -200,7 +200,7 @@ async fn rewatch(cluster: &Cluster, revision: u64) -> async_nats::jetstream::kv:
 }
 
 /// One entry of the bucket made local.
-async fn apply(st: &Arc<AppState>, entry: &async_nats::jetstream::kv::Entry) {
+async fn apply(st: &Arc<AppState>, cluster: &Cluster, entry: &async_nats::jetstream::kv::Entry) {
     let id = entry.key.clone();
     match entry.operation {
         Operation::Put => {
@@ -235,6 +235,11 @@ async fn apply(st: &Arc<AppState>, entry: &async_nats::jetstream::kv::Entry) {
             }
         }
         Operation::Delete | Operation::Purge => {
+            // Its owner's last parameters are no answer for an axis of the same name
+            // created again.
+            if let Ok(mut f) = cluster.followed.lock() {
+                f.remove(&id);
+            }
             if st.axis(&id).is_none() {
                 return;
             }

@@ -50,12 +50,13 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
     let taken = Instant::now();
     let mut closing = st.closing.subscribe();
     // The cluster snapshot's revision this worker wrote last: its fence.
-    let mut fence = loop {
+    // The axis restored, pinned: a delete (or a new axis of the same id) ends this task.
+    let (mut fence, axis) = loop {
         if !held.valid() || *closing.borrow() {
             return;
         }
-        match restore(&st, &cluster, &id).await {
-            Ok(Some(rev)) => break rev,
+        match restore(&st, &cluster, &id, &held).await {
+            Ok(Some(restored)) => break restored,
             Ok(None) => return,
             Err(e) => {
                 tracing::warn!(axis = %id, error = %e, "cannot restore the axis from the cluster; again in 1 s");
@@ -66,7 +67,6 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             }
         }
     };
-    let Some(axis) = st.axis(&id) else { return };
     let from = axis.stream_seq.load(Ordering::Acquire) + 1;
     let mut caught_up = false;
     let mut given = 0u64;
@@ -126,7 +126,7 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             if let Ok(mut lag) = cluster.metrics.lag.lock() {
                 lag.insert(id.clone(), pending);
             }
-            let verdict = process(&st, &cluster, &id, &msg, &held, &mut fence).await;
+            let verdict = process(&st, &cluster, &axis, &msg, &held, &mut fence).await;
             given += 1;
             if !caught_up && pending == 0 {
                 caught_up = true;
@@ -196,9 +196,14 @@ async fn open(
 
 /// Puts the axis where the cluster's snapshot left it (none: as the axes bucket created
 /// it) and writes that snapshot back under this worker's name, which moves the entry's
-/// revision: from here a worker that lost the axis cannot write it. The revision written;
-/// `None` when the axis is gone.
-async fn restore(st: &Arc<AppState>, cluster: &Cluster, id: &str) -> Result<Option<u64>, String> {
+/// revision: from here a worker that lost the axis cannot write it. The revision written
+/// and the axis restored; `None` when the axis is gone or the lease lost.
+async fn restore(
+    st: &Arc<AppState>,
+    cluster: &Cluster,
+    id: &str,
+    held: &Arc<Held>,
+) -> Result<Option<(u64, Arc<crate::service::Axis>)>, String> {
     let Some(axis) = st.axis(id) else {
         return Ok(None);
     };
@@ -280,13 +285,18 @@ async fn restore(st: &Arc<AppState>, cluster: &Cluster, id: &str) -> Result<Opti
         _ => None,
     };
     let seq = snapshot.stream_seq;
-    let (s, a) = (st.clone(), axis.clone());
-    tokio::task::spawn_blocking(move || axis::restore_to(&s, &a, local.as_ref(), seq))
-        .await
-        .map_err(|e| e.to_string())?
-        .map_err(|e| format!("restoring: {e}"))?;
+    let (s, a, h) = (st.clone(), axis.clone(), held.clone());
+    let restored = tokio::task::spawn_blocking(move || {
+        axis::restore_to(&s, &a, local.as_ref(), seq, || h.valid())
+    })
+    .await
+    .map_err(|e| e.to_string())?
+    .map_err(|e| format!("restoring: {e}"))?;
+    if !restored {
+        return Ok(None);
+    }
     tracing::info!(axis = %id, from = %snapshot.worker, samples = snapshot.samples, stream_seq = seq, "restored from the cluster's snapshot");
-    Ok(Some(written))
+    Ok(Some((written, axis)))
 }
 
 /// Writes the snapshot just committed in this worker's store into the cluster, after
@@ -376,15 +386,16 @@ enum Verdict {
 async fn process(
     st: &Arc<AppState>,
     cluster: &Arc<Cluster>,
-    id: &str,
+    axis: &Arc<crate::service::Axis>,
     msg: &jetstream::Message,
     held: &Arc<Held>,
     fence: &mut u64,
 ) -> Verdict {
-    let Some(axis) = st.axis(id) else {
+    let id = axis.id.as_str();
+    if axis.check_live().is_err() {
         cluster.metrics.unknown_axis.fetch_add(1, Ordering::Relaxed);
         return Verdict::Stop;
-    };
+    }
     let Ok(info) = msg.info() else {
         tracing::error!(subject = %msg.subject, "a message without JetStream metadata; terminated");
         ack(msg, AckKind::Term).await;
@@ -424,7 +435,7 @@ async fn process(
             }
             // The snapshot these samples make due, committed before the ack.
             let before = axis.snapshot_samples.lock().map(|n| *n).unwrap_or(0);
-            if let Err(e) = axis::commit(st, &axis).await {
+            if let Err(e) = axis::commit(st, axis).await {
                 if e.error == ErrorCode::AxisDeleted {
                     return Verdict::Stop;
                 }
@@ -440,7 +451,7 @@ async fn process(
                 return Verdict::Stop;
             }
             if out.applied.swaps > 0 {
-                params::publish(cluster, &axis).await;
+                params::publish(cluster, axis).await;
             }
         }
         Err(e) if e.error == ErrorCode::AxisDeleted => {

@@ -171,6 +171,11 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
         for id in ended {
             if let Some(o) = owned.remove(&id) {
                 o.held.lose();
+                if !o.task.is_finished() {
+                    // Its axis deleted (or created again): the task ends before the axis
+                    // is taken here again.
+                    retiring.insert(id.clone(), o.task);
+                }
                 release(&cluster, &id, o.held.revision()).await;
                 tracing::info!(axis = %id, worker = %me, "lease let go");
             }
@@ -236,6 +241,9 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
                 Ok(e) => e,
                 Err(e) => {
                     tracing::warn!(axis = %id, error = %e, "cannot read the lease");
+                    // The next tick goes on after it: one key that cannot be read does
+                    // not keep the scan from the others.
+                    cursor = Some((start + k + 1) % n);
                     break;
                 }
             };

@@ -169,6 +169,9 @@ pub struct Cluster {
     pub replicas: usize,
     /// Its counters.
     pub metrics: ClusterMetrics,
+    /// The last parameters document each other worker published for its axes (kept by
+    /// [`params::follow`]): what this worker answers for an axis it does not own.
+    pub followed: Mutex<BTreeMap<String, params::Followed>>,
     tasks: Mutex<Vec<tokio::task::JoinHandle<()>>>,
 }
 
@@ -224,6 +227,7 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
         owned: RwLock::new(BTreeMap::new()),
         replicas,
         metrics: ClusterMetrics::default(),
+        followed: Mutex::new(BTreeMap::new()),
         tasks: Mutex::new(vec![]),
     });
     st.cluster
@@ -233,8 +237,9 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
     let watcher = axes::watch(st.clone(), cluster.clone()).await?;
     let leases = tokio::spawn(lease::run(st.clone(), cluster.clone()));
     let publisher = tokio::spawn(params::publish_every_second(st.clone(), cluster.clone()));
+    let follower = params::follow(st.clone(), cluster.clone()).await?;
     if let Ok(mut t) = cluster.tasks.lock() {
-        t.extend([watcher, leases, publisher]);
+        t.extend([watcher, leases, publisher, follower]);
     }
     tracing::info!(
         worker = %cluster.config.worker,

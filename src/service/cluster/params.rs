@@ -1,12 +1,30 @@
 //! The parameters on `flexid.params.<axis>`: the body of `GET /v1/axes/{id}/parameters`,
 //! once a second for every axis this worker owns and after every message that swapped the
-//! observer.
+//! observer, with the publishing worker's name in the header [`WORKER_HEADER`]. Every
+//! worker follows the subject ([`follow`]) and answers `GET …/parameters` for an axis
+//! another worker owns with that worker's last document ([`answer_for`]): `samples` is
+//! what the owner had applied when it published, at most about a second ago.
 
 use super::{Cluster, PARAMS_PREFIX};
 use crate::service::{AppState, Axis};
+use futures_util::StreamExt;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// The header naming the worker that published a parameters document.
+pub const WORKER_HEADER: &str = "X-Flexid-Worker";
+
+/// A parameters document another worker published.
+#[derive(Debug, Clone)]
+pub struct Followed {
+    /// The publishing worker.
+    pub worker: String,
+    /// The document (JSON, the `/parameters` body).
+    pub body: axum::body::Bytes,
+    /// When it arrived.
+    pub at: Instant,
+}
 
 /// Publishes the parameters of `axis` (its pipeline read on a blocking thread).
 pub async fn publish(cluster: &Cluster, axis: &Arc<Axis>) {
@@ -22,7 +40,13 @@ pub async fn publish(cluster: &Cluster, axis: &Arc<Axis>) {
         }
     };
     let subject = format!("{PARAMS_PREFIX}{}", axis.id);
-    match cluster.client.publish(subject, body.into()).await {
+    let mut headers = async_nats::HeaderMap::new();
+    headers.insert(WORKER_HEADER, cluster.config.worker.as_str());
+    match cluster
+        .client
+        .publish_with_headers(subject, headers, body.into())
+        .await
+    {
         Ok(()) => {
             cluster
                 .metrics
@@ -53,4 +77,67 @@ pub async fn publish_every_second(st: Arc<AppState>, cluster: Arc<Cluster>) {
             publish(&cluster, &axis).await;
         }
     }
+}
+
+/// Keeps the last parameters document of every axis from the workers that publish them
+/// (this worker's own left out) until the service closes.
+pub async fn follow(
+    st: Arc<AppState>,
+    cluster: Arc<Cluster>,
+) -> Result<tokio::task::JoinHandle<()>, String> {
+    let mut sub = cluster
+        .client
+        .subscribe(format!("{PARAMS_PREFIX}>"))
+        .await
+        .map_err(|e| format!("cannot follow {PARAMS_PREFIX}>: {e}"))?;
+    let me = cluster.config.worker.clone();
+    let mut closing = st.closing.subscribe();
+    Ok(tokio::spawn(async move {
+        loop {
+            let msg = tokio::select! {
+                _ = super::closed(&mut closing) => return,
+                m = sub.next() => match m {
+                    Some(m) => m,
+                    None => return,
+                },
+            };
+            let Some(id) = msg.subject.as_str().strip_prefix(PARAMS_PREFIX) else {
+                continue;
+            };
+            let worker = msg
+                .headers
+                .as_ref()
+                .and_then(|h| h.get(WORKER_HEADER))
+                .map(|v| v.as_str().to_string())
+                .unwrap_or_default();
+            if worker == me {
+                continue;
+            }
+            if let Ok(mut f) = cluster.followed.lock() {
+                f.insert(
+                    id.to_string(),
+                    Followed {
+                        worker,
+                        body: msg.payload.clone(),
+                        at: Instant::now(),
+                    },
+                );
+            }
+        }
+    }))
+}
+
+/// The document to answer `GET …/parameters` of axis `id` with, when another worker owns
+/// it and has published one; `None`: this worker answers from its own copy (it owns the
+/// axis, or nothing was heard of it yet).
+pub fn answer_for(cluster: &Cluster, id: &str) -> Option<Followed> {
+    let owned = cluster
+        .owned
+        .read()
+        .map(|o| o.contains_key(id))
+        .unwrap_or(false);
+    if owned {
+        return None;
+    }
+    cluster.followed.lock().ok()?.get(id).cloned()
 }

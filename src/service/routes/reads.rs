@@ -4,11 +4,11 @@ use super::{axis_or_404, blocking};
 use crate::service::AppState;
 use crate::service::error::{ApiError, ErrorCode};
 use crate::service::page::{HistoryDoc, ParamHistory};
-use crate::service::wire::{
-    DriftDoc, EstimatesDoc, ObserverDoc, Page, ParametersDoc, SensitivityDoc,
-};
+use crate::service::wire::{DriftDoc, EstimatesDoc, ObserverDoc, Page, SensitivityDoc};
 use axum::Json;
 use axum::extract::{Path, Query, State};
+use axum::http::{HeaderName, header};
+use axum::response::{IntoResponse, Response};
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -43,12 +43,33 @@ fn page(query: &HashMap<String, String>) -> Result<Page, ApiError> {
 }
 
 /// `GET /v1/axes/{id}/parameters`.
+///
+/// A worker of a cluster answers for an axis another worker owns with that worker's last
+/// published document (`cluster::params`), naming it in `X-Flexid-Answered-By` and the
+/// document's age in `X-Flexid-Age-Ms`; for its own axes, and before it has heard of an
+/// axis, from its own copy.
 pub async fn get_parameters(
     State(st): State<Arc<AppState>>,
     Path(id): Path<String>,
-) -> Result<Json<ParametersDoc>, ApiError> {
+) -> Result<Response, ApiError> {
     let axis = axis_or_404(&st, &id)?;
-    Ok(Json(blocking(move || axis.parameters()).await?))
+    if let Some(f) = st
+        .cluster
+        .get()
+        .and_then(|c| crate::service::cluster::params::answer_for(c, &id))
+    {
+        let age_ms = f.at.elapsed().as_millis().to_string();
+        return Ok((
+            [
+                (header::CONTENT_TYPE, "application/json".to_string()),
+                (HeaderName::from_static("x-flexid-answered-by"), f.worker),
+                (HeaderName::from_static("x-flexid-age-ms"), age_ms),
+            ],
+            f.body,
+        )
+            .into_response());
+    }
+    Ok(Json(blocking(move || axis.parameters()).await?).into_response())
 }
 
 /// `GET /v1/axes/{id}/estimates[?since=T&limit=N]`.
