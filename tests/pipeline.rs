@@ -2,7 +2,7 @@
 
 use flexid::Sample;
 use flexid::model::ModalParams;
-use flexid::pipeline::{AxisConfig, AxisPipeline, Event, Rejection};
+use flexid::pipeline::{AxisConfig, AxisPipeline, Event, Rejection, Warm};
 use flexid::sim::{Scenario, Simulator, builtin};
 
 fn samples(name: &str, duration: f64) -> Vec<Sample> {
@@ -271,4 +271,35 @@ fn the_axis_s_current_loop_reaches_its_ekf() {
     assert_eq!(cfg.ekf_config(p).current_loop_time_constant_s, Some(2e-4));
     cfg.current_loop_time_constant_s = Some(-1.0);
     assert!(cfg.validate().is_err());
+}
+
+/// Issue 16, a review finding: a resumed EKF starts from its snapshot's σ, but when the
+/// stream comes back after a gap longer than a bridge that σ no longer holds (the axis may
+/// have moved or been loaded meanwhile): the EKF restarts with the wide restart prior, as
+/// after any such gap; within a bridge it keeps the snapshot's.
+#[test]
+fn a_resume_after_a_long_gap_restarts_with_the_wide_prior() {
+    let good = samples("parked_prbs", 0.1);
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 45.0, 0.7).unwrap();
+    let tight = [0.004, 0.04, 0.004, 0.008];
+    for (gap, restarted) in [(1u64, false), (500, true)] {
+        let mut axis = pipeline();
+        let wide = axis.config().restart_rel_std.to_array();
+        axis.resume(
+            10_000,
+            good[0].t - gap as f64 * 1e-4,
+            &Warm {
+                ekf: Some((p, tight.into())),
+            },
+        );
+        let applied = axis.apply(&good[..1]).unwrap();
+        assert_eq!(applied.restarts, restarted as u64, "gap {gap}");
+        let e = axis.ekf().unwrap();
+        let rel = e.std.wn_rad_s / e.params.wn();
+        let want = if restarted { wide[0] } else { tight[0] };
+        assert!(
+            (rel / want - 1.0).abs() < 0.05,
+            "gap {gap}: wn prior {rel}, want {want}"
+        );
+    }
 }

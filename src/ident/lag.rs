@@ -101,7 +101,7 @@ impl LagMatch {
 /// (0.8 % at 50 Hz, 2 % at 80 Hz at 1 kHz), while the sensor's own samples carry none; the
 /// cubic through the last four readings leaves 0.03 % and 0.004° at 50 Hz there. For a
 /// smooth signal (the scale): a force held over each period is not one. On an irregular
-/// grid (the last three intervals not equal) the step is the linear one.
+/// grid (the last three intervals not equal within 1 %: a gap) the step is the linear one.
 #[derive(Debug, Clone, Copy)]
 pub struct CubicLag {
     tau: f64,
@@ -145,18 +145,21 @@ impl CubicLag {
             return start(self);
         }
         let e = (-h / self.tau).exp();
+        // Near-regular spacing (jitter, or the rounding of epoch-stamped times: 1.7e9 s at
+        // 1 kHz is 4e-4 of a step) takes the cubic on the actual nodes; a gap the linear hold.
+        let (sa, sb) = (ta - t0, tb - t0);
         let regular =
-            self.n >= 3 && ((t0 - tb) / h - 1.0).abs() < 1e-6 && ((tb - ta) / h - 1.0).abs() < 1e-6;
+            self.n >= 3 && ((-sb) / h - 1.0).abs() < 1e-2 && ((sb - sa) / h - 1.0).abs() < 1e-2;
         let x = if regular {
-            // The cubic through the four readings in Newton's form on the nodes -2h, -h, 0, h
-            // (times from t0). x_p = p - τ p' + τ² p'' - τ³ p''' solves τ x' + x = p, and
-            // x(h) = x_p(h) + e (x(0) - x_p(0)).
-            let d1 = [(vb - va) / h, (v0 - vb) / h, (v - v0) / h];
-            let d2 = [(d1[1] - d1[0]) / (2.0 * h), (d1[2] - d1[1]) / (2.0 * h)];
-            let d3 = (d2[1] - d2[0]) / (3.0 * h);
+            // The cubic through the four readings in Newton's form on the nodes sa ≈ -2h,
+            // sb ≈ -h, 0, h (times from t0). x_p = p - τ p' + τ² p'' - τ³ p''' solves
+            // τ x' + x = p, and x(h) = x_p(h) + e (x(0) - x_p(0)).
+            let d1 = [(vb - va) / (sb - sa), (v0 - vb) / (-sb), (v - v0) / h];
+            let d2 = [(d1[1] - d1[0]) / (-sa), (d1[2] - d1[1]) / (h - sb)];
+            let d3 = (d2[1] - d2[0]) / (h - sa);
             let (a0, a1, a2, a3, tau) = (va, d1[0], d2[0], d3, self.tau);
             let xp = |s: f64| {
-                let (q1, q2, q3) = (s + 2.0 * h, s + h, s);
+                let (q1, q2, q3) = (s - sa, s - sb, s);
                 let p = a0 + a1 * q1 + a2 * q1 * q2 + a3 * q1 * q2 * q3;
                 let p1 = a1 + a2 * (q1 + q2) + a3 * (q1 * q2 + q1 * q3 + q2 * q3);
                 let p2 = 2.0 * a2 + 2.0 * a3 * (q1 + q2 + q3);
@@ -252,6 +255,28 @@ mod tests {
             worst_c < 2e-3 && worst_l > 1e-2,
             "cubic {worst_c}, linear {worst_l}"
         );
+    }
+
+    #[test]
+    fn the_cubic_lag_holds_on_epoch_stamped_and_jittered_times() {
+        // Times of 1.7e9 s (a Unix epoch) at 1 kHz carry a rounding of 4e-4 of a step, and
+        // a drive's clock a jitter of 0.3 %: the cubic on the actual nodes stays within
+        // 0.2 % of the sensor's output.
+        let (bw, dt, w) = (300.0, 1e-3, 2.0 * std::f64::consts::PI * 80.0);
+        let tau = 1.0 / (2.0 * std::f64::consts::PI * bw);
+        for (t0, jitter) in [(1.7e9, 0.0), (0.0, 3e-3)] {
+            let mut cubic = CubicLag::new(bw);
+            let mut worst = 0.0_f64;
+            for k in 0..2000 {
+                let s = k as f64 * dt + jitter * dt * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
+                let c = cubic.apply(t0 + s, (w * s).sin());
+                if s > 0.5 {
+                    let exact = (w * s - (w * tau).atan()).sin() / (1.0 + (w * tau).powi(2)).sqrt();
+                    worst = worst.max((c - exact).abs());
+                }
+            }
+            assert!(worst < 2e-3, "t0 {t0}, jitter {jitter}: {worst}");
+        }
     }
 
     #[test]

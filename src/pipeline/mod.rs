@@ -271,6 +271,13 @@ impl AxisPipeline {
                 self.observer.reset(s.u);
                 if let Some(t) = self.resumed_at.take() {
                     let missing = ((s.t - t) / period).round().max(1.0) as u64 - 1;
+                    if missing > self.cfg.max_bridge_samples {
+                        // Resumed after a gap longer than a bridge: the snapshot's σ no
+                        // longer holds (the axis may have moved, been loaded): the wide
+                        // restart prior, as after any such gap.
+                        self.restart(s);
+                        applied.restarts += 1;
+                    }
                     self.events.push(Event::Gap {
                         t: s.t,
                         missing,
@@ -486,6 +493,16 @@ impl AxisPipeline {
             (Some(a), Some(b)) => disagree(&a, &b),
             _ => false,
         }
+    }
+
+    /// The EKF's estimate when it may seed a resumed EKF ([`Self::resume`]): trusted, the
+    /// data undisturbed and the identifiers agreeing — what the retuner would act on. A
+    /// snapshot of a vetoed estimate keeps no σ, and a restore starts from the wide
+    /// restart prior (the resumed prior is never below a tenth of it either).
+    pub fn ekf_resumable(&self) -> Option<Estimate> {
+        self.ekf()
+            .filter(|e| e.status.is_trusted())
+            .filter(|_| !self.data_disturbed() && !self.identifiers_disagree())
     }
 
     /// Samples applied so far.

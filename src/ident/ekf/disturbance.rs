@@ -86,9 +86,12 @@ pub(super) struct Disturbance {
     pub(super) slowed_s: Option<f64>,
     /// The slide is slow after it has travelled: friction is known to act on it, and below
     /// the gate (stick, pre-sliding, break-away) no model here holds it, so the masses are
-    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter);
-    /// so they are while the speed changes faster than the balance follows.
+    /// held (`wn`, `xi` come from the TCP equation, which slide friction does not enter).
     pub(super) stuck: bool,
+    /// Travelling, the speed changes faster than the low-passed balance follows: the masses
+    /// are held too, but the slide moves freely (the accelerometer's check for a force on
+    /// the TCP goes on, unlike when [`Self::stuck`]).
+    pub(super) speed_changing: bool,
     /// The interval of the last step and the friction fit's forgetting factor for it.
     forgetting: (f64, f64),
 }
@@ -119,6 +122,7 @@ impl Disturbance {
             moved: false,
             slowed_s: None,
             stuck: false,
+            speed_changing: false,
             forgetting: (f64::NAN, 1.0),
         }
     }
@@ -199,7 +203,15 @@ impl Disturbance {
         // low-passed value: the lagged friction would be read as inertia (`docs/model.md`
         // §11.2).
         let steady = (v - self.u.x[1]).abs() < SPEED_CHANGE_GATES * gate;
-        self.stuck = self.moved && !(moving && v.abs() > gate && settled && steady);
+        let sliding = moving && v.abs() > gate && settled;
+        self.stuck = self.moved && !sliding;
+        self.speed_changing = self.moved && sliding && !steady;
+    }
+
+    /// The masses are held: the slide is slow after travel, or its speed changes faster
+    /// than the balance follows.
+    pub(super) fn holds_masses(&self) -> bool {
+        self.stuck || self.speed_changing
     }
 }
 

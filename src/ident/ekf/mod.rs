@@ -361,6 +361,7 @@ impl Ekf {
         if let Some(d) = &mut self.disturbance {
             d.moved = false;
             d.stuck = false;
+            d.speed_changing = false;
         }
         let motion_ok = (0..4).all(|i| self.x[i].is_finite())
             && positive_definite(&self.P.fixed_view::<4, 4>(0, 0).into_owned());
@@ -513,7 +514,7 @@ impl Identifier for Ekf {
             f: s.f - d_now,
             ..*s
         };
-        let stuck = self.disturbance.is_some_and(|d| d.stuck);
+        let stuck = self.disturbance.is_some_and(|d| d.holds_masses());
         // Under a TCP force the slide's equation is all there is: not trusted, nothing moves.
         self.band_settle_s = (self.band_settle_s - dt).max(0.0);
         let settling = self.band_settle_s > 0.0;

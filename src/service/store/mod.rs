@@ -163,7 +163,7 @@ impl SnapshotRecord {
             observer_version: set.version,
             ekf: modal(p.ekf()),
             rls: modal(p.rls()),
-            ekf_rel_std: p.ekf().filter(|e| e.status.is_trusted()).map(|e| {
+            ekf_rel_std: p.ekf_resumable().map(|e| {
                 let (q, s) = (&e.params, &e.std);
                 [
                     s.wn_rad_s / q.wn(),
