@@ -23,6 +23,14 @@ info:
     be closed for it). During shutdown a stream in progress is answered 503 `shutting_down`
     after the records parsed so far are applied.
 
+    Cluster (`flexid serve --nats`): any worker answers for any axis. `GET /v1/axes/{id}`
+    and its `estimates`, `history`, `observer`, `drift` and `sensitivity` for an axis
+    another worker owns are forwarded to that worker over NATS and its answer returned
+    with `X-Flexid-Answered-By: <owner>`; when no owner is known or none answers within
+    2 s, the worker answers from its own copy with `X-Flexid-Stale` saying why.
+    `parameters` is answered from the owner's last published document (see there); the
+    event stream and the WebSocket answer from the asked worker's own copy.
+
     Durability: an answer's `snapshot_samples` is committed (synchronously) in the store.
     When the store cannot write (507 `store_full`: disk full, file-size limit; 503
     `store_unavailable`: read-only, locked) nothing of the request is kept and the axis is

@@ -787,6 +787,44 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         // Two reads a moment apart, one of a document up to a second old: 10 kHz.
         let spread = seen.iter().max().unwrap() - seen.iter().min().unwrap();
         assert!(spread <= 20_000, "{id}: samples {seen:?}");
+        // The other reads on the worker that does not own the axis (and has applied none
+        // of it): forwarded to the owner, its answer.
+        let other = names.iter().position(|n| n != h).unwrap();
+        let base = &workers[other].base;
+        assert_eq!(
+            local_samples(&http, base, id).await,
+            0,
+            "{id} on {}",
+            names[other]
+        );
+        for read in ["", "/estimates", "/observer", "/drift", "/history"] {
+            let r = http
+                .get(format!("{base}/v1/axes/{id}{read}"))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status().as_u16(), 200, "{id}{read}");
+            let by = r.headers().get("x-flexid-answered-by").cloned();
+            assert_eq!(
+                by.as_ref().map(|v| v.to_str().unwrap()),
+                Some(h.as_str()),
+                "{id}{read} on {}",
+                names[other]
+            );
+            let doc: Value = r.json().await.unwrap();
+            match read {
+                "" => assert!(doc["samples"].as_u64().unwrap() > 0, "{doc}"),
+                "/estimates" => assert!(doc["latest"]["t"].as_f64().unwrap() > 0.0, "{doc}"),
+                _ => {}
+            }
+        }
+        // A read the owner's handler refuses comes back as it is.
+        let r = http
+            .get(format!("{base}/v1/axes/{id}/estimates?limit=oops"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 400, "{id}: a bad query");
     }
     // The owner of f0 dies.
     let victim = names.iter().position(|n| *n == holders[0]).unwrap();
@@ -800,6 +838,23 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     workers[victim].child.kill().unwrap();
     let killed = Instant::now();
     workers[victim].child.wait().unwrap();
+    // Until it is taken over, a read of its axis on the survivor finds no owner answering:
+    // the survivor's own copy, said to be stale.
+    let r = http
+        .get(format!(
+            "{}/v1/axes/{}/estimates",
+            workers[survivor].base, theirs[0]
+        ))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let stale = r.headers().get("x-flexid-stale").cloned();
+    let by = r.headers().get("x-flexid-answered-by").cloned();
+    assert!(
+        by.is_none() && stale.is_some() || killed.elapsed() > Duration::from_secs(3),
+        "a dead owner's axis: answered by {by:?}, stale {stale:?}"
+    );
     // Every one of its axes held by the survivor within 10 s.
     let took = loop {
         let mut all = true;

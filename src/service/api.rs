@@ -24,6 +24,7 @@ macro_rules! routes {
                 .merge(super::page::router())
                 .fallback(not_found)
                 .method_not_allowed_fallback(method_not_allowed)
+                .layer(axum::middleware::from_fn_with_state(state.clone(), super::cluster::reads::forward))
                 .layer(axum::middleware::from_fn(json_errors))
                 .layer(axum::middleware::from_fn_with_state(state.clone(), super::auth::require_token))
                 .layer(axum::middleware::from_fn(request_limits))

@@ -24,8 +24,12 @@
 //! - Parameters of the owned axes go out on `flexid.params.<axis>` (the `/parameters`
 //!   body) once a second and after every message that swapped the observer ([`params`]).
 //!
-//! Not yet: answers for an axis from a worker that does not own it (it answers from its
-//! own copy, as it last applied or restored it), rebalancing (a worker with more axes
+//! - Any worker answers for any axis: `…/parameters` from the owner's last published
+//!   document ([`params`]), `GET /v1/axes/{id}` and its other reads forwarded to the owner
+//!   over NATS request–reply ([`reads`]), from its own copy (and saying so) when no owner
+//!   answers.
+//!
+//! Not yet: forwarding the event stream and the WebSocket, rebalancing (a worker with more axes
 //! keeps them), MQTT, credentials and TLS settings (a `tls://` URL is handed to the client
 //! as it is), the stream's retention (it keeps every message).
 //!
@@ -37,6 +41,7 @@ pub mod axes;
 pub mod ingest;
 pub mod lease;
 pub mod params;
+pub mod reads;
 pub mod wire;
 
 use super::AppState;
@@ -238,8 +243,9 @@ pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Clust
     let leases = tokio::spawn(lease::run(st.clone(), cluster.clone()));
     let publisher = tokio::spawn(params::publish_every_second(st.clone(), cluster.clone()));
     let follower = params::follow(st.clone(), cluster.clone()).await?;
+    let reader = reads::serve(st.clone(), cluster.clone()).await?;
     if let Ok(mut t) = cluster.tasks.lock() {
-        t.extend([watcher, leases, publisher, follower]);
+        t.extend([watcher, leases, publisher, follower, reader]);
     }
     tracing::info!(
         worker = %cluster.config.worker,
