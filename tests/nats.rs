@@ -184,15 +184,7 @@ async fn until_metric(
 ) -> f64 {
     let start = Instant::now();
     loop {
-        let text = http
-            .get(format!("{base}/metrics"))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
-        let v = metric(&text, name_and_labels);
+        let v = metric(&metrics_text(http, base).await, name_and_labels);
         if done(v) || start.elapsed() > Duration::from_secs(20) {
             return v;
         }
@@ -204,17 +196,16 @@ async fn until_metric(
 /// owns it: `GET …/parameters` on a worker that does not own the axis answers with the
 /// owner's document.
 async fn local_samples(http: &reqwest::Client, base: &str, axis: &str) -> u64 {
-    let text = http
-        .get(format!("{base}/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(http, base).await;
     let name = format!("flexid_axis_samples{{axis=\"{axis}\"}}");
     assert!(text.contains(&name), "{text}");
     metric(&text, &name) as u64
+}
+
+/// A worker's `/metrics`.
+async fn metrics_text(http: &reqwest::Client, base: &str) -> String {
+    let r = http.get(format!("{base}/metrics")).send().await.unwrap();
+    r.text().await.unwrap()
 }
 
 /// One `name{labels} value` of a Prometheus text, 0 when absent.
@@ -400,14 +391,7 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     );
 
     // What /metrics says of the worker.
-    let text = http
-        .get(format!("{}/metrics", w1.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(&http, &w1.base).await;
     let w = "{worker=\"w1\"}";
     assert_eq!(
         metric(&text, &format!("flexid_cluster_messages_applied_total{w}")),
@@ -456,14 +440,7 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         metric(&text, &format!("flexid_cluster_consumer_pending{w}")),
         0.0
     );
-    let text2 = http
-        .get(format!("{}/metrics", w2.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text2 = metrics_text(&http, &w2.base).await;
     assert_eq!(
         metric(&text2, "flexid_cluster_owned_axes{worker=\"w2\"}"),
         0.0,
@@ -617,14 +594,7 @@ async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
     tokio::time::sleep(Duration::from_secs(2)).await;
     let doc = get_json(&http, &url).await;
     assert_eq!(doc["samples"].as_u64(), Some(total), "{doc}");
-    let text = http
-        .get(format!("{}/metrics", w.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(&http, &w.base).await;
     // What it applied is what came after the snapshot, each once.
     assert_eq!(
         metric(&text, "flexid_cluster_messages_applied_total{worker=\"w\"}"),
@@ -924,14 +894,7 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
             }
         );
     }
-    let text = http
-        .get(format!("{}/metrics", w.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(&http, &w.base).await;
     let n = names[survivor];
     assert_eq!(
         metric(

@@ -115,6 +115,18 @@ pub async fn closed(closing: &mut tokio::sync::watch::Receiver<bool>) {
     let _ = closing.wait_for(|c| *c).await;
 }
 
+/// The next message of `sub`; `None` once the service closes or the subscription ends.
+pub async fn next_or_closed(
+    sub: &mut async_nats::Subscriber,
+    closing: &mut tokio::sync::watch::Receiver<bool>,
+) -> Option<async_nats::Message> {
+    use futures_util::StreamExt;
+    tokio::select! {
+        _ = closed(closing) => None,
+        m = sub.next() => m,
+    }
+}
+
 /// The counters of a worker, for `/metrics`.
 #[derive(Debug, Default)]
 pub struct ClusterMetrics {

@@ -7,7 +7,6 @@
 
 use super::{Cluster, PARAMS_PREFIX};
 use crate::service::{AppState, Axis};
-use futures_util::StreamExt;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -93,14 +92,7 @@ pub async fn follow(
     let me = cluster.config.worker.clone();
     let mut closing = st.closing.subscribe();
     Ok(tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = super::closed(&mut closing) => return,
-                m = sub.next() => match m {
-                    Some(m) => m,
-                    None => return,
-                },
-            };
+        while let Some(msg) = super::next_or_closed(&mut sub, &mut closing).await {
             let Some(id) = msg.subject.as_str().strip_prefix(PARAMS_PREFIX) else {
                 continue;
             };

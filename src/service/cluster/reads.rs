@@ -15,7 +15,6 @@ use axum::body::Bytes;
 use axum::extract::{Path, Query, Request, State};
 use axum::http::{HeaderName, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use futures_util::StreamExt;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
@@ -154,14 +153,7 @@ pub async fn serve(
         .map_err(|e| format!("cannot take reads on {subject}: {e}"))?;
     let mut closing = st.closing.subscribe();
     Ok(tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = super::closed(&mut closing) => return,
-                m = sub.next() => match m {
-                    Some(m) => m,
-                    None => return,
-                },
-            };
+        while let Some(msg) = super::next_or_closed(&mut sub, &mut closing).await {
             let Some(reply) = msg.reply.clone() else {
                 continue;
             };
