@@ -788,6 +788,29 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
                 _ => {}
             }
         }
+        if id == &ids[0] {
+            // What forwarding costs: the same read asked of the owner and of the other.
+            let mut ms = [vec![], vec![]];
+            for (j, b) in [
+                &workers[names.iter().position(|n| n == h).unwrap()].base,
+                base,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                for _ in 0..20 {
+                    let t = Instant::now();
+                    let r = http.get(format!("{b}/v1/axes/{id}/estimates")).send().await;
+                    assert_eq!(r.unwrap().status().as_u16(), 200);
+                    ms[j].push(t.elapsed().as_secs_f64() * 1e3);
+                }
+                ms[j].sort_by(f64::total_cmp);
+            }
+            println!(
+                "GET …/estimates of {id}, 20 each, median (max): on its owner {:.2} ms ({:.2}), forwarded from the other worker {:.2} ms ({:.2})",
+                ms[0][10], ms[0][19], ms[1][10], ms[1][19]
+            );
+        }
         // A read the owner's handler refuses comes back as it is.
         let r = http
             .get(format!("{base}/v1/axes/{id}/estimates?limit=oops"))
