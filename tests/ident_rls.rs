@@ -241,3 +241,69 @@ fn real_emps_axis_rigid_fit_reproduces_the_published_values() {
     assert!((e.fv_n_s_per_m / 203.5034 - 1.0).abs() < 0.10);
     assert!((e.fc_n / 20.3935 - 1.0).abs() < 0.10);
 }
+
+/// Stuck after travel (`reversals`' last 2.7 s: 80 N break-away against a 40 N PRBS), the
+/// accelerometer's regressor flickers about its gate while the flexible mode learns on;
+/// before, the RLS claimed trust in the brief moments every gate was open, with `xi` up
+/// to 60 % low against a σ of 45 % (seed 18: 21 of 59 trusted looks in the run's last
+/// quarter outside ±2σ). After such a lapse trust waits for the forgetting's memory of
+/// excitation; while the slide travels the estimate stays trusted.
+#[test]
+fn after_a_lapse_while_stuck_trust_waits_for_a_memory_of_excitation() {
+    let mut s = builtin::draw("reversals", 18).unwrap();
+    s.duration_s = s.duration_s.min(10.0);
+    let records = run(&s);
+    let mut cfg = RlsConfig::new(off_by_30_percent(&records[0]));
+    cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
+    cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
+    cfg.noise.force_noise_n = s.sensors.force_noise_n;
+    cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
+    let memory = cfg.forgetting_time_s;
+    let mut rls = Rls::new(cfg, s.sample_period_s);
+    let (mut trusted_travelling, mut trusted_tail, mut missed) = (0, 0, 0);
+    let mut last_lapse = f64::NEG_INFINITY;
+    let mut last_fast = f64::NEG_INFINITY;
+    let mut trusted_stopped = 0;
+    for r in &records {
+        rls.update(&r.sample);
+        let (t, e) = (r.truth, rls.estimate());
+        if t.du.abs() > 0.02 {
+            last_fast = t.t;
+        }
+        // A lapse: some regressor under its gate, the slide stopped after travel.
+        if e.figures.excitation < e.figures.excitation_threshold && t.t - last_fast > 0.1 {
+            last_lapse = t.t;
+        }
+        if !e.status.is_trusted() {
+            continue;
+        }
+        if t.du.abs() > 0.02 {
+            trusted_travelling += 1;
+        }
+        if t.t > 0.75 * s.duration_s {
+            trusted_tail += 1;
+            missed += usize::from((e.params.xi() - t.xi).abs() > 2.0 * e.std.xi);
+            // Trusted while stopped after travel only a memory after the last lapse.
+            if t.t - last_fast > 0.1 {
+                trusted_stopped += 1;
+                assert!(
+                    t.t - last_lapse >= memory - 1e-3,
+                    "t {:.3}: trusted {:.3} s after a lapse",
+                    t.t,
+                    t.t - last_lapse
+                );
+            }
+        }
+    }
+    assert!(
+        trusted_travelling > 1000,
+        "{trusted_travelling} trusted samples while travelling"
+    );
+    eprintln!(
+        "trusted: travelling {trusted_travelling}, tail {trusted_tail} ({missed} missed), stopped {trusted_stopped}"
+    );
+    assert!(
+        missed * 10 <= trusted_tail,
+        "xi outside ±2σ in {missed} of {trusted_tail} trusted samples of the last quarter"
+    );
+}

@@ -14,7 +14,7 @@
 //!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
-//! every scenario but the pairs in `NOT_YET`, and the ignored
+//! every scenario but the pairs in `NOT_YET` (none today), and
 //! `no_scenario_gives_a_confident_wrong_answer` on all of them.
 
 use flexid::ident::ekf::{Ekf, EkfConfig};
@@ -412,8 +412,11 @@ fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32
 /// trusted looks (the flexible mode takes the scale through the accelerometer's lag as the
 /// sensor applies it, `docs/model.md` §10.3); `second_mode` RLS `wn` 38 %, `M1` 59 %, `mu`
 /// 40 % of 4646 -> no trusted look (below a mode this near its mass split can be off by
-/// more than its ±2σ, and it says `disturbed`, §12.5; the EKF's σ covers it).
-const NOT_YET: [(&str, usize, usize, &str); 1] = [("reversals", 1, 1, "RLS xi 88 % of 233 looks")];
+/// more than its ±2σ, and it says `disturbed`, §12.5; the EKF's σ covers it); `reversals`
+/// RLS `xi` 88 % of 233 -> 98 % of 64 trusted looks (stuck after travel, a lapse of the
+/// excitation withholds trust for the forgetting's memory, `docs/model.md` §8.4; the
+/// estimates are unchanged).
+const NOT_YET: [(&str, usize, usize, &str); 0] = [];
 
 fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
     NOT_YET
@@ -423,8 +426,8 @@ fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
 
 /// The principle in the issue's terms, per parameter (issue 13 item 2): on every scenario,
 /// for both identifiers, the truth lies within ±2σ in at least 90 % of the looks whose
-/// status claims trust — but for the pairs in [`NOT_YET`], which the ignored test below
-/// holds too. A status that says why not (`disturbed`, `insufficient_excitation`,
+/// status claims trust — but for the pairs in [`NOT_YET`] (none today), which the test
+/// below holds too. A status that says why not (`disturbed`, `insufficient_excitation`,
 /// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
 /// (both `disturbed`: measured 0 trusted looks in 20 seeds).
 ///
@@ -464,10 +467,9 @@ fn where_trusted_the_sigma_covers_the_truth() {
     }
 }
 
-/// Issue 13's principle without exemptions. Fails today on the pair in [`NOT_YET`] (the
-/// RLS's damping through reversals); turned on once it is fixed.
+/// Issue 13's principle without exemptions (on since the RLS's damping through
+/// `reversals`, the last pair in [`NOT_YET`], was made honest).
 #[test]
-#[ignore = "issue 13: the RLS's damping on reversals is not yet honest (NOT_YET)"]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
     for scenario in SCENARIOS {

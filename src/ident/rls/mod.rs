@@ -201,6 +201,13 @@ pub struct Rls {
     travel_m_s: f64,
     /// The slide has travelled faster than `reversal_gate_m_s`.
     moved: bool,
+    /// The slide was slow after travel at the last learnt sample (the force balance's
+    /// gate).
+    stuck: bool,
+    /// After a lapse of the excitation while the slide was stuck: how long every gate has
+    /// been open since [s]; trust returns once that is the forgetting's memory (`None`: no
+    /// lapse pending).
+    regained_s: Option<f64>,
 }
 
 /// Averaging window of the slide's travel speed [s] (the EKF's 2 Hz low-pass, about).
@@ -278,6 +285,8 @@ impl Rls {
             trend: Trend::default(),
             travel_m_s: 0.0,
             moved: false,
+            stuck: false,
+            regained_s: None,
             cfg,
         }
     }
@@ -315,6 +324,7 @@ impl Rls {
         // Whatever looked like travel may have been the extreme reading.
         self.travel_m_s = 0.0;
         self.moved = false;
+        self.stuck = false;
     }
 
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
@@ -442,6 +452,20 @@ impl Identifier for Rls {
         }
         let exc = self.excitations();
         let threshold = self.cfg.excitation_threshold;
+        // Stuck after travel, the slide's micro-motion in the friction's stick keeps the
+        // regressors about their gates; the flexible mode learns on whenever its own gate
+        // is open, also while another's is closed. After such a lapse the estimate is not
+        // trusted again until every gate has been open for the forgetting's memory.
+        if exc.iter().all(|&x| x >= threshold) {
+            if let Some(t) = &mut self.regained_s {
+                *t += self.period;
+                if *t >= self.cfg.forgetting_time_s {
+                    self.regained_s = None;
+                }
+            }
+        } else if self.stuck {
+            self.regained_s = Some(0.0);
+        }
         // Wait for the filters to settle (four time constants) before learning.
         if self.samples - self.started_at < (4.0 * self.correlation) as u64 + 1 {
             return;
@@ -475,6 +499,7 @@ impl Identifier for Rls {
         self.travel_m_s += (self.period / TRAVEL_WINDOW_S).min(1.0) * (v - self.travel_m_s);
         self.moved |= self.travel_m_s.abs() > gate;
         let stuck = self.moved && (self.travel_m_s.abs() <= gate || v.abs() <= gate);
+        self.stuck = stuck;
         let fl = &self.filtered;
         if exc[0] >= threshold && exc[1] >= threshold && !stuck {
             let friction = if self.cfg.friction { 1.0 } else { 0.0 };
@@ -568,9 +593,11 @@ impl Rls {
                 let r2 = sq(p.resonance_rad_s() / (2.0 * std::f64::consts::PI * f2));
                 r2 >= 1.0 || 2.0 * std_mu < r2 / (1.0 - r2) * p.mu()
             });
+        // The watch's own check does not wait for the regained excitation (§12.5).
+        let relapsed = mode_watch && self.regained_s.is_some();
         let status = if self.disturbed || beside_mode {
             Status::Disturbed
-        } else if min_exc < threshold {
+        } else if min_exc < threshold || relapsed {
             Status::InsufficientExcitation
         } else if self.mode.updates() > 0
             && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
