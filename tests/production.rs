@@ -526,12 +526,18 @@ fn the_scenarios_hold_their_floors_over_seeds() {
     // The friction's flip sized at the travel speed and the masses held while the speed
     // changes (`docs/model.md` §11.2), over 20 seeds: reversals EKF 0.50 3.41 1.54 3.68
     // (mu was 8.25: issue 13's floors met), traverse EKF 2.99 4.02 0.16 1.45.
+    //
+    // The EKF's scale through the lag's response to the cubic of its readings, its force
+    // through the lag's response to the current loop's shape, that shape integrated
+    // (`docs/model.md` §10.3), over 20 seeds: slow_drive EKF 0.49 3.82 0.54 1.33 (was 0.81
+    // 4.77 1.60 1.43; median wn 0.22 -> 0.14, its mean signed error +0.23 -> +0.02 %):
+    // issue 13's floors met.
     let floors: [(&str, usize, [f64; 4]); 7] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
         ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
         ("traverse", 0, [0.06, 0.085, 0.015, 0.11]),
         ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
-        ("slow_drive", 0, [0.016, 0.10, 0.03, 0.03]),
+        ("slow_drive", 0, [0.01, 0.08, 0.011, 0.027]),
         ("reversals", 0, [0.01, 0.06, 0.022, 0.075]),
         ("reversals", 1, [0.075, 1.2, 0.013, 0.025]),
     ];

@@ -15,7 +15,12 @@
 //! [`CubicLag`] steps one smooth signal with the response to the cubic through its last
 //! four readings instead: the linear hold multiplies a smooth signal by `sinc²(ωT/2)`
 //! besides the lag, which the sensor's own samples do not carry (2 % at 80 Hz at 1 kHz).
-//! The RLS's flexible mode takes the scale through it (`docs/model.md` §10.3).
+//! The RLS's flexible mode and the EKF take the scale through it (`docs/model.md` §10.3).
+//!
+//! Given the drive's current-loop time constant ([`LagMatch::with_current_loop`]), the
+//! force is stepped with the lag's exact response to the loop's output for a command held
+//! over the period, and [`LagMatch::force_shape`] gives that response inside the interval
+//! for an integration over it (the EKF's prediction).
 
 use crate::sample::Sample;
 
@@ -41,14 +46,38 @@ impl FirstOrder {
     }
 }
 
+/// The lagged force over the last interval, `t` from the previous sample:
+/// `p + q t + a exp(-t ra) + b exp(-t rb)` (`docs/model.md` §10.3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceShape {
+    p: f64,
+    q: f64,
+    a: f64,
+    ra: f64,
+    b: f64,
+    rb: f64,
+}
+
+impl ForceShape {
+    /// The lagged force `t` after the previous sample.
+    pub fn at(&self, t: f64) -> f64 {
+        self.p + self.q * t + self.a * (-t * self.ra).exp() + self.b * (-t * self.rb).exp()
+    }
+}
+
 /// The scale and the force passed through the accelerometer's lag.
 #[derive(Debug, Clone, Copy)]
 pub struct LagMatch {
     tau: f64,
+    /// The drive's current-loop time constant, when the force is its response to a
+    /// command held over each period; `None`: the force is linear between samples.
+    current_loop: Option<f64>,
     /// The filters and the time of the previous sample; `None` before the first one.
     state: Option<(FirstOrder, FirstOrder, f64)>,
     /// `(dt, e, g)` of the last step (a constant period computes them once).
     coeffs: (f64, f64, f64),
+    /// The lagged force between the last two samples; `None` after a (re)start.
+    shape: Option<ForceShape>,
 }
 
 impl LagMatch {
@@ -56,20 +85,37 @@ impl LagMatch {
     pub fn new(bandwidth_hz: f64) -> Self {
         Self {
             tau: 1.0 / (2.0 * std::f64::consts::PI * bandwidth_hz),
+            current_loop: None,
             state: None,
             coeffs: (f64::NAN, 0.0, 0.0),
+            shape: None,
         }
+    }
+
+    /// The force as a current loop with time constant `tau_s` gives it (`None` or not
+    /// positive: linear between samples).
+    pub fn with_current_loop(mut self, tau_s: Option<f64>) -> Self {
+        self.current_loop = tau_s.filter(|&t| t > 0.0 && t.is_finite());
+        self
     }
 
     /// Starts again at the next sample (after a gap the identifier does not bridge).
     pub fn restart(&mut self) {
         self.state = None;
+        self.shape = None;
+    }
+
+    /// The lagged force between the previous sample and the last one, for an integration
+    /// over that interval; `None` right after a (re)start.
+    pub fn force_shape(&self) -> Option<ForceShape> {
+        self.shape
     }
 
     /// The sample with its scale and force passed through the lag (the accelerometer and
     /// the time stamp unchanged). The first sample, or one whose time does not increase,
     /// (re)starts the filters at its own values.
     pub fn apply(&mut self, s: &Sample) -> Sample {
+        self.shape = None;
         let Some((u, f, t)) = &mut self.state else {
             self.state = Some((FirstOrder::start(s.u), FirstOrder::start(s.f), s.t));
             return *s;
@@ -85,13 +131,59 @@ impl LagMatch {
         }
         let (_, e, g) = self.coeffs;
         *t = s.t;
-        let (u, f) = (u.step(s.u, e, g), f.step(s.f, e, g));
-        if !(u.is_finite() && f.is_finite()) {
+        let (x0, v0) = (f.x, f.last_in);
+        let u = u.step(s.u, e, g);
+        let shape = match self.current_loop {
+            Some(tc) => {
+                // The command held over the interval, `c = (F1 - β F0)/(1 - β)`, and the
+                // loop's `F(t) = c + (F0 - c) exp(-t/τc)`; `τ x' + x = F` then has the
+                // particular solution `c + A exp(-t/τc)`, `A = (F0 - c) τc/(τc - τ)`
+                // (`τc` kept 0.1 % away from `τ`: the cancellation costs three digits).
+                let tc = if (tc / self.tau - 1.0).abs() < 1e-3 {
+                    self.tau * if tc >= self.tau { 1.001 } else { 0.999 }
+                } else {
+                    tc
+                };
+                let beta = (-dt / tc).exp();
+                let c = (s.f - beta * v0) / (1.0 - beta);
+                let a = (v0 - c) * tc / (tc - self.tau);
+                ForceShape {
+                    p: c,
+                    q: 0.0,
+                    a,
+                    ra: 1.0 / tc,
+                    b: x0 - c - a,
+                    rb: 1.0 / self.tau,
+                }
+            }
+            None => {
+                // A ramp `v0 + r t`: `x(t) = v0 + r t - τ r + (x0 - v0 + τ r) exp(-t/τ)`.
+                let r = (s.f - v0) / dt;
+                ForceShape {
+                    p: v0 - self.tau * r,
+                    q: r,
+                    a: 0.0,
+                    ra: 0.0,
+                    b: x0 - v0 + self.tau * r,
+                    rb: 1.0 / self.tau,
+                }
+            }
+        };
+        let fv = match self.current_loop {
+            Some(_) => {
+                f.x = shape.at(dt);
+                f.last_in = s.f;
+                f.x
+            }
+            None => f.step(s.f, e, g),
+        };
+        if !(u.is_finite() && fv.is_finite()) {
             // Overflowed on an extreme (finite) reading: start again at it.
             self.state = Some((FirstOrder::start(s.u), FirstOrder::start(s.f), s.t));
             return *s;
         }
-        Sample { u, f, ..*s }
+        self.shape = Some(shape);
+        Sample { u, f: fv, ..*s }
     }
 }
 
@@ -277,6 +369,75 @@ mod tests {
             }
             assert!(worst < 2e-3, "t0 {t0}, jitter {jitter}: {worst}");
         }
+    }
+
+    #[test]
+    fn the_lag_of_a_current_loop_force_is_its_closed_form() {
+        // A command held over each 1 ms period through a current loop (τc = 0.2 ms) and a
+        // 300 Hz lag (τ = 0.53 ms): each change of command `Δc` at `t_k` adds
+        // `Δc (1 - (τc exp(-s/τc) - τ exp(-s/τ))/(τc - τ))`, `s = t - t_k`. The matched force
+        // at the samples and its shape inside the interval follow it to 1e-9 N (3e-14 and
+        // 3e-12 measured); the linear hold of the samples errs by 21 N of the ±50 N.
+        let (bw, tc, dt) = (300.0, 2e-4, 1e-3);
+        let tau = 1.0 / (2.0 * std::f64::consts::PI * bw);
+        let command = |k: usize| if (k * 7919) % 5 < 2 { 50.0 } else { -50.0 };
+        let step = |s: f64| {
+            if s <= 0.0 {
+                0.0
+            } else {
+                1.0 - (tc * (-s / tc).exp() - tau * (-s / tau).exp()) / (tc - tau)
+            }
+        };
+        // Loop force and its lag at `t` for the commands from sample 0 on, starting at rest
+        // at the first command's value.
+        let exact = |t: f64, lagged: bool| {
+            let mut v = command(0);
+            for k in 1..=(t / dt).ceil() as usize {
+                let s = t - k as f64 * dt;
+                let r = if lagged {
+                    step(s)
+                } else if s > 0.0 {
+                    1.0 - (-s / tc).exp()
+                } else {
+                    0.0
+                };
+                v += (command(k) - command(k - 1)) * r;
+            }
+            v
+        };
+        let mut lag = LagMatch::new(bw).with_current_loop(Some(tc));
+        let mut linear = LagMatch::new(bw);
+        let (mut worst, mut worst_inside, mut worst_linear) = (0.0_f64, 0.0_f64, 0.0_f64);
+        for k in 0..200 {
+            let t = k as f64 * dt;
+            let f = exact(t, false);
+            let s = Sample {
+                t,
+                u: 0.0,
+                f,
+                ddy: None,
+                y: None,
+            };
+            let out = lag.apply(&s).f;
+            let lin = linear.apply(&s).f;
+            if k > 0 {
+                worst = worst.max((out - exact(t, true)).abs());
+                worst_linear = worst_linear.max((lin - exact(t, true)).abs());
+                let shape = lag.force_shape().expect("a shape after the first sample");
+                for w in [0.1, 0.37, 0.5, 0.9] {
+                    let inside = shape.at(w * dt) - exact(t - dt + w * dt, true);
+                    worst_inside = worst_inside.max(inside.abs());
+                }
+                assert!((shape.at(dt) - out).abs() < 1e-9);
+            }
+        }
+        assert!(
+            worst < 1e-9 && worst_inside < 1e-9 && worst_linear > 10.0,
+            "samples {worst}, inside {worst_inside}, linear hold {worst_linear} (N)"
+        );
+        // A restart leaves no shape until the next interval.
+        lag.restart();
+        assert!(lag.force_shape().is_none());
     }
 
     #[test]

@@ -10,6 +10,9 @@
 //! - Mean propagation: fourth-order Runge-Kutta over the sample interval with the inputs
 //!   interpolated linearly between consecutive samples (first-order hold). Forward Euler
 //!   with held inputs biases `xi` by some 20 % (`docs/model.md` §7.2); this does not.
+//!   With the accelerometer's bandwidth given, the force inside the interval is the lag's
+//!   exact response to it (`LagMatch::force_shape`) and the scale is lagged from the cubic
+//!   through its readings (`CubicLag`, `docs/model.md` §10.3).
 //! - Covariance: `P ← Φ P Φᵀ + Qd`, `Φ = I + Fc T + (Fc T)²/2` from the continuous
 //!   Jacobian `Fc` (the Jacobian only feeds the gain). The two measurements are applied
 //!   one at a time (their noises are independent), each in Joseph form
@@ -38,7 +41,7 @@ use covariance::{PD_CHECK_EVERY, all_finite, joseph_pair, positive_definite, tim
 use disturbance::Disturbance;
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::LagMatch;
+use super::lag::{CubicLag, LagMatch};
 use super::trend::Trend;
 use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
@@ -73,6 +76,10 @@ pub struct Ekf {
     disturbance: Option<Disturbance>,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The scale through the same lag as the sensor applies it, to the cubic through the
+    /// last four readings (`docs/model.md` §10.3): the linear hold of `lag` would carry its
+    /// `sinc²(ωT/2)`, which the accelerometer's samples do not.
+    scale_lag: Option<CubicLag>,
     /// The accelerance watched for a second mode (`docs/model.md` §12.5), and, once one is
     /// named, the three signals kept below it; the motion restarts at the next sample.
     watch: SecondModeWatch,
@@ -172,7 +179,11 @@ impl Ekf {
         });
         let mut ekf = Self {
             disturbance,
-            lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            lag: cfg
+                .noise
+                .acc_bandwidth_hz
+                .map(|hz| LagMatch::new(hz).with_current_loop(cfg.current_loop_time_constant_s)),
+            scale_lag: cfg.noise.acc_bandwidth_hz.map(CubicLag::new),
             watch: SecondModeWatch::new(),
             band: None,
             band_engaged: false,
@@ -420,13 +431,19 @@ impl Identifier for Ekf {
         // motion states after a gap the filter does not integrate over).
         let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
         let bridged = dt > 0.0 && dt < self.cfg.policy.max_step_s;
-        let matched;
+        let mut matched;
         let s = match &mut self.lag {
             Some(lag) => {
                 if !bridged {
                     lag.restart();
                 }
                 matched = lag.apply(s);
+                if let Some(cubic) = &mut self.scale_lag {
+                    if !bridged {
+                        cubic.restart();
+                    }
+                    matched.u = cubic.apply(s.t, s.u);
+                }
                 &matched
             }
             None => s,
@@ -530,7 +547,13 @@ impl Identifier for Ekf {
         } else {
             Held::None
         };
-        self.predict(&prev_eff, &now_eff, dt, excited, hold, params);
+        // The lagged force between the two samples as the lag made it (not after a band
+        // limit, which reshapes it).
+        let shape = match (&self.lag, &self.band) {
+            (Some(lag), None) => lag.force_shape().map(|sh| (sh, d_prev, d_now)),
+            _ => None,
+        };
+        self.predict(&prev_eff, &now_eff, excited, hold, params, shape);
         // Scale.
         let mut h = [0.0; 8];
         h[U] = 1.0;

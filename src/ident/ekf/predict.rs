@@ -4,6 +4,7 @@
 
 use super::covariance::Transition;
 use super::{DU, DY, Ekf, Held, M1, MU, U, Vector8, WN, XI, Y, sq};
+use crate::ident::lag::ForceShape;
 use crate::sample::Sample;
 
 impl Ekf {
@@ -16,17 +17,19 @@ impl Ekf {
     }
 
     /// Propagates the mean and the covariance from the previous sample to `s`, with the
-    /// parameters `k = (wn, xi, M1, mu)` of the current state.
+    /// parameters `k = (wn, xi, M1, mu)` of the current state; `shape`: the lagged force
+    /// inside the interval (`LagMatch::force_shape`) and the slide disturbance at its ends.
     pub(super) fn predict(
         &mut self,
         prev: &Sample,
         s: &Sample,
-        dt: f64,
         excited: bool,
         held: Held,
         k: (f64, f64, f64, f64),
+        shape: Option<(ForceShape, f64, f64)>,
     ) {
         let (wn, xi, m1, mu) = k;
+        let dt = s.t - prev.t;
         let model_acc = |x: &Vector8| wn * wn * (x[U] - x[Y]) + 2.0 * xi * wn * (x[DU] - x[DY]);
         let a0 = prev.ddy.unwrap_or_else(|| model_acc(&self.x));
         let a1 = s.ddy.unwrap_or(a0);
@@ -36,7 +39,9 @@ impl Ekf {
         let n = ((wr * dt / 0.2).ceil() as usize).clamp(1, 64);
         let h = dt / n as f64;
         let mut m = [self.x[U], self.x[Y], self.x[DU], self.x[DY]];
-        // The motor force inside the interval: linear, or the current loop's exponential.
+        // The motor force inside the interval: linear, or the current loop's exponential;
+        // with the accelerometer's lag matched, the lag's exact response to either
+        // (`shape`, less the slide disturbance, linear between its two values).
         let lag = self
             .cfg
             .current_loop_time_constant_s
@@ -51,9 +56,10 @@ impl Ekf {
         for i in 0..n {
             let at = |t: f64| {
                 let w = t / dt;
-                let f = match beta {
-                    Some(tau) => f_cmd + (f0 - f_cmd) * (-t / tau).exp(),
-                    None => f0 + (f1 - f0) * w,
+                let f = match (shape, beta) {
+                    (Some((lagged, d0, d1)), _) => lagged.at(t) - (d0 + (d1 - d0) * w),
+                    (None, Some(tau)) => f_cmd + (f0 - f_cmd) * (-t / tau).exp(),
+                    (None, None) => f0 + (f1 - f0) * w,
                 };
                 (f, a0 + (a1 - a0) * w)
             };
