@@ -7,6 +7,10 @@
 //! [`FORWARD_TIMEOUT`] (dead, partitioned, or no longer the owner), the worker answers from
 //! its own copy and says so in `X-Flexid-Stale`. `…/parameters` is answered from the
 //! followed document itself; the event stream and the WebSocket are not forwarded.
+//!
+//! The asking worker checks the token (the middleware runs behind authentication); the
+//! owner answers what arrives on its subject without one: access to the NATS cluster is
+//! the trust boundary between workers, as it is for the samples and the buckets.
 
 use super::Cluster;
 use crate::service::AppState;
