@@ -203,8 +203,10 @@ paths:
         On a worker of a cluster, for an axis another worker owns: that worker's last
         document published on `flexid.params.<axis>` (about once a second), with the
         headers `X-Flexid-Answered-By` (the owner) and `X-Flexid-Age-Ms` (how long ago it
-        arrived). Without them the answer is this worker's own copy (it owns the axis, or
-        has heard nothing of it yet).
+        arrived). Without them the answer is this worker's own copy: it owns the axis, or
+        has no document of an owner from the last 5 s (then with `X-Flexid-Stale`). A worker
+        that has just taken an axis over answers as its owner once it has restored it and
+        caught up with its subject.
       responses:
         "200":
           description: Parameters.

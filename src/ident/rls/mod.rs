@@ -325,6 +325,7 @@ impl Rls {
         self.travel_m_s = 0.0;
         self.moved = false;
         self.stuck = false;
+        self.regained_s = None;
     }
 
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both

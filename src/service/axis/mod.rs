@@ -277,9 +277,13 @@ impl Axis {
     fn roll_back(&self, st: &AppState) {
         match st.store.last_snapshot(&self.id) {
             Ok(s) => {
-                // In a cluster a snapshot without its record has no sequence: its samples
-                // with the creation's sequence would count the stream twice. As none.
-                let s = s.filter(|s| s.record.is_some() || st.cluster.get().is_none());
+                // In a cluster a snapshot without its stream sequence (no record, or one
+                // written outside a cluster): its samples with the creation's sequence
+                // would count the stream twice. As none.
+                let s = s.filter(|s| {
+                    s.record.as_ref().is_some_and(|r| r.stream_seq.is_some())
+                        || st.cluster.get().is_none()
+                });
                 if let Err(e) = self.resume_from(s.as_ref()) {
                     tracing::error!(axis = %self.id, error = %e, "could not roll back");
                 } else {

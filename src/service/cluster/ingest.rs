@@ -89,6 +89,7 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
         let name = consumer.cached_info().name.clone();
         if !caught_up && consumer.cached_info().num_pending == 0 {
             caught_up = true;
+            held.set_ready();
             tracing::info!(axis = %id, from, messages = 0, seconds = taken.elapsed().as_secs_f64(), "replayed");
         }
         let mut messages = match consumer.messages().await {
@@ -130,6 +131,7 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             given += 1;
             if !caught_up && pending == 0 {
                 caught_up = true;
+                held.set_ready();
                 tracing::info!(axis = %id, from, messages = given, seconds = taken.elapsed().as_secs_f64(), "replayed");
             }
             match verdict {

@@ -57,6 +57,9 @@ pub struct Held {
     revision: AtomicU64,
     valid_until: Mutex<Instant>,
     lost: AtomicBool,
+    /// The axis's task has restored it and caught up with its subject: what this worker
+    /// serves of it (and publishes) is the owner's answer.
+    ready: AtomicBool,
 }
 
 impl Held {
@@ -65,6 +68,7 @@ impl Held {
             revision: AtomicU64::new(revision),
             valid_until: Mutex::new(sent_at + TTL - MARGIN),
             lost: AtomicBool::new(false),
+            ready: AtomicBool::new(false),
         }
     }
 
@@ -94,6 +98,18 @@ impl Held {
     /// The axis is no longer this worker's: its task stops before its next message.
     pub fn lose(&self) {
         self.lost.store(true, Ordering::Release);
+    }
+
+    /// The axis's task has restored the axis and caught up with its subject.
+    pub fn set_ready(&self) {
+        self.ready.store(true, Ordering::Release);
+    }
+
+    /// Whether this worker's copy is the owner's answer: the lease valid and the axis
+    /// restored and caught up (a worker that has just taken an axis over answers, and
+    /// publishes, nothing of it until then).
+    pub fn serves(&self) -> bool {
+        self.ready.load(Ordering::Acquire) && self.valid()
     }
 }
 

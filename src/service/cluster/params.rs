@@ -69,7 +69,12 @@ pub async fn publish_every_second(st: Arc<AppState>, cluster: Arc<Cluster>) {
         let owned: Vec<String> = cluster
             .owned
             .read()
-            .map(|o| o.keys().cloned().collect())
+            .map(|o| {
+                o.iter()
+                    .filter(|(_, h)| h.serves())
+                    .map(|(id, _)| id.clone())
+                    .collect()
+            })
             .unwrap_or_default();
         let axes: Vec<Arc<Axis>> = owned.iter().filter_map(|id| st.axis(id)).collect();
         for axis in axes {
@@ -123,13 +128,14 @@ pub async fn follow(
 /// it and has published one; `None`: this worker answers from its own copy (it owns the
 /// axis, or nothing was heard of it yet).
 pub fn answer_for(cluster: &Cluster, id: &str) -> Option<Followed> {
-    let owned = cluster
-        .owned
-        .read()
-        .map(|o| o.contains_key(id))
-        .unwrap_or(false);
-    if owned {
+    if super::reads::owns(cluster, id) {
         return None;
     }
-    cluster.followed.lock().ok()?.get(id).cloned()
+    let followed = cluster.followed.lock().ok()?;
+    // A document of a worker that has not published for a while (dead, cut off, no longer
+    // the owner) is no answer: this worker's own copy, said to be stale.
+    followed
+        .get(id)
+        .filter(|f| f.at.elapsed() < super::reads::OWNER_FRESH && f.worker != cluster.config.worker)
+        .cloned()
 }

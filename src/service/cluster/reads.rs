@@ -56,11 +56,13 @@ fn forwarded(path: &str) -> Option<(&str, &'static str)> {
     Some((id, read))
 }
 
-fn owns(cluster: &Cluster, id: &str) -> bool {
+/// Whether this worker answers for axis `id` itself: it holds the lease and has restored
+/// the axis and caught up with its subject.
+pub fn owns(cluster: &Cluster, id: &str) -> bool {
     cluster
         .owned
         .read()
-        .map(|o| o.contains_key(id))
+        .map(|o| o.get(id).is_some_and(|h| h.serves()))
         .unwrap_or(false)
 }
 
@@ -164,7 +166,17 @@ pub async fn serve(
             let (st, cluster) = (st.clone(), cluster.clone());
             tokio::spawn(async move {
                 let target = String::from_utf8_lossy(&msg.payload).into_owned();
-                let (status, content_type, body) = answer(&st, &cluster, &target).await;
+                let (mut status, content_type, mut body) = answer(&st, &cluster, &target).await;
+                // An answer NATS cannot carry (its payload limit, 1 MiB by default): the
+                // asker answers from its own copy at once instead of waiting out the timeout.
+                let room = cluster
+                    .client
+                    .server_info()
+                    .max_payload
+                    .saturating_sub(1024);
+                if body.len() > room {
+                    (status, body) = (StatusCode::MISDIRECTED_REQUEST.as_u16(), Bytes::new());
+                }
                 let mut headers = async_nats::HeaderMap::new();
                 headers.insert(STATUS_HEADER, status.to_string().as_str());
                 headers.insert("Content-Type", content_type.as_str());
@@ -202,19 +214,19 @@ async fn answer(st: &Arc<AppState>, cluster: &Cluster, target: &str) -> (u16, St
             )
                 .into_response(),
             Some((id, read)) => {
-                let query = Query::<HashMap<String, String>>::try_from_uri(&uri)
-                    .map(|q| q.0)
-                    .unwrap_or_default();
                 let (s, p) = (State(st.clone()), Path(id.to_string()));
-                match read {
-                    "" => axes::get_axis(s, p).await.into_response(),
-                    "/estimates" => reads::get_estimates(s, p, Query(query))
-                        .await
-                        .into_response(),
-                    "/history" => reads::get_history(s, p, Query(query)).await.into_response(),
-                    "/observer" => reads::get_observer(s, p).await.into_response(),
-                    "/drift" => reads::get_drift(s, p, Query(query)).await.into_response(),
-                    _ => reads::get_sensitivity(s, p).await.into_response(),
+                match Query::<HashMap<String, String>>::try_from_uri(&uri).map(|q| q.0) {
+                    Err(e) => ApiError::bad_request(format!("query: {e}")).into_response(),
+                    Ok(query) => match read {
+                        "" => axes::get_axis(s, p).await.into_response(),
+                        "/estimates" => reads::get_estimates(s, p, Query(query))
+                            .await
+                            .into_response(),
+                        "/history" => reads::get_history(s, p, Query(query)).await.into_response(),
+                        "/observer" => reads::get_observer(s, p).await.into_response(),
+                        "/drift" => reads::get_drift(s, p, Query(query)).await.into_response(),
+                        _ => reads::get_sensitivity(s, p).await.into_response(),
+                    },
                 }
             }
         },
@@ -226,10 +238,15 @@ async fn answer(st: &Arc<AppState>, cluster: &Cluster, target: &str) -> (u16, St
         .and_then(|v| v.to_str().ok())
         .unwrap_or("application/json")
         .to_string();
-    let body = axum::body::to_bytes(response.into_body(), MAX_ANSWER_BYTES)
-        .await
-        .unwrap_or_default();
-    (status, content_type, body)
+    match axum::body::to_bytes(response.into_body(), MAX_ANSWER_BYTES).await {
+        Ok(body) => (status, content_type, body),
+        // Too large to forward: the asker answers itself.
+        Err(_) => (
+            StatusCode::MISDIRECTED_REQUEST.as_u16(),
+            content_type,
+            Bytes::new(),
+        ),
+    }
 }
 
 #[cfg(test)]

@@ -69,7 +69,20 @@ pub async fn get_parameters(
         )
             .into_response());
     }
-    Ok(Json(blocking(move || axis.parameters()).await?).into_response())
+    let stale = st
+        .cluster
+        .get()
+        .is_some_and(|c| !crate::service::cluster::reads::owns(c, &id));
+    let mut response = Json(blocking(move || axis.parameters()).await?).into_response();
+    if stale {
+        response.headers_mut().insert(
+            HeaderName::from_static("x-flexid-stale"),
+            axum::http::HeaderValue::from_static(
+                "no recent document of an owner: this worker's own copy",
+            ),
+        );
+    }
+    Ok(response)
 }
 
 /// `GET /v1/axes/{id}/estimates[?since=T&limit=N]`.
