@@ -12,6 +12,8 @@
 //! FLEXID_SEEDS=20 cargo test --test production -- --nocapture --include-ignored
 //! ```
 //!
+//! `FLEXID_SCENARIOS=a,b` runs only those scenarios; `FLEXID_PER_SEED=1` prints each seed's end.
+//!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
 //! every scenario but the pairs in `NOT_YET` (none today), and
@@ -313,6 +315,28 @@ fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
                 pct(tail),
                 runs.len()
             );
+        }
+    }
+    // `FLEXID_PER_SEED=1`: each seed's end state, to find what the worst figures are.
+    if std::env::var_os("FLEXID_PER_SEED").is_some() {
+        for (seed, r) in runs.iter().enumerate() {
+            for (i, id) in IDENTIFIERS.iter().enumerate() {
+                let o = &r[i];
+                t += &format!(
+                    "seed {seed} {id}: {} err % {:+.2} {:+.2} {:+.2} {:+.2} z {:+.1} {:+.1} {:+.1} {:+.1}; trusted looks {}, broken {}\n",
+                    o.status.as_str(),
+                    100.0 * o.err[0],
+                    100.0 * o.err[1],
+                    100.0 * o.err[2],
+                    100.0 * o.err[3],
+                    o.z[0],
+                    o.z[1],
+                    o.z[2],
+                    o.z[3],
+                    o.trusted,
+                    o.broken
+                );
+            }
         }
     }
     for (i, id) in IDENTIFIERS.iter().enumerate() {
