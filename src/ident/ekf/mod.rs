@@ -21,23 +21,26 @@
 //!   acceleration, accelerometer noise on the TCP acceleration, each held over a sample;
 //!   each parameter is a random walk with `σ` per square-root second on its logarithm.
 //!
-//! This file is the filter's state, its per-sample update, correction and resets (some
-//! 500 lines, read together: they share the state indices and the covariance's
-//! structure). The prediction is in `predict.rs`, the structured covariance product in
+//! This file is the filter's state, its per-sample update and resets (read together: they
+//! share the state indices and the covariance's structure). The inputs through the
+//! accelerometer's lag and a band limit are in `inputs.rs`, the corrections (scale,
+//! accelerometer, Joseph form) in `correct.rs`, the prediction in `predict.rs`, the structured covariance product in
 //! `covariance.rs`, the innovation monitor (`disturbed`, the TCP force) in `monitor.rs`,
 //! the settings in `config.rs`, the slide disturbance in `disturbance.rs`, what it reports
 //! (σ, status) in `report.rs`.
 #![allow(non_snake_case)]
 
 mod config;
+mod correct;
 mod covariance;
 mod disturbance;
+mod inputs;
 mod monitor;
 mod predict;
 mod report;
 
 pub use config::{EkfConfig, EkfPolicy};
-use covariance::{PD_CHECK_EVERY, all_finite, joseph_pair, positive_definite, times_row};
+use covariance::{PD_CHECK_EVERY, all_finite, positive_definite};
 use disturbance::Disturbance;
 
 use super::band::{BandLimit, SecondModeWatch};
@@ -295,45 +298,6 @@ impl Ekf {
         )
     }
 
-    /// One scalar measurement `z = h x + ...` with row `h` (nonzero at `nz`), innovation
-    /// `e`, variance `r`, in Joseph form. The `held` parameters are not corrected, none of
-    /// them for an innovation beyond the outlier gate. Returns `e²/S`.
-    ///
-    /// The gain takes the sensor's variance `r`; the innovation is judged (the outlier gate,
-    /// the returned NIS) against `r` times `band_var` — below a second mode the band limit
-    /// leaves that share of the sensor's white noise in each sample, while its spectrum in
-    /// the band, which sets the gain, is unchanged (`docs/model.md` §12.5).
-    fn correct(&mut self, h: &[f64; 8], nz: &[usize], e: f64, r: f64, held: Held) -> f64 {
-        let ph = times_row(&self.P, h, nz); // P hᵀ
-        let hph = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>();
-        let s = hph + r;
-        if !(s > 0.0) {
-            return 0.0;
-        }
-        let judged = hph + r * self.band_var;
-        let mut k = ph.map(|v| v / s);
-        let gate = self.cfg.outlier_gate_sigma;
-        let outlier = e * e > gate * gate * judged;
-        // An outlier is where rounding can break the covariance: checked this sample.
-        self.check_covariance |= outlier;
-        self.outlier |= outlier;
-        let held = if outlier { Held::All } else { held };
-        for i in held.states() {
-            k[i] = 0.0;
-        }
-        for i in 0..8 {
-            self.x[i] += k[i] * e;
-        }
-        // The Joseph form even with the optimal gain (where it is `P - ph phᵀ/s` in exact
-        // arithmetic): the scale's variance is tiny against `P[U, U]` after a gap, and the
-        // short form would cancel catastrophically there.
-        // The same with `Pe` and the gain applied (not `Pe`'s own optimal gain).
-        let peh = times_row(&self.Pe, h, nz);
-        let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
-        joseph_pair(&mut self.P, (&ph, s), &mut self.Pe, (&peh, se), &k);
-        e * e / judged
-    }
-
     /// The parameters and their covariance from a remembered state, the variances
     /// multiplied by `widen`; the motion states keep theirs (cross terms dropped).
     fn restore_parameters(&mut self, (x, P): &(Vector8, Matrix8), widen: f64) {
@@ -346,18 +310,6 @@ impl Ekf {
             self.P[(i, i)] *= widen;
         }
         self.copy_block(4..8);
-    }
-
-    fn keep_physical(&mut self) {
-        self.x[XI] = self.x[XI].min(XI_MAX.ln());
-        for i in 0..8 {
-            if self.P[(i, i)] < 1e-30 {
-                self.P[(i, i)] = 1e-30;
-            }
-            if self.Pe[(i, i)] < 1e-30 {
-                self.Pe[(i, i)] = 1e-30;
-            }
-        }
     }
 
     fn healthy(&self) -> bool {
@@ -427,49 +379,10 @@ impl Identifier for Ekf {
         if !finite {
             return;
         }
-        // The scale and the force through the accelerometer's lag (restarted with the
-        // motion states after a gap the filter does not integrate over).
         let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
         let bridged = dt > 0.0 && dt < self.cfg.policy.max_step_s;
-        let mut matched;
-        let s = match &mut self.lag {
-            Some(lag) => {
-                if !bridged {
-                    lag.restart();
-                }
-                matched = lag.apply(s);
-                if let Some(cubic) = &mut self.scale_lag {
-                    if !bridged {
-                        cubic.restart();
-                    }
-                    matched.u = cubic.apply(s.t, s.u);
-                }
-                &matched
-            }
-            None => s,
-        };
-        // The matched force and acceleration watched for a second mode; once one is
-        // named, all three signals below it.
-        if self.watch.push(s) {
-            let e = self.report();
-            if !e.status.is_trusted() {
-                self.watch.skip();
-            } else if let Some(hz) = self.watch.check(&e.params) {
-                self.band = Some(BandLimit::warmed(hz, self.watch.history()));
-                self.band_engaged = true;
-            }
-        }
-        let banded;
-        let s = match &mut self.band {
-            Some(band) => {
-                if !bridged {
-                    band.restart();
-                }
-                banded = band.apply(s);
-                &banded
-            }
-            None => s,
-        };
+        let conditioned = self.condition(s, bridged);
+        let s = &conditioned;
         if std::mem::take(&mut self.band_engaged) && self.previous.is_some() {
             // The filters start at this sample: so does the motion, as after a gap.
             self.motion_reset(s);
@@ -505,7 +418,6 @@ impl Identifier for Ekf {
         };
         self.dt = dt;
         self.since_reset = self.since_reset.saturating_add(1);
-        let noise = self.cfg.noise;
         let alpha = (dt / self.cfg.nis_window_s).min(1.0);
         if let Some(a) = s.ddy {
             // A finite reading can still overflow its square (|a| > 1e154): the measure
@@ -554,48 +466,7 @@ impl Identifier for Ekf {
             _ => None,
         };
         self.predict(&prev_eff, &now_eff, excited, hold, params, shape);
-        // Scale.
-        let mut h = [0.0; 8];
-        h[U] = 1.0;
-        let e = (s.u - self.origin) - self.x[U];
-        let r_scale = sq(noise.scale_resolution_m) / 12.0;
-        let clip = sq(self.cfg.outlier_gate_sigma);
-        let mut nis = self.correct(&h, &[U], e, r_scale, hold).min(clip);
-        self.nis_scale += alpha * (nis - self.nis_scale);
-        let scale_outlier = self.outlier;
-        // Accelerometer, as a measurement of the spring acceleration.
-        if let Some(a) = s.ddy {
-            let (wn, xi, _, _) = self.params();
-            let x = &self.x;
-            let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
-            let predicted = wn * wn * d + 2.0 * xi * wn * v;
-            let mut h = [0.0; 8];
-            h[U] = wn * wn;
-            h[Y] = -wn * wn;
-            h[DU] = 2.0 * xi * wn;
-            h[DY] = -2.0 * xi * wn;
-            h[WN] = 2.0 * wn * wn * d + 2.0 * xi * wn * v;
-            h[XI] = 2.0 * xi * wn * v;
-            let (e, r) = (a - predicted, sq(noise.acc_noise_m_s2));
-            let nis_acc = if self.tcp_force {
-                // Watched, not applied: under a TCP force it is not the spring's.
-                let ph = times_row(&self.P, &h, &ACC_ROW);
-                let s = ACC_ROW.iter().map(|&j| h[j] * ph[j]).sum::<f64>() + r * self.band_var;
-                self.acc_outlier = e * e > clip * s;
-                (e * e / s).min(clip)
-            } else {
-                let before = std::mem::take(&mut self.outlier);
-                let nis = self.correct(&h, &ACC_ROW, e, r, hold).min(clip);
-                self.acc_outlier = self.outlier;
-                self.outlier |= before;
-                nis
-            };
-            self.nis_acc += alpha * (nis_acc - self.nis_acc);
-            if !self.tcp_force {
-                // The worse of the two measurements counts.
-                nis = nis.max(nis_acc);
-            }
-        }
+        let (nis, scale_outlier) = self.measure(s, hold, alpha);
         self.keep_physical();
         self.previous = Some(*s);
         // Finite every sample; positive definite (an 8x8 Cholesky, about 80 ns) after an
