@@ -558,9 +558,14 @@ fn the_scenarios_hold_their_floors_over_seeds() {
     // (`docs/model.md` §10.3), over 20 seeds: slow_drive EKF 0.49 3.82 0.54 1.33 (was 0.81
     // 4.77 1.60 1.43; median wn 0.22 -> 0.14, its mean signed error +0.23 -> +0.02 %):
     // issue 13's floors met.
+    //
+    // The RLS's flexible mode with a second, 1 s memory on a parked slide (`docs/model.md`
+    // §8.4), over 20 seeds: parked_prbs RLS 0.92 8.64 0.50 1.05 (was 2.37 23.3); slow_drive
+    // RLS wn 3.77 -> 2.03, xi 55.4 -> 25.5 (not yet issue 13's 0.5 and 10); dropouts RLS
+    // wn 2.45 -> 1.09.
     let floors: [(&str, usize, [f64; 4]); 7] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),
-        ("parked_prbs", 1, [0.05, 0.45, 0.01, 0.02]),
+        ("parked_prbs", 1, [0.02, 0.18, 0.01, 0.02]),
         ("traverse", 0, [0.06, 0.085, 0.015, 0.11]),
         ("traverse", 1, [0.10, 1.25, 0.016, 0.04]),
         ("slow_drive", 0, [0.01, 0.08, 0.011, 0.027]),

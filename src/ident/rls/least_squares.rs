@@ -70,6 +70,12 @@ impl<const N: usize> RlsCore<N> {
         self
     }
 
+    /// The same problem with forgetting factor `lambda` (before any update).
+    pub fn with_forgetting(mut self, lambda: f64) -> Self {
+        self.lambda = lambda;
+        self
+    }
+
     /// The estimate in physical units.
     pub fn theta(&self) -> SVector<f64, N> {
         self.theta.component_mul(&self.scale)

@@ -16,13 +16,18 @@
 //! [`RigidRls`] is the force balance of an axis without accelerometer:
 //! `F = Mt u'' + Fv u' + Fc sgn(u') + offset` (what load-adaptive control identifies).
 //!
-//! Some 520 lines: the two-mass RLS's update, its gates and its σ share its state; the
-//! least squares, the filters and the rigid fit are in their own files.
+//! This file is the two-mass RLS's state, its update and its gates; what it reports (σ,
+//! the long memory's choice, status) is in `report.rs`, its settings in `config.rs`, the
+//! least squares, the filters and the rigid fit in their own files.
 #![allow(non_snake_case)]
 
+mod config;
 mod filtered;
 mod least_squares;
+mod report;
 mod rigid;
+
+pub use config::RlsConfig;
 
 pub use least_squares::RlsCore;
 pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
@@ -30,10 +35,9 @@ pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LagMatch};
 use super::trend::Trend;
-use super::{Estimate, Figures, Identifier, ParamStd, Status};
-use crate::model::{ModalParams, ParamError, PerParam, check_positive};
+use super::{Estimate, Identifier};
+use crate::model::ModalParams;
 use crate::sample::Sample;
-use crate::sensors::SensorNoise;
 use filtered::Filtered;
 use nalgebra::{SMatrix, SVector};
 
@@ -45,110 +49,17 @@ pub const MAX_BRIDGED_SAMPLES: usize = 20;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 
-/// Settings of the two-mass RLS.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RlsConfig {
-    /// Initial guess.
-    pub initial: ModalParams,
-    /// Memory of the forgetting, `T / (1 - λ)` [s].
-    pub forgetting_time_s: f64,
-    /// Corner of the state-variable filter [Hz] (absent: three times the initial
-    /// resonance, at least 50 Hz).
-    pub svf_corner_hz: Option<f64>,
-    /// Sensor figures (for the noise floors of the excitation gates).
-    pub noise: SensorNoise,
-    /// Regressor RMS over its noise floor below which updates stop. Near the floor the
-    /// regressors' own noise biases least squares (errors in variables), so the gate asks
-    /// for a clear margin.
-    pub excitation_threshold: f64,
-    /// Averaging window of the excitation measure [s]: short, so that the gate closes as
-    /// soon as the excitation stops.
-    pub excitation_window_s: f64,
-    /// Estimate slide friction and a force offset in the force balance.
-    pub friction: bool,
-    /// Velocity over which `sgn` changes sign [m/s].
-    pub coulomb_smoothing_m_s: f64,
-    /// Slide speed under which, once the slide has travelled faster, the force balance
-    /// is not learnt from [m/s]: stuck or creeping, friction (stick, pre-sliding,
-    /// break-away) is in no model here. The flexible mode is learnt on.
-    pub reversal_gate_m_s: f64,
-    /// Relative standard deviations under which the estimate is `converged`.
-    pub converged_rel_std: PerParam<f64>,
-    /// The smallest relative standard deviation stated once the slide has travelled. On a
-    /// traversing axis the force
-    /// balance's masses wander by a few tenths of a percent over seconds, with or without
-    /// friction, while its statistics (batch means over the filter's correlation time)
-    /// say a few hundredths: an error the data do not show (cause not found yet; see
-    /// `docs/model.md` §8). The floor keeps the stated ±2σ honest there.
-    pub min_rel_std: PerParam<f64>,
-    /// The flexible mode's squared residual over its noise floor (averaged over 20 ms)
-    /// above which the accelerometer holds a force the model does not explain: the RLS is
-    /// `disturbed`, goes back to its last consistent regressions and stops learning.
-    /// Clean data stay under about 3, up to 6 just after a 30 % load step (the
-    /// regressions catch up); a cutting force gives 10–3000.
-    pub disturbed_ratio_above: f64,
-    /// The ratio must stay under this for `disturbed_clear_s` before learning resumes.
-    pub disturbed_ratio_below: f64,
-    /// How long the residual must be consistent again before learning resumes [s].
-    pub disturbed_clear_s: f64,
-    /// How often a consistent state is remembered [s].
-    pub remember_every_s: f64,
+/// The force balance, the flexible mode and the parameters they gave; the long memory's
+/// pair.
+type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams, Option<Long>);
+
+/// The flexible mode's regression with the longer memory, and its own trend (its lag).
+#[derive(Debug, Clone, Copy)]
+struct Long {
+    mode: RlsCore<3>,
+    trend: Trend,
+    memory_s: f64,
 }
-
-impl RlsConfig {
-    /// The defaults around an initial guess.
-    pub fn new(initial: ModalParams) -> Self {
-        Self {
-            initial,
-            forgetting_time_s: 0.25,
-            svf_corner_hz: None,
-            noise: SensorNoise::default(),
-            excitation_threshold: 10.0,
-            excitation_window_s: 0.05,
-            friction: true,
-            coulomb_smoothing_m_s: 1e-3,
-            reversal_gate_m_s: 5e-3,
-            // `mu` at 2.5 %: two σ within the retuner's 5 % tolerance, a change the
-            // observer is insensitive to (figure 5; `docs/model.md` §13.2).
-            converged_rel_std: [0.005, 0.1, 0.01, 0.025].into(),
-            min_rel_std: [0.0, 0.0, 0.003, 0.006].into(),
-            disturbed_ratio_above: 12.0,
-            disturbed_ratio_below: 3.0,
-            disturbed_clear_s: 0.2,
-            remember_every_s: 0.1,
-        }
-    }
-
-    /// Checks every figure, naming the first bad one (`rls.forgetting_time_s`, …).
-    pub fn validate(&self) -> Result<(), ParamError> {
-        check_positive("rls.forgetting_time_s", self.forgetting_time_s)?;
-        if let Some(hz) = self.svf_corner_hz {
-            check_positive("rls.svf_corner_hz", hz)?;
-        }
-        self.noise.validate()?;
-        crate::model::check_non_negative("rls.excitation_threshold", self.excitation_threshold)?;
-        check_positive("rls.excitation_window_s", self.excitation_window_s)?;
-        check_positive("rls.coulomb_smoothing_m_s", self.coulomb_smoothing_m_s)?;
-        check_positive("rls.reversal_gate_m_s", self.reversal_gate_m_s)?;
-        self.converged_rel_std
-            .check_positive("rls.converged_rel_std")?;
-        self.min_rel_std.check_non_negative("rls.min_rel_std")?;
-        check_positive("rls.disturbed_ratio_below", self.disturbed_ratio_below)?;
-        if !(self.disturbed_ratio_above > self.disturbed_ratio_below) {
-            return Err(ParamError::new(
-                "rls.disturbed_ratio_above",
-                self.disturbed_ratio_above,
-                "must be above disturbed_ratio_below",
-            ));
-        }
-        crate::model::check_non_negative("rls.disturbed_clear_s", self.disturbed_clear_s)?;
-        check_positive("rls.remember_every_s", self.remember_every_s)?;
-        Ok(())
-    }
-}
-
-/// The force balance, the flexible mode and the parameters they gave.
-type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams);
 
 /// The two-mass RLS identifier.
 #[derive(Debug, Clone)]
@@ -168,6 +79,8 @@ pub struct Rls {
     band: Option<BandLimit>,
     force: RlsCore<5>,
     mode: RlsCore<3>,
+    /// The long memory's pair (`RlsConfig::long_memory_s`).
+    long: Option<Long>,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
@@ -208,6 +121,10 @@ pub struct Rls {
     /// been open since [s]; trust returns once that is the forgetting's memory (`None`: no
     /// lapse pending).
     regained_s: Option<f64>,
+    /// How long every gate has been open since the last such lapse [s]: the long memory is
+    /// reported only once this is its memory (what it holds was then learnt from data the
+    /// status trusts).
+    clean_s: f64,
 }
 
 /// Averaging window of the slide's travel speed [s] (the EKF's 2 Hz low-pass, about).
@@ -246,6 +163,14 @@ impl Rls {
             forget,
         )
         .with_block(block);
+        let long = cfg.long_memory_s.map(|memory_s| {
+            let forget = (-period_s / memory_s).exp();
+            Long {
+                mode: mode.with_forgetting(forget),
+                trend: Trend::default(),
+                memory_s,
+            }
+        });
         let d = &filtered.design;
         let su = (sq(cfg.noise.scale_resolution_m) / 12.0).sqrt();
         let sa = cfg.noise.acc_noise_m_s2;
@@ -269,6 +194,7 @@ impl Rls {
             band: None,
             force,
             mode,
+            long,
             floor,
             mode_floor,
             residual_ratio: 1.0,
@@ -287,6 +213,7 @@ impl Rls {
             moved: false,
             stuck: false,
             regained_s: None,
+            clean_s: 0.0,
             cfg,
         }
     }
@@ -326,6 +253,7 @@ impl Rls {
         self.moved = false;
         self.stuck = false;
         self.regained_s = None;
+        self.clean_s = 0.0;
     }
 
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
@@ -338,7 +266,7 @@ impl Rls {
                 self.disturbed = true;
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
-                    (self.force, self.mode, self.last_valid) = good;
+                    (self.force, self.mode, self.last_valid, self.long) = good;
                     self.last_good = Some(good);
                     self.older_good = None;
                 }
@@ -458,6 +386,7 @@ impl Identifier for Rls {
         // is open, also while another's is closed. After such a lapse the estimate is not
         // trusted again until every gate has been open for the forgetting's memory.
         if exc.iter().all(|&x| x >= threshold) {
+            self.clean_s += self.period;
             if let Some(t) = &mut self.regained_s {
                 *t += self.period;
                 if *t >= self.cfg.forgetting_time_s {
@@ -466,6 +395,7 @@ impl Identifier for Rls {
             }
         } else if self.stuck {
             self.regained_s = Some(0.0);
+            self.clean_s = 0.0;
         }
         // Wait for the filters to settle (four time constants) before learning.
         if self.samples - self.started_at < (4.0 * self.correlation) as u64 + 1 {
@@ -514,7 +444,11 @@ impl Identifier for Rls {
             self.force.update(&phi, fl.f.d(0));
         }
         if exc[2] >= threshold {
-            self.mode.update(&SVector::from([rel.0, rel.1, 1.0]), a2);
+            let phi = SVector::from([rel.0, rel.1, 1.0]);
+            self.mode.update(&phi, a2);
+            if let Some(long) = &mut self.long {
+                long.mode.update(&phi, a2);
+            }
         }
         let th_f = self.force.theta();
         let th_m = self.mode.theta();
@@ -530,97 +464,23 @@ impl Identifier for Rls {
             }
         }
         self.trend.follow(self.t, logs(&self.last_valid));
+        if let Some(long) = &mut self.long {
+            if let Some(p) = long.params(&self.last_valid) {
+                long.trend.follow(self.t, logs(&p));
+            }
+        }
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0
             && self.residual_ratio < self.cfg.disturbed_ratio_below
             && self.samples.is_multiple_of(every)
         {
-            self.older_good = self
-                .last_good
-                .replace((self.force, self.mode, self.last_valid));
+            self.older_good =
+                self.last_good
+                    .replace((self.force, self.mode, self.last_valid, self.long));
         }
     }
 
     fn estimate(&self) -> Estimate {
         self.estimate_with(true)
-    }
-}
-
-impl Rls {
-    /// The estimate; `mode_watch`: its status says `disturbed` beside a second mode seen
-    /// by the watch (named, or found once and not yet confirmed).
-    fn estimate_with(&self, mode_watch: bool) -> Estimate {
-        let p = self.last_valid;
-        let sf = self.force.std(self.correlation);
-        let sm = self.mode.std(self.correlation);
-        let (wn, m1, m2) = (p.wn(), p.m1(), p.m2());
-        let std_wn = sm[0] / (2.0 * wn);
-        let std_xi = ((sq(sm[1] / (2.0 * wn))) + sq(p.xi() * std_wn / wn)).sqrt();
-        let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
-        // The forgetting's lag behind a moving parameter, about its memory times the rate
-        // of change, added to the statistical σ (relative, on the logarithm).
-        let lag: [f64; 4] =
-            std::array::from_fn(|i| self.trend.rate()[i].abs() * self.cfg.forgetting_time_s);
-        let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
-        let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
-        let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
-        // The floor is for what a travelling axis adds; parked, the statistics hold.
-        let floor = if self.moved {
-            self.cfg.min_rel_std.to_array()
-        } else {
-            [0.0; 4]
-        };
-        let (std_wn, std_xi) = (std_wn.max(floor[0] * wn), std_xi.max(floor[1] * p.xi()));
-        let (std_m1, std_mu) = (std_m1.max(floor[2] * m1), std_mu.max(floor[3] * p.mu()));
-        let std = ParamStd {
-            wn_rad_s: std_wn,
-            xi: std_xi,
-            m1_kg: std_m1,
-            mu: std_mu,
-        };
-        let exc = self.excitations();
-        let threshold = self.cfg.excitation_threshold;
-        let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
-        let rel = [std_wn / wn, std_xi / p.xi(), std_m1 / m1, std_mu / p.mu()];
-        // Below a named second mode the force balance sees the mass above the TCP as heavy
-        // as it is near the first resonance, `1/(1 - (f1/f2)²)` times its static weight
-        // (`docs/model.md` §12.5); how much of the TCP's mass that is, the data do not tell.
-        // The split of the masses (and with it `wn`) can be off by up to
-        // `(f1/f2)² / (1 - (f1/f2)²)` of `mu`: where the stated ±2σ of `mu` does not hold
-        // that, the estimate is not to be trusted (learning goes on).
-        let seen = self.watch.named_hz().or(self.watch.candidate_hz());
-        let beside_mode = mode_watch
-            && seen.is_some_and(|f2| {
-                let r2 = sq(p.resonance_rad_s() / (2.0 * std::f64::consts::PI * f2));
-                r2 >= 1.0 || 2.0 * std_mu < r2 / (1.0 - r2) * p.mu()
-            });
-        // The watch's own check does not wait for the regained excitation (§12.5).
-        let relapsed = mode_watch && self.regained_s.is_some();
-        let status = if self.disturbed || beside_mode {
-            Status::Disturbed
-        } else if min_exc < threshold || relapsed {
-            Status::InsufficientExcitation
-        } else if self.mode.updates() > 0
-            && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
-        {
-            Status::Converged
-        } else {
-            Status::Converging
-        };
-        Estimate {
-            t: self.t,
-            samples: self.samples,
-            status,
-            params: p,
-            std,
-            figures: Figures {
-                nis: self.residual_ratio,
-                excitation: min_exc,
-                excitation_threshold: threshold,
-                tcp_force: false,
-                resets: self.restarts,
-                second_mode_hz: self.watch.named_hz(),
-            },
-        }
     }
 }

@@ -1,0 +1,166 @@
+//! What the two-mass RLS reports: parameters, σ (statistics, the forgetting's lag, the
+//! floor of a travelled slide, the long memory where it holds: `docs/model.md` §8.4) and
+//! status.
+
+use super::{Long, Rls, RlsCore, sq};
+use crate::ident::{Estimate, Figures, ParamStd, Status};
+use crate::model::ModalParams;
+
+impl Long {
+    /// `short` with the `wn` and `xi` of the long memory's regression (none while its
+    /// stiffness is not positive).
+    pub(super) fn params(&self, short: &ModalParams) -> Option<ModalParams> {
+        let m = self.mode.theta();
+        if !(m[0] > 0.0) || self.mode.updates() == 0 {
+            return None;
+        }
+        let wn = m[0].sqrt();
+        ModalParams::new(
+            wn,
+            (m[1] / (2.0 * wn)).clamp(1e-4, 0.99),
+            short.m1(),
+            short.mu(),
+        )
+        .ok()
+    }
+}
+
+/// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
+/// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
+fn prefer_long(
+    (ps, ss): (ModalParams, ParamStd),
+    (pl, sl): (ModalParams, ParamStd),
+) -> (ModalParams, ParamStd) {
+    let agrees = |vs: f64, s_s: f64, vl: f64, s_l: f64| (vl - vs).abs() <= 2.0 * s_s && s_l <= s_s;
+    if !(agrees(ps.wn(), ss.wn_rad_s, pl.wn(), sl.wn_rad_s)
+        && agrees(ps.xi(), ss.xi, pl.xi(), sl.xi))
+    {
+        return (ps, ss);
+    }
+    let std = ParamStd {
+        wn_rad_s: sl.wn_rad_s,
+        xi: sl.xi,
+        ..ss
+    };
+    (pl, std)
+}
+
+impl Rls {
+    /// The σ stated for parameters `p` from regressions `force` and `mode`: their
+    /// statistics, the lag of a memory `memory_s` behind the trend `rate`, and, once the
+    /// slide has travelled, the floor `min_rel_std`.
+    fn stated(
+        &self,
+        p: &ModalParams,
+        force: &RlsCore<5>,
+        mode: &RlsCore<3>,
+        rate: [f64; 4],
+        memory_s: f64,
+    ) -> ParamStd {
+        let sf = force.std(self.correlation);
+        let sm = mode.std(self.correlation);
+        let (wn, m1, m2) = (p.wn(), p.m1(), p.m2());
+        let std_wn = sm[0] / (2.0 * wn);
+        let std_xi = ((sq(sm[1] / (2.0 * wn))) + sq(p.xi() * std_wn / wn)).sqrt();
+        let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
+        // The forgetting's lag behind a moving parameter, about its memory times the rate
+        // of change, added to the statistical σ (relative, on the logarithm).
+        let lag: [f64; 4] = std::array::from_fn(|i| rate[i].abs() * memory_s);
+        let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
+        let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
+        let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
+        // The floor is for what a travelling axis adds; parked, the statistics hold.
+        let floor = if self.moved {
+            self.cfg.min_rel_std.to_array()
+        } else {
+            [0.0; 4]
+        };
+        ParamStd {
+            wn_rad_s: std_wn.max(floor[0] * wn),
+            xi: std_xi.max(floor[1] * p.xi()),
+            m1_kg: std_m1.max(floor[2] * m1),
+            mu: std_mu.max(floor[3] * p.mu()),
+        }
+    }
+
+    /// The estimate; `mode_watch`: its status says `disturbed` beside a second mode seen
+    /// by the watch (named, or found once and not yet confirmed).
+    pub(super) fn estimate_with(&self, mode_watch: bool) -> Estimate {
+        let memory = self.cfg.forgetting_time_s;
+        let short = (
+            self.last_valid,
+            self.stated(
+                &self.last_valid,
+                &self.force,
+                &self.mode,
+                self.trend.rate(),
+                memory,
+            ),
+        );
+        // The long memory on a slide that has not travelled (a travelling slide moves the
+        // resonance with it, back and forth at reversals, faster than the trend tells), once
+        // every gate has been open for its memory.
+        let long = self
+            .long
+            .filter(|l| !self.moved && self.clean_s >= l.memory_s);
+        let (p, std) = match long.and_then(|l| Some((l, l.params(&self.last_valid)?))) {
+            Some((long, pl)) => {
+                let sl = self.stated(
+                    &pl,
+                    &self.force,
+                    &long.mode,
+                    long.trend.rate(),
+                    long.memory_s,
+                );
+                prefer_long(short, (pl, sl))
+            }
+            None => short,
+        };
+        let (wn, m1) = (p.wn(), p.m1());
+        let (std_wn, std_xi, std_m1, std_mu) = (std.wn_rad_s, std.xi, std.m1_kg, std.mu);
+        let exc = self.excitations();
+        let threshold = self.cfg.excitation_threshold;
+        let min_exc = exc.iter().copied().fold(f64::INFINITY, f64::min);
+        let rel = [std_wn / wn, std_xi / p.xi(), std_m1 / m1, std_mu / p.mu()];
+        // Below a named second mode the force balance sees the mass above the TCP as heavy
+        // as it is near the first resonance, `1/(1 - (f1/f2)²)` times its static weight
+        // (`docs/model.md` §12.5); how much of the TCP's mass that is, the data do not tell.
+        // The split of the masses (and with it `wn`) can be off by up to
+        // `(f1/f2)² / (1 - (f1/f2)²)` of `mu`: where the stated ±2σ of `mu` does not hold
+        // that, the estimate is not to be trusted (learning goes on).
+        let seen = self.watch.named_hz().or(self.watch.candidate_hz());
+        let beside_mode = mode_watch
+            && seen.is_some_and(|f2| {
+                let r2 = sq(p.resonance_rad_s() / (2.0 * std::f64::consts::PI * f2));
+                r2 >= 1.0 || 2.0 * std_mu < r2 / (1.0 - r2) * p.mu()
+            });
+        // The watch's own check does not wait for the regained excitation (§12.5).
+        let relapsed = mode_watch && self.regained_s.is_some();
+        let status = if self.disturbed || beside_mode {
+            Status::Disturbed
+        } else if min_exc < threshold || relapsed {
+            Status::InsufficientExcitation
+        } else if self.mode.updates() > 0
+            && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+        {
+            Status::Converged
+        } else {
+            Status::Converging
+        };
+        Estimate {
+            t: self.t,
+            samples: self.samples,
+            status,
+            params: p,
+            std,
+            figures: Figures {
+                nis: self.residual_ratio,
+                excitation: min_exc,
+                excitation_threshold: threshold,
+                tcp_force: false,
+                resets: self.restarts,
+                second_mode_hz: self.watch.named_hz(),
+            },
+        }
+    }
+}
