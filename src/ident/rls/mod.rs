@@ -446,7 +446,8 @@ impl Identifier for Rls {
         if exc[2] >= threshold {
             let phi = SVector::from([rel.0, rel.1, 1.0]);
             self.mode.update(&phi, a2);
-            if let Some(long) = &mut self.long {
+            // Reported only on a slide that has not travelled: not stepped once it has.
+            if let Some(long) = self.long.as_mut().filter(|_| !self.moved) {
                 long.mode.update(&phi, a2);
             }
         }
