@@ -22,6 +22,8 @@ pub struct SvfDesign {
     H1: Vector4<f64>,
     /// Standard deviation of each output for unit white noise at the input.
     noise_gain: [f64; 4],
+    /// The outputs' covariance for unit white noise at the input.
+    noise_cov: Matrix4<f64>,
 }
 
 impl SvfDesign {
@@ -41,19 +43,18 @@ impl SvfDesign {
         // summed until it has died out.
         let mut z = H1;
         let mut first = Some(G * z + H0 - H1);
-        let mut energy = [0.0; 4];
+        let mut cov = Matrix4::zeros();
         let n = ((20.0 / (l * T)).ceil() as usize).clamp(100, 1_000_000);
         for _ in 0..n {
-            for i in 0..4 {
-                energy[i] += z[i] * z[i];
-            }
+            cov += z * z.transpose();
             z = first.take().unwrap_or(G * z);
         }
         Self {
             G,
             H0,
             H1,
-            noise_gain: energy.map(f64::sqrt),
+            noise_gain: std::array::from_fn(|i| cov[(i, i)].sqrt()),
+            noise_cov: cov,
         }
     }
 
@@ -61,6 +62,12 @@ impl SvfDesign {
     /// unit standard deviation per sample at the input.
     pub fn noise_gain(&self, k: usize) -> f64 {
         self.noise_gain[k]
+    }
+
+    /// The covariance of derivatives `i` and `j` of the output for white noise of unit
+    /// standard deviation per sample at the input (`noise_gain(k)²` on the diagonal).
+    pub fn noise_cov(&self, i: usize, j: usize) -> f64 {
+        self.noise_cov[(i, j)]
     }
 }
 
@@ -128,6 +135,54 @@ mod tests {
         }
         for (order, e) in worst.iter().enumerate() {
             assert!(*e < 1e-4, "derivative {order}: relative error {e}");
+        }
+    }
+
+    /// The noise covariance against a simulation of seeded white noise through the filter,
+    /// and against what holds for any stationary signal, `E[x'' x] = -E[x'²]` (integration
+    /// by parts), the identity behind the RLS's errors-in-variables correction.
+    #[test]
+    fn the_noise_covariance_matches_white_noise_through_the_filter() {
+        use rand::{RngExt, SeedableRng};
+        let (lambda, t) = (2.0 * std::f64::consts::PI * 150.0, 1e-3);
+        let d = SvfDesign::new(lambda, t);
+        for k in 0..4 {
+            assert!((d.noise_cov(k, k).sqrt() - d.noise_gain(k)).abs() <= 1e-12 * d.noise_gain(k));
+        }
+        let rel = |a: f64, b: f64| (a - b).abs() / (d.noise_cov(0, 0) * d.noise_cov(2, 2)).sqrt();
+        assert!(
+            rel(d.noise_cov(2, 0), -d.noise_cov(1, 1)) < 0.02,
+            "E[x'' x] {} against -E[x'^2] {}",
+            d.noise_cov(2, 0),
+            -d.noise_cov(1, 1)
+        );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut f = Svf::default();
+        f.start(0.0);
+        let n = 400_000;
+        let mut sum = [[0.0; 4]; 4];
+        for i in 0..n + 1000 {
+            // Uniform on ±√3: unit variance.
+            let x: f64 = (rng.random_range(0.0..1.0) - 0.5) * 12f64.sqrt();
+            f.step(&d, x);
+            if i >= 1000 {
+                for a in 0..4 {
+                    for b in 0..4 {
+                        sum[a][b] += f.d(a) * f.d(b);
+                    }
+                }
+            }
+        }
+        for a in 0..4 {
+            for b in 0..4 {
+                let measured = sum[a][b] / n as f64;
+                let scale = (d.noise_cov(a, a) * d.noise_cov(b, b)).sqrt();
+                assert!(
+                    (measured - d.noise_cov(a, b)).abs() < 0.03 * scale,
+                    "({a}, {b}): simulated {measured:.4e}, computed {:.4e}",
+                    d.noise_cov(a, b)
+                );
+            }
         }
     }
 }

@@ -81,6 +81,12 @@ pub struct Rls {
     mode: RlsCore<3>,
     /// The long memory's pair (`RlsConfig::long_memory_s`).
     long: Option<Long>,
+    /// The flexible mode's regressors' second moments `E[φ φᵀ]` over its updates (the
+    /// short memory), and what the sensors' white noise puts into them (`E[φn φnᵀ]`) and
+    /// into their products with the output (`E[φn yn]`): the errors-in-variables bias of
+    /// least squares, taken out of what is reported (`docs/model.md` §8.4).
+    mode_moments: SMatrix<f64, 3, 3>,
+    mode_noise: (SMatrix<f64, 3, 3>, SVector<f64, 3>),
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
@@ -183,6 +189,17 @@ impl Rls {
             (sq(su * d.noise_gain(3)) + sq(sa * d.noise_gain(1))).sqrt(),
             sa * d.noise_gain(2),
         ];
+        // The flexible mode's regressors `[rel.0, rel.1, 1]` and output `a2` (`update`):
+        // derivatives 2, 3 of the filtered scale less derivatives 0, 1 of the filtered
+        // acceleration, and derivative 2 of the latter; scale noise q, accelerometer noise n.
+        let (qq, nn) = (sq(su), sq(sa));
+        let c = |i: usize, j: usize| d.noise_cov(i, j);
+        let mut rnn = SMatrix::<f64, 3, 3>::zeros();
+        rnn[(0, 0)] = qq * c(2, 2) + nn * c(0, 0);
+        rnn[(1, 1)] = qq * c(3, 3) + nn * c(1, 1);
+        rnn[(0, 1)] = qq * c(2, 3) + nn * c(0, 1);
+        rnn[(1, 0)] = rnn[(0, 1)];
+        let cross = SVector::from([-nn * c(2, 0), -nn * c(2, 1), 0.0]);
         Self {
             period: period_s,
             correlation: 1.0 / (lambda_svf * period_s),
@@ -195,6 +212,8 @@ impl Rls {
             force,
             mode,
             long,
+            mode_moments: SMatrix::zeros(),
+            mode_noise: (rnn, cross),
             floor,
             mode_floor,
             residual_ratio: 1.0,
@@ -298,6 +317,26 @@ impl Rls {
         let th = self.mode.theta();
         (sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]))
             .max(f64::MIN_POSITIVE)
+    }
+
+    /// The flexible mode's estimate `θ` with the errors-in-variables bias taken out:
+    /// least squares solves `M θ = E[φ y]` with `M = E[φ φᵀ]`, and with the sensors' noise
+    /// in both `E[φ y] = (M - Rnn) θ* + c`, so `θ* = (M - Rnn)⁻¹ (M θ - c)`. `θ` as it is
+    /// where `M - Rnn` is not clearly positive definite (too little excitation to tell).
+    pub(super) fn compensated(&self, th: SVector<f64, 3>) -> SVector<f64, 3> {
+        if self.band.is_some() {
+            // Below a second mode the noise is no longer white through the band limit.
+            return th;
+        }
+        let (rnn, cross) = &self.mode_noise;
+        let m = self.mode_moments;
+        let clean = m - rnn;
+        match nalgebra::Cholesky::new(clean) {
+            Some(ch) if (0..2).all(|i| clean[(i, i)] > 0.5 * m[(i, i)]) => {
+                ch.solve(&(m * th - cross))
+            }
+            _ => th,
+        }
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -446,13 +485,16 @@ impl Identifier for Rls {
         if exc[2] >= threshold {
             let phi = SVector::from([rel.0, rel.1, 1.0]);
             self.mode.update(&phi, a2);
+            let w = (self.period / self.cfg.forgetting_time_s)
+                .max(1.0 / self.mode.updates().max(1) as f64);
+            self.mode_moments += (phi * phi.transpose() - self.mode_moments) * w;
             // Reported only on a slide that has not travelled: not stepped once it has.
             if let Some(long) = self.long.as_mut().filter(|_| !self.moved) {
                 long.mode.update(&phi, a2);
             }
         }
         let th_f = self.force.theta();
-        let th_m = self.mode.theta();
+        let th_m = self.compensated(self.mode.theta());
         if th_m[0] > 0.0 {
             let wn = th_m[0].sqrt();
             if let Ok(p) = ModalParams::new(
@@ -465,10 +507,12 @@ impl Identifier for Rls {
             }
         }
         self.trend.follow(self.t, logs(&self.last_valid));
-        if let Some(long) = &mut self.long {
-            if let Some(p) = long.params(&self.last_valid) {
-                long.trend.follow(self.t, logs(&p));
-            }
+        let long_params = self
+            .long
+            .filter(|_| !self.moved)
+            .and_then(|l| l.params(&self.last_valid, self));
+        if let (Some(long), Some(p)) = (&mut self.long, long_params) {
+            long.trend.follow(self.t, logs(&p));
         }
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0

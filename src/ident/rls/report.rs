@@ -9,8 +9,8 @@ use crate::model::ModalParams;
 impl Long {
     /// `short` with the `wn` and `xi` of the long memory's regression (none while its
     /// stiffness is not positive).
-    pub(super) fn params(&self, short: &ModalParams) -> Option<ModalParams> {
-        let m = self.mode.theta();
+    pub(super) fn params(&self, short: &ModalParams, rls: &Rls) -> Option<ModalParams> {
+        let m = rls.compensated(self.mode.theta());
         if !(m[0] > 0.0) || self.mode.updates() == 0 {
             return None;
         }
@@ -103,7 +103,7 @@ impl Rls {
         let long = self
             .long
             .filter(|l| !self.moved && self.clean_s >= l.memory_s);
-        let (p, std) = match long.and_then(|l| Some((l, l.params(&self.last_valid)?))) {
+        let (p, std) = match long.and_then(|l| Some((l, l.params(&self.last_valid, self)?))) {
             Some((long, pl)) => {
                 let sl = self.stated(
                     &pl,
