@@ -563,7 +563,7 @@ fn the_scenarios_hold_their_floors_over_seeds() {
     // §8.4), over 20 seeds: parked_prbs RLS 0.92 8.64 0.50 1.05 (was 2.37 23.3); slow_drive
     // RLS wn 3.77 -> 2.03, xi 55.4 -> 25.5 (not yet issue 13's 0.5 and 10); dropouts RLS
     // wn 2.45 -> 1.09. With the flexible mode's errors-in-variables bias taken out
-    // (§8.4): parked_prbs RLS wn 0.64, slow_drive RLS 1.01 26.9 10.6 6.63 (M1, mu: one seed
+    // (§8.4): parked_prbs RLS wn 0.68, slow_drive RLS 1.09 27.0 10.6 6.63 (M1, mu: one seed
     // that the PRBS never excites, `insufficient_excitation`; not yet issue 13's floors).
     let floors: [(&str, usize, [f64; 4]); 8] = [
         ("parked_prbs", 0, [0.01, 0.025, 0.0025, 0.013]),

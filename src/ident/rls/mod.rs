@@ -22,6 +22,7 @@
 #![allow(non_snake_case)]
 
 mod config;
+mod eiv;
 mod filtered;
 mod least_squares;
 mod report;
@@ -38,6 +39,7 @@ use super::trend::Trend;
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
+use eiv::{Eiv, Noise};
 use filtered::Filtered;
 use nalgebra::{SMatrix, SVector};
 
@@ -49,15 +51,17 @@ pub const MAX_BRIDGED_SAMPLES: usize = 20;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 
-/// The force balance, the flexible mode and the parameters they gave; the long memory's
-/// pair.
-type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams, Option<Long>);
+/// The force balance, the flexible mode and the parameters they gave; the long memory;
+/// the flexible mode's moments.
+type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams, Option<Long>, Eiv);
 
-/// The flexible mode's regression with the longer memory, and its own trend (its lag).
+/// The flexible mode's regression with the longer memory, its own trend (its lag) and its
+/// own moments (the correction of its estimate, `eiv.rs`).
 #[derive(Debug, Clone, Copy)]
 struct Long {
     mode: RlsCore<3>,
     trend: Trend,
+    eiv: Eiv,
     memory_s: f64,
 }
 
@@ -81,12 +85,10 @@ pub struct Rls {
     mode: RlsCore<3>,
     /// The long memory's pair (`RlsConfig::long_memory_s`).
     long: Option<Long>,
-    /// The flexible mode's regressors' second moments `E[φ φᵀ]` over its updates (the
-    /// short memory), and what the sensors' white noise puts into them (`E[φn φnᵀ]`) and
-    /// into their products with the output (`E[φn yn]`): the errors-in-variables bias of
-    /// least squares, taken out of what is reported (`docs/model.md` §8.4).
-    mode_moments: SMatrix<f64, 3, 3>,
-    mode_noise: (SMatrix<f64, 3, 3>, SVector<f64, 3>),
+    /// The flexible mode's moments and their errors-in-variables correction (`eiv.rs`),
+    /// and what the sensors' white noise puts into the moments (`Rnn`, `c`).
+    eiv: Eiv,
+    mode_noise: Noise,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
@@ -127,9 +129,9 @@ pub struct Rls {
     /// been open since [s]; trust returns once that is the forgetting's memory (`None`: no
     /// lapse pending).
     regained_s: Option<f64>,
-    /// How long every gate has been open since the last such lapse [s]: the long memory is
-    /// reported only once this is its memory (what it holds was then learnt from data the
-    /// status trusts).
+    /// How long the RLS has learnt with every gate open since the long memory was last set
+    /// back (a lapse while stuck, a disturbance, a restart, a named second mode) [s]: the
+    /// long memory is reported only once this is its memory.
     clean_s: f64,
 }
 
@@ -174,6 +176,7 @@ impl Rls {
             Long {
                 mode: mode.with_forgetting(forget),
                 trend: Trend::default(),
+                eiv: Eiv::new(memory_s),
                 memory_s,
             }
         });
@@ -212,7 +215,7 @@ impl Rls {
             force,
             mode,
             long,
-            mode_moments: SMatrix::zeros(),
+            eiv: Eiv::new(cfg.forgetting_time_s),
             mode_noise: (rnn, cross),
             floor,
             mode_floor,
@@ -272,7 +275,7 @@ impl Rls {
         self.moved = false;
         self.stuck = false;
         self.regained_s = None;
-        self.clean_s = 0.0;
+        self.reseed_long();
     }
 
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
@@ -285,7 +288,7 @@ impl Rls {
                 self.disturbed = true;
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
-                    (self.force, self.mode, self.last_valid, self.long) = good;
+                    (self.force, self.mode, self.last_valid, self.long, self.eiv) = good;
                     self.last_good = Some(good);
                     self.older_good = None;
                 }
@@ -319,24 +322,31 @@ impl Rls {
             .max(f64::MIN_POSITIVE)
     }
 
-    /// The flexible mode's estimate `θ` with the errors-in-variables bias taken out:
-    /// least squares solves `M θ = E[φ y]` with `M = E[φ φᵀ]`, and with the sensors' noise
-    /// in both `E[φ y] = (M - Rnn) θ* + c`, so `θ* = (M - Rnn)⁻¹ (M θ - c)`. `θ` as it is
-    /// where `M - Rnn` is not clearly positive definite (too little excitation to tell).
-    pub(super) fn compensated(&self, th: SVector<f64, 3>) -> SVector<f64, 3> {
+    /// The flexible mode's estimate `θ` with the errors-in-variables bias taken out by the
+    /// moments `eiv` of its regression, and the factor that widens its σ (`eiv.rs`); as it
+    /// is below a second mode (the band limit colours the noise).
+    fn corrected(&self, th: SVector<f64, 3>, eiv: &Eiv) -> (SVector<f64, 3>, f64) {
         if self.band.is_some() {
-            // Below a second mode the noise is no longer white through the band limit.
-            return th;
+            (th, 1.0)
+        } else {
+            eiv.apply(th)
         }
-        let (rnn, cross) = &self.mode_noise;
-        let m = self.mode_moments;
-        let clean = m - rnn;
-        match nalgebra::Cholesky::new(clean) {
-            Some(ch) if (0..2).all(|i| clean[(i, i)] > 0.5 * m[(i, i)]) => {
-                ch.solve(&(m * th - cross))
-            }
-            _ => th,
+    }
+
+    /// The long memory started again from the short one, with nothing learnt before this
+    /// (after a restart of the filters, a named second mode): it is reported only once it
+    /// holds a memory's worth of new data.
+    fn reseed_long(&mut self) {
+        let (mode, period) = (self.mode, self.period);
+        if let Some(long) = &mut self.long {
+            *long = Long {
+                mode: mode.with_forgetting((-period / long.memory_s).exp()),
+                trend: Trend::default(),
+                eiv: Eiv::new(long.memory_s),
+                memory_s: long.memory_s,
+            };
         }
+        self.clean_s = 0.0;
     }
 
     /// The covariances of both regressions (scaled units; for checks).
@@ -372,6 +382,9 @@ impl Identifier for Rls {
                 self.watch.skip();
             } else if let Some(hz) = self.watch.check(&e.params) {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
+                // Below the mode the regressors change: new moments, a new long memory.
+                self.eiv = Eiv::new(self.cfg.forgetting_time_s);
+                self.reseed_long();
                 self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));
                 self.filtered.restart();
                 self.power = [0.0; 3];
@@ -425,7 +438,6 @@ impl Identifier for Rls {
         // is open, also while another's is closed. After such a lapse the estimate is not
         // trusted again until every gate has been open for the forgetting's memory.
         if exc.iter().all(|&x| x >= threshold) {
-            self.clean_s += self.period;
             if let Some(t) = &mut self.regained_s {
                 *t += self.period;
                 if *t >= self.cfg.forgetting_time_s {
@@ -434,7 +446,6 @@ impl Identifier for Rls {
             }
         } else if self.stuck {
             self.regained_s = Some(0.0);
-            self.clean_s = 0.0;
         }
         // Wait for the filters to settle (four time constants) before learning.
         if self.samples - self.started_at < (4.0 * self.correlation) as u64 + 1 {
@@ -460,6 +471,7 @@ impl Identifier for Rls {
             self.watch_disturbance();
         }
         if self.disturbed {
+            self.clean_s = 0.0;
             return;
         }
         // Once the slide has travelled, the force balance waits while it is slow by its
@@ -484,17 +496,33 @@ impl Identifier for Rls {
         }
         if exc[2] >= threshold {
             let phi = SVector::from([rel.0, rel.1, 1.0]);
+            let before = self.mode.updates();
             self.mode.update(&phi, a2);
-            let w = (self.period / self.cfg.forgetting_time_s)
-                .max(1.0 / self.mode.updates().max(1) as f64);
-            self.mode_moments += (phi * phi.transpose() - self.mode_moments) * w;
+            if self.mode.updates() > before {
+                self.eiv
+                    .step(&phi, self.mode.updates(), self.period, &self.mode_noise);
+            }
             // Reported only on a slide that has not travelled: not stepped once it has.
             if let Some(long) = self.long.as_mut().filter(|_| !self.moved) {
+                let before = long.mode.updates();
                 long.mode.update(&phi, a2);
+                if long.mode.updates() > before {
+                    long.eiv
+                        .step(&phi, long.mode.updates(), self.period, &self.mode_noise);
+                }
             }
         }
+        // The long memory's clock: time learning with every gate open. A lapse while stuck
+        // (the micro-motion's marginal data), a disturbance, a restart and a named second
+        // mode set it back; a plain lapse of the excitation does not (neither memory learns
+        // from it, and both hold what they had).
+        if stuck && exc.iter().any(|&x| x < threshold) {
+            self.clean_s = 0.0;
+        } else if exc.iter().all(|&x| x >= threshold) {
+            self.clean_s += self.period;
+        }
         let th_f = self.force.theta();
-        let th_m = self.compensated(self.mode.theta());
+        let th_m = self.corrected(self.mode.theta(), &self.eiv).0;
         if th_m[0] > 0.0 {
             let wn = th_m[0].sqrt();
             if let Ok(p) = ModalParams::new(
@@ -519,9 +547,13 @@ impl Identifier for Rls {
             && self.residual_ratio < self.cfg.disturbed_ratio_below
             && self.samples.is_multiple_of(every)
         {
-            self.older_good =
-                self.last_good
-                    .replace((self.force, self.mode, self.last_valid, self.long));
+            self.older_good = self.last_good.replace((
+                self.force,
+                self.mode,
+                self.last_valid,
+                self.long,
+                self.eiv,
+            ));
         }
     }
 

@@ -2,7 +2,7 @@
 //! floor of a travelled slide, the long memory where it holds: `docs/model.md` §8.4) and
 //! status.
 
-use super::{Long, Rls, RlsCore, sq};
+use super::{Eiv, Long, Rls, RlsCore, sq};
 use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
 
@@ -10,7 +10,7 @@ impl Long {
     /// `short` with the `wn` and `xi` of the long memory's regression (none while its
     /// stiffness is not positive).
     pub(super) fn params(&self, short: &ModalParams, rls: &Rls) -> Option<ModalParams> {
-        let m = rls.compensated(self.mode.theta());
+        let m = rls.corrected(self.mode.theta(), &self.eiv).0;
         if !(m[0] > 0.0) || self.mode.updates() == 0 {
             return None;
         }
@@ -27,6 +27,8 @@ impl Long {
 
 /// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
 /// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
+/// The two estimates share data, so agreeing says little of the long one's error: its σ is
+/// at least half their difference.
 fn prefer_long(
     (ps, ss): (ModalParams, ParamStd),
     (pl, sl): (ModalParams, ParamStd),
@@ -38,30 +40,37 @@ fn prefer_long(
         return (ps, ss);
     }
     let std = ParamStd {
-        wn_rad_s: sl.wn_rad_s,
-        xi: sl.xi,
+        wn_rad_s: sl.wn_rad_s.max(0.5 * (pl.wn() - ps.wn()).abs()),
+        xi: sl.xi.max(0.5 * (pl.xi() - ps.xi()).abs()),
         ..ss
     };
     (pl, std)
 }
 
 impl Rls {
-    /// The σ stated for parameters `p` from regressions `force` and `mode`: their
-    /// statistics, the lag of a memory `memory_s` behind the trend `rate`, and, once the
-    /// slide has travelled, the floor `min_rel_std`.
+    /// The σ stated for parameters `p` from regressions `force` and `mode` (`mode`'s
+    /// estimate corrected with the moments `eiv`): their statistics, widened by the
+    /// correction, with a third of the correction itself for the sensor figure it rests on;
+    /// the lag of a memory `memory_s` behind the trend `rate`; and, once the slide has
+    /// travelled, the floor `min_rel_std`.
     fn stated(
         &self,
         p: &ModalParams,
         force: &RlsCore<5>,
-        mode: &RlsCore<3>,
+        (mode, eiv): (&RlsCore<3>, &Eiv),
         rate: [f64; 4],
         memory_s: f64,
     ) -> ParamStd {
         let sf = force.std(self.correlation);
         let sm = mode.std(self.correlation);
         let (wn, m1, m2) = (p.wn(), p.m1(), p.m2());
-        let std_wn = sm[0] / (2.0 * wn);
-        let std_xi = ((sq(sm[1] / (2.0 * wn))) + sq(p.xi() * std_wn / wn)).sqrt();
+        let raw = mode.theta();
+        let widen = self.corrected(raw, eiv).1;
+        let wn_raw = if raw[0] > 0.0 { raw[0].sqrt() } else { wn };
+        let xi_raw = raw[1] / (2.0 * wn_raw);
+        let std_wn = (widen * sm[0] / (2.0 * wn)).hypot((wn - wn_raw) / 3.0);
+        let std_xi = (widen * (sq(sm[1] / (2.0 * wn)) + sq(p.xi() * std_wn / wn)).sqrt())
+            .hypot((p.xi() - xi_raw) / 3.0);
         let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
         // The forgetting's lag behind a moving parameter, about its memory times the rate
         // of change, added to the statistical σ (relative, on the logarithm).
@@ -92,7 +101,7 @@ impl Rls {
             self.stated(
                 &self.last_valid,
                 &self.force,
-                &self.mode,
+                (&self.mode, &self.eiv),
                 self.trend.rate(),
                 memory,
             ),
@@ -108,7 +117,7 @@ impl Rls {
                 let sl = self.stated(
                     &pl,
                     &self.force,
-                    &long.mode,
+                    (&long.mode, &long.eiv),
                     long.trend.rate(),
                     long.memory_s,
                 );
