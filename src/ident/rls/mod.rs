@@ -18,7 +18,8 @@
 //!
 //! This file is the two-mass RLS's state, its update and its gates; what it reports (σ,
 //! the long memory's choice, status) is in `report.rs`, its settings in `config.rs`, the
-//! least squares, the filters and the rigid fit in their own files.
+//! flexible mode's errors-in-variables correction in `eiv.rs`, the least squares, the
+//! filters and the rigid fit in their own files.
 #![allow(non_snake_case)]
 
 mod config;
