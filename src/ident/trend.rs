@@ -34,6 +34,12 @@ impl Trend {
         }
     }
 
+    /// Whether [`Self::follow`] at time `t` would take a point (callers that must compute
+    /// the logarithms first can skip the other samples).
+    pub fn due(&self, t: f64) -> bool {
+        self.from.is_none_or(|(t0, _)| t - t0 >= TREND_STEP_S)
+    }
+
     /// The rates of change of the logarithms [1/s].
     pub fn rate(&self) -> [f64; 4] {
         self.rate

@@ -10,11 +10,11 @@ pub struct RlsConfig {
     pub initial: ModalParams,
     /// Memory of the forgetting, `T / (1 - λ)` [s].
     pub forgetting_time_s: f64,
-    /// Memory of a second pair of regressions on the same data [s] (absent: none). Where
-    /// the parameters hold still, it states a σ about `sqrt(long / short)` times smaller;
-    /// it is reported only where it agrees with the short memory's estimate within that
-    /// one's ±2σ and its σ, the lag behind its own trend included, is the smaller
-    /// (`docs/model.md` §8.4).
+    /// Memory of a second flexible-mode regression on the same data [s] (absent: none).
+    /// Where the parameters hold still it states a σ about `sqrt(long / short)` times
+    /// smaller; its `wn` and `xi` are reported only on a slide that has not travelled, where
+    /// they agree with the short memory's within that one's ±2σ and their σ, the lag behind
+    /// its own trend included, is the smaller (`docs/model.md` §8.4).
     pub long_memory_s: Option<f64>,
     /// Corner of the state-variable filter [Hz] (absent: three times the initial
     /// resonance, at least 50 Hz).

@@ -66,6 +66,35 @@ struct Long {
     memory_s: f64,
 }
 
+impl Long {
+    /// A long memory of `memory_s` started from the short memory's regression `mode`, with
+    /// nothing learnt of its own yet.
+    fn from_short(mode: RlsCore<3>, period: f64, memory_s: f64) -> Self {
+        Self {
+            mode: mode.with_forgetting((-period / memory_s).exp()),
+            trend: Trend::default(),
+            eiv: Eiv::new(memory_s),
+            memory_s,
+        }
+    }
+}
+
+/// One update of a flexible-mode regression and, where it was applied, of its moments.
+fn learn_mode(
+    core: &mut RlsCore<3>,
+    eiv: &mut Eiv,
+    phi: &SVector<f64, 3>,
+    y: f64,
+    period: f64,
+    noise: &Noise,
+) {
+    let before = core.updates();
+    core.update(phi, y);
+    if core.updates() > before {
+        eiv.step(phi, core.updates(), period, noise);
+    }
+}
+
 /// The two-mass RLS identifier.
 #[derive(Debug, Clone)]
 pub struct Rls {
@@ -172,15 +201,9 @@ impl Rls {
             forget,
         )
         .with_block(block);
-        let long = cfg.long_memory_s.map(|memory_s| {
-            let forget = (-period_s / memory_s).exp();
-            Long {
-                mode: mode.with_forgetting(forget),
-                trend: Trend::default(),
-                eiv: Eiv::new(memory_s),
-                memory_s,
-            }
-        });
+        let long = cfg
+            .long_memory_s
+            .map(|memory_s| Long::from_short(mode, period_s, memory_s));
         let d = &filtered.design;
         let su = (sq(cfg.noise.scale_resolution_m) / 12.0).sqrt();
         let sa = cfg.noise.acc_noise_m_s2;
@@ -338,14 +361,8 @@ impl Rls {
     /// (after a restart of the filters, a named second mode): it is reported only once it
     /// holds a memory's worth of new data.
     fn reseed_long(&mut self) {
-        let (mode, period) = (self.mode, self.period);
         if let Some(long) = &mut self.long {
-            *long = Long {
-                mode: mode.with_forgetting((-period / long.memory_s).exp()),
-                trend: Trend::default(),
-                eiv: Eiv::new(long.memory_s),
-                memory_s: long.memory_s,
-            };
+            *long = Long::from_short(self.mode, self.period, long.memory_s);
         }
         self.clean_s = 0.0;
     }
@@ -497,20 +514,11 @@ impl Identifier for Rls {
         }
         if exc[2] >= threshold {
             let phi = SVector::from([rel.0, rel.1, 1.0]);
-            let before = self.mode.updates();
-            self.mode.update(&phi, a2);
-            if self.mode.updates() > before {
-                self.eiv
-                    .step(&phi, self.mode.updates(), self.period, &self.mode_noise);
-            }
+            let (period, noise) = (self.period, &self.mode_noise);
+            learn_mode(&mut self.mode, &mut self.eiv, &phi, a2, period, noise);
             // Reported only on a slide that has not travelled: not stepped once it has.
             if let Some(long) = self.long.as_mut().filter(|_| !self.moved) {
-                let before = long.mode.updates();
-                long.mode.update(&phi, a2);
-                if long.mode.updates() > before {
-                    long.eiv
-                        .step(&phi, long.mode.updates(), self.period, &self.mode_noise);
-                }
+                learn_mode(&mut long.mode, &mut long.eiv, &phi, a2, period, noise);
             }
         }
         // The long memory's clock: time learning with every gate open. A lapse while stuck
@@ -536,9 +544,10 @@ impl Identifier for Rls {
             }
         }
         self.trend.follow(self.t, logs(&self.last_valid));
+        // The long memory's parameters only where its trend takes a point (every 0.1 s).
         let long_params = self
             .long
-            .filter(|_| !self.moved)
+            .filter(|l| !self.moved && l.trend.due(self.t))
             .and_then(|l| l.params(&self.last_valid, self));
         if let (Some(long), Some(p)) = (&mut self.long, long_params) {
             long.trend.follow(self.t, logs(&p));
