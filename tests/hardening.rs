@@ -429,7 +429,9 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
     let samples = Arc::new(traverse(150.0));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut acked_all: Vec<u64> = vec![];
-    let mut resumed = 0;
+    // Rounds that came back at or past an acknowledged snapshot, and rounds whose ingest
+    // was acknowledged beyond every snapshot before it.
+    let (mut resumed, mut progressed) = (0, 0);
     for round in 0..kills {
         let (mut child, base) = spawn_binary(&db, &[]);
         if round == 0 {
@@ -441,7 +443,9 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
             start >= acked_all.last().copied().unwrap_or(0),
             "round {round}: {start} < {acked_all:?}"
         );
-        if round > 0 {
+        // Resumed: came back at or past an acknowledged snapshot, not from scratch.
+        let last_ack = acked_all.last().copied().unwrap_or(0);
+        if last_ack > 0 && start >= last_ack {
             resumed += 1;
         }
         let (feeder_base, feeder_samples) = (base.clone(), samples.clone());
@@ -500,8 +504,13 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
                 "round {round}: acknowledged snapshot {s} missing from {stored:?}"
             );
         }
+        let before = acked_all.last().copied().unwrap_or(0);
+        if acked.iter().any(|&s| s > before) {
+            progressed += 1;
+        }
         acked_all.extend(acked.iter().filter(|&&s| s > 0));
         acked_all.sort();
+        acked_all.dedup();
     }
     // One last start: the estimates resume and take more samples.
     let (mut child, base) = spawn_binary(&db, &[]);
@@ -523,13 +532,21 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
     child.kill().unwrap();
     child.wait().unwrap();
     println!(
-        "SIGKILL during ingestion {kills} times: {} acknowledged snapshots all found after each restart; resumed {resumed} times, ended at {n} samples",
+        "SIGKILL during ingestion {kills} times: {} distinct acknowledged snapshots all found after each restart; {progressed} rounds acknowledged a new snapshot, {resumed} resumed at or past one, ended at {n} samples",
         acked_all.len()
     );
+    // The kill falls 30-300 ms into each round's ingest: most rounds get a new snapshot
+    // acknowledged before it, and every round after one that did resumes from it. Without
+    // both the test would say nothing.
     assert!(
-        acked_all.len() >= kills / 2,
-        "too few acknowledgements to mean anything: {acked_all:?}"
+        progressed * 4 >= kills * 3,
+        "only {progressed} of {kills} rounds acknowledged a new snapshot: {acked_all:?}"
     );
+    assert!(
+        resumed + 1 >= progressed,
+        "only {resumed} rounds resumed from an acknowledged snapshot, {progressed} acknowledged one"
+    );
+    assert!(n >= *acked_all.last().unwrap(), "ended at {n} samples");
 }
 
 fn peak_rss_kb(pid: u32) -> u64 {

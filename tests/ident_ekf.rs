@@ -36,81 +36,174 @@ fn feed(ekf: &mut Ekf, records: &[Record]) -> Estimate {
     ekf.estimate()
 }
 
-#[test]
-fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s() {
-    let s = Scenario {
-        duration_s: 3.0,
-        ..builtin::by_name("parked_prbs").unwrap()
-    };
-    let records = run(&s);
-    let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
-    let e = feed(&mut ekf, &records);
-    let err = rel_errors(&e, records.last().unwrap());
-    println!(
-        "EKF parked_prbs at 3 s: wn {:+.3} %, xi {:+.2} %, M1 {:+.3} %, mu {:+.3} % ({:?})",
-        100.0 * err[0],
-        100.0 * err[1],
-        100.0 * err[2],
-        100.0 * err[3],
-        e.status
-    );
-    for (i, floor) in [0.003, 0.05, 0.01, 0.02].iter().enumerate() {
-        assert!(
-            err[i].abs() <= *floor,
-            "parameter {i}: {} > {floor}",
-            err[i]
-        );
-    }
+/// How many random draws each sweep runs: `FLEXID_SEEDS` (default 8, CI; the figures in
+/// `BENCHMARKS.md` are for 20).
+fn seeds() -> u64 {
+    std::env::var("FLEXID_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(8)
 }
 
-#[test]
-fn xi_is_not_biased_by_the_discretisation() {
-    // Quiet sensors and a long run: what is left is the filter's own bias. Forward Euler
-    // with held inputs is off by some 20 % here (docs/model.md §7.2).
-    let mut s = builtin::by_name("parked_prbs").unwrap();
-    s.sensors.acc_noise_m_s2 = 0.01;
-    s.sensors.force_noise_n = 0.1;
+/// One run's end: the relative errors, the errors over the stated σ and the status.
+struct End {
+    err: [f64; 4],
+    z: [f64; 4],
+    status: Status,
+}
+
+/// `parked_prbs` drawn with seed `seed` (plant, excitation level, noise), cut to
+/// `duration_s`, `sensors` applied to the scenario and the EKF alike; the EKF from 30 % off.
+fn parked_end(seed: u64, duration_s: f64, sensors: Option<(f64, f64)>) -> End {
+    let mut s = builtin::draw("parked_prbs", seed).unwrap();
+    s.duration_s = duration_s;
+    let mut cfg_noise = None;
+    if let Some((acc, force)) = sensors {
+        s.sensors.acc_noise_m_s2 = acc;
+        s.sensors.force_noise_n = force;
+        cfg_noise = Some((acc, force));
+    }
     let records = run(&s);
     let mut cfg = EkfConfig::new(off_by_30_percent(&records[0]));
-    cfg.noise.acc_noise_m_s2 = 0.01;
-    cfg.noise.force_noise_n = 0.1;
+    if let Some((acc, force)) = cfg_noise {
+        cfg.noise.acc_noise_m_s2 = acc;
+        cfg.noise.force_noise_n = force;
+    }
     let mut ekf = Ekf::new(cfg);
     let e = feed(&mut ekf, &records);
-    let err = rel_errors(&e, records.last().unwrap());
-    println!(
-        "EKF xi bias with quiet sensors over 10 s: {:+.3} % (std {:.3} %)",
-        100.0 * err[1],
-        100.0 * e.std.xi / e.params.xi()
-    );
-    assert!(err[1].abs() < 0.015, "xi off by {}", err[1]);
+    let last = records.last().unwrap();
+    let err = rel_errors(&e, last);
+    let t = last.truth;
+    let z = [
+        (e.params.wn() - t.wn_rad_s) / e.std.wn_rad_s,
+        (e.params.xi() - t.xi) / e.std.xi,
+        (e.params.m1() - t.m1_kg) / e.std.m1_kg,
+        (e.params.mu() - t.mu) / e.std.mu,
+    ];
+    End {
+        err,
+        z,
+        status: e.status,
+    }
+}
+
+/// Every seed's end, on both cores.
+fn parked_sweep(duration_s: f64, sensors: Option<(f64, f64)>) -> Vec<End> {
+    let all: Vec<u64> = (0..seeds()).collect();
+    let half = all.len().div_ceil(2);
+    std::thread::scope(|sc| {
+        let parts: Vec<_> = all
+            .chunks(half.max(1))
+            .map(|c| {
+                sc.spawn(move || {
+                    c.iter()
+                        .map(|&k| parked_end(k, duration_s, sensors))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        parts.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+const PARAMS: [&str; 4] = ["wn", "xi", "M1", "mu"];
+
+/// Median and worst |error| per parameter, printed.
+fn summary(what: &str, ends: &[End]) -> [[f64; 2]; 4] {
+    std::array::from_fn(|i| {
+        let abs: Vec<f64> = ends.iter().map(|e| e.err[i].abs()).collect();
+        let worst = abs.iter().copied().fold(0.0, f64::max);
+        let m = median(abs);
+        println!(
+            "{what} {}: median |error| {:.3} %, worst {:.3} % over {} seeds",
+            PARAMS[i],
+            100.0 * m,
+            100.0 * worst,
+            ends.len()
+        );
+        [m, worst]
+    })
 }
 
 #[test]
-fn reported_standard_deviations_are_honest_over_20_seeds() {
-    let mut inside = [0usize; 2];
-    let seeds = 20;
-    for seed in 0..seeds {
-        let s = Scenario {
-            duration_s: 3.0,
-            seed: 100 + seed,
-            ..builtin::by_name("parked_prbs").unwrap()
-        };
-        let records = run(&s);
-        let mut ekf = Ekf::new(EkfConfig::new(off_by_30_percent(&records[0])));
-        let e = feed(&mut ekf, &records);
-        let t = records.last().unwrap().truth;
-        if (e.params.wn() - t.wn_rad_s).abs() <= 2.0 * e.std.wn_rad_s {
-            inside[0] += 1;
-        }
-        if (e.params.xi() - t.xi).abs() <= 2.0 * e.std.xi {
-            inside[1] += 1;
+fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s_over_seeds() {
+    let ends = parked_sweep(3.0, None);
+    let s = summary("EKF parked_prbs at 3 s", &ends);
+    // Measured over 20 seeds (random plants, 25-60 Hz, 30-80 kg, mu 0.3-1.0), median and
+    // worst |error| in %: wn 0.138 0.510, xi 0.796 3.38, M1 0.052 0.126, mu 0.147 1.14.
+    // The floors are about twice those; the 0.3 % on wn once claimed here was one seed's.
+    let floors = [
+        [0.003, 0.01],
+        [0.016, 0.07],
+        [0.001, 0.0025],
+        [0.003, 0.023],
+    ];
+    for i in 0..4 {
+        for (j, what) in ["median", "worst"].into_iter().enumerate() {
+            assert!(
+                s[i][j] <= floors[i][j],
+                "{} {what} |error| {:.3} % above {:.3} %",
+                PARAMS[i],
+                100.0 * s[i][j],
+                100.0 * floors[i][j]
+            );
         }
     }
-    println!(
-        "true value within ±2 std in {}/{seeds} runs (wn) and {}/{seeds} (xi)",
-        inside[0], inside[1]
-    );
-    assert!(inside[0] * 100 >= 85 * seeds as usize && inside[1] * 100 >= 85 * seeds as usize);
+    let converged = ends
+        .iter()
+        .filter(|e| e.status == Status::Converged)
+        .count();
+    println!("converged at 3 s in {converged} of {} seeds", ends.len());
+}
+
+#[test]
+fn xi_is_not_biased_by_the_discretisation_over_seeds() {
+    // Quiet sensors and a long run: what is left is the filter's own bias. Forward Euler
+    // with held inputs is off by some 20 % here (docs/model.md §7.2).
+    let ends = parked_sweep(10.0, Some((0.01, 0.1)));
+    let s = summary("EKF quiet sensors over 10 s", &ends);
+    let mean = ends.iter().map(|e| e.err[1]).sum::<f64>() / ends.len() as f64;
+    println!("xi mean signed error {:+.3} %", 100.0 * mean);
+    // Measured over 20 seeds: mean +0.035 %, worst 0.80 % (the mean's standard error over
+    // 8 seeds is about 0.1 %). An Euler filter's 20 % would fail both.
+    assert!(mean.abs() <= 0.0025, "xi biased by {:+.3} %", 100.0 * mean);
+    assert!(s[1][1] <= 0.015, "xi worst {:.3} %", 100.0 * s[1][1]);
+}
+
+#[test]
+fn reported_standard_deviations_are_honest_over_seeds() {
+    let ends = parked_sweep(3.0, None);
+    for i in 0..4 {
+        let inside = ends.iter().filter(|e| e.z[i].abs() <= 2.0).count();
+        let mz = median(ends.iter().map(|e| e.z[i].abs()).collect());
+        println!(
+            "{}: truth within ±2σ in {inside}/{} runs, median |error|/σ {mz:.2}",
+            PARAMS[i],
+            ends.len()
+        );
+        // Not too narrow: ±2σ covers the truth in at least 90 % of the seeds.
+        assert!(
+            inside as f64 >= 0.9 * ends.len() as f64,
+            "{}: ±2σ covers {inside} of {}",
+            PARAMS[i],
+            ends.len()
+        );
+        // Not wider than today (measured over 20 seeds: median |error|/σ wn 0.31, xi 0.35,
+        // M1 0.06, mu 0.08, where a calibrated σ gives 0.67): the σ of M1 and mu is some
+        // ten times their scatter on a parked axis (`docs/model.md` §13.1, the unmodelled
+        // force the filter allows for); the bound catches it growing wider still.
+        let wide = [0.08, 0.08, 0.02, 0.03][i];
+        assert!(
+            (wide..=1.3).contains(&mz),
+            "{}: median |error|/σ {mz:.2} outside [{wide}, 1.3]",
+            PARAMS[i]
+        );
+    }
 }
 
 #[test]

@@ -72,6 +72,17 @@ fn step_impact_deflection_error_falls_by_more_than_70_percent() {
         100.0 * (1.0 - ratio)
     );
     assert!(ratio <= 0.3, "ratio {ratio}");
+    // The TCP acceleration through the impact (measured 1.87 accelerometer σ, 1.71 with
+    // the low-passed residual): the unknown force costs about twice the sensor's noise,
+    // and the residual takes some of it back.
+    assert!(
+        (1.5..=2.3).contains(&acc),
+        "C x̂'' error {acc:.2} σ (1.87 measured)"
+    );
+    assert!(
+        total < acc && total >= 1.3,
+        "with the residual {total:.2} σ (1.71 measured), without {acc:.2}"
+    );
 }
 
 #[test]
@@ -192,7 +203,15 @@ fn equation_3_sees_static_deflection_and_reacts_without_the_delay_of_equation_1(
         std(&e3),
         std(&e1)
     );
-    assert!(lag1 > lag3, "equation (1)/(2) lags: {lag1} vs {lag3}");
+    // Measured 10 and 25 samples (1 and 2.5 ms).
+    assert!(
+        (5..=15).contains(&lag3),
+        "equation (3) lags {lag3} samples (10 measured)"
+    );
+    assert!(
+        (18..=35).contains(&lag1) && lag1 >= 2 * lag3,
+        "equation (1)/(2) lags {lag1} samples (25 measured), equation (3) {lag3}"
+    );
     assert!(std(&e1) > 2.0 * std(&e3));
 }
 
