@@ -298,16 +298,85 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
             "{method}: {err}"
         );
     }
-    for key in [
-        "samples",
-        "status",
-        "mt_kg",
-        "fv_n_s_per_m",
-        "fc_n",
-        "offset_n",
-    ] {
-        assert!(!doc[key].is_null(), "rigid: {key} missing");
-    }
+    // Parked under a PRBS the flexible mode is excited and the rigid fit is 6.6 % heavy
+    // (85.3 kg against 80 in 3 s); the mass below 5 Hz is 79.1 ± 3.2 kg. The σ stated is
+    // at least the two bands' difference (6.2 kg), so the truth is within ±2σ, and the
+    // status is not converged.
+    let (mt, std_mt) = (
+        doc["mt_kg"].as_f64().unwrap(),
+        doc["std"]["mt_kg"].as_f64().unwrap(),
+    );
+    let low = doc["rigid_check"]["low_band_mt_kg"].as_f64().unwrap();
+    assert!(std_mt >= (mt - low).abs(), "{doc}");
+    assert!((mt - 80.0).abs() <= 2.0 * std_mt, "{doc}");
+    assert_ne!(doc["status"], "converged", "{doc}");
+    // Over the whole 10 s the check says the axis is not rigid, and why.
+    let parked = dir.join("parked.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "parked_prbs", "--duration", "10"])
+            .arg("--out")
+            .arg(&parked)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let csv = std::fs::read_to_string(&parked).unwrap();
+    let no_ddy: String = csv
+        .lines()
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    std::fs::write(&rigid, no_ddy).unwrap();
+    let out = flexid()
+        .args(["identify", "--method", "rls", "--json", "--input"])
+        .arg(&rigid)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["status"], "disturbed", "{doc}");
+    assert_eq!(doc["rigid_check"]["consistent"], false, "{doc}");
+    assert!(
+        doc["rigid_check"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("flexible mode"),
+        "{doc}"
+    );
+    // On a traverse (friction 50 N s/m and 20 N, 80 kg in all) the fit holds and is right.
+    let traverse = dir.join("traverse.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", "traverse", "--duration", "10"])
+            .arg("--out")
+            .arg(&traverse)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let csv = std::fs::read_to_string(&traverse).unwrap();
+    let no_ddy: String = csv
+        .lines()
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    std::fs::write(&rigid, no_ddy).unwrap();
+    let out = flexid()
+        .args(["identify", "--method", "rls", "--json", "--input"])
+        .arg(&rigid)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["rigid_check"]["consistent"], true, "{doc}");
+    assert_ne!(doc["status"], "disturbed", "{doc}");
+    let value = |key: &str| doc[key].as_f64().unwrap();
+    let std = |key: &str| doc["std"][key].as_f64().unwrap();
+    // Measured: 80.56 ± 0.49 kg, Fv 50.5, Fc 19.93 N.
+    assert!((value("mt_kg") - 80.0).abs() <= 2.0 * std("mt_kg"), "{doc}");
+    assert!((value("mt_kg") / 80.0 - 1.0).abs() < 0.02, "{doc}");
+    assert!((value("fv_n_s_per_m") / 50.0 - 1.0).abs() < 0.1, "{doc}");
+    assert!((value("fc_n") / 20.0 - 1.0).abs() < 0.05, "{doc}");
+    assert!(value("offset_n").abs() < 0.5, "{doc}");
     // Half an initial guess is refused.
     let out = flexid()
         .args(["identify", "--method", "ekf", "--init-xi", "0.1", "--input"])

@@ -213,33 +213,101 @@ fn covariance_stays_bounded_and_spd_on_hostile_input() {
     }
 }
 
+/// The EMPS recordings (real data, `tests/data/emps/README.md`): `t_s,qm_m,qg_m,vir_V` and,
+/// in the validation set, the force pulses `pulses_N`; motor force 35.15 N/V times `vir`.
+fn emps(file: &str) -> Vec<(Sample, f64)> {
+    let path = format!("{}/tests/data/emps/{file}", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|line| {
+            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            let s = Sample {
+                t: v[0],
+                u: v[1],
+                f: 35.15 * v[3],
+                ddy: None,
+                y: None,
+            };
+            (s, v.get(4).copied().unwrap_or(0.0))
+        })
+        .collect()
+}
+
+fn emps_fit(records: &[(Sample, f64)]) -> RigidRls {
+    let mut rigid = RigidRls::new(RigidConfig::default(), 1e-3);
+    for (s, _) in records {
+        rigid.update(s);
+    }
+    rigid
+}
+
 #[test]
 fn real_emps_axis_rigid_fit_reproduces_the_published_values() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/emps/emps_estimation.csv"
-    );
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut rigid = RigidRls::new(RigidConfig::default(), 1e-3);
-    for line in text.lines().skip(1) {
-        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
-        // Columns t_s, qm_m, qg_m, vir_V; force = 35.15 N/V * vir (the README's gtau).
-        rigid.update(&Sample {
-            t: v[0],
-            u: v[1],
-            f: 35.15 * v[3],
-            ddy: None,
-            y: None,
-        });
-    }
-    let e = rigid.estimate();
+    let rigid = emps_fit(&emps("emps_estimation.csv"));
+    let (e, c) = (rigid.estimate(), rigid.check());
     println!(
-        "EMPS (real data): M = {:.2} kg (published 95.11), Fv = {:.1} N s/m (203.5), Fc = {:.2} N (20.39), offset = {:.2} N (-3.16)",
+        "EMPS (real data): M = {:.2} kg (published 95.11), Fv = {:.1} N s/m (203.5), Fc = {:.2} N (20.39), offset = {:.2} N (-3.16); check {c:?}",
         e.mt_kg, e.fv_n_s_per_m, e.fc_n, e.offset_n
     );
-    assert!((e.mt_kg / 95.1089 - 1.0).abs() < 0.02);
-    assert!((e.fv_n_s_per_m / 203.5034 - 1.0).abs() < 0.10);
-    assert!((e.fc_n / 20.3935 - 1.0).abs() < 0.10);
+    // Measured: M -0.19 %, Fv -3.5 %, Fc +3.6 %, offset -3.16 N; the published values are
+    // IDIM-LS's on a 100 Hz Butterworth, forward and backward (the RLS filters causally,
+    // at 20 Hz).
+    assert!((e.mt_kg / 95.1089 - 1.0).abs() < 0.01, "M {:.2}", e.mt_kg);
+    assert!(
+        (e.fv_n_s_per_m / 203.5034 - 1.0).abs() < 0.06,
+        "Fv {:.1}",
+        e.fv_n_s_per_m
+    );
+    assert!((e.fc_n / 20.3935 - 1.0).abs() < 0.06, "Fc {:.2}", e.fc_n);
+    assert!(
+        (e.offset_n + 3.1648).abs() < 0.3,
+        "offset {:.2}",
+        e.offset_n
+    );
+    // A rigid axis as far as the data show: one mass in both bands, the force explained
+    // (measured: 94.59 kg below 5 Hz, residual 3.5 %).
+    assert!(c.consistent(), "{c:?}");
+    // Within its σ of the published mass.
+    assert!(
+        (e.mt_kg - 95.1089).abs() <= 2.0 * e.std[0],
+        "M {:.2} ± {:.2}",
+        e.mt_kg,
+        e.std[0]
+    );
+}
+
+/// The validation recording: the same axis with force pulses applied to the load, which
+/// (the authors note) excited a flexibility the rigid model does not have. Fitted on its
+/// own, it gives the estimation set's parameters: the model is the axis's, not the
+/// recording's. Adding `pulses_N` to the motor force (either sign) leaves more of the force
+/// unexplained (residual 5.8-6.1 % against 3.6 %): the drive's loop answers the pulses and
+/// `vir` holds them already, so they are not added.
+#[test]
+fn real_emps_validation_recording_gives_the_estimation_fit() {
+    let est = emps_fit(&emps("emps_estimation.csv")).estimate();
+    let rigid = emps_fit(&emps("emps_validation_pulses.csv"));
+    let (val, c) = (rigid.estimate(), rigid.check());
+    println!(
+        "EMPS validation recording: M = {:.2} kg (estimation set {:.2}), Fv = {:.1} ({:.1}), Fc = {:.2} ({:.2}), offset {:.2} ({:.2}); check {c:?}",
+        val.mt_kg,
+        est.mt_kg,
+        val.fv_n_s_per_m,
+        est.fv_n_s_per_m,
+        val.fc_n,
+        est.fc_n,
+        val.offset_n,
+        est.offset_n
+    );
+    // Measured: M 93.82 against 94.93 kg (-1.2 %; IDIM-LS on the two: 94.06 and 95.11),
+    // Fv +4.4 %, Fc +1.5 %, residual 3.6 %.
+    let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+    assert!(rel(val.mt_kg, est.mt_kg) < 0.02, "M {:.2}", val.mt_kg);
+    assert!(rel(val.mt_kg, 95.1089) < 0.02, "M {:.2}", val.mt_kg);
+    assert!(rel(val.fv_n_s_per_m, est.fv_n_s_per_m) < 0.08);
+    assert!(rel(val.fc_n, est.fc_n) < 0.06);
+    assert!((val.offset_n - est.offset_n).abs() < 0.5);
+    assert!(c.consistent(), "{c:?}");
 }
 
 /// Stuck after travel (`reversals`' last 2.7 s: 80 N break-away against a 40 N PRBS), the
@@ -306,4 +374,60 @@ fn after_a_lapse_while_stuck_trust_waits_for_a_memory_of_excitation() {
         missed * 10 <= trusted_tail,
         "xi outside ±2σ in {missed} of {trusted_tail} trusted samples of the last quarter"
     );
+}
+
+/// The rigid fit on a flexible axis (no accelerometer given): its mass is right within its
+/// ±2σ, or its check says the rigid model does not hold — over 20 random draws each of the
+/// parked axis under a PRBS (the flexible mode excited: a rigid fit 4-10 % heavy), a
+/// traverse, reversals and a load change. Where the fit is good the check is quiet.
+#[test]
+fn the_rigid_fit_is_right_within_its_sigma_or_says_the_axis_is_not_rigid() {
+    println!("| scenario | seed | fn Hz | Mt error % | z | low band kg | residual % | holds |");
+    for name in ["parked_prbs", "traverse", "reversals", "load_change"] {
+        let (mut flagged, mut worst_trusted) = (0, 0.0_f64);
+        for seed in 0..20 {
+            let mut s = builtin::draw(name, seed).unwrap();
+            s.duration_s = s.duration_s.min(10.0);
+            let records = run(&s);
+            let mut rigid = RigidRls::new(RigidConfig::default(), s.sample_period_s);
+            for r in &records {
+                rigid.update(&Sample {
+                    ddy: None,
+                    ..r.sample
+                });
+            }
+            let (e, c) = (rigid.estimate(), rigid.check());
+            let t = records.last().unwrap().truth;
+            let mt = t.m1_kg * (1.0 + t.mu);
+            let z = (e.mt_kg - mt) / e.std[0];
+            println!(
+                "| {name} | {seed} | {:.1} | {:+.2} | {z:+.1} | {:.2} | {:.1} | {} |",
+                t.wn_rad_s / (2.0 * std::f64::consts::PI),
+                100.0 * (e.mt_kg / mt - 1.0),
+                c.mt_kg,
+                100.0 * c.residual,
+                c.consistent()
+            );
+            if c.consistent() {
+                worst_trusted = worst_trusted.max(z.abs());
+                assert!(
+                    z.abs() <= 2.0,
+                    "{name} seed {seed}: Mt {:.2} kg against {mt:.2}, {z:+.1} σ, and the check holds ({c:?})",
+                    e.mt_kg
+                );
+            } else {
+                flagged += 1;
+            }
+        }
+        println!(
+            "{name}: {flagged} of 20 flagged, worst |z| where the check holds {worst_trusted:.1}"
+        );
+        // Measured: parked 17 of 20 flagged, the traverses and reversals none (their fits
+        // are 0.3-3.8 % heavy and covered), load_change 13.
+        match name {
+            "traverse" | "reversals" => assert_eq!(flagged, 0, "{name}: false alarms"),
+            "parked_prbs" => assert!(flagged >= 10, "parked: {flagged} flagged"),
+            _ => {}
+        }
+    }
 }

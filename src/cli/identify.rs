@@ -7,7 +7,7 @@ use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::modal::{
     ModalConfig, SplitCheck, fit_two_mass, segment_length, split_check, welch_frf,
 };
-use flexid::ident::rls::{RigidConfig, RigidRls, Rls, RlsConfig};
+use flexid::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
 use flexid::model::ModalParams;
 use serde_json::{Value, json};
@@ -340,6 +340,26 @@ fn split_json(c: &SplitCheck) -> Value {
     })
 }
 
+/// Why the rigid model does not hold, in words; none where it does.
+fn rigid_reason(c: &RigidCheck) -> Option<String> {
+    let hint = "a flexible mode in or near the fit's band; give the accelerometer as ddy for \
+                the two-mass fit";
+    if !c.same_mass {
+        Some(format!(
+            "the mass fitted below {:.1} Hz differs from the fit's: the axis is not rigid in \
+             the band ({hint})",
+            c.corner_hz
+        ))
+    } else if !c.explained {
+        Some(format!(
+            "the rigid model leaves {:.0} % (RMS) of the filtered force unexplained ({hint})",
+            100.0 * c.residual
+        ))
+    } else {
+        None
+    }
+}
+
 fn rigid(
     samples: &[Sample],
     period: f64,
@@ -354,8 +374,12 @@ fn rigid(
         }
     }
     let e = rigid.estimate();
+    let check = rigid.check();
     let status = if e.samples < 100 || !(e.mt_kg > 0.0) {
         Status::InsufficientExcitation
+    } else if !check.consistent() {
+        // A dynamic the rigid model does not hold (a flexible mode in or near its band).
+        Status::Disturbed
     } else if e.std[0] <= 0.01 * e.mt_kg {
         Status::Converged
     } else {
@@ -372,5 +396,13 @@ fn rigid(
         "fc_n": e.fc_n,
         "offset_n": e.offset_n,
         "std": {"mt_kg": e.std[0], "fv_n_s_per_m": e.std[1], "fc_n": e.std[2], "offset_n": e.std[3]},
+        "rigid_check": {
+            "low_band_corner_hz": check.corner_hz,
+            "low_band_mt_kg": check.mt_kg,
+            "low_band_std_mt_kg": check.std_kg,
+            "relative_residual": check.residual,
+            "consistent": check.consistent(),
+            "reason": rigid_reason(&check),
+        },
     }))
 }

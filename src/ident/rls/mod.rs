@@ -32,7 +32,7 @@ mod rigid;
 pub use config::RlsConfig;
 
 pub use least_squares::RlsCore;
-pub use rigid::{RigidConfig, RigidEstimate, RigidRls};
+pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LagMatch};
