@@ -14,9 +14,16 @@
 //! over HTTP every answer is 2xx or 4xx with a JSON body, a refused batch changes
 //! nothing, a refused stream applied exactly what it says, and `/healthz` keeps answering.
 //!
-//! Seeded (the seed is derived from the property's name). `FLEXID_FUZZ_CASES=N` runs N
-//! cases per property instead of the defaults; each property prints how many inputs it
-//! tried (shrinking included).
+//! A stateful sequence on one axis through the router and a store on disk: batches after
+//! earlier batches in every format, on the grid, across short and long gaps, repeated and
+//! going back in time; deletes and re-creates; restarts, after a shutdown's snapshots and
+//! as after a crash; checked against a model of what the axis must hold (samples, last
+//! time, what survives a restart).
+//!
+//! Seeded anew each run (the run's seed is printed; `FLEXID_FUZZ_SEED=N` replays a run);
+//! a failing case is kept in `tests/fuzz-regressions/` and replayed first by every later
+//! run. `FLEXID_FUZZ_CASES=N` runs N cases per property instead of the defaults; each
+//! property prints how many inputs it tried (shrinking included).
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
@@ -27,7 +34,7 @@ use flexid::service::ingest::{Format, Parser};
 use flexid::service::ws::parse_frame;
 use proptest::prelude::*;
 use proptest::sample::Index;
-use proptest::test_runner::{Config, RngSeed, TestCaseError, TestRunner};
+use proptest::test_runner::{Config, FileFailurePersistence, RngSeed, TestCaseError, TestRunner};
 use serde_json::Value;
 use std::cell::Cell;
 use std::fmt::Debug;
@@ -42,7 +49,26 @@ fn cases(default: u32) -> u32 {
         .unwrap_or(default)
 }
 
-/// Runs `test` on `cases` inputs from `strategy`, seeded by `name`; prints the count.
+/// This run's seed: `FLEXID_FUZZ_SEED`, or new each run (from the clock), printed so that
+/// a failure can be replayed.
+fn run_seed() -> u64 {
+    static SEED: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *SEED.get_or_init(|| {
+        std::env::var("FLEXID_FUZZ_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| {
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos() as u64)
+                    .unwrap_or(0)
+            })
+    })
+}
+
+/// Runs `test` on `cases` inputs from `strategy`, seeded by `name` and this run's seed;
+/// prints the count and how to replay. A failing case is persisted in
+/// `tests/fuzz-regressions/<name>.txt` (commit it) and replayed first by every later run.
 fn fuzz<S: Strategy>(
     name: &str,
     default_cases: u32,
@@ -52,14 +78,21 @@ fn fuzz<S: Strategy>(
     S::Value: Debug,
 {
     let cases = cases(default_cases);
-    // FNV-1a of the name: a fixed seed per property.
+    // FNV-1a of the name, mixed with the run's seed: another sequence per property and run.
     let seed = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    });
+    }) ^ run_seed();
+    let regressions: &'static str = Box::leak(
+        format!(
+            "{}/tests/fuzz-regressions/{name}.txt",
+            env!("CARGO_MANIFEST_DIR")
+        )
+        .into_boxed_str(),
+    );
     let mut runner = TestRunner::new(Config {
         cases,
         rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(regressions))),
         ..Config::default()
     });
     let tried = Cell::new(0u64);
@@ -68,11 +101,15 @@ fn fuzz<S: Strategy>(
         test(v)
     });
     println!(
-        "fuzz {name}: {} inputs tried ({cases} cases, seed {seed:#x})",
-        tried.get()
+        "fuzz {name}: {} inputs tried ({cases} cases, seed {seed:#x}; FLEXID_FUZZ_SEED={} replays this run)",
+        tried.get(),
+        run_seed()
     );
     if let Err(e) = result {
-        panic!("{name}: {e}");
+        panic!(
+            "{name}: {e} (FLEXID_FUZZ_SEED={} replays it; the case is kept in {regressions})",
+            run_seed()
+        );
     }
 }
 
@@ -859,4 +896,349 @@ fn posting_fuzzed_bodies_gets_2xx_or_4xx_with_a_json_error_and_the_service_stays
     assert!(statuses.get(&200).copied().unwrap_or(0) > 0, "{statuses:?}");
     assert!(statuses.get(&422).copied().unwrap_or(0) > 0, "{statuses:?}");
     assert!(statuses.get(&400).copied().unwrap_or(0) > 0, "{statuses:?}");
+}
+
+// ---------------------------------------------------------------------------------------
+// A stateful sequence on one axis.
+
+/// One step of a sequence.
+#[derive(Debug, Clone)]
+enum Op {
+    /// A batch of `n` records: the first `start` periods after the axis's last sample (a
+    /// new axis: at `start` periods), then one period apart but for `gap` (`(i, k)`: record
+    /// `i` comes `k` periods after the one before).
+    Post {
+        format: Format,
+        n: usize,
+        start: i64,
+        gap: Option<(usize, i64)>,
+        seed: u64,
+    },
+    Delete,
+    Create,
+    /// A restart of the service on the same store: after its shutdown's snapshots
+    /// (`clean`), or as after a crash.
+    Restart {
+        clean: bool,
+    },
+}
+
+/// Periods between two records: mostly the next sample; bridged gaps, long gaps, a repeat,
+/// a step back.
+fn step() -> impl Strategy<Value = i64> {
+    prop_oneof![
+        12 => Just(1i64),
+        2 => 2i64..8,
+        1 => 200i64..3000,
+        1 => Just(0i64),
+        1 => -5i64..0,
+    ]
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        10 => (
+            prop::sample::select(FORMATS.to_vec()),
+            0usize..300,
+            step(),
+            prop::option::weighted(0.3, (0usize..300, step())),
+            any::<u64>(),
+        )
+            .prop_map(|(format, n, start, gap, seed)| Op::Post {
+                format,
+                n,
+                start,
+                gap,
+                seed,
+            }),
+        1 => Just(Op::Delete),
+        1 => Just(Op::Create),
+        2 => any::<bool>().prop_map(|clean| Op::Restart { clean }),
+    ]
+}
+
+/// What the axis must hold.
+#[derive(Debug, Default)]
+struct Model {
+    exists: bool,
+    samples: u64,
+    /// Time of the last sample, in periods.
+    last_k: Option<i64>,
+    /// The last acknowledged snapshot's samples: what a crash keeps at least.
+    acked: u64,
+}
+
+/// Moderate readings of a parked axis, from `seed`.
+fn readings(seed: u64, i: usize) -> (f64, f64, f64) {
+    let h =
+        (seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    let x = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+    (0.4 + 1e-6 * x, 20.0 * x, 0.5 * x)
+}
+
+struct Service {
+    state: std::sync::Arc<AppState>,
+    client: Client,
+}
+
+fn open(db: &std::path::Path) -> Service {
+    let state = AppState::open(Some(db)).expect("the store");
+    let client = Client {
+        app: flexid::service::api::router(state.clone()),
+    };
+    Service { state, client }
+}
+
+/// The axis's `(samples, t)` from its parameters; `None` where it does not exist.
+async fn held(c: &Client) -> Option<(u64, Option<f64>)> {
+    let (status, v) = c.get("/v1/axes/s/parameters").await;
+    if status == StatusCode::NOT_FOUND {
+        return None;
+    }
+    assert_eq!(status, StatusCode::OK, "{v}");
+    Some((v["samples"].as_u64().expect("samples"), v["t"].as_f64()))
+}
+
+async fn create_axis(c: &Client) -> (StatusCode, Value) {
+    let body = serde_json::json!({"id": "s", "sample_period_s": PERIOD});
+    c.call(
+        Request::post("/v1/axes")
+            .header("content-type", "application/json")
+            .body(Body::from(body.to_string()))
+            .unwrap(),
+    )
+    .await
+}
+
+thread_local! {
+    /// What the sequences did, by kind: to show that they did it.
+    static SEEN: std::cell::RefCell<std::collections::BTreeMap<&'static str, u64>> =
+        Default::default();
+}
+
+fn seen(what: &'static str) {
+    SEEN.with(|s| *s.borrow_mut().entry(what).or_default() += 1);
+}
+
+/// Runs `ops` on a fresh store, checking each answer against the model.
+async fn sequence(ops: &[Op], db: &std::path::Path) -> Result<(), TestCaseError> {
+    let mut svc = open(db);
+    let mut m = Model::default();
+    let (status, v) = create_axis(&svc.client).await;
+    prop_assert_eq!(status, StatusCode::CREATED, "{}", v);
+    m.exists = true;
+    for (i, op) in ops.iter().enumerate() {
+        match op {
+            Op::Post {
+                format,
+                n,
+                start,
+                gap,
+                seed,
+            } => {
+                let mut k = m.last_k.unwrap_or(0) + start;
+                let mut recs: Vec<Rec> = vec![];
+                let mut steps_ok = m.last_k.is_none() || *start >= 1;
+                let mut gaps = u64::from(m.last_k.is_some() && *start > 1 && *n > 0);
+                for j in 0..*n {
+                    if j > 0 {
+                        let dk = match gap {
+                            Some((at, dk)) if *at == j => *dk,
+                            _ => 1,
+                        };
+                        steps_ok &= dk >= 1;
+                        gaps += u64::from(dk > 1);
+                        k += dk;
+                    }
+                    let (u, f, ddy) = readings(*seed, j);
+                    recs.push((k as f64 * PERIOD, u, f, Some(ddy), None));
+                }
+                let st = Style {
+                    order: vec![0, 1, 2, 3, 4],
+                    crlf: false,
+                    spaces: false,
+                    trailing_newline: true,
+                    optional: [true, false],
+                };
+                let (body, fields, _) = render(*format, &recs, &st);
+                let mut req = Request::post("/v1/axes/s/samples")
+                    .header("content-type", content_type(*format));
+                if let Some(f) = fields {
+                    req = req.header("x-flexid-fields", f);
+                }
+                let (status, v) = svc.client.call(req.body(Body::from(body)).unwrap()).await;
+                if !m.exists {
+                    prop_assert_eq!(status, StatusCode::NOT_FOUND, "op {}: {}", i, v);
+                    continue;
+                }
+                seen(if status.is_success() {
+                    "batch applied"
+                } else {
+                    "batch refused"
+                });
+                if !status.is_success() {
+                    // Refused cleanly; a batch changes nothing, a stream applies the records
+                    // before the one refused, and says how many.
+                    prop_assert!(status.is_client_error(), "op {}: {} {}", i, status, v);
+                    let applied = if format.is_batch() {
+                        0
+                    } else {
+                        v["accepted"].as_u64().unwrap_or(0) as usize
+                    };
+                    prop_assert!(applied <= *n, "op {}: {}", i, v);
+                    if applied > 0 {
+                        m.samples += applied as u64;
+                        m.last_k = Some((recs[applied - 1].0 / PERIOD).round() as i64);
+                    }
+                    // Only a repeated time or a step back, or an empty body, is refused.
+                    prop_assert!(
+                        !steps_ok || *n == 0,
+                        "op {}: a valid continuation refused: {} {}",
+                        i,
+                        status,
+                        v
+                    );
+                } else if !steps_ok && *n > 0 {
+                    prop_assert!(
+                        false,
+                        "op {}: a repeated time or a step back accepted: {}",
+                        i,
+                        v
+                    );
+                } else {
+                    prop_assert_eq!(v["accepted"].as_u64(), Some(*n as u64), "op {}: {}", i, v);
+                    let counted = v["gaps_bridged"].as_u64().unwrap_or(0)
+                        + v["restarts"].as_u64().unwrap_or(0);
+                    prop_assert_eq!(counted, gaps, "op {}: gaps {}", i, v);
+                    if v["gaps_bridged"].as_u64().unwrap_or(0) > 0 {
+                        seen("gap bridged");
+                    }
+                    if v["restarts"].as_u64().unwrap_or(0) > 0 {
+                        seen("long gap");
+                    }
+                    m.samples += *n as u64;
+                    if *n > 0 {
+                        m.last_k = Some(k);
+                    }
+                    m.acked = m.acked.max(v["snapshot_samples"].as_u64().unwrap_or(0));
+                    prop_assert_eq!(v["samples"].as_u64(), Some(m.samples), "op {}: {}", i, v);
+                }
+            }
+            Op::Delete => {
+                let (status, v) = svc
+                    .client
+                    .call(Request::delete("/v1/axes/s").body(Body::empty()).unwrap())
+                    .await;
+                let want = if m.exists {
+                    StatusCode::NO_CONTENT
+                } else {
+                    StatusCode::NOT_FOUND
+                };
+                prop_assert_eq!(status, want, "op {}: {}", i, v);
+                seen("delete");
+                m = Model::default();
+            }
+            Op::Create => {
+                let (status, v) = create_axis(&svc.client).await;
+                let want = if m.exists {
+                    StatusCode::CONFLICT
+                } else {
+                    StatusCode::CREATED
+                };
+                prop_assert_eq!(status, want, "op {}: {}", i, v);
+                m.exists = true;
+            }
+            Op::Restart { clean } => {
+                seen(if *clean {
+                    "clean restart"
+                } else {
+                    "crash restart"
+                });
+                if *clean {
+                    prop_assert!(svc.state.snapshot_all().is_empty(), "op {}: snapshot", i);
+                }
+                drop(svc);
+                svc = open(db);
+                let got = held(&svc.client).await;
+                prop_assert_eq!(got.is_some(), m.exists, "op {}: after restart {:?}", i, got);
+                if let Some((samples, t)) = got {
+                    if *clean {
+                        prop_assert_eq!(samples, m.samples, "op {}: clean restart", i);
+                    } else {
+                        // At or past every acknowledged snapshot, never past what was applied.
+                        prop_assert!(
+                            (m.acked..=m.samples).contains(&samples),
+                            "op {}: crash restart at {} samples, acknowledged {}, applied {}",
+                            i,
+                            samples,
+                            m.acked,
+                            m.samples
+                        );
+                    }
+                    if samples == m.samples {
+                        let want = m.last_k.map(|k| k as f64 * PERIOD);
+                        prop_assert!(
+                            t == want || t.zip(want).is_some_and(|(a, b)| (a - b).abs() < 1e-12),
+                            "op {}: last t {:?} against {:?}",
+                            i,
+                            t,
+                            want
+                        );
+                    } else {
+                        seen("crash lost unsnapshotted samples");
+                        m.samples = samples;
+                        m.last_k = t.map(|t| (t / PERIOD).round() as i64);
+                    }
+                }
+            }
+        }
+        if m.exists {
+            let got = held(&svc.client).await;
+            prop_assert_eq!(got.map(|g| g.0), Some(m.samples), "op {}: {:?}", i, op);
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn sequences_of_batches_gaps_deletes_and_restarts_keep_the_axis_as_the_model_says() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let dir = std::env::temp_dir().join(format!("flexid-fuzz-seq-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let counter = Cell::new(0u64);
+    fuzz(
+        "sequences",
+        200,
+        prop::collection::vec(op(), 1..24),
+        |ops| {
+            let db = dir.join(format!("{}.db", counter.get()));
+            counter.set(counter.get() + 1);
+            let result = rt.block_on(sequence(&ops, &db));
+            for ext in ["", "-wal", "-shm"] {
+                let _ = std::fs::remove_file(format!("{}{ext}", db.display()));
+            }
+            result
+        },
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let seen = SEEN.with(|s| s.borrow().clone());
+    println!("sequences: {seen:?}");
+    for what in [
+        "batch applied",
+        "batch refused",
+        "gap bridged",
+        "long gap",
+        "delete",
+        "clean restart",
+        "crash restart",
+    ] {
+        assert!(
+            seen.get(what).copied().unwrap_or(0) > 0,
+            "no {what}: {seen:?}"
+        );
+    }
 }

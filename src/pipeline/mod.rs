@@ -271,18 +271,26 @@ impl AxisPipeline {
                 self.observer.reset(s.u);
                 if let Some(t) = self.resumed_at.take() {
                     let missing = ((s.t - t) / period).round().max(1.0) as u64 - 1;
-                    if missing > self.cfg.max_bridge_samples {
+                    let restarted = missing > self.cfg.max_bridge_samples;
+                    if restarted {
                         // Resumed after a gap longer than a bridge: the snapshot's σ no
                         // longer holds (the axis may have moved, been loaded): the wide
                         // restart prior, as after any such gap.
                         self.restart(s);
                         applied.restarts += 1;
+                    } else if missing > 0 {
+                        // The identifiers step over it as over any short gap (the observer
+                        // starts again at rest at every resume): counted as bridged, as it
+                        // would have been without the restart of the process.
+                        applied.gaps_bridged += 1;
                     }
-                    self.events.push(Event::Gap {
-                        t: s.t,
-                        missing,
-                        restarted: true,
-                    });
+                    if missing > 0 {
+                        self.events.push(Event::Gap {
+                            t: s.t,
+                            missing,
+                            restarted,
+                        });
+                    }
                 }
             }
             Some(prev) => {
