@@ -195,7 +195,7 @@ fn guess(r: &Record, f: [f64; 4]) -> ModalParams {
 }
 
 #[test]
-fn identifiers_stay_finite_and_spd_over_random_simulated_runs() {
+fn identifiers_stay_finite_and_spd_and_within_their_sigma_or_say_so_over_random_runs() {
     let mut rng = ChaCha8Rng::seed_from_u64(20240611);
     let names = [
         "parked_prbs",
@@ -205,6 +205,7 @@ fn identifiers_stay_finite_and_spd_over_random_simulated_runs() {
         "cutting",
         "step_impact",
     ];
+    let (mut trusted, mut covered) = (0usize, 0usize);
     for run_no in 0..24 {
         let name = names[rng.random_range(0..names.len())];
         let mut s = scenario(name, 3.0, rng.random());
@@ -227,18 +228,53 @@ fn identifiers_stay_finite_and_spd_over_random_simulated_runs() {
         for r in &records {
             pair.feed(&r.sample, &what);
         }
+        let last = records.last().unwrap();
+        let (ekf, rls) = (pair.ekf.estimate(), pair.rls.estimate());
         println!(
-            "{what}: EKF {} ({:?}, {} resets), RLS {} ({:?}); min pivots {:.1e}",
-            fmt_err(rel_errors(&pair.ekf.estimate(), records.last().unwrap())),
-            pair.ekf.estimate().status,
+            "{what}: EKF {} z {:.1?} ({:?}, {} resets), RLS {} z {:.1?} ({:?}); min pivots {:.1e}",
+            fmt_err(rel_errors(&ekf, last)),
+            z_scores(&ekf, last),
+            ekf.status,
             pair.ekf_resets_seen,
-            fmt_err(rel_errors(&pair.rls.estimate(), records.last().unwrap())),
-            pair.rls.estimate().status,
+            fmt_err(rel_errors(&rls, last)),
+            z_scores(&rls, last),
+            rls.status,
             pair.min_pivot[0]
                 .min(pair.min_pivot[1])
                 .min(pair.min_pivot[2]),
         );
+        // The verdict: a trusted estimate is within its σ, or its status says otherwise.
+        for (id, e) in [("EKF", &ekf), ("RLS", &rls)] {
+            if matches!(e.status, Status::Converging | Status::Converged) {
+                let z = z_scores(e, last);
+                trusted += 4;
+                covered += z.iter().filter(|z| z.abs() <= 2.0).count();
+                let worst = z.iter().fold(0.0_f64, |w, z| w.max(z.abs()));
+                assert!(
+                    worst <= 4.0,
+                    "{what}: {id} {:?} yet {worst:.1} σ off ({})",
+                    e.status,
+                    fmt_err(rel_errors(e, last))
+                );
+            }
+        }
     }
+    println!("trusted ends: {covered} of {trusted} parameters within ±2σ");
+    assert!(
+        covered as f64 >= 0.9 * trusted as f64,
+        "trusted ends: {covered} of {trusted} within ±2σ"
+    );
+}
+
+/// The errors of `e`'s parameters over their stated σ.
+fn z_scores(e: &Estimate, r: &Record) -> [f64; 4] {
+    let t = r.truth;
+    [
+        (e.params.wn() - t.wn_rad_s) / e.std.wn_rad_s,
+        (e.params.xi() - t.xi) / e.std.xi,
+        (e.params.m1() - t.m1_kg) / e.std.m1_kg,
+        (e.params.mu() - t.mu) / e.std.mu,
+    ]
 }
 
 /// A fault laid over good samples.
