@@ -516,3 +516,72 @@ fn a_parked_prbs_ends_converged_and_right() {
         "converged at the end of {converged} of {seeds} runs"
     );
 }
+
+/// A start that went wrong and was then held: found by the property test's random runs (a
+/// stiff, heavily damped plant with mu 1.47, the guess 28 % off in wn). Within 60 ms of the
+/// start the EKF jumped to M1 +177 %, xi +64 %; the innovations then said `disturbed`, the
+/// parameters were held, and a held wrong model never explains the data: `disturbed` with
+/// the mean NIS at 10 for the rest of the run. Disturbed for longer than
+/// `disturbed_reset_s` (2 s) with no force on the TCP and the slide not stopped or
+/// reversing, the filter now resets to its last confirmed state (here none: the guess) and
+/// says `diverged`; then it learns (measured: within 0.7 % in every parameter 0.2 s later).
+#[test]
+fn a_wrong_model_held_as_disturbed_is_reset_and_learnt_again() {
+    let mut s = Scenario {
+        duration_s: 3.0,
+        seed: 7041744224088777267,
+        ..builtin::by_name("parked_prbs").unwrap()
+    };
+    s.plant.fn_hz = 59.07818835356694;
+    s.plant.xi = 0.07815247807166431;
+    s.plant.m1_kg = 69.89275208711345;
+    s.plant.mu = 1.4651938490807688;
+    let records = run(&s);
+    let t = records[0].truth;
+    let f = [
+        1.2793279429387714,
+        0.8817526995570126,
+        1.0493552450168786,
+        1.1634201890805393,
+    ];
+    let guess =
+        ModalParams::new(t.wn_rad_s * f[0], t.xi * f[1], t.m1_kg * f[2], t.mu * f[3]).unwrap();
+    let mut ekf = Ekf::new(EkfConfig::new(guess));
+    let (mut disturbed_at, mut diverged_at) = (None, None);
+    for r in &records {
+        ekf.update(&r.sample);
+        let e = ekf.estimate();
+        match e.status {
+            Status::Disturbed => {
+                disturbed_at.get_or_insert(r.truth.t);
+            }
+            Status::Diverged => {
+                diverged_at.get_or_insert(r.truth.t);
+            }
+            _ => {}
+        }
+    }
+    let e = ekf.estimate();
+    let err = rel_errors(&e, records.last().unwrap());
+    println!(
+        "disturbed at {disturbed_at:?} s, reset at {diverged_at:?} s; end {:?}, errors {:.2?} %",
+        e.status,
+        err.map(|x| 100.0 * x)
+    );
+    let (d, r) = (
+        disturbed_at.expect("disturbed"),
+        diverged_at.expect("a reset"),
+    );
+    assert!(
+        (2.0..2.5).contains(&(r - d)),
+        "reset {r} s after disturbed at {d} s"
+    );
+    assert!(matches!(e.status, Status::Converging | Status::Converged));
+    for (i, bound) in [0.01, 0.05, 0.01, 0.03].into_iter().enumerate() {
+        assert!(
+            err[i].abs() <= bound,
+            "parameter {i}: {:+.2} %",
+            100.0 * err[i]
+        );
+    }
+}

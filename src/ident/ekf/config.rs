@@ -85,6 +85,12 @@ pub struct EkfPolicy {
     pub disturbed_nis_below: f64,
     /// How long the innovations must be consistent again before learning resumes [s].
     pub disturbed_clear_s: f64,
+    /// Disturbed this long without a break [s], both rows inconsistent (no force on the
+    /// TCP), the held model is taken to be what is wrong, not the data: the filter resets to
+    /// its last *confirmed* state (one remembered while it would have said `converged`), or
+    /// to its initial guess if it never was, and says `diverged`. A wrong model held never
+    /// explains the data, so without this it would stay `disturbed` for ever.
+    pub disturbed_reset_s: f64,
 }
 
 impl Default for EkfPolicy {
@@ -99,6 +105,7 @@ impl Default for EkfPolicy {
             disturbed_nis_above: 5.0,
             disturbed_nis_below: 2.5,
             disturbed_clear_s: 0.2,
+            disturbed_reset_s: 2.0,
         }
     }
 }
@@ -185,6 +192,7 @@ impl EkfConfig {
             ));
         }
         crate::model::check_non_negative("ekf.policy.disturbed_clear_s", p.disturbed_clear_s)?;
+        check_positive("ekf.policy.disturbed_reset_s", p.disturbed_reset_s)?;
         Ok(())
     }
 }

@@ -123,8 +123,13 @@ pub struct Ekf {
     /// the newest may already hold the first samples of a disturbance).
     last_good: Option<(Vector8, Matrix8)>,
     older_good: Option<(Vector8, Matrix8)>,
+    /// The newest state remembered while the filter would have said `converged`: where a
+    /// reset goes after a long disturbance (`EkfPolicy::disturbed_reset_s`).
+    confirmed: Option<(Vector8, Matrix8)>,
     /// The innovations hold what the model does not explain: parameters held.
     disturbed: bool,
+    /// How long the filter has been disturbed without a break [s].
+    disturbed_s: f64,
     /// How long the innovations have been consistent again while disturbed [s].
     calm_s: f64,
     /// The mean NIS of the scale and of the accelerometer alone (same window as `nis`).
@@ -209,6 +214,8 @@ impl Ekf {
             since_reset: u64::MAX,
             last_good: None,
             older_good: None,
+            confirmed: None,
+            disturbed_s: 0.0,
             disturbed: false,
             calm_s: 0.0,
             nis_scale: 1.0,
@@ -484,6 +491,14 @@ impl Identifier for Ekf {
         self.nis += alpha * (nis - self.nis);
         self.watch_tcp_force(dt, scale_outlier);
         self.watch_disturbance(dt);
+        if self.held_too_long() {
+            // The held model, not the data: back to what was confirmed (or the guess).
+            self.last_good = self.confirmed;
+            self.older_good = None;
+            (self.disturbed, self.disturbed_s, self.calm_s) = (false, 0.0, 0.0);
+            self.reset(s);
+            return;
+        }
         self.trend
             .follow(self.t, [self.x[WN], self.x[XI], self.x[M1], self.x[MU]]);
         if self.nis > self.cfg.nis_limit {
@@ -493,6 +508,9 @@ impl Identifier for Ekf {
         // Remember a good state at the policy's cadence, when the innovations are consistent.
         if !self.disturbed && self.nis < self.cfg.policy.remember_nis_below && remember {
             self.older_good = self.last_good.replace((self.x, self.P));
+            if !self.tcp_force && self.would_converge() {
+                self.confirmed = Some((self.x, self.P));
+            }
         }
     }
 

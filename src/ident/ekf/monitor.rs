@@ -34,10 +34,25 @@ impl Ekf {
             }
         } else {
             let calm = self.nis < p.disturbed_nis_below && !outlier;
+            // Through a stop or a reversal the friction can hold the innovations
+            // inconsistent for as long as the slide sticks, whatever the model: that time
+            // does not count against it.
+            if !(self.reversing() || self.disturbance.is_some_and(|d| d.stuck)) {
+                self.disturbed_s += dt;
+            }
             if calm_for(&mut self.calm_s, calm, dt, p.disturbed_clear_s) {
                 self.disturbed = false;
             }
         }
+        if !self.disturbed {
+            self.disturbed_s = 0.0;
+        }
+    }
+
+    /// Disturbed for longer than `disturbed_reset_s` with no force on the TCP: the held
+    /// model is what the innovations contradict.
+    pub(super) fn held_too_long(&self) -> bool {
+        self.disturbed && !self.tcp_force && self.disturbed_s > self.cfg.policy.disturbed_reset_s
     }
 
     /// Follows the two channels' mean NIS into and out of the TCP-force state: in when the

@@ -33,6 +33,14 @@ impl Ekf {
         })
     }
 
+    /// Whether every relative σ is under its `converged` threshold and the innovations are
+    /// consistent (the `converged` status, but for the excitation and the disturbance).
+    pub(super) fn would_converge(&self) -> bool {
+        let rel = self.rel_std();
+        (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+            && self.nis < self.cfg.policy.remember_nis_below
+    }
+
     /// The estimate: parameters, their σ (`Pe` and the tracking lag) and the status.
     pub(super) fn report(&self) -> Estimate {
         let (wn, xi, m1, mu) = self.params();
@@ -47,9 +55,7 @@ impl Ekf {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
-            && self.nis < self.cfg.policy.remember_nis_below
-        {
+        } else if self.would_converge() {
             // Every σ under its threshold and the innovations consistent.
             Status::Converged
         } else {
