@@ -271,10 +271,8 @@ fn on_a_machining_axis_every_swapped_in_observer_is_close_to_the_truth() {
 
 /// Below a second mode (`docs/model.md` §12.5) the EKF's consistency tests judge each
 /// innovation against the band-limited noise; a cut that begins after the mode is named is
-/// still seen: not trusted through every look of the cut, from 0.3 s after it begins, on
-/// every seed, and back once it ends. Mostly `disturbed`; where the cut holds both rows
-/// inconsistent for 2 s (`EkfPolicy::disturbed_reset_s`) the filter resets to its last
-/// confirmed state and says `diverged` for 0.1 s (measured: seed 0, 10 of 240 looks).
+/// still seen: `disturbed` through every look of the cut, from 0.3 s after it begins, on
+/// every seed (measured: 240 of 240 looks on seeds 0-5), and back once it ends.
 #[test]
 fn a_cut_after_a_second_mode_was_named_is_still_disturbed() {
     for seed in 0..6 {
@@ -324,7 +322,7 @@ fn a_cut_after_a_second_mode_was_named_is_still_disturbed() {
             }
             if t > 6.3 && t < 8.7 {
                 looks += 1;
-                disturbed += u32::from(matches!(e.status, Status::Disturbed | Status::Diverged));
+                disturbed += u32::from(e.status == Status::Disturbed);
             }
         }
         assert!(
@@ -333,7 +331,7 @@ fn a_cut_after_a_second_mode_was_named_is_still_disturbed() {
         );
         assert_eq!(
             disturbed, looks,
-            "seed {seed}: not trusted in {disturbed} of {looks} looks of the cut"
+            "seed {seed}: disturbed in {disturbed} of {looks} looks of the cut"
         );
         let end = ekf.estimate();
         assert!(

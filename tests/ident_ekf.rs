@@ -522,13 +522,14 @@ fn a_parked_prbs_ends_converged_and_right() {
 /// start the EKF jumped to M1 +177 %, xi +64 %; the innovations then said `disturbed`, the
 /// parameters were held, and a held wrong model never explains the data: `disturbed` with
 /// the mean NIS at 10 for the rest of the run. Disturbed for longer than
-/// `disturbed_reset_s` (2 s) with no force on the TCP and the slide not stopped or
-/// reversing, the filter now resets to its last confirmed state (here none: the guess) and
-/// says `diverged`; then it learns (measured: within 0.7 % in every parameter 0.2 s later).
+/// `disturbed_reset_s` (5 s) with no force on the TCP and the slide not stopped or
+/// reversing, the filter now resets to its newest settled memory (here none: the guess)
+/// and says `diverged`; then it learns (measured: within 1.2 % in every parameter 1 s
+/// later).
 #[test]
 fn a_wrong_model_held_as_disturbed_is_reset_and_learnt_again() {
     let mut s = Scenario {
-        duration_s: 3.0,
+        duration_s: 6.0,
         seed: 7041744224088777267,
         ..builtin::by_name("parked_prbs").unwrap()
     };
@@ -573,7 +574,7 @@ fn a_wrong_model_held_as_disturbed_is_reset_and_learnt_again() {
         diverged_at.expect("a reset"),
     );
     assert!(
-        (2.0..2.5).contains(&(r - d)),
+        (5.0..5.5).contains(&(r - d)),
         "reset {r} s after disturbed at {d} s"
     );
     assert!(matches!(e.status, Status::Converging | Status::Converged));

@@ -85,12 +85,18 @@ pub struct EkfPolicy {
     pub disturbed_nis_below: f64,
     /// How long the innovations must be consistent again before learning resumes [s].
     pub disturbed_clear_s: f64,
-    /// Disturbed this long without a break [s], both rows inconsistent (no force on the
-    /// TCP), the held model is taken to be what is wrong, not the data: the filter resets to
-    /// its last *confirmed* state (one remembered while it would have said `converged`), or
-    /// to its initial guess if it never was, and says `diverged`. A wrong model held never
-    /// explains the data, so without this it would stay `disturbed` for ever.
+    /// Disturbed this long without a break [s] (no force on the TCP, the time the slide
+    /// sticks or reverses not counted), the held model is taken to be what is wrong, not
+    /// the data: the filter resets to its newest *settled* memory (one remembered while
+    /// every relative σ was within `settled_factor` times its `converged` threshold), or to
+    /// its initial guess if it has none, and says `diverged`. A wrong model held never
+    /// explains the data, so without this it would stay `disturbed` for ever. Longer than
+    /// a sensor's fault is likely to last unnoticed (the property tests hold a reading for
+    /// 2 s): through those the filter holds, as it should.
     pub disturbed_reset_s: f64,
+    /// How far above the `converged` thresholds a memory's σ may be and the memory still
+    /// count as settled (the reset target after a long disturbance).
+    pub settled_factor: f64,
 }
 
 impl Default for EkfPolicy {
@@ -105,7 +111,8 @@ impl Default for EkfPolicy {
             disturbed_nis_above: 5.0,
             disturbed_nis_below: 2.5,
             disturbed_clear_s: 0.2,
-            disturbed_reset_s: 2.0,
+            disturbed_reset_s: 5.0,
+            settled_factor: 4.0,
         }
     }
 }
@@ -193,6 +200,7 @@ impl EkfConfig {
         }
         crate::model::check_non_negative("ekf.policy.disturbed_clear_s", p.disturbed_clear_s)?;
         check_positive("ekf.policy.disturbed_reset_s", p.disturbed_reset_s)?;
+        check_positive("ekf.policy.settled_factor", p.settled_factor)?;
         Ok(())
     }
 }

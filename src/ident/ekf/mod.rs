@@ -123,9 +123,10 @@ pub struct Ekf {
     /// the newest may already hold the first samples of a disturbance).
     last_good: Option<(Vector8, Matrix8)>,
     older_good: Option<(Vector8, Matrix8)>,
-    /// The newest state remembered while the filter would have said `converged`: where a
-    /// reset goes after a long disturbance (`EkfPolicy::disturbed_reset_s`).
-    confirmed: Option<(Vector8, Matrix8)>,
+    /// The newest state remembered while every σ was within `EkfPolicy::settled_factor`
+    /// of its `converged` threshold: where a reset goes after a long disturbance
+    /// (`EkfPolicy::disturbed_reset_s`).
+    settled: Option<(Vector8, Matrix8)>,
     /// The innovations hold what the model does not explain: parameters held.
     disturbed: bool,
     /// How long the filter has been disturbed without a break [s].
@@ -214,7 +215,7 @@ impl Ekf {
             since_reset: u64::MAX,
             last_good: None,
             older_good: None,
-            confirmed: None,
+            settled: None,
             disturbed_s: 0.0,
             disturbed: false,
             calm_s: 0.0,
@@ -492,8 +493,8 @@ impl Identifier for Ekf {
         self.watch_tcp_force(dt, scale_outlier);
         self.watch_disturbance(dt);
         if self.held_too_long() {
-            // The held model, not the data: back to what was confirmed (or the guess).
-            self.last_good = self.confirmed;
+            // The held model, not the data: back to what had settled (or the guess).
+            self.last_good = self.settled;
             self.older_good = None;
             (self.disturbed, self.disturbed_s, self.calm_s) = (false, 0.0, 0.0);
             self.reset(s);
@@ -508,8 +509,8 @@ impl Identifier for Ekf {
         // Remember a good state at the policy's cadence, when the innovations are consistent.
         if !self.disturbed && self.nis < self.cfg.policy.remember_nis_below && remember {
             self.older_good = self.last_good.replace((self.x, self.P));
-            if !self.tcp_force && self.would_converge() {
-                self.confirmed = Some((self.x, self.P));
+            if !self.tcp_force && self.within_converged(self.cfg.policy.settled_factor) {
+                self.settled = Some((self.x, self.P));
             }
         }
     }

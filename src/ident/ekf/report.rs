@@ -33,11 +33,12 @@ impl Ekf {
         })
     }
 
-    /// Whether every relative σ is under its `converged` threshold and the innovations are
-    /// consistent (the `converged` status, but for the excitation and the disturbance).
-    pub(super) fn would_converge(&self) -> bool {
+    /// Whether every relative σ is within `factor` times its `converged` threshold and the
+    /// innovations are consistent (with `factor` 1, the `converged` status but for the
+    /// excitation and the disturbance).
+    pub(super) fn within_converged(&self, factor: f64) -> bool {
         let rel = self.rel_std();
-        (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+        (0..4).all(|i| rel[i] <= factor * self.cfg.converged_rel_std.to_array()[i])
             && self.nis < self.cfg.policy.remember_nis_below
     }
 
@@ -55,7 +56,7 @@ impl Ekf {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if self.would_converge() {
+        } else if self.within_converged(1.0) {
             // Every σ under its threshold and the innovations consistent.
             Status::Converged
         } else {
