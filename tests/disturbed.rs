@@ -20,12 +20,12 @@ fn truth(r: &Record) -> ModalParams {
     ModalParams::new(t.wn_rad_s, t.xi, t.m1_kg, t.mu).unwrap()
 }
 
-/// Seeds of the sweeps (`FLEXID_SEEDS` for more).
+/// Seeds of the sweeps (`FLEXID_SEEDS` for more; CI runs 8).
 fn seeds() -> u64 {
     std::env::var("FLEXID_SEEDS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(3)
+        .unwrap_or(8)
 }
 
 #[test]
