@@ -431,3 +431,32 @@ fn the_rigid_fit_is_right_within_its_sigma_or_says_the_axis_is_not_rigid() {
         }
     }
 }
+
+/// Before its flexible mode has learnt anything (a recording whose accelerometer never
+/// rises over its gate), the RLS states the prior's σ, not the zero of an empty residual:
+/// found by the property test's random runs (`step_impact`, wn reported 36 % off with σ 0).
+#[test]
+fn before_any_update_the_sigma_is_the_prior_s_not_zero() {
+    let guess = ModalParams::from_fn_hz(40.0, 0.05, 50.0, 0.6).unwrap();
+    let mut rls = Rls::new(RlsConfig::new(guess), 1e-4);
+    let quiet = builtin::by_name("parked_quiet").unwrap();
+    for r in run(&Scenario {
+        duration_s: 0.5,
+        ..quiet
+    }) {
+        rls.update(&r.sample);
+    }
+    let e = rls.estimate();
+    let rel = [
+        e.std.wn_rad_s / e.params.wn(),
+        e.std.xi / e.params.xi(),
+        e.std.m1_kg / e.params.m1(),
+        e.std.mu / e.params.mu(),
+    ];
+    println!("{:?}: relative σ {rel:.3?}", e.status);
+    assert_eq!(e.status, Status::InsufficientExcitation);
+    // The regressions start with a relative uncertainty of about 1 on each coefficient.
+    for (i, r) in rel.iter().enumerate() {
+        assert!(r.is_finite() && *r >= 0.2, "parameter {i}: relative σ {r}");
+    }
+}

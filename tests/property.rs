@@ -243,8 +243,14 @@ fn identifiers_stay_finite_and_spd_and_within_their_sigma_or_say_so_over_random_
                 .min(pair.min_pivot[1])
                 .min(pair.min_pivot[2]),
         );
-        // The verdict: a trusted estimate is within its σ, or its status says otherwise.
+        // The verdict: a trusted estimate is within its σ, or its status says otherwise;
+        // and no σ is ever zero (the RLS's was, before its flexible mode's first update).
         for (id, e) in [("EKF", &ekf), ("RLS", &rls)] {
+            let std = [e.std.wn_rad_s, e.std.xi, e.std.m1_kg, e.std.mu];
+            assert!(
+                std.iter().all(|s| s.is_finite() && *s > 0.0),
+                "{what}: {id} σ {std:?}"
+            );
             if matches!(e.status, Status::Converging | Status::Converged) {
                 let z = z_scores(e, last);
                 trusted += 4;

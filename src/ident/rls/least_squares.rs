@@ -157,8 +157,14 @@ impl<const N: usize> RlsCore<N> {
     /// signal is filtered) its covariance is `P Ω P · Σ λ^(2(n-k))`, the sandwich, with `Ω`
     /// the score's long-run covariance per sample, estimated by batch means (block sums of
     /// `g` over blocks several correlation times long). Until enough blocks are in, the
-    /// white-residual formula `σ² τ P / (1 + λ)` with `τ = correlation` stands in.
+    /// white-residual formula `σ² τ P / (1 + λ)` with `τ = correlation` stands in. Before
+    /// the first update, the prior's `sqrt(P) scale`.
     pub fn std(&self, correlation: f64) -> SVector<f64, N> {
+        if self.updates == 0 {
+            // No data yet: the prior's (the starting value's), not the zero of an empty
+            // residual power.
+            return SVector::from_fn(|i, _| self.P[(i, i)].max(0.0).sqrt() * self.scale[i].abs());
+        }
         if self.blocks >= MIN_BLOCKS {
             let cov = self.P * self.omega * self.P * self.n_eff;
             return SVector::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt() * self.scale[i].abs());
