@@ -377,6 +377,22 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
     assert!((value("fv_n_s_per_m") / 50.0 - 1.0).abs() < 0.1, "{doc}");
     assert!((value("fc_n") / 20.0 - 1.0).abs() < 0.05, "{doc}");
     assert!(value("offset_n").abs() < 0.5, "{doc}");
+    // Nothing varies (5 s of a still slide and no force): nothing can be checked, and the
+    // fit is not said to have converged on its initial guess.
+    let still: String = std::iter::once("t,u,f\n".to_string())
+        .chain((0..5000).map(|k| format!("{},0.4,0\n", k as f64 * 1e-3)))
+        .collect();
+    std::fs::write(&rigid, still).unwrap();
+    let out = flexid()
+        .args(["identify", "--method", "rls", "--json", "--input"])
+        .arg(&rigid)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["status"], "insufficient_excitation", "{doc}");
+    assert!(doc["rigid_check"]["relative_residual"].is_null(), "{doc}");
+    assert_eq!(doc["rigid_check"]["consistent"], false, "{doc}");
     // Half an initial guess is refused.
     let out = flexid()
         .args(["identify", "--method", "ekf", "--init-xi", "0.1", "--input"])

@@ -383,16 +383,30 @@ fn after_a_lapse_while_stuck_trust_waits_for_a_memory_of_excitation() {
 #[test]
 fn the_rigid_fit_is_right_within_its_sigma_or_says_the_axis_is_not_rigid() {
     println!("| scenario | seed | fn Hz | Mt error % | z | low band kg | residual % | holds |");
-    for name in ["parked_prbs", "traverse", "reversals", "load_change"] {
+    let mut parked_flagged = 0;
+    for name in [
+        "parked_prbs",
+        "traverse",
+        "reversals",
+        "load_change",
+        "parked_vertical",
+    ] {
         let (mut flagged, mut worst_trusted) = (0, 0.0_f64);
+        // `parked_vertical`: the parked draws with a constant 800 N on the force (an axis
+        // carrying its weight, or a biased sensor): flagged as often.
+        let (scenario, offset) = match name {
+            "parked_vertical" => ("parked_prbs", 800.0),
+            other => (other, 0.0),
+        };
         for seed in 0..20 {
-            let mut s = builtin::draw(name, seed).unwrap();
+            let mut s = builtin::draw(scenario, seed).unwrap();
             s.duration_s = s.duration_s.min(10.0);
             let records = run(&s);
             let mut rigid = RigidRls::new(RigidConfig::default(), s.sample_period_s);
             for r in &records {
                 rigid.update(&Sample {
                     ddy: None,
+                    f: r.sample.f + offset,
                     ..r.sample
                 });
             }
@@ -405,7 +419,7 @@ fn the_rigid_fit_is_right_within_its_sigma_or_says_the_axis_is_not_rigid() {
                 t.wn_rad_s / (2.0 * std::f64::consts::PI),
                 100.0 * (e.mt_kg / mt - 1.0),
                 c.mt_kg,
-                100.0 * c.residual,
+                100.0 * c.residual.unwrap_or(f64::NAN),
                 c.consistent()
             );
             if c.consistent() {
@@ -422,11 +436,18 @@ fn the_rigid_fit_is_right_within_its_sigma_or_says_the_axis_is_not_rigid() {
         println!(
             "{name}: {flagged} of 20 flagged, worst |z| where the check holds {worst_trusted:.1}"
         );
-        // Measured: parked 17 of 20 flagged, the traverses and reversals none (their fits
-        // are 0.3-3.8 % heavy and covered), load_change 13.
+        // Measured: parked 17 of 20 flagged, with 800 N on the force as many, the traverses
+        // and reversals none (their fits are 0.3-3.8 % heavy and covered), load_change 13.
+        if name == "parked_prbs" {
+            parked_flagged = flagged;
+        }
         match name {
             "traverse" | "reversals" => assert_eq!(flagged, 0, "{name}: false alarms"),
             "parked_prbs" => assert!(flagged >= 10, "parked: {flagged} flagged"),
+            "parked_vertical" => assert_eq!(
+                flagged, parked_flagged,
+                "a constant force changes what is flagged"
+            ),
             _ => {}
         }
     }

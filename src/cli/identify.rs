@@ -344,19 +344,23 @@ fn split_json(c: &SplitCheck) -> Value {
 fn rigid_reason(c: &RigidCheck) -> Option<String> {
     let hint = "a flexible mode in or near the fit's band; give the accelerometer as ddy for \
                 the two-mass fit";
-    if !c.same_mass {
-        Some(format!(
+    match (c.residual, c.explained()) {
+        (None, _) => Some(
+            "not checked: under a second of data after the filter settled, or neither the \
+             force nor the slide varied"
+                .into(),
+        ),
+        _ if !c.same_mass => Some(format!(
             "the mass fitted below {:.1} Hz differs from the fit's: the axis is not rigid in \
              the band ({hint})",
             c.corner_hz
-        ))
-    } else if !c.explained {
-        Some(format!(
-            "the rigid model leaves {:.0} % (RMS) of the filtered force unexplained ({hint})",
-            100.0 * c.residual
-        ))
-    } else {
-        None
+        )),
+        (Some(r), Some(false)) => Some(format!(
+            "the rigid model leaves {:.0} % (RMS) of the filtered force's variation unexplained \
+             ({hint})",
+            100.0 * r
+        )),
+        _ => None,
     }
 }
 
@@ -375,7 +379,8 @@ fn rigid(
     }
     let e = rigid.estimate();
     let check = rigid.check();
-    let status = if e.samples < 100 || !(e.mt_kg > 0.0) {
+    let status = if e.samples < 100 || !(e.mt_kg > 0.0) || check.residual.is_none() {
+        // Too short to check the model (a second of learning), or nothing varied.
         Status::InsufficientExcitation
     } else if !check.consistent() {
         // A dynamic the rigid model does not hold (a flexible mode in or near its band).

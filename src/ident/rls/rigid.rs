@@ -52,59 +52,116 @@ pub struct RigidEstimate {
 #[derive(Debug, Clone)]
 struct Band {
     filtered: Filtered,
-    core: RlsCore<4>,
+    /// The regression, made at the first sample it learns from (its offset starts at that
+    /// sample's filtered force: a vertical axis carries its weight).
+    core: Option<RlsCore<4>>,
+    initial_mass_kg: f64,
+    lambda: f64,
+    block: usize,
+    /// Samples through the filter, and since it last (re)started.
     samples: u64,
+    since_start: u64,
     correlation: f64,
-    /// Sums of the a-priori residual's and the filtered force's squares, from the first
-    /// second on.
+    fit: FitSums,
+}
+
+/// How much of the filtered force the fit explains: exponentially weighted (the fit's own
+/// forgetting) sums of the a-priori residual's square and of the force's variation about
+/// its running mean, from a second after the filter (re)started.
+#[derive(Debug, Clone, Copy, Default)]
+struct FitSums {
+    weight: f64,
     e2: f64,
-    y2: f64,
+    mean: f64,
+    var: f64,
+    /// Of the mass's regressor (the filtered acceleration): zero if nothing moved.
+    acc2: f64,
+}
+
+/// A residual beyond this many times its running RMS enters the sums clipped (one spike
+/// does not decide the check).
+const RESIDUAL_CLIP: f64 = 5.0;
+
+impl FitSums {
+    fn add(&mut self, e: f64, y: f64, acc: f64, lambda: f64) {
+        let clip = if self.weight > 100.0 {
+            RESIDUAL_CLIP * RESIDUAL_CLIP * self.e2 / self.weight
+        } else {
+            f64::INFINITY
+        };
+        self.weight = lambda * self.weight + 1.0;
+        self.e2 = lambda * self.e2 + (e * e).min(clip);
+        let before = self.mean;
+        self.mean += (y - before) / self.weight;
+        self.var = lambda * self.var + (y - before) * (y - self.mean);
+        self.acc2 = lambda * self.acc2 + acc * acc;
+    }
 }
 
 impl Band {
     fn new(cfg: &RigidConfig, corner_hz: f64, period_s: f64) -> Self {
         let lambda_svf = 2.0 * std::f64::consts::PI * corner_hz;
-        let forget = if cfg.forgetting_time_s.is_finite() {
+        let lambda = if cfg.forgetting_time_s.is_finite() {
             (-period_s / cfg.forgetting_time_s).exp()
         } else {
             1.0
         };
         Self {
             filtered: Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s),
-            core: RlsCore::new(
-                SVector::from([cfg.initial_mass_kg, 0.0, 0.0, 0.0]),
-                SVector::from([cfg.initial_mass_kg, 100.0, 20.0, 10.0]),
-                forget,
-            )
-            .with_block((8.0 / (lambda_svf * period_s)).ceil() as usize),
+            core: None,
+            initial_mass_kg: cfg.initial_mass_kg,
+            lambda,
+            block: (8.0 / (lambda_svf * period_s)).ceil() as usize,
             samples: 0,
+            since_start: 0,
             correlation: 1.0 / (lambda_svf * period_s),
-            e2: 0.0,
-            y2: 0.0,
+            fit: FitSums::default(),
         }
+    }
+
+    /// The regression starting from `offset_n`.
+    fn core(&self, offset_n: f64) -> RlsCore<4> {
+        let m = self.initial_mass_kg;
+        RlsCore::new(
+            SVector::from([m, 0.0, 0.0, offset_n]),
+            SVector::from([m, 100.0, 20.0, 10.0_f64.max(offset_n.abs())]),
+            self.lambda,
+        )
+        .with_block(self.block)
     }
 
     fn update(&mut self, s: &Sample, period: f64) {
         if !self.filtered.step(s, None, period) {
+            // (Re)started: the filters settle again, the fit's sums start over.
+            self.since_start = 0;
+            self.fit = FitSums::default();
             return;
         }
         self.samples += 1;
-        if self.samples < (4.0 * self.correlation) as u64 + 1 {
+        self.since_start += 1;
+        if self.since_start < (4.0 * self.correlation) as u64 + 1 {
             return;
         }
         let fl = &self.filtered;
         let phi = SVector::from([fl.u.d(2), fl.u.d(1), fl.sgn.d(0), 1.0]);
         let y = fl.f.d(0);
-        let e = self.core.update(&phi, y);
-        if self.samples as f64 * period > 1.0 {
-            self.e2 += e * e;
-            self.y2 += y * y;
+        let core = match &mut self.core {
+            Some(core) => core,
+            None => {
+                let core = self.core(y);
+                self.core.insert(core)
+            }
+        };
+        let e = core.update(&phi, y);
+        if self.since_start as f64 * period > 1.0 {
+            self.fit.add(e, y, phi[0], self.lambda);
         }
     }
 
     fn estimate(&self) -> RigidEstimate {
-        let th = self.core.theta();
-        let sd = self.core.std(self.correlation);
+        let core = self.core.unwrap_or_else(|| self.core(0.0));
+        let th = core.theta();
+        let sd = core.std(self.correlation);
         RigidEstimate {
             samples: self.samples,
             mt_kg: th[0],
@@ -113,6 +170,13 @@ impl Band {
             offset_n: th[3],
             std: [sd[0], sd[1], sd[2], sd[3]],
         }
+    }
+
+    /// The fit's relative RMS residual over the force's variation; none before a second of
+    /// sums, or where neither the force nor the slide varied.
+    fn residual(&self, period: f64) -> Option<f64> {
+        let f = &self.fit;
+        (f.weight * period >= 1.0 && f.var > 0.0 && f.acc2 > 0.0).then(|| (f.e2 / f.var).sqrt())
     }
 }
 
@@ -128,18 +192,25 @@ pub struct RigidCheck {
     pub mt_kg: f64,
     /// Its standard deviation [kg].
     pub std_kg: f64,
-    /// The fit's residual over the filtered force, RMS, from the first second on.
-    pub residual: f64,
+    /// The fit's RMS residual over the RMS variation of the filtered force (about its
+    /// running mean: an offset such as an axis's weight does not count as explained),
+    /// weighted as the fit's forgetting, from a second after its filter started; none
+    /// before that, or where neither the force nor the slide varied.
+    pub residual: Option<f64>,
     /// Whether the two bands agree, within two combined σ and 1 % of the mass.
     pub same_mass: bool,
-    /// Whether the residual is at most [`MAX_RESIDUAL`] of the force.
-    pub explained: bool,
 }
 
 impl RigidCheck {
-    /// The rigid model holds.
+    /// Whether the fit leaves at most [`MAX_RESIDUAL`] of the force unexplained (none: not
+    /// known yet).
+    pub fn explained(&self) -> Option<bool> {
+        self.residual.map(|r| r <= MAX_RESIDUAL)
+    }
+
+    /// The rigid model holds: both checks made and passed.
     pub fn consistent(&self) -> bool {
-        self.same_mass && self.explained
+        self.same_mass && self.explained() == Some(true)
     }
 }
 
@@ -198,18 +269,12 @@ impl RigidRls {
         let (a, b) = (self.band.estimate(), self.low.estimate());
         let gap = (a.mt_kg - b.mt_kg).abs();
         let allowed = 2.0 * a.std[0].hypot(b.std[0]) + 0.01 * a.mt_kg.abs();
-        let residual = if self.band.y2 > 0.0 {
-            (self.band.e2 / self.band.y2).sqrt()
-        } else {
-            0.0
-        };
         RigidCheck {
             corner_hz: self.low_corner_hz,
             mt_kg: b.mt_kg,
             std_kg: b.std[0],
-            residual,
+            residual: self.band.residual(self.period),
             same_mass: gap <= allowed,
-            explained: residual <= MAX_RESIDUAL,
         }
     }
 }
