@@ -92,7 +92,7 @@ pub struct EkfPolicy {
     /// its initial guess if it has none, and says `diverged`. A wrong model held never
     /// explains the data, so without this it would stay `disturbed` for ever. Longer than
     /// a sensor's fault is likely to last unnoticed (the property tests hold a reading for
-    /// 2 s): through those the filter holds, as it should.
+    /// 2 s): through those the filter holds, as it should. Infinite: never.
     pub disturbed_reset_s: f64,
     /// How far above the `converged` thresholds a memory's σ may be and the memory still
     /// count as settled (the reset target after a long disturbance).
@@ -199,7 +199,14 @@ impl EkfConfig {
             ));
         }
         crate::model::check_non_negative("ekf.policy.disturbed_clear_s", p.disturbed_clear_s)?;
-        check_positive("ekf.policy.disturbed_reset_s", p.disturbed_reset_s)?;
+        // Infinite: never (the filter holds through any disturbance).
+        if !(p.disturbed_reset_s > 0.0) {
+            return Err(ParamError::new(
+                "ekf.policy.disturbed_reset_s",
+                p.disturbed_reset_s,
+                "must be positive (infinite: never reset)",
+            ));
+        }
         check_positive("ekf.policy.settled_factor", p.settled_factor)?;
         Ok(())
     }

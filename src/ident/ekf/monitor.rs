@@ -49,10 +49,11 @@ impl Ekf {
         }
     }
 
-    /// Disturbed for longer than `disturbed_reset_s` with no force on the TCP: the held
-    /// model is what the innovations contradict.
+    /// Disturbed for longer than `disturbed_reset_s`: the held model is what the
+    /// innovations contradict. Under a force on the TCP too: that force does not enter the
+    /// slide's equation (§12.4), whose innovations are then all the mean NIS holds.
     pub(super) fn held_too_long(&self) -> bool {
-        self.disturbed && !self.tcp_force && self.disturbed_s > self.cfg.policy.disturbed_reset_s
+        self.disturbed && self.disturbed_s > self.cfg.policy.disturbed_reset_s
     }
 
     /// Follows the two channels' mean NIS into and out of the TCP-force state: in when the
