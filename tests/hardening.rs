@@ -429,9 +429,9 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
     let samples = Arc::new(traverse(150.0));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut acked_all: Vec<u64> = vec![];
-    // Rounds that came back at or past an acknowledged snapshot, and rounds whose ingest
-    // was acknowledged beyond every snapshot before it.
-    let (mut resumed, mut progressed) = (0, 0);
+    // Restarts that resumed from the store's newest snapshot (with samples in it), and
+    // rounds whose ingest was acknowledged beyond every snapshot before it.
+    let (mut resumed, mut progressed, mut last_stored) = (0, 0, 0u64);
     for round in 0..kills {
         let (mut child, base) = spawn_binary(&db, &[]);
         if round == 0 {
@@ -443,10 +443,16 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
             start >= acked_all.last().copied().unwrap_or(0),
             "round {round}: {start} < {acked_all:?}"
         );
-        // Resumed: came back at or past an acknowledged snapshot, not from scratch.
-        let last_ack = acked_all.last().copied().unwrap_or(0);
-        if last_ack > 0 && start >= last_ack {
-            resumed += 1;
+        // Resumed from the newest snapshot in the store before the kill, exactly (not from
+        // scratch, not from an older one).
+        if round > 0 {
+            assert_eq!(
+                start, last_stored,
+                "round {round}: came back at {start}, the store's newest snapshot is {last_stored}"
+            );
+            if start > 0 {
+                resumed += 1;
+            }
         }
         let (feeder_base, feeder_samples) = (base.clone(), samples.clone());
         let feeder = tokio::spawn(async move {
@@ -504,6 +510,7 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
                 "round {round}: acknowledged snapshot {s} missing from {stored:?}"
             );
         }
+        last_stored = stored.iter().copied().max().unwrap_or(0);
         let before = acked_all.last().copied().unwrap_or(0);
         if acked.iter().any(|&s| s > before) {
             progressed += 1;
@@ -532,19 +539,20 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
     child.kill().unwrap();
     child.wait().unwrap();
     println!(
-        "SIGKILL during ingestion {kills} times: {} distinct acknowledged snapshots all found after each restart; {progressed} rounds acknowledged a new snapshot, {resumed} resumed at or past one, ended at {n} samples",
+        "SIGKILL during ingestion {kills} times: {} distinct acknowledged snapshots all found after each restart; {progressed} rounds acknowledged a new snapshot, {resumed} restarts resumed from the store's newest snapshot, ended at {n} samples",
         acked_all.len()
     );
     // The kill falls 30-300 ms into each round's ingest: most rounds get a new snapshot
-    // acknowledged before it, and every round after one that did resumes from it. Without
-    // both the test would say nothing.
+    // acknowledged before it, and most restarts resume from a snapshot holding samples.
+    // Without both the test would say nothing.
     assert!(
         progressed * 4 >= kills * 3,
         "only {progressed} of {kills} rounds acknowledged a new snapshot: {acked_all:?}"
     );
     assert!(
-        resumed + 1 >= progressed,
-        "only {resumed} rounds resumed from an acknowledged snapshot, {progressed} acknowledged one"
+        resumed * 4 >= (kills - 1) * 3,
+        "only {resumed} of {} restarts resumed from a snapshot",
+        kills - 1
     );
     assert!(n >= *acked_all.last().unwrap(), "ended at {n} samples");
 }

@@ -107,6 +107,7 @@ fn parked_sweep(duration_s: f64, sensors: Option<(f64, f64)>) -> Vec<End> {
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
+    assert!(!v.is_empty(), "FLEXID_SEEDS must be at least 1");
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }

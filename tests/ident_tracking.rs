@@ -89,6 +89,21 @@ fn traverse_map_matches_the_profile_and_raises_no_alarm_over_seeds() {
             visited >= 35,
             "seed {seed}: the slide crosses 0.8 m: {visited} bins"
         );
+        // Per seed (measured over 20: median bin 0.08-0.87 %, worst 0.28-2.9 %), but for
+        // seed 14, named below.
+        if seed != 14 {
+            let median = errors[errors.len() / 2];
+            assert!(
+                median <= 0.01,
+                "seed {seed}: median bin {:.3} %",
+                100.0 * median
+            );
+            assert!(
+                worst <= 0.04,
+                "seed {seed}: worst bin {:.3} %",
+                100.0 * worst
+            );
+        }
         assert!(
             alarms.is_empty(),
             "seed {seed}: a traverse is position dependence, not a change: {:?}",
@@ -100,16 +115,10 @@ fn traverse_map_matches_the_profile_and_raises_no_alarm_over_seeds() {
         100.0 * worst_all,
         100.0 * median_all
     );
-    // Measured over 20 seeds: the median bin within 0.08-0.32 % on 18 seeds (0.87 %,
-    // 1.87 % on the other two), 827 of 839 bins within their ±2σ. Not yet honest
-    // everywhere: seed 14 (fn 27 Hz, 16 Hz at the far end) has 10 of 41 bins 3-8 % off
-    // with a σ near 1 % (BENCHMARKS.md). The single default seed's 0.48 % worst bin was
-    // the figure quoted before.
-    assert!(
-        median_all <= 0.04,
-        "a seed's median bin is {:.3} % off",
-        100.0 * median_all
-    );
+    // Measured over 20 seeds: 827 of 839 bins within their ±2σ. Not yet honest everywhere:
+    // seed 14 (fn 27 Hz, 16 Hz at the far end) has 10 of 41 bins 3-8 % off with a σ near
+    // 1 % (median bin 1.87 %; BENCHMARKS.md), the exception above. The single default
+    // seed's 0.48 % worst bin was the figure quoted before.
     assert!(
         covered_all as f64 >= 0.95 * bins_all as f64,
         "{covered_all} of {bins_all} bins within their ±2σ"

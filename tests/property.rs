@@ -253,6 +253,7 @@ fn identifiers_stay_finite_and_spd_and_within_their_sigma_or_say_so_over_random_
             );
             if matches!(e.status, Status::Converging | Status::Converged) {
                 let z = z_scores(e, last);
+                assert!(z.iter().all(|z| z.is_finite()), "{what}: {id} z {z:?}");
                 trusted += 4;
                 covered += z.iter().filter(|z| z.abs() <= 2.0).count();
                 let worst = z.iter().fold(0.0_f64, |w, z| w.max(z.abs()));
@@ -266,6 +267,11 @@ fn identifiers_stay_finite_and_spd_and_within_their_sigma_or_say_so_over_random_
         }
     }
     println!("trusted ends: {covered} of {trusted} parameters within ±2σ");
+    // Measured 116 (29 trusted ends of 48): the verdict is about something.
+    assert!(
+        trusted >= 80,
+        "only {trusted} trusted parameters at the ends"
+    );
     assert!(
         covered as f64 >= 0.9 * trusted as f64,
         "trusted ends: {covered} of {trusted} within ±2σ"
