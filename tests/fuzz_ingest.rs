@@ -957,6 +957,9 @@ fn op() -> impl Strategy<Value = Op> {
     ]
 }
 
+/// The longest gap bridged, in missing samples (`AxisConfig::max_bridge_samples`'s default).
+const MAX_BRIDGE: i64 = 100;
+
 /// What the axis must hold.
 #[derive(Debug, Default)]
 struct Model {
@@ -1038,16 +1041,37 @@ async fn sequence(ops: &[Op], db: &std::path::Path) -> Result<(), TestCaseError>
             } => {
                 let mut k = m.last_k.unwrap_or(0) + start;
                 let mut recs: Vec<Rec> = vec![];
-                let mut steps_ok = m.last_k.is_none() || *start >= 1;
-                let mut gaps = u64::from(m.last_k.is_some() && *start > 1 && *n > 0);
+                // The first record refused (a repeated time or a step back), and the gaps
+                // before it: bridged (up to MAX_BRIDGE missing samples) or restarts.
+                let mut first_bad = None;
+                let (mut bridged, mut restarts) = (0u64, 0u64);
+                let mut count_gap = |dk: i64| {
+                    if dk - 1 > MAX_BRIDGE {
+                        restarts += 1;
+                    } else if dk > 1 {
+                        bridged += 1;
+                    }
+                };
+                if m.last_k.is_some() && *n > 0 {
+                    if *start < 1 {
+                        first_bad = Some(0);
+                    } else {
+                        count_gap(*start);
+                    }
+                }
                 for j in 0..*n {
                     if j > 0 {
                         let dk = match gap {
                             Some((at, dk)) if *at == j => *dk,
                             _ => 1,
                         };
-                        steps_ok &= dk >= 1;
-                        gaps += u64::from(dk > 1);
+                        if first_bad.is_none() {
+                            if dk < 1 {
+                                first_bad = Some(j);
+                            } else {
+                                count_gap(dk);
+                            }
+                        }
                         k += dk;
                     }
                     let (u, f, ddy) = readings(*seed, j);
@@ -1078,27 +1102,32 @@ async fn sequence(ops: &[Op], db: &std::path::Path) -> Result<(), TestCaseError>
                 });
                 if !status.is_success() {
                     // Refused cleanly; a batch changes nothing, a stream applies the records
-                    // before the one refused, and says how many.
+                    // before the one refused and says so.
                     prop_assert!(status.is_client_error(), "op {}: {} {}", i, status, v);
-                    let applied = if format.is_batch() {
-                        0
-                    } else {
-                        v["accepted"].as_u64().unwrap_or(0) as usize
-                    };
-                    prop_assert!(applied <= *n, "op {}: {}", i, v);
-                    if applied > 0 {
-                        m.samples += applied as u64;
-                        m.last_k = Some((recs[applied - 1].0 / PERIOD).round() as i64);
-                    }
                     // Only a repeated time or a step back, or an empty body, is refused.
                     prop_assert!(
-                        !steps_ok || *n == 0,
+                        first_bad.is_some() || *n == 0,
                         "op {}: a valid continuation refused: {} {}",
                         i,
                         status,
                         v
                     );
-                } else if !steps_ok && *n > 0 {
+                    let applied = match first_bad {
+                        Some(j) if !format.is_batch() => j,
+                        _ => 0,
+                    };
+                    prop_assert_eq!(
+                        v["accepted"].as_u64().unwrap_or(0),
+                        applied as u64,
+                        "op {}: {}",
+                        i,
+                        v
+                    );
+                    if applied > 0 {
+                        m.samples += applied as u64;
+                        m.last_k = Some((recs[applied - 1].0 / PERIOD).round() as i64);
+                    }
+                } else if first_bad.is_some() {
                     prop_assert!(
                         false,
                         "op {}: a repeated time or a step back accepted: {}",
@@ -1107,9 +1136,16 @@ async fn sequence(ops: &[Op], db: &std::path::Path) -> Result<(), TestCaseError>
                     );
                 } else {
                     prop_assert_eq!(v["accepted"].as_u64(), Some(*n as u64), "op {}: {}", i, v);
-                    let counted = v["gaps_bridged"].as_u64().unwrap_or(0)
-                        + v["restarts"].as_u64().unwrap_or(0);
-                    prop_assert_eq!(counted, gaps, "op {}: gaps {}", i, v);
+                    prop_assert_eq!(
+                        (
+                            v["gaps_bridged"].as_u64().unwrap_or(0),
+                            v["restarts"].as_u64().unwrap_or(0)
+                        ),
+                        (bridged, restarts),
+                        "op {}: gaps {}",
+                        i,
+                        v
+                    );
                     if v["gaps_bridged"].as_u64().unwrap_or(0) > 0 {
                         seen("gap bridged");
                     }

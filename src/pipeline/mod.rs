@@ -279,18 +279,17 @@ impl AxisPipeline {
                         self.restart(s);
                         applied.restarts += 1;
                     } else if missing > 0 {
-                        // The identifiers step over it as over any short gap (the observer
-                        // starts again at rest at every resume): counted as bridged, as it
-                        // would have been without the restart of the process.
+                        // The EKF steps over it from its snapshot as over any short gap
+                        // (the RLS and the observer start again at every resume): a gap
+                        // bridged, not a restart of the estimators.
                         applied.gaps_bridged += 1;
                     }
-                    if missing > 0 {
-                        self.events.push(Event::Gap {
-                            t: s.t,
-                            missing,
-                            restarted,
-                        });
-                    }
+                    // Every resume is on the event stream (missing 0: none lost).
+                    self.events.push(Event::Gap {
+                        t: s.t,
+                        missing,
+                        restarted,
+                    });
                 }
             }
             Some(prev) => {
