@@ -184,6 +184,51 @@ fn observe_runs_the_observer_over_a_recording() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `flexid identify --method METHOD --json --input INPUT EXTRA…`, which must succeed: its
+/// JSON.
+fn identify_json(method: &str, input: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let out = flexid()
+        .args(["identify", "--method", method, "--json", "--input"])
+        .arg(input)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The rigid fit of `input` (a recording without `ddy`).
+fn identify_rigid(input: &std::path::Path) -> serde_json::Value {
+    identify_json("rls", input, &[])
+}
+
+/// The rigid fit of `scenario` simulated for `duration_s`, its `ddy` column dropped.
+fn rigid_fit(dir: &std::path::Path, scenario: &str, duration_s: f64) -> serde_json::Value {
+    let full = dir.join(format!("{scenario}.csv"));
+    assert!(
+        flexid()
+            .args(["simulate", "--scenario", scenario, "--duration"])
+            .arg(duration_s.to_string())
+            .arg("--out")
+            .arg(&full)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let csv = std::fs::read_to_string(&full).unwrap();
+    let no_ddy: String = csv
+        .lines()
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    let rigid = dir.join(format!("{scenario}-rigid.csv"));
+    std::fs::write(&rigid, no_ddy).unwrap();
+    identify_rigid(&rigid)
+}
+
 #[test]
 fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_ddy() {
     let dir = std::env::temp_dir().join(format!("flexid-identify-{}", std::process::id()));
@@ -311,29 +356,7 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
     assert!((mt - 80.0).abs() <= 2.0 * std_mt, "{doc}");
     assert_ne!(doc["status"], "converged", "{doc}");
     // Over the whole 10 s the check says the axis is not rigid, and why.
-    let parked = dir.join("parked.csv");
-    assert!(
-        flexid()
-            .args(["simulate", "--scenario", "parked_prbs", "--duration", "10"])
-            .arg("--out")
-            .arg(&parked)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let csv = std::fs::read_to_string(&parked).unwrap();
-    let no_ddy: String = csv
-        .lines()
-        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
-        .collect();
-    std::fs::write(&rigid, no_ddy).unwrap();
-    let out = flexid()
-        .args(["identify", "--method", "rls", "--json", "--input"])
-        .arg(&rigid)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let doc = rigid_fit(&dir, "parked_prbs", 10.0);
     assert_eq!(doc["status"], "disturbed", "{doc}");
     assert_eq!(doc["rigid_check"]["consistent"], false, "{doc}");
     assert!(
@@ -344,29 +367,7 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
         "{doc}"
     );
     // On a traverse (friction 50 N s/m and 20 N, 80 kg in all) the fit holds and is right.
-    let traverse = dir.join("traverse.csv");
-    assert!(
-        flexid()
-            .args(["simulate", "--scenario", "traverse", "--duration", "10"])
-            .arg("--out")
-            .arg(&traverse)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let csv = std::fs::read_to_string(&traverse).unwrap();
-    let no_ddy: String = csv
-        .lines()
-        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
-        .collect();
-    std::fs::write(&rigid, no_ddy).unwrap();
-    let out = flexid()
-        .args(["identify", "--method", "rls", "--json", "--input"])
-        .arg(&rigid)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let doc = rigid_fit(&dir, "traverse", 10.0);
     assert_eq!(doc["rigid_check"]["consistent"], true, "{doc}");
     assert_ne!(doc["status"], "disturbed", "{doc}");
     let value = |key: &str| doc[key].as_f64().unwrap();
@@ -383,13 +384,7 @@ fn identify_prints_the_contract_json_for_each_method_and_the_rigid_fit_without_d
         .chain((0..5000).map(|k| format!("{},0.4,0\n", k as f64 * 1e-3)))
         .collect();
     std::fs::write(&rigid, still).unwrap();
-    let out = flexid()
-        .args(["identify", "--method", "rls", "--json", "--input"])
-        .arg(&rigid)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let doc = identify_rigid(&rigid);
     assert_eq!(doc["status"], "insufficient_excitation", "{doc}");
     assert!(doc["rigid_check"]["relative_residual"].is_null(), "{doc}");
     assert_eq!(doc["rigid_check"]["consistent"], false, "{doc}");
@@ -776,19 +771,9 @@ fn identify_takes_the_accelerometer_bandwidth() {
             .success()
     );
     let xi_of = |extra: &[&str]| -> f64 {
-        let out = flexid()
-            .args(["identify", "--method", "ekf", "--json", "--input"])
-            .arg(&samples)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        doc["xi"].as_f64().unwrap()
+        identify_json("ekf", &samples, extra)["xi"]
+            .as_f64()
+            .unwrap()
     };
     let text = std::fs::read_to_string(&truth).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
