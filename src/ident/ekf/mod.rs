@@ -509,7 +509,9 @@ impl Identifier for Ekf {
         // Remember a good state at the policy's cadence, when the innovations are consistent.
         if !self.disturbed && self.nis < self.cfg.policy.remember_nis_below && remember {
             self.older_good = self.last_good.replace((self.x, self.P));
-            if !self.tcp_force && self.within_converged(self.cfg.policy.settled_factor) {
+            if !self.tcp_force
+                && self.within_converged(&self.rel_std(), self.cfg.policy.settled_factor)
+            {
                 self.settled = Some((self.x, self.P));
             }
         }

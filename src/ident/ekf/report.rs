@@ -36,8 +36,8 @@ impl Ekf {
     /// Whether every relative σ is within `factor` times its `converged` threshold and the
     /// innovations are consistent (with `factor` 1, the `converged` status but for the
     /// excitation and the disturbance).
-    pub(super) fn within_converged(&self, factor: f64) -> bool {
-        let rel = self.rel_std();
+    /// `rel`: the relative σ, [`Self::rel_std`].
+    pub(super) fn within_converged(&self, rel: &[f64; 4], factor: f64) -> bool {
         (0..4).all(|i| rel[i] <= factor * self.cfg.converged_rel_std.to_array()[i])
             && self.nis < self.cfg.policy.remember_nis_below
     }
@@ -56,7 +56,7 @@ impl Ekf {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if self.within_converged(1.0) {
+        } else if self.within_converged(&rel, 1.0) {
             // Every σ under its threshold and the innovations consistent.
             Status::Converged
         } else {
