@@ -39,67 +39,99 @@ fn rls_recovers_theta_exactly_from_noise_free_data() {
     assert!(err < 1e-9, "relative error {err:e}");
 }
 
+/// Random draws (`FLEXID_SEEDS`, default 8 in CI; `builtin::draw`: plant, excitation,
+/// noise).
+fn seeds() -> u64 {
+    std::env::var("FLEXID_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(8)
+}
+
+/// Median and worst of `v`.
+fn median_worst(mut v: Vec<f64>) -> [f64; 2] {
+    assert!(!v.is_empty(), "FLEXID_SEEDS must be at least 1");
+    v.sort_by(f64::total_cmp);
+    [v[v.len() / 2], v[v.len() - 1]]
+}
+
 #[test]
-fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s() {
-    let s = Scenario {
-        duration_s: 3.0,
-        ..builtin::by_name("parked_prbs").unwrap()
-    };
-    let records = run(&s);
-    let mut rls = Rls::new(
-        RlsConfig::new(off_by_30_percent(&records[0])),
-        s.sample_period_s,
-    );
-    for r in &records {
-        rls.update(&r.sample);
+fn parked_prbs_from_30_percent_off_converges_within_the_floors_in_3_s_over_seeds() {
+    let mut errors: [Vec<f64>; 4] = Default::default();
+    for seed in 0..seeds() {
+        let mut s = builtin::draw("parked_prbs", seed).unwrap();
+        s.duration_s = 3.0;
+        let records = run(&s);
+        let mut rls = Rls::new(
+            RlsConfig::new(off_by_30_percent(&records[0])),
+            s.sample_period_s,
+        );
+        for r in &records {
+            rls.update(&r.sample);
+        }
+        let e = rls.estimate();
+        let t = records.last().unwrap().truth;
+        let err = [
+            e.params.wn() / t.wn_rad_s - 1.0,
+            e.params.xi() / t.xi - 1.0,
+            e.params.m1() / t.m1_kg - 1.0,
+            e.params.mu() / t.mu - 1.0,
+        ];
+        for (v, e) in errors.iter_mut().zip(err) {
+            v.push(e.abs());
+        }
     }
-    let e = rls.estimate();
-    let t = records.last().unwrap().truth;
-    let err = [
-        e.params.wn() / t.wn_rad_s - 1.0,
-        e.params.xi() / t.xi - 1.0,
-        e.params.m1() / t.m1_kg - 1.0,
-        e.params.mu() / t.mu - 1.0,
-    ];
-    println!(
-        "RLS parked_prbs at 3 s: wn {:+.3} %, xi {:+.2} %, M1 {:+.3} %, mu {:+.3} % ({:?})",
-        100.0 * err[0],
-        100.0 * err[1],
-        100.0 * err[2],
-        100.0 * err[3],
-        e.status
-    );
-    for (i, floor) in [0.01, 0.15, 0.03, 0.05].iter().enumerate() {
+    // Measured over 20 draws, median / worst |error| in %: wn 0.13 / 0.79, xi 2.8 / 12.8,
+    // M1 0.08 / 0.54, mu 0.31 / 1.44; the floors on the worst the old single-seed ones or
+    // twice the worst, whichever is tighter (the one default seed's wn +0.31 % was the
+    // figure quoted before).
+    let floors = [0.01, 0.15, 0.011, 0.029];
+    for (i, (v, floor)) in errors.into_iter().zip(floors).enumerate() {
+        let [median, worst] = median_worst(v);
+        println!(
+            "RLS parked_prbs at 3 s, parameter {i}: median {:.3} %, worst {:.3} % over {} seeds",
+            100.0 * median,
+            100.0 * worst,
+            seeds()
+        );
         assert!(
-            err[i].abs() <= *floor,
-            "parameter {i}: {} > {floor}",
-            err[i]
+            worst <= floor,
+            "parameter {i}: worst {:.3} %",
+            100.0 * worst
         );
     }
 }
 
 #[test]
-fn traverse_tracks_the_moving_resonance() {
-    let s = builtin::by_name("traverse").unwrap();
-    let records = run(&s);
-    let mut rls = Rls::new(
-        RlsConfig::new(off_by_30_percent(&records[0])),
-        s.sample_period_s,
-    );
-    let (mut sum, mut n) = (0.0, 0);
-    for r in &records {
-        rls.update(&r.sample);
-        if r.truth.t >= 1.0 {
-            sum += (rls.estimate().params.wn() / r.truth.wn_rad_s - 1.0).powi(2);
-            n += 1;
+fn traverse_tracks_the_moving_resonance_over_seeds() {
+    let mut rms_all = vec![];
+    for seed in 0..seeds() {
+        let s = builtin::draw("traverse", seed).unwrap();
+        let records = run(&s);
+        let mut rls = Rls::new(
+            RlsConfig::new(off_by_30_percent(&records[0])),
+            s.sample_period_s,
+        );
+        let (mut sum, mut n) = (0.0, 0);
+        for r in &records {
+            rls.update(&r.sample);
+            if r.truth.t >= 1.0 {
+                sum += (rls.estimate().params.wn() / r.truth.wn_rad_s - 1.0).powi(2);
+                n += 1;
+            }
         }
+        rms_all.push((sum / n as f64).sqrt());
     }
-    let rms = (sum / n as f64).sqrt();
+    let [median, worst] = median_worst(rms_all);
     println!(
-        "RLS traverse: RMS relative wn error after 1 s {:.3} %",
-        100.0 * rms
+        "RLS traverse: RMS relative wn error after 1 s, median {:.3} %, worst {:.3} % over {} seeds",
+        100.0 * median,
+        100.0 * worst,
+        seeds()
     );
-    assert!(rms <= 0.03);
+    // Measured over 20 draws: median 1.68 %, worst 2.06 % (one seed's 1.65 % quoted
+    // before).
+    assert!(worst <= 0.03, "worst {:.3} %", 100.0 * worst);
 }
 
 #[test]
