@@ -11,6 +11,9 @@ use flexid::model::ModalParams;
 use flexid::sim::scenario::TcpForce;
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 
+mod common;
+use common::ident::seeds;
+
 fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
@@ -18,14 +21,6 @@ fn run(s: &Scenario) -> Vec<Record> {
 fn truth(r: &Record) -> ModalParams {
     let t = r.truth;
     ModalParams::new(t.wn_rad_s, t.xi, t.m1_kg, t.mu).unwrap()
-}
-
-/// Seeds of the sweeps (`FLEXID_SEEDS` for more; CI runs 8).
-fn seeds() -> u64 {
-    std::env::var("FLEXID_SEEDS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(8)
 }
 
 #[test]

@@ -8,6 +8,9 @@ use flexid::sim::{Record, Scenario, Simulator, builtin};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod common;
+use common::ident::seeds;
+
 fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
@@ -34,15 +37,6 @@ fn feed(ekf: &mut Ekf, records: &[Record]) -> Estimate {
         ekf.update(&r.sample);
     }
     ekf.estimate()
-}
-
-/// How many random draws each sweep runs: `FLEXID_SEEDS` (default 8, CI; the figures in
-/// `BENCHMARKS.md` are for 20).
-fn seeds() -> u64 {
-    std::env::var("FLEXID_SEEDS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(8)
 }
 
 /// One run's end: the relative errors, the errors over the stated σ and the status.

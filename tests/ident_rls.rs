@@ -9,6 +9,9 @@ use nalgebra::SVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod common;
+use common::ident::seeds;
+
 fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
@@ -37,15 +40,6 @@ fn rls_recovers_theta_exactly_from_noise_free_data() {
     }
     let err = (core.theta() - truth).component_div(&truth).amax();
     assert!(err < 1e-9, "relative error {err:e}");
-}
-
-/// Random draws (`FLEXID_SEEDS`, default 8 in CI; `builtin::draw`: plant, excitation,
-/// noise).
-fn seeds() -> u64 {
-    std::env::var("FLEXID_SEEDS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(8)
 }
 
 /// Median and worst of `v`.

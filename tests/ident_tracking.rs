@@ -10,6 +10,9 @@ use flexid::pipeline::{RetuneConfig, Retuner};
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 use std::f64::consts::PI;
 
+mod common;
+use common::ident::seeds;
+
 fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
@@ -39,15 +42,6 @@ fn track(records: &[Record]) -> (DriftTracker, Vec<(f64, Estimate)>) {
         }
     }
     (tracker, alarms)
-}
-
-/// Random draws of the traverse (`FLEXID_SEEDS`, default 8; `builtin::draw`: plant,
-/// excitation, noise).
-fn seeds() -> u64 {
-    std::env::var("FLEXID_SEEDS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(8)
 }
 
 #[test]

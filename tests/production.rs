@@ -28,6 +28,9 @@ use std::collections::BTreeMap;
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+mod common;
+use common::ident::seeds;
+
 /// The scenarios of the stick, in the order of the tables.
 const SCENARIOS: [&str; 7] = [
     "parked_prbs",
@@ -48,15 +51,6 @@ const MAX_DURATION_S: f64 = 10.0;
 const TAIL: f64 = 0.25;
 /// Samples between two looks in the tail [s].
 const LOOK_EVERY_S: f64 = 0.01;
-
-/// The number of seeds: `FLEXID_SEEDS`, default 8.
-fn seeds() -> u64 {
-    std::env::var("FLEXID_SEEDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or(8)
-}
 
 /// Relative errors `[wn, xi, M1, mu]` of an estimate against the truth.
 fn rel_errors(e: &Estimate, t: &Truth) -> [f64; 4] {

@@ -57,3 +57,13 @@ pub fn rel_errors(e: &Estimate, t: &Truth) -> PerParam<f64> {
         mu: p.mu() / t.mu - 1.0,
     }
 }
+
+/// How many random draws a sweep runs: `FLEXID_SEEDS` (default 8, what CI runs; the
+/// figures in `BENCHMARKS.md` are mostly for 20). Zero or unreadable: the default.
+pub fn seeds() -> u64 {
+    std::env::var("FLEXID_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(8)
+}

@@ -37,7 +37,7 @@ impl Ekf {
             // Through a stop or a reversal the friction can hold the innovations
             // inconsistent for as long as the slide sticks, whatever the model: that time
             // does not count against it.
-            if !(self.reversing() || self.disturbance.is_some_and(|d| d.stuck)) {
+            if !self.slide_slow() {
                 self.disturbed_s += dt;
             }
             if calm_for(&mut self.calm_s, calm, dt, p.disturbed_clear_s) {
@@ -71,7 +71,7 @@ impl Ekf {
             let after_gap = self.since_gap_s < self.cfg.nis_window_s;
             // Through a stop or a reversal the slide's friction misleads both rows: that is
             // not a force on the TCP (the combined NIS decides whether it is a disturbance).
-            let slide_slow = self.reversing() || self.disturbance.is_some_and(|d| d.stuck);
+            let slide_slow = self.slide_slow();
             if scale_ok
                 && !after_gap
                 && !slide_slow
@@ -103,6 +103,12 @@ impl Ekf {
     /// A second mode above the first, once named [Hz] (`docs/model.md` §12.5).
     pub fn second_mode_hz(&self) -> Option<f64> {
         self.watch.named_hz()
+    }
+
+    /// Stuck after travel or through a reversal: where the slide's friction misleads both
+    /// rows of the innovations.
+    fn slide_slow(&self) -> bool {
+        self.reversing() || self.disturbance.is_some_and(|d| d.stuck)
     }
 
     /// Whether the slide is slowing through a stop or a reversal (parameters held).
