@@ -903,6 +903,8 @@ async fn a_csv_body_s_columns_are_mapped_by_the_x_flexid_columns_header() {
         ("q=time_s", "text/csv", own.clone()),
         ("t=nope", "text/csv", own.clone()),
         ("t=t", "application/x-ndjson", ndjson(&samples[..10])),
+        // Refused on its head while the client still sends megabytes: answered all the same.
+        ("q=time_s", "text/csv", own.repeat(40)),
     ] {
         let (status, doc) = send("bad", ct, Some(columns), body).await;
         assert_eq!(

@@ -181,14 +181,14 @@ fn columns(headers: &HeaderMap, format: Format) -> Result<Option<ColumnMap>, Api
         .map_err(|e| ApiError::bad_request(format!("X-Flexid-Columns: {e}")))
 }
 
-/// `POST /v1/axes/{id}/samples`.
-pub async fn post_samples(
-    State(st): State<Arc<AppState>>,
-    Path(id): Path<String>,
-    headers: HeaderMap,
-    body: Body,
-) -> Result<Response, ApiError> {
-    let axis = axis_or_404(&st, &id)?;
+/// What a request's head says: its axis, body format and parser; an error here is answered
+/// before the body is read.
+fn prepare(
+    st: &AppState,
+    id: &str,
+    headers: &HeaderMap,
+) -> Result<(Arc<Axis>, Format, Parser), ApiError> {
+    let axis = axis_or_404(st, id)?;
     let ct = headers
         .get(axum::http::header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -209,12 +209,31 @@ pub async fn post_samples(
         }
     };
     // The request's own mapping, else the axis's (for CSV bodies only).
-    let columns = match columns(&headers, format)? {
+    let columns = match columns(headers, format)? {
         Some(c) => Some(c),
         None if format == Format::Csv => axis.columns.clone(),
         None => None,
     };
-    let mut parser = Parser::with_columns(format, fields, columns)?;
+    let parser = Parser::with_columns(format, fields, columns)?;
+    Ok((axis, format, parser))
+}
+
+/// `POST /v1/axes/{id}/samples`.
+pub async fn post_samples(
+    State(st): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Response, ApiError> {
+    let (axis, format, mut parser) = match prepare(&st, &id, &headers) {
+        Ok(head) => head,
+        Err(e) => {
+            // A client still sending the body reads the answer, not a broken connection.
+            let mut closing = st.closing.subscribe();
+            drain(&st, &mut body.into_data_stream(), &mut closing, 0).await;
+            return Err(e);
+        }
+    };
     let Ok(_permit) = axis.queue.try_acquire() else {
         // Read the body away (without parsing or keeping it) so that the client, still
         // sending, gets the 429 instead of a broken connection.
