@@ -5,7 +5,7 @@ use clap::{Args, ValueEnum};
 use flexid::Sample;
 use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::modal::{
-    ModalConfig, SplitCheck, fit_two_mass, segment_length, split_check, welch_frf,
+    ModalConfig, SplitCheck, analyse, segment_length, split_check, welch_frf,
 };
 use flexid::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
@@ -88,18 +88,17 @@ fn initial_guess(
         });
     }
     let window = &samples[..samples.len().min((30.0 / period) as usize)];
-    let seg = 1usize << ((1.6 / period).max(256.0).log2().round() as u32);
-    if let Ok(frf) = welch_frf(
-        window,
-        period,
-        seg.min(window.len().next_power_of_two() / 2).max(16),
-    ) {
-        if let Ok(fit) = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period) {
-            return Ok(Initial {
-                params: fit.params,
-                source: "automatic (modal fit of the recording)",
-            });
-        }
+    let cfg = ModalConfig::default();
+    if let Ok((_, fit)) = analyse(window, period, &cfg) {
+        return Ok(Initial {
+            params: fit.params,
+            source: "automatic (modal fit of the recording)",
+        });
+    }
+    let seg = segment_length(period, &cfg)
+        .min(window.len().next_power_of_two() / 2)
+        .max(16);
+    if let Ok(frf) = welch_frf(window, period, seg) {
         // Rough: the accelerance peak for the resonance, the rigid mass for M1 + M2.
         let peak = (0..frf.freq_hz.len())
             .filter(|&i| frf.freq_hz[i] >= 2.0)
@@ -289,8 +288,7 @@ fn run(
 fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, SplitCheck), BoxError> {
     let cfg = ModalConfig::default();
     let seg = segment_length(period, &cfg);
-    let frf = welch_frf(samples, period, seg)?;
-    let fit = fit_two_mass(&frf, &cfg, 1.0 / period)?;
+    let (_, fit) = analyse(samples, period, &cfg)?;
     let split = split_check(samples, period, seg, &cfg);
     let estimate = Estimate {
         t: samples.last().map_or(0.0, |s| s.t),

@@ -1,6 +1,7 @@
 //! The two-mass fit of the frequency responses: a linear Sanathanan–Koerner fit, then
-//! Levenberg–Marquardt on the logarithms of the parameters, and a second mode named where
-//! the measured accelerance rises above the fitted one.
+//! Levenberg–Marquardt on the logarithms of the parameters against the responses as the
+//! Hann window sees them (the model smeared by the window's leakage, `docs/model.md` §9.2),
+//! and a second mode named where the measured accelerance rises above the fitted one.
 
 use super::{Frf, ModalConfig, ModalError};
 use crate::ident::ParamStd;
@@ -107,8 +108,9 @@ pub fn fit_two_mass(
             min_coherence: cfg.min_coherence,
         });
     }
+    let leakage = Leakage::hann(2.0 * PI * (frf.freq_hz[1] - frf.freq_hz[0]));
     let first = linear_fit(&bins)?;
-    let (mut params, mut jtj, mut rss) = refine(&bins, first);
+    let (mut params, mut jtj, mut rss) = refine(&bins, first, &leakage);
     // A second mode in the band: named, and the first mode fitted again below it (up to
     // 0.6 times its frequency, where its own response has not risen yet).
     let second = second_mode(&bins, &params);
@@ -118,7 +120,7 @@ pub fn fit_two_mass(
         if below.len() >= 8
             && let Ok(start) = linear_fit(&below)
         {
-            (params, jtj, rss) = refine(&below, start);
+            (params, jtj, rss) = refine(&below, start, &leakage);
             bins = below;
         }
     }
@@ -135,12 +137,10 @@ pub fn fit_two_mass(
             hi_hz: band_hi / (2.0 * PI),
         });
     }
-    let n_res = (4 * bins.len()) as f64;
-    // Hann-windowed bins at 50 % overlap are correlated over about two neighbours.
-    let sigma2 = 2.0 * rss / (n_res - 4.0).max(1.0);
-    let cov = jtj.try_inverse().ok_or(ModalError::NotTwoMass(
+    let inv = jtj.try_inverse().ok_or(ModalError::NotTwoMass(
         "the fit's information matrix is singular",
-    ))? * sigma2;
+    ))?;
+    let cov = inv * long_run_scores(&bins, &params, &leakage) * inv;
     let rel: Vec<f64> = (0..4).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     let fit_error = (rss / (2.0 * bins.len() as f64)).sqrt();
     Ok(ModalFit {
@@ -225,15 +225,62 @@ fn linear_fit(bins: &[Bin]) -> Result<ModalParams, ModalError> {
         .map_err(|_| ModalError::NotTwoMass("non-physical parameters"))
 }
 
+/// What a Hann-windowed estimate of a response is on average: for a stationary input whose
+/// spectrum is smooth over a few bins, the true response convolved with the window's power
+/// spectrum, `E[H1(w_k)] = Σ_j c_j H(w_k + δ_j)`. Fitting the model itself instead
+/// broadened the resonance: the damping came out up to 4.6 % high where the half-power
+/// band spans two bins (a 20 Hz mode, ξ 0.03, 1.6 s segments), ten times its stated σ.
+struct Leakage {
+    /// `(δ_j [rad/s], c_j)`, the `c_j` summing to 1.
+    taps: Vec<(f64, f64)>,
+}
+
+impl Leakage {
+    /// Taps every 1/8 bin over ±3 bins of width `dw` [rad/s] (the power beyond is under
+    /// 10⁻⁴ of the whole): `|W(δ)|²` with `W(δ) = sinc(δ) / (1 - δ²)`, the Hann window's
+    /// transform (δ in bins).
+    fn hann(dw: f64) -> Self {
+        let w = |d: f64| {
+            if (d.abs() - 1.0).abs() < 1e-9 {
+                0.5
+            } else if d == 0.0 {
+                1.0
+            } else {
+                (PI * d).sin() / (PI * d) / (1.0 - d * d)
+            }
+        };
+        let mut taps: Vec<(f64, f64)> = (-24..=24)
+            .map(|j| {
+                let d = j as f64 / 8.0;
+                (d * dw, w(d) * w(d))
+            })
+            .collect();
+        let sum: f64 = taps.iter().map(|t| t.1).sum();
+        taps.iter_mut().for_each(|t| t.1 /= sum);
+        Self { taps }
+    }
+
+    /// The two responses at `w` as the window sees them: `(Y''/F, U''/F)`.
+    fn responses(&self, p: &ModalParams, w: f64) -> (Complex<f64>, Complex<f64>) {
+        let mut a = Complex::new(0.0, 0.0);
+        let mut u = Complex::new(0.0, 0.0);
+        for &(d, c) in &self.taps {
+            a += p.ddy_over_f(w + d) * c;
+            u += p.u_over_f(w + d) * c;
+        }
+        // The measured `U''/F` is the measured `U/F` times `-w²` at the bin's centre.
+        (a, u * (-w * w))
+    }
+}
+
 /// Weighted relative residuals of both responses for `q = ln [wn, xi, M1, mu]`.
-fn residuals(bins: &[Bin], q: &Vector4<f64>, out: &mut Vec<f64>) -> bool {
+fn residuals(bins: &[Bin], q: &Vector4<f64>, leakage: &Leakage, out: &mut Vec<f64>) -> bool {
     out.clear();
     let Ok(p) = ModalParams::new(q[0].exp(), q[1].exp().min(0.99), q[2].exp(), q[3].exp()) else {
         return false;
     };
     for b in bins {
-        let ma = p.ddy_over_f(b.w);
-        let mu = p.u_over_f(b.w) * (-b.w * b.w);
+        let (ma, mu) = leakage.responses(&p, b.w);
         for (m, g) in [(ma, b.ga), (mu, b.gu)] {
             let r = (m - g) * (b.weight / g.norm().max(f64::MIN_POSITIVE));
             out.push(r.re);
@@ -243,9 +290,53 @@ fn residuals(bins: &[Bin], q: &Vector4<f64>, out: &mut Vec<f64>) -> bool {
     true
 }
 
+/// The long-run covariance of the fit's scores `Σ_i g_i`, `g_i = J_iᵀ r_i` the four-vector
+/// of bin `i` at `p`: Newey–West with Bartlett weights over [`HAC_LAG_FRACTION`] of the
+/// bins. The residuals of neighbouring bins are correlated (the Hann window and 50 %
+/// overlap make the estimates of neighbours share data, and a misfit such as a bias of the
+/// estimator bends the residuals over tens of bins); `σ² (JᵀJ)⁻¹` with white residuals had
+/// the truth of `M1` and `xi` within ±2σ in 6 and 10 of 20 draws. The sandwich
+/// `(JᵀJ)⁻¹ Ω (JᵀJ)⁻¹` states what such residuals can move.
+fn long_run_scores(bins: &[Bin], p: &ModalParams, leakage: &Leakage) -> Matrix4<f64> {
+    let q = Vector4::new(p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln());
+    let (mut r, mut rp, mut rm) = (Vec::new(), Vec::new(), Vec::new());
+    if !residuals(bins, &q, leakage, &mut r) {
+        return Matrix4::zeros();
+    }
+    let mut g = vec![Vector4::<f64>::zeros(); bins.len()];
+    let h = 1e-6;
+    for k in 0..4 {
+        let (mut qp, mut qm) = (q, q);
+        qp[k] += h;
+        qm[k] -= h;
+        if !(residuals(bins, &qp, leakage, &mut rp) && residuals(bins, &qm, leakage, &mut rm)) {
+            return Matrix4::zeros();
+        }
+        for (i, gi) in g.iter_mut().enumerate() {
+            gi[k] = (4 * i..4 * i + 4)
+                .map(|e| (rp[e] - rm[e]) / (2.0 * h) * r[e])
+                .sum();
+        }
+    }
+    let lags = ((bins.len() as f64 * HAC_LAG_FRACTION) as usize).max(2);
+    let mut omega = Matrix4::zeros();
+    for l in 0..=lags.min(bins.len() - 1) {
+        let w = 1.0 - l as f64 / (lags + 1) as f64;
+        let mut c = Matrix4::zeros();
+        for i in l..bins.len() {
+            c += g[i] * g[i - l].transpose();
+        }
+        omega += if l == 0 { c } else { (c + c.transpose()) * w };
+    }
+    omega
+}
+
+/// The Newey–West bandwidth as a share of the fitted bins.
+const HAC_LAG_FRACTION: f64 = 0.1;
+
 /// Levenberg–Marquardt from `start`; returns the parameters, `JᵀJ` and the residual sum of
 /// squares.
-fn refine(bins: &[Bin], start: ModalParams) -> (ModalParams, Matrix4<f64>, f64) {
+fn refine(bins: &[Bin], start: ModalParams, leakage: &Leakage) -> (ModalParams, Matrix4<f64>, f64) {
     let mut q = Vector4::new(
         start.wn().ln(),
         start.xi().ln(),
@@ -253,7 +344,7 @@ fn refine(bins: &[Bin], start: ModalParams) -> (ModalParams, Matrix4<f64>, f64) 
         start.mu().ln(),
     );
     let mut r = Vec::new();
-    residuals(bins, &q, &mut r);
+    residuals(bins, &q, leakage, &mut r);
     let mut rss: f64 = r.iter().map(|v| v * v).sum();
     let mut lambda = 1e-3;
     let mut jtj = Matrix4::zeros();
@@ -268,7 +359,7 @@ fn refine(bins: &[Bin], start: ModalParams) -> (ModalParams, Matrix4<f64>, f64) 
             qp[k] += h;
             qm[k] -= h;
             let mut rm = Vec::new();
-            if !(residuals(bins, &qp, &mut rp) && residuals(bins, &qm, &mut rm)) {
+            if !(residuals(bins, &qp, leakage, &mut rp) && residuals(bins, &qm, leakage, &mut rm)) {
                 break;
             }
             for i in 0..m {
@@ -295,7 +386,7 @@ fn refine(bins: &[Bin], start: ModalParams) -> (ModalParams, Matrix4<f64>, f64) 
                 break;
             };
             let trial = q + step;
-            if residuals(bins, &trial, &mut rp) {
+            if residuals(bins, &trial, leakage, &mut rp) {
                 let trial_rss: f64 = rp.iter().map(|v| v * v).sum();
                 if trial_rss < rss {
                     let converged = (rss - trial_rss) <= 1e-12 * rss;

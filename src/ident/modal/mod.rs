@@ -10,8 +10,12 @@
 //!    denominator and re-weighted by it (Sanathanan–Koerner), over the bins where both
 //!    coherences are high.
 //! 3. Levenberg–Marquardt on `ln [wn, xi, M1, mu]` for the relative complex errors of both
-//!    responses, which makes the five coefficients one consistent two-mass model; the
-//!    parameter standard deviations come from its Jacobian.
+//!    responses as the Hann window sees them (the model smeared by the window's leakage),
+//!    which makes the five coefficients one consistent two-mass model; the parameter
+//!    standard deviations come from its Jacobian.
+//!    [`analyse`]: where the fitted mode's half-power band spans fewer than
+//!    [`MIN_BINS_ACROSS`] bins, the segments are made longer (as long as [`MIN_SEGMENTS`]
+//!    remain) and the fit repeated.
 //!
 //! 4. The split-window check (`split.rs`): the recording cut into windows fitted alone,
 //!    whose `wn` must agree within their standard deviations; a resonance that moved makes
@@ -25,6 +29,7 @@ mod split;
 mod welch;
 
 pub use fit::{ModalFit, SECOND_MODE_RATIO, fit_two_mass};
+// `analyse` below: the Welch estimate and the fit, segments lengthened for a narrow mode.
 pub use split::{MIN_HALF_SEGMENTS, SplitCheck, WINDOW_SEGMENTS, WindowFit, split_check};
 pub use welch::{Frf, welch_frf};
 
@@ -105,6 +110,64 @@ pub fn segment_length(period: f64, cfg: &ModalConfig) -> usize {
     })
 }
 
+/// Bins the narrowest half-power band of the fitted mode (the anti-resonance's, `2 ξ wn`)
+/// should span; with fewer, even the leakage-aware fit leaves `wn` and `M1` biased (over
+/// 20 draws, 1.6 s segments on a 20 Hz mode with ξ 0.03, 1.9 bins: `wn` +0.2 %, `M1` +0.6 %,
+/// several σ; `docs/model.md` §9.2).
+pub const MIN_BINS_ACROSS: f64 = 4.0;
+
+/// Segments a lengthened Welch estimate must still average.
+pub const MIN_SEGMENTS: usize = 8;
+
+/// Welch's responses and the two-mass fit of `samples`: segments of `cfg`'s length (see
+/// [`segment_length`], at most half the recording), made longer where the fitted mode is
+/// narrow for them ([`MIN_BINS_ACROSS`]) unless `cfg` fixes the length.
+pub fn analyse(
+    samples: &[Sample],
+    period: f64,
+    cfg: &ModalConfig,
+) -> Result<(Frf, ModalFit), ModalError> {
+    let mut n = segment_length(period, cfg)
+        .min(samples.len().next_power_of_two() / 2)
+        .max(16);
+    let mut frf = welch_frf(samples, period, n)?;
+    let mut fit = fit_two_mass(&frf, cfg, 1.0 / period)?;
+    if cfg.segment_len.is_some() {
+        return Ok((frf, fit));
+    }
+    let segments = |n: usize| (samples.len().saturating_sub(n) / (n / 2)) + 1;
+    loop {
+        let bins_across =
+            fit.params.xi() * fit.params.wn() / std::f64::consts::PI * n as f64 * period;
+        if bins_across >= MIN_BINS_ACROSS || samples.len() < 2 * n || segments(2 * n) < MIN_SEGMENTS
+        {
+            break;
+        }
+        let longer = welch_frf(samples, period, 2 * n)?;
+        match fit_two_mass(&longer, cfg, 1.0 / period) {
+            Ok(f) => (frf, fit, n) = (longer, f, 2 * n),
+            Err(_) => break,
+        }
+    }
+    // The resolution allowance: what is left of a bias that falls as the square of the bin
+    // width (Richardson: a quarter of it at the next finer), estimated from the fit with
+    // half the segment length, `|θ(n) - θ(n/2)| / 3`, added to each σ.
+    if n >= 512
+        && let Ok(coarse) =
+            welch_frf(samples, period, n / 2).and_then(|f| fit_two_mass(&f, cfg, 1.0 / period))
+    {
+        let p = &fit.params;
+        let q = &coarse.params;
+        let allow = |a: f64, b: f64| (a - b).abs() / 3.0;
+        let s = &mut fit.std;
+        s.wn_rad_s = s.wn_rad_s.hypot(allow(p.wn(), q.wn()));
+        s.xi = s.xi.hypot(allow(p.xi(), q.xi()));
+        s.m1_kg = s.m1_kg.hypot(allow(p.m1(), q.m1()));
+        s.mu = s.mu.hypot(allow(p.mu(), q.mu()));
+    }
+    Ok((frf, fit))
+}
+
 /// Modal analysis behind the [`Identifier`] interface: keeps the last `window_s` of
 /// samples and refits every `refit_s` of new data.
 #[derive(Debug, Clone)]
@@ -153,10 +216,8 @@ impl ModalIdentifier {
         self.since_fit = 0;
         let samples: Vec<Sample> = self.buffer.iter().copied().collect();
         let segment = segment_length(self.period, &self.cfg);
-        let result = welch_frf(&samples, self.period, segment)
-            .and_then(|frf| fit_two_mass(&frf, &self.cfg, 1.0 / self.period));
-        match result {
-            Ok(fit) => {
+        match analyse(&samples, self.period, &self.cfg) {
+            Ok((_, fit)) => {
                 self.last = Some(fit);
                 self.last_error = None;
                 self.last_split = Some(split_check(&samples, self.period, segment, &self.cfg));

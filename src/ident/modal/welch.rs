@@ -21,6 +21,8 @@ pub struct Frf {
     pub coherence_ddy: Vec<f64>,
     /// Segments averaged.
     pub segments: usize,
+    /// Samples per segment.
+    pub segment_len: usize,
 }
 
 /// Welch estimates of `U/F`, `Y''/F` and their coherences.
@@ -105,5 +107,6 @@ pub fn welch_frf(samples: &[Sample], period: f64, segment_len: usize) -> Result<
             .map(|k| coherence(sfa[k], sff[k], saa[k]))
             .collect(),
         segments,
+        segment_len: n,
     })
 }

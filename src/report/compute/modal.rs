@@ -7,7 +7,7 @@ use super::super::{
 use super::timing::{self, simulate};
 use super::{FIT, SCALE, TRUTH, accuracy, params_of, scenario};
 use crate::Sample;
-use crate::ident::modal::{Frf, ModalConfig, ModalFit, fit_two_mass, welch_frf};
+use crate::ident::modal::{Frf, ModalConfig, ModalFit, analyse};
 use crate::model::ModalParams;
 use crate::sim::scenario::Excitation;
 use std::f64::consts::TAU;
@@ -34,8 +34,7 @@ pub fn sweep(opts: &ReportOptions, progress: &mut dyn Progress) -> Result<Sectio
     let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
     let truth = params_of(&records[0])?;
     let start = Instant::now();
-    let frf = welch_frf(&samples, period, 16_384)?;
-    let fit = fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period)?;
+    let (frf, fit) = analyse(&samples, period, &ModalConfig::default())?;
     timing::record(
         &mut section.timing,
         "Welch responses + two-mass fit",

@@ -5,7 +5,7 @@ use super::super::{Progress, ReportError, Section, Skipped, Source, Timing};
 use super::tracking::{run_pipeline, tracking_figure};
 use super::{accuracy, describe, figure4, figure5, modal, timing};
 use crate::Sample;
-use crate::ident::modal::{ModalConfig, fit_two_mass, welch_frf};
+use crate::ident::modal::{ModalConfig, analyse};
 use crate::model::ModalParams;
 use std::time::Instant;
 
@@ -51,11 +51,7 @@ pub fn recording(
 
     // Modal analysis first: it gives the parameters when none are given.
     let start = Instant::now();
-    let seg = 1usize << ((1.6 / period_s).max(256.0).log2().round() as u32);
-    let seg = seg.min(samples.len().next_power_of_two() / 2).max(16);
-    let modal = welch_frf(samples, period_s, seg).and_then(|frf| {
-        fit_two_mass(&frf, &ModalConfig::default(), 1.0 / period_s).map(|fit| (frf, fit))
-    });
+    let modal = analyse(samples, period_s, &ModalConfig::default());
     timing::record(
         &mut timing,
         "Welch responses + two-mass fit",
@@ -195,9 +191,14 @@ pub fn recording(
             section.figures.push(modal::modal_figure(
                 &format!("{stem}_modal.svg"),
                 &format!(
-                    "`{name}`: Welch responses ({} segments of {seg} samples) and the two-mass fit \
+                    "`{name}`: Welch responses ({} segments of {} samples) and the two-mass fit \
                      over the coherent bins ({:.1}–{:.1} Hz, {} bins, RMS relative error {:.4}).",
-                    frf.segments, fit.band_hz.0, fit.band_hz.1, fit.bins, fit.fit_error
+                    frf.segments,
+                    frf.segment_len,
+                    fit.band_hz.0,
+                    fit.band_hz.1,
+                    fit.bins,
+                    fit.fit_error
                 ),
                 frf,
                 fit,
