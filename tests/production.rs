@@ -653,6 +653,26 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
     }
 }
 
+/// Issue 17: where the parameter moves as the filter assumes (the resonance following the
+/// slide on `traverse`), the EKF's σ of `wn` is calibrated, not only wide enough: at the end
+/// (a reversal 0.9 s earlier) ±2σ covers the truth in at least 90 % of the draws and the
+/// median |error|/σ lies in [0.5, 1.4] (measured over 20 draws: 20/20 and 1.07; before the
+/// tracking lag followed the slide, `docs/model.md` §13.1: 9/20 and 2.14).
+#[test]
+fn on_a_traverse_the_ekf_s_sigma_of_wn_is_calibrated() {
+    let runs = &sweep()["traverse"];
+    let z: Vec<f64> = runs.iter().map(|r| r[0].z[0].abs()).collect();
+    let covered = z.iter().filter(|z| **z <= 2.0).count() as f64 / z.len() as f64;
+    let med = median(z.clone());
+    println!(
+        "traverse EKF wn: ±2σ covers {:.0} % of {} runs, median |z| {med:.2}",
+        100.0 * covered,
+        z.len()
+    );
+    assert!(covered >= 0.9, "±2σ covers {:.0} %", 100.0 * covered);
+    assert!((0.5..=1.4).contains(&med), "median |z| {med:.2}");
+}
+
 /// A second mode above the first (`docs/model.md` §12.5): named by both identifiers on
 /// every seed of `second_mode`, within 6 % of the truth's frequency (measured over 20
 /// seeds: 3.9 % at worst, about a bin of the 0.4 s segments), and on no seed of any other

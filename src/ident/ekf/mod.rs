@@ -45,7 +45,7 @@ use disturbance::Disturbance;
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LagMatch};
-use super::trend::Trend;
+use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
 use crate::sample::Sample;
@@ -104,6 +104,8 @@ pub struct Ekf {
     Pe: Matrix8,
     /// How fast the parameters move (the tracking lag in the stated σ).
     trend: Trend,
+    /// The lag behind parameters that move, from the slide's travel or the trend.
+    tracking: TrackingLag,
     origin: f64,
     previous: Option<Sample>,
     samples: u64,
@@ -202,6 +204,7 @@ impl Ekf {
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
             trend: Trend::default(),
+            tracking: TrackingLag::default(),
             origin: 0.0,
             previous: None,
             samples: 0,
@@ -467,6 +470,7 @@ impl Identifier for Ekf {
         } else {
             Held::None
         };
+        self.tracking.step(dt, hold != Held::All);
         // The lagged force between the two samples as the lag made it (not after a band
         // limit, which reshapes it).
         let shape = match (&self.lag, &self.band) {
@@ -500,8 +504,14 @@ impl Identifier for Ekf {
             self.reset(s);
             return;
         }
-        self.trend
-            .follow(self.t, [self.x[WN], self.x[XI], self.x[M1], self.x[MU]]);
+        let logs = [self.x[WN], self.x[XI], self.x[M1], self.x[MU]];
+        let due = self.trend.due(self.t);
+        self.trend.follow(self.t, logs);
+        if due {
+            let memory = self.memory_s();
+            self.tracking
+                .follow(self.t, s.u, logs, self.trend.rate(), memory);
+        }
         if self.nis > self.cfg.nis_limit {
             self.reset(s);
             return;

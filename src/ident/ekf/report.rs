@@ -6,11 +6,24 @@ use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
 
 impl Ekf {
-    /// The relative standard deviations reported: the estimate's error if the axis holds
-    /// still (`Pe`), and the lag behind a parameter that moves — the filter's memory for it
-    /// (`P / q`, its variance over the random walk's rate) times the observed rate of change.
-    pub(super) fn rel_std(&self) -> [f64; 4] {
+    /// The filter's memory for each parameter [s]: `P / q`, its variance over the random
+    /// walk's rate (0 where it does not walk).
+    pub(super) fn memory_s(&self) -> [f64; 4] {
         let walk = self.cfg.random_walk_per_sqrt_s.to_array();
+        std::array::from_fn(|i| {
+            if walk[i] > 0.0 {
+                self.P[(4 + i, 4 + i)] / sq(walk[i])
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// The relative standard deviations reported: the estimate's error if the axis holds
+    /// still (`Pe`), and the lag behind a parameter that moves ([`crate::ident::trend::TrackingLag`]:
+    /// the filter's memory for it and the parameter's rate, from the slide's travel or the
+    /// estimate's trend, accumulated while it is held).
+    pub(super) fn rel_std(&self) -> [f64; 4] {
         // Under a TCP force `mu wn²` and `mu xi wn` are known and how `mu` shares them is
         // not: `mu` is no better known than when the force began, `wn` and `xi` (each
         // `∓ δmu / 2` when the two products hold) half as well.
@@ -20,17 +33,8 @@ impl Ekf {
         } else {
             [0.0; 4]
         };
-        std::array::from_fn(|i| {
-            let memory_s = if walk[i] > 0.0 {
-                self.P[(4 + i, 4 + i)] / sq(walk[i])
-            } else {
-                0.0
-            };
-            self.Pe[(4 + i, 4 + i)]
-                .sqrt()
-                .max(ratio[i])
-                .hypot(self.trend.rate()[i].abs() * memory_s)
-        })
+        let lag = self.tracking.allowance(self.trend.rate(), self.memory_s());
+        std::array::from_fn(|i| self.Pe[(4 + i, 4 + i)].sqrt().max(ratio[i]).hypot(lag[i]))
     }
 
     /// Whether every relative σ is within `factor` times its `converged` threshold and the
