@@ -76,8 +76,7 @@ pub struct TrackingLag {
     mean_y: [f64; 4],
     s_uu: f64,
     s_uy: [f64; 4],
-    /// Time held and time learning since the last point [s].
-    held_s: f64,
+    /// Time learning since the last point [s] (the rest of the interval was held).
     learning_s: f64,
     /// The signed lags of the logarithms (estimate below the truth: positive).
     lag: [f64; 4],
@@ -86,12 +85,11 @@ pub struct TrackingLag {
 }
 
 impl TrackingLag {
-    /// Counts one sample's interval `dt`, learning or held.
+    /// Counts one sample's interval `dt`, learning or held (what is not counted as
+    /// learning between two points was held: a gap, a sample skipped).
     pub fn step(&mut self, dt: f64, learning: bool) {
         if learning {
             self.learning_s += dt;
-        } else {
-            self.held_s += dt;
         }
     }
 
@@ -114,8 +112,9 @@ impl TrackingLag {
         if dt <= 0.0 {
             return;
         }
-        let (held, learning) = (self.held_s, self.learning_s);
-        (self.held_s, self.learning_s) = (0.0, 0.0);
+        let learning = self.learning_s.min(dt);
+        let held = dt - learning;
+        self.learning_s = 0.0;
         if learning > held {
             let a = (dt / LAG_WINDOW_S).min(1.0);
             self.weight += a * (1.0 - self.weight);

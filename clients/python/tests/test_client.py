@@ -119,6 +119,20 @@ def test_errors_carry_the_service_code(client, recording, server):
     assert (e.value.status, e.value.code) == (0, "connection")
 
 
+def test_drift_since_and_limit_pass_through(client, recording):
+    arr, _ = recording
+    client.create_axis("dr", PERIOD, initial=INITIAL)
+    client.post_samples("dr", arr)
+    ts = [h["t"] for h in client.drift("dr")["history"]]
+    assert len(ts) >= 4 and ts == sorted(ts), ts
+    mid = ts[len(ts) // 2]
+    assert [h["t"] for h in client.drift("dr", since=mid)["history"]] == [t for t in ts if t > mid]
+    assert [h["t"] for h in client.drift("dr", since=mid, limit=2)["history"]] == ts[-2:]
+    with pytest.raises(FlexidError) as e:
+        client.drift("dr", limit=0)
+    assert (e.value.status, e.value.code) == (400, "bad_request")
+
+
 def test_estimates_since_passes_through(client, recording):
     arr, _ = recording
     client.create_axis("est", PERIOD, initial=INITIAL)

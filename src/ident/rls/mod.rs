@@ -36,7 +36,7 @@ pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LagMatch};
-use super::trend::Trend;
+use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
@@ -147,6 +147,8 @@ pub struct Rls {
     /// How fast the parameters move: the forgetting lags a moving parameter by about its
     /// memory times this rate, an allowance added to the stated σ.
     trend: Trend,
+    /// That lag on a travelling slide, from the map's slope and the velocity.
+    tracking: TrackingLag,
     /// The slide's velocity low-passed over `TRAVEL_WINDOW_S` [m/s]: travel, not the
     /// excitation's micro-motion.
     travel_m_s: f64,
@@ -255,6 +257,7 @@ impl Rls {
             t: 0.0,
             last_valid: p,
             trend: Trend::default(),
+            tracking: TrackingLag::default(),
             travel_m_s: 0.0,
             moved: false,
             stuck: false,
@@ -513,6 +516,7 @@ impl Identifier for Rls {
             self.force.update(&phi, fl.f.d(0));
         }
         if exc[2] >= threshold {
+            self.tracking.step(self.period, true);
             let phi = SVector::from([rel.0, rel.1, 1.0]);
             let (period, noise) = (self.period, &self.mode_noise);
             learn_mode(&mut self.mode, &mut self.eiv, &phi, a2, period, noise);
@@ -543,7 +547,14 @@ impl Identifier for Rls {
                 self.last_valid = p;
             }
         }
+        let due = self.trend.due(self.t);
         self.trend.follow(self.t, logs(&self.last_valid));
+        if due {
+            let memory = [self.cfg.forgetting_time_s; 4];
+            let rate = self.trend.rate();
+            self.tracking
+                .follow(self.t, s.u, logs(&self.last_valid), rate, memory);
+        }
         // The long memory's parameters only where its trend takes a point (every 0.1 s).
         let long_params = self
             .long

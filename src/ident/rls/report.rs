@@ -51,15 +51,14 @@ impl Rls {
     /// The σ stated for parameters `p` from regressions `force` and `mode` (`mode`'s
     /// estimate corrected with the moments `eiv`): their statistics, widened by the
     /// correction, with a third of the correction itself for the sensor figure it rests on;
-    /// the lag of a memory `memory_s` behind the trend `rate`; and, once the slide has
+    /// the relative lag behind a moving parameter `lag`; and, once the slide has
     /// travelled, the floor `min_rel_std`.
     fn stated(
         &self,
         p: &ModalParams,
         force: &RlsCore<5>,
         (mode, eiv): (&RlsCore<3>, &Eiv),
-        rate: [f64; 4],
-        memory_s: f64,
+        lag: [f64; 4],
     ) -> ParamStd {
         let sf = force.std(self.correlation);
         let sm = mode.std(self.correlation);
@@ -72,9 +71,8 @@ impl Rls {
         let std_xi = (widen * (sq(sm[1] / (2.0 * wn)) + sq(p.xi() * std_wn / wn)).sqrt())
             .hypot((p.xi() - xi_raw) / 3.0);
         let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
-        // The forgetting's lag behind a moving parameter, about its memory times the rate
-        // of change, added to the statistical σ (relative, on the logarithm).
-        let lag: [f64; 4] = std::array::from_fn(|i| rate[i].abs() * memory_s);
+        // The forgetting's lag behind a moving parameter added to the statistical σ
+        // (relative, on the logarithm).
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
         let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
@@ -92,6 +90,17 @@ impl Rls {
         }
     }
 
+    /// The short memory's lag allowance: the larger of the tracking lag (on a travelling
+    /// slide, from the map and the velocity) and the memory times the estimate's own trend.
+    /// The second alone had the truth of `wn` at the end of `traverse` within ±2σ in 18 of 20
+    /// draws (median |error|/σ 1.44), the first alone let `xi`'s trusted coverage there fall
+    /// from 95 to 92 % (its noise, which the one-second trend follows, is no map).
+    fn lag_allowance(&self, memory: f64) -> [f64; 4] {
+        let rate = self.trend.rate();
+        let by_map = self.tracking.allowance(rate, [memory; 4]);
+        std::array::from_fn(|i| by_map[i].max((rate[i] * memory).abs()))
+    }
+
     /// The estimate; `mode_watch`: its status says `disturbed` beside a second mode seen
     /// by the watch (named, or found once and not yet confirmed).
     pub(super) fn estimate_with(&self, mode_watch: bool) -> Estimate {
@@ -102,8 +111,7 @@ impl Rls {
                 &self.last_valid,
                 &self.force,
                 (&self.mode, &self.eiv),
-                self.trend.rate(),
-                memory,
+                self.lag_allowance(memory),
             ),
         );
         // The long memory on a slide that has not travelled (a travelling slide moves the
@@ -118,8 +126,7 @@ impl Rls {
                     &pl,
                     &self.force,
                     (&long.mode, &long.eiv),
-                    long.trend.rate(),
-                    long.memory_s,
+                    long.trend.rate().map(|r| (r * long.memory_s).abs()),
                 );
                 prefer_long(short, (pl, sl))
             }

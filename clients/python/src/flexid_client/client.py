@@ -360,9 +360,12 @@ class Client:
         """``GET /v1/axes/{id}/observer`` (the matrices and swap log), as JSON."""
         return self._request("GET", self._axis_path(id) + "/observer")
 
-    def drift(self, id: str) -> Dict[str, Any]:
-        """``GET /v1/axes/{id}/drift``, as JSON."""
-        return self._request("GET", self._axis_path(id) + "/drift")
+    def drift(self, id: str, since: Optional[float] = None, limit: Optional[int] = None) -> Dict[str, Any]:
+        """``GET /v1/axes/{id}/drift``, as JSON; ``since`` [s] (history entries after it)
+        and ``limit`` (the newest so many) are passed to the service as query parameters,
+        as for :meth:`estimates`."""
+        q = {"since": None if since is None else repr(float(since)), "limit": limit}
+        return self._request("GET", self._axis_path(id) + "/drift", query=q)
 
     def sensitivity(self, id: str) -> Dict[str, Any]:
         """``GET /v1/axes/{id}/sensitivity`` (the paper's figure 5), as JSON."""
