@@ -140,7 +140,10 @@ pub fn fit_two_mass(
     let inv = jtj.try_inverse().ok_or(ModalError::NotTwoMass(
         "the fit's information matrix is singular",
     ))?;
-    let cov = inv * long_run_scores(&bins, &params, &leakage) * inv;
+    let omega = long_run_scores(&bins, &params, &leakage).ok_or(ModalError::NotTwoMass(
+        "the fit's residuals cannot be evaluated at its parameters",
+    ))?;
+    let cov = inv * omega * inv;
     let rel: Vec<f64> = (0..4).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     let fit_error = (rss / (2.0 * bins.len() as f64)).sqrt();
     Ok(ModalFit {
@@ -297,11 +300,11 @@ fn residuals(bins: &[Bin], q: &Vector4<f64>, leakage: &Leakage, out: &mut Vec<f6
 /// estimator bends the residuals over tens of bins); `σ² (JᵀJ)⁻¹` with white residuals had
 /// the truth of `M1` and `xi` within ±2σ in 6 and 10 of 20 draws. The sandwich
 /// `(JᵀJ)⁻¹ Ω (JᵀJ)⁻¹` states what such residuals can move.
-fn long_run_scores(bins: &[Bin], p: &ModalParams, leakage: &Leakage) -> Matrix4<f64> {
+fn long_run_scores(bins: &[Bin], p: &ModalParams, leakage: &Leakage) -> Option<Matrix4<f64>> {
     let q = Vector4::new(p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln());
     let (mut r, mut rp, mut rm) = (Vec::new(), Vec::new(), Vec::new());
     if !residuals(bins, &q, leakage, &mut r) {
-        return Matrix4::zeros();
+        return None;
     }
     let mut g = vec![Vector4::<f64>::zeros(); bins.len()];
     let h = 1e-6;
@@ -310,7 +313,7 @@ fn long_run_scores(bins: &[Bin], p: &ModalParams, leakage: &Leakage) -> Matrix4<
         qp[k] += h;
         qm[k] -= h;
         if !(residuals(bins, &qp, leakage, &mut rp) && residuals(bins, &qm, leakage, &mut rm)) {
-            return Matrix4::zeros();
+            return None;
         }
         for (i, gi) in g.iter_mut().enumerate() {
             gi[k] = (4 * i..4 * i + 4)
@@ -328,7 +331,7 @@ fn long_run_scores(bins: &[Bin], p: &ModalParams, leakage: &Leakage) -> Matrix4<
         }
         omega += if l == 0 { c } else { (c + c.transpose()) * w };
     }
-    omega
+    Some(omega)
 }
 
 /// The Newey–West bandwidth as a share of the fitted bins.
