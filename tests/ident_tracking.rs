@@ -414,8 +414,8 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
 /// and forgetting assume (`ageing`: the stiffness falling 1 %/s from 2 s, `wn` 0.5 %/s),
 /// over `FLEXID_SEEDS` draws from a guess 30 % off, every 10 ms from 4 s to 12 s: RMS of
 /// |error|/σ per parameter, and ±2σ coverage among the looks whose status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
-/// 1.10 / 0.93 / 1.09 / 1.06, in [0.7, 1.4]; ±2σ coverage of `wn` among its `converged`
-/// looks only 85 %, printed, not yet what issue 17 asks). The EKF's is wide: `wn` 0.48, `xi` 0.75,
+/// 1.12 / 0.85 / 1.12 / 1.07, in [0.7, 1.4]; ±2σ coverage of `wn` among its `converged`
+/// looks only 87 %, printed, not yet what issue 17 asks). The EKF's is wide: `wn` 0.48, `xi` 0.75,
 /// `M1` 0.09, `mu` 0.15 (its estimation part carries 2 N of unmodelled slide force that
 /// this simulated axis does not have, `docs/model.md` §13.1; not fixed): asserted not
 /// overconfident, ±2σ covering at least 95 %, and not wider than today's.
@@ -479,10 +479,11 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
                     names[i]
                 );
                 // Not the 90 % asked where `converged`: over 8 draws the long memory, reported
-                // on a parked slide, says `converged` with `wn` 0.7-1.0 % high and σ 0.3 %
-                // on some (its lag behind the drift beyond its own trend's; `wn` 85 % of the
-                // converged looks; taking the short memory's trend for it cost the parked
-                // floors: worst `wn` 0.68 -> 2.10 %). Asserted at what holds today.
+                // on a parked slide, says `converged` with `wn` up to 1 % high at σ 0.3 % on
+                // some (its lag behind the drift; `wn` 87 % of the converged looks, 85 %
+                // before its σ took the memories' difference times T_long/(T_long - T_short);
+                // taking the short memory's trend for it cost the parked floors: worst `wn`
+                // 0.68 -> 2.10 %). Asserted at what holds today.
                 assert!(covered >= 0.85, "RLS {}: {covered}", names[i]);
             } else {
                 let today = [0.35, 0.55, 0.06, 0.1][i];

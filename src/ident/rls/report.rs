@@ -28,10 +28,15 @@ impl Long {
 /// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
 /// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
 /// The two estimates share data, so agreeing says little of the long one's error: its σ is
-/// at least half their difference.
+/// at least `lag_ratio` times their difference, `T_long / (T_long - T_short)` (behind a
+/// drifting parameter each memory lags by its time constant times the rate, so the long
+/// one's lag is that multiple of the difference; with half the difference instead, under
+/// `ageing` the long memory said `converged` with `wn` 0.7-1 % high at σ 0.3 %, the truth
+/// within ±2σ in 85 % of its converged looks over 8 draws).
 fn prefer_long(
     (ps, ss): (ModalParams, ParamStd),
     (pl, sl): (ModalParams, ParamStd),
+    lag_ratio: f64,
 ) -> (ModalParams, ParamStd) {
     let agrees = |vs: f64, s_s: f64, vl: f64, s_l: f64| (vl - vs).abs() <= 2.0 * s_s && s_l <= s_s;
     if !(agrees(ps.wn(), ss.wn_rad_s, pl.wn(), sl.wn_rad_s)
@@ -40,8 +45,8 @@ fn prefer_long(
         return (ps, ss);
     }
     let std = ParamStd {
-        wn_rad_s: sl.wn_rad_s.max(0.5 * (pl.wn() - ps.wn()).abs()),
-        xi: sl.xi.max(0.5 * (pl.xi() - ps.xi()).abs()),
+        wn_rad_s: sl.wn_rad_s.max(lag_ratio * (pl.wn() - ps.wn()).abs()),
+        xi: sl.xi.max(lag_ratio * (pl.xi() - ps.xi()).abs()),
         ..ss
     };
     (pl, std)
@@ -128,7 +133,8 @@ impl Rls {
                     (&long.mode, &long.eiv),
                     long.trend.rate().map(|r| (r * long.memory_s).abs()),
                 );
-                prefer_long(short, (pl, sl))
+                let ratio = long.memory_s / (long.memory_s - memory).max(f64::MIN_POSITIVE);
+                prefer_long(short, (pl, sl), ratio.max(0.5))
             }
             None => short,
         };
