@@ -13,6 +13,9 @@ use std::sync::Arc;
 
 const T: f64 = 1e-4;
 
+mod common;
+use common::ident::seeds;
+
 fn run(s: &Scenario) -> Vec<Record> {
     Simulator::new(s).unwrap().collect()
 }
@@ -83,6 +86,64 @@ fn step_impact_deflection_error_falls_by_more_than_70_percent() {
         total < acc && total >= 1.3,
         "with the residual {total:.2} σ (1.71 measured), without {acc:.2}"
     );
+}
+
+/// Issue 17: the two headline figures above over `FLEXID_SEEDS` random draws of the plant
+/// (`builtin::draw`: 25-60 Hz, 30-80 kg, mu 0.3-1.0, xi 0.02-0.08, forces and noise), the
+/// observer designed on each draw's true parameters: `step_impact`'s deflection error
+/// against the scale's (`std(ŷ - y) / std(u - y)`, 0.165 on the built-in one) and
+/// `parked_prbs`'s TCP acceleration error in accelerometer σ (0.211); median and worst
+/// printed. Over 20 draws: the deflection ratio median 0.256, worst 0.406 — "70 % less"
+/// holds for the median plant, not for a light headstock (`mu` 0.31-0.42: 0.30-0.41; the
+/// unknown impact moves a light TCP more); the acceleration median 0.187, worst 0.270 σ.
+/// Asserted: the median ratio at most 0.3, every draw at most 0.5, the acceleration at most
+/// 0.5 σ on every draw.
+#[test]
+fn the_observer_s_figures_hold_over_random_plants() {
+    let (mut ratios, mut accs) = (vec![], vec![]);
+    for seed in 0..seeds() {
+        let s = builtin::draw("step_impact", seed).unwrap();
+        let records = run(&s);
+        let mut obs = observer(true_params(&records[0]), s.setpoint.start_m);
+        let (ey, _, d, _) = errors(&records, &mut obs);
+        ratios.push(std(&ey) / std(&d));
+        let s = builtin::draw("parked_prbs", seed).unwrap();
+        let records = run(&Scenario {
+            duration_s: 3.0,
+            ..s.clone()
+        });
+        let mut obs = observer(true_params(&records[0]), s.setpoint.start_m);
+        let (_, ea, _, _) = errors(&records, &mut obs);
+        accs.push(std(&ea) / s.sensors.acc_noise_m_s2);
+        println!(
+            "seed {seed} ({:.1} Hz, xi {:.3}, M1 {:.0} kg, mu {:.2}): step_impact ratio {:.3}, parked_prbs acceleration {:.3} σ",
+            records[0].truth.wn_rad_s / std::f64::consts::TAU,
+            records[0].truth.xi,
+            records[0].truth.m1_kg,
+            records[0].truth.mu,
+            ratios.last().unwrap(),
+            accs.last().unwrap()
+        );
+    }
+    let summary = |v: &[f64]| {
+        let mut a = v.to_vec();
+        a.sort_by(f64::total_cmp);
+        (a[a.len() / 2], a[a.len() - 1])
+    };
+    let ((rm, rw), (am, aw)) = (summary(&ratios), summary(&accs));
+    println!(
+        "over {} draws: step_impact ratio median {rm:.3}, worst {rw:.3}; parked_prbs acceleration median {am:.3}, worst {aw:.3} σ",
+        ratios.len()
+    );
+    assert!(
+        rm <= 0.3,
+        "step_impact ratio median {rm} (0.256 measured over 20)"
+    );
+    assert!(
+        rw <= 0.5,
+        "step_impact ratio worst {rw} (0.406 measured over 20)"
+    );
+    assert!(aw <= 0.5, "parked_prbs acceleration worst {aw}");
 }
 
 #[test]
