@@ -507,3 +507,45 @@ fn before_any_update_the_sigma_is_the_prior_s_not_zero() {
         assert!(r.is_finite() && *r >= 0.2, "parameter {i}: relative σ {r}");
     }
 }
+
+/// Issue 15: `converged` asks, as the EKF's does of its NIS, that the residuals be
+/// consistent. A weak periodic force on the TCP (1.6 N at 120 Hz from 4 s, on the parked
+/// PRBS axis) lifts the flexible mode's residual ratio to 3-4.6, under the 12 at which
+/// the RLS becomes `disturbed`: before the check it said `converged` on 21 of those looks
+/// (of 183), now on none; the ratio is printed, and the case is asserted to occur.
+#[test]
+fn converged_needs_consistent_residuals() {
+    use flexid::sim::scenario::TcpForce;
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.tcp_forces = vec![TcpForce::Cutting {
+        start_s: 4.0,
+        duration_s: 6.0,
+        mean_n: 0.0,
+        amplitude_n: 1.6,
+        frequency_hz: 120.0,
+    }];
+    let records: Vec<Record> = Simulator::new(&s).unwrap().collect();
+    let guess = common::ident::off_by_30_percent(&records[0].truth);
+    let mut rls = Rls::new(RlsConfig::new(guess), s.sample_period_s);
+    let threshold = RlsConfig::new(guess).disturbed_ratio_below;
+    let (mut high, mut converged_high, mut highest) = (0, 0, 0.0f64);
+    for (k, r) in records.iter().enumerate() {
+        rls.update(&r.sample);
+        if k % 100 == 0 && r.truth.t > 2.0 {
+            let e = rls.estimate();
+            highest = highest.max(e.figures.nis);
+            if e.figures.nis >= threshold {
+                high += 1;
+                converged_high += usize::from(e.status == Status::Converged);
+            }
+        }
+    }
+    println!(
+        "residual ratio up to {highest:.1}; {high} looks at or above {threshold}, {converged_high} of them converged"
+    );
+    assert!(
+        high >= 50,
+        "the weak force should lift the ratio: {high} looks"
+    );
+    assert_eq!(converged_high, 0);
+}

@@ -164,6 +164,10 @@ impl Rls {
             Status::InsufficientExcitation
         } else if self.mode.updates() > 0
             && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
+            // And the residuals consistent, as the EKF's innovations must be (its NIS):
+            // the flexible mode's residual over its noise floor under the level at which a
+            // disturbance is over.
+            && self.residual_ratio < self.cfg.disturbed_ratio_below
         {
             Status::Converged
         } else {
