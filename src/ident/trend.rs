@@ -149,6 +149,15 @@ impl TrackingLag {
         self.from = Some((t, u, logs));
     }
 
+    /// Forgets the regression on position (its points, its moments) where the estimate
+    /// jumped (a reset, a roll-back, new regressors), keeping the lag: a jump is no slope.
+    pub fn restart_regression(&mut self) {
+        *self = Self {
+            lag: self.lag,
+            ..Self::default()
+        };
+    }
+
     /// The lags' magnitudes (relative, as the logarithms'), for the filter's memories now
     /// `memory_s`: on a slide that stays put, a first-order follower's lag, its memory times
     /// the estimate's own trend `time_rate`.

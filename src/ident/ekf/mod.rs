@@ -331,6 +331,7 @@ impl Ekf {
     fn reset(&mut self, s: &Sample) {
         self.resets += 1;
         self.since_reset = 0;
+        self.tracking.restart_regression();
         // Whatever looked like travel may have been the fault.
         if let Some(d) = &mut self.disturbance {
             d.moved = false;

@@ -84,6 +84,15 @@ pub fn fit_two_mass(
     sample_rate_hz: f64,
 ) -> Result<ModalFit, ModalError> {
     let (lo, hi) = cfg.band_hz.unwrap_or((2.0, 0.25 * sample_rate_hz));
+    // The leakage model reaches `LEAKAGE_BINS` either side of a bin: the bins that close to
+    // DC (where the rigid receptance is infinite and the segments' mean and line were taken
+    // off) are not fitted.
+    let df = frf
+        .freq_hz
+        .get(1)
+        .zip(frf.freq_hz.first())
+        .map_or(0.0, |(b, a)| b - a);
+    let lo = lo.max((LEAKAGE_BINS + 1.0) * df);
     let bins: Vec<Bin> = (0..frf.freq_hz.len())
         .filter(|&i| {
             let f = frf.freq_hz[i];
@@ -137,13 +146,21 @@ pub fn fit_two_mass(
             hi_hz: band_hi / (2.0 * PI),
         });
     }
-    let inv = jtj.try_inverse().ok_or(ModalError::NotTwoMass(
-        "the fit's information matrix is singular",
-    ))?;
+    let inv = jtj
+        .try_inverse()
+        .filter(|m| m.iter().all(|v| v.is_finite()))
+        .ok_or(ModalError::NotTwoMass(
+            "the fit's information matrix is singular",
+        ))?;
     let omega = long_run_scores(&bins, &params, &leakage).ok_or(ModalError::NotTwoMass(
         "the fit's residuals cannot be evaluated at its parameters",
     ))?;
     let cov = inv * omega * inv;
+    if (0..4).any(|i| !(cov[(i, i)].is_finite() && cov[(i, i)] > 0.0)) {
+        return Err(ModalError::NotTwoMass(
+            "the fit's covariance is not positive",
+        ));
+    }
     let rel: Vec<f64> = (0..4).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     let fit_error = (rss / (2.0 * bins.len() as f64)).sqrt();
     Ok(ModalFit {
@@ -239,9 +256,9 @@ struct Leakage {
 }
 
 impl Leakage {
-    /// Taps every 1/8 bin over ±3 bins of width `dw` [rad/s] (the power beyond is under
-    /// 10⁻⁴ of the whole): `|W(δ)|²` with `W(δ) = sinc(δ) / (1 - δ²)`, the Hann window's
-    /// transform (δ in bins).
+    /// Taps every 1/8 bin over ±[`LEAKAGE_BINS`] bins of width `dw` [rad/s] (the power
+    /// beyond is under 10⁻⁴ of the whole): `|W(δ)|²` with `W(δ) = sinc(δ) / (1 - δ²)`, the
+    /// Hann window's transform (δ in bins).
     fn hann(dw: f64) -> Self {
         let w = |d: f64| {
             if (d.abs() - 1.0).abs() < 1e-9 {
@@ -252,7 +269,8 @@ impl Leakage {
                 (PI * d).sin() / (PI * d) / (1.0 - d * d)
             }
         };
-        let mut taps: Vec<(f64, f64)> = (-24..=24)
+        let reach = (8.0 * LEAKAGE_BINS) as i32;
+        let mut taps: Vec<(f64, f64)> = (-reach..=reach)
             .map(|j| {
                 let d = j as f64 / 8.0;
                 (d * dw, w(d) * w(d))
@@ -276,7 +294,11 @@ impl Leakage {
     }
 }
 
-/// Weighted relative residuals of both responses for `q = ln [wn, xi, M1, mu]`.
+/// How far either side of a bin the leakage model reaches [bins].
+const LEAKAGE_BINS: f64 = 3.0;
+
+/// Weighted relative residuals of both responses for `q = ln [wn, xi, M1, mu]` (false
+/// where the parameters are not physical or a residual is not finite).
 fn residuals(bins: &[Bin], q: &Vector4<f64>, leakage: &Leakage, out: &mut Vec<f64>) -> bool {
     out.clear();
     let Ok(p) = ModalParams::new(q[0].exp(), q[1].exp().min(0.99), q[2].exp(), q[3].exp()) else {
@@ -290,7 +312,7 @@ fn residuals(bins: &[Bin], q: &Vector4<f64>, leakage: &Leakage, out: &mut Vec<f6
             out.push(r.im);
         }
     }
-    true
+    out.iter().all(|v| v.is_finite())
 }
 
 /// The long-run covariance of the fit's scores `Σ_i g_i`, `g_i = J_iᵀ r_i` the four-vector

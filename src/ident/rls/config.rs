@@ -89,6 +89,13 @@ impl RlsConfig {
         check_positive("rls.forgetting_time_s", self.forgetting_time_s)?;
         if let Some(s) = self.long_memory_s {
             check_positive("rls.long_memory_s", s)?;
+            if s <= self.forgetting_time_s {
+                return Err(ParamError::new(
+                    "rls.long_memory_s",
+                    s,
+                    "must be longer than rls.forgetting_time_s",
+                ));
+            }
         }
         if let Some(hz) = self.svf_corner_hz {
             check_positive("rls.svf_corner_hz", hz)?;
@@ -112,5 +119,21 @@ impl RlsConfig {
         crate::model::check_non_negative("rls.disturbed_clear_s", self.disturbed_clear_s)?;
         check_positive("rls.remember_every_s", self.remember_every_s)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_memory_no_longer_than_the_short_one_is_refused_by_name() {
+        let mut cfg = RlsConfig::new(ModalParams::new(200.0, 0.05, 50.0, 0.6).unwrap());
+        assert!(cfg.validate().is_ok());
+        cfg.long_memory_s = Some(cfg.forgetting_time_s);
+        let e = cfg.validate().unwrap_err();
+        assert!(e.to_string().contains("rls.long_memory_s"), "{e}");
+        cfg.long_memory_s = None;
+        assert!(cfg.validate().is_ok());
     }
 }

@@ -316,6 +316,7 @@ impl Rls {
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
                     (self.force, self.mode, self.last_valid, self.long, self.eiv) = good;
+                    self.tracking.restart_regression();
                     self.last_good = Some(good);
                     self.older_good = None;
                 }
@@ -405,6 +406,7 @@ impl Identifier for Rls {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
                 // Below the mode the regressors change: new moments, a new long memory.
                 self.eiv = Eiv::new(self.cfg.forgetting_time_s);
+                self.tracking.restart_regression();
                 self.reseed_long();
                 self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));
                 self.filtered.restart();

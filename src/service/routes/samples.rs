@@ -161,6 +161,18 @@ async fn drain(
     }
 }
 
+/// Whether a request refused before its body was read has its body read away first: only
+/// a body of a stated length within `--max-body-bytes` and not waiting for
+/// `100 Continue` (which reading it would send). A stream or an oversized body is answered
+/// at once (its client sees the answer or a closed connection, not a wait).
+fn drains(st: &AppState, headers: &HeaderMap) -> bool {
+    let length = headers
+        .get(axum::http::header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    length.is_some_and(|n| n <= st.limits.max_body_bytes)
+        && !headers.contains_key(axum::http::header::EXPECT)
+}
+
 /// The `X-Flexid-Columns` header (a CSV body's column mapping, the syntax of the command
 /// line's `--columns`; it takes the place of the axis's own `columns`): 400 `bad_request`
 /// when it does not parse or the body is not CSV.
@@ -229,8 +241,10 @@ pub async fn post_samples(
         Ok(head) => head,
         Err(e) => {
             // A client still sending the body reads the answer, not a broken connection.
-            let mut closing = st.closing.subscribe();
-            drain(&st, &mut body.into_data_stream(), &mut closing, 0).await;
+            if drains(&st, &headers) {
+                let mut closing = st.closing.subscribe();
+                drain(&st, &mut body.into_data_stream(), &mut closing, 0).await;
+            }
             return Err(e);
         }
     };
