@@ -102,6 +102,8 @@ enum Command {
         #[arg(long, value_name = "NAME", env = "FLEXID_WORKER", requires = "nats")]
         worker: Option<String>,
         #[command(flatten)]
+        nats_auth: cli::NatsAuthArgs,
+        #[command(flatten)]
         access: cli::AccessArgs,
     },
     /// Run the service with a simulated axis streaming into it, printing the parameters as
@@ -202,6 +204,7 @@ fn run(command: Command) -> Result<(), BoxError> {
             log_json,
             nats,
             worker,
+            nats_auth,
             access,
         } => {
             init_logging(log_json, "info");
@@ -212,6 +215,10 @@ fn run(command: Command) -> Result<(), BoxError> {
                         &urls,
                         worker.as_deref().unwrap_or("flexid"),
                     )
+                    .map(|c| flexid::service::cluster::ClusterConfig {
+                        auth: nats_auth.into_auth(),
+                        ..c
+                    })
                 })
                 .transpose()?;
             runtime()?.block_on(async move {

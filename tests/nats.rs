@@ -52,10 +52,12 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// Three `nats-server`s with JetStream, routed to each other, stopped when dropped.
+/// Three `nats-server`s with JetStream, routed to each other, node 0 with an MQTT
+/// listener too (`mqtt_port`), stopped when dropped.
 struct NatsCluster {
     urls: Vec<String>,
-    _nodes: Vec<Child>,
+    mqtt_port: u16,
+    nodes: Vec<Child>,
     dir: PathBuf,
 }
 
@@ -63,24 +65,39 @@ impl NatsCluster {
     fn start(dir: &Path) -> Self {
         let client: Vec<u16> = (0..3).map(|_| free_port()).collect();
         let routes: Vec<u16> = (0..3).map(|_| free_port()).collect();
+        let mqtt_port = free_port();
         let all_routes = routes
             .iter()
-            .map(|p| format!("nats://127.0.0.1:{p}"))
+            .map(|p| format!("\"nats://127.0.0.1:{p}\""))
             .collect::<Vec<_>>()
-            .join(",");
+            .join(", ");
         let nodes = (0..3)
             .map(|i| {
                 let store = dir.join(format!("n{i}"));
                 std::fs::create_dir_all(&store).unwrap();
+                let mqtt = if i == 0 {
+                    format!("mqtt {{ listen: \"127.0.0.1:{mqtt_port}\" }}\n")
+                } else {
+                    String::new()
+                };
+                let conf = dir.join(format!("n{i}.conf"));
+                std::fs::write(
+                    &conf,
+                    format!(
+                        "listen: \"127.0.0.1:{}\"\nserver_name: n{i}\n\
+                         jetstream {{ store_dir: \"{}\" }}\n\
+                         cluster {{ name: flexid-test, listen: \"127.0.0.1:{}\", routes: [{all_routes}] }}\n{mqtt}",
+                        client[i],
+                        store.display(),
+                        routes[i]
+                    ),
+                )
+                .unwrap();
                 let log = std::fs::File::create(dir.join(format!("n{i}.log"))).unwrap();
                 Child(
                     std::process::Command::new("nats-server")
-                        .args(["-a", "127.0.0.1", "-p", &client[i].to_string()])
-                        .args(["-n", &format!("n{i}"), "-js", "-sd"])
-                        .arg(&store)
-                        .args(["--cluster_name", "flexid-test"])
-                        .args(["--cluster", &format!("nats://127.0.0.1:{}", routes[i])])
-                        .args(["--routes", &all_routes])
+                        .arg("-c")
+                        .arg(&conf)
                         .stdout(std::process::Stdio::null())
                         .stderr(log)
                         .spawn()
@@ -93,9 +110,16 @@ impl NatsCluster {
                 .iter()
                 .map(|p| format!("nats://127.0.0.1:{p}"))
                 .collect(),
-            _nodes: nodes,
+            mqtt_port,
+            nodes,
             dir: dir.to_path_buf(),
         }
+    }
+
+    /// SIGKILLs node `i`.
+    fn kill(&mut self, i: usize) {
+        self.nodes[i].kill().unwrap();
+        self.nodes[i].wait().unwrap();
     }
 
     fn logs(&self) -> String {
@@ -148,6 +172,100 @@ fn recording(seconds: f64) -> (Vec<Sample>, flexid::sim::Truth) {
     let records: Vec<_> = flexid::sim::Simulator::new(&s).unwrap().collect();
     let truth = records.last().unwrap().truth;
     (records.iter().map(|r| r.sample).collect(), truth)
+}
+
+/// A device's MQTT 3.1.1 connection, publishing at QoS 1 and waiting for each PUBACK:
+/// the three packets a device needs, written out so that the test needs no MQTT crate.
+/// NATS's MQTT listener maps the topic `flexid/samples/<axis>` to the subject
+/// `flexid.samples.<axis>`.
+struct Device {
+    tcp: tokio::net::TcpStream,
+    packet: u16,
+}
+
+/// An MQTT remaining length (7 bits a byte, the high bit: more follows).
+fn mqtt_length(mut n: usize) -> Vec<u8> {
+    let mut out = vec![];
+    loop {
+        let b = (n % 128) as u8;
+        n /= 128;
+        out.push(if n > 0 { b | 0x80 } else { b });
+        if n == 0 {
+            return out;
+        }
+    }
+}
+
+/// An MQTT string: its length in two bytes, then its UTF-8.
+fn mqtt_string(s: &str) -> Vec<u8> {
+    let mut out = (s.len() as u16).to_be_bytes().to_vec();
+    out.extend(s.as_bytes());
+    out
+}
+
+impl Device {
+    /// Connects (clean session) as `client_id`, again until the listener accepts (its
+    /// first connection sets up JetStream streams of its own), within 60 s.
+    async fn connect(port: u16, client_id: &str) -> Self {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let start = Instant::now();
+        loop {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "no MQTT CONNACK from 127.0.0.1:{port} within 60 s"
+            );
+            if let Ok(mut tcp) = tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+                let mut body = mqtt_string("MQTT");
+                body.extend([4, 0x02]); // level 3.1.1, clean session
+                body.extend(60u16.to_be_bytes()); // keep-alive [s]
+                body.extend(mqtt_string(client_id));
+                let mut packet = vec![0x10];
+                packet.extend(mqtt_length(body.len()));
+                packet.extend(body);
+                let mut ack = [0u8; 4];
+                let accepted = tcp.write_all(&packet).await.is_ok()
+                    && tokio::time::timeout(Duration::from_secs(10), tcp.read_exact(&mut ack))
+                        .await
+                        .is_ok_and(|r| r.is_ok())
+                    && ack == [0x20, 2, 0, 0];
+                if accepted {
+                    return Self { tcp, packet: 0 };
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+    }
+
+    /// Publishes `payload` on `topic` at QoS 1 and waits for its PUBACK (NATS sends it
+    /// once its own MQTT stream holds the message; it closes the connection when that
+    /// stream cannot store it, e.g. while it elects a new leader).
+    async fn publish(&mut self, topic: &str, payload: &[u8]) -> Result<(), String> {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        self.packet = self.packet % u16::MAX + 1;
+        let mut body = mqtt_string(topic);
+        body.extend(self.packet.to_be_bytes());
+        body.extend(payload);
+        let mut packet = vec![0x32]; // PUBLISH, QoS 1
+        packet.extend(mqtt_length(body.len()));
+        packet.extend(body);
+        self.tcp
+            .write_all(&packet)
+            .await
+            .map_err(|e| e.to_string())?;
+        let mut ack = [0u8; 4];
+        tokio::time::timeout(Duration::from_secs(10), self.tcp.read_exact(&mut ack))
+            .await
+            .map_err(|_| "no PUBACK within 10 s".to_string())?
+            .map_err(|e| e.to_string())?;
+        let id = self.packet.to_be_bytes();
+        assert_eq!(
+            ack,
+            [0x40, 2, id[0], id[1]],
+            "PUBACK of packet {}",
+            self.packet
+        );
+        Ok(())
+    }
 }
 
 /// A worker: the real binary with `--nats`.
@@ -636,11 +754,12 @@ async fn lease_holder(leases: &jetstream::kv::Store, axis: &str) -> Option<Strin
 }
 
 /// Two workers, six axes, samples published at 10 kHz per axis (one message of 1000 a
-/// tenth of a second): each axis is applied by one worker only, the axes spread over the
-/// two. The owner of some is SIGKILLed half-way: the other takes them over within 10 s
-/// (measured, printed), restores them from the cluster's snapshots and replays from
+/// tenth of a second; five axes through JetStream, one from a device over MQTT): each axis
+/// is applied by one worker only, the axes spread over the two. The owner of some is
+/// SIGKILLed half-way, a NATS node a quarter of the way: the other worker takes them over within
+/// 10 s (measured, printed), restores them from the cluster's snapshots and replays from
 /// there, and in the end every axis holds exactly the samples published, none lost, none
-/// twice, with a finite estimate.
+/// twice, with the EKF as accurate as on the axes not moved (issue 16's test).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     let _one = ONE_CLUSTER.lock().await;
@@ -648,7 +767,7 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         return;
     }
     let dir = temp_db("nats-failover").parent().unwrap().to_path_buf();
-    let nats = NatsCluster::start(&dir);
+    let mut nats = NatsCluster::start(&dir);
     let client = nats.ready().await;
     let js = jetstream::new(client.clone());
     let http = reqwest::Client::new();
@@ -705,31 +824,87 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     }
     println!("leases before the kill: {holders:?}");
 
-    // 60 messages of 1000 samples per axis, one per axis every 100 ms.
+    // 60 messages of 1000 samples per axis, one per axis every 100 ms: the last axis from
+    // a device over MQTT (QoS 1, to node 0), the others through JetStream, each message
+    // with a `Nats-Msg-Id` and published again until the stream acknowledges it (a NATS
+    // node dies on the way: the stream keeps one copy of a message sent twice).
     let (samples, truth) = recording(6.0);
     let total = samples.len() as u64;
     let batches: Vec<Vec<u8>> = samples.chunks(1000).map(binary).collect();
+    let (by_mqtt, by_nats) = ids.split_last().unwrap();
+    let mqtt_port = nats.mqtt_port;
+    let mut device = Device::connect(mqtt_port, "device-f5").await;
     let publisher = {
-        let (js, ids) = (js.clone(), ids.clone());
+        let (js, by_nats, by_mqtt) = (js.clone(), by_nats.to_vec(), by_mqtt.clone());
         tokio::spawn(async move {
             let t0 = Instant::now();
+            let (mut republished, mut mqtt_republished) = (0, 0);
             for (k, b) in batches.iter().enumerate() {
-                for id in &ids {
-                    js.publish(format!("flexid.samples.{id}"), b.clone().into())
-                        .await
-                        .unwrap()
-                        .await
-                        .unwrap();
+                for id in &by_nats {
+                    let mut h = async_nats::HeaderMap::new();
+                    h.insert("Nats-Msg-Id", format!("{id}-{k}").as_str());
+                    let subject = format!("flexid.samples.{id}");
+                    loop {
+                        let stored = match js
+                            .publish_with_headers(subject.clone(), h.clone(), b.clone().into())
+                            .await
+                        {
+                            Ok(ack) => ack.await.is_ok(),
+                            Err(_) => false,
+                        };
+                        if stored {
+                            break;
+                        }
+                        republished += 1;
+                        assert!(republished < 100, "JetStream refuses the messages");
+                        tokio::time::sleep(Duration::from_millis(200)).await;
+                    }
+                }
+                // A device not acknowledged connects again and sends the message again
+                // (at least once: a copy the samples stream got is refused by flexid as
+                // not later than the axis's last sample).
+                while let Err(e) = device
+                    .publish(&format!("flexid/samples/{by_mqtt}"), b)
+                    .await
+                {
+                    println!("MQTT publish of message {k} failed ({e}): connecting again");
+                    mqtt_republished += 1;
+                    assert!(
+                        mqtt_republished < 20,
+                        "the MQTT listener refuses the messages"
+                    );
+                    device = Device::connect(mqtt_port, "device-f5").await;
                 }
                 let next = t0 + Duration::from_millis(100 * (k as u64 + 1));
                 tokio::time::sleep_until(next.into()).await;
             }
+            (republished, mqtt_republished)
         })
     };
 
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // A quarter of the way, a NATS node dies: not node 0 (the device's MQTT listener and
+    // worker a's server), not the samples stream's leader (NATS hands an MQTT message to
+    // the samples stream as a plain publish, with no acknowledgement: one that arrives
+    // while the stream elects a new leader can be lost; README).
+    let mut stream = js.get_stream("FLEXID_SAMPLES").await.unwrap();
+    let leader = stream
+        .info()
+        .await
+        .unwrap()
+        .cluster
+        .clone()
+        .and_then(|c| c.leader);
+    let node = if leader.as_deref() == Some("n2") {
+        1
+    } else {
+        2
+    };
+    nats.kill(node);
+    println!("NATS node n{node} SIGKILLed (the samples stream's leader: {leader:?})");
     // Half-way: each axis applied by its lease holder only; the other worker answers for
     // it with the document the owner published last (at most about a second old).
-    tokio::time::sleep(Duration::from_secs(3)).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     for (id, h) in ids.iter().zip(&holders) {
         let mut seen = vec![];
         for (k, n) in names.iter().enumerate() {
@@ -871,7 +1046,10 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         "takeover in {took:?}\n{}",
         workers[survivor].log_text()
     );
-    publisher.await.unwrap();
+    let (republished, mqtt_republished) = publisher.await.unwrap();
+    println!(
+        "published again after no acknowledgement: {republished} JetStream messages, {mqtt_republished} MQTT messages"
+    );
 
     // Every axis on the survivor: exactly what was published, none lost, none twice.
     let w = &workers[survivor];
@@ -946,9 +1124,18 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
     // Every message applied in order: none refused (a replay from a sequence that does
     // not match the restored state would refuse its messages as `time_not_increasing`),
     // every cluster snapshot readable.
+    // Only an MQTT message sent again can be refused, as no later than what came before.
+    let refused: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("flexid_cluster_messages_refused_total{"))
+        .collect();
+    let again = format!(
+        "flexid_cluster_messages_refused_total{{worker=\"{n}\",reason=\"time_not_increasing\"}}"
+    );
     assert!(
-        !text.contains("flexid_cluster_messages_refused_total{"),
-        "{text}"
+        refused.is_empty()
+            || refused.len() == 1 && metric(&text, &again) <= f64::from(mqtt_republished),
+        "{refused:?} with {mqtt_republished} MQTT messages sent again"
     );
     assert_eq!(
         metric(
@@ -962,7 +1149,10 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         "survivor: {}",
         w.log_text()
             .lines()
-            .filter(|l| l.contains("\"replayed\"") || l.contains("restored from"))
+            .filter(|l| l.contains("\"replayed\"")
+                || l.contains("restored from")
+                || l.contains("a new consumer")
+                || l.contains("did not arrive"))
             .collect::<Vec<_>>()
             .join("\n")
     );
@@ -1089,5 +1279,224 @@ async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
     assert_eq!(doc["samples"].as_u64(), Some(total), "{doc}");
     assert_eq!(lease_holder(&leases, "p").await.as_deref(), Some("b"));
     drop((a, b, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A NATS server that asks its clients for a token (`--auth`): a worker started without
+/// it, or with another, stops at once with a clear error and serves nothing; with
+/// `--nats-token` (or `FLEXID_NATS_TOKEN`) it joins, creates the stream (one replica: a
+/// single server) and applies what is published.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_joins_a_cluster_that_asks_for_a_token_only_with_it() {
+    let _one = ONE_CLUSTER.lock().await;
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats-token").parent().unwrap().to_path_buf();
+    let port = free_port();
+    let url = format!("nats://127.0.0.1:{port}");
+    let store = dir.join("js");
+    let _server = Child(
+        std::process::Command::new("nats-server")
+            .args(["-a", "127.0.0.1", "-p", &port.to_string(), "-js", "-sd"])
+            .arg(&store)
+            .args(["--auth", "s3cret-token"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("nats-server starts"),
+    );
+    let client = {
+        let start = Instant::now();
+        loop {
+            let c = async_nats::ConnectOptions::with_token("s3cret-token".into())
+                .connect(url.as_str())
+                .await;
+            match c {
+                Ok(c) => break c,
+                Err(e) => {
+                    assert!(start.elapsed() < Duration::from_secs(30), "{e}");
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
+            }
+        }
+    };
+    // Without the token, and with a wrong one: the worker says why and exits.
+    for extra in [vec![], vec!["--nats-token", "wrong"]] {
+        let mut args = vec!["--nats", url.as_str(), "--worker", "t"];
+        args.extend(extra.iter().copied());
+        let out = serve_command(&dir.join("refused.db"), &args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{extra:?}: {err}");
+        assert!(
+            err.contains("cannot reach NATS") && err.to_lowercase().contains("authoriz"),
+            "{extra:?}: {err}"
+        );
+    }
+    // With it, from the environment.
+    let mut command = serve_command(&dir.join("w.db"), &["--nats", &url, "--worker", "t"]);
+    command.env("FLEXID_NATS_TOKEN", "s3cret-token");
+    let w = spawn_served(command);
+    let http = reqwest::Client::new();
+    let r = http
+        .post(format!("{}/v1/axes", w.base))
+        .json(&json!({"id": "tk", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let js = jetstream::new(client);
+    let info = js
+        .get_stream("FLEXID_SAMPLES")
+        .await
+        .unwrap()
+        .info()
+        .await
+        .unwrap()
+        .clone();
+    assert_eq!(info.config.num_replicas, 1, "min(3, cluster size)");
+    let (samples, _) = recording(1.0);
+    for b in samples.chunks(2500) {
+        js.publish("flexid.samples.tk", binary(b).into())
+            .await
+            .unwrap()
+            .await
+            .unwrap();
+    }
+    let doc = until(
+        &http,
+        &format!("{}/v1/axes/tk/parameters", w.base),
+        Duration::from_secs(30),
+        |v| v["samples"].as_u64() == Some(samples.len() as u64),
+    )
+    .await;
+    assert_eq!(
+        doc["samples"].as_u64(),
+        Some(samples.len() as u64),
+        "{doc}\n{}",
+        w.log_text()
+    );
+    // The token is in no log line.
+    assert!(!w.log_text().contains("s3cret-token"), "{}", w.log_text());
+    drop(w);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A NATS server with TLS, its certificate signed by a CA of the test's own (`openssl`):
+/// a worker given the CA (`--nats-ca`) joins over `tls://`; one without it stops at once
+/// on the unknown issuer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_checks_the_server_s_certificate_against_its_ca() {
+    let _one = ONE_CLUSTER.lock().await;
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats-tls").parent().unwrap().to_path_buf();
+    let openssl = |args: &[&str]| {
+        let out = std::process::Command::new("openssl")
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .expect("openssl on PATH (apt-get install openssl)");
+        assert!(
+            out.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    openssl(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=flexid test CA",
+    ]);
+    openssl(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=127.0.0.1",
+    ]);
+    std::fs::write(dir.join("ext"), "subjectAltName=IP:127.0.0.1\n").unwrap();
+    openssl(&[
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "ext",
+    ]);
+    let port = free_port();
+    let url = format!("tls://127.0.0.1:{port}");
+    let _server = Child(
+        std::process::Command::new("nats-server")
+            .args(["-a", "127.0.0.1", "-p", &port.to_string(), "-js", "-sd"])
+            .arg(dir.join("js"))
+            .args(["--tls", "--tlscert"])
+            .arg(dir.join("server.pem"))
+            .arg("--tlskey")
+            .arg(dir.join("server.key"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("nats-server starts"),
+    );
+    // The server up: a plain TCP connection is taken.
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "nats-server not up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = serve_command(&dir.join("refused.db"), &["--nats", &url])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("cannot reach NATS") && err.contains("UnknownIssuer"),
+        "{err}"
+    );
+    let ca = dir.join("ca.pem");
+    let w = spawn_served(serve_command(
+        &dir.join("w.db"),
+        &["--nats", &url, "--nats-ca", ca.to_str().unwrap()],
+    ));
+    let http = reqwest::Client::new();
+    let r = http
+        .post(format!("{}/v1/axes", w.base))
+        .json(&json!({"id": "tls1", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201, "{}", w.log_text());
+    drop(w);
     std::fs::remove_dir_all(&dir).ok();
 }

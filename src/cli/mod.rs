@@ -14,7 +14,7 @@ use flexid::model::ModalParams;
 use flexid::observer::{GainDesign, SensorNoise};
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Errors of the commands, shown to the user as they are.
 pub type BoxError = Box<dyn std::error::Error>;
@@ -187,6 +187,53 @@ fn median_step(samples: &[Sample]) -> f64 {
 }
 
 /// Who may use the service and how much: `flexid serve` and `flexid demo`.
+/// How a worker authenticates to the NATS servers (`flexid serve --nats …`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct NatsAuthArgs {
+    /// The token the NATS servers ask of clients (`authorization { token: … }`).
+    #[arg(
+        long,
+        env = "FLEXID_NATS_TOKEN",
+        hide_env_values = true,
+        requires = "nats"
+    )]
+    pub nats_token: Option<String>,
+    /// A NATS user (with --nats-password).
+    #[arg(long, env = "FLEXID_NATS_USER", requires_all = ["nats", "nats_password"])]
+    pub nats_user: Option<String>,
+    /// The NATS user's password.
+    #[arg(
+        long,
+        env = "FLEXID_NATS_PASSWORD",
+        hide_env_values = true,
+        requires = "nats_user"
+    )]
+    pub nats_password: Option<String>,
+    /// A PEM file of the certificate authorities the NATS servers' certificates are
+    /// checked against (TLS then required; a tls:// URL alone checks the system's roots).
+    #[arg(long, value_name = "FILE", env = "FLEXID_NATS_CA", requires = "nats")]
+    pub nats_ca: Option<PathBuf>,
+    /// This worker's PEM certificate, for servers that verify their clients (with
+    /// --nats-key).
+    #[arg(long, value_name = "FILE", requires_all = ["nats", "nats_key"])]
+    pub nats_cert: Option<PathBuf>,
+    /// The key of --nats-cert.
+    #[arg(long, value_name = "FILE", requires = "nats_cert")]
+    pub nats_key: Option<PathBuf>,
+}
+
+impl NatsAuthArgs {
+    /// The cluster's view of these flags.
+    pub fn into_auth(self) -> flexid::service::cluster::NatsAuth {
+        flexid::service::cluster::NatsAuth {
+            token: self.nats_token,
+            user_password: self.nats_user.zip(self.nats_password),
+            ca_file: self.nats_ca,
+            client_cert: self.nats_cert.zip(self.nats_key),
+        }
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub struct AccessArgs {
     /// Bearer token every route but /healthz then needs (`Authorization: Bearer T`).

@@ -337,6 +337,11 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
             f.duplicates,
         ),
         (
+            "flexid_cluster_delivery_gaps_total",
+            "Deliveries with a message missing before them (lost on the way): not applied, the subject read again from the last message applied.",
+            f.gaps,
+        ),
+        (
             "flexid_cluster_params_published_total",
             "Parameter documents published on flexid.params.*.",
             f.params_published,

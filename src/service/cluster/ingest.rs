@@ -41,6 +41,12 @@ use std::time::{Duration, Instant};
 const MAX_ACK_PENDING: i64 = 1024;
 /// How long a message may stay unacknowledged before it is delivered again.
 const ACK_WAIT: Duration = Duration::from_secs(60);
+/// How long one pull request waits on the server, and how often the server says it is
+/// alive meanwhile: two heartbeats missed and the consumer is made again (a NATS node that
+/// died takes its consumers with it; the default 15 s heartbeat left an axis stalled
+/// half a minute).
+const PULL_EXPIRES: Duration = Duration::from_secs(5);
+const PULL_HEARTBEAT: Duration = Duration::from_secs(1);
 /// How often an idle axis task looks at its lease.
 const LEASE_CHECK: Duration = Duration::from_millis(100);
 
@@ -92,7 +98,15 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             held.set_ready();
             tracing::info!(axis = %id, from, messages = 0, seconds = taken.elapsed().as_secs_f64(), "replayed");
         }
-        let mut messages = match consumer.messages().await {
+        // The last new consumer sequence delivered (the consumer's own count, from 1).
+        let mut delivered = 0u64;
+        let pulled = consumer
+            .stream()
+            .expires(PULL_EXPIRES)
+            .heartbeat(PULL_HEARTBEAT)
+            .messages()
+            .await;
+        let mut messages = match pulled {
             Ok(m) => m,
             Err(e) => {
                 tracing::warn!(axis = %id, error = %e, "cannot pull the axis's subject; again in 1 s");
@@ -114,15 +128,31 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
                 Err(_) => continue,
                 Ok(Some(Ok(m))) => m,
                 Ok(Some(Err(e))) => {
-                    // Missed heartbeats, a leader change: the pull goes on.
-                    tracing::warn!(axis = %id, error = %e, "pulling the axis's subject");
-                    continue;
+                    // Missed heartbeats, a leader change, the consumer gone with the node
+                    // it lived on (an ephemeral consumer has one replica): a new consumer
+                    // from the sequence after the last one applied, which loses and
+                    // repeats nothing (what was delivered and not applied comes again).
+                    tracing::warn!(axis = %id, error = %e, "pulling the axis's subject; a new consumer");
+                    let _ = stream.delete_consumer(&name).await;
+                    continue 'consumer;
                 }
                 Ok(None) => {
                     let _ = stream.delete_consumer(&name).await;
                     continue 'consumer;
                 }
             };
+            // The consumer delivers its messages in order, each a consumer sequence one
+            // past the last new one; a message lost on the way (a connection to a NATS
+            // node that died) would come again only after `ACK_WAIT`, behind those after
+            // it. A gap is read again from the last sample applied, in order.
+            let cseq = msg.info().map(|i| i.consumer_sequence).unwrap_or(0);
+            if cseq > delivered + 1 {
+                tracing::warn!(axis = %id, consumer_seq = cseq, after = delivered, "a message of the axis's subject did not arrive; a new consumer from the last one applied");
+                cluster.metrics.gaps.fetch_add(1, Ordering::Relaxed);
+                let _ = stream.delete_consumer(&name).await;
+                continue 'consumer;
+            }
+            delivered = delivered.max(cseq);
             let pending = msg.info().map(|i| i.pending).unwrap_or(0);
             if let Ok(mut lag) = cluster.metrics.lag.lock() {
                 lag.insert(id.clone(), pending);

@@ -29,9 +29,12 @@
 //!   over NATS request–reply ([`reads`]), from its own copy (and saying so) when no owner
 //!   answers.
 //!
-//! Not yet: forwarding the event stream and the WebSocket, rebalancing (a worker with more axes
-//! keeps them), MQTT, credentials and TLS settings (a `tls://` URL is handed to the client
-//! as it is), the stream's retention (it keeps every message).
+//! - Devices publish over MQTT through the cluster's own listener (NATS maps the topic
+//!   `flexid/samples/<axis>` to the subject): nothing here knows MQTT.
+//! - Credentials (a token, a user and password) and TLS files: [`NatsAuth`].
+//!
+//! Not yet: forwarding the event stream and the WebSocket, rebalancing (a worker with more
+//! axes keeps them), `.creds` files, the stream's retention (it keeps every message).
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
 //! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
@@ -73,6 +76,57 @@ pub struct ClusterConfig {
     /// The worker's name, in the leases it holds. A worker restarted with the same name
     /// takes its leases back at once; two workers running with one name would share them.
     pub worker: String,
+    /// How it proves who it is to the servers, and how it checks theirs.
+    pub auth: NatsAuth,
+}
+
+/// A worker's NATS credentials and TLS files (`flexid serve --nats-token`, …). Its
+/// `Debug` names which are set, never a secret.
+#[derive(Clone, Default, PartialEq, Eq)]
+pub struct NatsAuth {
+    /// A token (`authorization { token: … }` on the servers).
+    pub token: Option<String>,
+    /// A user and password.
+    pub user_password: Option<(String, String)>,
+    /// A PEM file of the certificate authorities the servers' certificates are checked
+    /// against (TLS then required; a `tls://` URL without it checks against the system's
+    /// roots).
+    pub ca_file: Option<std::path::PathBuf>,
+    /// A PEM certificate and key of this worker, for servers that verify their clients.
+    pub client_cert: Option<(std::path::PathBuf, std::path::PathBuf)>,
+}
+
+impl std::fmt::Debug for NatsAuth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NatsAuth")
+            .field("token", &self.token.as_ref().map(|_| "…"))
+            .field("user", &self.user_password.as_ref().map(|(u, _)| u))
+            .field("ca_file", &self.ca_file)
+            .field("client_cert", &self.client_cert.as_ref().map(|(c, _)| c))
+            .finish()
+    }
+}
+
+impl NatsAuth {
+    /// The options of a connection with these credentials.
+    fn options(&self) -> async_nats::ConnectOptions {
+        let mut o = async_nats::ConnectOptions::new();
+        if let Some(t) = &self.token {
+            o = o.token(t.clone());
+        }
+        if let Some((u, p)) = &self.user_password {
+            o = o.user_and_password(u.clone(), p.clone());
+        }
+        if let Some(ca) = &self.ca_file {
+            o = o.add_root_certificates(ca.clone()).require_tls(true);
+        }
+        if let Some((cert, key)) = &self.client_cert {
+            o = o
+                .add_client_certificate(cert.clone(), key.clone())
+                .require_tls(true);
+        }
+        o
+    }
 }
 
 impl ClusterConfig {
@@ -99,6 +153,7 @@ impl ClusterConfig {
         Ok(Self {
             urls,
             worker: worker.to_string(),
+            auth: NatsAuth::default(),
         })
     }
 }
@@ -139,6 +194,9 @@ pub struct ClusterMetrics {
     pub unknown_axis: AtomicU64,
     /// Messages the axis already held (a redelivery): acknowledged, not applied again.
     pub duplicates: AtomicU64,
+    /// Deliveries with a message missing before them (lost on the way): not applied, the
+    /// subject read again from the last message applied.
+    pub gaps: AtomicU64,
     /// By owned axis: messages of its subject not yet delivered to its consumer, as the
     /// last message delivered said (`num_pending`).
     pub lag: Mutex<BTreeMap<String, u64>>,
@@ -205,14 +263,34 @@ pub fn unavailable(what: &str, e: impl std::fmt::Display) -> ApiError {
 /// starts the axes watcher, the leases (each owned axis its own reader) and the parameter
 /// publisher. A cluster that cannot be reached fails here, at start.
 pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Cluster>, String> {
-    let client = async_nats::ConnectOptions::new()
+    let client = config
+        .auth
+        .options()
         .name(format!("flexid worker {}", config.worker))
         .connection_timeout(Duration::from_secs(5))
         .connect(config.urls.as_slice())
         .await
         .map_err(|e| format!("cannot reach NATS at {}: {e}", config.urls.join(",")))?;
     let js = jetstream::new(client.clone());
-    let replicas = ensure_stream(&client, &js).await?;
+    // A cluster starting beside the worker answers JetStream requests once it has elected
+    // its leaders: until then (within `JETSTREAM_WAIT`) the worker waits.
+    let asked = std::time::Instant::now();
+    let replicas = loop {
+        match ensure_stream(&client, &js, asked.elapsed() < JETSTREAM_WAIT).await {
+            Ok(r) => break r,
+            Err(NotReady(e)) if asked.elapsed() < JETSTREAM_WAIT => {
+                tracing::warn!(error = %e, "JetStream does not answer yet; again in 1 s");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+            Err(NotReady(e)) => {
+                return Err(format!(
+                    "{e} (is JetStream enabled? waited {} s)",
+                    JETSTREAM_WAIT.as_secs()
+                ));
+            }
+            Err(Fatal(e)) => return Err(e),
+        }
+    };
     let axes = ensure_bucket(
         &js,
         AXES_BUCKET,
@@ -319,6 +397,7 @@ impl Cluster {
                 .unwrap_or_default(),
             unknown_axis: get(&m.unknown_axis),
             duplicates: get(&m.duplicates),
+            gaps: get(&m.gaps),
             pending: lag.iter().map(|(_, n)| n).sum(),
             params_published: get(&m.params_published),
             leases_acquired: get(&m.leases_acquired),
@@ -346,6 +425,8 @@ pub struct Figures {
     pub unknown_axis: u64,
     /// Redelivered messages already applied.
     pub duplicates: u64,
+    /// Deliveries after a missing one, read again in order.
+    pub gaps: u64,
     /// The consumers' lag: messages of the owned axes not yet delivered.
     pub pending: u64,
     /// Parameter documents published.
@@ -391,12 +472,24 @@ fn too_few_servers(e: &jetstream::Error) -> bool {
     matches!(e.code(), 10023 | 10074)
 }
 
-/// The samples stream, created if absent (`min(3, cluster size)` replicas, fewer if the
-/// cluster says it has fewer servers with JetStream); its replicas.
+/// How long a worker waits at start for JetStream to answer.
+const JETSTREAM_WAIT: Duration = Duration::from_secs(60);
+
+/// Why the samples stream could not be had: JetStream did not answer (yet), or it said no.
+enum StreamSetup {
+    NotReady(String),
+    Fatal(String),
+}
+use StreamSetup::{Fatal, NotReady};
+
+/// The samples stream, created where absent with `min(3, cluster size)` replicas; fewer
+/// where the cluster cannot hold them, unless `patient` (its servers may still be
+/// joining: not ready yet).
 async fn ensure_stream(
     client: &async_nats::Client,
     js: &jetstream::Context,
-) -> Result<usize, String> {
+    patient: bool,
+) -> Result<usize, StreamSetup> {
     use jetstream::context::{CreateStreamErrorKind, GetStreamErrorKind};
     let subject = format!("{SAMPLES_PREFIX}>");
     match js.get_stream(STREAM).await {
@@ -404,19 +497,19 @@ async fn ensure_stream(
             let info = s
                 .info()
                 .await
-                .map_err(|e| format!("stream {STREAM}: {e}"))?;
+                .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
             if !info.config.subjects.contains(&subject) {
-                return Err(format!(
+                return Err(Fatal(format!(
                     "the stream {STREAM} exists without the subjects {subject} (it has {:?}); \
                      fix or delete it",
                     info.config.subjects
-                ));
+                )));
             }
             return Ok(info.config.num_replicas);
         }
         Err(e) => match e.kind() {
             GetStreamErrorKind::JetStream(j) if not_found(&j) => {}
-            _ => return Err(format!("stream {STREAM}: {e} (is JetStream enabled?)")),
+            _ => return Err(NotReady(format!("stream {STREAM}: {e}"))),
         },
     }
     let size = cluster_size(&client.server_info());
@@ -446,18 +539,23 @@ async fn ensure_stream(
                     let mut s = js
                         .get_stream(STREAM)
                         .await
-                        .map_err(|e| format!("stream {STREAM}: {e}"))?;
+                        .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
                     let info = s
                         .info()
                         .await
-                        .map_err(|e| format!("stream {STREAM}: {e}"))?;
+                        .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
                     return Ok(info.config.num_replicas);
+                }
+                CreateStreamErrorKind::JetStream(j) if too_few_servers(&j) && patient => {
+                    return Err(NotReady(format!(
+                        "the cluster cannot hold {replicas} replicas of {STREAM} yet: {e}"
+                    )));
                 }
                 CreateStreamErrorKind::JetStream(j) if too_few_servers(&j) && replicas > 1 => {
                     tracing::warn!(replicas, error = %e, "the cluster cannot hold this many replicas; one fewer");
                     replicas -= 1;
                 }
-                _ => return Err(format!("cannot create the stream {STREAM}: {e}")),
+                _ => return Err(Fatal(format!("cannot create the stream {STREAM}: {e}"))),
             },
         }
     }
