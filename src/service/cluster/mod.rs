@@ -359,8 +359,11 @@ impl Cluster {
         if tokio::time::timeout(grace, all).await.is_err() {
             tracing::warn!("the cluster's tasks did not stop within the grace");
         }
-        if let Err(e) = self.client.flush().await {
-            tracing::warn!(error = %e, "could not flush the NATS connection");
+        // A flush waits for a connection: with NATS gone it would wait for ever.
+        match tokio::time::timeout(grace, self.client.flush()).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!(error = %e, "could not flush the NATS connection"),
+            Err(_) => tracing::warn!("the NATS connection not flushed within the grace (no server)"),
         }
     }
 
