@@ -1296,7 +1296,7 @@ async fn a_worker_joins_a_cluster_that_asks_for_a_token_only_with_it() {
     let port = free_port();
     let url = format!("nats://127.0.0.1:{port}");
     let store = dir.join("js");
-    let _server = Child(
+    let server = Child(
         std::process::Command::new("nats-server")
             .args(["-a", "127.0.0.1", "-p", &port.to_string(), "-js", "-sd"])
             .arg(&store)
@@ -1380,6 +1380,17 @@ async fn a_worker_joins_a_cluster_that_asks_for_a_token_only_with_it() {
     );
     // The token is in no log line.
     assert!(!w.log_text().contains("s3cret-token"), "{}", w.log_text());
+    // The server gone, SIGTERM still stops the worker cleanly and soon (its flush waited
+    // for a server for ever).
+    drop(server);
+    let mut w = w;
+    let asked = Instant::now();
+    let (code, _) = w.terminate(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "{}", w.log_text());
+    println!(
+        "SIGTERM with the NATS server gone: exit 0 after {:.1} s",
+        asked.elapsed().as_secs_f64()
+    );
     drop(w);
     std::fs::remove_dir_all(&dir).ok();
 }

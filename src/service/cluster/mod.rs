@@ -363,7 +363,9 @@ impl Cluster {
         match tokio::time::timeout(grace, self.client.flush()).await {
             Ok(Ok(())) => {}
             Ok(Err(e)) => tracing::warn!(error = %e, "could not flush the NATS connection"),
-            Err(_) => tracing::warn!("the NATS connection not flushed within the grace (no server)"),
+            Err(_) => {
+                tracing::warn!("the NATS connection not flushed within the grace (no server)")
+            }
         }
     }
 
