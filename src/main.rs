@@ -224,10 +224,18 @@ fn run(command: Command) -> Result<(), BoxError> {
             runtime()?.block_on(async move {
                 flexid::service::ignore_file_size_signal();
                 // Before "serving": a SIGTERM from then on is a clean shutdown.
-                let shutdown = flexid::service::shutdown_signal();
+                let mut shutdown = Box::pin(flexid::service::shutdown_signal());
                 let state = tokio::task::spawn_blocking(move || cfg.open_state()).await??;
                 if let Some(c) = cluster {
-                    flexid::service::cluster::start(state.clone(), c).await?;
+                    // Joining may wait for the cluster (up to a minute): a signal meanwhile
+                    // stops the process, which has taken nothing in yet.
+                    tokio::select! {
+                        joined = flexid::service::cluster::start(state.clone(), c) => { joined?; }
+                        _ = &mut shutdown => {
+                            tracing::info!("stopped before joining the cluster");
+                            return Ok(());
+                        }
+                    }
                 }
                 let listener = tokio::net::TcpListener::bind(bind)
                     .await

@@ -187,19 +187,17 @@ fn median_step(samples: &[Sample]) -> f64 {
 }
 
 /// Who may use the service and how much: `flexid serve` and `flexid demo`.
-/// How a worker authenticates to the NATS servers (`flexid serve --nats …`).
-#[derive(clap::Args, Debug, Clone)]
+/// How a worker authenticates to the NATS servers (`flexid serve --nats …`; without
+/// `--nats` these are not used, so that the environment may hold them for every process).
+/// No `Debug`: it holds secrets.
+#[derive(clap::Args, Clone)]
 pub struct NatsAuthArgs {
-    /// The token the NATS servers ask of clients (`authorization { token: … }`).
-    #[arg(
-        long,
-        env = "FLEXID_NATS_TOKEN",
-        hide_env_values = true,
-        requires = "nats"
-    )]
+    /// The token the NATS servers ask of clients (`authorization { token: … }`); better in
+    /// the environment than on a command line others can read.
+    #[arg(long, env = "FLEXID_NATS_TOKEN", hide_env_values = true)]
     pub nats_token: Option<String>,
     /// A NATS user (with --nats-password).
-    #[arg(long, env = "FLEXID_NATS_USER", requires_all = ["nats", "nats_password"])]
+    #[arg(long, env = "FLEXID_NATS_USER", requires = "nats_password")]
     pub nats_user: Option<String>,
     /// The NATS user's password.
     #[arg(
@@ -211,11 +209,11 @@ pub struct NatsAuthArgs {
     pub nats_password: Option<String>,
     /// A PEM file of the certificate authorities the NATS servers' certificates are
     /// checked against (TLS then required; a tls:// URL alone checks the system's roots).
-    #[arg(long, value_name = "FILE", env = "FLEXID_NATS_CA", requires = "nats")]
+    #[arg(long, value_name = "FILE", env = "FLEXID_NATS_CA")]
     pub nats_ca: Option<PathBuf>,
     /// This worker's PEM certificate, for servers that verify their clients (with
     /// --nats-key).
-    #[arg(long, value_name = "FILE", requires_all = ["nats", "nats_key"])]
+    #[arg(long, value_name = "FILE", requires = "nats_key")]
     pub nats_cert: Option<PathBuf>,
     /// The key of --nats-cert.
     #[arg(long, value_name = "FILE", requires = "nats_cert")]

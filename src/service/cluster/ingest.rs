@@ -110,7 +110,7 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             Ok(m) => m,
             Err(e) => {
                 tracing::warn!(axis = %id, error = %e, "cannot pull the axis's subject; again in 1 s");
-                let _ = stream.delete_consumer(&name).await;
+                drop_consumer(&stream, &name).await;
                 tokio::time::sleep(Duration::from_secs(1)).await;
                 continue;
             }
@@ -133,11 +133,12 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
                     // from the sequence after the last one applied, which loses and
                     // repeats nothing (what was delivered and not applied comes again).
                     tracing::warn!(axis = %id, error = %e, "pulling the axis's subject; a new consumer");
-                    let _ = stream.delete_consumer(&name).await;
+                    drop_consumer(&stream, &name).await;
+                    tokio::time::sleep(Duration::from_millis(250)).await;
                     continue 'consumer;
                 }
                 Ok(None) => {
-                    let _ = stream.delete_consumer(&name).await;
+                    drop_consumer(&stream, &name).await;
                     continue 'consumer;
                 }
             };
@@ -149,7 +150,7 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
             if cseq > delivered + 1 {
                 tracing::warn!(axis = %id, consumer_seq = cseq, after = delivered, "a message of the axis's subject did not arrive; a new consumer from the last one applied");
                 cluster.metrics.gaps.fetch_add(1, Ordering::Relaxed);
-                let _ = stream.delete_consumer(&name).await;
+                drop_consumer(&stream, &name).await;
                 continue 'consumer;
             }
             delivered = delivered.max(cseq);
@@ -170,21 +171,35 @@ pub async fn own(st: Arc<AppState>, cluster: Arc<Cluster>, id: String, held: Arc
                 Verdict::Retry => {
                     // Back at the last snapshot of this worker's store: read again from
                     // there.
-                    let _ = stream.delete_consumer(&name).await;
+                    drop_consumer(&stream, &name).await;
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     continue 'consumer;
                 }
             }
         }
-        if let Err(e) = stream.delete_consumer(&name).await {
-            tracing::debug!(axis = %id, error = %e, "consumer not deleted (it expires)");
-        }
+        drop_consumer(&stream, &name).await;
         break;
     }
     if let Ok(mut lag) = cluster.metrics.lag.lock() {
         lag.remove(&id);
     }
     tracing::info!(axis = %id, worker = %cluster.config.worker, "axis no longer applied here");
+}
+
+/// Deletes a consumer this task no longer reads, waiting at most a second (on a NATS node
+/// that died the request would wait out its timeout; the server drops an ephemeral
+/// consumer unread for its `inactive_threshold` anyway).
+async fn drop_consumer(stream: &jetstream::stream::Stream, name: &str) {
+    match tokio::time::timeout(Duration::from_secs(1), stream.delete_consumer(name)).await {
+        Ok(Ok(_)) => {}
+        Ok(Err(e)) => {
+            tracing::debug!(consumer = name, error = %e, "consumer not deleted (it expires)")
+        }
+        Err(_) => tracing::debug!(
+            consumer = name,
+            "consumer not deleted within 1 s (it expires)"
+        ),
+    }
 }
 
 /// A consumer of the axis's subject from stream sequence `start`.

@@ -263,22 +263,44 @@ pub fn unavailable(what: &str, e: impl std::fmt::Display) -> ApiError {
 /// starts the axes watcher, the leases (each owned axis its own reader) and the parameter
 /// publisher. A cluster that cannot be reached fails here, at start.
 pub async fn start(st: Arc<AppState>, config: ClusterConfig) -> Result<Arc<Cluster>, String> {
-    let client = config
-        .auth
-        .options()
-        .name(format!("flexid worker {}", config.worker))
-        .connection_timeout(Duration::from_secs(5))
-        .connect(config.urls.as_slice())
-        .await
-        .map_err(|e| format!("cannot reach NATS at {}: {e}", config.urls.join(",")))?;
+    // A server still starting (a node recovering a large store opens its port late) is
+    // waited for within `JETSTREAM_WAIT`; a refusal of who we are, or of its certificate,
+    // is an error at once.
+    let asked = std::time::Instant::now();
+    let client = loop {
+        let connected = config
+            .auth
+            .options()
+            .name(format!("flexid worker {}", config.worker))
+            .connection_timeout(Duration::from_secs(5))
+            .connect(config.urls.as_slice())
+            .await;
+        use async_nats::ConnectErrorKind as K;
+        match connected {
+            Ok(c) => break c,
+            Err(e)
+                if matches!(e.kind(), K::Io | K::TimedOut | K::Dns)
+                    && asked.elapsed() < JETSTREAM_WAIT =>
+            {
+                tracing::warn!(error = %e, "no NATS server answers yet; again in 1 s");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+            Err(e) => {
+                return Err(format!(
+                    "cannot reach NATS at {}: {e}",
+                    redacted(&config.urls).join(",")
+                ));
+            }
+        }
+    };
     let js = jetstream::new(client.clone());
     // A cluster starting beside the worker answers JetStream requests once it has elected
-    // its leaders: until then (within `JETSTREAM_WAIT`) the worker waits.
-    let asked = std::time::Instant::now();
+    // its leaders: until then (within `JETSTREAM_WAIT` of the first try) the worker waits.
     let replicas = loop {
-        match ensure_stream(&client, &js, asked.elapsed() < JETSTREAM_WAIT).await {
+        let patient = asked.elapsed() < JETSTREAM_WAIT;
+        match ensure_stream(&client, &js, patient).await {
             Ok(r) => break r,
-            Err(NotReady(e)) if asked.elapsed() < JETSTREAM_WAIT => {
+            Err(NotReady(e)) if patient => {
                 tracing::warn!(error = %e, "JetStream does not answer yet; again in 1 s");
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
@@ -356,11 +378,12 @@ impl Cluster {
             .map(|mut t| t.drain(..).collect())
             .unwrap_or_default();
         let all = futures_util::future::join_all(tasks);
-        if tokio::time::timeout(grace, all).await.is_err() {
+        let deadline = tokio::time::Instant::now() + grace;
+        if tokio::time::timeout_at(deadline, all).await.is_err() {
             tracing::warn!("the cluster's tasks did not stop within the grace");
         }
         // A flush waits for a connection: with NATS gone it would wait for ever.
-        match tokio::time::timeout(grace, self.client.flush()).await {
+        match tokio::time::timeout_at(deadline, self.client.flush()).await {
             Ok(Ok(())) => {}
             Ok(Err(e)) => tracing::warn!(error = %e, "could not flush the NATS connection"),
             Err(_) => {
@@ -477,7 +500,17 @@ fn too_few_servers(e: &jetstream::Error) -> bool {
     matches!(e.code(), 10023 | 10074)
 }
 
-/// How long a worker waits at start for JetStream to answer.
+/// The URLs without the user and password some carry (`nats://user:pass@host`).
+fn redacted(urls: &[String]) -> Vec<String> {
+    urls.iter()
+        .map(|u| match (u.find("://"), u.rfind('@')) {
+            (Some(i), Some(j)) if j > i => format!("{}://…@{}", &u[..i], &u[j + 1..]),
+            _ => u.clone(),
+        })
+        .collect()
+}
+
+/// How long a worker waits at start for a NATS server and for JetStream to answer.
 const JETSTREAM_WAIT: Duration = Duration::from_secs(60);
 
 /// Why the samples stream could not be had: JetStream did not answer (yet), or it said no.
@@ -615,6 +648,18 @@ mod tests {
         assert!(ClusterConfig::new(" , ", "w").is_err());
         assert!(ClusterConfig::new("nats://a:1", "a.b").is_err());
         assert!(ClusterConfig::new("nats://a:1", "").is_err());
+    }
+
+    #[test]
+    fn a_url_s_user_and_password_are_not_repeated() {
+        let urls = [
+            "nats://alice:s3cret@10.0.0.1:4222".to_string(),
+            "tls://10.0.0.2:4222".to_string(),
+        ];
+        assert_eq!(
+            redacted(&urls),
+            ["nats://…@10.0.0.1:4222", "tls://10.0.0.2:4222"]
+        );
     }
 
     #[test]
