@@ -10,6 +10,8 @@
 //! service took, how many axes kept real time (never behind by more than one batch at the
 //! end, no refusal), and the 429s. Exit status 1 when any axis fell behind.
 
+mod common;
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -59,29 +61,8 @@ struct AxisResult {
 #[tokio::main]
 async fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a = args()?;
-    let period = 1e-4;
-    let per_batch = (a.batch_ms as f64 * 1e-3 / period).round() as usize;
-    let batches = (a.seconds * 1e3 / a.batch_ms as f64).floor() as usize;
-    // One simulated traverse, shared by every axis (the service cannot tell).
-    let scenario = flexid::sim::Scenario {
-        duration_s: batches as f64 * per_batch as f64 * period + 0.01,
-        ..flexid::sim::builtin::by_name("traverse").ok_or("no traverse")?
-    };
-    let bodies: Vec<Vec<u8>> = {
-        let samples: Vec<flexid::Sample> = flexid::sim::Simulator::new(&scenario)?
-            .map(|r| r.sample)
-            .collect();
-        samples
-            .chunks(per_batch)
-            .take(batches)
-            .map(|c| {
-                c.iter()
-                    .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap_or(0.0)])
-                    .flat_map(f64::to_le_bytes)
-                    .collect()
-            })
-            .collect()
-    };
+    let period = common::PERIOD_S;
+    let (_, bodies) = common::traverse_bodies(a.batch_ms, a.seconds)?;
     let bodies = Arc::new(bodies);
     let client = reqwest::Client::builder()
         .pool_max_idle_per_host(a.axes + 8)

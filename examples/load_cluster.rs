@@ -13,6 +13,8 @@
 //! last message was published, and the axes each worker owned. Exit status 1 when the
 //! workers did not apply every sample within 60 s of the end.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 struct Args {
@@ -69,29 +71,9 @@ async fn summed(http: &reqwest::Client, workers: &[String], name: &str) -> Vec<f
 #[tokio::main]
 async fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a = args()?;
-    let period = 1e-4;
-    let per_batch = (a.batch_ms as f64 * 1e-3 / period).round() as usize;
-    let batches = (a.seconds * 1e3 / a.batch_ms as f64).floor() as usize;
-    // One simulated traverse, shared by every axis (the workers cannot tell).
-    let scenario = flexid::sim::Scenario {
-        duration_s: batches as f64 * per_batch as f64 * period + 0.01,
-        ..flexid::sim::builtin::by_name("traverse").ok_or("no traverse")?
-    };
-    let bodies: Vec<Vec<u8>> = {
-        let samples: Vec<flexid::Sample> = flexid::sim::Simulator::new(&scenario)?
-            .map(|r| r.sample)
-            .collect();
-        samples
-            .chunks(per_batch)
-            .take(batches)
-            .map(|c| {
-                c.iter()
-                    .flat_map(|s| [s.t, s.u, s.f, s.ddy.unwrap_or(0.0)])
-                    .flat_map(f64::to_le_bytes)
-                    .collect()
-            })
-            .collect()
-    };
+    let period = common::PERIOD_S;
+    let (per_batch, bodies) = common::traverse_bodies(a.batch_ms, a.seconds)?;
+    let batches = bodies.len();
     let urls: Vec<&str> = a.nats.split(',').collect();
     let nats = async_nats::connect(urls.as_slice()).await?;
     let js = async_nats::jetstream::new(nats);
