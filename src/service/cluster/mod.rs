@@ -41,10 +41,12 @@
 //! the service.
 
 pub mod axes;
+pub mod config;
 pub mod ingest;
 pub mod lease;
 pub mod params;
 pub mod reads;
+mod setup;
 pub mod wire;
 
 use super::AppState;
@@ -54,6 +56,14 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
+
+use config::redacted;
+pub use config::{ClusterConfig, NatsAuth};
+use setup::{
+    JETSTREAM_WAIT,
+    StreamSetup::{Fatal, NotReady},
+    ensure_bucket, ensure_stream,
+};
 
 /// The JetStream stream of the samples.
 pub const STREAM: &str = "FLEXID_SAMPLES";
@@ -67,96 +77,6 @@ pub const AXES_BUCKET: &str = "flexid_axes";
 pub const LEASES_BUCKET: &str = "flexid_leases";
 /// The KV bucket of the owners' last snapshots ([`wire::ClusterSnapshot`]), by axis id.
 pub const SNAPSHOTS_BUCKET: &str = "flexid_snapshots";
-
-/// How a worker joins the cluster.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ClusterConfig {
-    /// The NATS servers (`nats://host:port`, `tls://…`), any of the cluster's.
-    pub urls: Vec<String>,
-    /// The worker's name, in the leases it holds. A worker restarted with the same name
-    /// takes its leases back at once; two workers running with one name would share them.
-    pub worker: String,
-    /// How it proves who it is to the servers, and how it checks theirs.
-    pub auth: NatsAuth,
-}
-
-/// A worker's NATS credentials and TLS files (`flexid serve --nats-token`, …). Its
-/// `Debug` names which are set, never a secret.
-#[derive(Clone, Default, PartialEq, Eq)]
-pub struct NatsAuth {
-    /// A token (`authorization { token: … }` on the servers).
-    pub token: Option<String>,
-    /// A user and password.
-    pub user_password: Option<(String, String)>,
-    /// A PEM file of the certificate authorities the servers' certificates are checked
-    /// against (TLS then required; a `tls://` URL without it checks against the system's
-    /// roots).
-    pub ca_file: Option<std::path::PathBuf>,
-    /// A PEM certificate and key of this worker, for servers that verify their clients.
-    pub client_cert: Option<(std::path::PathBuf, std::path::PathBuf)>,
-}
-
-impl std::fmt::Debug for NatsAuth {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("NatsAuth")
-            .field("token", &self.token.as_ref().map(|_| "…"))
-            .field("user", &self.user_password.as_ref().map(|(u, _)| u))
-            .field("ca_file", &self.ca_file)
-            .field("client_cert", &self.client_cert.as_ref().map(|(c, _)| c))
-            .finish()
-    }
-}
-
-impl NatsAuth {
-    /// The options of a connection with these credentials.
-    fn options(&self) -> async_nats::ConnectOptions {
-        let mut o = async_nats::ConnectOptions::new();
-        if let Some(t) = &self.token {
-            o = o.token(t.clone());
-        }
-        if let Some((u, p)) = &self.user_password {
-            o = o.user_and_password(u.clone(), p.clone());
-        }
-        if let Some(ca) = &self.ca_file {
-            o = o.add_root_certificates(ca.clone()).require_tls(true);
-        }
-        if let Some((cert, key)) = &self.client_cert {
-            o = o
-                .add_client_certificate(cert.clone(), key.clone())
-                .require_tls(true);
-        }
-        o
-    }
-}
-
-impl ClusterConfig {
-    /// `--nats a,b,c` and `--worker NAME`, checked.
-    pub fn new(urls: &str, worker: &str) -> Result<Self, String> {
-        let urls: Vec<String> = urls
-            .split(',')
-            .map(str::trim)
-            .filter(|u| !u.is_empty())
-            .map(String::from)
-            .collect();
-        if urls.is_empty() {
-            return Err("--nats: give at least one URL, e.g. nats://127.0.0.1:4222".into());
-        }
-        if !(1..=32).contains(&worker.len())
-            || !worker
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        {
-            return Err(format!(
-                "--worker '{worker}': 1 to 32 characters from A-Z a-z 0-9 - _"
-            ));
-        }
-        Ok(Self {
-            urls,
-            worker: worker.to_string(),
-            auth: NatsAuth::default(),
-        })
-    }
-}
 
 /// Whether `id` (a valid axis id) is also the tail of a NATS subject and a KV key: no
 /// empty token (a leading, trailing or doubled `.`).
@@ -477,190 +397,9 @@ pub struct Figures {
     pub lag: Vec<(String, u64)>,
 }
 
-/// Whether a JetStream error is "not found" (stream 10059, consumer 10014).
-fn not_found(e: &jetstream::Error) -> bool {
-    matches!(e.code(), 10059 | 10014) || e.code() == 404
-}
-
-/// The servers of the cluster the client is connected to, as its INFO says (the client
-/// URLs of every server of the cluster; a lone server has no cluster).
-fn cluster_size(info: &async_nats::ServerInfo) -> usize {
-    if info.cluster.is_none() {
-        return 1;
-    }
-    let mut urls: Vec<&str> = info.connect_urls.iter().map(String::as_str).collect();
-    urls.sort_unstable();
-    urls.dedup();
-    urls.len().max(1)
-}
-
-/// JetStream's "insufficient resources" (10023) and "replicas > 1 not supported in
-/// non-clustered mode" (10074): fewer servers than replicas asked for.
-fn too_few_servers(e: &jetstream::Error) -> bool {
-    matches!(e.code(), 10023 | 10074)
-}
-
-/// The URLs without the user and password some carry (`nats://user:pass@host`).
-fn redacted(urls: &[String]) -> Vec<String> {
-    urls.iter()
-        .map(|u| match (u.find("://"), u.rfind('@')) {
-            (Some(i), Some(j)) if j > i => format!("{}://…@{}", &u[..i], &u[j + 1..]),
-            _ => u.clone(),
-        })
-        .collect()
-}
-
-/// How long a worker waits at start for a NATS server and for JetStream to answer.
-const JETSTREAM_WAIT: Duration = Duration::from_secs(60);
-
-/// Why the samples stream could not be had: JetStream did not answer (yet), or it said no.
-enum StreamSetup {
-    NotReady(String),
-    Fatal(String),
-}
-use StreamSetup::{Fatal, NotReady};
-
-/// The samples stream, created where absent with `min(3, cluster size)` replicas; fewer
-/// where the cluster cannot hold them, unless `patient` (its servers may still be
-/// joining: not ready yet).
-async fn ensure_stream(
-    client: &async_nats::Client,
-    js: &jetstream::Context,
-    patient: bool,
-) -> Result<usize, StreamSetup> {
-    use jetstream::context::{CreateStreamErrorKind, GetStreamErrorKind};
-    let subject = format!("{SAMPLES_PREFIX}>");
-    match js.get_stream(STREAM).await {
-        Ok(mut s) => {
-            let info = s
-                .info()
-                .await
-                .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
-            if !info.config.subjects.contains(&subject) {
-                return Err(Fatal(format!(
-                    "the stream {STREAM} exists without the subjects {subject} (it has {:?}); \
-                     fix or delete it",
-                    info.config.subjects
-                )));
-            }
-            return Ok(info.config.num_replicas);
-        }
-        Err(e) => match e.kind() {
-            GetStreamErrorKind::JetStream(j) if not_found(&j) => {}
-            _ => return Err(NotReady(format!("stream {STREAM}: {e}"))),
-        },
-    }
-    let size = cluster_size(&client.server_info());
-    let mut replicas = size.min(3);
-    loop {
-        let config = jetstream::stream::Config {
-            name: STREAM.to_string(),
-            subjects: vec![subject.clone()],
-            storage: jetstream::stream::StorageType::File,
-            num_replicas: replicas,
-            description: Some("flexid: the samples of every axis".into()),
-            ..Default::default()
-        };
-        match js.create_stream(config).await {
-            Ok(_) => {
-                tracing::info!(
-                    stream = STREAM,
-                    replicas,
-                    cluster_size = size,
-                    "stream created"
-                );
-                return Ok(replicas);
-            }
-            Err(e) => match e.kind() {
-                // Created meanwhile by another worker.
-                CreateStreamErrorKind::JetStream(j) if j.code() == 10058 => {
-                    let mut s = js
-                        .get_stream(STREAM)
-                        .await
-                        .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
-                    let info = s
-                        .info()
-                        .await
-                        .map_err(|e| NotReady(format!("stream {STREAM}: {e}")))?;
-                    return Ok(info.config.num_replicas);
-                }
-                CreateStreamErrorKind::JetStream(j) if too_few_servers(&j) && patient => {
-                    return Err(NotReady(format!(
-                        "the cluster cannot hold {replicas} replicas of {STREAM} yet: {e}"
-                    )));
-                }
-                CreateStreamErrorKind::JetStream(j) if too_few_servers(&j) && replicas > 1 => {
-                    tracing::warn!(replicas, error = %e, "the cluster cannot hold this many replicas; one fewer");
-                    replicas -= 1;
-                }
-                _ => return Err(Fatal(format!("cannot create the stream {STREAM}: {e}"))),
-            },
-        }
-    }
-}
-
-/// A KV bucket, created if absent. Its stream is made here as the client's
-/// `create_key_value` would (`KV_<bucket>` on `$KV.<bucket>.>`, rollups, direct gets, one
-/// value per key): that call first asks for the account's limits, whose answer from a
-/// 2.9 server (Debian's) the client cannot read.
-async fn ensure_bucket(
-    js: &jetstream::Context,
-    bucket: &str,
-    description: &str,
-    replicas: usize,
-) -> Result<jetstream::kv::Store, String> {
-    if let Ok(kv) = js.get_key_value(bucket).await {
-        return Ok(kv);
-    }
-    let created = js
-        .create_stream(jetstream::stream::Config {
-            name: format!("KV_{bucket}"),
-            description: Some(description.into()),
-            subjects: vec![format!("$KV.{bucket}.>")],
-            max_messages_per_subject: 1,
-            storage: jetstream::stream::StorageType::File,
-            allow_rollup: true,
-            deny_delete: true,
-            allow_direct: true,
-            discard: jetstream::stream::DiscardPolicy::New,
-            num_replicas: replicas,
-            ..Default::default()
-        })
-        .await;
-    if let Err(e) = created {
-        // Created meanwhile by another worker?
-        tracing::debug!(error = %e, "bucket stream not created; reading it");
-    }
-    js.get_key_value(bucket)
-        .await
-        .map_err(|e| format!("cannot create the KV bucket {bucket}: {e}"))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_config_needs_a_url_and_a_plain_worker_name() {
-        let c = ClusterConfig::new("nats://a:1, nats://b:2,", "w-1").unwrap();
-        assert_eq!(c.urls, ["nats://a:1", "nats://b:2"]);
-        assert_eq!(c.worker, "w-1");
-        assert!(ClusterConfig::new(" , ", "w").is_err());
-        assert!(ClusterConfig::new("nats://a:1", "a.b").is_err());
-        assert!(ClusterConfig::new("nats://a:1", "").is_err());
-    }
-
-    #[test]
-    fn a_url_s_user_and_password_are_not_repeated() {
-        let urls = [
-            "nats://alice:s3cret@10.0.0.1:4222".to_string(),
-            "tls://10.0.0.2:4222".to_string(),
-        ];
-        assert_eq!(
-            redacted(&urls),
-            ["nats://…@10.0.0.1:4222", "tls://10.0.0.2:4222"]
-        );
-    }
 
     #[test]
     fn an_id_is_a_subject_when_no_token_is_empty() {
