@@ -823,6 +823,7 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         );
     }
     println!("leases before the kill: {holders:?}");
+    let holders_before = holders.clone();
 
     // 60 messages of 1000 samples per axis, one per axis every 100 ms: the last axis from
     // a device over MQTT (QoS 1, to node 0), the others through JetStream, each message
@@ -1041,9 +1042,47 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
         "NATS node n{node} SIGKILLed (the samples stream's leader: {leader:?}); the cluster answered again after {:.2} s",
         settled.elapsed().as_secs_f64()
     );
+    // The leases as they stand now: an election longer than the lease's TTL lets a worker
+    // take an axis whose owner could not renew (measured: one axis moved during a 10 s
+    // election, and was counted as a takeover). Read once every axis is held and each
+    // worker's owned-axes gauge agrees with the bucket.
+    let steady_since = Instant::now();
+    let holders = loop {
+        let mut h = vec![];
+        for id in &ids {
+            h.push(lease_holder(&leases, id).await.unwrap_or_default());
+        }
+        let mut agree = h.iter().all(|w| !w.is_empty());
+        for (k, n) in names.iter().enumerate() {
+            let text = metrics_text(&http, &workers[k].base).await;
+            let owned = metric(
+                &text,
+                &format!("flexid_cluster_owned_axes{{worker=\"{n}\"}}"),
+            );
+            agree &= owned == h.iter().filter(|w| w == n).count() as f64;
+        }
+        if agree {
+            break h;
+        }
+        assert!(
+            steady_since.elapsed() < Duration::from_secs(30),
+            "the leases did not settle after the NATS node's loss: {h:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    if holders != holders_before {
+        println!("leases after the NATS node's loss: {holders:?}");
+    }
     // The owner of f0 dies.
     let victim = names.iter().position(|n| *n == holders[0]).unwrap();
     let survivor = 1 - victim;
+    let takeovers_before = metric(
+        &metrics_text(&http, &workers[survivor].base).await,
+        &format!(
+            "flexid_cluster_takeovers_total{{worker=\"{}\"}}",
+            names[survivor]
+        ),
+    );
     let theirs: Vec<&String> = ids
         .iter()
         .zip(&holders)
@@ -1157,7 +1196,7 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
             &text,
             &format!("flexid_cluster_takeovers_total{{worker=\"{n}\"}}")
         ),
-        theirs.len() as f64,
+        takeovers_before + theirs.len() as f64,
         "{text}"
     );
     assert_eq!(
