@@ -4,6 +4,9 @@
 
 use crate::model::{ParamError, check_non_negative, check_positive};
 
+mod measured;
+pub use measured::{Measured, measure};
+
 /// The sensor figures the default `Q, R` are computed from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorNoise {

@@ -72,9 +72,10 @@ fn scenarios_lists_every_builtin_and_shows_a_loadable_file() {
     let out = flexid().arg("scenarios").output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for name in flexid::sim::builtin::NAMES {
+    for name in flexid::sim::builtin::all_names() {
         assert!(
-            text.lines().any(|l| l.starts_with(name)),
+            text.lines()
+                .any(|l| l.split_whitespace().next() == Some(name)),
             "{name} missing from\n{text}"
         );
     }
@@ -891,4 +892,99 @@ fn identify_modal_says_when_the_resonance_moved() {
         }
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// An accelerometer 1.5 times noisier and a scale 40 times coarser than the defaults, not
+/// stated: `identify` reads both off the recording, says so, and its EKF and RLS are
+/// within ±2σ of the truth where they say they are to be trusted (both do here). Stated,
+/// the figures are taken as given. (At 0.3 m/s² both say `insufficient_excitation`: the
+/// 50 N PRBS no longer lifts the accelerometer enough over its floor.)
+#[test]
+fn identify_reads_unstated_sensor_figures_off_the_recording() {
+    let dir = std::env::temp_dir().join(format!("flexid-sensors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shown = flexid()
+        .args(["scenarios", "--show", "parked_prbs"])
+        .output()
+        .unwrap();
+    let toml = String::from_utf8(shown.stdout).unwrap();
+    let toml = toml
+        .replace("acc_noise_m_s2 = 0.1\n", "acc_noise_m_s2 = 0.15\n")
+        .replace(
+            "scale_resolution_m = 0.000000005\n",
+            "scale_resolution_m = 0.0000002\n",
+        );
+    assert!(toml.contains("acc_noise_m_s2 = 0.15") && toml.contains("= 0.0000002\n"));
+    let scenario = dir.join("sensors.toml");
+    std::fs::write(&scenario, toml).unwrap();
+    let samples = dir.join("sensors.csv");
+    assert!(
+        flexid()
+            .args(["simulate", "--duration", "6", "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&samples)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let init = [
+        "--init-wn-hz",
+        "40",
+        "--init-xi",
+        "0.06",
+        "--init-m1",
+        "40",
+        "--init-mu",
+        "0.7",
+    ];
+    // Simulated truth at mid-travel: fn 34.23 Hz, xi 0.05, M1 50 kg, mu 0.6.
+    let truth = [("fn_hz", 34.23), ("xi", 0.05), ("m1_kg", 50.0), ("mu", 0.6)];
+    for method in ["ekf", "rls"] {
+        let doc = identify_json(method, &samples, &init);
+        let s = &doc["sensors"];
+        let acc = s["acc_noise_m_s2"].as_f64().unwrap();
+        let q = s["scale_resolution_m"].as_f64().unwrap();
+        assert!((acc / 0.15 - 1.0).abs() < 0.05, "{method}: {s}");
+        assert!((q / 2e-7 - 1.0).abs() < 1e-3, "{method}: {s}");
+        assert_eq!(s["acc_noise_source"], "read off the recording");
+        assert_eq!(s["force_noise_source"], "default");
+        let status = doc["status"].as_str().unwrap();
+        let trusted = status == "converged" || status == "converging";
+        for (key, t) in truth {
+            let sd = if key == "fn_hz" {
+                doc["std"]["wn_rad_s"].as_f64().unwrap() / (2.0 * std::f64::consts::PI)
+            } else {
+                doc["std"][key].as_f64().unwrap()
+            };
+            let z = (doc[key].as_f64().unwrap() - t) / sd;
+            assert!(
+                !trusted || z.abs() <= 2.0,
+                "{method} says {status} with {key} {z:+.1} σ off: {doc}"
+            );
+        }
+        assert!(trusted, "{method}: {doc}");
+        println!("{method}: {status}, sensors {s}");
+    }
+    let doc = identify_json(
+        "ekf",
+        &samples,
+        &[
+            &init[..],
+            &["--acc-noise", "0.4", "--scale-resolution", "2e-6"],
+        ]
+        .concat(),
+    );
+    assert_eq!(doc["sensors"]["acc_noise_m_s2"], 0.4);
+    assert_eq!(doc["sensors"]["scale_resolution_m"], 2e-6);
+    assert_eq!(doc["sensors"]["scale_resolution_source"], "stated");
+    let out = flexid()
+        .args(["identify", "--method", "ekf", "--acc-noise", "0", "--input"])
+        .arg(&samples)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("acc_noise_m_s2"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -161,19 +161,79 @@ impl Outcome {
     }
 }
 
+/// What the identifiers are told of the sensors, and which sensors the plant has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Sensors {
+    /// The scenario's sensors, their figures given to the identifiers (as a user states
+    /// them).
+    Stated,
+    /// The scenario's sensors; the identifiers take the default figures.
+    Defaults,
+    /// The scenario's sensors; the figures read off the recording (`sensors::measure`,
+    /// what `flexid identify` does where they are not stated).
+    Measured,
+    /// Sensors unlike the defaults (accelerometer noise 0.02-1 m/s², scale step 1 nm-1 µm,
+    /// log-uniform per seed), the figures read off the recording.
+    DrawnMeasured,
+    /// The same drawn sensors, the identifiers taking the default figures (what a user who
+    /// states nothing got before the figures were read off the recording).
+    DrawnDefaults,
+}
+
+impl Sensors {
+    /// The main sweep's: `FLEXID_NOISE` (`measured`, `default`) and `FLEXID_SENSORS=drawn`
+    /// explore the others.
+    fn from_env() -> Self {
+        let drawn = std::env::var("FLEXID_SENSORS").as_deref() == Ok("drawn");
+        match (std::env::var("FLEXID_NOISE").as_deref(), drawn) {
+            (Ok("measured"), false) => Self::Measured,
+            (Ok("default"), false) => Self::Defaults,
+            (Ok("default"), true) => Self::DrawnDefaults,
+            (_, true) => Self::DrawnMeasured,
+            _ => Self::Stated,
+        }
+    }
+}
+
 /// One scenario drawn with one seed: the EKF's and the RLS's outcomes.
-fn run(name: &str, seed: u64) -> [Outcome; 2] {
+fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
     let mut s = builtin::draw(name, seed).expect("a built-in scenario");
     s.duration_s = s.duration_s.min(MAX_DURATION_S);
+    if matches!(sensors, Sensors::DrawnMeasured | Sensors::DrawnDefaults) {
+        // Sensors unlike the defaults: accelerometer noise 0.02-1 m/s², scale step
+        // 1 nm-1 µm, log-uniform, per seed.
+        let r = |k: u64| {
+            let z = (seed * 2 + k + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            let z = (z ^ (z >> 31)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            (z >> 11) as f64 / (1u64 << 53) as f64
+        };
+        s.sensors.acc_noise_m_s2 = 0.02 * 50f64.powf(r(0));
+        s.sensors.scale_resolution_m = 1e-9 * 1000f64.powf(r(1));
+    }
     let records: Vec<Record> = Simulator::new(&s).expect("a valid draw").collect();
     let t0 = records[0].truth;
     let guess =
         ModalParams::new(t0.wn_rad_s * 1.3, t0.xi * 1.3, t0.m1_kg * 0.7, t0.mu * 1.3).unwrap();
     let mut ekf_cfg = EkfConfig::new(guess);
     // What the configurations know of the sensors (slow_drive's coarser scale).
-    ekf_cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
-    ekf_cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
-    ekf_cfg.noise.force_noise_n = s.sensors.force_noise_n;
+    match sensors {
+        Sensors::Measured | Sensors::DrawnMeasured => {
+            let samples: Vec<_> = records.iter().map(|r| r.sample).collect();
+            let m = flexid::sensors::measure(&samples);
+            if let Some(q) = m.scale_resolution_m {
+                ekf_cfg.noise.scale_resolution_m = q;
+            }
+            if let Some(a) = m.acc_noise_m_s2 {
+                ekf_cfg.noise.acc_noise_m_s2 = a;
+            }
+        }
+        Sensors::Defaults | Sensors::DrawnDefaults => {}
+        Sensors::Stated => {
+            ekf_cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
+            ekf_cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
+            ekf_cfg.noise.force_noise_n = s.sensors.force_noise_n;
+        }
+    }
     // The accelerometer's bandwidth, given as a user gives it (`--acc-bandwidth-hz`).
     ekf_cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
     // The drive's current-loop time constant, as a user gives it (`--current-loop-s`): the
@@ -223,10 +283,18 @@ fn run(name: &str, seed: u64) -> [Outcome; 2] {
 /// binary, on both cores.
 fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     static SWEEP: OnceLock<BTreeMap<&'static str, Vec<[Outcome; 2]>>> = OnceLock::new();
-    SWEEP.get_or_init(|| {
+    SWEEP.get_or_init(|| sweep_of(&SCENARIOS, Sensors::from_env()))
+}
+
+/// `scenarios` over [`seeds`] with `sensors`, on both cores, its tables printed.
+fn sweep_of(
+    scenarios: &[&'static str],
+    sensors: Sensors,
+) -> BTreeMap<&'static str, Vec<[Outcome; 2]>> {
+    {
         let n = seeds();
         let only = std::env::var("FLEXID_SCENARIOS").unwrap_or_default();
-        let jobs: Vec<(&'static str, u64)> = SCENARIOS
+        let jobs: Vec<(&'static str, u64)> = scenarios
             .iter()
             .filter(|s| only.is_empty() || only.split(',').any(|o| o == **s))
             .flat_map(|&s| (0..n).map(move |seed| (s, seed)))
@@ -244,7 +312,7 @@ fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
                             let Some(&(name, seed)) = jobs.get(i) else {
                                 break mine;
                             };
-                            mine.push((i, run(name, seed)));
+                            mine.push((i, run(name, seed, sensors)));
                         }
                     })
                 })
@@ -260,17 +328,17 @@ fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
             map.entry(jobs[i].0).or_default().push(o);
         }
         println!(
-            "sweep: {} scenarios x {n} seeds in {:.1} s ({workers} threads)\n",
-            SCENARIOS.len(),
+            "sweep ({sensors:?}): {} scenarios x {n} seeds in {:.1} s ({workers} threads)\n",
+            scenarios.len(),
             start.elapsed().as_secs_f64()
         );
-        for name in SCENARIOS {
+        for name in scenarios {
             if let Some(runs) = map.get(name) {
                 println!("{}", table(name, runs));
             }
         }
         map
-    })
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -417,7 +485,10 @@ fn the_threshold_logic_tells_a_confident_wrong_answer_from_an_honest_one() {
 /// Per scenario, identifier and parameter: the share of the looks whose status claims
 /// trust that have the truth within ±2σ (`None`: no trusted look).
 fn trusted_coverage(scenario: &str, id: usize, param: usize) -> Option<(f64, u32)> {
-    let runs = &sweep()[scenario];
+    coverage_among(&sweep()[scenario], id, param)
+}
+
+fn coverage_among(runs: &[[Outcome; 2]], id: usize, param: usize) -> Option<(f64, u32)> {
     let trusted: u32 = runs.iter().map(|r| r[id].trusted).sum();
     let covered: u32 = runs.iter().map(|r| r[id].trusted_covered[param]).sum();
     (trusted > 0).then(|| (covered as f64 / trusted as f64, trusted))
@@ -483,6 +554,51 @@ fn where_trusted_the_sigma_covers_the_truth() {
             );
         }
     }
+}
+
+/// An independent plant's sensors are not flexid's defaults, and a user may state
+/// nothing: accelerometer noise 0.02-1 m/s² and scale steps 1 nm-1 µm drawn per seed,
+/// the figures read off the recording (`sensors::measure`). The EKF's trusted looks keep
+/// ±2σ coverage of at least 90 % (measured over 20 seeds: 96-100 %; with the default
+/// figures instead, `FLEXID_SENSORS=drawn FLEXID_NOISE=default`, it said `disturbed` at
+/// the end of 13 of 20 parked runs and learnt nothing there). The RLS's figures are
+/// printed, not yet asserted: with such sensors its trusted coverage falls to 77 %
+/// (`slow_drive` `xi`) and 89 % (`parked_prbs` `M1`) read off the recording, and to 29 %
+/// (`reversals` `wn`) with the defaults (issue 13).
+#[test]
+fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest() {
+    let scenarios = [
+        "parked_prbs",
+        "traverse",
+        "reversals",
+        "slow_drive",
+        "dropouts",
+    ];
+    let map = sweep_of(&scenarios, Sensors::DrawnMeasured);
+    let mut short = vec![];
+    let mut trusted_runs = 0;
+    for scenario in scenarios {
+        let runs = &map[scenario];
+        trusted_runs += runs.iter().filter(|r| r[0].trusted > 0).count();
+        for (j, name) in PARAMS.iter().enumerate() {
+            if let Some((share, looks)) = coverage_among(runs, 0, j)
+                && share < 0.90
+            {
+                short.push(format!(
+                    "{scenario} EKF {name}: ±2σ covers {:.1} % of {looks} trusted looks",
+                    100.0 * share
+                ));
+            }
+        }
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
+    // And it learns: most runs have trusted looks (measured: 72 of 100 over 20 seeds).
+    let runs = scenarios.len() * seeds() as usize;
+    println!("EKF runs with trusted looks: {trusted_runs} of {runs}");
+    assert!(
+        trusted_runs * 2 >= runs,
+        "trusted looks in only {trusted_runs} of {runs} runs"
+    );
 }
 
 /// Issue 13's principle without exemptions (on since the RLS's damping through

@@ -10,6 +10,7 @@ use flexid::ident::modal::{
 use flexid::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
 use flexid::model::ModalParams;
+use flexid::sensors::{SensorNoise, measure};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::PathBuf;
@@ -63,9 +64,79 @@ pub struct IdentifyArgs {
     /// take the force as linear between samples. Taken by `--method ekf` only.
     #[arg(long, value_name = "SECONDS")]
     current_loop_s: Option<f64>,
+    /// The accelerometer's noise, standard deviation per sample [m/s²]. Left out, it is
+    /// read off the recording (the white floor of its quieter stretches); the figure used
+    /// is in the output's `sensors`.
+    #[arg(long, value_name = "M_S2")]
+    acc_noise: Option<f64>,
+    /// The linear scale's resolution [m]. Left out, it is read off the recording (the step
+    /// its increments are whole multiples of).
+    #[arg(long, value_name = "M")]
+    scale_resolution: Option<f64>,
+    /// The motor force's noise, standard deviation per sample [N] (default 1; not read
+    /// off the recording: the excitation cannot be told from it).
+    #[arg(long, value_name = "N")]
+    force_noise: Option<f64>,
     /// Print the result as one JSON object (the default output is the same object).
     #[arg(long)]
     json: bool,
+}
+
+/// The sensor figures the identifiers are given, and where each came from.
+struct SensorFigures {
+    noise: SensorNoise,
+    acc_source: &'static str,
+    scale_source: &'static str,
+    force_source: &'static str,
+}
+
+/// The user's figures where stated, else those read off the recording, else the defaults.
+fn sensor_figures(args: &IdentifyArgs, samples: &[Sample]) -> Result<SensorFigures, BoxError> {
+    let measured = measure(samples);
+    let mut noise = SensorNoise {
+        acc_bandwidth_hz: args.acc_bandwidth_hz,
+        ..SensorNoise::default()
+    };
+    let pick = |stated: Option<f64>, read: Option<f64>, default: f64| match (stated, read) {
+        (Some(v), _) => (v, "stated"),
+        (None, Some(v)) => (v, "read off the recording"),
+        (None, None) => (default, "default"),
+    };
+    let (acc, acc_source) = pick(
+        args.acc_noise,
+        measured.acc_noise_m_s2,
+        noise.acc_noise_m_s2,
+    );
+    let (scale, scale_source) = pick(
+        args.scale_resolution,
+        measured.scale_resolution_m,
+        noise.scale_resolution_m,
+    );
+    let (force, force_source) = pick(args.force_noise, None, noise.force_noise_n);
+    noise.acc_noise_m_s2 = acc;
+    noise.scale_resolution_m = scale;
+    noise.force_noise_n = force;
+    noise.validate().map_err(|e| {
+        format!("the sensor figures ({e}): --acc-noise and --scale-resolution must be > 0, --force-noise >= 0")
+    })?;
+    Ok(SensorFigures {
+        noise,
+        acc_source,
+        scale_source,
+        force_source,
+    })
+}
+
+fn sensors_json(s: &SensorFigures) -> Value {
+    json!({
+        "acc_noise_m_s2": s.noise.acc_noise_m_s2,
+        "acc_noise_source": s.acc_source,
+        "scale_resolution_m": s.noise.scale_resolution_m,
+        "scale_resolution_source": s.scale_source,
+        "force_noise_n": s.noise.force_noise_n,
+        "force_noise_source": s.force_source,
+        "acc_bandwidth_hz": s.noise.acc_bandwidth_hz,
+    })
 }
 
 /// Where the initial guess came from.
@@ -209,22 +280,39 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
                 return Err("--current-loop-s is taken by --method ekf only: the RLS's filters and modal analysis take the force as it is sampled (leave it out, or use ekf)".into());
             }
         }
+        if args.method == Method::Modal
+            && (args.acc_noise.is_some()
+                || args.scale_resolution.is_some()
+                || args.force_noise.is_some())
+        {
+            return Err("--acc-noise, --scale-resolution and --force-noise are taken by --method ekf and rls; modal analysis does not use the sensor figures (leave them out, or use ekf or rls)".into());
+        }
         if args.acc_bandwidth_hz.is_some() && args.method == Method::Modal {
             return Err("--acc-bandwidth-hz is taken by --method ekf and rls; modal analysis does not model the accelerometer's lag (leave it out, or use ekf or rls)".into());
         }
         let initial = initial_guess(args, &samples, period)?;
+        let figures = sensor_figures(args, &samples)?;
         let mut second_mode_hz = None;
         let mut consistency = None;
+        let mut sensors = None;
         let estimate = match args.method {
             Method::Ekf => {
                 let mut cfg = EkfConfig::new(initial.params);
-                cfg.noise.acc_bandwidth_hz = args.acc_bandwidth_hz;
+                cfg.noise = SensorNoise {
+                    unmodelled_force_n: cfg.noise.unmodelled_force_n,
+                    ..figures.noise
+                };
                 cfg.current_loop_time_constant_s = args.current_loop_s;
+                sensors = Some(sensors_json(&figures));
                 run(&mut Ekf::new(cfg), &samples, trace.as_mut())?
             }
             Method::Rls => {
                 let mut cfg = RlsConfig::new(initial.params);
-                cfg.noise.acc_bandwidth_hz = args.acc_bandwidth_hz;
+                cfg.noise = SensorNoise {
+                    unmodelled_force_n: cfg.noise.unmodelled_force_n,
+                    ..figures.noise
+                };
+                sensors = Some(sensors_json(&figures));
                 run(&mut Rls::new(cfg, period), &samples, trace.as_mut())?
             }
             Method::Modal => {
@@ -237,6 +325,9 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
         let mut doc = two_mass_json(args.method, &estimate, &initial, second_mode_hz);
         if let Some(c) = consistency {
             doc["consistency"] = c;
+        }
+        if let Some(s) = sensors {
+            doc["sensors"] = s;
         }
         doc
     };

@@ -11,7 +11,9 @@ pub fn scenarios(show: Option<&str>) -> Result<(), BoxError> {
     match show {
         None => {
             let mut stdout = std::io::stdout().lock();
-            for name in builtin::NAMES {
+            // The working machine's scenarios too: they are what the identifiers are
+            // tested against (a cut, reversals, a slow drive, dropouts, a second mode).
+            for name in builtin::all_names() {
                 let s = builtin::by_name(name).expect("listed names exist");
                 writeln!(
                     stdout,

@@ -1,0 +1,268 @@
+//! The sensor figures read off a recording, for a user who does not state them
+//! (`docs/model.md` §1.4): the accelerometer's white-noise floor and the linear scale's
+//! quantisation step.
+//!
+//! - *Accelerometer*: the fourth difference of the readings, `Δ⁴a[k]`, is a high-pass
+//!   whose gain at the frequencies an axis moves at is `(2 sin(π f T))⁴` (4·10⁻⁷ at 40 Hz
+//!   and 10 kHz), while white noise of variance `σ²` comes through with variance `70 σ²`.
+//!   `σ = median|Δ⁴a| / (0.6745 √70)`, the median so that the few samples around an
+//!   impact or a gap do not count. It measures everything white above the axis's band:
+//!   the sensor's noise and, under a cut, the process's broadband vibration; so it is
+//!   taken over windows of 0.2 s (at 10 kHz) and the quieter ones stand (the median of
+//!   the windows within 1.25 times the tenth percentile): a cut over part of a recording
+//!   does not raise it.
+//! - *Scale*: a quantised scale moves in whole steps `q`. The step is the largest `q`
+//!   (the smallest non-zero first or second difference of the readings, or it divided by
+//!   2, 3 or 4) of which nearly every non-zero increment is a whole multiple. A scale whose increments have no such lattice
+//!   (interpolated, noisy, or re-sampled) gets the white-noise equivalent `√12 σ` of the
+//!   fourth difference of its readings instead.
+
+use crate::sample::Sample;
+
+/// What a recording says about its sensors; `None` where it cannot say (too few samples,
+/// no accelerometer, a scale that never moved).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured {
+    /// The accelerometer's noise, standard deviation per sample [m/s²].
+    pub acc_noise_m_s2: Option<f64>,
+    /// The scale's resolution (its step, or the step whose quantisation noise equals the
+    /// readings' white noise) [m].
+    pub scale_resolution_m: Option<f64>,
+    /// Whether the scale's increments lie on a lattice (a quantised scale).
+    pub scale_quantised: bool,
+}
+
+/// Fewest samples the figures are read from.
+const MIN_SAMPLES: usize = 200;
+/// Share of the non-zero increments that must be whole multiples of the step.
+const LATTICE_SHARE: f64 = 0.95;
+/// How near a whole multiple an increment must be, in steps.
+const LATTICE_TOLERANCE: f64 = 0.05;
+/// Samples per window of [`quiet_floor`].
+const WINDOW: usize = 2000;
+/// Which quantile of the windows' floors [`quiet_floor`] takes.
+const QUIET_SHARE: f64 = 0.1;
+/// How far above the quiet quantile a window still counts as quiet.
+const QUIET_SPREAD: f64 = 1.25;
+/// `0.6745 √70`: the median of `|Δ⁴n|` for unit white noise `n`.
+const MAD_D4: f64 = 0.674_489_750_196_081_7 * 8.366_600_265_340_756;
+
+/// Reads the sensor figures off `samples` (in time order).
+pub fn measure(samples: &[Sample]) -> Measured {
+    let acc: Vec<f64> = samples.iter().filter_map(|s| s.ddy).collect();
+    let acc_noise_m_s2 = (acc.len() == samples.len())
+        .then(|| quiet_floor(&acc))
+        .flatten();
+    let u: Vec<f64> = samples.iter().map(|s| s.u).collect();
+    let (scale_resolution_m, scale_quantised) = match lattice_step(&u) {
+        Some(q) => (Some(q), true),
+        None => (white_floor(&u).map(|s| s * 12f64.sqrt()), false),
+    };
+    Measured {
+        acc_noise_m_s2,
+        scale_resolution_m,
+        scale_quantised,
+    }
+}
+
+/// The white floor of the quieter windows: the [`QUIET_SHARE`] quantile of
+/// [`white_floor`] over windows of [`WINDOW`] samples (fewer where the recording is short:
+/// at least four windows). A process that adds broadband vibration to part of a recording
+/// (a cut) does not raise it; one that runs throughout does.
+fn quiet_floor(x: &[f64]) -> Option<f64> {
+    let window = WINDOW.min(x.len() / 4).max(MIN_SAMPLES);
+    let mut floors: Vec<f64> = x.chunks_exact(window).filter_map(white_floor).collect();
+    if floors.is_empty() {
+        return white_floor(x);
+    }
+    floors.sort_by(f64::total_cmp);
+    // The quantile of a stationary floor's windows is low by their scatter (5 % at 2000
+    // samples): the median of the windows near it stands.
+    let quiet = floors[((floors.len() - 1) as f64 * QUIET_SHARE) as usize];
+    let near = floors.partition_point(|&f| f <= QUIET_SPREAD * quiet);
+    Some(floors[(near - 1) / 2])
+}
+
+/// `median|Δ⁴x| / (0.6745 √70)`; `None` below [`MIN_SAMPLES`] or where it is not a
+/// positive finite number.
+fn white_floor(x: &[f64]) -> Option<f64> {
+    if x.len() < MIN_SAMPLES {
+        return None;
+    }
+    let mut d4: Vec<f64> = x
+        .windows(5)
+        .map(|w| (w[4] - 4.0 * w[3] + 6.0 * w[2] - 4.0 * w[1] + w[0]).abs())
+        .filter(|d| d.is_finite())
+        .collect();
+    if d4.len() < MIN_SAMPLES {
+        return None;
+    }
+    let mid = d4.len() / 2;
+    let (_, m, _) = d4.select_nth_unstable_by(mid, f64::total_cmp);
+    let s = *m / MAD_D4;
+    // The readings' own rounding is not noise.
+    let rounding = x.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * 1e-13;
+    (s.is_finite() && s > rounding).then_some(s)
+}
+
+/// The scale's step, if its non-zero increments lie on a lattice.
+fn lattice_step(u: &[f64]) -> Option<f64> {
+    // Increments below what the readings' own rounding gives are not moves.
+    let scale = u.iter().fold(0.0_f64, |m, x| m.max(x.abs())).max(1e-3);
+    let eps = scale * 1e-13;
+    let steps: Vec<f64> = u
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .filter(|d| d.is_finite() && *d > eps)
+        .collect();
+    if steps.len() < MIN_SAMPLES / 2 {
+        return None;
+    }
+    // A slide that travels may never move by a single step between two samples; the
+    // changes of its increments (whole steps too) are small where its speed is steady.
+    let smallest = u
+        .windows(3)
+        .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+        .chain(steps.iter().copied())
+        .filter(|d| d.is_finite() && *d > eps)
+        .fold(f64::INFINITY, f64::min);
+    (1..=4).map(|k| smallest / k as f64).find(|&q| {
+        let on = steps
+            .iter()
+            .filter(|&&d| {
+                let r = d / q;
+                (r - r.round()).abs() < LATTICE_TOLERANCE
+            })
+            .count();
+        on as f64 >= LATTICE_SHARE * steps.len() as f64
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic uniform in [-1, 1) (splitmix64), so the test needs no crate.
+    fn noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut x = seed;
+        (0..n)
+            .map(|_| {
+                x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+                let mut z = x;
+                z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+                z ^= z >> 31;
+                (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+
+    fn gaussian(n: usize, seed: u64) -> Vec<f64> {
+        // Sum of 12 uniforms on [-1, 1): variance 12 / 3 = 4, so halve it.
+        let parts: Vec<Vec<f64>> = (0..12).map(|k| noise(n, seed * 1000 + k)).collect();
+        (0..n)
+            .map(|i| parts.iter().map(|p| p[i]).sum::<f64>() / 2.0)
+            .collect()
+    }
+
+    fn recording(u: &[f64], ddy: &[f64]) -> Vec<Sample> {
+        u.iter()
+            .zip(ddy)
+            .enumerate()
+            .map(|(k, (&u, &a))| Sample {
+                t: k as f64 * 1e-4,
+                u,
+                f: 0.0,
+                ddy: Some(a),
+                y: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn white_noise_under_a_slow_signal_is_read_within_three_percent() {
+        let n = 50_000;
+        let w = gaussian(n, 7);
+        for sigma in [0.01, 0.1, 1.0] {
+            // A 40 Hz oscillation of 20 m/s² and a step: neither is noise.
+            let ddy: Vec<f64> = (0..n)
+                .map(|k| {
+                    let t = k as f64 * 1e-4;
+                    20.0 * (2.0 * std::f64::consts::PI * 40.0 * t).sin()
+                        + if k > n / 2 { 5.0 } else { 0.0 }
+                        + sigma * w[k]
+                })
+                .collect();
+            let u = vec![0.4; n];
+            let m = measure(&recording(&u, &ddy));
+            let got = m.acc_noise_m_s2.unwrap();
+            assert!((got / sigma - 1.0).abs() < 0.03, "σ {sigma}: read {got}");
+        }
+    }
+
+    #[test]
+    fn broadband_vibration_over_part_of_a_recording_does_not_count() {
+        let n = 100_000;
+        let w = gaussian(n, 11);
+        // Sensor noise 0.1 throughout, and from a fifth of the way on a process adding
+        // white vibration of 0.3.
+        let ddy: Vec<f64> = (0..n)
+            .map(|k| {
+                0.1 * w[k]
+                    + if k > n / 5 {
+                        0.3 * w[(k * 7919) % n]
+                    } else {
+                        0.0
+                    }
+            })
+            .collect();
+        let m = measure(&recording(&vec![0.4; n], &ddy));
+        let got = m.acc_noise_m_s2.unwrap();
+        assert!((got / 0.1 - 1.0).abs() < 0.03, "read {got}");
+    }
+
+    #[test]
+    fn a_quantised_scale_gives_its_step_moving_or_parked() {
+        let n = 20_000;
+        let w = gaussian(n, 3);
+        for q in [5e-9, 5e-8, 1e-6] {
+            // Parked: micro-motion of a few steps; travelling: 0.1 m/s, many steps each.
+            for v in [0.0, 0.1] {
+                let u: Vec<f64> = (0..n)
+                    .map(|k| {
+                        let x = 0.4 + v * k as f64 * 1e-4 + 3.0 * q * w[k];
+                        (x / q).round() * q
+                    })
+                    .collect();
+                let m = measure(&recording(&u, &vec![0.0; n]));
+                let got = m.scale_resolution_m.unwrap();
+                assert!(m.scale_quantised, "q {q}, v {v}");
+                assert!((got / q - 1.0).abs() < 1e-3, "q {q}, v {v}: read {got}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_scale_without_steps_gets_the_step_its_noise_is_worth() {
+        let n = 20_000;
+        let w = gaussian(n, 5);
+        let sigma = 1e-7;
+        let u: Vec<f64> = (0..n).map(|k| 0.4 + sigma * w[k]).collect();
+        let m = measure(&recording(&u, &vec![0.0; n]));
+        assert!(!m.scale_quantised);
+        let got = m.scale_resolution_m.unwrap() / 12f64.sqrt();
+        assert!((got / sigma - 1.0).abs() < 0.05, "read σ {got}");
+    }
+
+    #[test]
+    fn too_little_or_no_accelerometer_says_nothing() {
+        let short = recording(&[0.0; 50], &[0.0; 50]);
+        assert_eq!(measure(&short).acc_noise_m_s2, None);
+        let mut rec = recording(&vec![0.4; 1000], &vec![0.1; 1000]);
+        rec[10].ddy = None;
+        let m = measure(&rec);
+        assert_eq!(m.acc_noise_m_s2, None);
+        // A scale that never moves has no step to read.
+        assert_eq!(m.scale_resolution_m, None);
+    }
+}
