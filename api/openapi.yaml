@@ -464,6 +464,9 @@ components:
           additionalProperties: false
           properties:
             acc_bandwidth_hz: {type: number, exclusiveMinimum: 0, description: "the accelerometer's first-order bandwidth [Hz]; the EKF and the RLS pass the scale and the force through the same lag"}
+            acc_noise_m_s2: {type: number, exclusiveMinimum: 0, description: "the accelerometer's noise, standard deviation per sample [m/s²]; left out, read off the axis's first second of samples (docs/model.md §1.5)"}
+            scale_resolution_m: {type: number, exclusiveMinimum: 0, description: "the linear scale's resolution [m]; left out, read off the first second of samples"}
+            force_noise_n: {type: number, minimum: 0, description: "the motor force's noise, standard deviation per sample [N]; left out, 1 N (never read off the samples)"}
         drive:
           type: object
           description: what the EKF should know of the drive
@@ -512,7 +515,7 @@ components:
           items: {$ref: "#/components/schemas/AxisSummary"}
     AxisSummary:
       type: object
-      required: [id, sample_period_s, samples, active, status, identifiers, simulated, health]
+      required: [id, sample_period_s, samples, active, status, identifiers, simulated, health, sensors]
       additionalProperties: false
       properties:
         id: {type: string}
@@ -523,6 +526,24 @@ components:
         identifiers: {type: array, items: {type: string, enum: [ekf, rls]}}
         simulated: {type: boolean, description: whether a simulation streams or streamed into it}
         health: {$ref: "#/components/schemas/Health"}
+        sensors: {$ref: "#/components/schemas/SensorFigures"}
+    SensorFigures:
+      type: object
+      description: |
+        The sensor figures the identifiers use, each with its source: `stated` (with the
+        axis), `read` (off the axis's first second of contiguous samples, after which the
+        identifiers start again on that second with them; docs/model.md §1.5) or `default`
+        (not stated and not read yet; the force noise is never read).
+      required: [acc_noise_m_s2, acc_noise_source, scale_resolution_m, scale_resolution_source, force_noise_n, force_noise_source, acc_bandwidth_hz]
+      additionalProperties: false
+      properties:
+        acc_noise_m_s2: {type: number, description: "[m/s²]"}
+        acc_noise_source: {type: string, enum: [stated, read, default]}
+        scale_resolution_m: {type: number, description: "[m]"}
+        scale_resolution_source: {type: string, enum: [stated, read, default]}
+        force_noise_n: {type: number, description: "[N]"}
+        force_noise_source: {type: string, enum: [stated, read, default]}
+        acc_bandwidth_hz: {type: [number, "null"], description: "[Hz], if given"}
     Health:
       type: array
       description: |

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 const MAY_USE: &[(&str, &[&str])] = &[
     ("model", &[]),
     ("sample", &[]),
-    ("sensors", &["model"]),
+    ("sensors", &["model", "sample"]),
     ("lti", &["model"]),
     ("sim", &["model", "sample"]),
     // `observer::feedback` closes the simulated loop through `sim::FeedbackSource`; nothing

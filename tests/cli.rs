@@ -947,7 +947,7 @@ fn identify_reads_unstated_sensor_figures_off_the_recording() {
         let q = s["scale_resolution_m"].as_f64().unwrap();
         assert!((acc / 0.15 - 1.0).abs() < 0.05, "{method}: {s}");
         assert!((q / 2e-7 - 1.0).abs() < 1e-3, "{method}: {s}");
-        assert_eq!(s["acc_noise_source"], "read off the recording");
+        assert_eq!(s["acc_noise_source"], "read");
         assert_eq!(s["force_noise_source"], "default");
         let status = doc["status"].as_str().unwrap();
         let trusted = status == "converged" || status == "converging";

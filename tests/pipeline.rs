@@ -303,3 +303,89 @@ fn a_resume_after_a_long_gap_restarts_with_the_wide_prior() {
         );
     }
 }
+
+/// A parked axis whose accelerometer is 1.5 times noisier and whose scale is 40 times
+/// coarser than the defaults.
+fn unlike_the_defaults(duration: f64) -> Vec<Sample> {
+    let mut s = builtin::by_name("parked_prbs").unwrap();
+    s.duration_s = duration;
+    s.sensors.acc_noise_m_s2 = 0.15;
+    s.sensors.scale_resolution_m = 2e-7;
+    Simulator::new(&s).unwrap().map(|r| r.sample).collect()
+}
+
+/// Not stated, the accelerometer's noise and the scale's step are read off the first
+/// second (`docs/model.md` §1.5), and the identifiers start again on it with them: from
+/// then on they are, bit for bit, what they are on an axis given those figures.
+#[test]
+fn unstated_sensor_figures_are_read_off_the_first_second_and_the_identifiers_start_again() {
+    let samples = unlike_the_defaults(3.0);
+    let p = ModalParams::from_fn_hz(40.0, 0.06, 40.0, 0.7).unwrap();
+    let mut axis = AxisPipeline::new(AxisConfig::new(1e-4, p)).unwrap();
+    axis.apply(&samples[..9_999]).unwrap();
+    let before = axis.sensor_figures();
+    assert_eq!(before.acc_noise.as_str(), "default");
+    assert_eq!(before.noise.acc_noise_m_s2, 0.1);
+    axis.apply(&samples[9_999..]).unwrap();
+    let f = axis.sensor_figures();
+    assert_eq!(
+        (
+            f.acc_noise.as_str(),
+            f.scale_resolution.as_str(),
+            f.force_noise.as_str()
+        ),
+        ("read", "read", "default")
+    );
+    let acc = f.noise.acc_noise_m_s2;
+    let q = f.noise.scale_resolution_m;
+    assert!(
+        (acc / 0.15 - 1.0).abs() < 0.05,
+        "read {acc} m/s², truth 0.15"
+    );
+    assert!((q / 2e-7 - 1.0).abs() < 1e-3, "read {q} m, truth 2e-7");
+
+    let mut cfg = AxisConfig::new(1e-4, p);
+    cfg.sensors.acc_noise_m_s2 = Some(acc);
+    cfg.sensors.scale_resolution_m = Some(q);
+    let mut stated = AxisPipeline::new(cfg).unwrap();
+    stated.apply(&samples).unwrap();
+    let g = stated.sensor_figures();
+    assert_eq!(
+        (g.acc_noise.as_str(), g.scale_resolution.as_str()),
+        ("stated", "stated")
+    );
+    assert_eq!(axis.ekf().unwrap(), stated.ekf().unwrap());
+    assert_eq!(axis.rls().unwrap(), stated.rls().unwrap());
+    // And on the defaults the EKF would have learnt less from the same samples: the
+    // accelerometer taken for quieter than it is.
+    let mut cfg = AxisConfig::new(1e-4, p);
+    cfg.read_sensors_after_s = 0.0;
+    let mut defaults = AxisPipeline::new(cfg).unwrap();
+    defaults.apply(&samples).unwrap();
+    assert_eq!(defaults.sensor_figures().acc_noise.as_str(), "default");
+    println!(
+        "EKF after 3 s: read {:?} {:?}; defaults {:?} {:?}",
+        axis.ekf().unwrap().status,
+        axis.ekf().unwrap().params,
+        defaults.ekf().unwrap().status,
+        defaults.ekf().unwrap().params
+    );
+}
+
+#[test]
+fn unphysical_stated_sensor_figures_are_refused_by_name() {
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 45.0, 0.7).unwrap();
+    for (field, bad) in [("acc_noise_m_s2", 0.0), ("scale_resolution_m", -1e-9)] {
+        let mut cfg = AxisConfig::new(1e-4, p);
+        match field {
+            "acc_noise_m_s2" => cfg.sensors.acc_noise_m_s2 = Some(bad),
+            _ => cfg.sensors.scale_resolution_m = Some(bad),
+        }
+        let err = AxisPipeline::new(cfg).unwrap_err().to_string();
+        assert!(err.contains(field), "{field}: {err}");
+    }
+    let mut cfg = AxisConfig::new(1e-4, p);
+    cfg.sensors.force_noise_n = Some(f64::NAN);
+    let err = AxisPipeline::new(cfg).unwrap_err().to_string();
+    assert!(err.contains("force_noise_n"), "{err}");
+}

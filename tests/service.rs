@@ -249,6 +249,9 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
         json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"bandwidth": 300}}),
         json!({"id": "b", "sample_period_s": 1e-4, "drive": {"current_loop_time_constant_s": 0}}),
         json!({"id": "b", "sample_period_s": 1e-4, "drive": {"current_loop_ms": 0.2}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"acc_noise_m_s2": 0}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"scale_resolution_m": -5e-9}}),
+        json!({"id": "b", "sample_period_s": 1e-4, "sensors": {"force_noise_n": -1}}),
     ] {
         let r = client
             .post(format!("{base}/v1/axes"))
@@ -273,6 +276,25 @@ async fn bad_input_is_a_4xx_json_error_and_changes_nothing() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 201, "{:?}", r.text().await);
+    // The sensor figures: stated ones taken and said so, the others the default until read.
+    let r = client
+        .post(format!("{base}/v1/axes"))
+        .json(&json!({"id": "stated", "sample_period_s": 1e-4, "sensors": {"acc_noise_m_s2": 0.3, "force_noise_n": 5}}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201, "{:?}", r.text().await);
+    let doc = get_json(&client, format!("{base}/v1/axes/stated")).await;
+    let s = &doc["sensors"];
+    assert_eq!(
+        (&s["acc_noise_m_s2"], &s["acc_noise_source"]),
+        (&json!(0.3), &json!("stated"))
+    );
+    assert_eq!(
+        (&s["force_noise_n"], &s["force_noise_source"]),
+        (&json!(5.0), &json!("stated"))
+    );
+    assert_eq!(s["scale_resolution_source"], "default", "{doc}");
     server.stop().await;
 }
 

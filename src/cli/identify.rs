@@ -99,7 +99,7 @@ fn sensor_figures(args: &IdentifyArgs, samples: &[Sample]) -> Result<SensorFigur
     };
     let pick = |stated: Option<f64>, read: Option<f64>, default: f64| match (stated, read) {
         (Some(v), _) => (v, "stated"),
-        (None, Some(v)) => (v, "read off the recording"),
+        (None, Some(v)) => (v, "read"),
         (None, None) => (default, "default"),
     };
     let (acc, acc_source) = pick(

@@ -4,7 +4,22 @@
 use super::retune::RetuneConfig;
 use crate::ident::ekf::EkfConfig;
 use crate::ident::rls::RlsConfig;
-use crate::model::{ModalParams, ParamError, PerParam, check_positive};
+use crate::model::{ModalParams, ParamError, PerParam, check_non_negative, check_positive};
+use crate::observer::GainDesign;
+use crate::sensors::{Measured, SensorNoise};
+
+/// The sensor figures an axis was given; `None`: not stated, so read off its first samples
+/// ([`AxisConfig::read_sensors_after_s`], `docs/model.md` §1.5), the default until then
+/// (and for the force noise, which is not read).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StatedSensors {
+    /// The accelerometer's noise, standard deviation per sample [m/s²].
+    pub acc_noise_m_s2: Option<f64>,
+    /// The linear scale's resolution [m].
+    pub scale_resolution_m: Option<f64>,
+    /// The motor force's noise, standard deviation per sample [N].
+    pub force_noise_n: Option<f64>,
+}
 
 /// The settings of one axis.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,7 +59,16 @@ pub struct AxisConfig {
     /// linear between samples): the force's shape between two samples, which the EKF
     /// integrates (at 1 kHz it decides the damping; `docs/model.md` §7.2).
     pub current_loop_time_constant_s: Option<f64>,
+    /// The sensor figures stated for the axis.
+    pub sensors: StatedSensors,
+    /// After how much of the first contiguous run of samples the figures not stated are
+    /// read off them [s] (at least [`READ_SENSORS_MIN_SAMPLES`]; 0: never, the defaults
+    /// stand). The identifiers then start again on those samples with the figures read.
+    pub read_sensors_after_s: f64,
 }
+
+/// The fewest samples the sensor figures are read off.
+pub const READ_SENSORS_MIN_SAMPLES: usize = 2000;
 
 /// How often, in samples, the pipeline acts on the active estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,19 +90,67 @@ impl Default for Cadence {
 }
 
 impl AxisConfig {
-    /// The EKF's settings for this axis around `initial`.
+    /// The EKF's settings for this axis around `initial`, with the sensor figures stated.
     pub fn ekf_config(&self, initial: ModalParams) -> EkfConfig {
+        self.ekf_config_with(initial, None)
+    }
+
+    /// The EKF's settings around `initial`, the figures not stated taken from `read`.
+    pub fn ekf_config_with(&self, initial: ModalParams, read: Option<&Measured>) -> EkfConfig {
         let mut cfg = EkfConfig::new(initial);
+        cfg.noise = self.sensor_noise(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
         cfg.current_loop_time_constant_s = self.current_loop_time_constant_s;
         cfg
     }
 
-    /// The RLS's settings for this axis around `initial`.
+    /// The RLS's settings for this axis around `initial`, with the sensor figures stated.
     pub fn rls_config(&self, initial: ModalParams) -> RlsConfig {
+        self.rls_config_with(initial, None)
+    }
+
+    /// The RLS's settings around `initial`, the figures not stated taken from `read`.
+    pub fn rls_config_with(&self, initial: ModalParams, read: Option<&Measured>) -> RlsConfig {
         let mut cfg = RlsConfig::new(initial);
+        cfg.noise = self.sensor_noise(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
         cfg
+    }
+
+    /// The observer's gain design with the axis's sensor figures (the stated, else `read`).
+    pub fn observer_gain(&self, read: Option<&Measured>) -> GainDesign {
+        match &self.retune.gain {
+            GainDesign::Kalman(n) => GainDesign::Kalman(self.sensor_noise(*n, read)),
+            other => other.clone(),
+        }
+    }
+
+    /// `base` with the sensor figures: each the stated one, else the one `read`, else
+    /// `base`'s own.
+    pub fn sensor_noise(&self, base: SensorNoise, read: Option<&Measured>) -> SensorNoise {
+        let s = &self.sensors;
+        SensorNoise {
+            acc_noise_m_s2: s
+                .acc_noise_m_s2
+                .or(read.and_then(|m| m.acc_noise_m_s2))
+                .unwrap_or(base.acc_noise_m_s2),
+            scale_resolution_m: s
+                .scale_resolution_m
+                .or(read.and_then(|m| m.scale_resolution_m))
+                .unwrap_or(base.scale_resolution_m),
+            force_noise_n: s.force_noise_n.unwrap_or(base.force_noise_n),
+            ..base
+        }
+    }
+
+    /// How many samples the figures not stated are read off; `None`: none to read.
+    pub fn read_sensors_after(&self) -> Option<usize> {
+        let unstated =
+            self.sensors.acc_noise_m_s2.is_none() || self.sensors.scale_resolution_m.is_none();
+        (unstated && self.read_sensors_after_s > 0.0).then(|| {
+            ((self.read_sensors_after_s / self.sample_period_s).ceil() as usize)
+                .max(READ_SENSORS_MIN_SAMPLES)
+        })
     }
 
     /// The defaults for an axis sampled at `sample_period_s`.
@@ -99,6 +171,8 @@ impl AxisConfig {
             retune: RetuneConfig::default(),
             acc_bandwidth_hz: None,
             current_loop_time_constant_s: None,
+            sensors: StatedSensors::default(),
+            read_sensors_after_s: 1.0,
         }
     }
 
@@ -129,6 +203,25 @@ impl AxisConfig {
         }
         if let Some(tau) = self.current_loop_time_constant_s {
             check_positive("axis.current_loop_time_constant_s", tau)?;
+        }
+        if let Some(v) = self.sensors.acc_noise_m_s2 {
+            check_positive("axis.sensors.acc_noise_m_s2", v)?;
+        }
+        if let Some(v) = self.sensors.scale_resolution_m {
+            check_positive("axis.sensors.scale_resolution_m", v)?;
+        }
+        if let Some(v) = self.sensors.force_noise_n {
+            check_non_negative("axis.sensors.force_noise_n", v)?;
+        }
+        check_non_negative("axis.read_sensors_after_s", self.read_sensors_after_s)?;
+        if let Some(n) = self.read_sensors_after()
+            && n > self.recent_len
+        {
+            return Err(ParamError::new(
+                "axis.read_sensors_after_s",
+                self.read_sensors_after_s,
+                "must be within recent_len samples (the figures are read off them)",
+            ));
         }
         positive_count("axis.cadence.retune_every", self.cadence.retune_every)?;
         positive_count("axis.cadence.drift_every", self.cadence.drift_every)?;

@@ -20,12 +20,14 @@ pub mod config;
 pub mod health;
 pub mod retune;
 pub mod ring;
+pub mod sensors;
 pub mod validate;
 
-pub use config::{AxisConfig, Cadence};
+pub use config::{AxisConfig, Cadence, StatedSensors};
 pub use health::{HealthIssue, OBSERVER_RESTART_INNOVATION_M, OBSERVER_RESTART_REPORTED_S};
 pub use retune::{Refusals, RetuneConfig, Retuner, SWAP_LOG_KEPT, SwapRecord};
 pub use ring::SeqRing;
+pub use sensors::{FigureSource, SensorFigures};
 pub use validate::{RejectReason, Rejection, Timeline};
 
 use crate::ident::drift::{DriftConfig, DriftTracker};
@@ -147,6 +149,15 @@ pub struct AxisPipeline {
     /// Time of the last sample before a restart of the process.
     resumed_at: Option<f64>,
     health: HealthMonitor,
+    /// The sensor figures read off the samples ([`sensors`]), once read.
+    read: Option<crate::sensors::Measured>,
+    /// Whether figures not stated are still to be read.
+    read_pending: bool,
+    /// What the EKF started from last (new, resumed or restarted): where it starts again
+    /// once the figures are read.
+    ekf_start: Option<EkfConfig>,
+    /// What the RLS started from last.
+    rls_start: ModalParams,
 }
 
 /// Combined standard deviations beyond which the EKF and the RLS are said to disagree.
@@ -171,12 +182,18 @@ impl AxisPipeline {
     /// A new axis at rest.
     pub fn new(cfg: AxisConfig) -> Result<Self, PipelineError> {
         cfg.validate()?;
-        let set = ObserverSet::design(cfg.initial, cfg.sample_period_s, &cfg.retune.gain)?;
+        let gain = cfg.observer_gain(None);
+        let set = ObserverSet::design(cfg.initial, cfg.sample_period_s, &gain)?;
         let slot = ObserverSlot::new(set);
+        let retune = RetuneConfig {
+            gain,
+            ..cfg.retune.clone()
+        };
+        let ekf_start = cfg.ekf.then(|| cfg.ekf_config(cfg.initial));
         Ok(Self {
             observer: TcpObserver::with_slot(slot.clone(), 0.0),
-            retuner: Retuner::new(cfg.retune.clone(), slot, cfg.initial, cfg.sample_period_s),
-            ekf: cfg.ekf.then(|| Ekf::new(cfg.ekf_config(cfg.initial))),
+            retuner: Retuner::new(retune, slot, cfg.initial, cfg.sample_period_s),
+            ekf: ekf_start.clone().map(Ekf::new),
             rls: cfg
                 .rls
                 .then(|| Rls::new(cfg.rls_config(cfg.initial), cfg.sample_period_s)),
@@ -189,6 +206,10 @@ impl AxisPipeline {
             events: SeqRing::new(EVENTS_KEPT),
             resumed_at: None,
             health: HealthMonitor::new(cfg.sample_period_s, cfg.stuck_after_s),
+            read: None,
+            read_pending: cfg.read_sensors_after().is_some(),
+            ekf_start,
+            rls_start: cfg.initial,
             cfg,
         })
     }
@@ -201,10 +222,12 @@ impl AxisPipeline {
         self.samples = samples;
         self.resumed_at = Some(last_t);
         if let (Some(ekf), Some((p, rel_std))) = (&mut self.ekf, warm.ekf) {
-            *ekf = Ekf::new(EkfConfig {
+            let start = EkfConfig {
                 initial_rel_std: rel_std,
-                ..self.cfg.ekf_config(p)
-            });
+                ..self.cfg.ekf_config_with(p, self.read.as_ref())
+            };
+            *ekf = Ekf::new(start.clone());
+            self.ekf_start = Some(start);
         }
     }
 
@@ -361,6 +384,7 @@ impl AxisPipeline {
             self.recent.pop_front();
         }
         self.recent.push_back(*s);
+        self.read_sensors_when_due();
         self.samples += 1;
         self.last = Some(*s);
         self.last_tcp = Some(tcp);
@@ -407,15 +431,19 @@ impl AxisPipeline {
     /// Restarts the estimators from their current estimates (after a long gap).
     fn restart(&mut self, s: &Sample) {
         let period = self.cfg.sample_period_s;
+        let read = self.read.as_ref();
         if let Some(ekf) = &mut self.ekf {
             let p = ekf.estimate().params;
-            *ekf = Ekf::new(EkfConfig {
+            let start = EkfConfig {
                 initial_rel_std: self.cfg.restart_rel_std,
-                ..self.cfg.ekf_config(p)
-            });
+                ..self.cfg.ekf_config_with(p, read)
+            };
+            *ekf = Ekf::new(start.clone());
+            self.ekf_start = Some(start);
         }
         if let Some(rls) = &mut self.rls {
-            *rls = Rls::new(self.cfg.rls_config(rls.estimate().params), period);
+            self.rls_start = rls.estimate().params;
+            *rls = Rls::new(self.cfg.rls_config_with(self.rls_start, read), period);
         }
         self.observer.reset(s.u);
         self.health.restart();

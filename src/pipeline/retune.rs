@@ -151,6 +151,12 @@ impl Retuner {
         }
     }
 
+    /// The gain design of the sets designed from now on (the axis's sensor figures, once
+    /// read off its samples).
+    pub fn set_gain(&mut self, gain: GainDesign) {
+        self.cfg.gain = gain;
+    }
+
     /// Whether `e` differs enough from the published parameters to swap.
     pub fn wants_swap(&self, e: &Estimate) -> bool {
         let now = e.params.per_param().to_array();

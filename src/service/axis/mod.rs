@@ -15,7 +15,7 @@ use super::wire::{AxisSummary, CreateAxis, Ingested, ParametersDoc};
 use super::{AppState, Limits};
 use crate::exchange::ColumnMap;
 use crate::model::ModalParams;
-use crate::pipeline::{Applied, AxisConfig, AxisPipeline, Warm};
+use crate::pipeline::{Applied, AxisConfig, AxisPipeline, StatedSensors, Warm};
 use crate::sim::Truth;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -161,6 +161,22 @@ fn pipeline_config(req: &CreateAxis, initial: Option<ModalParams>) -> Result<Axi
             )));
         }
         cfg.acc_bandwidth_hz = Some(hz);
+    }
+    if let Some(s) = &req.sensors {
+        let positive = |name: &str, v: Option<f64>, zero_ok: bool| match v {
+            Some(x) if !(x.is_finite() && (x > 0.0 || zero_ok && x == 0.0)) => {
+                Err(ApiError::bad_request(format!(
+                    "sensors.{name} = {x}: must be a finite number {}",
+                    if zero_ok { ">= 0" } else { "> 0" }
+                )))
+            }
+            _ => Ok(v),
+        };
+        cfg.sensors = StatedSensors {
+            acc_noise_m_s2: positive("acc_noise_m_s2", s.acc_noise_m_s2, false)?,
+            scale_resolution_m: positive("scale_resolution_m", s.scale_resolution_m, false)?,
+            force_noise_n: positive("force_noise_n", s.force_noise_n, true)?,
+        };
     }
     if let Some(tau) = req
         .drive

@@ -316,6 +316,44 @@ pub struct AxisSummary {
     pub simulated: bool,
     /// What looks wrong with its data.
     pub health: Vec<HealthEntry>,
+    /// The sensor figures the identifiers use, and where each came from.
+    pub sensors: SensorsDoc,
+}
+
+/// The sensor figures of an axis in use: each `stated` (with the axis), `read` (off its
+/// first second of samples, `docs/model.md` §1.5) or `default` (not stated, not yet read;
+/// the force noise is never read).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SensorsDoc {
+    /// The accelerometer's noise [m/s²].
+    pub acc_noise_m_s2: f64,
+    /// Where it came from.
+    pub acc_noise_source: &'static str,
+    /// The linear scale's resolution [m].
+    pub scale_resolution_m: f64,
+    /// Where it came from.
+    pub scale_resolution_source: &'static str,
+    /// The motor force's noise [N].
+    pub force_noise_n: f64,
+    /// Where it came from.
+    pub force_noise_source: &'static str,
+    /// The accelerometer's bandwidth [Hz], if given.
+    pub acc_bandwidth_hz: Option<f64>,
+}
+
+impl SensorsDoc {
+    fn new(p: &AxisPipeline) -> Self {
+        let f = p.sensor_figures();
+        Self {
+            acc_noise_m_s2: f.noise.acc_noise_m_s2,
+            acc_noise_source: f.acc_noise.as_str(),
+            scale_resolution_m: f.noise.scale_resolution_m,
+            scale_resolution_source: f.scale_resolution.as_str(),
+            force_noise_n: f.noise.force_noise_n,
+            force_noise_source: f.force_noise.as_str(),
+            acc_bandwidth_hz: f.noise.acc_bandwidth_hz,
+        }
+    }
 }
 
 impl AxisSummary {
@@ -342,6 +380,7 @@ impl AxisSummary {
             identifiers,
             simulated,
             health: health(p),
+            sensors: SensorsDoc::new(p),
         }
     }
 }

@@ -82,6 +82,16 @@ pub struct SensorsWire {
     /// The accelerometer's first-order bandwidth [Hz]: the EKF and the RLS match its lag.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub acc_bandwidth_hz: Option<f64>,
+    /// The accelerometer's noise, standard deviation per sample [m/s²] (left out: read off
+    /// the axis's first second of samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acc_noise_m_s2: Option<f64>,
+    /// The linear scale's resolution [m] (left out: read off the first second).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_resolution_m: Option<f64>,
+    /// The motor force's noise, standard deviation per sample [N] (left out: 1 N).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_noise_n: Option<f64>,
 }
 
 /// `POST /v1/axes/{id}/simulate`.

@@ -1,0 +1,113 @@
+//! The sensor figures an axis was not given, read off its first contiguous samples
+//! (`docs/model.md` §1.5): the accelerometer's noise and the scale's step. Until then the
+//! identifiers run on the defaults; once read, they start again from where they started,
+//! on the same samples, with the figures read (as if they had been stated), and the
+//! observer sets designed from then on use them too.
+
+use super::AxisPipeline;
+use crate::ident::Identifier;
+use crate::ident::ekf::Ekf;
+use crate::ident::rls::Rls;
+use crate::sensors::{SensorNoise, measure};
+
+/// Where a sensor figure in use came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FigureSource {
+    /// Given with the axis.
+    Stated,
+    /// Read off the axis's samples.
+    Read,
+    /// The default: not stated, and not (yet) read.
+    Default,
+}
+
+impl FigureSource {
+    /// The wire name: `stated`, `read`, `default`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Stated => "stated",
+            Self::Read => "read",
+            Self::Default => "default",
+        }
+    }
+}
+
+/// The sensor figures the identifiers use, each with where it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFigures {
+    /// The figures (the EKF's; the RLS's are the same but for the unmodelled force).
+    pub noise: SensorNoise,
+    /// Where the accelerometer's noise came from.
+    pub acc_noise: FigureSource,
+    /// Where the scale's resolution came from.
+    pub scale_resolution: FigureSource,
+    /// Where the force noise came from (never read).
+    pub force_noise: FigureSource,
+}
+
+impl AxisPipeline {
+    /// Reads the figures not stated once the first contiguous run of samples is long
+    /// enough, and starts the identifiers again on it with them.
+    pub(super) fn read_sensors_when_due(&mut self) {
+        if !self.read_pending {
+            return;
+        }
+        let Some(n) = self.cfg.read_sensors_after() else {
+            self.read_pending = false;
+            return;
+        };
+        if self.recent.len() < n {
+            return;
+        }
+        self.read_pending = false;
+        let samples: Vec<_> = self.recent.iter().copied().collect();
+        let read = measure(&samples);
+        self.read = Some(read);
+        if let (Some(start), Some(_)) = (&self.ekf_start, &self.ekf) {
+            let mut cfg = start.clone();
+            cfg.noise = self.cfg.sensor_noise(cfg.noise, Some(&read));
+            let mut ekf = Ekf::new(cfg.clone());
+            for s in &samples {
+                ekf.update(s);
+            }
+            self.ekf = Some(ekf);
+            self.ekf_start = Some(cfg);
+        }
+        if self.rls.is_some() {
+            let cfg = self.cfg.rls_config_with(self.rls_start, Some(&read));
+            let mut rls = Rls::new(cfg, self.cfg.sample_period_s);
+            for s in &samples {
+                rls.update(s);
+            }
+            self.rls = Some(rls);
+        }
+        self.retuner.set_gain(self.cfg.observer_gain(Some(&read)));
+    }
+
+    /// The sensor figures the identifiers use now, with their sources.
+    pub fn sensor_figures(&self) -> SensorFigures {
+        let stated = &self.cfg.sensors;
+        let read = self.read.as_ref();
+        let source = |stated: bool, read: bool| {
+            if stated {
+                FigureSource::Stated
+            } else if read {
+                FigureSource::Read
+            } else {
+                FigureSource::Default
+            }
+        };
+        SensorFigures {
+            noise: self.cfg.ekf_config_with(self.cfg.initial, read).noise,
+            acc_noise: source(
+                stated.acc_noise_m_s2.is_some(),
+                read.is_some_and(|m| m.acc_noise_m_s2.is_some()),
+            ),
+            scale_resolution: source(
+                stated.scale_resolution_m.is_some(),
+                read.is_some_and(|m| m.scale_resolution_m.is_some()),
+            ),
+            force_noise: source(stated.force_noise_n.is_some(), false),
+        }
+    }
+}
