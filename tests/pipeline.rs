@@ -356,8 +356,24 @@ fn unstated_sensor_figures_are_read_off_the_first_second_and_the_identifiers_sta
     );
     assert_eq!(axis.ekf().unwrap(), stated.ekf().unwrap());
     assert_eq!(axis.rls().unwrap(), stated.rls().unwrap());
-    // And on the defaults the EKF would have learnt less from the same samples: the
-    // accelerometer taken for quieter than it is.
+    // With the figures read the EKF learns the plant (fn 34.23 Hz, xi 0.05, M1 50 kg, mu
+    // 0.6 at mid-travel) within its ±2σ; on the defaults (the accelerometer taken for
+    // quieter than it is) it said `disturbed` and held the guess (measured).
+    let e = axis.ekf().unwrap();
+    assert!(e.status.is_trusted(), "{e:?}");
+    let truth = ModalParams::from_fn_hz(34.23, 0.05, 50.0, 0.6).unwrap();
+    let std = [e.std.wn_rad_s, e.std.xi, e.std.m1_kg, e.std.mu];
+    let got = e.params.per_param().to_array();
+    let want = truth.per_param().to_array();
+    for k in 0..4 {
+        assert!(
+            (got[k] - want[k]).abs() <= 2.0 * std[k] + 1e-3 * want[k],
+            "parameter {k}: {} against {} ± 2 × {}",
+            got[k],
+            want[k],
+            std[k]
+        );
+    }
     let mut cfg = AxisConfig::new(1e-4, p);
     cfg.read_sensors_after_s = 0.0;
     let mut defaults = AxisPipeline::new(cfg).unwrap();
