@@ -11,10 +11,15 @@
 //!   before anyone else starts, with no clocks compared across machines (only their rates,
 //!   within [`MARGIN`] over [`TTL`]). A renewal refused (the revision moved) loses the axis
 //!   at once.
-//! - **Spread**: a worker takes at most one lease per [`TICK`], and only once the lease
-//!   has been free (or lapsed) for [`STAGGER`] per axis it already owns: a worker with
-//!   fewer axes gets there first, so new axes and a dead worker's axes spread over the
-//!   workers alive. Nothing is taken away from a worker that has more (no rebalancing).
+//! - **Spread**: a worker takes at most one free lease per [`TICK`], and only once it has
+//!   been free for [`STAGGER`] per axis it already owns: a worker with fewer axes gets
+//!   there first, so new axes spread over the workers. A lapsed lease (a dead worker's)
+//!   is taken [`TTL`] after its last renewal was seen, at once while the worker owns
+//!   fewer than its fair share (the axes over the workers seen renewing within [`TTL`],
+//!   itself included), [`STAGGER`] later per axis beyond it; as many per tick as the scan
+//!   reaches, so that a dead worker's axes are taken over within about [`TTL`] plus a
+//!   tick however many there are (with one per tick, a survivor took 5 axes in 10.7 s).
+//!   Nothing is taken away from a worker that has more (no rebalancing).
 //! - A lease naming this worker that it does not hold (it restarted with the same name)
 //!   is taken back at once — but never while the task of a lease of this worker that was
 //!   lost on that axis still runs: one process applies an axis from one task at a time
@@ -124,6 +129,31 @@ struct Owned {
 struct Seen {
     revision: u64,
     since: Instant,
+    /// The worker the entry names (none: free).
+    holder: Option<String>,
+}
+
+/// How much longer than [`TTL`] a worker owning `owned` axes waits before taking a lapsed
+/// lease, `fair` being its share of the axes among the workers alive: none below it.
+fn beyond_fair(owned: usize, fair: usize) -> Duration {
+    if owned < fair {
+        Duration::ZERO
+    } else {
+        STAGGER * (owned + 1 - fair) as u32
+    }
+}
+
+/// This worker's share of `axes` among itself and the other workers seen renewing a lease
+/// within [`TTL`].
+fn fair_share<'a>(axes: usize, me: &str, seen: impl Iterator<Item = &'a Seen>) -> usize {
+    let mut alive: Vec<&str> = seen
+        .filter(|s| s.since.elapsed() < TTL)
+        .filter_map(|s| s.holder.as_deref())
+        .filter(|h| *h != me)
+        .collect();
+    alive.sort_unstable();
+    alive.dedup();
+    axes.div_ceil(alive.len() + 1).max(1)
 }
 
 fn entry_bytes(worker: &str) -> Vec<u8> {
@@ -239,8 +269,12 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
 
         retiring.retain(|_, task| !task.is_finished());
 
-        // At most one lease taken per tick, and the scan bounded in time: the renewals
-        // above wait for it. It goes on where it stopped at the next tick.
+        // At most one free lease taken per tick (new axes spread one by one, the worker
+        // with fewer first); lapsed ones, a dead worker's, as many as the scan reaches,
+        // at once up to this worker's fair share. The scan is bounded in time: the
+        // renewals above wait for it. It goes on where it stopped at the next tick.
+        let fair = fair_share(local.len(), &me, seen.values());
+        let mut took_free = false;
         let n = local.len();
         let start = cursor.take().unwrap_or_else(|| offset(&me, n)) % n.max(1);
         let scan_started = Instant::now();
@@ -277,18 +311,19 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
             let s = seen.entry(id.clone()).or_insert(Seen {
                 revision,
                 since: Instant::now(),
+                holder: holder.clone(),
             });
             if s.revision != revision {
                 *s = Seen {
                     revision,
                     since: Instant::now(),
+                    holder: holder.clone(),
                 };
             }
-            let wait = STAGGER * owned.len() as u32;
             let takeable = match &holder {
-                None => s.since.elapsed() >= wait,
+                None => !took_free && s.since.elapsed() >= STAGGER * owned.len() as u32,
                 Some(w) if *w == me => true,
-                Some(_) => s.since.elapsed() >= TTL + wait,
+                Some(_) => s.since.elapsed() >= TTL + beyond_fair(owned.len(), fair),
             };
             if !takeable {
                 continue;
@@ -325,7 +360,7 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
                         },
                     );
                     seen.remove(id);
-                    break;
+                    took_free |= holder.is_none();
                 }
                 Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
                     // Another worker was first.
@@ -399,6 +434,29 @@ mod tests {
             TICK + SCAN_BUDGET + RENEW_EVERY * 2 < TTL - MARGIN,
             "a tick's scan leaves room for two renewals"
         );
+    }
+
+    #[test]
+    fn a_dead_worker_s_axes_go_at_once_up_to_each_survivor_s_share() {
+        let now = Instant::now();
+        let entry = |holder: &str, age_s: f64| Seen {
+            revision: 1,
+            since: now - Duration::from_secs_f64(age_s),
+            holder: Some(holder.to_string()),
+        };
+        // b renews (seen 0.5 s ago), a is dead (6 s), c holds nothing (invisible).
+        let seen = [
+            entry("a", 6.0),
+            entry("a", 6.0),
+            entry("b", 0.5),
+            entry("b", 0.2),
+        ];
+        assert_eq!(fair_share(12, "me", seen.iter()), 6, "me and b");
+        assert_eq!(fair_share(12, "b", seen.iter()), 12, "b alone");
+        assert_eq!(beyond_fair(3, 6), Duration::ZERO);
+        assert_eq!(beyond_fair(6, 6), STAGGER);
+        assert_eq!(beyond_fair(8, 6), STAGGER * 3);
+        assert_eq!(fair_share(0, "me", seen.iter()), 1);
     }
 
     #[test]
