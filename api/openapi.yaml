@@ -531,9 +531,11 @@ components:
       type: object
       description: |
         The sensor figures the identifiers use, each with its source: `stated` (with the
-        axis), `read` (off the axis's first second of contiguous samples, after which the
-        identifiers start again on that second with them; docs/model.md §1.5) or `default`
-        (not stated and not read yet; the force noise is never read).
+        axis), `read` (off the first second of samples its identifiers saw, after which
+        they start again on those samples with them, and before which nothing is retuned;
+        docs/model.md §1.5) or `default` (not stated, and not read: not yet, or nothing to
+        read off the samples; the force noise is never read). A restarted process reads
+        them again.
       required: [acc_noise_m_s2, acc_noise_source, scale_resolution_m, scale_resolution_source, force_noise_n, force_noise_source, acc_bandwidth_hz]
       additionalProperties: false
       properties:

@@ -405,3 +405,60 @@ fn unphysical_stated_sensor_figures_are_refused_by_name() {
     let err = AxisPipeline::new(cfg).unwrap_err().to_string();
     assert!(err.contains("force_noise_n"), "{err}");
 }
+
+/// Dropped samples (2 % at random, two 40 ms gaps: `dropouts`) bridge gaps all the time:
+/// the figures are still read after a second of the samples the identifiers saw, and the
+/// identifiers start again on exactly those. A 40 ms gap is too long to bridge and
+/// restarts them from their estimate, one learnt before the read on the default figures:
+/// from there on they are an axis given the figures to a few parts in a million
+/// (measured), not bit for bit.
+#[test]
+fn the_figures_are_read_across_bridged_gaps_and_the_replay_is_exact() {
+    let s = Scenario {
+        duration_s: 3.0,
+        ..builtin::by_name("dropouts").unwrap()
+    };
+    let samples: Vec<Sample> = Simulator::new(&s).unwrap().map(|r| r.sample).collect();
+    let p = ModalParams::from_fn_hz(40.0, 0.06, 40.0, 0.7).unwrap();
+    let mut axis = AxisPipeline::new(AxisConfig::new(s.sample_period_s, p)).unwrap();
+    let applied = axis.apply(&samples).unwrap();
+    assert!(applied.gaps_bridged > 10, "{applied:?}");
+    let f = axis.sensor_figures();
+    assert_eq!(
+        (f.acc_noise.as_str(), f.scale_resolution.as_str()),
+        ("read", "read")
+    );
+    let acc = f.noise.acc_noise_m_s2;
+    assert!(
+        (acc / s.sensors.acc_noise_m_s2 - 1.0).abs() < 0.05,
+        "read {acc}"
+    );
+    let mut cfg = AxisConfig::new(s.sample_period_s, p);
+    cfg.sensors.acc_noise_m_s2 = Some(acc);
+    cfg.sensors.scale_resolution_m = Some(f.noise.scale_resolution_m);
+    let mut stated = AxisPipeline::new(cfg).unwrap();
+    stated.apply(&samples).unwrap();
+    assert!(applied.restarts > 0, "{applied:?}");
+    for (a, b) in [
+        (axis.ekf().unwrap(), stated.ekf().unwrap()),
+        (axis.rls().unwrap(), stated.rls().unwrap()),
+    ] {
+        assert_eq!(a.status, b.status);
+        let (x, y) = (
+            a.params.per_param().to_array(),
+            b.params.per_param().to_array(),
+        );
+        for k in 0..4 {
+            assert!((x[k] / y[k] - 1.0).abs() < 1e-4, "{a:?}\n{b:?}");
+        }
+    }
+}
+
+/// An axis faster than 20 kHz is set up (the figures read off its first 20 000 samples).
+#[test]
+fn a_fast_axis_reads_its_figures_sooner() {
+    let p = ModalParams::from_fn_hz(40.0, 0.05, 45.0, 0.7).unwrap();
+    let cfg = AxisConfig::new(1e-5, p);
+    assert_eq!(cfg.read_sensors_after(), Some(20_000));
+    assert!(AxisPipeline::new(cfg).is_ok());
+}

@@ -578,7 +578,9 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
     let mut short = vec![];
     let mut trusted_runs = 0;
     for scenario in scenarios {
-        let runs = &map[scenario];
+        let Some(runs) = map.get(scenario) else {
+            continue; // left out by FLEXID_SCENARIOS
+        };
         trusted_runs += runs.iter().filter(|r| r[0].trusted > 0).count();
         for (j, name) in PARAMS.iter().enumerate() {
             if let Some((share, looks)) = coverage_among(runs, 0, j)
@@ -593,7 +595,7 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
     }
     assert!(short.is_empty(), "{}", short.join("\n"));
     // And it learns: most runs have trusted looks (measured: 72 of 100 over 20 seeds).
-    let runs = scenarios.len() * seeds() as usize;
+    let runs = map.values().map(Vec::len).sum::<usize>();
     println!("EKF runs with trusted looks: {trusted_runs} of {runs}");
     assert!(
         trusted_runs * 2 >= runs,

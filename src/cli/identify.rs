@@ -265,6 +265,15 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
             ))
             .into());
         }
+        if args.acc_noise.is_some() || args.scale_resolution.is_some() || args.force_noise.is_some()
+        {
+            return Err(UsageError(format!(
+                "{}: no `ddy` column, so the rigid-axis fit runs, and it does not use \
+                 --acc-noise, --scale-resolution or --force-noise (leave them out)",
+                args.input.display()
+            ))
+            .into());
+        }
         rigid(&samples, period, trace.as_mut())?
     } else {
         if let Some(hz) = args.acc_bandwidth_hz

@@ -61,14 +61,17 @@ pub struct AxisConfig {
     pub current_loop_time_constant_s: Option<f64>,
     /// The sensor figures stated for the axis.
     pub sensors: StatedSensors,
-    /// After how much of the first contiguous run of samples the figures not stated are
-    /// read off them [s] (at least [`READ_SENSORS_MIN_SAMPLES`]; 0: never, the defaults
-    /// stand). The identifiers then start again on those samples with the figures read.
+    /// After how long the figures not stated are read off the samples the identifiers
+    /// saw since they started [s] (within [`READ_SENSORS_MIN_SAMPLES`] and
+    /// [`READ_SENSORS_MAX_SAMPLES`]; 0: never, the defaults stand). The identifiers then
+    /// start again on those samples with them.
     pub read_sensors_after_s: f64,
 }
 
 /// The fewest samples the sensor figures are read off.
 pub const READ_SENSORS_MIN_SAMPLES: usize = 2000;
+/// The most samples the sensor figures are read off (a fast axis reads them sooner).
+pub const READ_SENSORS_MAX_SAMPLES: usize = 20_000;
 
 /// How often, in samples, the pipeline acts on the active estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,7 +152,7 @@ impl AxisConfig {
             self.sensors.acc_noise_m_s2.is_none() || self.sensors.scale_resolution_m.is_none();
         (unstated && self.read_sensors_after_s > 0.0).then(|| {
             ((self.read_sensors_after_s / self.sample_period_s).ceil() as usize)
-                .max(READ_SENSORS_MIN_SAMPLES)
+                .clamp(READ_SENSORS_MIN_SAMPLES, READ_SENSORS_MAX_SAMPLES)
         })
     }
 
@@ -214,15 +217,6 @@ impl AxisConfig {
             check_non_negative("axis.sensors.force_noise_n", v)?;
         }
         check_non_negative("axis.read_sensors_after_s", self.read_sensors_after_s)?;
-        if let Some(n) = self.read_sensors_after()
-            && n > self.recent_len
-        {
-            return Err(ParamError::new(
-                "axis.read_sensors_after_s",
-                self.read_sensors_after_s,
-                "must be within recent_len samples (the figures are read off them)",
-            ));
-        }
         positive_count("axis.cadence.retune_every", self.cadence.retune_every)?;
         positive_count("axis.cadence.drift_every", self.cadence.drift_every)?;
         if !self

@@ -158,6 +158,8 @@ pub struct AxisPipeline {
     ekf_start: Option<EkfConfig>,
     /// What the RLS started from last.
     rls_start: ModalParams,
+    /// The samples since the identifiers started, while the figures are to be read.
+    since_start: Vec<Sample>,
 }
 
 /// Combined standard deviations beyond which the EKF and the RLS are said to disagree.
@@ -210,6 +212,7 @@ impl AxisPipeline {
             read_pending: cfg.read_sensors_after().is_some(),
             ekf_start,
             rls_start: cfg.initial,
+            since_start: Vec::new(),
             cfg,
         })
     }
@@ -221,6 +224,7 @@ impl AxisPipeline {
     pub fn resume(&mut self, samples: u64, last_t: f64, warm: &Warm) {
         self.samples = samples;
         self.resumed_at = Some(last_t);
+        self.since_start.clear();
         if let (Some(ekf), Some((p, rel_std))) = (&mut self.ekf, warm.ekf) {
             let start = EkfConfig {
                 initial_rel_std: rel_std,
@@ -384,12 +388,14 @@ impl AxisPipeline {
             self.recent.pop_front();
         }
         self.recent.push_back(*s);
-        self.read_sensors_when_due();
+        self.read_sensors_when_due(s);
         self.samples += 1;
         self.last = Some(*s);
         self.last_tcp = Some(tcp);
         let cadence = self.cfg.cadence;
+        // Nothing acts on estimates computed with figures still to be read.
         if self.samples.is_multiple_of(cadence.retune_every)
+            && !self.read_pending
             && let Some((mut e, disagree)) = self.acted_estimate()
         {
             // A disturbance is a property of the data: when either identifier sees one,
@@ -431,6 +437,7 @@ impl AxisPipeline {
     /// Restarts the estimators from their current estimates (after a long gap).
     fn restart(&mut self, s: &Sample) {
         let period = self.cfg.sample_period_s;
+        self.since_start.clear();
         let read = self.read.as_ref();
         if let Some(ekf) = &mut self.ekf {
             let p = ekf.estimate().params;

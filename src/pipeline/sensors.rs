@@ -1,13 +1,20 @@
-//! The sensor figures an axis was not given, read off its first contiguous samples
+//! The sensor figures an axis was not given, read off its first second of samples
 //! (`docs/model.md` §1.5): the accelerometer's noise and the scale's step. Until then the
-//! identifiers run on the defaults; once read, they start again from where they started,
-//! on the same samples, with the figures read (as if they had been stated), and the
-//! observer sets designed from then on use them too.
+//! identifiers run on the defaults and nothing acts on their estimates (no retune, no
+//! drift); once read, the identifiers start again from where they started, on the samples
+//! they saw since (bridged gaps included), with the figures read: from then on they are
+//! what an axis given those figures computes, bit for bit (unless a gap too long to
+//! bridge restarted them before the read, from an estimate learnt on the defaults: then
+//! to a few parts in a million, measured on `dropouts`). The observer sets designed
+//! from then on use them too (the set in use until the next swap keeps the defaults).
+//! A restart of the identifiers (a long gap) before the read starts the count again; a
+//! resumed axis reads them again.
 
 use super::AxisPipeline;
 use crate::ident::Identifier;
 use crate::ident::ekf::Ekf;
 use crate::ident::rls::Rls;
+use crate::sample::Sample;
 use crate::sensors::{SensorNoise, measure};
 
 /// Where a sensor figure in use came from.
@@ -46,9 +53,9 @@ pub struct SensorFigures {
 }
 
 impl AxisPipeline {
-    /// Reads the figures not stated once the first contiguous run of samples is long
-    /// enough, and starts the identifiers again on it with them.
-    pub(super) fn read_sensors_when_due(&mut self) {
+    /// Reads the figures not stated once the identifiers have seen enough samples since
+    /// they (re)started, and starts them again on those samples with them.
+    pub(super) fn read_sensors_when_due(&mut self, s: &Sample) {
         if !self.read_pending {
             return;
         }
@@ -56,11 +63,14 @@ impl AxisPipeline {
             self.read_pending = false;
             return;
         };
-        if self.recent.len() < n {
+        self.since_start.push(*s);
+        if self.since_start.len() < n {
             return;
         }
         self.read_pending = false;
-        let samples: Vec<_> = self.recent.iter().copied().collect();
+        // Every sample the identifiers saw since they started, bridged gaps included: the
+        // replay is their run again, with the figures read.
+        let samples = std::mem::take(&mut self.since_start);
         let read = measure(&samples);
         self.read = Some(read);
         if let (Some(start), Some(_)) = (&self.ekf_start, &self.ekf) {

@@ -1,5 +1,5 @@
 //! The sensor figures read off a recording, for a user who does not state them
-//! (`docs/model.md` §1.4): the accelerometer's white-noise floor and the linear scale's
+//! (`docs/model.md` §1.5): the accelerometer's white-noise floor and the linear scale's
 //! quantisation step.
 //!
 //! - *Accelerometer*: the fourth difference of the readings, `Δ⁴a[k]`, is a high-pass
@@ -32,6 +32,11 @@ pub struct Measured {
     pub scale_quantised: bool,
 }
 
+/// The smallest accelerometer noise read [m/s²]: below it a recording is smoother than
+/// a sensor (interpolated, or written by a model), and a filter would take it for exact.
+pub const ACC_NOISE_FLOOR_M_S2: f64 = 1e-4;
+/// The smallest scale step read [m], for the same reason.
+pub const SCALE_STEP_FLOOR_M: f64 = 1e-9;
 /// Fewest samples the figures are read from.
 const MIN_SAMPLES: usize = 200;
 /// Share of the non-zero increments that must be whole multiples of the step.
@@ -59,8 +64,8 @@ pub fn measure(samples: &[Sample]) -> Measured {
         None => (white_floor(&u).map(|s| s * 12f64.sqrt()), false),
     };
     Measured {
-        acc_noise_m_s2,
-        scale_resolution_m,
+        acc_noise_m_s2: acc_noise_m_s2.map(|a| a.max(ACC_NOISE_FLOOR_M_S2)),
+        scale_resolution_m: scale_resolution_m.map(|q| q.max(SCALE_STEP_FLOOR_M)),
         scale_quantised,
     }
 }
@@ -100,8 +105,18 @@ fn white_floor(x: &[f64]) -> Option<f64> {
     let mid = d4.len() / 2;
     let (_, m, _) = d4.select_nth_unstable_by(mid, f64::total_cmp);
     let s = *m / MAD_D4;
-    // The readings' own rounding is not noise.
-    let rounding = x.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * 1e-13;
+    // The readings' own rounding is not noise (their typical size: one extreme reading
+    // does not make the rest look exact).
+    let mut size: Vec<f64> = x
+        .iter()
+        .map(|v| v.abs())
+        .filter(|v| v.is_finite())
+        .collect();
+    let half = size.len() / 2;
+    let rounding = match size.is_empty() {
+        true => 0.0,
+        false => *size.select_nth_unstable_by(half, f64::total_cmp).1 * 1e-13,
+    };
     (s.is_finite() && s > rounding).then_some(s)
 }
 
@@ -134,7 +149,11 @@ fn lattice_step(u: &[f64]) -> Option<f64> {
                 (r - r.round()).abs() < LATTICE_TOLERANCE
             })
             .count();
-        on as f64 >= LATTICE_SHARE * steps.len() as f64
+        // And the increments are not all one multiple: a ramp written without noise (a
+        // commanded position) has every increment the same, and no step to read.
+        let first = (steps[0] / q).round();
+        let varied = steps.iter().any(|&d| (d / q).round() != first);
+        varied && on as f64 >= LATTICE_SHARE * steps.len() as f64
     })
 }
 
@@ -252,6 +271,30 @@ mod tests {
         assert!(!m.scale_quantised);
         let got = m.scale_resolution_m.unwrap() / 12f64.sqrt();
         assert!((got / sigma - 1.0).abs() < 0.05, "read σ {got}");
+    }
+
+    #[test]
+    fn a_noiseless_ramp_has_no_step_and_nothing_reads_finer_than_a_sensor() {
+        let n = 5000;
+        // A commanded position (every increment the same) and a smooth model output.
+        let u: Vec<f64> = (0..n).map(|k| 0.1 + 1e-5 * k as f64).collect();
+        let ddy: Vec<f64> = (0..n).map(|k| (k as f64 * 1e-3).sin()).collect();
+        let m = measure(&recording(&u, &ddy));
+        // No step and no noise to read: nothing said (the default stands).
+        assert!(!m.scale_quantised);
+        assert_eq!(m.scale_resolution_m, None, "{m:?}");
+        assert_eq!(m.acc_noise_m_s2, Some(ACC_NOISE_FLOOR_M_S2), "{m:?}");
+    }
+
+    #[test]
+    fn one_extreme_reading_does_not_silence_the_floor() {
+        let n = 20_000;
+        let w = gaussian(n, 13);
+        let mut ddy: Vec<f64> = w.iter().map(|x| 0.1 * x).collect();
+        ddy[500] = 1e300;
+        let m = measure(&recording(&vec![0.4; n], &ddy));
+        let got = m.acc_noise_m_s2.unwrap();
+        assert!((got / 0.1 - 1.0).abs() < 0.05, "read {got}");
     }
 
     #[test]

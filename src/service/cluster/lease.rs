@@ -19,7 +19,10 @@
 //!   itself included), [`STAGGER`] later per axis beyond it; as many per tick as the scan
 //!   reaches, so that a dead worker's axes are taken over within about [`TTL`] plus a
 //!   tick however many there are (with one per tick, a survivor took 5 axes in 10.7 s).
-//!   Nothing is taken away from a worker that has more (no rebalancing).
+//!   Nothing is taken away from a worker that has more (no rebalancing). A read or a
+//!   renewal that fails starts those clocks again: a lease is taken only once it has been
+//!   seen unrenewed for [`TTL`] while the bucket answered (after a 10 s election, one worker
+//!   had taken all six axes of the other, alive, at once).
 //! - A lease naming this worker that it does not hold (it restarted with the same name)
 //!   is taken back at once — but never while the task of a lease of this worker that was
 //!   lost on that axis still runs: one process applies an axis from one task at a time
@@ -131,6 +134,17 @@ struct Seen {
     since: Instant,
     /// The worker the entry names (none: free).
     holder: Option<String>,
+}
+
+/// The bucket did not answer: what was seen of the others' leases no longer counts as
+/// watched. Their clocks start again, so that after an outage (a NATS election) a lease
+/// is taken only once it has been seen unrenewed for [`TTL`] with the bucket answering:
+/// a worker alive through the outage renews first, and is not taken for dead.
+fn blind(seen: &mut HashMap<String, Seen>) {
+    let now = Instant::now();
+    for s in seen.values_mut() {
+        s.since = now;
+    }
 }
 
 /// How much longer than [`TTL`] a worker owning `owned` axes waits before taking a lapsed
@@ -262,7 +276,8 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
                     tracing::warn!(axis = %id, worker = %me, "lease lost (taken by another worker): no longer applied here");
                 }
                 Err(e) => {
-                    tracing::warn!(axis = %id, error = %e, "lease not renewed; trying again")
+                    tracing::warn!(axis = %id, error = %e, "lease not renewed; trying again");
+                    blind(&mut seen);
                 }
             }
         }
@@ -291,6 +306,7 @@ pub async fn run(st: Arc<AppState>, cluster: Arc<Cluster>) {
                 Ok(e) => e,
                 Err(e) => {
                     tracing::warn!(axis = %id, error = %e, "cannot read the lease");
+                    blind(&mut seen);
                     // The next tick goes on after it: one key that cannot be read does
                     // not keep the scan from the others.
                     cursor = Some((start + k + 1) % n);
