@@ -266,7 +266,10 @@ class Client:
     ) -> Axis:
         """``POST /v1/axes``. ``initial``: the starting guess, ``{fn_hz or wn_rad_s, xi,
         m1_kg, mu}`` (default: the service's generic guess); ``identifiers``: ``["ekf",
-        "rls"]`` or one of them; ``sensors``: ``{"acc_bandwidth_hz": …}``."""
+        "rls"]`` or one of them; ``sensors``: ``{"acc_bandwidth_hz", "acc_noise_m_s2",
+        "scale_resolution_m", "force_noise_n"}``, any of them (the accelerometer's noise and
+        the scale's step left out are read off the axis's first second of samples; the
+        axis's ``sensors`` says which figure is in use and where it came from)."""
         doc: Dict[str, Any] = {"id": id, "sample_period_s": float(sample_period_s)}
         if initial is not None:
             doc["initial"] = {k: float(v) for k, v in dict(initial).items()}

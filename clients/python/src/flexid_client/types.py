@@ -220,6 +220,9 @@ class Axis:
     identifiers: List[str]
     simulated: bool
     health: List[HealthEntry]
+    #: the sensor figures the identifiers use, each with its ``*_source``: ``stated``,
+    #: ``read`` (off the axis's first second of samples) or ``default``
+    sensors: Dict[str, Any] = field(default_factory=dict)
     raw: Dict[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
     @classmethod
@@ -233,6 +236,7 @@ class Axis:
             identifiers=list(d.get("identifiers", [])),
             simulated=bool(d.get("simulated", False)),
             health=[HealthEntry.from_json(h) for h in d.get("health", [])],
+            sensors=dict(d.get("sensors", {})),
             raw=d,
         )
 
