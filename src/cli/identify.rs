@@ -10,7 +10,8 @@ use flexid::ident::modal::{
 use flexid::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
 use flexid::ident::{Estimate, Identifier, Status};
 use flexid::model::ModalParams;
-use flexid::sensors::{SensorNoise, measure};
+use flexid::pipeline::StatedSensors;
+use flexid::sensors::{Measured, SensorNoise, measure};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::PathBuf;
@@ -82,61 +83,53 @@ pub struct IdentifyArgs {
     json: bool,
 }
 
-/// The sensor figures the identifiers are given, and where each came from.
+/// The sensor figures the identifiers are given (the user's where stated, else those
+/// read off the recording, else the defaults: the rule an axis of the service follows),
+/// and where each came from.
 struct SensorFigures {
-    noise: SensorNoise,
-    acc_source: &'static str,
-    scale_source: &'static str,
-    force_source: &'static str,
+    stated: StatedSensors,
+    read: Measured,
+    bandwidth_hz: Option<f64>,
 }
 
-/// The user's figures where stated, else those read off the recording, else the defaults.
-fn sensor_figures(args: &IdentifyArgs, samples: &[Sample]) -> Result<SensorFigures, BoxError> {
-    let measured = measure(samples);
-    let mut noise = SensorNoise {
-        acc_bandwidth_hz: args.acc_bandwidth_hz,
-        ..SensorNoise::default()
-    };
-    let pick = |stated: Option<f64>, read: Option<f64>, default: f64| match (stated, read) {
-        (Some(v), _) => (v, "stated"),
-        (None, Some(v)) => (v, "read"),
-        (None, None) => (default, "default"),
-    };
-    let (acc, acc_source) = pick(
-        args.acc_noise,
-        measured.acc_noise_m_s2,
-        noise.acc_noise_m_s2,
-    );
-    let (scale, scale_source) = pick(
-        args.scale_resolution,
-        measured.scale_resolution_m,
-        noise.scale_resolution_m,
-    );
-    let (force, force_source) = pick(args.force_noise, None, noise.force_noise_n);
-    noise.acc_noise_m_s2 = acc;
-    noise.scale_resolution_m = scale;
-    noise.force_noise_n = force;
-    noise.validate().map_err(|e| {
-        format!("the sensor figures ({e}): --acc-noise and --scale-resolution must be > 0, --force-noise >= 0")
-    })?;
-    Ok(SensorFigures {
-        noise,
-        acc_source,
-        scale_source,
-        force_source,
-    })
-}
+impl SensorFigures {
+    fn new(args: &IdentifyArgs, samples: &[Sample]) -> Result<Self, BoxError> {
+        let figures = Self {
+            stated: StatedSensors {
+                acc_noise_m_s2: args.acc_noise,
+                scale_resolution_m: args.scale_resolution,
+                force_noise_n: args.force_noise,
+            },
+            read: measure(samples),
+            bandwidth_hz: args.acc_bandwidth_hz,
+        };
+        figures.apply(SensorNoise::default()).validate().map_err(|e| {
+            format!("the sensor figures ({e}): --acc-noise and --scale-resolution must be > 0, --force-noise >= 0")
+        })?;
+        Ok(figures)
+    }
 
-fn sensors_json(s: &SensorFigures) -> Value {
-    json!({
-        "acc_noise_m_s2": s.noise.acc_noise_m_s2,
-        "acc_noise_source": s.acc_source,
-        "scale_resolution_m": s.noise.scale_resolution_m,
-        "scale_resolution_source": s.scale_source,
-        "force_noise_n": s.noise.force_noise_n,
-        "force_noise_source": s.force_source,
-        "acc_bandwidth_hz": s.noise.acc_bandwidth_hz,
-    })
+    /// An identifier's `base` noise figures with these.
+    fn apply(&self, base: SensorNoise) -> SensorNoise {
+        SensorNoise {
+            acc_bandwidth_hz: self.bandwidth_hz,
+            ..self.stated.apply(base, Some(&self.read))
+        }
+    }
+
+    fn json(&self) -> Value {
+        let n = self.apply(SensorNoise::default());
+        let [acc, scale, force] = self.stated.sources(Some(&self.read)).map(|s| s.as_str());
+        json!({
+            "acc_noise_m_s2": n.acc_noise_m_s2,
+            "acc_noise_source": acc,
+            "scale_resolution_m": n.scale_resolution_m,
+            "scale_resolution_source": scale,
+            "force_noise_n": n.force_noise_n,
+            "force_noise_source": force,
+            "acc_bandwidth_hz": n.acc_bandwidth_hz,
+        })
+    }
 }
 
 /// Where the initial guess came from.
@@ -300,28 +293,22 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
             return Err("--acc-bandwidth-hz is taken by --method ekf and rls; modal analysis does not model the accelerometer's lag (leave it out, or use ekf or rls)".into());
         }
         let initial = initial_guess(args, &samples, period)?;
-        let figures = sensor_figures(args, &samples)?;
+        let figures = SensorFigures::new(args, &samples)?;
         let mut second_mode_hz = None;
         let mut consistency = None;
         let mut sensors = None;
         let estimate = match args.method {
             Method::Ekf => {
                 let mut cfg = EkfConfig::new(initial.params);
-                cfg.noise = SensorNoise {
-                    unmodelled_force_n: cfg.noise.unmodelled_force_n,
-                    ..figures.noise
-                };
+                cfg.noise = figures.apply(cfg.noise);
                 cfg.current_loop_time_constant_s = args.current_loop_s;
-                sensors = Some(sensors_json(&figures));
+                sensors = Some(figures.json());
                 run(&mut Ekf::new(cfg), &samples, trace.as_mut())?
             }
             Method::Rls => {
                 let mut cfg = RlsConfig::new(initial.params);
-                cfg.noise = SensorNoise {
-                    unmodelled_force_n: cfg.noise.unmodelled_force_n,
-                    ..figures.noise
-                };
-                sensors = Some(sensors_json(&figures));
+                cfg.noise = figures.apply(cfg.noise);
+                sensors = Some(figures.json());
                 run(&mut Rls::new(cfg, period), &samples, trace.as_mut())?
             }
             Method::Modal => {

@@ -2,6 +2,7 @@
 //! restart's uncertainty, the retuner's thresholds) and one `validate`.
 
 use super::retune::RetuneConfig;
+use super::sensors::FigureSource;
 use crate::ident::ekf::EkfConfig;
 use crate::ident::rls::RlsConfig;
 use crate::model::{ModalParams, ParamError, PerParam, check_non_negative, check_positive};
@@ -19,6 +20,46 @@ pub struct StatedSensors {
     pub scale_resolution_m: Option<f64>,
     /// The motor force's noise, standard deviation per sample [N].
     pub force_noise_n: Option<f64>,
+}
+
+impl StatedSensors {
+    /// `base` with the sensor figures: each the stated one, else the one `read`, else
+    /// `base`'s own.
+    pub fn apply(&self, base: SensorNoise, read: Option<&Measured>) -> SensorNoise {
+        SensorNoise {
+            acc_noise_m_s2: self
+                .acc_noise_m_s2
+                .or(read.and_then(|m| m.acc_noise_m_s2))
+                .unwrap_or(base.acc_noise_m_s2),
+            scale_resolution_m: self
+                .scale_resolution_m
+                .or(read.and_then(|m| m.scale_resolution_m))
+                .unwrap_or(base.scale_resolution_m),
+            force_noise_n: self.force_noise_n.unwrap_or(base.force_noise_n),
+            ..base
+        }
+    }
+
+    /// Where each figure [`apply`](Self::apply) gives came from: the accelerometer's
+    /// noise, the scale's resolution, the force noise (never read).
+    pub fn sources(&self, read: Option<&Measured>) -> [FigureSource; 3] {
+        let source = |stated: bool, read: bool| match (stated, read) {
+            (true, _) => FigureSource::Stated,
+            (false, true) => FigureSource::Read,
+            (false, false) => FigureSource::Default,
+        };
+        [
+            source(
+                self.acc_noise_m_s2.is_some(),
+                read.is_some_and(|m| m.acc_noise_m_s2.is_some()),
+            ),
+            source(
+                self.scale_resolution_m.is_some(),
+                read.is_some_and(|m| m.scale_resolution_m.is_some()),
+            ),
+            source(self.force_noise_n.is_some(), false),
+        ]
+    }
 }
 
 /// The settings of one axis.
@@ -101,7 +142,7 @@ impl AxisConfig {
     /// The EKF's settings around `initial`, the figures not stated taken from `read`.
     pub fn ekf_config_with(&self, initial: ModalParams, read: Option<&Measured>) -> EkfConfig {
         let mut cfg = EkfConfig::new(initial);
-        cfg.noise = self.sensor_noise(cfg.noise, read);
+        cfg.noise = self.sensors.apply(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
         cfg.current_loop_time_constant_s = self.current_loop_time_constant_s;
         cfg
@@ -115,7 +156,7 @@ impl AxisConfig {
     /// The RLS's settings around `initial`, the figures not stated taken from `read`.
     pub fn rls_config_with(&self, initial: ModalParams, read: Option<&Measured>) -> RlsConfig {
         let mut cfg = RlsConfig::new(initial);
-        cfg.noise = self.sensor_noise(cfg.noise, read);
+        cfg.noise = self.sensors.apply(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
         cfg
     }
@@ -123,26 +164,8 @@ impl AxisConfig {
     /// The observer's gain design with the axis's sensor figures (the stated, else `read`).
     pub fn observer_gain(&self, read: Option<&Measured>) -> GainDesign {
         match &self.retune.gain {
-            GainDesign::Kalman(n) => GainDesign::Kalman(self.sensor_noise(*n, read)),
+            GainDesign::Kalman(n) => GainDesign::Kalman(self.sensors.apply(*n, read)),
             other => other.clone(),
-        }
-    }
-
-    /// `base` with the sensor figures: each the stated one, else the one `read`, else
-    /// `base`'s own.
-    pub fn sensor_noise(&self, base: SensorNoise, read: Option<&Measured>) -> SensorNoise {
-        let s = &self.sensors;
-        SensorNoise {
-            acc_noise_m_s2: s
-                .acc_noise_m_s2
-                .or(read.and_then(|m| m.acc_noise_m_s2))
-                .unwrap_or(base.acc_noise_m_s2),
-            scale_resolution_m: s
-                .scale_resolution_m
-                .or(read.and_then(|m| m.scale_resolution_m))
-                .unwrap_or(base.scale_resolution_m),
-            force_noise_n: s.force_noise_n.unwrap_or(base.force_noise_n),
-            ..base
         }
     }
 

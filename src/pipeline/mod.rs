@@ -12,9 +12,10 @@
 //! Architecture invariant: no IO, no async, no JSON here; the service wraps it. The
 //! pipeline is where the identifiers and the observer meet: neither imports the other.
 //!
-//! Some 540 lines: the per-sample chain and what it decides on (which estimate is acted
+//! Some 630 lines: the per-sample chain and what it decides on (which estimate is acted
 //! on, disagreement, gaps, restarts) share the pipeline's state and are read together;
-//! configuration, validation, health, the retuner and the ring are in their own files.
+//! configuration, validation, health, the retuner, the ring and the reading of the sensor
+//! figures ([`sensors`]) are in their own files.
 
 pub mod config;
 pub mod health;

@@ -75,7 +75,7 @@ impl AxisPipeline {
         self.read = Some(read);
         if let (Some(start), Some(_)) = (&self.ekf_start, &self.ekf) {
             let mut cfg = start.clone();
-            cfg.noise = self.cfg.sensor_noise(cfg.noise, Some(&read));
+            cfg.noise = self.cfg.sensors.apply(cfg.noise, Some(&read));
             let mut ekf = Ekf::new(cfg.clone());
             for s in &samples {
                 ekf.update(s);
@@ -96,28 +96,13 @@ impl AxisPipeline {
 
     /// The sensor figures the identifiers use now, with their sources.
     pub fn sensor_figures(&self) -> SensorFigures {
-        let stated = &self.cfg.sensors;
         let read = self.read.as_ref();
-        let source = |stated: bool, read: bool| {
-            if stated {
-                FigureSource::Stated
-            } else if read {
-                FigureSource::Read
-            } else {
-                FigureSource::Default
-            }
-        };
+        let [acc_noise, scale_resolution, force_noise] = self.cfg.sensors.sources(read);
         SensorFigures {
             noise: self.cfg.ekf_config_with(self.cfg.initial, read).noise,
-            acc_noise: source(
-                stated.acc_noise_m_s2.is_some(),
-                read.is_some_and(|m| m.acc_noise_m_s2.is_some()),
-            ),
-            scale_resolution: source(
-                stated.scale_resolution_m.is_some(),
-                read.is_some_and(|m| m.scale_resolution_m.is_some()),
-            ),
-            force_noise: source(stated.force_noise_n.is_some(), false),
+            acc_noise,
+            scale_resolution,
+            force_noise,
         }
     }
 }
