@@ -466,7 +466,7 @@ components:
             acc_bandwidth_hz: {type: number, exclusiveMinimum: 0, description: "the accelerometer's first-order bandwidth [Hz]; the EKF and the RLS pass the scale and the force through the same lag"}
             acc_noise_m_s2: {type: number, exclusiveMinimum: 0, description: "the accelerometer's noise, standard deviation per sample [m/s²]; left out, read off the axis's first second of samples (docs/model.md §1.5)"}
             scale_resolution_m: {type: number, exclusiveMinimum: 0, description: "the linear scale's resolution [m]; left out, read off the first second of samples"}
-            force_noise_n: {type: number, minimum: 0, description: "the motor force's noise, standard deviation per sample [N]; left out, 1 N (never read off the samples)"}
+            force_noise_n: {type: number, minimum: 0, description: "the motor force's noise, standard deviation per sample [N]; left out, read off the first second of samples (an upper bound: docs/model.md §1.5), 1 N until then"}
         drive:
           type: object
           description: what the EKF should know of the drive
@@ -534,7 +534,7 @@ components:
         axis), `read` (off the first second of samples its identifiers saw, after which
         they start again on those samples with them, and before which nothing is retuned;
         docs/model.md §1.5) or `default` (not stated, and not read: not yet, or nothing to
-        read off the samples; the force noise is never read). A restarted process reads
+        read off the samples). A restarted process reads
         them again.
       required: [acc_noise_m_s2, acc_noise_source, scale_resolution_m, scale_resolution_source, force_noise_n, force_noise_source, acc_bandwidth_hz]
       additionalProperties: false

@@ -948,7 +948,11 @@ fn identify_reads_unstated_sensor_figures_off_the_recording() {
         assert!((acc / 0.15 - 1.0).abs() < 0.05, "{method}: {s}");
         assert!((q / 2e-7 - 1.0).abs() < 1e-3, "{method}: {s}");
         assert_eq!(s["acc_noise_source"], "read");
-        assert_eq!(s["force_noise_source"], "default");
+        // The simulator's 1 N, read high by the current loop's response to the PRBS's
+        // edges (an upper bound, `docs/model.md` §1.5).
+        let force = s["force_noise_n"].as_f64().unwrap();
+        assert_eq!(s["force_noise_source"], "read");
+        assert!((1.0..1.3).contains(&force), "{method}: {s}");
         let status = doc["status"].as_str().unwrap();
         let trusted = status == "converged" || status == "converging";
         for (key, t) in truth {

@@ -581,3 +581,56 @@ fn a_wrong_model_held_as_disturbed_is_reset_and_learnt_again() {
         );
     }
 }
+
+/// The force's noise is in the regressor of `1/M1` (`docs/model.md` §7.7): 10 N of it
+/// under `parked_prbs`'s PRBS made `M1` 2 % high at 3.7σ, `converged`. Over seeds, 5 s
+/// from 30 % off, 10 N of force noise: told as 0 (no correction: the old filter), the
+/// median `M1` error is over 1.3 %; stated, `M1` is within 1 % and its ±2σ; read off the
+/// recording (an upper bound, half corrected), within its ±2σ.
+#[test]
+fn a_noisy_force_does_not_make_the_slide_mass_confidently_wrong_over_seeds() {
+    let ends: Vec<[(f64, f64); 3]> = (0..seeds())
+        .map(|seed| {
+            let mut s = builtin::draw("parked_prbs", seed).unwrap();
+            s.duration_s = 5.0;
+            s.sensors.force_noise_n = 10.0;
+            let records = run(&s);
+            let samples: Vec<Sample> = records.iter().map(|r| r.sample).collect();
+            let read = flexid::sensors::measure(&samples).force_noise_n.unwrap();
+            let last = records.last().unwrap();
+            [(0.0, false), (10.0, false), (read, true)].map(|(noise, is_read)| {
+                let mut cfg = EkfConfig::new(off_by_30_percent(&records[0]));
+                cfg.noise.force_noise_n = noise;
+                cfg.force_noise_read = is_read;
+                let e = feed(&mut Ekf::new(cfg), &records);
+                let err = e.params.m1() / last.truth.m1_kg - 1.0;
+                (err, (e.params.m1() - last.truth.m1_kg) / e.std.m1_kg)
+            })
+        })
+        .collect();
+    for (seed, e) in ends.iter().enumerate() {
+        println!(
+            "seed {seed}: M1 error / z told 0 {:+.2} % / {:+.1}, stated {:+.2} % / {:+.1}, read {:+.2} % / {:+.1}",
+            100.0 * e[0].0,
+            e[0].1,
+            100.0 * e[1].0,
+            e[1].1,
+            100.0 * e[2].0,
+            e[2].1
+        );
+    }
+    let uncorrected = median(ends.iter().map(|e| e[0].0).collect());
+    assert!(
+        uncorrected > 0.013,
+        "median M1 error uncorrected {uncorrected}"
+    );
+    for (seed, e) in ends.iter().enumerate() {
+        assert!(
+            e[1].0.abs() < 0.01,
+            "seed {seed} stated: M1 error {}",
+            e[1].0
+        );
+        assert!(e[1].1.abs() <= 2.0, "seed {seed} stated: z {}", e[1].1);
+        assert!(e[2].1.abs() <= 2.0, "seed {seed} read: z {}", e[2].1);
+    }
+}

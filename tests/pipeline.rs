@@ -314,8 +314,8 @@ fn unlike_the_defaults(duration: f64) -> Vec<Sample> {
     Simulator::new(&s).unwrap().map(|r| r.sample).collect()
 }
 
-/// Not stated, the accelerometer's noise and the scale's step are read off the first
-/// second (`docs/model.md` §1.5), and the identifiers start again on it with them: from
+/// Not stated, the accelerometer's noise, the scale's step and the force's noise are read
+/// off the first second (`docs/model.md` §1.5), and the identifiers start again on it with them: from
 /// then on they are, bit for bit, what they are on an axis given those figures.
 #[test]
 fn unstated_sensor_figures_are_read_off_the_first_second_and_the_identifiers_start_again() {
@@ -334,8 +334,10 @@ fn unstated_sensor_figures_are_read_off_the_first_second_and_the_identifiers_sta
             f.scale_resolution.as_str(),
             f.force_noise.as_str()
         ),
-        ("read", "read", "default")
+        ("read", "read", "read")
     );
+    let force = f.noise.force_noise_n;
+    assert!((1.0..1.3).contains(&force), "read {force} N, truth 1");
     let acc = f.noise.acc_noise_m_s2;
     let q = f.noise.scale_resolution_m;
     assert!(
@@ -344,6 +346,8 @@ fn unstated_sensor_figures_are_read_off_the_first_second_and_the_identifiers_sta
     );
     assert!((q / 2e-7 - 1.0).abs() < 1e-3, "read {q} m, truth 2e-7");
 
+    // Given those two (the force's noise still read off the first second: a figure read
+    // is an upper bound, which the EKF takes as one, §7.7).
     let mut cfg = AxisConfig::new(1e-4, p);
     cfg.sensors.acc_noise_m_s2 = Some(acc);
     cfg.sensors.scale_resolution_m = Some(q);

@@ -209,6 +209,7 @@ fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
         };
         s.sensors.acc_noise_m_s2 = 0.02 * 50f64.powf(r(0));
         s.sensors.scale_resolution_m = 1e-9 * 1000f64.powf(r(1));
+        s.sensors.force_noise_n = 0.3 * (20f64 / 0.3).powf(r(2));
     }
     let records: Vec<Record> = Simulator::new(&s).expect("a valid draw").collect();
     let t0 = records[0].truth;
@@ -225,6 +226,10 @@ fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
             }
             if let Some(a) = m.acc_noise_m_s2 {
                 ekf_cfg.noise.acc_noise_m_s2 = a;
+            }
+            if let Some(n) = m.force_noise_n {
+                ekf_cfg.noise.force_noise_n = n;
+                ekf_cfg.force_noise_read = true;
             }
         }
         Sensors::Defaults | Sensors::DrawnDefaults => {}

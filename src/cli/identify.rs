@@ -74,8 +74,9 @@ pub struct IdentifyArgs {
     /// its increments are whole multiples of).
     #[arg(long, value_name = "M")]
     scale_resolution: Option<f64>,
-    /// The motor force's noise, standard deviation per sample [N] (default 1; not read
-    /// off the recording: the excitation cannot be told from it).
+    /// The motor force's noise, standard deviation per sample [N]. Left out, it is read
+    /// off the recording (the force's roughness the slide's motion does not explain; high
+    /// where the force itself is rough from sample to sample, as at 1 kHz under a PRBS).
     #[arg(long, value_name = "N")]
     force_noise: Option<f64>,
     /// Print the result as one JSON object (the default output is the same object).
@@ -302,6 +303,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
                 let mut cfg = EkfConfig::new(initial.params);
                 cfg.noise = figures.apply(cfg.noise);
                 cfg.current_loop_time_constant_s = args.current_loop_s;
+                cfg.force_noise_read = figures.stated.force_noise_read(Some(&figures.read));
                 sensors = Some(figures.json());
                 run(&mut Ekf::new(cfg), &samples, trace.as_mut())?
             }

@@ -10,8 +10,7 @@ use crate::observer::GainDesign;
 use crate::sensors::{Measured, SensorNoise};
 
 /// The sensor figures an axis was given; `None`: not stated, so read off its first samples
-/// ([`AxisConfig::read_sensors_after_s`], `docs/model.md` §1.5), the default until then
-/// (and for the force noise, which is not read).
+/// ([`AxisConfig::read_sensors_after_s`], `docs/model.md` §1.5), the default until then.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StatedSensors {
     /// The accelerometer's noise, standard deviation per sample [m/s²].
@@ -35,13 +34,22 @@ impl StatedSensors {
                 .scale_resolution_m
                 .or(read.and_then(|m| m.scale_resolution_m))
                 .unwrap_or(base.scale_resolution_m),
-            force_noise_n: self.force_noise_n.unwrap_or(base.force_noise_n),
+            force_noise_n: self
+                .force_noise_n
+                .or(read.and_then(|m| m.force_noise_n))
+                .unwrap_or(base.force_noise_n),
             ..base
         }
     }
 
+    /// Whether the force noise [`apply`](Self::apply) gives was read (an upper bound,
+    /// `EkfConfig::force_noise_read`).
+    pub fn force_noise_read(&self, read: Option<&Measured>) -> bool {
+        self.force_noise_n.is_none() && read.is_some_and(|m| m.force_noise_n.is_some())
+    }
+
     /// Where each figure [`apply`](Self::apply) gives came from: the accelerometer's
-    /// noise, the scale's resolution, the force noise (never read).
+    /// noise, the scale's resolution, the force noise.
     pub fn sources(&self, read: Option<&Measured>) -> [FigureSource; 3] {
         let source = |stated: bool, read: bool| match (stated, read) {
             (true, _) => FigureSource::Stated,
@@ -57,7 +65,10 @@ impl StatedSensors {
                 self.scale_resolution_m.is_some(),
                 read.is_some_and(|m| m.scale_resolution_m.is_some()),
             ),
-            source(self.force_noise_n.is_some(), false),
+            source(
+                self.force_noise_n.is_some(),
+                read.is_some_and(|m| m.force_noise_n.is_some()),
+            ),
         ]
     }
 }
@@ -145,6 +156,7 @@ impl AxisConfig {
         cfg.noise = self.sensors.apply(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
         cfg.current_loop_time_constant_s = self.current_loop_time_constant_s;
+        cfg.force_noise_read = self.sensors.force_noise_read(read);
         cfg
     }
 
@@ -171,8 +183,10 @@ impl AxisConfig {
 
     /// How many samples the figures not stated are read off; `None`: none to read.
     pub fn read_sensors_after(&self) -> Option<usize> {
-        let unstated =
-            self.sensors.acc_noise_m_s2.is_none() || self.sensors.scale_resolution_m.is_none();
+        let s = &self.sensors;
+        let unstated = s.acc_noise_m_s2.is_none()
+            || s.scale_resolution_m.is_none()
+            || s.force_noise_n.is_none();
         (unstated && self.read_sensors_after_s > 0.0).then(|| {
             ((self.read_sensors_after_s / self.sample_period_s).ceil() as usize)
                 .clamp(READ_SENSORS_MIN_SAMPLES, READ_SENSORS_MAX_SAMPLES)

@@ -48,7 +48,7 @@ pub struct SensorFigures {
     pub acc_noise: FigureSource,
     /// Where the scale's resolution came from.
     pub scale_resolution: FigureSource,
-    /// Where the force noise came from (never read).
+    /// Where the force noise came from.
     pub force_noise: FigureSource,
 }
 
@@ -76,6 +76,7 @@ impl AxisPipeline {
         if let (Some(start), Some(_)) = (&self.ekf_start, &self.ekf) {
             let mut cfg = start.clone();
             cfg.noise = self.cfg.sensors.apply(cfg.noise, Some(&read));
+            cfg.force_noise_read = self.cfg.sensors.force_noise_read(Some(&read));
             let mut ekf = Ekf::new(cfg.clone());
             for s in &samples {
                 ekf.update(s);

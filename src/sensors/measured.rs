@@ -16,6 +16,13 @@
 //!   2, 3 or 4) of which nearly every non-zero increment is a whole multiple. A scale whose increments have no such lattice
 //!   (interpolated, noisy, or re-sampled) gets the white-noise equivalent `√12 σ` of the
 //!   fourth difference of its readings instead.
+//! - *Motor force*: the fourth difference of the force, less what the slide's motion
+//!   explains of it (a least-squares fit on seven neighbouring sixth differences of the
+//!   scale, per window, where that leaves less than the difference itself; the quieter
+//!   windows standing as above), read by its median as the accelerometer's. At 10 kHz a drive's force is smooth between samples and the figure
+//!   is the sensor's (1.21 N for 1 N under a 50 N PRBS). Where the force itself is rough
+//!   from sample to sample and the scale too coarse to show it (a 1 kHz drive under a
+//!   one-sample PRBS, a 50 nm scale: 6.6 N for 1 N), it reads high: an upper bound.
 
 use crate::sample::Sample;
 
@@ -30,6 +37,9 @@ pub struct Measured {
     pub scale_resolution_m: Option<f64>,
     /// Whether the scale's increments lie on a lattice (a quantised scale).
     pub scale_quantised: bool,
+    /// The motor force's noise, standard deviation per sample [N] (high where the force
+    /// is rough from sample to sample: module doc).
+    pub force_noise_n: Option<f64>,
 }
 
 /// The smallest accelerometer noise read [m/s²]: below it a recording is smoother than
@@ -37,6 +47,8 @@ pub struct Measured {
 pub const ACC_NOISE_FLOOR_M_S2: f64 = 1e-4;
 /// The smallest scale step read [m], for the same reason.
 pub const SCALE_STEP_FLOOR_M: f64 = 1e-9;
+/// The smallest force noise read [N].
+pub const FORCE_NOISE_FLOOR_N: f64 = 1e-3;
 /// Fewest samples the figures are read from.
 const MIN_SAMPLES: usize = 200;
 /// Share of the non-zero increments that must be whole multiples of the step.
@@ -63,11 +75,105 @@ pub fn measure(samples: &[Sample]) -> Measured {
         Some(q) => (Some(q), true),
         None => (white_floor(&u).map(|s| s * 12f64.sqrt()), false),
     };
+    let f: Vec<f64> = samples.iter().map(|s| s.f).collect();
     Measured {
         acc_noise_m_s2: acc_noise_m_s2.map(|a| a.max(ACC_NOISE_FLOOR_M_S2)),
         scale_resolution_m: scale_resolution_m.map(|q| q.max(SCALE_STEP_FLOOR_M)),
         scale_quantised,
+        force_noise_n: force_floor(&f, &u).map(|n| n.max(FORCE_NOISE_FLOOR_N)),
     }
+}
+
+/// Neighbouring sixth differences of the scale the force's fourth difference is fitted on.
+const FORCE_LAGS: usize = 7;
+
+/// The force's white floor less what the slide's motion explains of it: per window, the
+/// median `|r| / (0.6745 √70)` of `r = Δ⁴f - X b`, `X` the scale's sixth differences at
+/// the same centre and three samples either side, `b` by least squares; the quieter
+/// windows as [`quiet_floor`].
+fn force_floor(f: &[f64], u: &[f64]) -> Option<f64> {
+    let n = f.len().min(u.len());
+    if n < MIN_SAMPLES + 16 {
+        return None;
+    }
+    // y[k]: centred at k + 2; x[k]: centred at k + 3, so x[k - 1] is y[k]'s centre.
+    let y: Vec<f64> = f[..n]
+        .windows(5)
+        .map(|w| w[4] - 4.0 * w[3] + 6.0 * w[2] - 4.0 * w[1] + w[0])
+        .collect();
+    let x: Vec<f64> = u[..n]
+        .windows(7)
+        .map(|w| w[6] - 6.0 * w[5] + 15.0 * w[4] - 20.0 * w[3] + 15.0 * w[2] - 6.0 * w[1] + w[0])
+        .collect();
+    // y[k] with x[k - 4 ..= k + 2]: k from 4 while k + 2 < x.len().
+    let ks: Vec<usize> = (4..x.len().saturating_sub(2)).collect();
+    if ks.iter().any(|&k| !y[k].is_finite()) {
+        // A reading that is not a number says nothing of the noise; the fit needs all.
+        return white_floor(f);
+    }
+    let window = WINDOW.min(ks.len() / 4).max(MIN_SAMPLES);
+    let mut floors: Vec<f64> = ks
+        .chunks_exact(window)
+        .filter_map(|chunk| fitted_floor(chunk, &y, &x))
+        .collect();
+    if floors.is_empty() {
+        return white_floor(f);
+    }
+    floors.sort_by(f64::total_cmp);
+    let quiet = floors[((floors.len() - 1) as f64 * QUIET_SHARE) as usize];
+    let near = floors.partition_point(|&v| v <= QUIET_SPREAD * quiet);
+    let s = floors[(near - 1) / 2];
+    // The readings' own rounding is not noise.
+    let mut size: Vec<f64> = f[..n]
+        .iter()
+        .map(|v| v.abs())
+        .filter(|v| v.is_finite())
+        .collect();
+    let half = size.len() / 2;
+    let rounding = *size.select_nth_unstable_by(half, f64::total_cmp).1 * 1e-13;
+    (s.is_finite() && s > rounding).then_some(s)
+}
+
+/// One window's floor of [`force_floor`].
+fn fitted_floor(ks: &[usize], y: &[f64], x: &[f64]) -> Option<f64> {
+    use nalgebra::{SMatrix, SVector};
+    let row = |k: usize| -> SVector<f64, FORCE_LAGS> { SVector::from_fn(|j, _| x[k + j - 4]) };
+    // Columns scaled to unit size: a scale's sixth differences are some 1e-8 m.
+    let mut scale = SVector::<f64, FORCE_LAGS>::zeros();
+    for &k in ks {
+        scale += row(k).map(|v| v * v);
+    }
+    let scale = scale.map(|v| {
+        let r = (v / ks.len() as f64).sqrt();
+        if r > 0.0 && r.is_finite() {
+            1.0 / r
+        } else {
+            0.0
+        }
+    });
+    let mut ata = SMatrix::<f64, FORCE_LAGS, FORCE_LAGS>::identity() * 1e-9;
+    let mut aty = SVector::<f64, FORCE_LAGS>::zeros();
+    for &k in ks {
+        let r = row(k).component_mul(&scale);
+        ata += r * r.transpose();
+        aty += r * y[k];
+    }
+    let b = nalgebra::Cholesky::new(ata)
+        .map(|c| c.solve(&aty))
+        .filter(|b| b.iter().all(|v| v.is_finite()))
+        .unwrap_or_else(SVector::zeros);
+    let mut r: Vec<f64> = ks
+        .iter()
+        .map(|&k| (y[k] - row(k).component_mul(&scale).dot(&b)).abs())
+        .collect();
+    let mid = r.len() / 2;
+    let fitted = *r.select_nth_unstable_by(mid, f64::total_cmp).1 / MAD_D4;
+    // A fit to a few steps of the force adds the scale's noise everywhere: the plain
+    // floor where it is lower.
+    let mut plain: Vec<f64> = ks.iter().map(|&k| y[k].abs()).collect();
+    let plain = *plain.select_nth_unstable_by(mid, f64::total_cmp).1 / MAD_D4;
+    let m = fitted.min(plain);
+    m.is_finite().then_some(m)
 }
 
 /// The white floor of the quieter windows: the [`QUIET_SHARE`] quantile of
@@ -295,6 +401,64 @@ mod tests {
         let m = measure(&recording(&vec![0.4; n], &ddy));
         let got = m.acc_noise_m_s2.unwrap();
         assert!((got / 0.1 - 1.0).abs() < 0.05, "read {got}");
+    }
+
+    /// A force of ±50 N bits of `bit` samples through a first-order lag of `tau` samples,
+    /// white noise `sigma` on its readings; the slide a free 50 kg mass read by a scale of
+    /// step `q` (0: exact).
+    fn drive(n: usize, bit: usize, tau: f64, sigma: f64, q: f64, dt: f64) -> Vec<Sample> {
+        let w = gaussian(n, 17);
+        let bits = noise(n / bit + 1, 23);
+        let (mut f, mut v, mut x) = (0.0, 0.0, 0.4);
+        (0..n)
+            .map(|k| {
+                let cmd = if bits[k / bit] > 0.0 { 50.0 } else { -50.0 };
+                f += (cmd - f) * (1.0 - (-1.0 / tau).exp());
+                v += f / 50.0 * dt;
+                x += v * dt;
+                Sample {
+                    t: k as f64 * dt,
+                    u: if q > 0.0 { (x / q).round() * q } else { x },
+                    f: f + sigma * w[k],
+                    ddy: Some(0.0),
+                    y: None,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_smooth_force_s_noise_is_read_high_by_a_quarter_at_most() {
+        // 10 kHz, 1 ms bits, a 0.2 ms current loop, a 5 nm scale: the loop's response to
+        // each bit's edge shows in the fourth difference for a few samples (a sixth of
+        // them), and the median reads 23 % high at 1 N, 3.9 % at 10 N.
+        for (sigma, within) in [(1.0, 0.25), (10.0, 0.05)] {
+            let m = measure(&drive(50_000, 10, 2.0, sigma, 5e-9, 1e-4));
+            let got = m.force_noise_n.unwrap();
+            assert!(
+                got >= sigma && got <= (1.0 + within) * sigma,
+                "σ {sigma}: read {got}"
+            );
+        }
+        // No noise at all: little is read (the bits' edges are not noise).
+        let got = measure(&drive(50_000, 10, 2.0, 0.0, 5e-9, 1e-4))
+            .force_noise_n
+            .unwrap();
+        assert!(got < 0.2, "read {got}");
+    }
+
+    #[test]
+    fn a_rough_force_the_slide_follows_is_mostly_not_read_as_noise() {
+        // 1 kHz, a new bit every sample, no current loop to speak of, a 1 nm scale: the
+        // force's fourth difference is some 100 N, the slide's motion explains it.
+        let rec = drive(20_000, 1, 0.05, 1.0, 1e-9, 1e-3);
+        let got = measure(&rec).force_noise_n.unwrap();
+        let f: Vec<f64> = rec.iter().map(|s| s.f).collect();
+        let plain = white_floor(&f).unwrap();
+        assert!(plain > 20.0, "plain floor {plain}");
+        assert!(got < 3.0, "read {got}");
+        // Read high, never low: a bound.
+        assert!(got >= 0.9, "read {got}");
     }
 
     #[test]

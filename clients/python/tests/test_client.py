@@ -32,10 +32,11 @@ def test_ndarray_is_applied_and_the_ekf_moves_to_the_truth(client, recording):
     p = client.parameters("nd")
     assert isinstance(p, Parameters)
     # Not stated, the accelerometer's noise is read off the first second (the simulator's
-    # is 0.1 m/s²); the force noise is never read.
+    # is 0.1 m/s²), and the force's (1 N; an upper bound, read high by the drive's
+    # response to the PRBS's edges).
     s = client.axis("nd").sensors
     assert s["acc_noise_source"] == "read" and abs(s["acc_noise_m_s2"] / 0.1 - 1) < 0.05, s
-    assert s["force_noise_source"] == "default", s
+    assert s["force_noise_source"] == "read" and 1.0 <= s["force_noise_n"] < 1.3, s
     # Packed f64 on the wire: the last time stamp comes back bit for bit.
     assert p.samples == len(arr) and p.t == arr[-1, 0] and p.u_m == arr[-1, 1]
     assert p.truth is None  # posted samples have no truth on the service's side

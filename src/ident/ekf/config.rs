@@ -32,6 +32,11 @@ pub struct EkfConfig {
     /// two samples is then the first-order response to a held command through both
     /// samples; otherwise it is interpolated linearly (first-order hold).
     pub current_loop_time_constant_s: Option<f64>,
+    /// The force noise in `noise` was read off the recording (`sensors::measure`), not
+    /// stated: an upper bound (the force's own roughness at a slow sample rate counts), so
+    /// the slide mass's correction for it (`eiv.rs`) is half of what the figure gives,
+    /// give or take the other half.
+    pub force_noise_read: bool,
     /// Bandwidth of the slide-disturbance estimate [Hz] (absent: none). Friction and force
     /// offsets are not in the model; below this frequency they are estimated from the force
     /// balance `d = F - M1 u'' - M2 y''` (each signal through the same low-pass, `u''` from
@@ -138,6 +143,7 @@ impl EkfConfig {
             nis_limit: 20.0,
             excitation_threshold: 2.0,
             current_loop_time_constant_s: None,
+            force_noise_read: false,
             disturbance_bandwidth_hz: Some(2.0),
             coulomb_smoothing_m_s: 1e-3,
             friction_memory_s: 5.0,

@@ -26,14 +26,16 @@
 //! accelerometer's lag and a band limit are in `inputs.rs`, the corrections (scale,
 //! accelerometer, Joseph form) in `correct.rs`, the prediction in `predict.rs`, the structured covariance product in
 //! `covariance.rs`, the innovation monitor (`disturbed`, the TCP force) in `monitor.rs`,
-//! the settings in `config.rs`, the slide disturbance in `disturbance.rs`, what it reports
-//! (σ, status) in `report.rs`.
+//! the settings in `config.rs`, the slide disturbance in `disturbance.rs`, the slide
+//! mass's correction for the force's noise in `eiv.rs`, what it reports (σ, status) in
+//! `report.rs`.
 #![allow(non_snake_case)]
 
 mod config;
 mod correct;
 mod covariance;
 mod disturbance;
+mod eiv;
 mod inputs;
 mod monitor;
 mod predict;
@@ -42,6 +44,7 @@ mod report;
 pub use config::{EkfConfig, EkfPolicy};
 use covariance::{PD_CHECK_EVERY, all_finite, positive_definite};
 use disturbance::Disturbance;
+use eiv::ForceMoments;
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LagMatch};
@@ -155,6 +158,9 @@ pub struct Ekf {
     /// dropped samples the TCP's motion is integrated from an interpolated acceleration, so
     /// an inconsistent accelerometer just after a gap is no sign of a TCP force.
     since_gap_s: f64,
+    /// The force regressor's moments over the samples the masses learnt from: the
+    /// correction of `M1` for the force's noise (`eiv.rs`).
+    force_moments: ForceMoments,
 }
 
 fn sq(v: f64) -> f64 {
@@ -229,6 +235,7 @@ impl Ekf {
             tcp_calm_s: 0.0,
             ratio_var: 0.0,
             since_gap_s: 0.0,
+            force_moments: ForceMoments::default(),
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);

@@ -88,6 +88,9 @@ impl Ekf {
         let (d, v) = (x[U] - x[Y], x[DU] - x[DY]);
         let spring = wn * wn * d + 2.0 * xi * wn * v;
         let f_mid = 0.5 * (f0 + f1);
+        if held == Held::None {
+            self.force_moments.step(f_mid, dt);
+        }
         // Its only row besides the velocities' (`covariance::Transition`), times the period.
         let mut f = [0.0; 8];
         f[U] = -mu * wn * wn * dt;

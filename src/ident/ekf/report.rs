@@ -34,7 +34,25 @@ impl Ekf {
             [0.0; 4]
         };
         let lag = self.tracking.allowance(self.trend.rate(), self.memory_s());
-        std::array::from_fn(|i| self.Pe[(4 + i, 4 + i)].sqrt().max(ratio[i]).hypot(lag[i]))
+        let mut rel: [f64; 4] =
+            std::array::from_fn(|i| self.Pe[(4 + i, 4 + i)].sqrt().max(ratio[i]).hypot(lag[i]));
+        rel[2] = rel[2].hypot(self.m1_correction().1);
+        rel
+    }
+
+    /// The correction of `M1` for the force's noise and the relative σ it adds (`eiv.rs`):
+    /// the regressor's noise variance is half the force's per sample (the mean of two
+    /// samples), or what the band limit lets through of it.
+    pub(super) fn m1_correction(&self) -> (f64, f64) {
+        let share = if self.band.is_some() {
+            self.band_var
+        } else {
+            0.5
+        };
+        self.force_moments.correction(
+            sq(self.cfg.noise.force_noise_n) * share,
+            self.cfg.force_noise_read,
+        )
     }
 
     /// Whether every relative σ is within `factor` times its `converged` threshold and the
@@ -49,6 +67,7 @@ impl Ekf {
     /// The estimate: parameters, their σ (`Pe` and the tracking lag) and the status.
     pub(super) fn report(&self) -> Estimate {
         let (wn, xi, m1, mu) = self.params();
+        let m1 = m1 * (1.0 - self.m1_correction().0);
         let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
         let rel = self.rel_std();
         let excitation = self.excitation_power.sqrt() / self.acc_noise_in_band();

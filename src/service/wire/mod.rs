@@ -321,8 +321,7 @@ pub struct AxisSummary {
 }
 
 /// The sensor figures of an axis in use: each `stated` (with the axis), `read` (off its
-/// first second of samples, `docs/model.md` §1.5) or `default` (not stated, not yet read;
-/// the force noise is never read).
+/// first second of samples, `docs/model.md` §1.5) or `default` (not stated, not yet read).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SensorsDoc {
     /// The accelerometer's noise [m/s²].
