@@ -173,7 +173,7 @@ enum Sensors {
     /// what `flexid identify` does where they are not stated).
     Measured,
     /// Sensors unlike the defaults (accelerometer noise 0.02-1 m/s², scale step 1 nm-1 µm,
-    /// log-uniform per seed), the figures read off the recording.
+    /// force noise 0.3-20 N, log-uniform per seed), the figures read off the recording.
     DrawnMeasured,
     /// The same drawn sensors, the identifiers taking the default figures (what a user who
     /// states nothing got before the figures were read off the recording).
@@ -201,7 +201,7 @@ fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
     s.duration_s = s.duration_s.min(MAX_DURATION_S);
     if matches!(sensors, Sensors::DrawnMeasured | Sensors::DrawnDefaults) {
         // Sensors unlike the defaults: accelerometer noise 0.02-1 m/s², scale step
-        // 1 nm-1 µm, log-uniform, per seed.
+        // 1 nm-1 µm, force noise 0.3-20 N, log-uniform, per seed.
         let r = |k: u64| {
             let z = (seed * 2 + k + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
             let z = (z ^ (z >> 31)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -562,14 +562,16 @@ fn where_trusted_the_sigma_covers_the_truth() {
 }
 
 /// An independent plant's sensors are not flexid's defaults, and a user may state
-/// nothing: accelerometer noise 0.02-1 m/s² and scale steps 1 nm-1 µm drawn per seed,
-/// the figures read off the recording (`sensors::measure`). The EKF's trusted looks keep
-/// ±2σ coverage of at least 90 % (measured over 20 seeds: 96-100 %; with the default
-/// figures instead, `FLEXID_SENSORS=drawn FLEXID_NOISE=default`, it said `disturbed` at
-/// the end of 13 of 20 parked runs and learnt nothing there). The RLS's figures are
-/// printed, not yet asserted: with such sensors its trusted coverage falls to 77 %
-/// (`slow_drive` `xi`) and 89 % (`parked_prbs` `M1`) read off the recording, and to 29 %
-/// (`reversals` `wn`) with the defaults (issue 13).
+/// nothing: accelerometer noise 0.02-1 m/s², scale steps 1 nm-1 µm and force noise
+/// 0.3-20 N drawn per seed, the figures read off the recording (`sensors::measure`). The
+/// EKF's trusted looks keep ±2σ coverage of at least 90 % (measured over 20 seeds:
+/// 94-100 %; before its slide mass was corrected for the force's noise, `M1` 78-82 % on
+/// `parked_prbs`, `traverse`, `dropouts`; with the default figures instead,
+/// `FLEXID_SENSORS=drawn FLEXID_NOISE=default`, it said `disturbed` at the end of 13 of 20
+/// parked runs and learnt nothing there). The RLS's figures are printed, not yet asserted:
+/// with such sensors its trusted coverage falls to 77 % (`slow_drive` `xi`) and 89 %
+/// (`reversals` `wn`) read off the recording, and to 29 % (`reversals` `wn`) with the
+/// defaults (issue 13).
 #[test]
 fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest() {
     let scenarios = [

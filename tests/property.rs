@@ -685,8 +685,9 @@ fn the_pipeline_refuses_or_survives_pathological_batches_and_then_works_on_good_
     let last = records.last().unwrap();
     let err = rel_errors(&axis.ekf().unwrap(), last);
     println!(
-        "pipeline after 40 pathological batches, EKF: {}",
-        fmt_err(err)
+        "pipeline after 40 pathological batches, EKF: {}; sensor figures {:?}",
+        fmt_err(err),
+        axis.sensor_figures()
     );
     for (i, tol) in [0.01, 0.2, 0.02, 0.05].into_iter().enumerate() {
         assert!(

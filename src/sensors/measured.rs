@@ -228,15 +228,33 @@ fn white_floor(x: &[f64]) -> Option<f64> {
 
 /// The scale's step, if its non-zero increments lie on a lattice.
 fn lattice_step(u: &[f64]) -> Option<f64> {
-    // Increments below what the readings' own rounding gives are not moves.
-    let scale = u.iter().fold(0.0_f64, |m, x| m.max(x.abs())).max(1e-3);
-    let eps = scale * 1e-13;
+    // Increments below what the readings' own rounding gives are not moves (their typical
+    // size: a few extreme readings, 1e300, do not make every real move look like rounding).
+    let mut size: Vec<f64> = u
+        .iter()
+        .map(|v| v.abs())
+        .filter(|v| v.is_finite())
+        .collect();
+    if size.is_empty() {
+        return None;
+    }
+    let half = size.len() / 2;
+    let eps = size
+        .select_nth_unstable_by(half, f64::total_cmp)
+        .1
+        .max(1e-3)
+        * 1e-13;
     let steps: Vec<f64> = u
         .windows(2)
         .map(|w| (w[1] - w[0]).abs())
         .filter(|d| d.is_finite() && *d > eps)
         .collect();
-    if steps.len() < MIN_SAMPLES / 2 {
+    // A reading that stays exactly put over most of its samples and moves now and then
+    // is a quantised scale whatever the number of moves (a parked slide whose motion is
+    // about one step: seen with a 0.8 µm step under a PRBS, read as nothing, the default
+    // 5 nm stood and the RLS said `converged` with `M1` 2.4 % low at 76σ).
+    let sitting = steps.len() * 2 < u.len().saturating_sub(1);
+    if steps.is_empty() || u.len() < MIN_SAMPLES || (steps.len() < MIN_SAMPLES / 2 && !sitting) {
         return None;
     }
     // A slide that travels may never move by a single step between two samples; the
@@ -256,9 +274,10 @@ fn lattice_step(u: &[f64]) -> Option<f64> {
             })
             .count();
         // And the increments are not all one multiple: a ramp written without noise (a
-        // commanded position) has every increment the same, and no step to read.
+        // commanded position) has every increment the same, and no step to read; a reading
+        // that sits between its moves is no ramp.
         let first = (steps[0] / q).round();
-        let varied = steps.iter().any(|&d| (d / q).round() != first);
+        let varied = sitting || steps.iter().any(|&d| (d / q).round() != first);
         varied && on as f64 >= LATTICE_SHARE * steps.len() as f64
     })
 }
@@ -368,6 +387,25 @@ mod tests {
     }
 
     #[test]
+    fn a_scale_that_moves_now_and_then_gives_its_step() {
+        let n = 20_000;
+        // A parked slide whose micro-motion is about a step of 0.8 µm: a few dozen moves.
+        let q = 8e-7;
+        let u: Vec<f64> = (0..n)
+            .map(|k| {
+                let x = 0.4 + 0.3 * q + 0.25 * q * (k as f64 * 0.003).sin();
+                (x / q).round() * q
+            })
+            .collect();
+        let moves = u.windows(2).filter(|w| w[1] != w[0]).count();
+        assert!(moves > 2 && moves < MIN_SAMPLES / 2, "{moves} moves");
+        let m = measure(&recording(&u, &vec![0.0; n]));
+        assert!(m.scale_quantised, "{m:?}");
+        let got = m.scale_resolution_m.unwrap();
+        assert!((got / q - 1.0).abs() < 1e-6, "read {got}");
+    }
+
+    #[test]
     fn a_scale_without_steps_gets_the_step_its_noise_is_worth() {
         let n = 20_000;
         let w = gaussian(n, 5);
@@ -390,6 +428,22 @@ mod tests {
         assert!(!m.scale_quantised);
         assert_eq!(m.scale_resolution_m, None, "{m:?}");
         assert_eq!(m.acc_noise_m_s2, Some(ACC_NOISE_FLOOR_M_S2), "{m:?}");
+    }
+
+    #[test]
+    fn a_few_extreme_readings_do_not_make_a_step() {
+        let n = 20_000;
+        let w = gaussian(n, 19);
+        let q = 5e-9;
+        let mut u: Vec<f64> = (0..n)
+            .map(|k| ((0.4 + 3.0 * q * w[k]) / q).round() * q)
+            .collect();
+        for k in [1000, 1001, 7000, 15_000] {
+            u[k] = if k % 2 == 0 { 1e300 } else { -1e300 };
+        }
+        let m = measure(&recording(&u, &vec![0.0; n]));
+        let got = m.scale_resolution_m.unwrap();
+        assert!((got / q - 1.0).abs() < 1e-3, "read {got}");
     }
 
     #[test]

@@ -53,8 +53,15 @@ pub const MAX_BRIDGED_SAMPLES: usize = 20;
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 
 /// The force balance, the flexible mode and the parameters they gave; the long memory;
-/// the flexible mode's moments.
-type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams, Option<Long>, Eiv);
+/// the flexible mode's and the force balance's moments.
+type Snapshot = (
+    RlsCore<5>,
+    RlsCore<3>,
+    ModalParams,
+    Option<Long>,
+    Eiv<3>,
+    Eiv<2>,
+);
 
 /// The flexible mode's regression with the longer memory, its own trend (its lag) and its
 /// own moments (the correction of its estimate, `eiv.rs`).
@@ -62,7 +69,7 @@ type Snapshot = (RlsCore<5>, RlsCore<3>, ModalParams, Option<Long>, Eiv);
 struct Long {
     mode: RlsCore<3>,
     trend: Trend,
-    eiv: Eiv,
+    eiv: Eiv<3>,
     memory_s: f64,
 }
 
@@ -82,11 +89,11 @@ impl Long {
 /// One update of a flexible-mode regression and, where it was applied, of its moments.
 fn learn_mode(
     core: &mut RlsCore<3>,
-    eiv: &mut Eiv,
+    eiv: &mut Eiv<3>,
     phi: &SVector<f64, 3>,
     y: f64,
     period: f64,
-    noise: &Noise,
+    noise: &Noise<3>,
 ) {
     let before = core.updates();
     core.update(phi, y);
@@ -117,8 +124,12 @@ pub struct Rls {
     long: Option<Long>,
     /// The flexible mode's moments and their errors-in-variables correction (`eiv.rs`),
     /// and what the sensors' white noise puts into the moments (`Rnn`, `c`).
-    eiv: Eiv,
-    mode_noise: Noise,
+    eiv: Eiv<3>,
+    mode_noise: Noise<3>,
+    /// The force balance's moments and its correction for the noise of `u''` (the scale's)
+    /// and of `y''` (the accelerometer's), and what that noise puts into the moments.
+    force_eiv: Eiv<2>,
+    force_noise: Noise<2>,
     /// Noise floors of the regressors `u''_f`, `y''_f`, and the relative acceleration.
     floor: [f64; 3],
     /// Noise floors of `u'''_f - y'_f` and of `y'''_f`, the flexible mode's other
@@ -229,6 +240,12 @@ impl Rls {
         rnn[(0, 1)] = qq * c(2, 3) + nn * c(0, 1);
         rnn[(1, 0)] = rnn[(0, 1)];
         let cross = SVector::from([-nn * c(2, 0), -nn * c(2, 1), 0.0]);
+        // The force balance's masses, regressors `u''_f` and `y''_f`: the scale's noise in
+        // the first, the accelerometer's in the second; the force's noise is in its output
+        // alone and biases nothing. Corrected on their own block of the moments: the
+        // friction's regressors hardly correlate with the accelerations, and on a parked
+        // slide they are collinear with each other (the smoothed sign is the velocity).
+        let frn = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([qq * c(2, 2), nn * c(0, 0)]));
         Self {
             period: period_s,
             correlation: 1.0 / (lambda_svf * period_s),
@@ -243,6 +260,8 @@ impl Rls {
             long,
             eiv: Eiv::new(cfg.forgetting_time_s),
             mode_noise: (rnn, cross),
+            force_eiv: Eiv::new(cfg.forgetting_time_s),
+            force_noise: (frn, SVector::zeros()),
             floor,
             mode_floor,
             residual_ratio: 1.0,
@@ -279,7 +298,7 @@ impl Rls {
 
     /// Friction and offset from the force balance: `[Fv, Fc, offset]`.
     pub fn friction(&self) -> [f64; 3] {
-        let th = self.force.theta();
+        let th = self.force_corrected(self.force.theta()).0;
         [th[2], th[3], th[4]]
     }
 
@@ -315,7 +334,14 @@ impl Rls {
                 self.disturbed = true;
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
-                    (self.force, self.mode, self.last_valid, self.long, self.eiv) = good;
+                    (
+                        self.force,
+                        self.mode,
+                        self.last_valid,
+                        self.long,
+                        self.eiv,
+                        self.force_eiv,
+                    ) = good;
                     self.tracking.restart_regression();
                     self.last_good = Some(good);
                     self.older_good = None;
@@ -353,12 +379,26 @@ impl Rls {
     /// The flexible mode's estimate `θ` with the errors-in-variables bias taken out by the
     /// moments `eiv` of its regression, and the factor that widens its σ (`eiv.rs`); as it
     /// is below a second mode (the band limit colours the noise).
-    fn corrected(&self, th: SVector<f64, 3>, eiv: &Eiv) -> (SVector<f64, 3>, f64) {
+    fn corrected(&self, th: SVector<f64, 3>, eiv: &Eiv<3>) -> (SVector<f64, 3>, f64) {
         if self.band.is_some() {
             (th, 1.0)
         } else {
             eiv.apply(th)
         }
+    }
+
+    /// The force balance's estimate `θ` with the errors-in-variables bias of the masses
+    /// taken out (`eiv.rs`), and the factor that widens their σ; as it is below a second
+    /// mode.
+    fn force_corrected(&self, th: SVector<f64, 5>) -> (SVector<f64, 5>, f64) {
+        if self.band.is_some() {
+            return (th, 1.0);
+        }
+        let (masses, widen) = self.force_eiv.apply(SVector::from([th[0], th[1]]));
+        let mut out = th;
+        out[0] = masses[0];
+        out[1] = masses[1];
+        (out, widen)
     }
 
     /// The long memory started again from the short one, with nothing learnt before this
@@ -406,6 +446,7 @@ impl Identifier for Rls {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
                 // Below the mode the regressors change: new moments, a new long memory.
                 self.eiv = Eiv::new(self.cfg.forgetting_time_s);
+                self.force_eiv = Eiv::new(self.cfg.forgetting_time_s);
                 self.tracking.restart_regression();
                 self.reseed_long();
                 self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));
@@ -516,6 +557,10 @@ impl Identifier for Rls {
                 friction,
             ]);
             self.force.update(&phi, fl.f.d(0));
+            let updates = self.force.updates();
+            let masses = SVector::from([phi[0], phi[1]]);
+            self.force_eiv
+                .step(&masses, updates, self.period, &self.force_noise);
         }
         if exc[2] >= threshold {
             self.tracking.step(self.period, true);
@@ -536,7 +581,7 @@ impl Identifier for Rls {
         } else if exc.iter().all(|&x| x >= threshold) {
             self.clean_s += self.period;
         }
-        let th_f = self.force.theta();
+        let th_f = self.force_corrected(self.force.theta()).0;
         let th_m = self.corrected(self.mode.theta(), &self.eiv).0;
         if th_m[0] > 0.0 {
             let wn = th_m[0].sqrt();
@@ -576,6 +621,7 @@ impl Identifier for Rls {
                 self.last_valid,
                 self.long,
                 self.eiv,
+                self.force_eiv,
             ));
         }
     }

@@ -62,7 +62,7 @@ impl Rls {
         &self,
         p: &ModalParams,
         force: &RlsCore<5>,
-        (mode, eiv): (&RlsCore<3>, &Eiv),
+        (mode, eiv): (&RlsCore<3>, &Eiv<3>),
         lag: [f64; 4],
     ) -> ParamStd {
         let sf = force.std(self.correlation);
@@ -75,12 +75,27 @@ impl Rls {
         let std_wn = (widen * sm[0] / (2.0 * wn)).hypot((wn - wn_raw) / 3.0);
         let std_xi = (widen * (sq(sm[1] / (2.0 * wn)) + sq(p.xi() * std_wn / wn)).sqrt())
             .hypot((p.xi() - xi_raw) / 3.0);
-        let std_mu = p.mu() * (sq(sf[1] / m2) + sq(sf[0] / m1)).sqrt();
+        // The masses' σ widened by their correction, with a third of the correction itself;
+        // or, where the noise is too much of the regressors for one, with the attenuation it
+        // leaves (a scale step near the slide's motion: `M1` 2.4 % low at 76σ).
+        let (raw_f, widen_f) = (force.theta(), self.force_corrected(force.theta()).1);
+        let share = if self.band.is_some() {
+            0.0
+        } else {
+            self.force_eiv.unfixed_share()
+        };
+        let std_m1 = (widen_f * sf[0])
+            .hypot((m1 - raw_f[0]) / 3.0)
+            .hypot(share * m1);
+        let std_m2 = (widen_f * sf[1])
+            .hypot((m2 - raw_f[1]) / 3.0)
+            .hypot(share * m2);
+        let std_mu = p.mu() * (sq(std_m2 / m2) + sq(std_m1 / m1)).sqrt();
         // The forgetting's lag behind a moving parameter added to the statistical σ
         // (relative, on the logarithm).
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
-        let (std_m1, std_mu) = (with_lag(m1, sf[0], 2), with_lag(p.mu(), std_mu, 3));
+        let (std_m1, std_mu) = (with_lag(m1, std_m1, 2), with_lag(p.mu(), std_mu, 3));
         // The floor is for what a travelling axis adds; parked, the statistics hold.
         let floor = if self.moved {
             self.cfg.min_rel_std.to_array()
