@@ -441,7 +441,7 @@ impl AxisPipeline {
         self.since_start.clear();
         let read = self.read.as_ref();
         if let Some(ekf) = &mut self.ekf {
-            let p = ekf.estimate().params;
+            let p = ekf.own_params();
             let start = EkfConfig {
                 initial_rel_std: self.cfg.restart_rel_std,
                 ..self.cfg.ekf_config_with(p, read)

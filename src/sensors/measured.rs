@@ -20,9 +20,10 @@
 //!   explains of it (a least-squares fit on seven neighbouring sixth differences of the
 //!   scale, per window, where that leaves less than the difference itself; the quieter
 //!   windows standing as above), read by its median as the accelerometer's. At 10 kHz a drive's force is smooth between samples and the figure
-//!   is the sensor's (1.21 N for 1 N under a 50 N PRBS). Where the force itself is rough
-//!   from sample to sample and the scale too coarse to show it (a 1 kHz drive under a
-//!   one-sample PRBS, a 50 nm scale: 6.6 N for 1 N), it reads high: an upper bound.
+//!   is the sensor's (1.21 N for 1 N under a 50 N PRBS; white noise alone reads within a
+//!   few per cent). Where the force itself is rough from sample to sample and the scale
+//!   too coarse to show it (a 1 kHz drive under a PRBS of two-sample bits, a 50 nm scale:
+//!   6.6 N for 1 N), it reads high: taken as an upper bound.
 
 use crate::sample::Sample;
 
@@ -47,6 +48,8 @@ pub struct Measured {
 pub const ACC_NOISE_FLOOR_M_S2: f64 = 1e-4;
 /// The smallest scale step read [m], for the same reason.
 pub const SCALE_STEP_FLOOR_M: f64 = 1e-9;
+/// The largest scale step read [m]: beyond it an increment is a jump, not a step.
+const MAX_SCALE_STEP_M: f64 = 1e-4;
 /// The smallest force noise read [N].
 pub const FORCE_NOISE_FLOOR_N: f64 = 1e-3;
 /// Fewest samples the figures are read from.
@@ -107,10 +110,6 @@ fn force_floor(f: &[f64], u: &[f64]) -> Option<f64> {
         .collect();
     // y[k] with x[k - 4 ..= k + 2]: k from 4 while k + 2 < x.len().
     let ks: Vec<usize> = (4..x.len().saturating_sub(2)).collect();
-    if ks.iter().any(|&k| !y[k].is_finite()) {
-        // A reading that is not a number says nothing of the noise; the fit needs all.
-        return white_floor(f);
-    }
     let window = WINDOW.min(ks.len() / 4).max(MIN_SAMPLES);
     let mut floors: Vec<f64> = ks
         .chunks_exact(window)
@@ -137,6 +136,13 @@ fn force_floor(f: &[f64], u: &[f64]) -> Option<f64> {
 /// One window's floor of [`force_floor`].
 fn fitted_floor(ks: &[usize], y: &[f64], x: &[f64]) -> Option<f64> {
     use nalgebra::{SMatrix, SVector};
+    // A window with a reading that overflows its differences says nothing; the others do.
+    if ks
+        .iter()
+        .any(|&k| !y[k].is_finite() || !x[k - 4..=k + 2].iter().all(|v| v.is_finite()))
+    {
+        return None;
+    }
     let row = |k: usize| -> SVector<f64, FORCE_LAGS> { SVector::from_fn(|j, _| x[k + j - 4]) };
     // Columns scaled to unit size: a scale's sixth differences are some 1e-8 m.
     let mut scale = SVector::<f64, FORCE_LAGS>::zeros();
@@ -253,8 +259,10 @@ fn lattice_step(u: &[f64]) -> Option<f64> {
     // is a quantised scale whatever the number of moves (a parked slide whose motion is
     // about one step: seen with a 0.8 µm step under a PRBS, read as nothing, the default
     // 5 nm stood and the RLS said `converged` with `M1` 2.4 % low at 76σ).
+    // At least a few moves, and no step a scale has (a glitch or a repositioning jump in
+    // a reading that is otherwise still is no step).
     let sitting = steps.len() * 2 < u.len().saturating_sub(1);
-    if steps.is_empty() || u.len() < MIN_SAMPLES || (steps.len() < MIN_SAMPLES / 2 && !sitting) {
+    if steps.len() < 3 || u.len() < MIN_SAMPLES || (steps.len() < MIN_SAMPLES / 2 && !sitting) {
         return None;
     }
     // A slide that travels may never move by a single step between two samples; the
@@ -265,6 +273,9 @@ fn lattice_step(u: &[f64]) -> Option<f64> {
         .chain(steps.iter().copied())
         .filter(|d| d.is_finite() && *d > eps)
         .fold(f64::INFINITY, f64::min);
+    if !(smallest <= MAX_SCALE_STEP_M) {
+        return None;
+    }
     (1..=4).map(|k| smallest / k as f64).find(|&q| {
         let on = steps
             .iter()

@@ -1,4 +1,4 @@
-//! The slide mass's errors-in-variables correction (`docs/model.md` §7.6).
+//! The slide mass's errors-in-variables correction (`docs/model.md` §7.7).
 //!
 //! The filter takes the measured motor force as exact: its noise `n` (σ per sample) is in
 //! the regressor of `1/M1`, `f_mid = (f[k] + f[k+1]) / 2`, and the slide never moved with
@@ -85,7 +85,8 @@ mod tests {
         // An upper bound: half of it, ±2σ reaching from none to all of it.
         let (h, s) = m.correction(50.0, true);
         assert!((h - 0.5 * l).abs() < 1e-12, "λ {h}");
-        assert!(2.0 * s > h && 2.0 * s < 0.7 * l / (1.0 - h), "σ {s}");
+        let want = (0.25 * h).hypot(h / 3f64.sqrt()) / (1.0 - h);
+        assert!((s - want).abs() < 1e-12, "σ {s}, want {want}");
         // Mostly noise: the correction stops at its cap, the rest is uncertainty.
         let (l, s) = m.correction(2000.0, false);
         assert_eq!(l, MAX_CORRECTION);

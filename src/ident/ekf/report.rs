@@ -42,12 +42,17 @@ impl Ekf {
 
     /// The correction of `M1` for the force's noise and the relative σ it adds (`eiv.rs`):
     /// the regressor's noise variance is half the force's per sample (the mean of two
-    /// samples), or what the band limit lets through of it.
+    /// samples); through the accelerometer's lag `a = exp(-T/τ)`, `(1 - a)/2` (the mean of
+    /// two samples of a first-order low-passed white noise); below a second mode, what the
+    /// band limit lets through of it.
     pub(super) fn m1_correction(&self) -> (f64, f64) {
-        let share = if self.band.is_some() {
-            self.band_var
-        } else {
-            0.5
+        let share = match (self.band.is_some(), self.cfg.noise.acc_bandwidth_hz) {
+            (true, _) => self.band_var,
+            (false, Some(hz)) => {
+                let a = (-self.dt * 2.0 * std::f64::consts::PI * hz).exp();
+                0.5 * (1.0 - a)
+            }
+            (false, None) => 0.5,
         };
         self.force_moments.correction(
             sq(self.cfg.noise.force_noise_n) * share,
@@ -62,6 +67,14 @@ impl Ekf {
     pub(super) fn within_converged(&self, rel: &[f64; 4], factor: f64) -> bool {
         (0..4).all(|i| rel[i] <= factor * self.cfg.converged_rel_std.to_array()[i])
             && self.nis < self.cfg.policy.remember_nis_below
+    }
+
+    /// The filter's own parameters, before the slide mass's correction for the force's
+    /// noise: what a filter started again from this one starts from (it would otherwise
+    /// correct twice while it learns the attenuation back).
+    pub fn own_params(&self) -> ModalParams {
+        let (wn, xi, m1, mu) = self.params();
+        ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial)
     }
 
     /// The estimate: parameters, their σ (`Pe` and the tracking lag) and the status.

@@ -327,6 +327,19 @@ impl Rls {
     /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
     /// regressions go back to the older remembered consistent state and stop learning;
     /// out after `disturbed_clear_s` under `disturbed_ratio_below`.
+    /// What a memory of a good state keeps.
+    fn snapshot(&self) -> Snapshot {
+        let (force, mode, long) = (self.force, self.mode, self.long);
+        (force, mode, self.last_valid, long, self.eiv, self.force_eiv)
+    }
+
+    /// Back to a remembered good state.
+    fn restore(&mut self, good: Snapshot) {
+        let (force, mode, last_valid, long, eiv, force_eiv) = good;
+        (self.force, self.mode, self.last_valid) = (force, mode, last_valid);
+        (self.long, self.eiv, self.force_eiv) = (long, eiv, force_eiv);
+    }
+
     fn watch_disturbance(&mut self) {
         let cfg = &self.cfg;
         if !self.disturbed {
@@ -334,14 +347,7 @@ impl Rls {
                 self.disturbed = true;
                 self.calm_s = 0.0;
                 if let Some(good) = self.older_good.or(self.last_good) {
-                    (
-                        self.force,
-                        self.mode,
-                        self.last_valid,
-                        self.long,
-                        self.eiv,
-                        self.force_eiv,
-                    ) = good;
+                    self.restore(good);
                     self.tracking.restart_regression();
                     self.last_good = Some(good);
                     self.older_good = None;
@@ -556,11 +562,15 @@ impl Identifier for Rls {
                 friction * fl.sgn.d(0),
                 friction,
             ]);
+            let before = self.force.updates();
             self.force.update(&phi, fl.f.d(0));
             let updates = self.force.updates();
-            let masses = SVector::from([phi[0], phi[1]]);
-            self.force_eiv
-                .step(&masses, updates, self.period, &self.force_noise);
+            // The moments of the updates applied (an outlier's is not).
+            if updates > before {
+                let masses = SVector::from([phi[0], phi[1]]);
+                self.force_eiv
+                    .step(&masses, updates, self.period, &self.force_noise);
+            }
         }
         if exc[2] >= threshold {
             self.tracking.step(self.period, true);
@@ -615,14 +625,7 @@ impl Identifier for Rls {
             && self.residual_ratio < self.cfg.disturbed_ratio_below
             && self.samples.is_multiple_of(every)
         {
-            self.older_good = self.last_good.replace((
-                self.force,
-                self.mode,
-                self.last_valid,
-                self.long,
-                self.eiv,
-                self.force_eiv,
-            ));
+            self.older_good = self.last_good.replace(self.snapshot());
         }
     }
 
