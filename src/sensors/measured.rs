@@ -123,14 +123,20 @@ fn force_floor(f: &[f64], u: &[f64]) -> Option<f64> {
     let near = floors.partition_point(|&v| v <= QUIET_SPREAD * quiet);
     let s = floors[(near - 1) / 2];
     // The readings' own rounding is not noise.
-    let mut size: Vec<f64> = f[..n]
+    (s.is_finite() && s > rounding(&f[..n]).unwrap_or(0.0)).then_some(s)
+}
+
+/// What the readings' own rounding gives: their typical size (the median of the finite
+/// ones, so that a few extreme readings, 1e300, do not make the rest look exact) times
+/// 1e-13; `None` without a finite reading.
+fn rounding(x: &[f64]) -> Option<f64> {
+    let mut size: Vec<f64> = x
         .iter()
         .map(|v| v.abs())
         .filter(|v| v.is_finite())
         .collect();
     let half = size.len() / 2;
-    let rounding = *size.select_nth_unstable_by(half, f64::total_cmp).1 * 1e-13;
-    (s.is_finite() && s > rounding).then_some(s)
+    (!size.is_empty()).then(|| *size.select_nth_unstable_by(half, f64::total_cmp).1 * 1e-13)
 }
 
 /// One window's floor of [`force_floor`].
@@ -217,39 +223,15 @@ fn white_floor(x: &[f64]) -> Option<f64> {
     let mid = d4.len() / 2;
     let (_, m, _) = d4.select_nth_unstable_by(mid, f64::total_cmp);
     let s = *m / MAD_D4;
-    // The readings' own rounding is not noise (their typical size: one extreme reading
-    // does not make the rest look exact).
-    let mut size: Vec<f64> = x
-        .iter()
-        .map(|v| v.abs())
-        .filter(|v| v.is_finite())
-        .collect();
-    let half = size.len() / 2;
-    let rounding = match size.is_empty() {
-        true => 0.0,
-        false => *size.select_nth_unstable_by(half, f64::total_cmp).1 * 1e-13,
-    };
-    (s.is_finite() && s > rounding).then_some(s)
+    // The readings' own rounding is not noise.
+    (s.is_finite() && s > rounding(x).unwrap_or(0.0)).then_some(s)
 }
 
 /// The scale's step, if its non-zero increments lie on a lattice.
 fn lattice_step(u: &[f64]) -> Option<f64> {
-    // Increments below what the readings' own rounding gives are not moves (their typical
-    // size: a few extreme readings, 1e300, do not make every real move look like rounding).
-    let mut size: Vec<f64> = u
-        .iter()
-        .map(|v| v.abs())
-        .filter(|v| v.is_finite())
-        .collect();
-    if size.is_empty() {
-        return None;
-    }
-    let half = size.len() / 2;
-    let eps = size
-        .select_nth_unstable_by(half, f64::total_cmp)
-        .1
-        .max(1e-3)
-        * 1e-13;
+    // Increments below what the readings' own rounding gives are not moves (readings of
+    // at least 1 mm in size).
+    let eps = rounding(u)?.max(1e-16);
     let steps: Vec<f64> = u
         .windows(2)
         .map(|w| (w[1] - w[0]).abs())
