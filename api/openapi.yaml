@@ -472,7 +472,7 @@ components:
           description: what the EKF should know of the drive
           additionalProperties: false
           properties:
-            current_loop_time_constant_s: {type: number, exclusiveMinimum: 0, description: "the current loop as a first-order lag [s]: the force's shape between two samples, which the EKF integrates; leave it out to take the force as linear between samples (at 1 kHz the choice decides the damping)"}
+            current_loop_time_constant_s: {type: number, exclusiveMinimum: 0, description: "the current loop as a first-order lag [s]: the force's shape between two samples, which the EKF integrates and the RLS filters; leave it out to take the force as linear between samples (at 1 kHz the choice decides the damping)"}
     SimulateRequest:
       type: object
       required: [scenario]

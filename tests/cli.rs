@@ -826,7 +826,7 @@ fn identify_takes_the_accelerometer_bandwidth() {
         (with_loop / xi_true - 1.0).abs() < 0.05,
         "xi {with_loop} with the current loop, truth {xi_true}"
     );
-    for (method, value) in [("rls", "2e-4"), ("modal", "2e-4"), ("ekf", "0")] {
+    for (method, value) in [("rls", "-1"), ("modal", "2e-4"), ("ekf", "0")] {
         let out = flexid()
             .args(["identify", "--method", method])
             .arg(format!("--current-loop-s={value}"))

@@ -549,3 +549,90 @@ fn converged_needs_consistent_residuals() {
     );
     assert_eq!(converged_high, 0);
 }
+
+/// At 1 kHz (`docs/model.md` §8.1): the corner kept at a twelfth of the sample rate, and
+/// the force filtered as the current loop gives it, the RLS's damping and masses are right
+/// over draws of `slow_drive` (0.2 ms current loop, 300 Hz accelerometer) with quiet
+/// sensors, where their σ is small and any bias shows. The force taken as linear between
+/// samples is printed beside it and must be worse (what the figure of the loop buys), and
+/// so must the damping with the corner at three times the resonance, as it was (150-250
+/// Hz here). Measured over 20 draws (session 17): with the loop `M1` -0.23…+0.14 %, `mu`
+/// -0.54…+0.49 %, `xi` mean +0.3 %, every |z| ≤ 1.5; linear `mu` up to +5.1 %; the old
+/// corner's `xi` mean +2.3 %, |z| up to 9.
+/// `FLEXID_SEEDS=20 cargo test --release --test ident_rls at_1_khz -- --nocapture`
+#[test]
+fn at_1_khz_the_rls_s_damping_and_masses_are_right_given_the_current_loop() {
+    let n = seeds();
+    let (mut worst_m1, mut worst_mu, mut worst_z, mut xi_sum) = (0.0f64, 0.0f64, 0.0f64, 0.0);
+    let mut worst_mu_linear = 0.0f64;
+    let (mut old_xi_sum, mut old_worst_z) = (0.0, 0.0f64);
+    for seed in 0..n {
+        let mut s = builtin::draw("slow_drive", seed).unwrap();
+        s.sensors.acc_noise_m_s2 = 0.02;
+        s.sensors.force_noise_n = 0.3;
+        s.sensors.scale_resolution_m = 1e-9;
+        s.sensors.acc_bias_m_s2 = 0.0;
+        let records = run(&s);
+        let truth = records.last().unwrap().truth;
+        let guess = off_by_30_percent(&records[0]);
+        let mut cfg = RlsConfig::new(guess);
+        cfg.noise.acc_noise_m_s2 = 0.02;
+        cfg.noise.force_noise_n = 0.3;
+        cfg.noise.scale_resolution_m = 1e-9;
+        cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
+        let mut linear = Rls::new(cfg.clone(), s.sample_period_s);
+        cfg.current_loop_time_constant_s = Some(s.drive.current_loop_time_constant_s);
+        let old_corner = RlsConfig {
+            svf_corner_hz: Some(3.0 * guess.resonance_rad_s() / (2.0 * std::f64::consts::PI)),
+            ..cfg.clone()
+        };
+        let mut old = Rls::new(old_corner, s.sample_period_s);
+        let mut rls = Rls::new(cfg, s.sample_period_s);
+        for r in &records {
+            rls.update(&r.sample);
+            linear.update(&r.sample);
+            old.update(&r.sample);
+        }
+        let o = old.estimate();
+        old_xi_sum += 100.0 * (o.params.xi() / truth.xi - 1.0);
+        old_worst_z = old_worst_z.max(((o.params.xi() - truth.xi) / o.std.xi).abs());
+        let (e, l) = (rls.estimate(), linear.estimate());
+        let p = e.params;
+        let err = |v: f64, t: f64| 100.0 * (v / t - 1.0);
+        let z = (p.xi() - truth.xi) / e.std.xi;
+        println!(
+            "seed {seed}: {:?} wn {:+.2} % xi {:+.2} % (z {z:+.1}) M1 {:+.2} % mu {:+.2} %; force linear: M1 {:+.2} % mu {:+.2} %",
+            e.status,
+            err(p.wn(), truth.wn_rad_s),
+            err(p.xi(), truth.xi),
+            err(p.m1(), truth.m1_kg),
+            err(p.mu(), truth.mu),
+            err(l.params.m1(), truth.m1_kg),
+            err(l.params.mu(), truth.mu),
+        );
+        assert_eq!(e.status, Status::Converged, "seed {seed}");
+        worst_m1 = worst_m1.max(err(p.m1(), truth.m1_kg).abs());
+        worst_mu = worst_mu.max(err(p.mu(), truth.mu).abs());
+        worst_mu_linear = worst_mu_linear.max(err(l.params.mu(), truth.mu).abs());
+        worst_z = worst_z.max(z.abs());
+        xi_sum += err(p.xi(), truth.xi);
+    }
+    let xi_mean = xi_sum / n as f64;
+    let old_xi_mean = old_xi_sum / n as f64;
+    println!(
+        "worst M1 {worst_m1:.2} %, mu {worst_mu:.2} % (linear {worst_mu_linear:.2} %), xi |z| {worst_z:.1}, xi mean {xi_mean:+.2} % (old corner {old_xi_mean:+.2} %, |z| up to {old_worst_z:.1})"
+    );
+    // Twice the worst measured over 20 draws, and the damping within 2.5σ (1.5 measured).
+    assert!(worst_m1 <= 0.5, "M1 {worst_m1:.2} %");
+    assert!(worst_mu <= 1.0, "mu {worst_mu:.2} %");
+    assert!(worst_z <= 2.5, "xi |z| {worst_z:.1}");
+    assert!(xi_mean.abs() <= 1.0, "xi mean {xi_mean:+.2} %");
+    assert!(
+        worst_mu_linear > 2.0 * worst_mu,
+        "linear mu {worst_mu_linear:.2} %"
+    );
+    assert!(
+        old_xi_mean >= 1.0 && old_worst_z > 2.5,
+        "old corner: xi mean {old_xi_mean:+.2} %, |z| {old_worst_z:.1}"
+    );
+}

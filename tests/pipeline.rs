@@ -261,14 +261,17 @@ fn the_axis_s_accelerometer_bandwidth_reaches_its_identifiers() {
     assert!(AxisPipeline::new(bad).is_err());
 }
 
-/// The drive's current loop set on an axis reaches its EKF (`docs/model.md` §7.2).
+/// The drive's current loop set on an axis reaches its EKF (`docs/model.md` §7.2) and its
+/// RLS (§8.1).
 #[test]
-fn the_axis_s_current_loop_reaches_its_ekf() {
+fn the_axis_s_current_loop_reaches_its_identifiers() {
     let p = ModalParams::from_fn_hz(40.0, 0.05, 45.0, 0.7).unwrap();
     let mut cfg = AxisConfig::new(1e-3, p);
     assert_eq!(cfg.ekf_config(p).current_loop_time_constant_s, None);
+    assert_eq!(cfg.rls_config(p).current_loop_time_constant_s, None);
     cfg.current_loop_time_constant_s = Some(2e-4);
     assert_eq!(cfg.ekf_config(p).current_loop_time_constant_s, Some(2e-4));
+    assert_eq!(cfg.rls_config(p).current_loop_time_constant_s, Some(2e-4));
     cfg.current_loop_time_constant_s = Some(-1.0);
     assert!(cfg.validate().is_err());
 }

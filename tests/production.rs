@@ -12,7 +12,8 @@
 //! FLEXID_SEEDS=20 cargo test --test production -- --nocapture --include-ignored
 //! ```
 //!
-//! `FLEXID_SCENARIOS=a,b` runs only those scenarios; `FLEXID_PER_SEED=1` prints each seed's end.
+//! `FLEXID_SCENARIOS=a,b` runs only those scenarios; `FLEXID_PER_SEED=1` prints each seed's end;
+//! `FLEXID_CURRENT_LOOP=unstated` tells neither identifier the drive's current loop.
 //!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
@@ -196,7 +197,8 @@ impl Sensors {
 }
 
 /// One scenario drawn with one seed: the EKF's and the RLS's outcomes.
-fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
+/// `current_loop`: whether the identifiers are told the drive's current loop.
+fn run(name: &str, seed: u64, sensors: Sensors, current_loop: bool) -> [Outcome; 2] {
     let mut s = builtin::draw(name, seed).expect("a built-in scenario");
     s.duration_s = s.duration_s.min(MAX_DURATION_S);
     if matches!(sensors, Sensors::DrawnMeasured | Sensors::DrawnDefaults) {
@@ -245,12 +247,15 @@ fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
     // force's shape between two samples, which at 1 kHz decides the damping (`slow_drive`
     // EKF xi: +7..+18 % with the force linear between samples, under 1 % with it given).
     ekf_cfg.current_loop_time_constant_s =
-        Some(s.drive.current_loop_time_constant_s).filter(|&tau| tau > 0.0);
+        Some(s.drive.current_loop_time_constant_s).filter(|&tau| tau > 0.0 && current_loop);
     let mut rls_cfg = RlsConfig::new(guess);
     rls_cfg.noise = flexid::sensors::SensorNoise {
         unmodelled_force_n: rls_cfg.noise.unmodelled_force_n,
         ..ekf_cfg.noise
     };
+    // The same current loop (`slow_drive` RLS: `M1` to -1.6 %, `mu` to +3.6 % with the
+    // force linear between samples, within 0.6 % with it given; `docs/model.md` §8.1).
+    rls_cfg.current_loop_time_constant_s = ekf_cfg.current_loop_time_constant_s;
     let mut ids: [Box<dyn Identifier>; 2] = [
         Box::new(Ekf::new(ekf_cfg)),
         Box::new(Rls::new(rls_cfg, s.sample_period_s)),
@@ -288,13 +293,16 @@ fn run(name: &str, seed: u64, sensors: Sensors) -> [Outcome; 2] {
 /// binary, on both cores.
 fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     static SWEEP: OnceLock<BTreeMap<&'static str, Vec<[Outcome; 2]>>> = OnceLock::new();
-    SWEEP.get_or_init(|| sweep_of(&SCENARIOS, Sensors::from_env()))
+    // `FLEXID_CURRENT_LOOP=unstated`: as a user who does not know it.
+    let current_loop = std::env::var("FLEXID_CURRENT_LOOP").as_deref() != Ok("unstated");
+    SWEEP.get_or_init(|| sweep_of(&SCENARIOS, Sensors::from_env(), current_loop))
 }
 
 /// `scenarios` over [`seeds`] with `sensors`, on both cores, its tables printed.
 fn sweep_of(
     scenarios: &[&'static str],
     sensors: Sensors,
+    current_loop: bool,
 ) -> BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     {
         let n = seeds();
@@ -317,7 +325,7 @@ fn sweep_of(
                             let Some(&(name, seed)) = jobs.get(i) else {
                                 break mine;
                             };
-                            mine.push((i, run(name, seed, sensors)));
+                            mine.push((i, run(name, seed, sensors, current_loop)));
                         }
                     })
                 })
@@ -569,9 +577,10 @@ fn where_trusted_the_sigma_covers_the_truth() {
 /// `parked_prbs`, `traverse`, `dropouts`; with the default figures instead,
 /// `FLEXID_SENSORS=drawn FLEXID_NOISE=default`, it said `disturbed` at the end of 13 of 20
 /// parked runs and learnt nothing there). The RLS's figures are printed, not yet asserted:
-/// with such sensors its trusted coverage falls to 77 % (`slow_drive` `xi`) and 89 %
-/// (`reversals` `wn`) read off the recording, and to 29 % (`reversals` `wn`) with the
-/// defaults (issue 13).
+/// with such sensors its trusted coverage falls to 89 % (`reversals` `wn`) and, over 8
+/// seeds, 85 % (`parked_prbs` `M1`: one draw's 0.8 µm scale step) read off the recording,
+/// and to 29 % (`reversals` `wn`) with the defaults (issue 13); `slow_drive` `xi`, 77 %
+/// before its filter's corner was kept below a twelfth of the sample rate, is 99 %.
 #[test]
 fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest() {
     let scenarios = [
@@ -581,7 +590,7 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
         "slow_drive",
         "dropouts",
     ];
-    let map = sweep_of(&scenarios, Sensors::DrawnMeasured);
+    let map = sweep_of(&scenarios, Sensors::DrawnMeasured, true);
     let mut short = vec![];
     let mut trusted_runs = 0;
     for scenario in scenarios {
@@ -589,14 +598,20 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
             continue; // left out by FLEXID_SCENARIOS
         };
         trusted_runs += runs.iter().filter(|r| r[0].trusted > 0).count();
-        for (j, name) in PARAMS.iter().enumerate() {
-            if let Some((share, looks)) = coverage_among(runs, 0, j)
-                && share < 0.90
-            {
-                short.push(format!(
-                    "{scenario} EKF {name}: ±2σ covers {:.1} % of {looks} trusted looks",
-                    100.0 * share
-                ));
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            for (j, name) in PARAMS.iter().enumerate() {
+                if let Some((share, looks)) = coverage_among(runs, i, j)
+                    && share < 0.90
+                {
+                    let line = format!(
+                        "{scenario} {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
+                        100.0 * share
+                    );
+                    println!("{line}");
+                    if i == 0 {
+                        short.push(line);
+                    }
+                }
             }
         }
     }
@@ -608,6 +623,40 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
         trusted_runs * 2 >= runs,
         "trusted looks in only {trusted_runs} of {runs} runs"
     );
+}
+
+/// A user at 1 kHz who does not know the drive's current loop: both identifiers take the
+/// force as linear between samples, the middle of what it can be, and state the force's
+/// unknown shape in their σ (`docs/model.md` §7.2, §8.1). Over the `slow_drive` draws
+/// (1 kHz, 0.2 ms loop, 300 Hz accelerometer given) the trusted looks keep ±2σ coverage of
+/// at least 90 % for every parameter of both (measured over 20 seeds: EKF 99-100 %, RLS
+/// 95-100 %; before, the EKF's `xi` 66 % and `mu` 81 %, the RLS's `M1` 89 % and `mu` 82 %).
+/// The estimates are those of the linear force: the EKF's `xi` ends up to 14 % high
+/// (median 4 %).
+#[test]
+fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() {
+    let map = sweep_of(&["slow_drive"], Sensors::Stated, false);
+    let Some(runs) = map.get("slow_drive") else {
+        return; // left out by FLEXID_SCENARIOS
+    };
+    let mut short = vec![];
+    for (i, id) in IDENTIFIERS.iter().enumerate() {
+        assert!(
+            runs.iter().any(|r| r[i].trusted > 0),
+            "{id}: no trusted look"
+        );
+        for (j, name) in PARAMS.iter().enumerate() {
+            if let Some((share, looks)) = coverage_among(runs, i, j)
+                && share < 0.90
+            {
+                short.push(format!(
+                    "slow_drive {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
+                    100.0 * share
+                ));
+            }
+        }
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
 }
 
 /// Issue 13's principle without exemptions (on since the RLS's damping through

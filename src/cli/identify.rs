@@ -61,8 +61,9 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "HZ")]
     acc_bandwidth_hz: Option<f64>,
     /// The drive's current loop as a first-order lag [s]: the force's shape between two
-    /// samples, which the EKF integrates (at 1 kHz it decides the damping). Leave it out to
-    /// take the force as linear between samples. Taken by `--method ekf` only.
+    /// samples, which the EKF integrates and the RLS filters (at 1 kHz it decides the EKF's
+    /// damping and the RLS's masses). Leave it out to take the force as linear between
+    /// samples. Taken by `--method ekf` and `rls` (modal analysis refuses it).
     #[arg(long, value_name = "SECONDS")]
     current_loop_s: Option<f64>,
     /// The accelerometer's noise, standard deviation per sample [m/s²]. Left out, it is
@@ -279,8 +280,8 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
             if !(tau.is_finite() && tau > 0.0) {
                 return Err(format!("--current-loop-s {tau}: must be a positive time [s]").into());
             }
-            if args.method != Method::Ekf {
-                return Err("--current-loop-s is taken by --method ekf only: the RLS's filters and modal analysis take the force as it is sampled (leave it out, or use ekf)".into());
+            if args.method == Method::Modal {
+                return Err("--current-loop-s is taken by --method ekf and rls: modal analysis takes the force as it is sampled (leave it out, or use ekf or rls)".into());
             }
         }
         if args.method == Method::Modal
@@ -310,6 +311,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), BoxError> {
             Method::Rls => {
                 let mut cfg = RlsConfig::new(initial.params);
                 cfg.noise = figures.apply(cfg.noise);
+                cfg.current_loop_time_constant_s = args.current_loop_s;
                 sensors = Some(figures.json());
                 run(&mut Rls::new(cfg, period), &samples, trace.as_mut())?
             }

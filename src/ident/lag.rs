@@ -59,6 +59,28 @@ pub struct ForceShape {
 }
 
 impl ForceShape {
+    /// A current loop's force over an interval `dt` with no lag after it: the loop's
+    /// response `c + (f0 - c) exp(-t/τc)` to the command `c = (f1 - β f0)/(1 - β)` held
+    /// over the interval, `β = exp(-dt/τc)`, from the force `f0` at its start to `f1` at
+    /// its end.
+    pub fn current_loop(f0: f64, f1: f64, dt: f64, tau_c: f64) -> Self {
+        let beta = (-dt / tau_c).exp();
+        let c = (f1 - beta * f0) / (1.0 - beta);
+        Self {
+            p: c,
+            q: 0.0,
+            a: f0 - c,
+            ra: 1.0 / tau_c,
+            b: 0.0,
+            rb: 0.0,
+        }
+    }
+
+    /// `[p, q, a, ra, b, rb]`.
+    pub fn terms(&self) -> [f64; 6] {
+        [self.p, self.q, self.a, self.ra, self.b, self.rb]
+    }
+
     /// The lagged force `t` after the previous sample.
     pub fn at(&self, t: f64) -> f64 {
         self.p + self.q * t + self.a * (-t * self.ra).exp() + self.b * (-t * self.rb).exp()

@@ -17,6 +17,8 @@ use nalgebra::{Matrix4, Vector4};
 /// The discretised filter, shared by all the signals of one identifier.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SvfDesign {
+    lambda: f64,
+    period: f64,
     G: Matrix4<f64>,
     H0: Vector4<f64>,
     H1: Vector4<f64>,
@@ -50,12 +52,39 @@ impl SvfDesign {
             z = first.take().unwrap_or(G * z);
         }
         Self {
+            lambda,
+            period: T,
             G,
             H0,
             H1,
             noise_gain: std::array::from_fn(|i| cov[(i, i)].sqrt()),
             noise_cov: cov,
         }
+    }
+
+    /// The period the filter was discretised for [s].
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+
+    /// The filter's response over one period to the input `exp(-r t)`, `t` from the
+    /// previous sample: `∫₀ᵀ exp(A (T - s)) B exp(-r s) ds`, from the exponential of the
+    /// filter augmented by that input's own first-order state.
+    pub fn exponential_gain(&self, r: f64) -> Vector4<f64> {
+        let l = self.lambda;
+        let mut a = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+        for i in 0..3 {
+            a[(i, i + 1)] = 1.0;
+        }
+        let row = [-l.powi(4), -4.0 * l.powi(3), -6.0 * l * l, -4.0 * l];
+        for (j, v) in row.into_iter().enumerate() {
+            a[(3, j)] = v;
+        }
+        a[(3, 4)] = l.powi(4);
+        a[(4, 4)] = -r;
+        let (g, _) = crate::lti::zoh(&a, &nalgebra::SMatrix::<f64, 5, 1>::zeros(), self.period)
+            .expect("a valid filter, period and rate");
+        Vector4::new(g[(0, 4)], g[(1, 4)], g[(2, 4)], g[(3, 4)])
     }
 
     /// The standard deviation of derivative `k` (0..=3) of the output for white noise of
@@ -90,6 +119,22 @@ impl Svf {
     #[inline]
     pub fn step(&mut self, d: &SvfDesign, x: f64) {
         self.z = d.G * self.z + d.H0 * self.last + d.H1 * (x - self.last);
+        self.last = x;
+    }
+
+    /// Advances over one period of the design for the input
+    /// `p + q t + a exp(-ra t) + b exp(-rb t)` (`t` from the previous sample), whose value
+    /// at the end is `x`; `gains`: [`SvfDesign::exponential_gain`] at `ra` and `rb`.
+    #[inline]
+    pub fn step_shaped(
+        &mut self,
+        d: &SvfDesign,
+        terms: [f64; 6],
+        gains: &(Vector4<f64>, Vector4<f64>),
+        x: f64,
+    ) {
+        let [p, q, a, _, b, _] = terms;
+        self.z = d.G * self.z + d.H0 * p + d.H1 * (q * d.period) + gains.0 * a + gains.1 * b;
         self.last = x;
     }
 
@@ -136,6 +181,41 @@ mod tests {
         for (order, e) in worst.iter().enumerate() {
             assert!(*e < 1e-4, "derivative {order}: relative error {e}");
         }
+    }
+
+    /// A step over one period with the input's shape against the same input followed
+    /// through a thousand linear sub-steps: `p + q t + a exp(-ra t) + b exp(-rb t)` as a
+    /// current loop through a sensor's lag gives it; and a rate of zero is a constant.
+    #[test]
+    fn a_shaped_step_is_the_filter_s_exact_response_to_that_input() {
+        let (lambda, t) = (2.0 * std::f64::consts::PI * 80.0, 1e-3);
+        let coarse = SvfDesign::new(lambda, t);
+        let fine = SvfDesign::new(lambda, t / 1000.0);
+        let terms = [3.0, -800.0, -2.5, 1.0 / 2e-4, 1.2, 1.0 / 5.3e-4];
+        let [p, q, a, ra, b, rb] = terms;
+        let x = |s: f64| p + q * s + a * (-ra * s).exp() + b * (-rb * s).exp();
+        let gains = (coarse.exponential_gain(ra), coarse.exponential_gain(rb));
+        let (mut exact, mut sub) = (Svf::default(), Svf::default());
+        exact.start(0.7);
+        exact.z = Vector4::new(0.7, 12.0, -3e3, 4e5);
+        sub.z = exact.z;
+        sub.last = x(0.0);
+        exact.step_shaped(&coarse, terms, &gains, x(t));
+        for k in 1..=1000 {
+            sub.step(&fine, x(k as f64 * t / 1000.0));
+        }
+        for k in 0..4 {
+            let scale = sub.d(k).abs().max(1.0);
+            // The sub-steps' own error is that of a line over a thousandth of the period.
+            assert!(
+                (exact.d(k) - sub.d(k)).abs() <= 1e-5 * scale,
+                "derivative {k}: {} against {}",
+                exact.d(k),
+                sub.d(k)
+            );
+        }
+        let constant = coarse.exponential_gain(0.0);
+        assert!((constant - coarse.H0).norm() <= 1e-12 * coarse.H0.norm());
     }
 
     /// The noise covariance against a simulation of seeded white noise through the filter,

@@ -170,6 +170,7 @@ impl AxisConfig {
         let mut cfg = RlsConfig::new(initial);
         cfg.noise = self.sensors.apply(cfg.noise, read);
         cfg.noise.acc_bandwidth_hz = self.acc_bandwidth_hz;
+        cfg.current_loop_time_constant_s = self.current_loop_time_constant_s;
         cfg
     }
 

@@ -37,6 +37,7 @@ mod covariance;
 mod disturbance;
 mod eiv;
 mod inputs;
+mod lead;
 mod monitor;
 mod predict;
 mod report;
@@ -161,6 +162,9 @@ pub struct Ekf {
     /// The force regressor's moments over the samples the masses learnt from: the
     /// correction of `M1` for the force's noise (`eiv.rs`).
     force_moments: ForceMoments,
+    /// The second filter on the lead force, where the current loop is not stated and the
+    /// period is long (`lead.rs`).
+    lead: lead::Lead,
 }
 
 fn sq(v: f64) -> f64 {
@@ -236,6 +240,7 @@ impl Ekf {
             ratio_var: 0.0,
             since_gap_s: 0.0,
             force_moments: ForceMoments::default(),
+            lead: lead::Lead::new(cfg.current_loop_time_constant_s.is_some()),
             cfg,
         };
         ekf.set_parameters(ekf.cfg.initial, ekf.cfg.initial_rel_std);
@@ -398,6 +403,9 @@ impl Identifier for Ekf {
         if !finite {
             return;
         }
+        let mut lead = std::mem::replace(&mut self.lead, lead::Lead::Off);
+        lead.step(self, s);
+        self.lead = lead;
         let dt = self.previous.map_or(f64::NAN, |p| s.t - p.t);
         let bridged = dt > 0.0 && dt < self.cfg.policy.max_step_s;
         let conditioned = self.condition(s, bridged);

@@ -1,5 +1,6 @@
 //! What the EKF reports: the standard deviations of its parameters (the estimation part
-//! `Pe` and the tracking lag, `docs/model.md` §13.1) and its status (§13.2).
+//! `Pe`, the tracking lag, `docs/model.md` §13.1, and the force's unknown shape inside the
+//! interval, `lead.rs`) and its status (§13.2).
 
 use super::{Ekf, XI_MAX, sq};
 use crate::ident::{Estimate, Figures, ParamStd, Status};
@@ -34,8 +35,15 @@ impl Ekf {
             [0.0; 4]
         };
         let lag = self.tracking.allowance(self.trend.rate(), self.memory_s());
-        let mut rel: [f64; 4] =
-            std::array::from_fn(|i| self.Pe[(4 + i, 4 + i)].sqrt().max(ratio[i]).hypot(lag[i]));
+        // The force's shape inside the interval, where the loop is not stated (`lead.rs`).
+        let shape = self.lead.allowance(&self.x);
+        let mut rel: [f64; 4] = std::array::from_fn(|i| {
+            self.Pe[(4 + i, 4 + i)]
+                .sqrt()
+                .max(ratio[i])
+                .hypot(lag[i])
+                .hypot(shape[i])
+        });
         rel[2] = rel[2].hypot(self.m1_correction().1);
         rel
     }

@@ -17,8 +17,12 @@ pub struct RlsConfig {
     /// its own trend included, is the smaller (`docs/model.md` §8.4).
     pub long_memory_s: Option<f64>,
     /// Corner of the state-variable filter [Hz] (absent: three times the initial
-    /// resonance, at least 50 Hz).
+    /// resonance, at least 50 Hz, at most a twelfth of the sample rate).
     pub svf_corner_hz: Option<f64>,
+    /// The drive's current loop as a first-order lag [s]: the force inside each interval
+    /// is its response to a command held over the interval (`docs/model.md` §8.1); `None`:
+    /// linear between samples.
+    pub current_loop_time_constant_s: Option<f64>,
     /// Sensor figures (for the noise floors of the excitation gates).
     pub noise: SensorNoise,
     /// Regressor RMS over its noise floor below which updates stop. Near the floor the
@@ -67,6 +71,7 @@ impl RlsConfig {
             forgetting_time_s: 0.25,
             long_memory_s: Some(1.0),
             svf_corner_hz: None,
+            current_loop_time_constant_s: None,
             noise: SensorNoise::default(),
             excitation_threshold: 10.0,
             excitation_window_s: 0.05,
@@ -99,6 +104,9 @@ impl RlsConfig {
         }
         if let Some(hz) = self.svf_corner_hz {
             check_positive("rls.svf_corner_hz", hz)?;
+        }
+        if let Some(tau) = self.current_loop_time_constant_s {
+            check_positive("rls.current_loop_time_constant_s", tau)?;
         }
         self.noise.validate()?;
         crate::model::check_non_negative("rls.excitation_threshold", self.excitation_threshold)?;

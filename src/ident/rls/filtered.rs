@@ -2,8 +2,10 @@
 //! interval and bridged over short gaps.
 
 use super::MAX_BRIDGED_SAMPLES;
+use crate::ident::lag::ForceShape;
 use crate::ident::svf::{Svf, SvfDesign};
 use crate::sample::Sample;
+use nalgebra::Vector4;
 
 /// The signals of one recording through the filter.
 #[derive(Debug, Clone)]
@@ -21,6 +23,38 @@ pub(super) struct Filtered {
     pub(super) smoothing: f64,
     /// The previous `um` reading.
     pub(super) um_last: f64,
+    /// The filter's response to the force shape's two exponentials, for their rates.
+    shape_gains: Option<Gains>,
+    /// The force was filtered with its shape at the last step.
+    shaped: bool,
+    /// The force as it would be if the drive held each next reading over the interval
+    /// before it (a current loop far faster than the period), where the loop is not
+    /// stated: the other end of what the linear force stands for (`docs/model.md` §8.1).
+    pub(super) f_lead: Option<Svf>,
+    lead_gains: Option<Gains>,
+}
+
+/// The filter's responses to two exponentials, with their rates.
+type Gains = ([f64; 2], (Vector4<f64>, Vector4<f64>));
+
+/// The force inside the interval, where it is known: as the stated current loop gives it,
+/// and as a loop far faster than the period would give it (with the reading at the end).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct ForceShapes {
+    pub(super) stated: Option<ForceShape>,
+    pub(super) lead: Option<(ForceShape, f64)>,
+}
+
+/// `gains` for the rates of `terms`, computed again only where they changed.
+fn gains_for(cache: &mut Option<Gains>, design: &SvfDesign, terms: &[f64; 6]) {
+    let rates = [terms[3], terms[5]];
+    if cache.is_none_or(|(r, _)| r != rates) {
+        let gains = (
+            design.exponential_gain(rates[0]),
+            design.exponential_gain(rates[1]),
+        );
+        *cache = Some((rates, gains));
+    }
 }
 
 impl Filtered {
@@ -36,6 +70,31 @@ impl Filtered {
             previous: None,
             smoothing,
             um_last: 0.0,
+            shape_gains: None,
+            shaped: false,
+            f_lead: None,
+            lead_gains: None,
+        }
+    }
+
+    /// The lead force of the last step as the force balance takes it (the hold's `T²/12`
+    /// added, as to the stated loop's force), where one is kept.
+    pub(super) fn force_lead(&self) -> Option<f64> {
+        let t = self.design.period();
+        self.f_lead.as_ref().map(|f| f.d(0) + t * t / 12.0 * f.d(2))
+    }
+
+    /// The filtered force as the force balance takes it. Filtered with its shape, it is
+    /// the continuous force's; the scale and the accelerometer, sampled and linear between
+    /// samples, reach the filter times the hold's `sinc²(ωT/2) ≈ 1 + T² s²/12`: the force is
+    /// given the same (its filtered second derivative times `T²/12`), so that the three keep
+    /// their relation.
+    pub(super) fn force(&self) -> f64 {
+        let t = self.design.period();
+        if self.shaped {
+            self.f.d(0) + t * t / 12.0 * self.f.d(2)
+        } else {
+            self.f.d(0)
         }
     }
 
@@ -43,8 +102,17 @@ impl Filtered {
     /// the filters (re)start at `s`: the first sample, or after a gap longer than
     /// [`MAX_BRIDGED_SAMPLES`] (or a time that does not increase). A shorter gap is bridged
     /// by stepping through the missing instants with the readings interpolated linearly.
-    /// `um`: the flexible mode's own scale reading, if it has one.
-    pub(super) fn step(&mut self, s: &Sample, um: Option<f64>, period: f64) -> bool {
+    /// `um`: the flexible mode's own scale reading, if it has one. `shapes`: the force
+    /// inside the interval, where it is known (a current loop given, `docs/model.md`
+    /// §8.1, and the lead force where it is not); it is filtered exactly, over an
+    /// interval of one period, and the force is taken as linear between samples otherwise.
+    pub(super) fn step(
+        &mut self,
+        s: &Sample,
+        um: Option<f64>,
+        shapes: ForceShapes,
+        period: f64,
+    ) -> bool {
         let a = s.ddy.unwrap_or(0.0);
         let missing = self
             .previous
@@ -54,6 +122,9 @@ impl Filtered {
             self.origin = s.u;
             self.u.start(0.0);
             self.f.start(s.f);
+            if let Some(f) = &mut self.f_lead {
+                f.start(shapes.lead.map_or(s.f, |(_, end)| end));
+            }
             self.a.start(a);
             self.sgn.start(0.0);
             self.um = um.map(|v| {
@@ -66,6 +137,19 @@ impl Filtered {
             return false;
         };
         let steps = steps as usize;
+        let one_period = (s.t - prev.t - self.design.period()).abs() <= 1e-6 * period;
+        let exact = steps == 1 && one_period;
+        let shaped = shapes.stated.filter(|_| exact).map(|shape| {
+            let terms = shape.terms();
+            gains_for(&mut self.shape_gains, &self.design, &terms);
+            terms
+        });
+        self.shaped = shaped.is_some();
+        let lead = shapes.lead.filter(|_| exact).map(|(shape, end)| {
+            let terms = shape.terms();
+            gains_for(&mut self.lead_gains, &self.design, &terms);
+            (terms, end)
+        });
         let a_prev = prev.ddy.unwrap_or(a);
         let mut u_last = prev.u;
         let um_prev = self.um_last;
@@ -92,7 +176,17 @@ impl Filtered {
             u_last = u;
             let d = &self.design;
             self.u.step(d, u - self.origin);
-            self.f.step(d, f);
+            match (shaped, &self.shape_gains) {
+                (Some(terms), Some((_, gains))) => self.f.step_shaped(d, terms, gains, f),
+                _ => self.f.step(d, f),
+            }
+            // The lead force: its shape over one period; bridged, the readings linear.
+            if let Some(fl) = &mut self.f_lead {
+                match (lead, &self.lead_gains) {
+                    (Some((terms, end)), Some((_, gains))) => fl.step_shaped(d, terms, gains, end),
+                    _ => fl.step(d, f),
+                }
+            }
             self.a.step(d, acc);
             self.sgn.step(d, (v / self.smoothing).tanh());
         }
@@ -107,6 +201,7 @@ impl Filtered {
         [&self.u, &self.f, &self.a, &self.sgn]
             .into_iter()
             .chain(&self.um)
+            .chain(&self.f_lead)
             .all(|f| (0..4).all(|k| f.d(k).is_finite()))
     }
 

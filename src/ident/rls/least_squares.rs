@@ -37,6 +37,10 @@ pub struct RlsCore<const N: usize> {
     blocks: u64,
     /// `Σ λ^(2(n-k))` over the updates: the effective number of them in the estimate.
     n_eff: f64,
+    /// The estimate for a second output learnt with the same gains (scaled), where one is
+    /// kept ([`Self::with_shadow`]): what the same regression makes of another reading of
+    /// the output.
+    shadow: Option<SVector<f64, N>>,
 }
 
 /// Blocks of scores before the batch-means covariance replaces the white-residual formula.
@@ -60,7 +64,20 @@ impl<const N: usize> RlsCore<N> {
             omega: SMatrix::zeros(),
             blocks: 0,
             n_eff: 0.0,
+            shadow: None,
         }
+    }
+
+    /// The same problem keeping a second output's estimate too, learnt with the same gains
+    /// ([`Self::update_pair`]), from the same start.
+    pub fn with_shadow(mut self) -> Self {
+        self.shadow = Some(self.theta);
+        self
+    }
+
+    /// The second output's estimate in physical units, where one is kept.
+    pub fn shadow(&self) -> Option<SVector<f64, N>> {
+        self.shadow.map(|s| s.component_mul(&self.scale))
     }
 
     /// Sets the block length of the batch-means covariance [updates]: several times the
@@ -84,6 +101,15 @@ impl<const N: usize> RlsCore<N> {
     /// One observation `y = φᵀ θ + e` (physical regressors). Returns the a-priori residual.
     #[inline]
     pub fn update(&mut self, phi: &SVector<f64, N>, y: f64) -> f64 {
+        self.update_pair(phi, y, y)
+    }
+
+    /// One observation `y` of the output and `y2` of the second (kept with
+    /// [`Self::with_shadow`]), with the same regressors; the second is learnt with the
+    /// first's gain wherever the first is, so that the two estimates differ by what the
+    /// outputs' difference makes of them. Returns the first's a-priori residual.
+    #[inline]
+    pub fn update_pair(&mut self, phi: &SVector<f64, N>, y: f64, y2: f64) -> f64 {
         let phi = phi.component_mul(&self.scale);
         let e = y - phi.dot(&self.theta);
         let p_phi = self.P * phi;
@@ -129,6 +155,13 @@ impl<const N: usize> RlsCore<N> {
         let risky = (s - self.lambda) / self.lambda > 1e3 || (0..N).any(|i| !(P[(i, i)] > 0.0));
         if !theta.iter().all(|v| v.is_finite()) || (risky && nalgebra::Cholesky::new(P).is_none()) {
             return e;
+        }
+        if let Some(shadow) = &mut self.shadow {
+            let e2 = y2 - phi.dot(shadow);
+            let next = *shadow + k * e2;
+            if next.iter().all(|v| v.is_finite()) {
+                *shadow = next;
+            }
         }
         self.theta = theta;
         self.P = P;

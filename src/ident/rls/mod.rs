@@ -35,13 +35,13 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::{CubicLag, LagMatch};
+use super::lag::{CubicLag, ForceShape, LagMatch};
 use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
 use eiv::{Eiv, Noise};
-use filtered::Filtered;
+use filtered::{Filtered, ForceShapes};
 use nalgebra::{SMatrix, SVector};
 
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
@@ -49,6 +49,16 @@ const EXTREME_RATIO: f64 = 1e8;
 /// Longest gap the filters bridge by interpolation [missing samples]; a longer one
 /// restarts them.
 pub const MAX_BRIDGED_SAMPLES: usize = 20;
+/// The state-variable filter's default corner at most this share of the sample rate: the
+/// regressions then learn from a band whose images of the content above the Nyquist
+/// frequency (the motor force's steps) are small (`docs/model.md` §8.1; at 1 kHz a corner
+/// of 150-250 Hz made the damping 2.5-11 % high, at several σ).
+const MAX_CORNER_PER_RATE: f64 = 1.0 / 12.0;
+/// Where the drive's current loop is not stated, the force between two samples is taken as
+/// linear, and the lead force (the next reading held, reached through a loop of this
+/// share of the period) is learnt beside it: half their masses' difference is added to
+/// the masses' σ (`docs/model.md` §8.1).
+const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 
@@ -110,6 +120,9 @@ pub struct Rls {
     filtered: Filtered,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
+    /// The same for the lead force, where the current loop is not stated
+    /// ([`LEAD_LOOP_PER_PERIOD`]).
+    lead_lag: Option<LagMatch>,
     /// The scale through the lag as the sensor applies it, for the flexible mode (whose
     /// regression holds no force: `docs/model.md` §8.3), with its own band limit.
     mode_lag: Option<CubicLag>,
@@ -193,11 +206,17 @@ impl Rls {
     /// A two-mass RLS for samples at period `period_s`.
     pub fn new(cfg: RlsConfig, period_s: f64) -> Self {
         let p = cfg.initial;
-        let corner = cfg
-            .svf_corner_hz
-            .unwrap_or((3.0 * p.resonance_rad_s() / (2.0 * std::f64::consts::PI)).max(50.0));
+        let corner = cfg.svf_corner_hz.unwrap_or(
+            (3.0 * p.resonance_rad_s() / (2.0 * std::f64::consts::PI))
+                .max(50.0)
+                .min(MAX_CORNER_PER_RATE / period_s),
+        );
         let lambda_svf = 2.0 * std::f64::consts::PI * corner;
-        let filtered = Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s);
+        let mut filtered = Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s);
+        let lead = cfg.current_loop_time_constant_s.is_none();
+        if lead {
+            filtered.f_lead = Some(crate::ident::svf::Svf::default());
+        }
         let forget = (-period_s / cfg.forgetting_time_s).exp();
         // Batch-means blocks of eight filter time constants.
         let block = (8.0 / (lambda_svf * period_s)).ceil() as usize;
@@ -207,6 +226,7 @@ impl Rls {
             forget,
         )
         .with_block(block);
+        let force = if lead { force.with_shadow() } else { force };
         let mode = RlsCore::new(
             SVector::from([sq(p.wn()), 2.0 * p.xi() * p.wn(), 0.0]),
             // The third figure is `wn² b` for an accelerometer bias `b` (0.1 m/s² scale).
@@ -250,7 +270,13 @@ impl Rls {
             period: period_s,
             correlation: 1.0 / (lambda_svf * period_s),
             filtered,
-            lag: cfg.noise.acc_bandwidth_hz.map(LagMatch::new),
+            lag: cfg
+                .noise
+                .acc_bandwidth_hz
+                .map(|hz| LagMatch::new(hz).with_current_loop(cfg.current_loop_time_constant_s)),
+            lead_lag: cfg.noise.acc_bandwidth_hz.filter(|_| lead).map(|hz| {
+                LagMatch::new(hz).with_current_loop(Some(LEAD_LOOP_PER_PERIOD * period_s))
+            }),
             mode_lag: cfg.noise.acc_bandwidth_hz.map(CubicLag::new),
             mode_band: None,
             watch: SecondModeWatch::new(),
@@ -310,6 +336,9 @@ impl Rls {
             lag.restart();
         }
         if let Some(lag) = &mut self.mode_lag {
+            lag.restart();
+        }
+        if let Some(lag) = &mut self.lead_lag {
             lag.restart();
         }
         self.power = [0.0; 3];
@@ -433,6 +462,11 @@ impl Identifier for Rls {
             return;
         }
         let mut um = self.mode_lag.as_mut().map(|lag| lag.apply(s.t, s.u));
+        // The lead force through the lag (before the sample is replaced by its lagged one).
+        let lead_lagged = self.lead_lag.as_mut().map(|lag| {
+            let f = lag.apply(s).f;
+            (lag.force_shape(), f)
+        });
         let matched;
         let s = match &mut self.lag {
             Some(lag) => {
@@ -473,7 +507,32 @@ impl Identifier for Rls {
             }
             None => s,
         };
-        if !self.filtered.step(s, um, self.period) {
+        // The force inside the interval, where the current loop says what it is (not
+        // below a second mode: the band limit has filtered it since).
+        let loop_shape = |tau: f64| {
+            self.filtered
+                .previous
+                .map(|p| ForceShape::current_loop(p.f, s.f, s.t - p.t, tau))
+        };
+        let shapes = match (&self.lag, self.cfg.current_loop_time_constant_s) {
+            _ if self.band.is_some() => ForceShapes::default(),
+            (Some(lag), Some(_)) => ForceShapes {
+                stated: lag.force_shape(),
+                lead: None,
+            },
+            (None, Some(tau)) => ForceShapes {
+                stated: loop_shape(tau),
+                lead: None,
+            },
+            (_, None) => ForceShapes {
+                stated: None,
+                lead: match lead_lagged {
+                    Some((shape, f)) => shape.map(|sh| (sh, f)),
+                    None => loop_shape(LEAD_LOOP_PER_PERIOD * self.period).map(|sh| (sh, s.f)),
+                },
+            },
+        };
+        if !self.filtered.step(s, um, shapes, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
             if let Some(band) = &mut self.band {
                 band.restart();
@@ -542,7 +601,12 @@ impl Identifier for Rls {
         }
         if self.disturbed {
             self.clean_s = 0.0;
-            return;
+            // Held at the last consistent state; with none yet (a start far off, whose
+            // residuals are large before anything is learnt), there is nothing to hold
+            // and it learns on, `disturbed` until its residuals are consistent.
+            if self.last_good.is_some() {
+                return;
+            }
         }
         // Once the slide has travelled, the force balance waits while it is slow by its
         // travel speed (a stop) or by its own (a reversal's zero crossing).
@@ -555,6 +619,10 @@ impl Identifier for Rls {
         let fl = &self.filtered;
         if exc[0] >= threshold && exc[1] >= threshold && !stuck {
             let friction = if self.cfg.friction { 1.0 } else { 0.0 };
+            // The scale as the sensor's lag applies it (the cubic's, not the linear
+            // hold's `sinc²` on top of the lag), as the flexible mode takes it
+            // (`docs/model.md` §8.1).
+            let u2 = fl.um(2);
             let phi = SVector::from([
                 u2,
                 a0,
@@ -563,7 +631,9 @@ impl Identifier for Rls {
                 friction,
             ]);
             let before = self.force.updates();
-            self.force.update(&phi, fl.f.d(0));
+            let y = fl.force();
+            self.force
+                .update_pair(&phi, y, fl.force_lead().unwrap_or(y));
             let updates = self.force.updates();
             // The moments of the updates applied (an outlier's is not).
             if updates > before {

@@ -84,12 +84,20 @@ impl Rls {
         } else {
             self.force_eiv.unfixed_share()
         };
+        // Where the current loop is not stated, half of what the lead force makes of the
+        // masses against the linear one: the force's shape inside the interval is known to
+        // lie between them and the reading held before it (`docs/model.md` §8.1).
+        let shape = force.shadow().map_or([0.0; 2], |s| {
+            [0.5 * (s[0] - raw_f[0]), 0.5 * (s[1] - raw_f[1])]
+        });
         let std_m1 = (widen_f * sf[0])
             .hypot((m1 - raw_f[0]) / 3.0)
-            .hypot(share * m1);
+            .hypot(share * m1)
+            .hypot(shape[0]);
         let std_m2 = (widen_f * sf[1])
             .hypot((m2 - raw_f[1]) / 3.0)
-            .hypot(share * m2);
+            .hypot(share * m2)
+            .hypot(shape[1]);
         let std_mu = p.mu() * (sq(std_m2 / m2) + sq(std_m1 / m1)).sqrt();
         // The forgetting's lag behind a moving parameter added to the statistical σ
         // (relative, on the logarithm).

@@ -131,7 +131,7 @@ impl Band {
     }
 
     fn update(&mut self, s: &Sample, period: f64) {
-        if !self.filtered.step(s, None, period) {
+        if !self.filtered.step(s, None, Default::default(), period) {
             // (Re)started: the filters settle again, the fit's sums start over.
             self.since_start = 0;
             self.fit = FitSums::default();

@@ -70,7 +70,8 @@ pub struct CreateAxis {
 #[serde(deny_unknown_fields)]
 pub struct DriveWire {
     /// The current loop as a first-order lag [s]: the force's shape between two samples,
-    /// which the EKF integrates (at 1 kHz it decides the damping).
+    /// which the EKF integrates and the RLS filters (at 1 kHz it decides the damping and
+    /// the masses).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub current_loop_time_constant_s: Option<f64>,
 }

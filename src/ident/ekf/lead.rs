@@ -1,0 +1,81 @@
+//! The force's shape inside the interval where the drive's current loop is not stated
+//! (`docs/model.md` §7.2): the filter takes it as linear between samples, the middle of
+//! what it can be, from the reading before held over the interval (a trace of the
+//! commanded force) to the next one held (a measured force behind a loop far faster than
+//! the period). At 1 kHz that choice decides the damping: on `slow_drive` draws the linear
+//! force left `xi` up to 14 % high (median 4 %) and `mu` 1-8 % high, the truth within ±2σ
+//! in 66 % and 81 % of the trusted looks. A second filter on the same samples takes the next reading held
+//! (a loop of [`LEAD_LOOP_PER_PERIOD`] of the period); half the two filters' difference
+//! is added to each parameter's σ. Run only where the period is long against the
+//! resonance ([`GATE`]): at 10 kHz the shapes agree, and the second filter would double
+//! the cost.
+
+use super::{Ekf, M1, MU, Vector8, WN, XI};
+use crate::ident::Identifier;
+use crate::sample::Sample;
+
+/// The lead force's current loop, as a share of the period.
+const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
+/// The second filter runs where the initial resonance times the period exceeds this
+/// (1 kHz: 0.16-0.53 over the simulated draws; 10 kHz: a tenth of that).
+const GATE: f64 = 0.08;
+
+/// The second filter, once the first interval has said whether it is needed.
+#[derive(Debug, Clone)]
+pub(super) enum Lead {
+    /// Before the second sample (the first one kept).
+    Undecided(Option<Sample>),
+    /// Not needed: the loop is stated, or the period is short.
+    Off,
+    On(Box<Ekf>),
+}
+
+impl Lead {
+    /// The state of a filter started with `stated` true when its loop is given.
+    pub(super) fn new(stated: bool) -> Self {
+        if stated {
+            Self::Off
+        } else {
+            Self::Undecided(None)
+        }
+    }
+
+    /// Steps the second filter with the raw sample `s`; `main`: the first filter, whose
+    /// settings it copies.
+    pub(super) fn step(&mut self, main: &Ekf, s: &Sample) {
+        match self {
+            Self::Off => {}
+            Self::On(ekf) => ekf.update(s),
+            Self::Undecided(None) => *self = Self::Undecided(Some(*s)),
+            Self::Undecided(Some(first)) => {
+                let (first, dt) = (*first, s.t - first.t);
+                if !(dt > 0.0 && dt.is_finite()) {
+                    *self = Self::Undecided(Some(*s));
+                    return;
+                }
+                if main.cfg.initial.resonance_rad_s() * dt <= GATE {
+                    *self = Self::Off;
+                    return;
+                }
+                let mut cfg = main.cfg.clone();
+                cfg.current_loop_time_constant_s = Some(LEAD_LOOP_PER_PERIOD * dt);
+                let mut ekf = Ekf::new(cfg);
+                ekf.update(&first);
+                ekf.update(s);
+                *self = Self::On(Box::new(ekf));
+            }
+        }
+    }
+
+    /// Half the relative difference of the two filters' parameters `(wn, xi, M1, mu)`
+    /// (on the logarithms the states are), for the first filter's state `x`; zero where
+    /// the second does not run.
+    pub(super) fn allowance(&self, x: &Vector8) -> [f64; 4] {
+        match self {
+            Self::On(lead) => std::array::from_fn(|i| 0.5 * (lead.x[WN + i] - x[WN + i]).abs()),
+            _ => [0.0; 4],
+        }
+    }
+}
+
+const _: () = assert!(XI == WN + 1 && M1 == WN + 2 && MU == WN + 3);
