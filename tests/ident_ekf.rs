@@ -634,3 +634,51 @@ fn a_noisy_force_does_not_make_the_slide_mass_confidently_wrong_over_seeds() {
         assert!(e[2].1.abs() <= 2.0, "seed {seed} read: z {}", e[2].1);
     }
 }
+
+/// What the recording says of the force's shape inside the interval (`docs/model.md` §7.2):
+/// at 1 kHz the EKF's innovations are most consistent with the drive's true current loop
+/// (`slow_drive`: 0.2 ms), less with the force linear between samples, less again with a
+/// loop far faster than the period (the next reading held, 0.05 ms). Over 8 draws the mean
+/// NIS over the second half was 1.10-1.23 with the true loop, 1.13-1.28 linear, 1.18-1.40
+/// at 0.05 ms, on every draw in that order; the damping ends within 2.4 % with the true
+/// loop, up to 14 % off with the others. So the loop could be read off a recording (not yet
+/// done: left unstated, the EKF states the shape's cost in its σ instead, `lead.rs`).
+/// `FLEXID_SEEDS=8 cargo test --release --test ident_ekf the_force_s_shape -- --nocapture`
+#[test]
+fn the_force_s_shape_inside_the_interval_shows_in_the_innovations_at_1_khz() {
+    for seed in 0..seeds() {
+        let s = builtin::draw("slow_drive", seed).unwrap();
+        let records = run(&s);
+        let guess = off_by_30_percent(&records[0]);
+        let truth = records.last().unwrap().truth;
+        let tau = s.drive.current_loop_time_constant_s;
+        let mut line = format!("seed {seed}:");
+        let mut nis = vec![];
+        for loop_s in [Some(tau), None, Some(0.25 * tau)] {
+            let mut cfg = EkfConfig::new(guess);
+            cfg.noise.acc_noise_m_s2 = s.sensors.acc_noise_m_s2;
+            cfg.noise.scale_resolution_m = s.sensors.scale_resolution_m;
+            cfg.noise.force_noise_n = s.sensors.force_noise_n;
+            cfg.noise.acc_bandwidth_hz = s.sensors.acc_bandwidth_hz;
+            cfg.current_loop_time_constant_s = loop_s;
+            let mut ekf = Ekf::new(cfg);
+            let (mut sum, mut n) = (0.0, 0);
+            for (k, r) in records.iter().enumerate() {
+                ekf.update(&r.sample);
+                if 2 * k > records.len() && k % 10 == 0 {
+                    sum += ekf.estimate().figures.nis;
+                    n += 1;
+                }
+            }
+            let e = ekf.estimate();
+            let mean = sum / n as f64;
+            line += &format!(
+                " | loop {loop_s:?}: NIS {mean:.3}, xi {:+.2} %",
+                100.0 * (e.params.xi() / truth.xi - 1.0)
+            );
+            nis.push(mean);
+        }
+        println!("{line}");
+        assert!(nis[0] < nis[1] && nis[1] < nis[2], "{line}");
+    }
+}

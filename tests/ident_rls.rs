@@ -587,12 +587,25 @@ fn at_1_khz_the_rls_s_damping_and_masses_are_right_given_the_current_loop() {
             ..cfg.clone()
         };
         let mut old = Rls::new(old_corner, s.sample_period_s);
+        // The same samples stamped from an epoch (1.7e9 s: the stamps' rounding is some
+        // 2e-4 of the period, which must not take the force's shape away).
+        let mut epoch = Rls::new(cfg.clone(), s.sample_period_s);
         let mut rls = Rls::new(cfg, s.sample_period_s);
         for r in &records {
             rls.update(&r.sample);
             linear.update(&r.sample);
             old.update(&r.sample);
+            epoch.update(&Sample {
+                t: r.sample.t + 1.7e9,
+                ..r.sample
+            });
         }
+        let m1_epoch = epoch.estimate().params.m1();
+        assert!(
+            (m1_epoch / rls.estimate().params.m1() - 1.0).abs() < 5e-4,
+            "seed {seed}: M1 {m1_epoch} from an epoch, {} from zero",
+            rls.estimate().params.m1()
+        );
         let o = old.estimate();
         old_xi_sum += 100.0 * (o.params.xi() / truth.xi - 1.0);
         old_worst_z = old_worst_z.max(((o.params.xi() - truth.xi) / o.std.xi).abs());

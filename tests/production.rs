@@ -630,7 +630,7 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
 /// unknown shape in their σ (`docs/model.md` §7.2, §8.1). Over the `slow_drive` draws
 /// (1 kHz, 0.2 ms loop, 300 Hz accelerometer given) the trusted looks keep ±2σ coverage of
 /// at least 90 % for every parameter of both (measured over 20 seeds: EKF 99-100 %, RLS
-/// 95-100 %; before, the EKF's `xi` 66 % and `mu` 81 %, the RLS's `M1` 89 % and `mu` 82 %).
+/// 99-100 %; before, the EKF's `xi` 66 % and `mu` 81 %, the RLS's `M1` 89 % and `mu` 82 %).
 /// The estimates are those of the linear force: the EKF's `xi` ends up to 14 % high
 /// (median 4 %).
 #[test]

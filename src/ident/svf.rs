@@ -72,6 +72,20 @@ impl SvfDesign {
     /// filter augmented by that input's own first-order state.
     pub fn exponential_gain(&self, r: f64) -> Vector4<f64> {
         let l = self.lambda;
+        if r * self.period > 30.0 {
+            // Over by the period's end (within e^-30): `exp(A T) (A + r)⁻¹ B`, which holds
+            // for any rate far above the corner (a loop of 1e-300 s), where the exponential
+            // of the augmented matrix does not.
+            #[rustfmt::skip]
+            let a = Matrix4::new(
+                r, 1.0, 0.0, 0.0,
+                0.0, r, 1.0, 0.0,
+                0.0, 0.0, r, 1.0,
+                -l.powi(4), -4.0 * l.powi(3), -6.0 * l * l, r - 4.0 * l,
+            );
+            let b = Vector4::new(0.0, 0.0, 0.0, l.powi(4));
+            return self.G * a.lu().solve(&b).unwrap_or_else(Vector4::zeros);
+        }
         let mut a = nalgebra::SMatrix::<f64, 5, 5>::zeros();
         for i in 0..3 {
             a[(i, i + 1)] = 1.0;
@@ -216,6 +230,22 @@ mod tests {
         }
         let constant = coarse.exponential_gain(0.0);
         assert!((constant - coarse.H0).norm() <= 1e-12 * coarse.H0.norm());
+        // The closed form for fast rates meets the augmented exponential at the switch,
+        // and holds (finite, tiny) for a loop of 1e-300 s.
+        let r = 30.0 / t;
+        let (below, above) = (
+            coarse.exponential_gain(r * 0.999),
+            coarse.exponential_gain(r),
+        );
+        assert!(
+            (below - above).norm() <= 2e-3 * above.norm(),
+            "{below} against {above}"
+        );
+        let fastest = coarse.exponential_gain(1e300);
+        assert!(
+            fastest.iter().all(|v| v.is_finite() && v.abs() < 1e-290),
+            "{fastest}"
+        );
     }
 
     /// The noise covariance against a simulation of seeded white noise through the filter,

@@ -6,9 +6,11 @@
 //! force left `xi` up to 14 % high (median 4 %) and `mu` 1-8 % high, the truth within ±2σ
 //! in 66 % and 81 % of the trusted looks. A second filter on the same samples takes the next reading held
 //! (a loop of [`LEAD_LOOP_PER_PERIOD`] of the period); half the two filters' difference
-//! is added to each parameter's σ. Run only where the period is long against the
-//! resonance ([`GATE`]): at 10 kHz the shapes agree, and the second filter would double
-//! the cost.
+//! is added to each parameter's σ (at most [`MAX_ALLOWANCE`]). Run only where the period
+//! is long against the resonance ([`GATE`], judged on the shortest of the first
+//! [`INTERVALS`] intervals, so that a dropout there does not decide it): at 10 kHz the
+//! shapes agree for resonances under some 130 Hz, and the second filter would double the
+//! cost.
 
 use super::{Ekf, M1, MU, Vector8, WN, XI};
 use crate::ident::Identifier;
@@ -19,12 +21,17 @@ const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
 /// The second filter runs where the initial resonance times the period exceeds this
 /// (1 kHz: 0.16-0.53 over the simulated draws; 10 kHz: a tenth of that).
 const GATE: f64 = 0.08;
+/// Intervals whose shortest is taken as the period.
+const INTERVALS: usize = 8;
+/// The largest relative allowance (a second filter that reset or diverged on its own
+/// would otherwise widen the σ without bound).
+const MAX_ALLOWANCE: f64 = 0.5;
 
 /// The second filter, once the first interval has said whether it is needed.
 #[derive(Debug, Clone)]
 pub(super) enum Lead {
-    /// Before the second sample (the first one kept).
-    Undecided(Option<Sample>),
+    /// Before [`INTERVALS`] intervals: the samples so far.
+    Undecided(Vec<Sample>),
     /// Not needed: the loop is stated, or the period is short.
     Off,
     On(Box<Ekf>),
@@ -36,7 +43,7 @@ impl Lead {
         if stated {
             Self::Off
         } else {
-            Self::Undecided(None)
+            Self::Undecided(Vec::new())
         }
     }
 
@@ -46,22 +53,29 @@ impl Lead {
         match self {
             Self::Off => {}
             Self::On(ekf) => ekf.update(s),
-            Self::Undecided(None) => *self = Self::Undecided(Some(*s)),
-            Self::Undecided(Some(first)) => {
-                let (first, dt) = (*first, s.t - first.t);
-                if !(dt > 0.0 && dt.is_finite()) {
-                    *self = Self::Undecided(Some(*s));
+            Self::Undecided(kept) => {
+                if kept.last().is_some_and(|last| {
+                    !(s.t > last.t && s.t - last.t < main.cfg.policy.max_step_s)
+                }) {
+                    // Out of order or a long gap: start counting again here.
+                    kept.clear();
+                }
+                kept.push(*s);
+                if kept.len() <= INTERVALS {
                     return;
                 }
-                if main.cfg.initial.resonance_rad_s() * dt <= GATE {
+                let shortest = kept
+                    .windows(2)
+                    .map(|w| w[1].t - w[0].t)
+                    .fold(f64::INFINITY, f64::min);
+                if main.cfg.initial.resonance_rad_s() * shortest <= GATE {
                     *self = Self::Off;
                     return;
                 }
                 let mut cfg = main.cfg.clone();
-                cfg.current_loop_time_constant_s = Some(LEAD_LOOP_PER_PERIOD * dt);
+                cfg.current_loop_time_constant_s = Some(LEAD_LOOP_PER_PERIOD * shortest);
                 let mut ekf = Ekf::new(cfg);
-                ekf.update(&first);
-                ekf.update(s);
+                kept.iter().for_each(|k| ekf.update(k));
                 *self = Self::On(Box::new(ekf));
             }
         }
@@ -72,7 +86,9 @@ impl Lead {
     /// the second does not run.
     pub(super) fn allowance(&self, x: &Vector8) -> [f64; 4] {
         match self {
-            Self::On(lead) => std::array::from_fn(|i| 0.5 * (lead.x[WN + i] - x[WN + i]).abs()),
+            Self::On(lead) => std::array::from_fn(|i| {
+                (0.5 * (lead.x[WN + i] - x[WN + i]).abs()).min(MAX_ALLOWANCE)
+            }),
             _ => [0.0; 4],
         }
     }

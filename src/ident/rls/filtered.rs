@@ -25,8 +25,9 @@ pub(super) struct Filtered {
     pub(super) um_last: f64,
     /// The filter's response to the force shape's two exponentials, for their rates.
     shape_gains: Option<Gains>,
-    /// The force was filtered with its shape at the last step.
+    /// The force, and the lead force, were filtered with their shapes at the last step.
     shaped: bool,
+    lead_shaped: bool,
     /// The force as it would be if the drive held each next reading over the interval
     /// before it (a current loop far faster than the period), where the loop is not
     /// stated: the other end of what the linear force stands for (`docs/model.md` §8.1).
@@ -72,16 +73,21 @@ impl Filtered {
             um_last: 0.0,
             shape_gains: None,
             shaped: false,
+            lead_shaped: false,
             f_lead: None,
             lead_gains: None,
         }
     }
 
     /// The lead force of the last step as the force balance takes it (the hold's `T²/12`
-    /// added, as to the stated loop's force), where one is kept.
+    /// added, as to the stated loop's force), where one is kept and that step filtered it
+    /// with its shape (else, bridged or below a second mode, it is the linear force's).
     pub(super) fn force_lead(&self) -> Option<f64> {
         let t = self.design.period();
-        self.f_lead.as_ref().map(|f| f.d(0) + t * t / 12.0 * f.d(2))
+        self.f_lead
+            .as_ref()
+            .filter(|_| self.lead_shaped)
+            .map(|f| f.d(0) + t * t / 12.0 * f.d(2))
     }
 
     /// The filtered force as the force balance takes it. Filtered with its shape, it is
@@ -137,7 +143,8 @@ impl Filtered {
             return false;
         };
         let steps = steps as usize;
-        let one_period = (s.t - prev.t - self.design.period()).abs() <= 1e-6 * period;
+        // One period within 1 % (time stamps of an epoch carry some 1e-4 of a millisecond).
+        let one_period = (s.t - prev.t - self.design.period()).abs() <= 1e-2 * period;
         let exact = steps == 1 && one_period;
         let shaped = shapes.stated.filter(|_| exact).map(|shape| {
             let terms = shape.terms();
@@ -150,6 +157,7 @@ impl Filtered {
             gains_for(&mut self.lead_gains, &self.design, &terms);
             (terms, end)
         });
+        self.lead_shaped = lead.is_some();
         let a_prev = prev.ddy.unwrap_or(a);
         let mut u_last = prev.u;
         let um_prev = self.um_last;

@@ -386,6 +386,12 @@ impl Rls {
             let calm = self.residual_ratio < cfg.disturbed_ratio_below;
             if crate::ident::calm_for(&mut self.calm_s, calm, self.period, cfg.disturbed_clear_s) {
                 self.disturbed = false;
+                if self.last_good.is_none() {
+                    // It learnt on through the disturbance (nothing consistent to hold):
+                    // not trusted before every gate has been open for the forgetting's
+                    // memory of clean data.
+                    self.regained_s = Some(0.0);
+                }
             }
         }
     }
@@ -692,6 +698,7 @@ impl Identifier for Rls {
         }
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0
+            && !self.disturbed
             && self.residual_ratio < self.cfg.disturbed_ratio_below
             && self.samples.is_multiple_of(every)
         {

@@ -87,18 +87,25 @@ impl Rls {
         // Where the current loop is not stated, half of what the lead force makes of the
         // masses against the linear one: the force's shape inside the interval is known to
         // lie between them and the reading held before it (`docs/model.md` §8.1).
-        let shape = force.shadow().map_or([0.0; 2], |s| {
-            [0.5 * (s[0] - raw_f[0]), 0.5 * (s[1] - raw_f[1])]
+        // The two masses move together with the shape (their ratio by the difference of
+        // their logarithms' shifts): `mu`'s allowance is half its own shift.
+        let shape = force.shadow().map_or([0.0; 3], |s| {
+            let ln_mu = |m: &nalgebra::SVector<f64, 5>| (m[1] / m[0]).abs().ln();
+            let d_mu = 0.5 * (ln_mu(&s) - ln_mu(&raw_f)).abs();
+            [
+                0.5 * (s[0] - raw_f[0]).abs(),
+                0.5 * (s[1] - raw_f[1]).abs(),
+                if d_mu.is_finite() { d_mu } else { 0.0 },
+            ]
         });
         let std_m1 = (widen_f * sf[0])
             .hypot((m1 - raw_f[0]) / 3.0)
-            .hypot(share * m1)
-            .hypot(shape[0]);
+            .hypot(share * m1);
         let std_m2 = (widen_f * sf[1])
             .hypot((m2 - raw_f[1]) / 3.0)
-            .hypot(share * m2)
-            .hypot(shape[1]);
-        let std_mu = p.mu() * (sq(std_m2 / m2) + sq(std_m1 / m1)).sqrt();
+            .hypot(share * m2);
+        let std_mu = p.mu() * (sq(std_m2 / m2) + sq(std_m1 / m1)).sqrt().hypot(shape[2]);
+        let std_m1 = std_m1.hypot(shape[0]);
         // The forgetting's lag behind a moving parameter added to the statistical σ
         // (relative, on the logarithm).
         let with_lag = |value: f64, std: f64, i: usize| std.hypot(value * lag[i]);
