@@ -507,6 +507,24 @@ fn coverage_among(runs: &[[Outcome; 2]], id: usize, param: usize) -> Option<(f64
     (trusted > 0).then(|| (covered as f64 / trusted as f64, trusted))
 }
 
+/// Each parameter of identifier `id` whose ±2σ covers the truth in less than 90 % of the
+/// trusted looks of `runs`, one line each.
+fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> {
+    (0..PARAMS.len())
+        .filter_map(|j| {
+            let (share, looks) = coverage_among(runs, id, j)?;
+            (share < 0.90).then(|| {
+                format!(
+                    "{scenario} {} {}: ±2σ covers {:.1} % of {looks} trusted looks",
+                    IDENTIFIERS[id],
+                    PARAMS[j],
+                    100.0 * share
+                )
+            })
+        })
+        .collect()
+}
+
 /// Where ±2σ covers the truth less than 90 % of the trusted looks today (issue 13 item 2
 /// not yet met), with the share measured over 20 seeds. Everything else is asserted.
 ///
@@ -598,19 +616,11 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
             continue; // left out by FLEXID_SCENARIOS
         };
         trusted_runs += runs.iter().filter(|r| r[0].trusted > 0).count();
-        for (i, id) in IDENTIFIERS.iter().enumerate() {
-            for (j, name) in PARAMS.iter().enumerate() {
-                if let Some((share, looks)) = coverage_among(runs, i, j)
-                    && share < 0.90
-                {
-                    let line = format!(
-                        "{scenario} {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
-                        100.0 * share
-                    );
-                    println!("{line}");
-                    if i == 0 {
-                        short.push(line);
-                    }
+        for i in 0..IDENTIFIERS.len() {
+            for line in short_of_90(scenario, runs, i) {
+                println!("{line}");
+                if i == 0 {
+                    short.push(line);
                 }
             }
         }
@@ -645,16 +655,7 @@ fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() 
             runs.iter().any(|r| r[i].trusted > 0),
             "{id}: no trusted look"
         );
-        for (j, name) in PARAMS.iter().enumerate() {
-            if let Some((share, looks)) = coverage_among(runs, i, j)
-                && share < 0.90
-            {
-                short.push(format!(
-                    "slow_drive {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
-                    100.0 * share
-                ));
-            }
-        }
+        short.extend(short_of_90("slow_drive", runs, i));
     }
     assert!(short.is_empty(), "{}", short.join("\n"));
 }
@@ -665,17 +666,8 @@ fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() 
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
     for scenario in SCENARIOS {
-        for (i, id) in IDENTIFIERS.iter().enumerate() {
-            for (j, name) in PARAMS.iter().enumerate() {
-                if let Some((share, looks)) = trusted_coverage(scenario, i, j)
-                    && share < 0.90
-                {
-                    short.push(format!(
-                        "{scenario} {id} {name}: ±2σ covers {:.1} % of {looks} trusted looks",
-                        100.0 * share
-                    ));
-                }
-            }
+        for i in 0..IDENTIFIERS.len() {
+            short.extend(short_of_90(scenario, &sweep()[scenario], i));
         }
     }
     assert!(short.is_empty(), "{}", short.join("\n"));
