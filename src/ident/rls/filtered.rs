@@ -1,7 +1,8 @@
 //! The signals of one recording through the state-variable filter, stepped over the true
-//! interval and bridged over short gaps.
+//! interval and bridged over short gaps; the force with its shape inside the interval where
+//! that is known (`docs/model.md` §8.1).
 
-use super::MAX_BRIDGED_SAMPLES;
+use super::{LEAD_LOOP_PER_PERIOD, MAX_BRIDGED_SAMPLES, Rls};
 use crate::ident::lag::ForceShape;
 use crate::ident::svf::{Svf, SvfDesign};
 use crate::sample::Sample;
@@ -221,5 +222,41 @@ impl Filtered {
     /// Starts the filters again at the next sample.
     pub(super) fn restart(&mut self) {
         self.previous = None;
+    }
+}
+
+impl Rls {
+    /// The force inside the interval ending at `s` (the sample as the filters take it),
+    /// where the current loop says what it is; where it is not stated, the lead force's
+    /// (`lead_lagged`: its shape and value through the accelerometer's lag, where that is
+    /// matched). None below a second mode: the band limit has filtered the force since.
+    pub(super) fn force_shapes(
+        &self,
+        s: &Sample,
+        lead_lagged: Option<(Option<ForceShape>, f64)>,
+    ) -> ForceShapes {
+        let loop_shape = |tau: f64| {
+            self.filtered
+                .previous
+                .map(|p| ForceShape::current_loop(p.f, s.f, s.t - p.t, tau))
+        };
+        match (&self.lag, self.cfg.current_loop_time_constant_s) {
+            _ if self.band.is_some() => ForceShapes::default(),
+            (Some(lag), Some(_)) => ForceShapes {
+                stated: lag.force_shape(),
+                lead: None,
+            },
+            (None, Some(tau)) => ForceShapes {
+                stated: loop_shape(tau),
+                lead: None,
+            },
+            (_, None) => ForceShapes {
+                stated: None,
+                lead: match lead_lagged {
+                    Some((shape, f)) => shape.map(|sh| (sh, f)),
+                    None => loop_shape(LEAD_LOOP_PER_PERIOD * self.period).map(|sh| (sh, s.f)),
+                },
+            },
+        }
     }
 }

@@ -18,14 +18,16 @@
 //!
 //! This file is the two-mass RLS's state, its update and its gates; what it reports (σ,
 //! the long memory's choice, status) is in `report.rs`, its settings in `config.rs`, the
-//! flexible mode's errors-in-variables correction in `eiv.rs`, the least squares, the
-//! filters and the rigid fit in their own files.
+//! residual monitor behind `disturbed` and the memories it goes back to in `monitor.rs`,
+//! the errors-in-variables corrections in `eiv.rs`, the least squares, the filters (and
+//! the force's shape inside the interval) and the rigid fit in their own files.
 #![allow(non_snake_case)]
 
 mod config;
 mod eiv;
 mod filtered;
 mod least_squares;
+mod monitor;
 mod report;
 mod rigid;
 
@@ -35,13 +37,13 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::{CubicLag, ForceShape, LagMatch};
+use super::lag::{CubicLag, LagMatch};
 use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
 use eiv::{Eiv, Noise};
-use filtered::{Filtered, ForceShapes};
+use filtered::Filtered;
 use nalgebra::{SMatrix, SVector};
 
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
@@ -353,70 +355,6 @@ impl Rls {
         self.reseed_long();
     }
 
-    /// Follows the fast residual monitor into and out of the `disturbed` state: in, both
-    /// regressions go back to the older remembered consistent state and stop learning;
-    /// out after `disturbed_clear_s` under `disturbed_ratio_below`.
-    /// What a memory of a good state keeps.
-    fn snapshot(&self) -> Snapshot {
-        let (force, mode, long) = (self.force, self.mode, self.long);
-        (force, mode, self.last_valid, long, self.eiv, self.force_eiv)
-    }
-
-    /// Back to a remembered good state.
-    fn restore(&mut self, good: Snapshot) {
-        let (force, mode, last_valid, long, eiv, force_eiv) = good;
-        (self.force, self.mode, self.last_valid) = (force, mode, last_valid);
-        (self.long, self.eiv, self.force_eiv) = (long, eiv, force_eiv);
-    }
-
-    fn watch_disturbance(&mut self) {
-        let cfg = &self.cfg;
-        if !self.disturbed {
-            if self.residual_ratio > cfg.disturbed_ratio_above {
-                self.disturbed = true;
-                self.calm_s = 0.0;
-                if let Some(good) = self.older_good.or(self.last_good) {
-                    self.restore(good);
-                    self.tracking.restart_regression();
-                    self.last_good = Some(good);
-                    self.older_good = None;
-                }
-            }
-        } else {
-            let calm = self.residual_ratio < cfg.disturbed_ratio_below;
-            if crate::ident::calm_for(&mut self.calm_s, calm, self.period, cfg.disturbed_clear_s) {
-                self.disturbed = false;
-                if self.last_good.is_none() {
-                    // It learnt on through the disturbance (nothing consistent to hold):
-                    // not trusted before every gate has been open for the forgetting's
-                    // memory of clean data.
-                    self.regained_s = Some(0.0);
-                }
-            }
-        }
-    }
-
-    /// Whether the accelerometer holds what the model does not explain (learning held).
-    pub fn disturbed(&self) -> bool {
-        self.disturbed
-    }
-
-    /// The flexible mode's squared a-priori residual over what the sensor noise alone would
-    /// give through the filter at the current parameters, averaged over the last 20 ms: about
-    /// 1 when the model explains the accelerometer, far above when a force or a dynamic the
-    /// model lacks drives it (the fast monitor behind `disturbed`).
-    pub fn residual_ratio(&self) -> f64 {
-        self.residual_ratio
-    }
-
-    /// What the sensor noise alone puts into the flexible mode's residual through the
-    /// filter, at the current parameters (regressor noise neglected in cross terms).
-    fn mode_noise_variance(&self) -> f64 {
-        let th = self.mode.theta();
-        (sq(self.mode_floor[1]) + sq(th[0] * self.floor[2]) + sq(th[1] * self.mode_floor[0]))
-            .max(f64::MIN_POSITIVE)
-    }
-
     /// The flexible mode's estimate `θ` with the errors-in-variables bias taken out by the
     /// moments `eiv` of its regression, and the factor that widens its σ (`eiv.rs`); as it
     /// is below a second mode (the band limit colours the noise).
@@ -513,31 +451,7 @@ impl Identifier for Rls {
             }
             None => s,
         };
-        // The force inside the interval, where the current loop says what it is (not
-        // below a second mode: the band limit has filtered it since).
-        let loop_shape = |tau: f64| {
-            self.filtered
-                .previous
-                .map(|p| ForceShape::current_loop(p.f, s.f, s.t - p.t, tau))
-        };
-        let shapes = match (&self.lag, self.cfg.current_loop_time_constant_s) {
-            _ if self.band.is_some() => ForceShapes::default(),
-            (Some(lag), Some(_)) => ForceShapes {
-                stated: lag.force_shape(),
-                lead: None,
-            },
-            (None, Some(tau)) => ForceShapes {
-                stated: loop_shape(tau),
-                lead: None,
-            },
-            (_, None) => ForceShapes {
-                stated: None,
-                lead: match lead_lagged {
-                    Some((shape, f)) => shape.map(|sh| (sh, f)),
-                    None => loop_shape(LEAD_LOOP_PER_PERIOD * self.period).map(|sh| (sh, s.f)),
-                },
-            },
-        };
+        let shapes = self.force_shapes(s, lead_lagged);
         if !self.filtered.step(s, um, shapes, self.period) {
             // Started again (a long gap): the filters settle before anything is learnt.
             if let Some(band) = &mut self.band {
