@@ -641,8 +641,10 @@ fn a_noisy_force_does_not_make_the_slide_mass_confidently_wrong_over_seeds() {
 /// loop far faster than the period (the next reading held, 0.05 ms). Over 8 draws the mean
 /// NIS over the second half was 1.10-1.23 with the true loop, 1.13-1.28 linear, 1.18-1.40
 /// at 0.05 ms, on every draw in that order; the damping ends within 2.4 % with the true
-/// loop, up to 14 % off with the others. So the loop could be read off a recording (not yet
-/// done: left unstated, the EKF states the shape's cost in its σ instead, `lead.rs`).
+/// loop, up to 14 % off with the others. The NIS does not pin the loop down: over a grid
+/// of 0.05-1.5 periods its minimum lay at 0.5 ms on 19 of 20 draws (a trial, not kept:
+/// the RLS, given that loop as stated, covered `M1` and `mu` in 78 % of its trusted
+/// looks). Left unstated, the EKF states the shape's cost in its σ instead (`lead.rs`).
 /// `FLEXID_SEEDS=8 cargo test --release --test ident_ekf the_force_s_shape -- --nocapture`
 #[test]
 fn the_force_s_shape_inside_the_interval_shows_in_the_innovations_at_1_khz() {
