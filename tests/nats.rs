@@ -1336,6 +1336,10 @@ async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
     )
     .await;
     assert_eq!(owned, 0.0, "{}", a.log_text());
+    // The message whose apply the SIGSTOP froze (its lease checked before the pause)
+    // finishes after SIGCONT: a second for it before the count is taken (CI, under load,
+    // read the count before it had, and saw it land after).
+    tokio::time::sleep(Duration::from_secs(1)).await;
     let resumed = local_samples(&http, &a.base, "p").await;
     assert!(
         resumed <= before + 1000,
