@@ -306,10 +306,9 @@ fn sweep_of(
 ) -> BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     {
         let n = seeds();
-        let only = std::env::var("FLEXID_SCENARIOS").unwrap_or_default();
         let jobs: Vec<(&'static str, u64)> = scenarios
             .iter()
-            .filter(|s| only.is_empty() || only.split(',').any(|o| o == **s))
+            .filter(|s| !left_out(s))
             .flat_map(|&s| (0..n).map(move |seed| (s, seed)))
             .collect();
         let next = AtomicUsize::new(0);
@@ -457,6 +456,17 @@ fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
     t
 }
 
+/// Whether `FLEXID_SCENARIOS` leaves `scenario` out of the sweep: a check on it is then
+/// skipped, and says so.
+fn left_out(scenario: &str) -> bool {
+    let only = std::env::var("FLEXID_SCENARIOS").unwrap_or_default();
+    let out = !only.is_empty() && !only.split(',').any(|o| o == scenario);
+    if out {
+        println!("{scenario}: left out by FLEXID_SCENARIOS, not checked");
+    }
+    out
+}
+
 /// The worst end |error| of identifier `id` on `scenario`, per parameter.
 fn worst(scenario: &str, id: usize) -> [f64; 4] {
     let runs = &sweep()[scenario];
@@ -556,7 +566,7 @@ fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
 #[test]
 fn where_trusted_the_sigma_covers_the_truth() {
     let mut short = vec![];
-    for scenario in SCENARIOS {
+    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
         for (i, id) in IDENTIFIERS.iter().enumerate() {
             for (j, name) in PARAMS.iter().enumerate() {
                 let Some((share, looks)) = trusted_coverage(scenario, i, j) else {
@@ -574,11 +584,14 @@ fn where_trusted_the_sigma_covers_the_truth() {
     assert!(short.is_empty(), "{}", short.join("\n"));
     for (i, id) in IDENTIFIERS.iter().enumerate() {
         assert!(
-            trusted_coverage("machining", i, 0).is_none(),
+            left_out("machining") || trusted_coverage("machining", i, 0).is_none(),
             "machining {id}: trusted while cutting"
         );
         // The benign scenarios must be trusted somewhere, or the assertion above is empty.
-        for scenario in ["parked_prbs", "traverse", "dropouts"] {
+        for scenario in ["parked_prbs", "traverse", "dropouts"]
+            .into_iter()
+            .filter(|s| !left_out(s))
+        {
             assert!(
                 trusted_coverage(scenario, i, 0).is_some(),
                 "{scenario} {id}: no trusted look"
@@ -665,7 +678,7 @@ fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() 
 #[test]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
-    for scenario in SCENARIOS {
+    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
         for i in 0..IDENTIFIERS.len() {
             short.extend(short_of_90(scenario, &sweep()[scenario], i));
         }
@@ -677,6 +690,9 @@ fn no_scenario_gives_a_confident_wrong_answer() {
 /// wrong answer, at the end or over the tail (measured: 0 of 5020 looks over 20 seeds).
 #[test]
 fn the_ekf_on_the_parked_axis_already_meets_the_principle() {
+    if left_out("parked_prbs") {
+        return;
+    }
     let runs = &sweep()["parked_prbs"];
     for (seed, r) in runs.iter().enumerate() {
         assert_eq!(
@@ -735,7 +751,7 @@ fn the_scenarios_hold_their_floors_over_seeds() {
         ("reversals", 0, [0.01, 0.06, 0.022, 0.075]),
         ("reversals", 1, [0.075, 1.2, 0.013, 0.025]),
     ];
-    for (scenario, id, bounds) in floors {
+    for (scenario, id, bounds) in floors.into_iter().filter(|f| !left_out(f.0)) {
         let w = worst(scenario, id);
         for j in 0..4 {
             assert!(
@@ -761,6 +777,9 @@ fn the_scenarios_hold_their_floors_over_seeds() {
 /// 72 %, `wn` 13 % off at the end).
 #[test]
 fn under_a_cut_the_ekf_learns_the_slide_s_equation_and_says_how_well() {
+    if left_out("machining") {
+        return;
+    }
     let runs = &sweep()["machining"];
     for r in runs {
         assert_eq!(
@@ -799,7 +818,10 @@ fn under_a_cut_the_ekf_learns_the_slide_s_equation_and_says_how_well() {
 /// 13 of 20 parked runs (σ too small).
 #[test]
 fn the_rls_sigma_is_calibrated_in_both_directions() {
-    for scenario in ["parked_prbs", "dropouts"] {
+    for scenario in ["parked_prbs", "dropouts"]
+        .into_iter()
+        .filter(|s| !left_out(s))
+    {
         let runs = &sweep()[scenario];
         for (p, name) in PARAMS.iter().enumerate() {
             let z: Vec<f64> = runs.iter().map(|r| r[1].z[p].abs()).collect();
@@ -826,6 +848,9 @@ fn the_rls_sigma_is_calibrated_in_both_directions() {
 /// tracking lag followed the slide, `docs/model.md` §13.1: 9/20 and 2.14).
 #[test]
 fn on_a_traverse_the_ekf_s_sigma_of_wn_is_calibrated() {
+    if left_out("traverse") {
+        return;
+    }
     let runs = &sweep()["traverse"];
     let z: Vec<f64> = runs.iter().map(|r| r[0].z[0].abs()).collect();
     let covered = z.iter().filter(|z| **z <= 2.0).count() as f64 / z.len() as f64;

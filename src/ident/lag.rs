@@ -46,6 +46,23 @@ impl FirstOrder {
     }
 }
 
+/// Where the drive's current loop is not stated, both identifiers take the force as
+/// linear between samples and learn beside it the lead force: the next reading held,
+/// reached through a loop of this share of the period; half their difference goes into
+/// the σ (`docs/model.md` §7.2, §8.1).
+pub(crate) const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
+/// The lead force is learnt only where the resonance times the period exceeds this
+/// (1 kHz: 0.16-0.53 over the simulated draws; 10 kHz: a tenth of that, where the two
+/// shapes agree for resonances under some 130 Hz and the second estimate would only cost).
+const LEAD_GATE: f64 = 0.08;
+
+/// Whether a force of unstated shape inside the interval matters enough at the
+/// resonance `resonance_rad_s` and the period `period_s` to learn the lead force beside
+/// the linear one ([`LEAD_GATE`]).
+pub(crate) fn lead_matters(resonance_rad_s: f64, period_s: f64) -> bool {
+    resonance_rad_s * period_s > LEAD_GATE
+}
+
 /// The lagged force over the last interval, `t` from the previous sample:
 /// `p + q t + a exp(-t ra) + b exp(-t rb)` (`docs/model.md` §10.3).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,20 +7,16 @@
 //! in 66 % and 81 % of the trusted looks. A second filter on the same samples takes the next reading held
 //! (a loop of [`LEAD_LOOP_PER_PERIOD`] of the period); half the two filters' difference
 //! is added to each parameter's σ (at most [`MAX_ALLOWANCE`]). Run only where the period
-//! is long against the resonance ([`GATE`], judged on the shortest of the first
+//! is long against the resonance ([`lead_matters`], judged on the shortest of the first
 //! [`INTERVALS`] intervals, so that a dropout there does not decide it): at 10 kHz the
 //! shapes agree for resonances under some 130 Hz, and the second filter would double the
 //! cost.
 
 use super::{Ekf, M1, MU, Vector8, WN, XI};
 use crate::ident::Identifier;
+use crate::ident::lag::{LEAD_LOOP_PER_PERIOD, lead_matters};
 use crate::sample::Sample;
 
-/// The lead force's current loop, as a share of the period.
-const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
-/// The second filter runs where the initial resonance times the period exceeds this
-/// (1 kHz: 0.16-0.53 over the simulated draws; 10 kHz: a tenth of that).
-const GATE: f64 = 0.08;
 /// Intervals whose shortest is taken as the period.
 const INTERVALS: usize = 8;
 /// The largest relative allowance (a second filter that reset or diverged on its own
@@ -68,7 +64,7 @@ impl Lead {
                     .windows(2)
                     .map(|w| w[1].t - w[0].t)
                     .fold(f64::INFINITY, f64::min);
-                if main.cfg.initial.resonance_rad_s() * shortest <= GATE {
+                if !lead_matters(main.cfg.initial.resonance_rad_s(), shortest) {
                     *self = Self::Off;
                     return;
                 }

@@ -2,8 +2,8 @@
 //! interval and bridged over short gaps; the force with its shape inside the interval where
 //! that is known (`docs/model.md` §8.1).
 
-use super::{LEAD_LOOP_PER_PERIOD, MAX_BRIDGED_SAMPLES, Rls};
-use crate::ident::lag::ForceShape;
+use super::{MAX_BRIDGED_SAMPLES, Rls};
+use crate::ident::lag::{ForceShape, LEAD_LOOP_PER_PERIOD};
 use crate::ident::svf::{Svf, SvfDesign};
 use crate::sample::Sample;
 use nalgebra::Vector4;
@@ -88,7 +88,7 @@ impl Filtered {
         self.f_lead
             .as_ref()
             .filter(|_| self.lead_shaped)
-            .map(|f| f.d(0) + t * t / 12.0 * f.d(2))
+            .map(|f| with_hold(f, t))
     }
 
     /// The filtered force as the force balance takes it. Filtered with its shape, it is
@@ -99,7 +99,7 @@ impl Filtered {
     pub(super) fn force(&self) -> f64 {
         let t = self.design.period();
         if self.shaped {
-            self.f.d(0) + t * t / 12.0 * self.f.d(2)
+            with_hold(&self.f, t)
         } else {
             self.f.d(0)
         }
@@ -250,6 +250,7 @@ impl Rls {
                 stated: loop_shape(tau),
                 lead: None,
             },
+            (_, None) if self.filtered.f_lead.is_none() => ForceShapes::default(),
             (_, None) => ForceShapes {
                 stated: None,
                 lead: match lead_lagged {
@@ -259,4 +260,10 @@ impl Rls {
             },
         }
     }
+}
+
+/// A force filtered with its shape as the force balance takes it: its value plus the
+/// hold's `T²/12` times its second derivative, `period` `T` (see [`Filtered::force`]).
+fn with_hold(f: &Svf, period: f64) -> f64 {
+    f.d(0) + period * period / 12.0 * f.d(2)
 }

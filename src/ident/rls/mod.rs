@@ -37,7 +37,7 @@ pub use least_squares::RlsCore;
 pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::{CubicLag, LagMatch};
+use super::lag::{CubicLag, LEAD_LOOP_PER_PERIOD, LagMatch, lead_matters};
 use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
@@ -56,11 +56,6 @@ pub const MAX_BRIDGED_SAMPLES: usize = 20;
 /// frequency (the motor force's steps) are small (`docs/model.md` §8.1; at 1 kHz a corner
 /// of 150-250 Hz made the damping 2.5-11 % high, at several σ).
 const MAX_CORNER_PER_RATE: f64 = 1.0 / 12.0;
-/// Where the drive's current loop is not stated, the force between two samples is taken as
-/// linear, and the lead force (the next reading held, reached through a loop of this
-/// share of the period) is learnt beside it: half their masses' difference is added to
-/// the masses' σ (`docs/model.md` §8.1).
-const LEAD_LOOP_PER_PERIOD: f64 = 0.05;
 /// Window of the fast residual monitor [s].
 const DISTURBANCE_WINDOW_S: f64 = 0.02;
 
@@ -122,8 +117,8 @@ pub struct Rls {
     filtered: Filtered,
     /// The scale and the force through the accelerometer's lag, when its bandwidth is given.
     lag: Option<LagMatch>,
-    /// The same for the lead force, where the current loop is not stated
-    /// ([`LEAD_LOOP_PER_PERIOD`]).
+    /// The same for the lead force, where the current loop is not stated and its shape
+    /// matters ([`LEAD_LOOP_PER_PERIOD`], [`lead_matters`]).
     lead_lag: Option<LagMatch>,
     /// The scale through the lag as the sensor applies it, for the flexible mode (whose
     /// regression holds no force: `docs/model.md` §8.3), with its own band limit.
@@ -215,7 +210,10 @@ impl Rls {
         );
         let lambda_svf = 2.0 * std::f64::consts::PI * corner;
         let mut filtered = Filtered::new(lambda_svf, period_s, cfg.coulomb_smoothing_m_s);
-        let lead = cfg.current_loop_time_constant_s.is_none();
+        // Where the loop is not stated and its shape matters, the lead force beside the
+        // linear one (half their masses' difference goes into the masses' σ).
+        let lead = cfg.current_loop_time_constant_s.is_none()
+            && lead_matters(p.resonance_rad_s(), period_s);
         if lead {
             filtered.f_lead = Some(crate::ident::svf::Svf::default());
         }
