@@ -11,7 +11,8 @@ use crate::sim::Truth;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-/// Records applied under one hold of the pipeline's lock: readers wait at most this long.
+/// Records applied under one hold of the pipeline's lock (and between two publications of
+/// what readers are given): a reader that takes the lock waits at most this long.
 const APPLY_CHUNK: usize = 4096;
 
 /// How a batch meets a bad record.
@@ -127,13 +128,19 @@ fn apply_locked(
                 Err(r) => (Applied::default(), Some(r)),
             },
         };
-        axis.published.publish(&p);
         // The truth is that of the batch's last sample: on its last chunk, applied whole.
         let last = (k + 1) * APPLY_CHUNK >= batch.len() && r.is_none();
+        let new_truth = truth.as_ref().filter(|_| last);
+        // What readers are given: the truth kept so far until the batch's own applies.
+        let shown = match new_truth {
+            Some(t) => Some(*t),
+            None => *axis.truth.lock().map_err(ApiError::internal)?,
+        };
+        axis.published.publish(&axis.id, &p, shown.as_ref());
         axis.page_history
             .lock()
             .map_err(ApiError::internal)?
-            .record(&p, truth.as_ref().filter(|_| last));
+            .record(&p, new_truth);
         drop(p);
         applied.accepted += a.accepted;
         applied.gaps_bridged += a.gaps_bridged;
@@ -159,6 +166,11 @@ fn apply_locked(
         None => {
             if let Some(t) = truth {
                 *axis.truth.lock().map_err(ApiError::internal)? = Some(t);
+                if batch.is_empty() {
+                    // No chunk published it.
+                    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+                    axis.published.publish(&axis.id, &p, Some(&t));
+                }
             }
         }
     }

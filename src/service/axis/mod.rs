@@ -79,7 +79,7 @@ pub struct Axis {
 }
 
 /// Figures of an axis published by the ingest side (after each chunk applied), so that
-/// `/metrics` and the like never wait for the pipeline's lock.
+/// `/metrics`, `/parameters` and the like never wait for the pipeline's lock.
 #[derive(Debug, Default)]
 pub struct Published {
     samples: AtomicU64,
@@ -88,10 +88,16 @@ pub struct Published {
     alarms: AtomicU64,
     ekf_resets: AtomicU64,
     events_end: AtomicU64,
+    /// The `/parameters` document as of the last chunk (lock-free to read: a reader
+    /// never waits for a chunk to be applied).
+    doc: arc_swap::ArcSwapOption<ParametersDoc>,
 }
 
 impl Published {
-    fn publish(&self, p: &AxisPipeline) {
+    /// Publishes what the pipeline `p` of axis `id` says now, with `truth` (a simulated
+    /// axis's, at its last sample). Called with the pipeline's lock held, so that what is
+    /// published follows the pipeline's order of changes.
+    fn publish(&self, id: &str, p: &AxisPipeline, truth: Option<&Truth>) {
         let set = |a: &AtomicU64, v: u64| a.store(v, Ordering::Relaxed);
         set(&self.samples, p.samples());
         set(&self.swaps, p.observer().swaps());
@@ -99,6 +105,8 @@ impl Published {
         set(&self.alarms, p.tracker().alarms().len() as u64);
         set(&self.ekf_resets, p.ekf().map_or(0, |e| e.figures.resets));
         set(&self.events_end, p.events_since(u64::MAX).1);
+        self.doc
+            .store(Some(Arc::new(ParametersDoc::new(id, p, truth))));
     }
 }
 
@@ -216,7 +224,7 @@ impl Axis {
         let pipeline = AxisPipeline::new(cfg)
             .map_err(|e| ApiError::bad_request(format!("initial parameters: {e}")))?;
         let published = Published::default();
-        published.publish(&pipeline);
+        published.publish(&req.id, &pipeline, None);
         Ok(Self {
             ingest: Mutex::new(()),
             published,
@@ -272,7 +280,8 @@ impl Axis {
         if let Some(s) = snapshot {
             pipeline.resume(s.samples, s.t, &Warm { ekf: prior });
         }
-        self.published.publish(&pipeline);
+        // The truth goes with what came before the snapshot.
+        self.published.publish(&self.id, &pipeline, None);
         *self.pipeline.lock()? = pipeline;
         *self.snapshot_samples.lock()? = snapshot.map_or(0, |s| s.samples);
         *self.stored.lock()? = (0, 0);
@@ -357,11 +366,13 @@ impl Axis {
         Ok(AxisSummary::new(&self.id, &p, simulated))
     }
 
-    /// Its parameters document.
-    pub fn parameters(&self) -> Result<ParametersDoc, ApiError> {
-        let p = self.pipeline.lock().map_err(ApiError::internal)?;
-        let truth = *self.truth.lock().map_err(ApiError::internal)?;
-        Ok(ParametersDoc::new(&self.id, &p, truth.as_ref()))
+    /// Its parameters document, as published after the last chunk applied: the
+    /// pipeline's lock is not taken (a reader never waits for a chunk of a large batch).
+    pub fn parameters(&self) -> Result<Arc<ParametersDoc>, ApiError> {
+        self.published
+            .doc
+            .load_full()
+            .ok_or_else(|| ApiError::internal("no parameters document published"))
     }
 
     /// The answer to an ingestion request that applied `total`.

@@ -25,13 +25,11 @@ pub struct Followed {
     pub at: Instant,
 }
 
-/// Publishes the parameters of `axis` (its pipeline read on a blocking thread).
+/// Publishes the parameters of `axis` (the document its ingest side published last).
 pub async fn publish(cluster: &Cluster, axis: &Arc<Axis>) {
-    let a = axis.clone();
-    let doc = crate::service::routes::blocking(move || a.parameters()).await;
-    let body = match doc
-        .and_then(|d| serde_json::to_vec(&d).map_err(crate::service::error::ApiError::internal))
-    {
+    let body = match axis.parameters().and_then(|d| {
+        serde_json::to_vec(d.as_ref()).map_err(crate::service::error::ApiError::internal)
+    }) {
         Ok(b) => b,
         Err(e) => {
             tracing::warn!(axis = %axis.id, error = %e.detail, "parameters not published");

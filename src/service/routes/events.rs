@@ -73,11 +73,9 @@ pub async fn get_events(
                         );
                     }
                 }
-                let reader = axis.clone();
                 if ticks % PARAMETERS_EVERY == 0
-                    && let Ok(Ok(doc)) =
-                        tokio::task::spawn_blocking(move || reader.parameters()).await
-                    && let Ok(data) = serde_json::to_string(&doc)
+                    && let Ok(doc) = axis.parameters()
+                    && let Ok(data) = serde_json::to_string(doc.as_ref())
                 {
                     queue.insert(0, Sse::default().event("parameters").data(data));
                 }

@@ -73,7 +73,9 @@ pub async fn get_parameters(
         .cluster
         .get()
         .is_some_and(|c| !crate::service::cluster::reads::owns(c, &id));
-    let mut response = Json(blocking(move || axis.parameters()).await?).into_response();
+    // The document published after the last chunk applied: no lock, no blocking thread.
+    let doc = axis.parameters()?;
+    let mut response = Json(doc.as_ref()).into_response();
     if stale {
         response.headers_mut().insert(
             HeaderName::from_static("x-flexid-stale"),
