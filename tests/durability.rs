@@ -327,6 +327,380 @@ async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot(
     assert_eq!(server.terminate(Duration::from_secs(10)).0, Some(0));
 }
 
+/// A file system this test mounted, unmounted when dropped: at the end of the test and
+/// when it fails. Declare it before the server on it, which is then dropped (killed)
+/// first.
+struct Mounted {
+    dir: std::path::PathBuf,
+    /// The image file of a loop mount, removed after.
+    image: Option<std::path::PathBuf>,
+}
+
+impl Mounted {
+    /// `mount ARGS… DIR`; `Err(why)` where mounting is not permitted (not root, no
+    /// `CAP_SYS_ADMIN`, no `mount` command).
+    fn mount(
+        dir: &std::path::Path,
+        args: &[&str],
+        image: Option<std::path::PathBuf>,
+    ) -> Result<Self, String> {
+        std::fs::create_dir_all(dir).unwrap();
+        let out = std::process::Command::new("mount")
+            .args(args)
+            .arg(dir)
+            .output()
+            .map_err(|e| format!("mount: {e}"))?;
+        if !out.status.success() {
+            return Err(format!(
+                "mount {}: {}",
+                args.join(" "),
+                String::from_utf8_lossy(&out.stderr).trim()
+            ));
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            image,
+        })
+    }
+
+    /// `mount -o remount,OPTIONS DIR`.
+    fn remount(&self, options: &str) {
+        let status = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,{options}")])
+            .arg(&self.dir)
+            .status()
+            .unwrap();
+        assert!(status.success(), "remount,{options}");
+    }
+
+    /// The mount's options, as `findmnt` gives them.
+    fn options(&self) -> String {
+        findmnt(&self.dir, "OPTIONS")
+    }
+}
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let umount = |lazy: bool| {
+            let mut c = std::process::Command::new("umount");
+            if lazy {
+                c.arg("--lazy");
+            }
+            c.arg(&self.dir).status().is_ok_and(|s| s.success())
+        };
+        if !umount(false) && !umount(true) {
+            eprintln!("could not unmount {}", self.dir.display());
+        }
+        if let Some(image) = &self.image {
+            let _ = std::fs::remove_file(image);
+        }
+    }
+}
+
+/// `findmnt -n -o COLUMN DIR`.
+fn findmnt(dir: &std::path::Path, column: &str) -> String {
+    let out = std::process::Command::new("findmnt")
+        .args(["-n", "-o", column])
+        .arg(dir)
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// The highest `samples` of the axis's snapshots in the store at `db`, read through a
+/// read-only connection of its own beside the server's (which holds the store).
+fn stored_samples(db: &std::path::Path, axis: &str) -> Option<u64> {
+    let c = rusqlite::Connection::open_with_flags(db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+        .unwrap();
+    c.query_row(
+        "SELECT MAX(samples) FROM snapshots WHERE axis = ?1",
+        [axis],
+        |r| r.get::<_, Option<i64>>(0),
+    )
+    .unwrap()
+    .map(|n| n as u64)
+}
+
+/// GET `/healthz`: the status.
+async fn healthz(client: &reqwest::Client, base: &str) -> u16 {
+    client
+        .get(format!("{base}/healthz"))
+        .send()
+        .await
+        .unwrap()
+        .status()
+        .as_u16()
+}
+
+/// Issue 14, "disk full (1 MiB tmpfs)": 500 was answered after the batch was applied in
+/// memory (600 000 samples applied, 540 000 acknowledged), so an identical retry was
+/// refused. Now, on a real 1 MiB file system (a tmpfs this test mounts; as root): the
+/// batch that finds the store full is answered 507 `store_full` with a JSON body and
+/// rolled back (the axis's `samples` unchanged, the identical retry 507 again and nothing
+/// changed), the store keeps the last acknowledged snapshot, the process lives and
+/// answers; with room again (the tmpfs grown) the same batch goes in. Where mounting is
+/// not permitted the test says why and returns (`prlimit --fsize` above covers the
+/// refusal without it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot() {
+    let dir = temp_db("tmpfs").parent().unwrap().join("mnt");
+    let mnt = match Mounted::mount(&dir, &["-t", "tmpfs", "-o", "size=1m", "tmpfs"], None) {
+        Ok(m) => m,
+        Err(why) => {
+            println!("SKIPPED: cannot mount a 1 MiB tmpfs here ({why})");
+            return;
+        }
+    };
+    let db = dir.join("flexid.db");
+    let mut server = spawn_served(serve_command(&db, &["--snapshot-every", "1000"]));
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "t").await, 201);
+    let url = format!("{}/v1/axes/t/samples", server.base);
+    let samples = traverse(30.0);
+    let mut acked = 0u64;
+    let mut refused = None;
+    for batch in samples.chunks(1000) {
+        let r = client
+            .post(&url)
+            .header("content-type", "application/octet-stream")
+            .body(binary(batch))
+            .send()
+            .await
+            .unwrap();
+        let (code, ct) = (
+            r.status().as_u16(),
+            r.headers()["content-type"].to_str().unwrap().to_string(),
+        );
+        let doc: Value = r.json().await.unwrap();
+        match code {
+            200 => {
+                assert_eq!(doc["snapshot_samples"], doc["samples"], "{doc}");
+                acked = doc["snapshot_samples"].as_u64().unwrap();
+            }
+            507 => {
+                assert!(ct.starts_with("application/json"), "{ct}");
+                refused = Some(doc);
+                break;
+            }
+            c => panic!("answered {c}: {doc}"),
+        }
+    }
+    let doc = refused.unwrap_or_else(|| panic!("1 MiB never filled; {}", findmnt(&dir, "USED")));
+    println!(
+        "1 MiB tmpfs full after {acked} acknowledged samples ({} snapshots of 1000); the refusal: {doc}",
+        acked / 1000
+    );
+    assert_eq!(doc["error"], "store_full", "{doc}");
+    assert!(
+        doc["detail"]
+            .as_str()
+            .is_some_and(|d| d.contains("nothing of this request was kept")),
+        "{doc}"
+    );
+    assert!(acked >= 5_000, "the store held only {acked} samples");
+    // Rolled back: at its last snapshot, which the store holds.
+    assert_eq!(
+        served_samples(&client, &server.base, "t").await,
+        Some(acked)
+    );
+    let params = get_json(&client, format!("{}/v1/axes/t/parameters", server.base)).await;
+    assert_eq!(params["samples"], acked, "{params}");
+    assert_eq!(stored_samples(&db, "t"), Some(acked));
+    assert!(
+        server.log_has(
+            &["store write failed: no room", "rolled back"],
+            Duration::from_secs(5)
+        ),
+        "the cause is logged:\n{}",
+        server.log_text()
+    );
+    // The identical retry: the same answer, nothing changed.
+    let next = &samples[acked as usize..acked as usize + 1000];
+    let (code, doc) = post(&client, &url, "application/octet-stream", binary(next)).await;
+    assert_eq!(
+        (code, doc["error"].as_str()),
+        (507, Some("store_full")),
+        "{doc}"
+    );
+    assert_eq!(
+        served_samples(&client, &server.base, "t").await,
+        Some(acked)
+    );
+    assert_eq!(stored_samples(&db, "t"), Some(acked));
+    // Alive and answering.
+    assert!(
+        server.child.try_wait().unwrap().is_none(),
+        "the process died"
+    );
+    assert_eq!(healthz(&client, &server.base).await, 200);
+    // With room again (the tmpfs grown in place), the same batch goes in.
+    mnt.remount("size=16m");
+    let (code, doc) = post(&client, &url, "application/octet-stream", binary(next)).await;
+    assert_eq!(code, 200, "{doc}");
+    assert_eq!(doc["snapshot_samples"], acked + 1000, "{doc}");
+    assert_eq!(server.terminate(Duration::from_secs(10)).0, Some(0));
+    let last = open_store(&db).last_snapshot("t").unwrap().unwrap();
+    assert_eq!(last.samples, acked + 1000);
+    drop(mnt);
+    assert!(!findmnt(&dir, "TARGET").contains("mnt"), "still mounted");
+}
+
+/// Issue 14, "read-only store": a store that turns read-only while the service runs (here
+/// an ext4 image, loop-mounted by the test with `errors=remount-ro`, forced read-only by
+/// the kernel's own error path through `/sys/fs/ext4/<dev>/trigger_fs_error`, as after a
+/// disk error; a plain `mount -o remount,ro` is refused as busy while SQLite holds its
+/// files open for writing, and `chattr +i` does not stop a descriptor already open) was
+/// answered 500, after the batch was applied. SQLite reports the `EROFS` of its write as
+/// an I/O error; the store asks its directory and answers 503 `store_unavailable`: the
+/// batch is rolled back (the axis's `samples` unchanged, the identical retry 503 again),
+/// a new axis is refused the same way, the process lives and answers, and the store,
+/// mounted again, holds every acknowledged snapshot. Where mounting is not permitted the
+/// test says why and returns.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_nothing() {
+    let base = temp_db("erofs").parent().unwrap().to_path_buf();
+    let image = base.join("store.img");
+    std::fs::File::create(&image)
+        .unwrap()
+        .set_len(16 << 20)
+        .unwrap();
+    match std::process::Command::new("mkfs.ext4")
+        .args(["-q", "-F"])
+        .arg(&image)
+        .output()
+    {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => {
+            println!(
+                "SKIPPED: mkfs.ext4 failed: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            );
+            return;
+        }
+        Err(e) => {
+            println!("SKIPPED: no mkfs.ext4 ({e})");
+            return;
+        }
+    }
+    let dir = base.join("mnt");
+    let options = ["-o", "loop,errors=remount-ro"];
+    let image_arg = image.to_str().unwrap();
+    let mount = |image: Option<std::path::PathBuf>| {
+        Mounted::mount(&dir, &[options[0], options[1], image_arg], image)
+    };
+    // The image stays for the second mount, which removes it.
+    let mnt = match mount(None) {
+        Ok(m) => m,
+        Err(why) => {
+            println!("SKIPPED: cannot loop-mount an ext4 image here ({why})");
+            return;
+        }
+    };
+    let device = findmnt(&dir, "SOURCE");
+    let trigger = std::path::Path::new("/sys/fs/ext4")
+        .join(device.trim_start_matches("/dev/"))
+        .join("trigger_fs_error");
+    if !trigger.exists() {
+        println!("SKIPPED: {} is not there", trigger.display());
+        return;
+    }
+    let db = dir.join("flexid.db");
+    let mut server = spawn_served(serve_command(&db, &["--snapshot-every", "1000"]));
+    let client = reqwest::Client::new();
+    assert_eq!(create(&client, &server.base, "r").await, 201);
+    let url = format!("{}/v1/axes/r/samples", server.base);
+    let samples = traverse(0.5);
+    for batch in samples[..3000].chunks(1000) {
+        let (code, doc) = post(&client, &url, "application/octet-stream", binary(batch)).await;
+        assert_eq!(code, 200, "{doc}");
+    }
+    assert_eq!(stored_samples(&db, "r"), Some(3000));
+    // The kernel turns the file system read-only under the running server.
+    std::fs::write(&trigger, "flexid durability test\n").unwrap();
+    assert!(
+        mnt.options()
+            .split(',')
+            .any(|o| o == "ro" || o == "emergency_ro"),
+        "not read-only: {}",
+        mnt.options()
+    );
+    let next = &samples[3000..4000];
+    for attempt in ["first", "identical retry"] {
+        let r = client
+            .post(&url)
+            .header("content-type", "application/octet-stream")
+            .body(binary(next))
+            .send()
+            .await
+            .unwrap();
+        let (code, ct) = (
+            r.status().as_u16(),
+            r.headers()["content-type"].to_str().unwrap().to_string(),
+        );
+        let doc: Value = r.json().await.unwrap();
+        println!("{attempt} on the read-only store: {code} {doc}");
+        assert_eq!(
+            (code, doc["error"].as_str()),
+            (503, Some("store_unavailable")),
+            "{attempt}: {doc}"
+        );
+        assert!(ct.starts_with("application/json"), "{ct}");
+        assert!(
+            doc["detail"]
+                .as_str()
+                .is_some_and(|d| d.contains("read-only")),
+            "{doc}"
+        );
+        // Not applied: the axis is at its last snapshot.
+        assert_eq!(served_samples(&client, &server.base, "r").await, Some(3000));
+        let params = get_json(&client, format!("{}/v1/axes/r/parameters", server.base)).await;
+        assert_eq!(params["samples"], 3000, "{params}");
+    }
+    assert!(
+        server.log_has(
+            &["store write failed: unavailable", "rolled back"],
+            Duration::from_secs(5)
+        ),
+        "the cause is logged:\n{}",
+        server.log_text()
+    );
+    // A new axis cannot be stored either: refused the same way, not served.
+    let r = client
+        .post(format!("{}/v1/axes", server.base))
+        .json(&json!({"id": "s", "sample_period_s": 1e-4}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 503);
+    let doc: Value = r.json().await.unwrap();
+    assert_eq!(doc["error"], "store_unavailable", "{doc}");
+    assert_eq!(served_samples(&client, &server.base, "s").await, None);
+    // Alive and answering.
+    assert!(
+        server.child.try_wait().unwrap().is_none(),
+        "the process died"
+    );
+    assert_eq!(healthz(&client, &server.base).await, 200);
+    let (code, took) = server.terminate(Duration::from_secs(10));
+    println!("SIGTERM on the read-only store: exit {code:?} in {took:?}");
+    drop(server);
+    drop(mnt);
+    // Mounted again: every acknowledged snapshot is there, nothing of the refused batch.
+    // (The loop device of the first mount may take a moment to be let go.)
+    let mut again = mount(Some(image.clone()));
+    for _ in 0..50 {
+        if again.is_ok() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        again = mount(Some(image.clone()));
+    }
+    let _mnt = again.expect("mounted again");
+    let store = open_store(&db);
+    assert_eq!(store.last_snapshot("r").unwrap().unwrap().samples, 3000);
+    assert_eq!(store.generation("s").unwrap(), None);
+}
+
 /// Issue 14: a read-only store was not noticed at start. Now `flexid serve` refuses it,
 /// saying so, with a non-zero exit. (As root, whom permissions do not stop, the service is
 /// started as `nobody` on a store that is not theirs.)

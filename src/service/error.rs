@@ -311,6 +311,18 @@ pub enum StoreError {
     /// Another process serves this store.
     #[error("store: {0}")]
     Locked(String),
+    /// A write failed because the store's file system has turned read-only since it
+    /// opened (`EROFS`: remounted read-only after a disk error, or by an operator).
+    #[error(
+        "store: {} is on a file system that has turned read-only ({cause})",
+        path.display()
+    )]
+    ReadOnly {
+        /// The store.
+        path: std::path::PathBuf,
+        /// What SQLite said.
+        cause: rusqlite::Error,
+    },
     /// The store opened but refused the first write.
     #[error(
         "store: {} cannot be written ({cause}); flexid needs a writable store (and directory, for its -wal and -shm files)",
@@ -343,7 +355,9 @@ impl StoreError {
         use rusqlite::ErrorCode as C;
         match self {
             StoreError::Gone(_) => StoreFailure::Gone,
-            StoreError::Locked(_) | StoreError::NotWritable { .. } => StoreFailure::Unavailable,
+            StoreError::Locked(_)
+            | StoreError::NotWritable { .. }
+            | StoreError::ReadOnly { .. } => StoreFailure::Unavailable,
             StoreError::Sqlite(rusqlite::Error::SqliteFailure(e, _)) => match e.code {
                 C::DiskFull | C::SystemIoFailure => StoreFailure::Full,
                 C::ReadOnly

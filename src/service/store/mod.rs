@@ -29,6 +29,9 @@ use std::sync::Mutex;
 /// never across an await.
 pub struct Store {
     conn: Mutex<Connection>,
+    /// The database file (`None`: in memory): where a failed write is asked whether the
+    /// store's file system has turned read-only.
+    path: Option<std::path::PathBuf>,
     retention: Mutex<Retention>,
     /// Snapshot commits waiting for, or in, a group transaction (taken before `conn`).
     group: group::GroupCommit,
@@ -217,6 +220,25 @@ pub type AlarmRow = crate::ident::drift::Alarm;
 /// One swap as the store keeps it: `(t, version, params)`.
 pub type SwapRow = (f64, u64, ModalParams);
 
+/// Whether the file system of the store at `path` refuses writes as read-only (`EROFS`):
+/// asked by creating, and removing, a file of this process's own beside it.
+fn read_only_at(path: &Path) -> bool {
+    let mut probe = path.as_os_str().to_owned();
+    probe.push(format!(".probe-{}", std::process::id()));
+    let probe = std::path::PathBuf::from(probe);
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            false
+        }
+        Err(e) => e.kind() == std::io::ErrorKind::ReadOnlyFilesystem,
+    }
+}
+
 impl Store {
     /// Opens (creating if needed) the database at `path`, or an in-memory one, and proves
     /// it writable: a store that cannot take a write is refused here, at start, rather than
@@ -249,6 +271,7 @@ impl Store {
         Self::prepare(&conn).map_err(not_writable)?;
         Ok(Self {
             conn: Mutex::new(conn),
+            path: path.map(Path::to_path_buf),
             retention: Mutex::new(Retention::default()),
             group: group::GroupCommit::default(),
         })
@@ -308,7 +331,7 @@ impl Store {
 
     fn with<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T, StoreError> {
         let conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
-        Ok(f(&conn)?)
+        f(&conn).map_err(|e| self.classify(e.into()))
     }
 
     fn with_mut<T>(
@@ -316,7 +339,31 @@ impl Store {
         f: impl FnOnce(&mut Connection) -> Result<T, StoreError>,
     ) -> Result<T, StoreError> {
         let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
-        f(&mut conn)
+        f(&mut conn).map_err(|e| self.classify(e))
+    }
+
+    /// `e`, or [`StoreError::ReadOnly`] when it is an I/O failure of SQLite on a file
+    /// system that has turned read-only meanwhile (remounted read-only by the kernel after
+    /// a disk error, or by an operator). SQLite reports a write refused with `EROFS` as an
+    /// I/O error like any other (`SQLITE_IOERR_WRITE`, `_FSYNC`…), which alone would read
+    /// as no room: the store's directory is asked, by creating (and removing) a file of
+    /// its own beside the database. The database and its `-wal` and `-shm` files are not
+    /// opened: closing a second descriptor of them would drop SQLite's POSIX locks.
+    fn classify(&self, e: StoreError) -> StoreError {
+        use rusqlite::ErrorCode as C;
+        let io = |c: &rusqlite::Error| {
+            matches!(c, rusqlite::Error::SqliteFailure(f, _)
+                if matches!(f.code, C::SystemIoFailure | C::DiskFull | C::CannotOpen))
+        };
+        match (e, &self.path) {
+            (StoreError::Sqlite(cause), Some(path)) if io(&cause) && read_only_at(path) => {
+                StoreError::ReadOnly {
+                    path: path.clone(),
+                    cause,
+                }
+            }
+            (e, _) => e,
+        }
     }
 
     /// Records a new axis and returns its generation, a number never given before in this
@@ -403,7 +450,9 @@ impl Store {
             alarms: alarms.to_vec(),
             keep: self.retention.lock().map(|r| *r).unwrap_or_default(),
         };
-        self.group.submit(job, &self.conn)
+        self.group
+            .submit(job, &self.conn)
+            .map_err(|e| self.classify(e))
     }
 
     /// What group commit has done since the store opened: transactions against snapshot
