@@ -219,7 +219,7 @@ async fn an_ndjson_error_echoed_the_offending_string_whole() {
 
 /// Issue 14: the framework's own errors (404 of an unknown route, 405, a path that does
 /// not decode, 413 on create, 414, 431) had no JSON body. Now each has the API's error
-/// body (a head beyond hyper's own read buffer, some 400 KB, still gets hyper's bare 431).
+/// body (a head beyond hyper's own read buffer: `an_oversized_request_head_got_a_bare_431`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn framework_errors_had_no_json_body() {
     let server = Server::start(None, Default::default(), None).await;
@@ -269,6 +269,117 @@ async fn framework_errors_had_no_json_body() {
         assert_eq!(doc["error"], code, "{doc}");
         assert!(doc["detail"].as_str().is_some_and(|d| !d.is_empty()));
     }
+    server.stop().await;
+}
+
+/// Sends `head` (a request head, written whole) on a fresh connection and reads what
+/// comes back until the server closes (or 10 s): status, headers and body as text.
+async fn raw_answer(addr: std::net::SocketAddr, head: Vec<u8>) -> (u16, String, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let socket = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let (mut rd, mut wr) = socket.into_split();
+    // Written by a task of its own: the server may answer, and stop reading, before the
+    // head is all sent.
+    let writer = tokio::spawn(async move {
+        let _ = wr.write_all(&head).await;
+        wr
+    });
+    let mut raw = Vec::new();
+    let _ =
+        tokio::time::timeout(std::time::Duration::from_secs(10), rd.read_to_end(&mut raw)).await;
+    writer.abort();
+    let text = String::from_utf8_lossy(&raw).into_owned();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let status = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    (status, head.to_string(), body.to_string())
+}
+
+/// Issue 14: a request head beyond hyper's own read buffer (some 400 KB: a 1 MB header),
+/// or with more header fields than it parses (100), was refused by hyper itself with a
+/// bare 431 and no body, where every other refusal has the API's JSON body (the same for
+/// its 414 and 400). Now the connection's writer gives hyper's automatic answer the JSON
+/// body too (`conn.rs`), and reads the rest of the head away so that the client gets it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_oversized_request_head_got_a_bare_431() {
+    let server = Server::start(None, Default::default(), None).await;
+    let get =
+        |fields: &str| format!("GET /v1/axes HTTP/1.1\r\nHost: x\r\n{fields}\r\n").into_bytes();
+    let big = |n: usize| format!("X-Big: {}\r\n", "b".repeat(n));
+    let many: String = (0..150).map(|k| format!("X-F{k}: v\r\n")).collect();
+    let cases = [
+        (
+            "a 1 MB header",
+            get(&big(1 << 20)),
+            431,
+            "headers_too_large",
+        ),
+        (
+            "a 4 MB header",
+            get(&big(4 << 20)),
+            431,
+            "headers_too_large",
+        ),
+        ("150 header fields", get(&many), 431, "headers_too_large"),
+        (
+            "a 1 MB header, sent without its end",
+            {
+                let mut h = get(&big(1 << 20));
+                h.truncate(h.len() - 4);
+                h
+            },
+            431,
+            "headers_too_large",
+        ),
+        // hyper's other automatic answers: a target beyond its 64 KB, a head that does
+        // not parse.
+        (
+            "a 70 000-byte target",
+            format!("GET /{} HTTP/1.1\r\nHost: x\r\n\r\n", "q".repeat(70_000)).into_bytes(),
+            414,
+            "uri_too_long",
+        ),
+        (
+            "a header line without a colon",
+            get("no colon here\r\n"),
+            400,
+            "bad_request",
+        ),
+    ];
+    for (what, head, want, code) in cases {
+        let (status, head, body) = raw_answer(server.addr, head).await;
+        println!("{what}: {head:?} {body}");
+        assert_eq!(status, want, "{what}: {head}");
+        assert!(
+            head.to_ascii_lowercase()
+                .contains("content-type: application/json"),
+            "{what}: {head}"
+        );
+        let doc: Value =
+            serde_json::from_str(&body).unwrap_or_else(|e| panic!("{what}: {e}: {body:?}"));
+        assert_eq!(doc["error"], code, "{what}: {doc}");
+        assert!(doc["detail"].as_str().is_some_and(|d| !d.is_empty()));
+    }
+    // Through an HTTP client too, and the service goes on answering.
+    let client = reqwest::Client::new();
+    let r = client
+        .get(format!("{}/v1/axes", server.base))
+        .header("x-big", "b".repeat(1 << 20))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 431);
+    let doc: Value = r.json().await.unwrap();
+    assert_eq!(doc["error"], "headers_too_large", "{doc}");
+    let r = client
+        .get(format!("{}/v1/axes", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
     server.stop().await;
 }
 

@@ -81,8 +81,9 @@ async fn trace_request(
 /// The longest request target answered [bytes]; a longer one is 414 `uri_too_long`.
 pub const MAX_URI_BYTES: usize = 8 * 1024;
 /// The largest request head's header fields answered [bytes, names and values]; larger is
-/// 431 `headers_too_large`. (A head beyond hyper's read buffer, some 400 KB, is closed by
-/// hyper itself with a bare 431.)
+/// 431 `headers_too_large`. (A head beyond hyper's read buffer, some 400 KB, or of more
+/// than 100 fields is refused by hyper itself; `conn::Refusals` gives that 431 the same
+/// JSON body.)
 pub const MAX_HEADER_BYTES: usize = 64 * 1024;
 
 /// 414 and 431 as JSON errors, before authentication: a head this large is refused

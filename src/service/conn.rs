@@ -8,6 +8,11 @@
 //!
 //! At shutdown a connection with no request in flight (idle, or its head not yet whole)
 //! is closed at once; one with a request in flight gets its answer, within the grace.
+//!
+//! A head hyper itself refuses (beyond its read buffer, some 400 KB; more than 100 header
+//! fields; a target over 64 KB; one that does not parse) gets hyper's automatic answer,
+//! a bare status line with no body: [`Refusals`] gives it the API's JSON error body on
+//! its way to the socket.
 
 use super::error::{ApiError, ErrorCode};
 use axum::Router;
@@ -213,6 +218,204 @@ fn refuse(mut stream: TcpStream, cap: usize) {
     });
 }
 
+/// The socket as hyper sees it. What hyper writes passes through, except its automatic
+/// answer to a request head it could not take: a head alone, status 400, 414 or 431,
+/// `content-length: 0` and no content type, which only hyper writes (every answer of the
+/// service's own has a body and its type), after which hyper closes the connection. That
+/// answer is replaced by the same status with the API's JSON error body; then the socket
+/// is shut for writing and what the client still sends (the rest of a huge head) is read
+/// away, for at most [`Refusals::DRAIN`] or [`Refusals::DRAIN_BYTES`], so that the client
+/// reads the answer rather than a reset.
+struct Refusals {
+    inner: TcpStream,
+    /// The JSON answer that replaced hyper's and how much of it is written.
+    answer: Option<(Vec<u8>, usize)>,
+    /// Answered and shut for writing: reading the rest away until this deadline.
+    draining: Option<(Pin<Box<tokio::time::Sleep>>, u64)>,
+    /// Done: nothing more is read or written.
+    done: bool,
+}
+
+impl Refusals {
+    /// The longest the rest of a refused head is read away.
+    const DRAIN: Duration = Duration::from_secs(2);
+    /// The most bytes of it read away.
+    const DRAIN_BYTES: u64 = 16 << 20;
+
+    fn new(inner: TcpStream) -> Self {
+        Self {
+            inner,
+            answer: None,
+            draining: None,
+            done: false,
+        }
+    }
+
+    /// The JSON answer for `buf` when it is hyper's automatic answer to a refused head.
+    fn replacement(buf: &[u8]) -> Option<Vec<u8>> {
+        if !buf.starts_with(b"HTTP/1.") || buf.len() < 12 || buf.len() > 1024 {
+            return None;
+        }
+        // The head alone, and all of it.
+        let end = buf.windows(4).position(|w| w == b"\r\n\r\n")?;
+        if end + 4 != buf.len() {
+            return None;
+        }
+        let head = String::from_utf8_lossy(&buf[..end]).to_ascii_lowercase();
+        if !head.contains("\r\ncontent-length: 0") || head.contains("\r\ncontent-type:") {
+            return None;
+        }
+        let e = match &buf[9..12] {
+            b"431" => ApiError::new(
+                ErrorCode::HeadersTooLarge,
+                format!(
+                    "the request head is too large to read (over some 400 KB, or more than 100 \
+                     header fields); at most {} bytes of header fields are answered",
+                    super::api::MAX_HEADER_BYTES
+                ),
+            ),
+            b"414" => ApiError::new(
+                ErrorCode::UriTooLong,
+                format!(
+                    "the request target is too long to read; at most {} bytes",
+                    super::api::MAX_URI_BYTES
+                ),
+            ),
+            b"400" => ApiError::bad_request("the request head does not parse as HTTP/1.1"),
+            _ => return None,
+        };
+        let body = serde_json::to_string(&e).ok()?;
+        let mut out = format!(
+            "HTTP/1.1 {} {}\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+            e.status.as_u16(),
+            e.status.canonical_reason().unwrap_or(""),
+            body.len()
+        )
+        .into_bytes();
+        out.extend_from_slice(body.as_bytes());
+        Some(out)
+    }
+
+    /// Writes the replacing answer, shuts the socket for writing and reads the rest away:
+    /// `Ready` once done (or at once when no answer was replaced).
+    fn poll_answer(&mut self, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        use tokio::io::{AsyncRead, AsyncWrite};
+        if self.done {
+            return Poll::Ready(Ok(()));
+        }
+        let Some((answer, written)) = &mut self.answer else {
+            return Poll::Ready(Ok(()));
+        };
+        while *written < answer.len() {
+            match Pin::new(&mut self.inner).poll_write(cx, &answer[*written..]) {
+                Poll::Ready(Ok(0)) | Poll::Ready(Err(_)) => {
+                    self.done = true;
+                    return Poll::Ready(Ok(()));
+                }
+                Poll::Ready(Ok(n)) => *written += n,
+                Poll::Pending => return Poll::Pending,
+            }
+        }
+        if self.draining.is_none() {
+            match Pin::new(&mut self.inner).poll_shutdown(cx) {
+                Poll::Pending => return Poll::Pending,
+                Poll::Ready(Err(_)) => {
+                    self.done = true;
+                    return Poll::Ready(Ok(()));
+                }
+                Poll::Ready(Ok(())) => {}
+            }
+            self.draining = Some((Box::pin(tokio::time::sleep(Self::DRAIN)), 0));
+        }
+        let Some((deadline, read)) = &mut self.draining else {
+            return Poll::Ready(Ok(()));
+        };
+        let mut scratch = [0u8; 16 * 1024];
+        loop {
+            if deadline.as_mut().poll(cx).is_ready() || *read > Self::DRAIN_BYTES {
+                break;
+            }
+            let mut buf = tokio::io::ReadBuf::new(&mut scratch);
+            match Pin::new(&mut self.inner).poll_read(cx, &mut buf) {
+                Poll::Pending => return Poll::Pending,
+                Poll::Ready(Ok(())) if buf.filled().is_empty() => break,
+                Poll::Ready(Ok(())) => *read += buf.filled().len() as u64,
+                Poll::Ready(Err(_)) => break,
+            }
+        }
+        self.done = true;
+        Poll::Ready(Ok(()))
+    }
+}
+
+impl tokio::io::AsyncRead for Refusals {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        if self.answer.is_some() {
+            // Answered: hyper reads nothing more (the end of the stream).
+            return Poll::Ready(Ok(()));
+        }
+        Pin::new(&mut self.inner).poll_read(cx, buf)
+    }
+}
+
+impl tokio::io::AsyncWrite for Refusals {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        if self.answer.is_some() {
+            return Poll::Ready(Ok(buf.len()));
+        }
+        if let Some(answer) = Self::replacement(buf) {
+            self.answer = Some((answer, 0));
+            return Poll::Ready(Ok(buf.len()));
+        }
+        Pin::new(&mut self.inner).poll_write(cx, buf)
+    }
+
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[std::io::IoSlice<'_>],
+    ) -> Poll<std::io::Result<usize>> {
+        let all = bufs.iter().map(|b| b.len()).sum();
+        if self.answer.is_some() {
+            return Poll::Ready(Ok(all));
+        }
+        let mut filled = bufs.iter().filter(|b| !b.is_empty());
+        if let (Some(first), None) = (filled.next(), filled.next())
+            && let Some(answer) = Self::replacement(first)
+        {
+            self.answer = Some((answer, 0));
+            return Poll::Ready(Ok(all));
+        }
+        Pin::new(&mut self.inner).poll_write_vectored(cx, bufs)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        if self.answer.is_some() {
+            return self.poll_answer(cx);
+        }
+        Pin::new(&mut self.inner).poll_flush(cx)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        if self.answer.is_some() {
+            return self.poll_answer(cx);
+        }
+        Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+}
+
 /// Serves `app` on `listener` until `shutdown` completes; returns once every connection
 /// has finished or was closed after the grace.
 pub async fn serve(
@@ -308,7 +511,7 @@ pub async fn serve(
                 .header_read_timeout(header_timeout)
                 .keep_alive(true);
             let conn = builder
-                .serve_connection(TokioIo::new(stream), service)
+                .serve_connection(TokioIo::new(Refusals::new(stream)), service)
                 .with_upgrades();
             tokio::pin!(conn);
             tokio::select! {
