@@ -332,18 +332,21 @@ async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot(
 /// first.
 struct Mounted {
     dir: std::path::PathBuf,
-    /// The image file of a loop mount, removed after.
-    image: Option<std::path::PathBuf>,
+}
+
+/// A file removed when dropped (a loop mount's image).
+struct Removed(std::path::PathBuf);
+
+impl Drop for Removed {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }
 
 impl Mounted {
     /// `mount ARGS… DIR`; `Err(why)` where mounting is not permitted (not root, no
     /// `CAP_SYS_ADMIN`, no `mount` command).
-    fn mount(
-        dir: &std::path::Path,
-        args: &[&str],
-        image: Option<std::path::PathBuf>,
-    ) -> Result<Self, String> {
+    fn mount(dir: &std::path::Path, args: &[&str]) -> Result<Self, String> {
         std::fs::create_dir_all(dir).unwrap();
         let out = std::process::Command::new("mount")
             .args(args)
@@ -359,7 +362,6 @@ impl Mounted {
         }
         Ok(Self {
             dir: dir.to_path_buf(),
-            image,
         })
     }
 
@@ -390,9 +392,6 @@ impl Drop for Mounted {
         };
         if !umount(false) && !umount(true) {
             eprintln!("could not unmount {}", self.dir.display());
-        }
-        if let Some(image) = &self.image {
-            let _ = std::fs::remove_file(image);
         }
     }
 }
@@ -444,7 +443,7 @@ async fn healthz(client: &reqwest::Client, base: &str) -> u16 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot() {
     let dir = temp_db("tmpfs").parent().unwrap().join("mnt");
-    let mnt = match Mounted::mount(&dir, &["-t", "tmpfs", "-o", "size=1m", "tmpfs"], None) {
+    let mnt = match Mounted::mount(&dir, &["-t", "tmpfs", "-o", "size=1m", "tmpfs"]) {
         Ok(m) => m,
         Err(why) => {
             println!("SKIPPED: cannot mount a 1 MiB tmpfs here ({why})");
@@ -560,6 +559,7 @@ async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot(
 async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_nothing() {
     let base = temp_db("erofs").parent().unwrap().to_path_buf();
     let image = base.join("store.img");
+    let _image = Removed(image.clone());
     std::fs::File::create(&image)
         .unwrap()
         .set_len(16 << 20)
@@ -585,11 +585,8 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     let dir = base.join("mnt");
     let options = ["-o", "loop,errors=remount-ro"];
     let image_arg = image.to_str().unwrap();
-    let mount = |image: Option<std::path::PathBuf>| {
-        Mounted::mount(&dir, &[options[0], options[1], image_arg], image)
-    };
-    // The image stays for the second mount, which removes it.
-    let mnt = match mount(None) {
+    let mount = || Mounted::mount(&dir, &[options[0], options[1], image_arg]);
+    let mnt = match mount() {
         Ok(m) => m,
         Err(why) => {
             println!("SKIPPED: cannot loop-mount an ext4 image here ({why})");
@@ -687,13 +684,13 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     drop(mnt);
     // Mounted again: every acknowledged snapshot is there, nothing of the refused batch.
     // (The loop device of the first mount may take a moment to be let go.)
-    let mut again = mount(Some(image.clone()));
+    let mut again = mount();
     for _ in 0..50 {
         if again.is_ok() {
             break;
         }
         std::thread::sleep(Duration::from_millis(100));
-        again = mount(Some(image.clone()));
+        again = mount();
     }
     let _mnt = again.expect("mounted again");
     let store = open_store(&db);
