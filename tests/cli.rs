@@ -1,6 +1,7 @@
 //! The `flexid` binary, driven as a user would.
 
 use flexid::exchange::SampleReader;
+use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
 fn flexid() -> Command {
@@ -991,4 +992,70 @@ fn identify_reads_unstated_sensor_figures_off_the_recording() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("acc_noise_m_s2"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Every crate's features as `cargo tree` resolves them (for the target and for build
+/// scripts together), `dev`: with the dev-dependencies.
+fn features(dev: bool) -> BTreeMap<String, BTreeSet<String>> {
+    let edges = if dev {
+        "normal,build,dev"
+    } else {
+        "normal,build"
+    };
+    let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "tree",
+            "--frozen",
+            "--prefix",
+            "none",
+            "--no-dedupe",
+            "-e",
+            edges,
+        ])
+        .args(["-f", "{p}|{f}"])
+        .output()
+        .expect("cargo tree runs");
+    assert!(
+        out.status.success(),
+        "cargo tree: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut all: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (p, f) in String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_once('|'))
+    {
+        let set = all
+            .entry(p.trim_end_matches(" (*)").to_string())
+            .or_default();
+        set.extend(f.split(',').filter(|x| !x.is_empty()).map(str::to_string));
+    }
+    all
+}
+
+/// The README's two commands build the shared crates once: the demo's `cargo run
+/// --release` and the tests' `cargo test --release` resolve every crate they share with the
+/// same features (`Cargo.toml` turns on what the dev-dependencies would add). Before, the
+/// tests rebuilt some 370 crates and flexid after the demo (`BENCHMARKS.md`, "Set-up").
+#[test]
+fn the_demo_and_the_tests_build_the_shared_crates_with_the_same_features() {
+    let (plain, with_dev) = (features(false), features(true));
+    assert!(
+        plain.len() > 100,
+        "cargo tree listed {} crates",
+        plain.len()
+    );
+    let differ: Vec<String> = plain
+        .iter()
+        .filter_map(|(p, f)| {
+            let g = &with_dev[p];
+            (g != f).then(|| format!("{p}: {f:?} without the dev-dependencies, {g:?} with"))
+        })
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "add these features to [dependencies]:\n{}",
+        differ.join("\n")
+    );
 }

@@ -6,10 +6,12 @@
 use super::{Frf, ModalConfig, ModalError};
 use crate::ident::ParamStd;
 use crate::model::ModalParams;
-use faer::Mat;
-use faer::prelude::SolveLstsq;
-use nalgebra::{Complex, Matrix4, Vector4};
+use nalgebra::{Complex, DMatrix, DVector, Matrix4, Vector4};
 use std::f64::consts::PI;
+
+/// Singular values of the linearised fit's column-scaled matrix below this are taken as
+/// zero.
+const SINGULAR: f64 = 1e-12;
 
 /// The result of a two-mass fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -184,8 +186,8 @@ fn linear_fit(bins: &[Bin]) -> Result<ModalParams, ModalError> {
     let mut p = [0.0; 5];
     for _ in 0..8 {
         let rows = 4 * bins.len();
-        let mut a = Mat::<f64>::zeros(rows, 5);
-        let mut y = Mat::<f64>::zeros(rows, 1);
+        let mut a = DMatrix::<f64>::zeros(rows, 5);
+        let mut y = DVector::<f64>::zeros(rows);
         for (i, b) in bins.iter().enumerate() {
             let s = Complex::new(0.0, b.w);
             for (k, (g, rhs)) in [(b.ga, Complex::new(0.0, 0.0)), (b.gu, s * s)]
@@ -201,8 +203,8 @@ fn linear_fit(bins: &[Bin]) -> Result<ModalParams, ModalError> {
                     a[(r, j)] = c.re * scale;
                     a[(r + 1, j)] = c.im * scale;
                 }
-                y[(r, 0)] = rhs.re * scale;
-                y[(r + 1, 0)] = rhs.im * scale;
+                y[r] = rhs.re * scale;
+                y[r + 1] = rhs.im * scale;
             }
         }
         // Column scaling for conditioning.
@@ -220,9 +222,15 @@ fn linear_fit(bins: &[Bin]) -> Result<ModalParams, ModalError> {
                 a[(i, j)] /= norms[j];
             }
         }
-        let x = a.col_piv_qr().solve_lstsq(&y);
+        // Least squares through the singular value decomposition: the columns have unit
+        // norm, so a singular value under `SINGULAR` is a direction the bins do not fix
+        // (left out: the minimum-norm solution, which the checks below then judge).
+        let x = a
+            .svd(true, true)
+            .solve(&y, SINGULAR)
+            .map_err(|_| ModalError::NotTwoMass("singular least-squares problem"))?;
         for j in 0..5 {
-            p[j] = x[(j, 0)] / norms[j];
+            p[j] = x[j] / norms[j];
         }
         if p.iter().any(|v| !v.is_finite()) {
             return Err(ModalError::NotTwoMass("singular least-squares problem"));

@@ -4,7 +4,7 @@
 //!
 //! 1. Welch averaging (Hann windows, 50 % overlap, FFT by rustfft) gives the H1 estimates
 //!    `U/F = S_fu / S_ff` and `Y''/F = S_fa / S_ff` and their coherences.
-//! 2. A linear least-squares fit (faer, column-pivoted QR) of
+//! 2. A linear least-squares fit (nalgebra, singular value decomposition) of
 //!    `Y''/F = (b1 s + b0) / (M1 s² + c1 s + c0)` and
 //!    `U''/F = (s² + b1 s + b0) / (M1 s² + c1 s + c0)`, linearised by multiplying out the
 //!    denominator and re-weighted by it (Sanathanan–Koerner), over the bins where both
