@@ -142,7 +142,10 @@ paths:
         periods (a 1 kHz recording posted to a 10 kHz axis, or a 10 kHz one to a 1 kHz
         axis), in every body format; a few long steps among steps of one period are a gap. 422 codes: `non_finite`,
         `time_not_increasing`, `period_mismatch`, `time_out_of_range` (a time too large for
-        a double to resolve the period).
+        a double to resolve the period). On a worker of a cluster (`flexid serve --nats`)
+        this route, like the WebSocket, is 409 `use_the_stream`: samples go through the
+        stream `flexid.samples.<axis>` (NATS or MQTT), where the axis's owner applies each
+        message once and a takeover replays them; nothing of the request is applied.
       parameters:
         - name: X-Flexid-Fields
           in: header
@@ -181,6 +184,7 @@ paths:
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "408": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
         "413": {$ref: "#/components/responses/Error"}
         "415": {$ref: "#/components/responses/Error"}
         "422": {$ref: "#/components/responses/Error"}
@@ -402,7 +406,8 @@ components:
           type: string
           description: a stable code; its HTTP status is fixed per code
           enum: [bad_request, malformed_body, malformed_record, unauthorized, axis_limit,
-                 not_found, stream_too_long, idle_timeout, conflict, not_enough_data,
+                 not_found, stream_too_long, idle_timeout, conflict, use_the_stream,
+                 not_enough_data,
                  not_computable, body_too_large, too_many_records, unsupported_media_type,
                  non_finite, time_not_increasing, period_mismatch, time_out_of_range,
                  upgrade_required, busy, internal, shutting_down, axis_deleted,

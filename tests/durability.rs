@@ -2,6 +2,13 @@
 //! deletes and ingests racing on one axis; a delete during a large ingest), only what the
 //! store keeps is applied (a full store, a read-only store, a shutdown whose last snapshot
 //! fails), an exclusive store. Each on the real binary where it is the process's behaviour.
+//!
+//! The file-system tests mount (a tmpfs, a loop-mounted ext4 image) and need root; without
+//! it they print `SKIPPED` and pass, unless `FLEXID_MOUNT_TESTS=1` (CI, which runs as
+//! root: `.ci/run`) makes a skip a failure. Their mounts are undone by `Drop` guards, at
+//! the end and when a test fails; a test binary killed by SIGKILL (or aborted) runs no
+//! `Drop` and leaves its mounts (and the loop device) behind: `findmnt | grep flexid`,
+//! then `umount` them.
 
 mod common;
 
@@ -327,9 +334,19 @@ async fn a_store_that_cannot_grow_refuses_the_batch_and_keeps_the_last_snapshot(
     assert_eq!(server.terminate(Duration::from_secs(10)).0, Some(0));
 }
 
+/// A mount test that cannot run here: `SKIPPED` and a pass, or a failure with
+/// `FLEXID_MOUNT_TESTS=1` (set where the tests must run, as in CI).
+fn skip(why: &str) {
+    assert!(
+        std::env::var("FLEXID_MOUNT_TESTS").as_deref() != Ok("1"),
+        "FLEXID_MOUNT_TESTS=1 and this mount test cannot run: {why}"
+    );
+    println!("SKIPPED: {why}");
+}
+
 /// A file system this test mounted, unmounted when dropped: at the end of the test and
 /// when it fails. Declare it before the server on it, which is then dropped (killed)
-/// first.
+/// first. A test binary killed by SIGKILL drops nothing: its mounts stay.
 struct Mounted {
     dir: std::path::PathBuf,
 }
@@ -439,14 +456,14 @@ async fn healthz(client: &reqwest::Client, base: &str) -> u16 {
 /// changed), the store keeps the last acknowledged snapshot, the process lives and
 /// answers; with room again (the tmpfs grown) the same batch goes in. Where mounting is
 /// not permitted the test says why and returns (`prlimit --fsize` above covers the
-/// refusal without it).
+/// refusal without it), or fails with `FLEXID_MOUNT_TESTS=1`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot() {
     let dir = temp_db("tmpfs").parent().unwrap().join("mnt");
     let mnt = match Mounted::mount(&dir, &["-t", "tmpfs", "-o", "size=1m", "tmpfs"]) {
         Ok(m) => m,
         Err(why) => {
-            println!("SKIPPED: cannot mount a 1 MiB tmpfs here ({why})");
+            skip(&format!("cannot mount a 1 MiB tmpfs here ({why})"));
             return;
         }
     };
@@ -553,8 +570,11 @@ async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot(
 /// an I/O error; the store asks its directory and answers 503 `store_unavailable`: the
 /// batch is rolled back (the axis's `samples` unchanged, the identical retry 503 again),
 /// a new axis is refused the same way, the process lives and answers, and the store,
-/// mounted again, holds every acknowledged snapshot. Where mounting is not permitted the
-/// test says why and returns.
+/// mounted again, holds every acknowledged snapshot. A probe file a crash left under the
+/// name the store once used (`<db>.probe-<pid>`: a container's pid is the same at every
+/// start) made the probe fail with `EEXIST` and the store read as full (507) for good; the
+/// answer names the store's file, not its path (in the log). Where mounting is not
+/// permitted the test says why and returns, or fails with `FLEXID_MOUNT_TESTS=1`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_nothing() {
     let base = temp_db("erofs").parent().unwrap().to_path_buf();
@@ -571,14 +591,14 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     {
         Ok(o) if o.status.success() => {}
         Ok(o) => {
-            println!(
-                "SKIPPED: mkfs.ext4 failed: {}",
+            skip(&format!(
+                "mkfs.ext4 failed: {}",
                 String::from_utf8_lossy(&o.stderr).trim()
-            );
+            ));
             return;
         }
         Err(e) => {
-            println!("SKIPPED: no mkfs.ext4 ({e})");
+            skip(&format!("no mkfs.ext4 ({e})"));
             return;
         }
     }
@@ -589,7 +609,7 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     let mnt = match mount() {
         Ok(m) => m,
         Err(why) => {
-            println!("SKIPPED: cannot loop-mount an ext4 image here ({why})");
+            skip(&format!("cannot loop-mount an ext4 image here ({why})"));
             return;
         }
     };
@@ -598,7 +618,7 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
         .join(device.trim_start_matches("/dev/"))
         .join("trigger_fs_error");
     if !trigger.exists() {
-        println!("SKIPPED: {} is not there", trigger.display());
+        skip(&format!("{} is not there", trigger.display()));
         return;
     }
     let db = dir.join("flexid.db");
@@ -612,6 +632,10 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
         assert_eq!(code, 200, "{doc}");
     }
     assert_eq!(stored_samples(&db, "r"), Some(3000));
+    // What a crash of a process with the server's pid left beside the store.
+    let mut leftover = db.as_os_str().to_owned();
+    leftover.push(format!(".probe-{}", server.child.id()));
+    std::fs::write(&leftover, b"").unwrap();
     // The kernel turns the file system read-only under the running server.
     std::fs::write(&trigger, "flexid durability test\n").unwrap();
     assert!(
@@ -645,8 +669,14 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
         assert!(
             doc["detail"]
                 .as_str()
-                .is_some_and(|d| d.contains("read-only")),
+                .is_some_and(|d| d.contains("read-only") && d.contains("flexid.db")),
             "{doc}"
+        );
+        // The store's path is in the log, not in the answer.
+        let path = dir.to_str().unwrap();
+        assert!(
+            !doc["detail"].as_str().unwrap().contains(path),
+            "the answer names the store's path: {doc}"
         );
         // Not applied: the axis is at its last snapshot.
         assert_eq!(served_samples(&client, &server.base, "r").await, Some(3000));
@@ -655,7 +685,12 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     }
     assert!(
         server.log_has(
-            &["store write failed: unavailable", "rolled back"],
+            &[
+                "store write failed: unavailable",
+                "rolled back",
+                "the store's file system has turned read-only",
+                db.to_str().unwrap(),
+            ],
             Duration::from_secs(5)
         ),
         "the cause is logged:\n{}",
@@ -680,6 +715,9 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     assert_eq!(healthz(&client, &server.base).await, 200);
     let (code, took) = server.terminate(Duration::from_secs(10));
     println!("SIGTERM on the read-only store: exit {code:?} in {took:?}");
+    // Nothing unsnapshotted (the refused batches rolled back): the shutdown has nothing to
+    // write and exits 0.
+    assert_eq!(code, Some(0), "SIGTERM on the read-only store");
     drop(server);
     drop(mnt);
     // Mounted again: every acknowledged snapshot is there, nothing of the refused batch.

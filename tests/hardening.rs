@@ -455,7 +455,11 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
             }
         }
         let (feeder_base, feeder_samples) = (base.clone(), samples.clone());
+        // Told when the round's first new snapshot is acknowledged: the kill is timed from
+        // there, so that every round has an acknowledged snapshot to lose.
+        let (first_tx, first_rx) = tokio::sync::oneshot::channel::<()>();
         let feeder = tokio::spawn(async move {
+            let mut first = Some(first_tx);
             let client = reqwest::Client::new();
             let mut acked = vec![];
             let mut next = start as usize;
@@ -476,6 +480,11 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
                 };
                 if let Some(s) = doc["snapshot_samples"].as_u64() {
                     acked.push(s);
+                    if s > start
+                        && let Some(tx) = first.take()
+                    {
+                        let _ = tx.send(());
+                    }
                 }
                 match doc["samples"].as_u64() {
                     Some(n) => next = n as usize,
@@ -485,6 +494,13 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
                 tokio::time::sleep(Duration::from_millis(10)).await;
             }
         });
+        assert!(
+            matches!(
+                tokio::time::timeout(Duration::from_secs(20), first_rx).await,
+                Ok(Ok(()))
+            ),
+            "round {round}: no new snapshot acknowledged within 20 s of ingest"
+        );
         tokio::time::sleep(Duration::from_millis(rng.random_range(30..300))).await;
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
@@ -542,18 +558,13 @@ async fn sigkill_at_random_moments_loses_no_acknowledged_snapshot() {
         "SIGKILL during ingestion {kills} times: {} distinct acknowledged snapshots all found after each restart; {progressed} rounds acknowledged a new snapshot, {resumed} restarts resumed from the store's newest snapshot, ended at {n} samples",
         acked_all.len()
     );
-    // The kill falls 30-300 ms into each round's ingest: most rounds get a new snapshot
-    // acknowledged before it, and most restarts resume from a snapshot holding samples.
-    // Without both the test would say nothing.
-    assert!(
-        progressed * 4 >= kills * 3,
-        "only {progressed} of {kills} rounds acknowledged a new snapshot: {acked_all:?}"
-    );
-    assert!(
-        resumed * 4 >= (kills - 1) * 3,
-        "only {resumed} of {} restarts resumed from a snapshot",
-        kills - 1
-    );
+    // Every round acknowledged a new snapshot before its kill (asserted above: the kill
+    // falls 30-300 ms after it, into the later batches and snapshots), so every restart
+    // but the first must resume from a snapshot holding samples. (Timed from the round's
+    // start instead, the kill fell before the round's first snapshot in 6 of 20 rounds of
+    // a clean clone's first run, 2026-12-24, and the bound of 15 such rounds failed.)
+    assert_eq!(progressed, kills, "rounds that acknowledged a new snapshot");
+    assert_eq!(resumed, kills - 1, "restarts that resumed from a snapshot");
     assert!(n >= *acked_all.last().unwrap(), "ended at {n} samples");
 }
 

@@ -420,6 +420,20 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     let mut params = client.subscribe("flexid.params.x1").await.unwrap();
 
     let (samples, truth) = recording(6.0);
+    // Samples posted over HTTP to a worker would skip the stream (and the lease): refused,
+    // and nothing of them applied (the totals below count the stream's alone).
+    let (status, refused) = common::post(
+        &http,
+        &format!("{}/v1/axes/x1/samples", w1.base),
+        "application/octet-stream",
+        binary(&samples[..100]),
+    )
+    .await;
+    assert_eq!(
+        (status, refused["error"].as_str()),
+        (409, Some("use_the_stream")),
+        "{refused}"
+    );
     let batches: Vec<&[Sample]> = samples.chunks(2000).collect();
     let n_batches = batches.len();
     let publish = |subject: &'static str, headers: Option<async_nats::HeaderMap>, body: Vec<u8>| {

@@ -38,6 +38,10 @@ pub enum ErrorCode {
     BodyTimeout,
     /// 409: the axis exists.
     Conflict,
+    /// 409: samples posted over HTTP or a WebSocket to a worker of a cluster: they go
+    /// through the stream (`flexid.samples.<axis>`), where the axis's one owner applies each
+    /// once and a takeover replays them.
+    UseTheStream,
     /// 410: the axis was deleted while this request used it; nothing of the request is
     /// kept.
     AxisDeleted,
@@ -95,6 +99,7 @@ impl ErrorCode {
             ErrorCode::StreamTooLong => "stream_too_long",
             ErrorCode::IdleTimeout => "idle_timeout",
             ErrorCode::Conflict => "conflict",
+            ErrorCode::UseTheStream => "use_the_stream",
             ErrorCode::NotEnoughData => "not_enough_data",
             ErrorCode::NotComputable => "not_computable",
             ErrorCode::BodyTooLarge => "body_too_large",
@@ -131,9 +136,10 @@ impl ErrorCode {
             ErrorCode::StreamTooLong | ErrorCode::IdleTimeout | ErrorCode::BodyTimeout => {
                 StatusCode::REQUEST_TIMEOUT
             }
-            ErrorCode::Conflict | ErrorCode::NotEnoughData | ErrorCode::NotComputable => {
-                StatusCode::CONFLICT
-            }
+            ErrorCode::Conflict
+            | ErrorCode::UseTheStream
+            | ErrorCode::NotEnoughData
+            | ErrorCode::NotComputable => StatusCode::CONFLICT,
             ErrorCode::BodyTooLarge | ErrorCode::TooManyRecords => StatusCode::PAYLOAD_TOO_LARGE,
             ErrorCode::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             ErrorCode::NonFinite
@@ -151,6 +157,23 @@ impl ErrorCode {
             ErrorCode::AxisDeleted => StatusCode::GONE,
             ErrorCode::StoreFull => StatusCode::INSUFFICIENT_STORAGE,
         }
+    }
+}
+
+impl ApiError {
+    /// 409 `use_the_stream`: samples for axis `id` posted to a worker of a cluster
+    /// (`flexid serve --nats`), which applies only what the stream delivers.
+    pub fn use_the_stream(id: &str) -> Self {
+        ApiError::new(
+            ErrorCode::UseTheStream,
+            format!(
+                "this worker is part of a flexid cluster: publish samples for '{id}' to the \
+                 NATS subject {}{id} (or the MQTT topic flexid/samples/{id}), the same \
+                 bodies this route takes; the axis's owner applies each message once and a \
+                 takeover replays them. Nothing of this request was applied",
+                super::cluster::SAMPLES_PREFIX
+            ),
+        )
     }
 }
 
@@ -527,6 +550,7 @@ mod tests {
             (ErrorCode::AxisLimit, 403, "axis_limit"),
             (ErrorCode::IdleTimeout, 408, "idle_timeout"),
             (ErrorCode::NotEnoughData, 409, "not_enough_data"),
+            (ErrorCode::UseTheStream, 409, "use_the_stream"),
             (ErrorCode::TooManyRecords, 413, "too_many_records"),
             (
                 ErrorCode::UnsupportedMediaType,

@@ -35,6 +35,9 @@ pub async fn upgrade(
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
+    if st.cluster.get().is_some() {
+        return Err(ApiError::use_the_stream(&id));
+    }
     let ws = ws.map_err(|e| {
         ApiError::new(
             ErrorCode::UpgradeRequired,

@@ -237,7 +237,13 @@ pub async fn post_samples(
     headers: HeaderMap,
     body: Body,
 ) -> Result<Response, ApiError> {
-    let (axis, format, mut parser) = match prepare(&st, &id, &headers) {
+    let prepared = if st.cluster.get().is_some() && st.axis(&id).is_some() {
+        // A worker applies only what the stream delivers (`docs`: README, "A cluster").
+        Err(ApiError::use_the_stream(&id))
+    } else {
+        prepare(&st, &id, &headers)
+    };
+    let (axis, format, mut parser) = match prepared {
         Ok(head) => head,
         Err(e) => {
             // A client still sending the body reads the answer, not a broken connection.
