@@ -383,6 +383,74 @@ async fn an_oversized_request_head_got_a_bare_431() {
     server.stop().await;
 }
 
+/// The answers in `raw`, one after another: each status and body (by its
+/// `content-length`).
+fn answers(raw: &[u8]) -> Vec<(u16, String)> {
+    let mut out = vec![];
+    let mut rest = raw;
+    while let Some(end) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
+        let head = String::from_utf8_lossy(&rest[..end]).to_ascii_lowercase();
+        let status = head
+            .split_whitespace()
+            .nth(1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0);
+        let length: usize = head
+            .lines()
+            .find_map(|l| l.strip_prefix("content-length:"))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(0);
+        let body = &rest[end + 4..(end + 4 + length).min(rest.len())];
+        out.push((status, String::from_utf8_lossy(body).into_owned()));
+        rest = &rest[(end + 4 + length).min(rest.len())..];
+    }
+    out
+}
+
+/// The other side of the JSON body for hyper's own refusals (`conn::Refusals`): the
+/// service's own answers are never taken for one. Pipelined on one kept-alive connection,
+/// an application 400 (a body that is not JSON), a good read, a 404 and, last, a head that
+/// does not parse each get their own answer, in order, with their own bodies.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_s_own_answers_pass_the_refusal_writer_untouched() {
+    let server = Server::start(None, Default::default(), None).await;
+    let bad_json = "{not json";
+    let pipelined = format!(
+        "POST /v1/axes HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{bad_json}\
+         GET /v1/axes HTTP/1.1\r\nHost: x\r\n\r\n\
+         GET /v1/axes/nobody HTTP/1.1\r\nHost: x\r\n\r\n\
+         GET /v1/axes HTTP/1.1\r\nHost: x\r\nno colon here\r\n\r\n",
+        bad_json.len()
+    );
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut socket = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    socket.write_all(pipelined.as_bytes()).await.unwrap();
+    let mut raw = Vec::new();
+    let _ = tokio::time::timeout(
+        std::time::Duration::from_secs(10),
+        socket.read_to_end(&mut raw),
+    )
+    .await;
+    let got = answers(&raw);
+    let statuses: Vec<u16> = got.iter().map(|a| a.0).collect();
+    assert_eq!(statuses, [400, 200, 404, 400], "{got:?}");
+    let doc = |k: usize| -> Value {
+        serde_json::from_str(&got[k].1).unwrap_or_else(|e| panic!("answer {k}: {e}: {got:?}"))
+    };
+    assert!(doc(0)["error"].is_string(), "{got:?}");
+    assert!(doc(1)["axes"].is_array(), "the read's own body: {got:?}");
+    assert_eq!(doc(2)["error"], "not_found", "{got:?}");
+    assert_eq!(doc(3)["error"], "bad_request", "{got:?}");
+    // The application's 400 kept its own detail (about the body), not the refusal's.
+    let detail = doc(0)["detail"].as_str().unwrap_or_default().to_string();
+    assert_ne!(
+        detail,
+        doc(3)["detail"].as_str().unwrap_or_default(),
+        "{got:?}"
+    );
+    server.stop().await;
+}
+
 /// Issue 14: `bearer` and `BEARER` were refused; the scheme is case-insensitive
 /// (RFC 7235). The token itself is not.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
