@@ -12,7 +12,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 /// Records applied under one hold of the pipeline's lock (and between two publications of
-/// what readers are given): a reader that takes the lock waits at most this long.
+/// what readers are given): a reader that takes the lock waits about this long, the
+/// applier handing the lock to its waiters between two chunks ([`super::HandOff`]).
 const APPLY_CHUNK: usize = 4096;
 
 /// How a batch meets a bad record.
@@ -99,10 +100,10 @@ fn apply_locked(
     truth: Option<Truth>,
 ) -> Result<Outcome, ApiError> {
     // A batch is checked whole first (all or nothing); then batch and stream alike are
-    // applied in chunks, the pipeline's lock let go between two, so that readers and a
-    // delete wait for one chunk at most.
+    // applied in chunks, the pipeline's lock let go between two and handed to the threads
+    // waiting for it, so that readers and a delete wait for about one chunk.
     if delivery == Delivery::Batch {
-        let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        let p = axis.pipeline.lock_applier().map_err(ApiError::internal)?;
         axis.check_live()?;
         if let Err(r) = p.validate(batch) {
             drop(p);
@@ -113,12 +114,14 @@ fn apply_locked(
                 rejection: Some(r),
             });
         }
+        drop(p);
+        axis.pipeline.hand_off();
     }
     let start = std::time::Instant::now();
     let mut applied = Applied::default();
     let mut rejection = None;
     for (k, chunk) in batch.chunks(APPLY_CHUNK).enumerate() {
-        let mut p = axis.pipeline.lock().map_err(ApiError::internal)?;
+        let mut p = axis.pipeline.lock_applier().map_err(ApiError::internal)?;
         // Deleted half-way: the axis is gone, and what was applied with it.
         axis.check_live()?;
         let (a, r) = match delivery {
@@ -142,6 +145,9 @@ fn apply_locked(
             .map_err(ApiError::internal)?
             .record(&p, new_truth);
         drop(p);
+        // `std::sync::Mutex` is not fair: locked again at once, the lock would stay with
+        // the applier for the whole batch. The waiters take it first.
+        axis.pipeline.hand_off();
         applied.accepted += a.accepted;
         applied.gaps_bridged += a.gaps_bridged;
         applied.restarts += a.restarts;
@@ -168,7 +174,7 @@ fn apply_locked(
                 *axis.truth.lock().map_err(ApiError::internal)? = Some(t);
                 if batch.is_empty() {
                     // No chunk published it.
-                    let p = axis.pipeline.lock().map_err(ApiError::internal)?;
+                    let p = axis.pipeline.lock_applier().map_err(ApiError::internal)?;
                     axis.published.publish(&axis.id, &p, Some(&t));
                 }
             }

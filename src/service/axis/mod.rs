@@ -4,6 +4,7 @@
 //!
 //! - here: the axis (its locks and their order: pipeline, then the page's history), its
 //!   creation from its request (checked), restore from the store and delete;
+//! - [`fair`]: the pipeline's lock, handed to its waiters between two chunks of a batch;
 //! - [`apply`]: a batch or a stream's message applied under the `ingest` lock;
 //! - [`snapshot`]: the store write when due, the roll-back after a failed one, and the
 //!   restore from a cluster's snapshot.
@@ -21,9 +22,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 mod apply;
+mod fair;
 mod snapshot;
 
 pub use apply::{Delivery, Outcome, Sequenced, apply, apply_now, apply_sequenced};
+pub use fair::HandOff;
 use snapshot::ekf_prior;
 pub use snapshot::{SnapshotPolicy, commit, restore_to, snapshot};
 
@@ -40,8 +43,10 @@ pub struct Axis {
     /// Set (before its rows leave the store) when the axis is deleted: a request still
     /// using it ends with 410 `axis_deleted`.
     pub deleted: AtomicBool,
-    /// The pipeline.
-    pub pipeline: Mutex<AxisPipeline>,
+    /// The pipeline. Every site but the applier's loop locks it with [`HandOff::lock`],
+    /// which the applier hands the lock to between two chunks: a reader or a delete waits
+    /// for about one chunk, not for a whole batch.
+    pub pipeline: HandOff<AxisPipeline>,
     /// The truth of a simulated axis, at its last sample.
     pub truth: Mutex<Option<Truth>>,
     /// Samples at the last snapshot.
@@ -95,8 +100,10 @@ pub struct Published {
 
 impl Published {
     /// Publishes what the pipeline `p` of axis `id` says now, with `truth` (a simulated
-    /// axis's, at its last sample). Called with the pipeline's lock held, so that what is
-    /// published follows the pipeline's order of changes.
+    /// axis's, at its last sample). Called with the pipeline's lock held (`p` is its
+    /// guard), after the change: the pipeline's lock orders the publications, so that
+    /// what is published follows the pipeline's order of changes and the last one is what
+    /// the pipeline holds.
     fn publish(&self, id: &str, p: &AxisPipeline, truth: Option<&Truth>) {
         let set = |a: &AtomicU64, v: u64| a.store(v, Ordering::Relaxed);
         set(&self.samples, p.samples());
@@ -234,7 +241,7 @@ impl Axis {
             config_json: serde_json::to_string(req).map_err(ApiError::internal)?,
             generation,
             deleted: AtomicBool::new(false),
-            pipeline: Mutex::new(pipeline),
+            pipeline: HandOff::new(pipeline),
             truth: Mutex::new(None),
             snapshot_samples: Mutex::new(0),
             simulation: Mutex::new(None),
@@ -280,9 +287,14 @@ impl Axis {
         if let Some(s) = snapshot {
             pipeline.resume(s.samples, s.t, &Warm { ekf: prior });
         }
-        // The truth goes with what came before the snapshot.
-        self.published.publish(&self.id, &pipeline, None);
-        *self.pipeline.lock()? = pipeline;
+        {
+            let mut p = self.pipeline.lock()?;
+            *p = pipeline;
+            // Published after the swap, under the pipeline's lock (which orders every
+            // publication): an applier's chunk cannot publish over it with the pipeline
+            // it replaced. The truth goes with what came before the snapshot.
+            self.published.publish(&self.id, &p, None);
+        }
         *self.snapshot_samples.lock()? = snapshot.map_or(0, |s| s.samples);
         *self.stored.lock()? = (0, 0);
         *self.truth.lock()? = None;
@@ -375,9 +387,11 @@ impl Axis {
             .ok_or_else(|| ApiError::internal("no parameters document published"))
     }
 
-    /// The answer to an ingestion request that applied `total`.
+    /// The answer to an ingestion request that applied `total`: the samples as published
+    /// after the last chunk (the pipeline's lock is not taken: called on the runtime's
+    /// threads, never waiting for another request's batch).
     pub fn ingested(&self, total: &Applied) -> Ingested {
-        let samples = self.pipeline.lock().map(|p| p.samples()).unwrap_or(0);
+        let samples = self.published.samples.load(Ordering::Relaxed);
         let snapshot_samples = self.snapshot_samples.lock().map(|n| *n).unwrap_or(0);
         Ingested::new(total, samples, snapshot_samples)
     }

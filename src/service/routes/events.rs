@@ -51,16 +51,25 @@ pub async fn get_events(
                     return None;
                 }
                 ticks += 1;
-                let reader = axis.clone();
-                let (events, end) = tokio::task::spawn_blocking(move || {
-                    reader
-                        .pipeline
-                        .lock()
-                        .map(|p| p.events_since(next))
-                        .unwrap_or((vec![], next))
-                })
-                .await
-                .unwrap_or((vec![], next));
+                // The `parameters` event first, from the document the ingest side
+                // published after its last chunk: no lock, never behind the applier. Queued
+                // first, it goes out after this tick's other events (the queue is popped
+                // from its end).
+                if ticks % PARAMETERS_EVERY == 0
+                    && let Ok(doc) = axis.parameters()
+                    && let Ok(data) = serde_json::to_string(doc.as_ref())
+                {
+                    queue.push(Sse::default().event("parameters").data(data));
+                }
+                // The other events from the pipeline, when the ingest side published new
+                // ones and only if its lock is free now (a quick read, no waiting on the
+                // runtime's thread): while a batch is applied the tick is skipped and its
+                // events come at a later one (`next` stays).
+                let fresh = axis.published_events() != next;
+                let (events, end) = match fresh.then(|| axis.pipeline.try_lock()) {
+                    Some(Ok(p)) => p.events_since(next),
+                    _ => (vec![], next),
+                };
                 next = end;
                 for (seq, e) in events.iter().rev() {
                     let e = EventWire::from(e);
@@ -72,12 +81,6 @@ pub async fn get_events(
                                 .data(data),
                         );
                     }
-                }
-                if ticks % PARAMETERS_EVERY == 0
-                    && let Ok(doc) = axis.parameters()
-                    && let Ok(data) = serde_json::to_string(doc.as_ref())
-                {
-                    queue.insert(0, Sse::default().event("parameters").data(data));
                 }
             }
         },
