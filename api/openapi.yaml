@@ -97,6 +97,11 @@ paths:
         "503": {$ref: "#/components/responses/Error"}
     get:
       summary: List the axes.
+      description: |
+        On a worker of a cluster, an axis another worker owns is listed with that worker's
+        `samples`, `active`, `status` and `health`, from its last document on
+        `flexid.params.<axis>` (about once a second); an axis whose owner has not published
+        lately is listed from this worker's own copy.
       responses:
         "200":
           description: The axes.

@@ -505,6 +505,15 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     )
     .await;
     assert_eq!(other["samples"].as_u64(), Some(total), "{other}");
+    // The list, asked of either worker, says the same of the axis as its owner.
+    for base in [&w1.base, &w2.base] {
+        let list = get_json(&http, format!("{base}/v1/axes")).await;
+        let entry = &list["axes"][0];
+        assert_eq!(entry["id"], "x1", "{list}");
+        assert_eq!(entry["samples"].as_u64(), Some(total), "{base}: {list}");
+        assert_eq!(entry["active"], doc["active"], "{base}: {list}");
+        assert!(entry["status"].is_string(), "{base}: {list}");
+    }
     // And not once more: nothing is delivered again.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let over_nats = get_json(&http, format!("{}/v1/axes/x1/parameters", w1.base)).await;

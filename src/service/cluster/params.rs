@@ -122,6 +122,29 @@ pub async fn follow(
     }))
 }
 
+/// The entry of `GET /v1/axes` for axis `id`, `entry` this worker's own summary (as
+/// JSON): where another worker owns the axis and has published lately ([`answer_for`]),
+/// the samples applied, the identifier followed, its status and the health are that
+/// worker's, from its last document; else the entry is left as it is.
+pub fn summary_from_owner(cluster: &Cluster, id: &str, entry: &mut serde_json::Value) {
+    let Some(f) = answer_for(cluster, id) else {
+        return;
+    };
+    let Ok(doc) = serde_json::from_slice::<serde_json::Value>(&f.body) else {
+        return;
+    };
+    for key in ["samples", "active", "health"] {
+        if let Some(v) = doc.get(key) {
+            entry[key] = v.clone();
+        }
+    }
+    entry["status"] = doc["active"]
+        .as_str()
+        .and_then(|a| doc.get(a)?.get("status"))
+        .cloned()
+        .unwrap_or(serde_json::Value::Null);
+}
+
 /// The document to answer `GET …/parameters` of axis `id` with, when another worker owns
 /// it and has published one; `None`: this worker answers from its own copy (it owns the
 /// axis, or nothing was heard of it yet).

@@ -64,10 +64,24 @@ pub async fn create_axis(
 }
 
 /// `GET /v1/axes`.
-pub async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Json<AxisList>, ApiError> {
+pub async fn list_axes(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
     let axes = all_axes(&st)?;
-    let axes = blocking(move || axes.iter().map(|a| a.summary()).collect()).await?;
-    Ok(Json(AxisList { axes }))
+    let axes: Vec<AxisSummary> =
+        blocking(move || axes.iter().map(|a| a.summary()).collect()).await?;
+    let Some(cluster) = st.cluster.get() else {
+        return Ok(Json(AxisList { axes }).into_response());
+    };
+    // A worker's own copy of an axis another worker owns applies none of its samples: the
+    // entry takes what the owner last published.
+    let entries = axes
+        .iter()
+        .map(|a| {
+            let mut v = serde_json::to_value(a).map_err(ApiError::internal)?;
+            crate::service::cluster::params::summary_from_owner(cluster, &a.id, &mut v);
+            Ok(v)
+        })
+        .collect::<Result<Vec<_>, ApiError>>()?;
+    Ok(Json(serde_json::json!({ "axes": entries })).into_response())
 }
 
 /// `GET /v1/axes/{id}`.
