@@ -707,6 +707,14 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     let doc: Value = r.json().await.unwrap();
     assert_eq!(doc["error"], "store_unavailable", "{doc}");
     assert_eq!(served_samples(&client, &server.base, "s").await, None);
+    // Nor can an axis be deleted: refused, and the axis served as it was.
+    let r = client
+        .delete(format!("{}/v1/axes/r", server.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 503);
+    assert_eq!(served_samples(&client, &server.base, "r").await, Some(3000));
     // Alive and answering.
     assert!(
         server.child.try_wait().unwrap().is_none(),

@@ -261,6 +261,11 @@ async fn healthz_metrics_and_parameters_answer_in_ms_while_an_axis_ingests_a_hug
     // it): p99 50 ms, p100 200 ms. A reader waiting for the whole batch waited 1.1-1.2 s.
     let (h99, h100) = bounded("/healthz", &mut healthz);
     let (m99, m100) = bounded("/metrics", &mut metrics);
+    // Issue 14's own bound for the two that take no lock at all: p100 under 50 ms
+    // (measured 8-9 ms for /healthz beside this batch).
+    for (what, p100) in [("/healthz", h100), ("/metrics", m100)] {
+        assert!(p100 < 50.0, "{what}: p100 {p100:.1} ms, bound 50 ms");
+    }
     assert!(
         all.len() >= 8,
         "the readers were served meanwhile: {}",
