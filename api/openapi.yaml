@@ -100,8 +100,9 @@ paths:
       description: |
         On a worker of a cluster, an axis another worker owns is listed with that worker's
         `samples`, `active`, `status` and `health`, from its last document on
-        `flexid.params.<axis>` (about once a second); an axis whose owner has not published
-        lately is listed from this worker's own copy.
+        `flexid.params.<axis>` (about once a second); `sensors` and `simulated` are this
+        worker's copy's (the owner's document does not carry them), and an axis whose owner
+        has not published lately is listed from this worker's own copy, unmarked.
       responses:
         "200":
           description: The axes.
@@ -356,6 +357,8 @@ paths:
     parameters: [{$ref: "#/components/parameters/AxisId"}]
     post:
       summary: Stream a built-in simulated axis into this axis.
+      description: |
+        On a worker of a cluster: 409 `use_the_stream` (its samples would skip the stream).
       requestBody:
         required: true
         content:
@@ -369,6 +372,7 @@ paths:
               schema: {$ref: "#/components/schemas/SimulationStarted"}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
 components:
   securitySchemes:
     bearer:

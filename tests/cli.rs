@@ -1049,7 +1049,7 @@ fn the_demo_and_the_tests_build_the_shared_crates_with_the_same_features() {
     let differ: Vec<String> = plain
         .iter()
         .filter_map(|(p, f)| {
-            let g = &with_dev[p];
+            let g = with_dev.get(p)?;
             (g != f).then(|| format!("{p}: {f:?} without the dev-dependencies, {g:?} with"))
         })
         .collect();

@@ -434,6 +434,14 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         (409, Some("use_the_stream")),
         "{refused}"
     );
+    // So would a simulation's.
+    let sim = http
+        .post(format!("{}/v1/axes/x1/simulate", w1.base))
+        .json(&json!({"scenario": "parked_prbs", "speed": 1.0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(sim.status().as_u16(), 409);
     let batches: Vec<&[Sample]> = samples.chunks(2000).collect();
     let n_batches = batches.len();
     let publish = |subject: &'static str, headers: Option<async_nats::HeaderMap>, body: Vec<u8>| {

@@ -460,6 +460,12 @@ fn table(name: &str, runs: &[[Outcome; 2]]) -> String {
 /// skipped, and says so.
 fn left_out(scenario: &str) -> bool {
     let only = std::env::var("FLEXID_SCENARIOS").unwrap_or_default();
+    if let Some(unknown) = only
+        .split(',')
+        .find(|o| !o.is_empty() && !SCENARIOS.contains(o))
+    {
+        panic!("FLEXID_SCENARIOS names '{unknown}', not one of {SCENARIOS:?}");
+    }
     let out = !only.is_empty() && !only.split(',').any(|o| o == scenario);
     if out {
         println!("{scenario}: left out by FLEXID_SCENARIOS, not checked");

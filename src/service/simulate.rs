@@ -136,6 +136,10 @@ pub async fn start(
     body: axum::body::Body,
 ) -> Result<(StatusCode, Json<SimulationStarted>), ApiError> {
     let axis = st.axis(&id).ok_or_else(|| ApiError::no_axis(&id))?;
+    if st.cluster.get().is_some() {
+        // A simulation's samples would skip the stream and the lease like posted ones.
+        return Err(ApiError::use_the_stream(&id));
+    }
     let body = super::routes::whole_body(&st, body).await?;
     let req: SimulateRequest = serde_json::from_slice(&body)
         .map_err(|e| ApiError::new(ErrorCode::MalformedBody, format!("simulate: {e}")))?;

@@ -12,6 +12,9 @@ use std::f64::consts::PI;
 /// Singular values of the linearised fit's column-scaled matrix below this are taken as
 /// zero.
 const SINGULAR: f64 = 1e-12;
+/// Iterations the decomposition may take (it takes a few tens on a 5-column matrix; a
+/// bound, so that no input can make it loop).
+const MAX_SVD_ITERATIONS: usize = 10_000;
 
 /// The result of a two-mass fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -225,10 +228,13 @@ fn linear_fit(bins: &[Bin]) -> Result<ModalParams, ModalError> {
         // Least squares through the singular value decomposition: the columns have unit
         // norm, so a singular value under `SINGULAR` is a direction the bins do not fix
         // (left out: the minimum-norm solution, which the checks below then judge).
+        if !(a.iter().all(|v| v.is_finite()) && y.iter().all(|v| v.is_finite())) {
+            return Err(ModalError::NotTwoMass("non-finite least-squares problem"));
+        }
         let x = a
-            .svd(true, true)
-            .solve(&y, SINGULAR)
-            .map_err(|_| ModalError::NotTwoMass("singular least-squares problem"))?;
+            .try_svd(true, true, f64::EPSILON, MAX_SVD_ITERATIONS)
+            .and_then(|svd| svd.solve(&y, SINGULAR).ok())
+            .ok_or(ModalError::NotTwoMass("singular least-squares problem"))?;
         for j in 0..5 {
             p[j] = x[j] / norms[j];
         }

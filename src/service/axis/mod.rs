@@ -451,8 +451,7 @@ pub fn create_at(
 
 /// Deletes an axis (synchronous: call from a blocking context): marked deleted (requests
 /// still using it end with 410), its rows removed from the store in one transaction, then
-/// no longer served. A store that refuses the delete leaves the axis as the store has it
-/// (rolled back to its last snapshot: what it acknowledged).
+/// no longer served. A store that refuses the delete leaves the axis as it was.
 pub fn delete(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
     let _life = st.lifecycle.lock().map_err(ApiError::internal)?;
     let axis = st.axis(id).ok_or_else(|| ApiError::no_axis(id))?;
@@ -462,10 +461,6 @@ pub fn delete(st: &AppState, id: &str) -> Result<Arc<Axis>, ApiError> {
         axis.deleted.store(true, Ordering::Release);
     }
     if let Err(e) = st.store.remove_axis(id) {
-        // An ingest that met the mark half-way was told nothing of it is kept: back to the
-        // last snapshot in the store (which holds every acknowledged sample) before the
-        // axis is served again.
-        axis.roll_back(st);
         axis.deleted.store(false, Ordering::Release);
         return Err(e.into());
     }
