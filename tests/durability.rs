@@ -448,6 +448,26 @@ async fn healthz(client: &reqwest::Client, base: &str) -> u16 {
         .as_u16()
 }
 
+/// Posts `batch` as packed f64 to `url`: the status, the content type and the body.
+async fn post_packed(
+    client: &reqwest::Client,
+    url: &str,
+    batch: &[flexid::Sample],
+) -> (u16, String, Value) {
+    let r = client
+        .post(url)
+        .header("content-type", "application/octet-stream")
+        .body(binary(batch))
+        .send()
+        .await
+        .unwrap();
+    let (code, ct) = (
+        r.status().as_u16(),
+        r.headers()["content-type"].to_str().unwrap().to_string(),
+    );
+    (code, ct, r.json().await.unwrap())
+}
+
 /// Issue 14, "disk full (1 MiB tmpfs)": 500 was answered after the batch was applied in
 /// memory (600 000 samples applied, 540 000 acknowledged), so an identical retry was
 /// refused. Now, on a real 1 MiB file system (a tmpfs this test mounts; as root): the
@@ -476,18 +496,7 @@ async fn a_full_small_file_system_refuses_the_batch_and_keeps_the_last_snapshot(
     let mut acked = 0u64;
     let mut refused = None;
     for batch in samples.chunks(1000) {
-        let r = client
-            .post(&url)
-            .header("content-type", "application/octet-stream")
-            .body(binary(batch))
-            .send()
-            .await
-            .unwrap();
-        let (code, ct) = (
-            r.status().as_u16(),
-            r.headers()["content-type"].to_str().unwrap().to_string(),
-        );
-        let doc: Value = r.json().await.unwrap();
+        let (code, ct, doc) = post_packed(&client, &url, batch).await;
         match code {
             200 => {
                 assert_eq!(doc["snapshot_samples"], doc["samples"], "{doc}");
@@ -647,18 +656,7 @@ async fn a_store_that_turns_read_only_refuses_the_batch_with_503_and_applies_not
     );
     let next = &samples[3000..4000];
     for attempt in ["first", "identical retry"] {
-        let r = client
-            .post(&url)
-            .header("content-type", "application/octet-stream")
-            .body(binary(next))
-            .send()
-            .await
-            .unwrap();
-        let (code, ct) = (
-            r.status().as_u16(),
-            r.headers()["content-type"].to_str().unwrap().to_string(),
-        );
-        let doc: Value = r.json().await.unwrap();
+        let (code, ct, doc) = post_packed(&client, &url, next).await;
         println!("{attempt} on the read-only store: {code} {doc}");
         assert_eq!(
             (code, doc["error"].as_str()),
