@@ -13,7 +13,7 @@ the repository and the packages in `requirements.txt` beside it:
 `--check` (the default) recomputes everything and compares it with the committed file
 within the tolerances of `TOLERANCES` below, printing the worst deviation per block; it exits
 1 if any entry is outside. `--write` overwrites the file (`json.dump(indent=1)`, the
-committed layout). `cargo test --test reference_data -- --ignored` runs `--check` (set
+committed layout). `cargo test --test numerics reference_data:: -- --ignored` runs `--check` (set
 FLEXID_REFERENCE_PYTHON to the interpreter that has the packages).
 
 What is computed (docs/model.md §§2-3, for the paper's axis):

@@ -18,7 +18,7 @@ use crate::sim::scenario::{Segment, TcpForce};
 use std::time::Instant;
 
 /// Samples after which the statistics of the step-impact observer start (0.2 s at 10 kHz,
-/// as in `tests/observer_sim.rs`): the observer settles from rest.
+/// as in `tests/numerics/observer_sim.rs`): the observer settles from rest.
 pub const STEP_IMPACT_SETTLE_S: f64 = 0.2;
 
 /// The two observers' deflection ratios, equation (3) then equations (1)/(2).

@@ -1,6 +1,6 @@
 //! The bodies of `/v1`: the requests, and the responses one type per shape, each built from the domain types
 //! (`From<&Domain>` where one value makes it). HTTP answers, WebSocket answers and SSE events
-//! all use these; `api/openapi.yaml` documents them field by field and `tests/service.rs`
+//! all use these; `api/openapi.yaml` documents them field by field and `tests/service/service.rs`
 //! holds real answers to that document. Field names carry their units (`wn_rad_s`, `y_m`).
 //!
 //! No IO and no locking here: the routes lock an axis's pipeline and hand it over.

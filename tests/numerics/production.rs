@@ -9,7 +9,7 @@
 //! (`-- --nocapture`); `BENCHMARKS.md` holds the figures for 20 seeds:
 //!
 //! ```text
-//! FLEXID_SEEDS=20 cargo test --test production -- --nocapture --include-ignored
+//! FLEXID_SEEDS=20 cargo test --test numerics production:: -- --nocapture --include-ignored
 //! ```
 //!
 //! `FLEXID_SCENARIOS=a,b` runs only those scenarios; `FLEXID_PER_SEED=1` prints each seed's end;
@@ -29,7 +29,7 @@ use std::collections::BTreeMap;
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 /// The scenarios of the stick, in the order of the tables.

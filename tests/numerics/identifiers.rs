@@ -8,9 +8,9 @@
 //! figure is in each row's comment and in the assertion message). The rigid-body RLS
 //! (`RigidRls`) estimates a mass and friction, not the modal parameters, and is not an
 //! `Identifier`: it is not in the table. Print the measured table with
-//! `cargo test --test identifiers -- --nocapture`.
+//! `cargo test --test numerics identifiers:: -- --nocapture`.
 
-mod common;
+use crate::common;
 
 use common::ident::{Recording, off_by_30_percent, recording, rel_errors};
 use flexid::ident::ekf::{Ekf, EkfConfig};

@@ -2,7 +2,7 @@
 //! refused, every limit answered with a JSON error, the bounded queue answering 429, the
 //! metrics, a graceful SIGTERM, SIGKILL at random moments, and an overloading client.
 
-mod common;
+use crate::common;
 
 use common::*;
 use flexid::Sample;

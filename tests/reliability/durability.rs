@@ -10,7 +10,7 @@
 //! `Drop` and leaves its mounts (and the loop device) behind: `findmnt | grep flexid`,
 //! then `umount` them.
 
-mod common;
+use crate::common;
 
 use common::*;
 use flexid::service::store::Store;

@@ -1,9 +1,9 @@
 //! `api/openapi.yaml` as a document: valid OpenAPI 3.1 by `openapi-spec-validator`, every
 //! shape written out and closed, and the schema check (`tests/common/openapi.rs`, the
-//! `jsonschema` crate) refusing what the document does not say. `tests/service.rs` checks
+//! `jsonschema` crate) refusing what the document does not say. `tests/service/service.rs` checks
 //! the real answers of every route against it.
 
-mod common;
+use crate::common;
 
 use common::openapi;
 use serde_json::json;

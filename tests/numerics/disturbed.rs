@@ -11,7 +11,7 @@ use flexid::model::ModalParams;
 use flexid::sim::scenario::TcpForce;
 use flexid::sim::{Record, Scenario, Simulator, builtin};
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 fn run(s: &Scenario) -> Vec<Record> {

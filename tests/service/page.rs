@@ -6,8 +6,8 @@
 //! `FLEXID_BROWSER_TEST=1`, which makes a missing browser a failure; without the variable a
 //! machine without Chromium skips that part and says so).
 
+use crate::common;
 use base64::Engine;
-mod common;
 
 use common::Server;
 use flexid::service::Limits;
@@ -653,7 +653,7 @@ async fn in_a_headless_browser_the_page_backfills_every_series_and_explains_itse
 }
 
 /// Not a check: a screenshot of a running service's page, for people to look at.
-/// `FLEXID_PAGE_URL=http://127.0.0.1:8080/ FLEXID_SCREENSHOT=page.png cargo test --test page -- --ignored screenshot`
+/// `FLEXID_PAGE_URL=http://127.0.0.1:8080/ FLEXID_SCREENSHOT=page.png cargo test --test service page:: -- --ignored screenshot`
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore]
 async fn screenshot_of_a_running_service() {

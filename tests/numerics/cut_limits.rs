@@ -15,7 +15,7 @@
 //!   force follows the travelling slide's stiffness). This uses what the simulator knows
 //!   of the force and no identifier does.
 //!
-//! `cargo test --release --test cut_limits -- --nocapture` prints the table; the figures
+//! `cargo test --release --test numerics cut_limits:: -- --nocapture` prints the table; the figures
 //! are in `docs/model.md` §12.1.
 
 use flexid::sim::scenario::TcpForce;

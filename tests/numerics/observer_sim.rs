@@ -1,6 +1,6 @@
 //! The observer on the simulated axis: TCP position and acceleration against simulation
 //! truth, the paper's weaker variants, hot swap, figure 5, and the closed loop (table 1 is
-//! in `tests/table1.rs`).
+//! in `tests/numerics/table1.rs`).
 
 use flexid::Sample;
 use flexid::model::ModalParams;
@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 const T: f64 = 1e-4;
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 fn run(s: &Scenario) -> Vec<Record> {
@@ -551,7 +551,7 @@ fn the_tcp_acceleration_with_the_residual_follows_a_tcp_force_step() {
 /// TCP force's deflection it sees, and figure 5's ratios at -50 / -20 / +20 % for `wn`,
 /// `M1`, `M2`. The trade it shows is asserted: a larger `σd` trusts the force model less —
 /// a worse impact ratio, a quieter acceleration, less static deflection seen, and less
-/// sensitivity to the masses. `cargo test --release --test observer_sim sigma_d --
+/// sensitivity to the masses. `cargo test --release --test numerics observer_sim::sigma_d --
 /// --nocapture` prints the table.
 #[test]
 fn the_unmodelled_slide_force_trades_the_impact_against_robustness() {

@@ -9,7 +9,7 @@ use nalgebra::SVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 fn run(s: &Scenario) -> Vec<Record> {
@@ -559,7 +559,7 @@ fn converged_needs_consistent_residuals() {
 /// Hz here). Measured over 20 draws (session 17): with the loop `M1` -0.23…+0.14 %, `mu`
 /// -0.54…+0.49 %, `xi` mean +0.3 %, every |z| ≤ 1.5; linear `mu` up to +5.1 %; the old
 /// corner's `xi` mean +2.3 %, |z| up to 9.
-/// `FLEXID_SEEDS=20 cargo test --release --test ident_rls at_1_khz -- --nocapture`
+/// `FLEXID_SEEDS=20 cargo test --release --test numerics ident_rls::at_1_khz -- --nocapture`
 #[test]
 fn at_1_khz_the_rls_s_damping_and_masses_are_right_given_the_current_loop() {
     let n = seeds();

@@ -2,8 +2,8 @@
 //! (`tests/data/regenerate_observer_reference.py`, scipy and 50-digit mpmath).
 //!
 //! The file's numbers come from tools independent of flexid, so they are not recomputed
-//! here with the crate's own numerics (that is what `tests/model.rs` and
-//! `tests/observer.rs` check against them). Two checks keep the file and the script from
+//! here with the crate's own numerics (that is what `tests/numerics/model.rs` and
+//! `tests/numerics/observer.rs` check against them). Two checks keep the file and the script from
 //! drifting apart:
 //! - always: every number the script derives by a closed form or a product (the inputs
 //!   of docs/model.md §2 from `parameters`; `S`, `K`, `Kf`, `P_post` from `G` and `P`;
@@ -16,7 +16,7 @@
 //!
 //! ```text
 //! python3 -m venv /tmp/ref && /tmp/ref/bin/pip install -r tests/data/requirements.txt
-//! FLEXID_REFERENCE_PYTHON=/tmp/ref/bin/python cargo test --test reference_data -- --ignored
+//! FLEXID_REFERENCE_PYTHON=/tmp/ref/bin/python cargo test --test numerics reference_data:: -- --ignored
 //! ```
 
 use nalgebra::{DMatrix, DVector};

@@ -6,7 +6,7 @@ use flexid::model::ModalParams;
 use flexid::sim::{Simulator, builtin};
 use nalgebra::Complex;
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 #[test]

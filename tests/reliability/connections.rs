@@ -2,7 +2,7 @@
 //! sockets past the descriptor limit beside a healthy client, half-sent heads, trickling
 //! bodies. (Readers beside a huge ingest: `tests/stall.rs`.)
 
-mod common;
+use crate::common;
 
 use common::*;
 use flexid::service::Limits;

@@ -1,7 +1,7 @@
 //! The service over real HTTP on 127.0.0.1:0: axes, ingestion in every format, bad input,
 //! persistence across restarts (clean, and after SIGKILL of the real binary).
 
-mod common;
+use crate::common;
 
 use common::openapi;
 use common::*;
@@ -588,7 +588,7 @@ fn sse_events(text: &str) -> Vec<(String, String)> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_answer_has_the_shape_api_openapi_yaml_writes_out() {
-    let doc = openapi::document(); // its own shape: tests/openapi.rs
+    let doc = openapi::document(); // its own shape: tests/service/openapi.rs
     let ok = |method: &str, path: &str, status: &str, v: &Value| {
         let schema = openapi::response(&doc, method, path, status);
         if let Err(e) = openapi::check(&doc, schema, v, "$") {

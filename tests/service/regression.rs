@@ -1,7 +1,7 @@
 //! One test per defect fixed from issue 15 (what a control engineer meets first), each
 //! named after the defect, over real HTTP where the defect was seen there.
 
-mod common;
+use crate::common;
 
 use common::*;
 use serde_json::{Value, json};

@@ -8,7 +8,7 @@ use flexid::sim::{Record, Scenario, Simulator, builtin};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-mod common;
+use crate::common;
 use common::ident::seeds;
 
 fn run(s: &Scenario) -> Vec<Record> {
@@ -645,7 +645,7 @@ fn a_noisy_force_does_not_make_the_slide_mass_confidently_wrong_over_seeds() {
 /// of 0.05-1.5 periods its minimum lay at 0.5 ms on 19 of 20 draws (a trial, not kept:
 /// the RLS, given that loop as stated, covered `M1` and `mu` in 78 % of its trusted
 /// looks). Left unstated, the EKF states the shape's cost in its σ instead (`lead.rs`).
-/// `FLEXID_SEEDS=8 cargo test --release --test ident_ekf the_force_s_shape -- --nocapture`
+/// `FLEXID_SEEDS=8 cargo test --release --test numerics ident_ekf::the_force_s_shape -- --nocapture`
 #[test]
 fn the_force_s_shape_inside_the_interval_shows_in_the_innovations_at_1_khz() {
     for seed in 0..seeds() {
