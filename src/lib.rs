@@ -22,6 +22,13 @@
 //! assert!(ModalParams::from_fn_hz(40.0, 1.2, 50.0, 0.6).is_err());
 //! ```
 
+// The command line (the `flexid` binary's `main` is `cli::main`), in the library so that
+// the binary is a few lines and the generic code the commands instantiate is compiled once,
+// with the library (`BENCHMARKS.md`, "Set-up"). It has no unit tests (`tests/service/cli.rs`
+// drives the binary): left out of the library's unit-test build, which it would only slow.
+#[cfg(not(test))]
+#[doc(hidden)]
+pub mod cli;
 pub mod exchange;
 pub mod ident;
 pub mod lti;

@@ -1,17 +1,17 @@
 //! `flexid identify`: the identifiers over a whole recording.
 
 use super::{BoxError, UsageError, create, period_of, read_mapped};
-use clap::{Args, ValueEnum};
-use flexid::Sample;
-use flexid::ident::ekf::{Ekf, EkfConfig};
-use flexid::ident::modal::{
+use crate::Sample;
+use crate::ident::ekf::{Ekf, EkfConfig};
+use crate::ident::modal::{
     ModalConfig, SplitCheck, analyse, segment_length, split_check, welch_frf,
 };
-use flexid::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
-use flexid::ident::{Estimate, Identifier, Status};
-use flexid::model::ModalParams;
-use flexid::pipeline::StatedSensors;
-use flexid::sensors::{Measured, SensorNoise, measure};
+use crate::ident::rls::{RigidCheck, RigidConfig, RigidRls, Rls, RlsConfig};
+use crate::ident::{Estimate, Identifier, Status};
+use crate::model::ModalParams;
+use crate::pipeline::StatedSensors;
+use crate::sensors::{Measured, SensorNoise, measure};
+use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::PathBuf;
@@ -391,7 +391,7 @@ fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, Spli
         },
         params: fit.params,
         std: fit.std,
-        figures: flexid::ident::Figures {
+        figures: crate::ident::Figures {
             nis: fit.fit_error,
             excitation: fit.bins as f64,
             excitation_threshold: 8.0,

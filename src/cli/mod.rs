@@ -1,17 +1,20 @@
-//! The command line's pieces (the binary only): argument groups, file helpers, and one
-//! module per family of commands. Only here and in the service is anything printed,
-//! written, or formatted as JSON.
+//! The command line (`flexid::cli`; the `flexid` binary's `main` is `cli::main`): argument
+//! groups, file helpers, and one module per family of commands. Only here and in the
+//! service is anything printed, written, or formatted as JSON.
 
+mod command;
 pub mod identify;
 pub mod observer;
 pub mod report;
 pub mod simulate;
 
+pub use command::main;
+
+use crate::Sample;
+use crate::exchange::{ColumnMap, SampleReader};
+use crate::model::ModalParams;
+use crate::observer::{GainDesign, SensorNoise};
 use clap::Args;
-use flexid::Sample;
-use flexid::exchange::{ColumnMap, SampleReader};
-use flexid::model::ModalParams;
-use flexid::observer::{GainDesign, SensorNoise};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -37,7 +40,7 @@ pub struct ParamArgs {
 }
 
 impl ParamArgs {
-    pub fn params(&self) -> Result<ModalParams, flexid::ParamError> {
+    pub fn params(&self) -> Result<ModalParams, crate::ParamError> {
         ModalParams::from_fn_hz(self.fn_hz, self.xi, self.m1, self.mu)
     }
 }
@@ -222,8 +225,8 @@ pub struct NatsAuthArgs {
 
 impl NatsAuthArgs {
     /// The cluster's view of these flags.
-    pub fn into_auth(self) -> flexid::service::cluster::NatsAuth {
-        flexid::service::cluster::NatsAuth {
+    pub fn into_auth(self) -> crate::service::cluster::NatsAuth {
+        crate::service::cluster::NatsAuth {
             token: self.nats_token,
             user_password: self.nats_user.zip(self.nats_password),
             ca_file: self.nats_ca,
@@ -238,51 +241,51 @@ pub struct AccessArgs {
     #[arg(long, env = "FLEXID_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
     /// Largest request body [bytes].
-    #[arg(long, default_value_t = flexid::service::Limits::default().max_body_bytes)]
+    #[arg(long, default_value_t = crate::service::Limits::default().max_body_bytes)]
     pub max_body_bytes: u64,
     /// Most records in one request.
-    #[arg(long, default_value_t = flexid::service::Limits::default().max_records)]
+    #[arg(long, default_value_t = crate::service::Limits::default().max_records)]
     pub max_records: usize,
     /// Most axes.
-    #[arg(long, default_value_t = flexid::service::Limits::default().max_axes)]
+    #[arg(long, default_value_t = crate::service::Limits::default().max_axes)]
     pub max_axes: usize,
     /// Longest a streamed request or WebSocket may last [s].
-    #[arg(long, default_value_t = flexid::service::Limits::default().max_stream_s)]
+    #[arg(long, default_value_t = crate::service::Limits::default().max_stream_s)]
     pub max_stream_s: f64,
     /// Longest a request body may stall [s].
-    #[arg(long, default_value_t = flexid::service::Limits::default().idle_timeout_s)]
+    #[arg(long, default_value_t = crate::service::Limits::default().idle_timeout_s)]
     pub idle_timeout: f64,
     /// Ingestion requests per axis at once, applying or waiting (429 beyond).
-    #[arg(long, default_value_t = flexid::service::Limits::default().queue_depth)]
+    #[arg(long, default_value_t = crate::service::Limits::default().queue_depth)]
     pub queue_depth: usize,
     /// Samples between two snapshots of an axis (each an acknowledged, durable commit).
-    #[arg(long, default_value_t = flexid::service::Limits::default().snapshot_every)]
+    #[arg(long, default_value_t = crate::service::Limits::default().snapshot_every)]
     pub snapshot_every: u64,
     /// Longest a whole (not streamed) body may take to arrive [s].
-    #[arg(long, default_value_t = flexid::service::Limits::default().max_body_s)]
+    #[arg(long, default_value_t = crate::service::Limits::default().max_body_s)]
     pub max_body_s: f64,
     /// Most connections at once (default: the descriptor limit, raised at start, less 64).
     #[arg(long)]
     pub max_connections: Option<usize>,
     /// Longest a connection may wait for a whole request head [s] (a half-sent head, or
     /// idle between two requests).
-    #[arg(long, default_value_t = flexid::service::Limits::default().header_timeout_s)]
+    #[arg(long, default_value_t = crate::service::Limits::default().header_timeout_s)]
     pub header_timeout: f64,
     /// Longest the connections may take to finish at shutdown before they are closed and
     /// the final snapshots taken [s].
-    #[arg(long, default_value_t = flexid::service::Limits::default().shutdown_grace_s)]
+    #[arg(long, default_value_t = crate::service::Limits::default().shutdown_grace_s)]
     pub shutdown_grace: f64,
     /// Snapshots kept per axis (the newest).
-    #[arg(long, default_value_t = flexid::service::Limits::default().retention.snapshots)]
+    #[arg(long, default_value_t = crate::service::Limits::default().retention.snapshots)]
     pub keep_snapshots: u64,
     /// Besides, one snapshot per hour (of the axis's time) kept for this many days.
-    #[arg(long, default_value_t = flexid::service::Limits::default().retention.hourly_days)]
+    #[arg(long, default_value_t = crate::service::Limits::default().retention.hourly_days)]
     pub keep_hourly_days: f64,
     /// Observer swaps kept per axis (the newest).
-    #[arg(long, default_value_t = flexid::service::Limits::default().retention.swaps)]
+    #[arg(long, default_value_t = crate::service::Limits::default().retention.swaps)]
     pub keep_swaps: u64,
     /// Drift alarms kept per axis (the newest).
-    #[arg(long, default_value_t = flexid::service::Limits::default().retention.alarms)]
+    #[arg(long, default_value_t = crate::service::Limits::default().retention.alarms)]
     pub keep_alarms: u64,
     /// How the store commits: `full` (on disk before the answer, survives a power loss) or
     /// `normal` (survives a crash of the process, not a power loss; cheaper).
@@ -296,12 +299,12 @@ impl AccessArgs {
         &self,
         bind: std::net::SocketAddr,
         db: Option<std::path::PathBuf>,
-    ) -> Result<flexid::service::ServeConfig, BoxError> {
-        let cfg = flexid::service::ServeConfig {
+    ) -> Result<crate::service::ServeConfig, BoxError> {
+        let cfg = crate::service::ServeConfig {
             bind,
             db,
             token: self.token.clone(),
-            limits: flexid::service::Limits {
+            limits: crate::service::Limits {
                 max_body_bytes: self.max_body_bytes,
                 max_records: self.max_records,
                 max_axes: self.max_axes,
@@ -313,7 +316,7 @@ impl AccessArgs {
                 max_connections: self.max_connections,
                 header_timeout_s: self.header_timeout,
                 shutdown_grace_s: self.shutdown_grace,
-                retention: flexid::service::store::Retention {
+                retention: crate::service::store::Retention {
                     snapshots: self.keep_snapshots,
                     hourly_days: self.keep_hourly_days,
                     swaps: self.keep_swaps,

@@ -3,7 +3,7 @@
 use super::{
     BoxError, ColumnsArgs, NoiseArgs, ParamArgs, PeriodArgs, create, period_of, read_mapped,
 };
-use flexid::observer::{ObserverSet, TcpObserver};
+use crate::observer::{ObserverSet, TcpObserver};
 use serde_json::json;
 use std::io::Write;
 use std::path::Path;

@@ -2,8 +2,8 @@
 //! and writes `REPORT.md` and the SVG figures.
 
 use super::{BoxError, period_of, read_mapped};
+use crate::report::{Progress, Report, ReportOptions, compute};
 use clap::Args;
-use flexid::report::{Progress, Report, ReportOptions, compute};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;

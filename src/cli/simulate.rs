@@ -1,8 +1,8 @@
 //! `flexid simulate` and `flexid scenarios`.
 
 use super::{BoxError, create};
-use flexid::exchange::{SampleWriter, TruthWriter};
-use flexid::sim::{Scenario, Simulator, builtin};
+use crate::exchange::{SampleWriter, TruthWriter};
+use crate::sim::{Scenario, Simulator, builtin};
 use std::io::Write;
 use std::path::Path;
 
