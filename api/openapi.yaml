@@ -672,7 +672,7 @@ components:
         figures:
           type: object
           description: the figures behind the status
-          required: [nis, excitation, excitation_threshold, resets, tcp_force, second_mode_hz]
+          required: [nis, excitation, excitation_threshold, resets, tcp_force, second_mode_hz, tracking_std]
           additionalProperties: false
           properties:
             nis: {type: number, description: "mean normalised innovation squared (1 when consistent) [-]"}
@@ -681,6 +681,13 @@ components:
             resets: {type: integer, description: resets after a divergence}
             tcp_force: {type: boolean, description: "a force on the TCP (a cut, an impact) keeps the accelerometer out of the update; the EKF learns on from the slide's equation (M1, stiffness and damping over M1); status disturbed"}
             second_mode_hz: {type: [number, "null"], description: "a second structural mode above the first [Hz], null while none is named; named, the identifier learns from the signals below it (the first mode's equivalent two-mass axis)"}
+            tracking_std:
+              allOf: [{$ref: "#/components/schemas/Std"}]
+              description: >-
+                the part of std that allows for a parameter that moves (the identifier's
+                lag behind it, from the slide's travel or the estimate's trend), in the
+                parameters' units; sqrt(std² - tracking_std²) is the estimation part, the
+                error if the axis holds still. Zero for the modal fit.
     Parameters:
       type: object
       required: [axis, samples, t, active, ekf, rls, observer, truth, u_m, health]

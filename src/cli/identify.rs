@@ -220,6 +220,12 @@ fn two_mass_json(
             "excitation_threshold": e.figures.excitation_threshold,
             "tcp_force": e.figures.tcp_force,
             "resets": e.figures.resets,
+            "tracking_std": {
+                "wn_rad_s": e.figures.tracking_std.wn_rad_s,
+                "xi": e.figures.tracking_std.xi,
+                "m1_kg": e.figures.tracking_std.m1_kg,
+                "mu": e.figures.tracking_std.mu,
+            },
         },
         "initial": {
             "source": initial.source,
@@ -398,6 +404,7 @@ fn modal(samples: &[Sample], period: f64) -> Result<(Estimate, Option<f64>, Spli
             tcp_force: false,
             resets: 0,
             second_mode_hz: fit.second_mode_hz,
+            tracking_std: Default::default(),
         },
     };
     Ok((estimate, fit.second_mode_hz, split))

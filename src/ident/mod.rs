@@ -95,6 +95,11 @@ pub struct Figures {
     /// from the signals below it only: the parameters are then the first mode's equivalent
     /// two-mass axis.
     pub second_mode_hz: Option<f64>,
+    /// The part of `std` that allows for a parameter that moves (the identifier's lag
+    /// behind it, from the slide's travel or the estimate's trend: `docs/model.md` §13.1),
+    /// in the parameters' units. The rest, `sqrt(std² - tracking_std²)`, is the estimation
+    /// part: the error if the axis holds still. Zero for the modal fit.
+    pub tracking_std: ParamStd,
 }
 
 /// An identifier's estimate at one instant.

@@ -496,6 +496,11 @@ impl AxisPipeline {
         let pick: [bool; 4] = std::array::from_fn(|i| sb[i] < sa[i]);
         let value = |i: usize| if pick[i] { pb[i] } else { pa[i] };
         let sd = |i: usize| if pick[i] { sb[i] } else { sa[i] };
+        let (ta, tb) = (
+            std_array(&a.figures.tracking_std),
+            std_array(&b.figures.tracking_std),
+        );
+        let td = |i: usize| if pick[i] { tb[i] } else { ta[i] };
         let Ok(params) = ModalParams::new(value(0), value(1), value(2), value(3)) else {
             return Some((active, false));
         };
@@ -513,6 +518,15 @@ impl AxisPipeline {
                     xi: sd(1),
                     m1_kg: sd(2),
                     mu: sd(3),
+                },
+                figures: crate::ident::Figures {
+                    tracking_std: crate::ident::ParamStd {
+                        wn_rad_s: td(0),
+                        xi: td(1),
+                        m1_kg: td(2),
+                        mu: td(3),
+                    },
+                    ..active.figures
                 },
                 ..active
             },

@@ -43,6 +43,8 @@ fn feed(ekf: &mut Ekf, records: &[Record]) -> Estimate {
 struct End {
     err: [f64; 4],
     z: [f64; 4],
+    /// The errors over the estimation part of the σ (`figures.tracking_std` taken out).
+    z_est: [f64; 4],
     status: Status,
 }
 
@@ -74,9 +76,18 @@ fn parked_end(seed: u64, duration_s: f64, sensors: Option<(f64, f64)>) -> End {
         (e.params.m1() - t.m1_kg) / e.std.m1_kg,
         (e.params.mu() - t.mu) / e.std.mu,
     ];
+    let (sd, td) = (&e.std, &e.figures.tracking_std);
+    let est = |s: f64, t: f64| (s * s - t * t).max(0.0).sqrt();
+    let z_est = [
+        (e.params.wn() - t.wn_rad_s) / est(sd.wn_rad_s, td.wn_rad_s),
+        (e.params.xi() - t.xi) / est(sd.xi, td.xi),
+        (e.params.m1() - t.m1_kg) / est(sd.m1_kg, td.m1_kg),
+        (e.params.mu() - t.mu) / est(sd.mu, td.mu),
+    ];
     End {
         err,
         z,
+        z_est,
         status: e.status,
     }
 }
@@ -181,21 +192,42 @@ fn reported_standard_deviations_are_honest_over_seeds() {
             PARAMS[i],
             ends.len()
         );
-        // Not too narrow: ±2σ covers the truth in at least 90 % of the seeds.
+        // Not too narrow: ±2σ covers the truth in at least 90 % of the seeds, with one
+        // miss of slack under 20 seeds (where one miss is more than 5 %: a calibrated σ
+        // leaves all of 8 seeds inside only two times in three).
+        let slack = usize::from(ends.len() < 20);
+        let misses = ends.len() - inside;
         assert!(
-            inside as f64 >= 0.9 * ends.len() as f64,
+            misses <= ends.len() / 10 + slack,
             "{}: ±2σ covers {inside} of {}",
             PARAMS[i],
             ends.len()
         );
-        // Not wider than today (measured over 20 seeds: median |error|/σ wn 0.31, xi 0.35,
-        // M1 0.06, mu 0.08, where a calibrated σ gives 0.67): the σ of M1 and mu is some
-        // ten times their scatter on a parked axis (`docs/model.md` §13.1, the unmodelled
-        // force the filter allows for); the bound catches it growing wider still.
-        let wide = [0.08, 0.08, 0.02, 0.03][i];
+        // Not wider than today (measured over 20 seeds at 3 s: median |error|/σ wn 0.31,
+        // xi 0.35, M1 0.05, mu 0.25, where a calibrated σ gives 0.67). At 3 s the σ of M1
+        // and mu is mostly the tracking allowance: the estimates were still moving a
+        // second before (`docs/model.md` §13.1); at 10 s it is calibrated
+        // (`production::on_the_parked_axis_the_ekf_s_sigma_is_calibrated_both_ways`).
+        // Before the estimation part took the force the innovations show, M1 0.06 and mu
+        // 0.08 at 3 s.
+        let wide = [0.15, 0.15, 0.025, 0.12][i];
         assert!(
             (wide..=1.3).contains(&mz),
             "{}: median |error|/σ {mz:.2} outside [{wide}, 1.3]",
+            PARAMS[i]
+        );
+        // The estimation part alone, the tracking allowance taken out (issue 17: for
+        // constant parameters calibrated like the whole where it drifts). Measured at 3 s,
+        // median |error|/σ_estimation over 20 seeds wn 0.33, xi 0.52, M1 0.53, mu 0.41
+        // (over 8: 0.17, 0.61, 0.41, 0.40; 0.67 calibrated). M1 and mu asserted in
+        // [0.3, 1.3]; wn and xi, whose estimation part is still some twice too wide
+        // (`docs/model.md` §13.1), not wider than today.
+        let mze = median(ends.iter().map(|e| e.z_est[i].abs()).collect());
+        println!("{}: median |error|/σ_estimation {mze:.2}", PARAMS[i]);
+        let low = [0.1, 0.2, 0.3, 0.3][i];
+        assert!(
+            (low..=1.3).contains(&mze),
+            "{}: median |error|/σ_estimation {mze:.2} outside [{low}, 1.3]",
             PARAMS[i]
         );
     }

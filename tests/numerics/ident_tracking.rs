@@ -332,6 +332,7 @@ fn the_swap_log_keeps_the_newest_and_counts_them_all() {
                 resets: 0,
                 tcp_force: false,
                 second_mode_hz: None,
+                tracking_std: ParamStd::default(),
             },
         };
         assert!(retuner.offer(&e, || &[]).is_some());
@@ -415,9 +416,10 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
 /// over `FLEXID_SEEDS` draws from a guess 30 % off, every 10 ms from 4 s to 12 s: RMS of
 /// |error|/σ per parameter, and ±2σ coverage among the looks whose status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
 /// 1.12 / 0.85 / 1.12 / 1.07, in [0.7, 1.4]; ±2σ coverage of `wn` among its `converged`
-/// looks only 87 %, printed, not yet what issue 17 asks). The EKF's is wide: `wn` 0.48, `xi` 0.75,
-/// `M1` 0.09, `mu` 0.15 (its estimation part carries 2 N of unmodelled slide force that
-/// this simulated axis does not have, `docs/model.md` §13.1; not fixed): asserted not
+/// looks only 87 %, printed, not yet what issue 17 asks). The EKF's: `wn` 0.48, `xi` 0.80,
+/// `M1` 0.66, `mu` 0.74 over 8 draws (`M1` 0.09, `mu` 0.15 before its estimation part took
+/// the unmodelled slide force the innovations show instead of the 20 N its gains allow
+/// for, `docs/model.md` §13.1; `wn` still some twice too wide): asserted not
 /// overconfident, ±2σ covering at least 95 %, and not wider than today's.
 #[test]
 fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
@@ -486,7 +488,7 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
                 // 0.68 -> 2.10 %). Asserted at what holds today.
                 assert!(covered >= 0.85, "RLS {}: {covered}", names[i]);
             } else {
-                let today = [0.35, 0.55, 0.06, 0.1][i];
+                let today = [0.35, 0.55, 0.45, 0.5][i];
                 assert!(
                     (today..=1.4).contains(&rms),
                     "EKF {}: RMS z {rms:.2}",

@@ -115,6 +115,8 @@ struct Outcome {
     /// within ±2σ.
     trusted: u32,
     trusted_covered: [u32; 4],
+    /// The largest |error|/σ per parameter among the trusted looks.
+    trusted_worst_z: [f64; 4],
     statuses: Vec<Status>,
     /// The second mode named at the end [Hz], and the truth's [Hz].
     second_mode_hz: Option<f64>,
@@ -134,6 +136,7 @@ impl Outcome {
             broken: 0,
             trusted: 0,
             trusted_covered: [0; 4],
+            trusted_worst_z: [0.0; 4],
             statuses: vec![],
             second_mode_hz: e.figures.second_mode_hz,
             true_second_mode_hz: t
@@ -152,8 +155,12 @@ impl Outcome {
         self.broken += u32::from(!trustworthy(e, t));
         if claims_trust(e.status) {
             self.trusted += 1;
-            for (c, z) in self.trusted_covered.iter_mut().zip(z_scores(e, t)) {
+            let z = z_scores(e, t);
+            for (c, z) in self.trusted_covered.iter_mut().zip(z) {
                 *c += u32::from(z.abs() <= 2.0);
+            }
+            for (w, z) in self.trusted_worst_z.iter_mut().zip(z) {
+                *w = w.max(z.abs());
             }
         }
         if !self.statuses.contains(&e.status) {
@@ -692,19 +699,43 @@ fn no_scenario_gives_a_confident_wrong_answer() {
     assert!(short.is_empty(), "{}", short.join("\n"));
 }
 
-/// What holds today of the principle: the EKF on the parked axis never gives a confident
-/// wrong answer, at the end or over the tail (measured: 0 of 5020 looks over 20 seeds).
+/// The EKF's σ on the parked axis is calibrated in both directions (issue 17): its
+/// estimation part takes the unmodelled slide force the innovations show, not the 20 N the
+/// gains allow for (`docs/model.md` §13.1). At the end of every seed's run the median
+/// |error|/σ of `M1` and `mu` lies in [0.3, 1.3] (0.67 for a calibrated normal error;
+/// measured over 20 seeds: 0.62 and 0.65, where the stated force gave 0.06 and 0.08, ten
+/// times too wide), and no trusted look of any seed is beyond 4σ (measured: worst |z|
+/// printed). That ±2σ covers at least 90 % of the trusted looks is asserted with every
+/// scenario's in [`where_trusted_the_sigma_covers_the_truth`]. (Until the σ was calibrated
+/// this test asserted no look with any parameter beyond 2σ at all, which a calibrated σ
+/// misses in some 5 % of the looks per parameter.)
 #[test]
-fn the_ekf_on_the_parked_axis_already_meets_the_principle() {
+fn on_the_parked_axis_the_ekf_s_sigma_is_calibrated_both_ways() {
     if left_out("parked_prbs") {
         return;
     }
     let runs = &sweep()["parked_prbs"];
-    for (seed, r) in runs.iter().enumerate() {
-        assert_eq!(
-            r[0].broken, 0,
-            "parked_prbs seed {seed}: {} of {} looks confidently wrong (end {:?}, z {:?})",
-            r[0].broken, r[0].looks, r[0].status, r[0].z
+    let mut worst = [0.0f64; 4];
+    for r in runs {
+        for (w, z) in worst.iter_mut().zip(r[0].trusted_worst_z) {
+            *w = w.max(z);
+        }
+    }
+    println!("parked_prbs EKF: worst trusted |z| wn / xi / M1 / mu {worst:.2?}");
+    for (j, name) in PARAMS.iter().enumerate() {
+        assert!(
+            worst[j] <= 4.0,
+            "parked_prbs EKF {name}: a trusted look {:.2} σ off",
+            worst[j]
+        );
+    }
+    for j in [2, 3] {
+        let mz = median(runs.iter().map(|r| r[0].z[j].abs()).collect());
+        println!("parked_prbs EKF {}: median end |z| {mz:.2}", PARAMS[j]);
+        assert!(
+            (0.3..=1.3).contains(&mz),
+            "parked_prbs EKF {}: median end |error|/σ {mz:.2} outside [0.3, 1.3]",
+            PARAMS[j]
         );
     }
 }

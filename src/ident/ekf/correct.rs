@@ -2,7 +2,7 @@
 //! (`docs/model.md` §7.5) — the scale, then the accelerometer as a measurement of the
 //! spring's acceleration (watched, not applied, under a TCP force).
 
-use super::covariance::{joseph_pair, times_row};
+use super::covariance::{joseph_three, times_row};
 use super::{ACC_ROW, DU, DY, Ekf, Held, U, WN, XI, XI_MAX, Y, sq};
 use crate::sample::Sample;
 
@@ -13,6 +13,7 @@ impl Ekf {
     /// the scale's innovation was an outlier.
     pub(super) fn measure(&mut self, s: &Sample, hold: Held, alpha: f64) -> (f64, bool) {
         let noise = self.cfg.noise;
+        self.force_match.age(self.dt);
         // Scale.
         let mut h = [0.0; 8];
         h[U] = 1.0;
@@ -97,10 +98,27 @@ impl Ekf {
         // The Joseph form even with the optimal gain (where it is `P - ph phᵀ/s` in exact
         // arithmetic): the scale's variance is tiny against `P[U, U]` after a gap, and the
         // short form would cancel catastrophically there.
-        // The same with `Pe` and the gain applied (not `Pe`'s own optimal gain).
+        // The same with `Pe` and `Pd` and the gain applied (not their own optimal gains).
         let peh = times_row(&self.Pe, h, nz);
-        let se = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>() + r;
-        joseph_pair(&mut self.P, (&ph, s), &mut self.Pe, (&peh, se), &k);
+        let hpeh = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>();
+        let pdh = times_row(&self.Pd, h, nz);
+        let sd = nz.iter().map(|&j| h[j] * pdh[j]).sum::<f64>();
+        if !outlier {
+            // The innovation's variance under the gains applied: `h Pe₀ hᵀ + r` and `θ sd`.
+            let stated = sq(self.cfg.noise.unmodelled_force_n);
+            let s0 = hpeh - stated * sd + r * self.band_var;
+            self.force_match.observe(e, s0, sd);
+        }
+        let se = hpeh + r;
+        joseph_three(
+            &mut self.P,
+            (&ph, s),
+            &mut self.Pe,
+            (&peh, se),
+            &mut self.Pd,
+            (&pdh, sd),
+            &k,
+        );
         e * e / judged
     }
 
@@ -114,6 +132,7 @@ impl Ekf {
             if self.Pe[(i, i)] < 1e-30 {
                 self.Pe[(i, i)] = 1e-30;
             }
+            self.Pd[(i, i)] = self.Pd[(i, i)].max(0.0);
         }
     }
 }

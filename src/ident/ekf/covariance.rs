@@ -103,19 +103,23 @@ pub(super) fn times_row(P: &Matrix8, h: &[f64; 8], nz: &[usize]) -> [f64; 8] {
 /// `s = h P hᵀ + r`: `(I - k h) P (I - k h)ᵀ + k r kᵀ = P - k phᵀ - ph kᵀ + k s kᵀ
 /// = P - (k wᵀ + w kᵀ)` with `w = ph - s k / 2` (the `k s kᵀ` split evenly between the two
 /// outer products), element `(i, j)`: `P_ij - (k_i w_j + w_i k_j)`, symmetric in `i`, `j`.
-/// Exact for any `k` (a gain with held components is not optimal, nor is `Pe`'s). Both
+/// Exact for any `k` (a gain with held components is not optimal, nor is `Pe`'s). The three
 /// covariances with the same gain in one pass, `ph`, `s` for `P`, `peh`, `se` for `Pe`,
+/// `pdh`, `sd` for `Pd` (whose `sd = h Pd hᵀ` has no `r`: no measurement noise drives it),
 /// over one triangle, mirrored.
-pub(super) fn joseph_pair(
+pub(super) fn joseph_three(
     P: &mut Matrix8,
     (ph, s): (&[f64; 8], f64),
     Pe: &mut Matrix8,
     (peh, se): (&[f64; 8], f64),
+    Pd: &mut Matrix8,
+    (pdh, sd): (&[f64; 8], f64),
     k: &[f64; 8],
 ) {
     let w: [f64; 8] = std::array::from_fn(|i| ph[i] - 0.5 * s * k[i]);
     let we: [f64; 8] = std::array::from_fn(|i| peh[i] - 0.5 * se * k[i]);
-    let (p, pe) = (&mut P.data.0, &mut Pe.data.0);
+    let wd: [f64; 8] = std::array::from_fn(|i| pdh[i] - 0.5 * sd * k[i]);
+    let (p, pe, pd) = (&mut P.data.0, &mut Pe.data.0, &mut Pd.data.0);
     for j in 0..8 {
         for i in 0..=j {
             let v = p[j][i] - (k[i] * w[j] + w[i] * k[j]);
@@ -124,6 +128,9 @@ pub(super) fn joseph_pair(
             let v = pe[j][i] - (k[i] * we[j] + we[i] * k[j]);
             pe[j][i] = v;
             pe[i][j] = v;
+            let v = pd[j][i] - (k[i] * wd[j] + wd[i] * k[j]);
+            pd[j][i] = v;
+            pd[i][j] = v;
         }
     }
 }
@@ -225,18 +232,35 @@ mod tests {
                     k[i] = 0.0;
                 }
             }
-            // `Pe`: another covariance, the same gain (not its own optimal one).
+            // `Pe`: another covariance, the same gain (not its own optimal one); `Pd`: a
+            // third, no measurement noise in it.
             let Pe = random_spd(&mut seed);
             let peh = times_row(&Pe, &h, nz);
             let se = (hv * Pe * hv.transpose())[0] + r;
+            let Pd = random_spd(&mut seed);
+            let pdh = times_row(&Pd, &h, nz);
+            let sd = (hv * Pd * hv.transpose())[0];
             let I = Matrix8::identity();
-            let joseph_dense =
-                |C: &Matrix8| (I - k * hv) * C * (I - k * hv).transpose() + k * k.transpose() * r;
-            let (dense, dense_e) = (joseph_dense(&P), joseph_dense(&Pe));
-            let (mut fast, mut fast_e) = (P, Pe);
+            let joseph_dense = |C: &Matrix8, r: f64| {
+                (I - k * hv) * C * (I - k * hv).transpose() + k * k.transpose() * r
+            };
+            let (dense, dense_e, dense_d) = (
+                joseph_dense(&P, r),
+                joseph_dense(&Pe, r),
+                joseph_dense(&Pd, 0.0),
+            );
+            let (mut fast, mut fast_e, mut fast_d) = (P, Pe, Pd);
             let k: [f64; 8] = k.as_slice().try_into().unwrap();
-            joseph_pair(&mut fast, (&ph, s), &mut fast_e, (&peh, se), &k);
-            for (fast, dense) in [(&fast, &dense), (&fast_e, &dense_e)] {
+            joseph_three(
+                &mut fast,
+                (&ph, s),
+                &mut fast_e,
+                (&peh, se),
+                &mut fast_d,
+                (&pdh, sd),
+                &k,
+            );
+            for (fast, dense) in [(&fast, &dense), (&fast_e, &dense_e), (&fast_d, &dense_d)] {
                 let err = rel(fast, dense);
                 assert!(err < 1e-12, "relative difference {err:e}");
                 assert_eq!(fast, &fast.transpose(), "exactly symmetric");

@@ -38,6 +38,7 @@ mod disturbance;
 mod eiv;
 mod inputs;
 mod lead;
+mod matching;
 mod monitor;
 mod predict;
 mod report;
@@ -46,9 +47,10 @@ pub use config::{EkfConfig, EkfPolicy};
 use covariance::{PD_CHECK_EVERY, all_finite, positive_definite};
 use disturbance::Disturbance;
 use eiv::ForceMoments;
+use matching::ForceMatch;
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::{CubicLag, LagMatch};
+use super::lag::{CubicLag, LagMatch, lead_matters};
 use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
@@ -106,6 +108,11 @@ pub struct Ekf {
     /// random walk (`docs/model.md` §6.4). `P` sets the gains (the filter must be ready for a
     /// change); `Pe`, with the lag behind a parameter that does move, is what is reported.
     Pe: Matrix8,
+    /// The part of `Pe` that one N² of unmodelled slide force drives (the same recursion,
+    /// that force its only noise): `Pe` less `σd² Pd` plus `θ̂ Pd` is reported, `θ̂` the
+    /// variance the innovations show (`matching.rs`).
+    Pd: Matrix8,
+    force_match: ForceMatch,
     /// How fast the parameters move (the tracking lag in the stated σ).
     trend: Trend,
     /// The lag behind parameters that move, from the slide's travel or the trend.
@@ -213,6 +220,8 @@ impl Ekf {
             x: Vector8::zeros(),
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
+            Pd: Matrix8::zeros(),
+            force_match: ForceMatch::new(sq(cfg.noise.unmodelled_force_n)),
             trend: Trend::default(),
             tracking: TrackingLag::default(),
             origin: 0.0,
@@ -264,14 +273,39 @@ impl Ekf {
         self.copy_block(4..8);
     }
 
-    /// `Pe` takes `P`'s rows and columns `block` (after `P` was set there).
+    /// `Pe` takes `P`'s rows and columns `block` (after `P` was set there), a prior that
+    /// no unmodelled force has driven yet (`Pd` zero there).
     fn copy_block(&mut self, block: std::ops::Range<usize>) {
         for i in block {
             for j in 0..8 {
                 self.Pe[(i, j)] = self.P[(i, j)];
                 self.Pe[(j, i)] = self.P[(j, i)];
+                self.Pd[(i, j)] = 0.0;
+                self.Pd[(j, i)] = 0.0;
             }
         }
+    }
+
+    /// The estimate's error variance of state `i`: `Pe` with the unmodelled slide force
+    /// the innovations show instead of the stated one (`matching.rs`), at least
+    /// [`matching::FLOOR`] of the stated (or [`matching::LONG_PERIOD_FLOOR`] where the
+    /// period is long against the resonance). Below a second mode the innovations' variance
+    /// is not what the filter predicts (its NIS about 0.1, `docs/model.md` §12.5), so the
+    /// stated force stands.
+    pub(super) fn error_var(&self, i: usize) -> f64 {
+        let stated = sq(self.cfg.noise.unmodelled_force_n);
+        let shift = if self.band.is_some() {
+            0.0
+        } else {
+            let (wn, _, _, mu) = self.params();
+            let share = if lead_matters(wn * (1.0 + mu).sqrt(), self.dt) {
+                matching::LONG_PERIOD_FLOOR
+            } else {
+                matching::FLOOR
+            };
+            self.force_match.variance().max(stated * sq(share)) - stated
+        };
+        (self.Pe[(i, i)] + shift * self.Pd[(i, i)]).max(1e-30)
     }
 
     fn motion_reset(&mut self, s: &Sample) {
@@ -372,6 +406,7 @@ impl Ekf {
             self.motion_reset(s);
         }
         self.Pe = self.P;
+        self.Pd = Matrix8::zeros();
         self.nis = 1.0;
         self.nis_scale = 1.0;
         self.nis_acc = 1.0;
@@ -536,7 +571,7 @@ impl Identifier for Ekf {
         if !self.disturbed && self.nis < self.cfg.policy.remember_nis_below && remember {
             self.older_good = self.last_good.replace((self.x, self.P));
             if !self.tcp_force
-                && self.within_converged(&self.rel_std(), self.cfg.policy.settled_factor)
+                && self.within_converged(&self.rel_std().0, self.cfg.policy.settled_factor)
             {
                 self.settled = Some((self.x, self.P));
             }

@@ -83,7 +83,7 @@ impl Ekf {
                 self.outlier = false;
                 self.nis = self.nis_scale;
                 self.back_to_consistent();
-                self.ratio_var = self.Pe[(MU, MU)];
+                self.ratio_var = self.error_var(MU);
             }
             return;
         }

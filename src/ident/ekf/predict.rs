@@ -104,13 +104,16 @@ impl Ekf {
         let phi = Transition::new(dt, f);
         phi.propagate(&mut self.P);
         phi.propagate(&mut self.Pe);
+        phi.propagate(&mut self.Pd);
         // Process noise, each acceleration held over the sample.
         let noise = &self.cfg.noise;
         let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
         let q_tcp = sq(noise.acc_noise_m_s2);
         let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
-        for (p, v, q) in [(U, DU, q_slide), (Y, DY, q_tcp)] {
-            for C in [&mut self.P, &mut self.Pe] {
+        // `Pd`: one N² of unmodelled slide force, nothing else.
+        let q_unit = 1.0 / sq(m1);
+        for (p, v, q, qd) in [(U, DU, q_slide, q_unit), (Y, DY, q_tcp, 0.0)] {
+            for (C, q) in [(&mut self.P, q), (&mut self.Pe, q), (&mut self.Pd, qd)] {
                 C[(p, p)] += q * d4;
                 C[(p, v)] += q * d3;
                 C[(v, p)] += q * d3;

@@ -24,7 +24,9 @@ impl Ekf {
     /// still (`Pe`), and the lag behind a parameter that moves ([`crate::ident::trend::TrackingLag`]:
     /// the filter's memory for it and the parameter's rate, from the slide's travel or the
     /// estimate's trend, accumulated while it is held).
-    pub(super) fn rel_std(&self) -> [f64; 4] {
+    /// With them, the relative tracking lag alone (the part that allows for a parameter
+    /// that moves).
+    pub(super) fn rel_std(&self) -> ([f64; 4], [f64; 4]) {
         // Under a TCP force `mu wn²` and `mu xi wn` are known and how `mu` shares them is
         // not: `mu` is no better known than when the force began, `wn` and `xi` (each
         // `∓ δmu / 2` when the two products hold) half as well.
@@ -38,14 +40,14 @@ impl Ekf {
         // The force's shape inside the interval, where the loop is not stated (`lead.rs`).
         let shape = self.lead.allowance(&self.x);
         let mut rel: [f64; 4] = std::array::from_fn(|i| {
-            self.Pe[(4 + i, 4 + i)]
+            self.error_var(4 + i)
                 .sqrt()
                 .max(ratio[i])
                 .hypot(lag[i])
                 .hypot(shape[i])
         });
         rel[2] = rel[2].hypot(self.m1_correction().1);
-        rel
+        (rel, lag)
     }
 
     /// The correction of `M1` for the force's noise and the relative σ it adds (`eiv.rs`):
@@ -90,7 +92,7 @@ impl Ekf {
         let (wn, xi, m1, mu) = self.params();
         let m1 = m1 * (1.0 - self.m1_correction().0);
         let params = ModalParams::new(wn, xi.min(XI_MAX), m1, mu).unwrap_or(self.cfg.initial);
-        let rel = self.rel_std();
+        let (rel, lag) = self.rel_std();
         let excitation = self.excitation_power.sqrt() / self.acc_noise_in_band();
         // A reset is reported for a while.
         let hold = (self.cfg.policy.reset_reported_s / self.dt) as u64;
@@ -124,6 +126,12 @@ impl Ekf {
                 resets: self.resets,
                 tcp_force: self.tcp_force,
                 second_mode_hz: self.watch.named_hz(),
+                tracking_std: ParamStd {
+                    wn_rad_s: wn * lag[0],
+                    xi: xi * lag[1],
+                    m1_kg: m1 * lag[2],
+                    mu: mu * lag[3],
+                },
             },
         }
     }

@@ -297,6 +297,7 @@ impl Identifier for ModalIdentifier {
                 tcp_force: false,
                 resets: 0,
                 second_mode_hz: self.last.and_then(|f| f.second_mode_hz),
+                tracking_std: ParamStd::default(),
             },
         }
     }

@@ -25,6 +25,18 @@ impl Long {
     }
 }
 
+fn param_std(v: [f64; 4]) -> ParamStd {
+    ParamStd {
+        wn_rad_s: v[0],
+        xi: v[1],
+        m1_kg: v[2],
+        mu: v[3],
+    }
+}
+
+/// The σ and its tracking part, [`Rls::stated`].
+type Stated = (ParamStd, ParamStd);
+
 /// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
 /// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
 /// The two estimates share data, so agreeing says little of the long one's error: its σ is
@@ -33,23 +45,33 @@ impl Long {
 /// one's lag is that multiple of the difference; with half the difference instead, under
 /// `ageing` the long memory said `converged` with `wn` 0.7-1 % high at σ 0.3 %, the truth
 /// within ±2σ in 85 % of its converged looks over 8 draws).
+/// The memories' difference, where it sets the σ, is all tracking allowance.
 fn prefer_long(
-    (ps, ss): (ModalParams, ParamStd),
-    (pl, sl): (ModalParams, ParamStd),
+    (ps, (ss, ts)): (ModalParams, Stated),
+    (pl, (sl, tl)): (ModalParams, Stated),
     lag_ratio: f64,
-) -> (ModalParams, ParamStd) {
+) -> (ModalParams, Stated) {
     let agrees = |vs: f64, s_s: f64, vl: f64, s_l: f64| (vl - vs).abs() <= 2.0 * s_s && s_l <= s_s;
     if !(agrees(ps.wn(), ss.wn_rad_s, pl.wn(), sl.wn_rad_s)
         && agrees(ps.xi(), ss.xi, pl.xi(), sl.xi))
     {
-        return (ps, ss);
+        return (ps, (ss, ts));
     }
+    let (dwn, dxi) = (
+        lag_ratio * (pl.wn() - ps.wn()).abs(),
+        lag_ratio * (pl.xi() - ps.xi()).abs(),
+    );
     let std = ParamStd {
-        wn_rad_s: sl.wn_rad_s.max(lag_ratio * (pl.wn() - ps.wn()).abs()),
-        xi: sl.xi.max(lag_ratio * (pl.xi() - ps.xi()).abs()),
+        wn_rad_s: sl.wn_rad_s.max(dwn),
+        xi: sl.xi.max(dxi),
         ..ss
     };
-    (pl, std)
+    let tracking = ParamStd {
+        wn_rad_s: if dwn > sl.wn_rad_s { dwn } else { tl.wn_rad_s },
+        xi: if dxi > sl.xi { dxi } else { tl.xi },
+        ..ts
+    };
+    (pl, (std, tracking))
 }
 
 impl Rls {
@@ -57,14 +79,15 @@ impl Rls {
     /// estimate corrected with the moments `eiv`): their statistics, widened by the
     /// correction, with a third of the correction itself for the sensor figure it rests on;
     /// the relative lag behind a moving parameter `lag`; and, once the slide has
-    /// travelled, the floor `min_rel_std`.
+    /// travelled, the floor `min_rel_std`. With it, the part that allows for a parameter
+    /// that moves (`lag`, or the floor where it sets the σ: what a travelling slide adds).
     fn stated(
         &self,
         p: &ModalParams,
         force: &RlsCore<5>,
         (mode, eiv): (&RlsCore<3>, &Eiv<3>),
         lag: [f64; 4],
-    ) -> ParamStd {
+    ) -> (ParamStd, ParamStd) {
         let sf = force.std(self.correlation);
         let sm = mode.std(self.correlation);
         let (wn, m1, m2) = (p.wn(), p.m1(), p.m2());
@@ -117,12 +140,17 @@ impl Rls {
         } else {
             [0.0; 4]
         };
-        ParamStd {
-            wn_rad_s: std_wn.max(floor[0] * wn),
-            xi: std_xi.max(floor[1] * p.xi()),
-            m1_kg: std_m1.max(floor[2] * m1),
-            mu: std_mu.max(floor[3] * p.mu()),
-        }
+        let values = [wn, p.xi(), m1, p.mu()];
+        let stated = [std_wn, std_xi, std_m1, std_mu];
+        let std: [f64; 4] = std::array::from_fn(|i| stated[i].max(floor[i] * values[i]));
+        let tracking: [f64; 4] = std::array::from_fn(|i| {
+            if floor[i] * values[i] > stated[i] {
+                std[i]
+            } else {
+                values[i] * lag[i]
+            }
+        });
+        (param_std(std), param_std(tracking))
     }
 
     /// The short memory's lag allowance: the larger of the tracking lag (on a travelling
@@ -155,19 +183,20 @@ impl Rls {
         let long = self
             .long
             .filter(|l| !self.moved && self.clean_s >= l.memory_s);
-        let (p, std) = match long.and_then(|l| Some((l, l.params(&self.last_valid, self)?))) {
-            Some((long, pl)) => {
-                let sl = self.stated(
-                    &pl,
-                    &self.force,
-                    (&long.mode, &long.eiv),
-                    long.trend.rate().map(|r| (r * long.memory_s).abs()),
-                );
-                let ratio = long.memory_s / (long.memory_s - memory).max(f64::MIN_POSITIVE);
-                prefer_long(short, (pl, sl), ratio.max(0.5))
-            }
-            None => short,
-        };
+        let (p, (std, tracking_std)) =
+            match long.and_then(|l| Some((l, l.params(&self.last_valid, self)?))) {
+                Some((long, pl)) => {
+                    let sl = self.stated(
+                        &pl,
+                        &self.force,
+                        (&long.mode, &long.eiv),
+                        long.trend.rate().map(|r| (r * long.memory_s).abs()),
+                    );
+                    let ratio = long.memory_s / (long.memory_s - memory).max(f64::MIN_POSITIVE);
+                    prefer_long(short, (pl, sl), ratio.max(0.5))
+                }
+                None => short,
+            };
         let (wn, m1) = (p.wn(), p.m1());
         let (std_wn, std_xi, std_m1, std_mu) = (std.wn_rad_s, std.xi, std.m1_kg, std.mu);
         let exc = self.excitations();
@@ -216,6 +245,7 @@ impl Rls {
                 tcp_force: false,
                 resets: self.restarts,
                 second_mode_hz: self.watch.named_hz(),
+                tracking_std,
             },
         }
     }

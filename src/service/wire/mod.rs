@@ -96,6 +96,9 @@ pub struct FiguresWire {
     pub tcp_force: bool,
     /// A second mode above the first [Hz]; the identifier learns below it.
     pub second_mode_hz: Option<f64>,
+    /// The part of `std` that allows for a parameter that moves; the rest is the
+    /// estimation part.
+    pub tracking_std: Std,
 }
 
 impl From<&Figures> for FiguresWire {
@@ -107,6 +110,7 @@ impl From<&Figures> for FiguresWire {
             resets: f.resets,
             tcp_force: f.tcp_force,
             second_mode_hz: f.second_mode_hz,
+            tracking_std: Std::from(&f.tracking_std),
         }
     }
 }

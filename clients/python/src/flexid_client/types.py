@@ -71,6 +71,9 @@ class Figures:
     tcp_force: bool = False
     #: a second structural mode above the first [Hz] (``None`` while none is named)
     second_mode_hz: Optional[float] = None
+    #: the part of ``std`` that allows for a parameter that moves; the rest,
+    #: ``sqrt(std² - tracking_std²)``, is the estimation part (``None`` from an older server)
+    tracking_std: Optional[Std] = None
 
     @classmethod
     def from_json(cls, d: Dict[str, Any]) -> "Figures":
@@ -81,6 +84,7 @@ class Figures:
             int(d["resets"]),
             bool(d.get("tcp_force", False)),
             None if d.get("second_mode_hz") is None else float(d["second_mode_hz"]),
+            None if d.get("tracking_std") is None else Std.from_json(d["tracking_std"]),
         )
 
 

@@ -1,0 +1,119 @@
+//! The unmodelled slide force the innovations show (`docs/model.md` §13.1): covariance
+//! matching of one variance.
+//!
+//! The filter's gains take an unmodelled slide force of `σd` (20 N by default) so that it
+//! stays ready for friction transients and whatever the force's interpolation leaves; the
+//! estimate's error covariance `Pe` is computed with that `σd` too. Where the axis has less,
+//! `Pe` is too wide (on the simulated parked axis `M1`'s σ was some ten times the scatter).
+//! `Pe` is linear in the variances that drive it, so with the gains fixed it splits as
+//! `Pe = Pe₀ + σd² Pd`, `Pd` the part one N² of unmodelled force drives (`Ekf::Pd`). Every
+//! innovation `e` of a row `h` then has the variance `s₀ + θ sd` with `s₀ = h Pe₀ hᵀ + r`,
+//! `sd = h Pd hᵀ` and `θ` the variance the axis really has: weighted least squares of
+//! `e² - s₀` on `sd` estimates it, and `Pe₀ + θ̂ Pd` is reported.
+
+/// The least-squares estimate of `θ`, exponentially weighted over [`MEMORY_S`].
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ForceMatch {
+    num: f64,
+    den: f64,
+    /// The innovations' effective count in the memory.
+    count: f64,
+    /// The estimate [N²]; the stated `σd²` until [`MIN_COUNT`] innovations are in.
+    theta: f64,
+}
+
+/// The memory of the estimate [s]: several times the parameters' own (0.1–0.3 s with the
+/// default random walk), so that a force that comes and goes is still counted while the
+/// estimate it moved is remembered.
+pub(super) const MEMORY_S: f64 = 2.0;
+
+/// The smallest share of the stated `σd` reported. The innovations show what of the slide's
+/// unmodelled force is like a white force; a force correlated with the regressors biases
+/// the estimate without showing in them. At 1 kHz the force's steps inside the interval
+/// leave `M1` +0.2…+0.4 % high on every `slow_drive` draw (the current loop stated, the
+/// accelerometer's lag, bias and the scale's steps ruled out one by one), where the
+/// matched force alone gave a σ of 0.1–0.16 %: [`LONG_PERIOD_FLOOR`] there, where the
+/// force's shape inside the interval matters (`ident::lag::lead_matters`).
+pub(super) const FLOOR: f64 = 0.1;
+/// The share where the period is long against the resonance.
+pub(super) const LONG_PERIOD_FLOOR: f64 = 0.25;
+
+/// Innovations before the estimate replaces the stated variance.
+const MIN_COUNT: f64 = 1000.0;
+
+impl ForceMatch {
+    pub(super) fn new(stated: f64) -> Self {
+        Self {
+            num: 0.0,
+            den: 0.0,
+            count: 0.0,
+            theta: stated,
+        }
+    }
+
+    /// A new sample `dt` [s] after the last: the past weighs `exp(-dt / MEMORY_S)`.
+    pub(super) fn age(&mut self, dt: f64) {
+        let keep = (-dt / MEMORY_S).exp();
+        self.num *= keep;
+        self.den *= keep;
+        self.count *= keep;
+    }
+
+    /// One innovation `e` of variance `s0 + θ sd` (`s0`, `sd` before its correction).
+    pub(super) fn observe(&mut self, e: f64, s0: f64, sd: f64) {
+        if !(s0 > 0.0 && sd > 0.0 && e.is_finite()) {
+            return;
+        }
+        let s = s0 + self.theta.max(0.0) * sd;
+        let w = 1.0 / (s * s);
+        self.num += w * sd * (e * e - s0);
+        self.den += w * sd * sd;
+        self.count += 1.0;
+        if self.count >= MIN_COUNT && self.den > 0.0 {
+            self.theta = (self.num / self.den).max(0.0);
+        }
+    }
+
+    /// `θ̂` [N²].
+    pub(super) fn variance(&self) -> f64 {
+        self.theta
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Innovations drawn with a known `θ`: the estimate finds it.
+    #[test]
+    fn the_matched_variance_is_the_one_the_innovations_have() {
+        let mut seed = 99u64;
+        let mut normal = || {
+            // Box–Muller on a 64-bit LCG.
+            let mut u = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        for theta in [0.0f64, 4.0, 400.0, 2500.0] {
+            let mut m = ForceMatch::new(400.0);
+            for _ in 0..100_000 {
+                m.age(1e-4);
+                // Two rows a sample, of different make-up.
+                for (s0, sd) in [(1e-18f64, 2e-21f64), (1e-2, 1e-5)] {
+                    let e = (s0 + theta * sd).sqrt() * normal();
+                    m.observe(e, s0, sd);
+                }
+            }
+            let got = m.variance();
+            assert!(
+                (got - theta).abs() <= 0.1 * theta + 10.0,
+                "θ {theta}: estimated {got}"
+            );
+        }
+    }
+}
