@@ -703,8 +703,8 @@ fn no_scenario_gives_a_confident_wrong_answer() {
 /// estimation part takes the unmodelled slide force the innovations show, not the 20 N the
 /// gains allow for (`docs/model.md` §13.1). At the end of every seed's run the median
 /// |error|/σ of `M1` and `mu` lies in [0.3, 1.3] (0.67 for a calibrated normal error;
-/// measured over 20 seeds: 0.62 and 0.65, where the stated force gave 0.06 and 0.08, ten
-/// times too wide), and no trusted look of any seed is beyond 4σ (measured: worst |z|
+/// measured over 20 seeds: 0.62 and 0.65, where the stated force gave 0.08 and 0.13, five
+/// to eight times too wide), and no trusted look of any seed is beyond 4σ (measured: worst |z|
 /// printed). That ±2σ covers at least 90 % of the trusted looks is asserted with every
 /// scenario's in [`where_trusted_the_sigma_covers_the_truth`]. (Until the σ was calibrated
 /// this test asserted no look with any parameter beyond 2σ at all, which a calibrated σ
