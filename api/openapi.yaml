@@ -687,7 +687,8 @@ components:
                 the part of std that allows for a parameter that moves (the identifier's
                 lag behind it, from the slide's travel or the estimate's trend), in the
                 parameters' units; sqrt(std² - tracking_std²) is the estimation part, the
-                error if the axis holds still. Zero for the modal fit.
+                error if the axis holds still. Zero for the modal fit; all of std where the RLS's
+                floor for a travelled slide or its two memories' difference sets it.
     Parameters:
       type: object
       required: [axis, samples, t, active, ekf, rls, observer, truth, u_m, health]

@@ -98,7 +98,8 @@ pub struct Figures {
     /// The part of `std` that allows for a parameter that moves (the identifier's lag
     /// behind it, from the slide's travel or the estimate's trend: `docs/model.md` §13.1),
     /// in the parameters' units. The rest, `sqrt(std² - tracking_std²)`, is the estimation
-    /// part: the error if the axis holds still. Zero for the modal fit.
+    /// part: the error if the axis holds still. Zero for the modal fit; all of `std` where the
+    /// RLS's floor for a travelled slide or its memories' difference sets it.
     pub tracking_std: ParamStd,
 }
 

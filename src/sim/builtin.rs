@@ -86,6 +86,7 @@ pub fn machine() -> PlantConfig {
         friction: None,
         changes: vec![],
         second_mode: None,
+        slide_force_noise_n: 0.0,
     }
 }
 

@@ -97,6 +97,8 @@ pub struct Simulator {
     x: State,
     rng: ChaCha8Rng,
     broadband: Broadband,
+    /// The white slide force's standard deviation [N] (`PlantConfig::slide_force_noise_n`).
+    slide_force_noise_n: f64,
     /// Per sample of the run, whether the recording loses it (empty: none lost).
     dropped: Vec<bool>,
     /// Lost samples at or after `k`.
@@ -144,6 +146,7 @@ impl Simulator {
             x,
             rng: ChaCha8Rng::seed_from_u64(s.seed),
             broadband: Broadband::new(&s.tcp_forces, s.sample_period_s),
+            slide_force_noise_n: s.plant.slide_force_noise_n,
             dropped,
             dropped_ahead,
         })
@@ -222,6 +225,11 @@ impl Simulator {
             let rng = &mut self.rng;
             self.broadband.advance(|| rng.sample(StandardNormal));
             self.plant.set_broadband(&self.broadband.values);
+        }
+        if self.slide_force_noise_n > 0.0 {
+            // Drawn last: scenarios without it keep their noise sequence.
+            let f = self.noise(self.slide_force_noise_n);
+            self.plant.set_slide_noise(f);
         }
         if self.is_dropped(self.k) {
             self.dropped_ahead -= 1;

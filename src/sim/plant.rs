@@ -57,6 +57,8 @@ pub(crate) struct Plant {
     broadband: Vec<f64>,
     /// The third mass `(M3, K3, C3)`, if any.
     third: Option<(f64, f64, f64)>,
+    /// The white slide force of this sample [N] (`PlantConfig::slide_force_noise_n`).
+    slide_noise_n: f64,
     /// Current-loop time constant (0: ideal).
     tau_i: f64,
     /// Accelerometer filter time constant (0: ideal).
@@ -108,6 +110,7 @@ impl Plant {
                 let w3 = m.frequency_ratio * wn0;
                 (m3, m3 * w3 * w3, 2.0 * m.xi * w3 * m3)
             }),
+            slide_noise_n: 0.0,
             tau_i,
             tau_a: acc_bandwidth_hz.map_or(0.0, |bw| 1.0 / (2.0 * PI * bw)),
         }
@@ -123,6 +126,11 @@ impl Plant {
 
     pub(crate) fn has_acc_filter(&self) -> bool {
         self.tau_a > 0.0
+    }
+
+    /// Sets the white slide force for the coming sample [N].
+    pub(crate) fn set_slide_noise(&mut self, force_n: f64) {
+        self.slide_noise_n = force_n;
     }
 
     /// Sets the broadband values of the `Machining` forces for the coming sample.
@@ -264,7 +272,7 @@ impl Plant {
             }
             None => (0.0, 0.0),
         };
-        let ddu = (x[F] - link - friction) / self.m1;
+        let ddu = (x[F] - link - friction + self.slide_noise_n) / self.m1;
         let ddy = (link + p - third) / slow.m2;
         let df = if self.tau_i > 0.0 {
             (f_cmd - x[F]) / self.tau_i

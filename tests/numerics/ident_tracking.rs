@@ -417,7 +417,7 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
 /// |error|/σ per parameter, and ±2σ coverage among the looks whose status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
 /// 1.12 / 0.85 / 1.12 / 1.07, in [0.7, 1.4]; ±2σ coverage of `wn` among its `converged`
 /// looks only 87 %, printed, not yet what issue 17 asks). The EKF's: `wn` 0.48, `xi` 0.80,
-/// `M1` 0.66, `mu` 0.74 over 8 draws (`M1` 0.09, `mu` 0.15 before its estimation part took
+/// `M1` 0.62, `mu` 0.69 over 8 draws (`M1` 0.09, `mu` 0.15 before its estimation part took
 /// the unmodelled slide force the innovations show instead of the 20 N its gains allow
 /// for, `docs/model.md` §13.1; `wn` still some twice too wide): asserted not
 /// overconfident, ±2σ covering at least 95 %, and not wider than today's.

@@ -205,9 +205,18 @@ impl Sensors {
 
 /// One scenario drawn with one seed: the EKF's and the RLS's outcomes.
 /// `current_loop`: whether the identifiers are told the drive's current loop.
-fn run(name: &str, seed: u64, sensors: Sensors, current_loop: bool) -> [Outcome; 2] {
+/// `slide_force_n`: a white force on the slide that no identifier models
+/// (`PlantConfig::slide_force_noise_n`; 0 in the built-in scenarios).
+fn run(
+    name: &str,
+    seed: u64,
+    sensors: Sensors,
+    current_loop: bool,
+    slide_force_n: f64,
+) -> [Outcome; 2] {
     let mut s = builtin::draw(name, seed).expect("a built-in scenario");
     s.duration_s = s.duration_s.min(MAX_DURATION_S);
+    s.plant.slide_force_noise_n = slide_force_n;
     if matches!(sensors, Sensors::DrawnMeasured | Sensors::DrawnDefaults) {
         // Sensors unlike the defaults: accelerometer noise 0.02-1 m/s², scale step
         // 1 nm-1 µm, force noise 0.3-20 N, log-uniform, per seed.
@@ -302,7 +311,7 @@ fn sweep() -> &'static BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     static SWEEP: OnceLock<BTreeMap<&'static str, Vec<[Outcome; 2]>>> = OnceLock::new();
     // `FLEXID_CURRENT_LOOP=unstated`: as a user who does not know it.
     let current_loop = std::env::var("FLEXID_CURRENT_LOOP").as_deref() != Ok("unstated");
-    SWEEP.get_or_init(|| sweep_of(&SCENARIOS, Sensors::from_env(), current_loop))
+    SWEEP.get_or_init(|| sweep_of(&SCENARIOS, Sensors::from_env(), current_loop, 0.0))
 }
 
 /// `scenarios` over [`seeds`] with `sensors`, on both cores, its tables printed.
@@ -310,6 +319,7 @@ fn sweep_of(
     scenarios: &[&'static str],
     sensors: Sensors,
     current_loop: bool,
+    slide_force_n: f64,
 ) -> BTreeMap<&'static str, Vec<[Outcome; 2]>> {
     {
         let n = seeds();
@@ -331,7 +341,7 @@ fn sweep_of(
                             let Some(&(name, seed)) = jobs.get(i) else {
                                 break mine;
                             };
-                            mine.push((i, run(name, seed, sensors, current_loop)));
+                            mine.push((i, run(name, seed, sensors, current_loop, slide_force_n)));
                         }
                     })
                 })
@@ -347,7 +357,7 @@ fn sweep_of(
             map.entry(jobs[i].0).or_default().push(o);
         }
         println!(
-            "sweep ({sensors:?}): {} scenarios x {n} seeds in {:.1} s ({workers} threads)\n",
+            "sweep ({sensors:?}, slide force {slide_force_n} N): {} scenarios x {n} seeds in {:.1} s ({workers} threads)\n",
             scenarios.len(),
             start.elapsed().as_secs_f64()
         );
@@ -634,7 +644,7 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
         "slow_drive",
         "dropouts",
     ];
-    let map = sweep_of(&scenarios, Sensors::DrawnMeasured, true);
+    let map = sweep_of(&scenarios, Sensors::DrawnMeasured, true, 0.0);
     let mut short = vec![];
     let mut trusted_runs = 0;
     for scenario in scenarios {
@@ -671,7 +681,7 @@ fn with_sensors_unlike_the_defaults_read_off_the_recording_the_ekf_stays_honest(
 /// (median 4 %).
 #[test]
 fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() {
-    let map = sweep_of(&["slow_drive"], Sensors::Stated, false);
+    let map = sweep_of(&["slow_drive"], Sensors::Stated, false, 0.0);
     let Some(runs) = map.get("slow_drive") else {
         return; // left out by FLEXID_SCENARIOS
     };
@@ -682,6 +692,56 @@ fn at_1_khz_with_the_current_loop_unstated_the_sigma_covers_the_force_s_shape() 
             "{id}: no trusted look"
         );
         short.extend(short_of_90("slow_drive", runs, i));
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
+}
+
+/// A real axis has unmodelled slide forces (drive ripple, guideway), which the simulated
+/// ones lack: a white slide force of 3 and of 10 N (the EKF's gains allow for 20 N) on
+/// the parked axis. The EKF's σ takes the force the innovations show (`docs/model.md`
+/// §13.1) and must cover what it does to the estimate, its bias included: ±2σ covers every
+/// parameter in at least 90 % of the trusted looks of the tail, and the median end
+/// |error|/σ of each is at most 1.3 (measured over 8 seeds, with the matched force counted
+/// five times: coverage 99-100 %, `M1` / `mu` median |z| 0.46-0.47 / 0.43-0.46 at 3 N,
+/// 0.39 / 0.32 at 10 N, the current loop stated or not; counted once, 0.76-0.94 /
+/// 0.68-0.75 here, and `mu` at 1.7-2.1 in a review's probe with the EKF at its default
+/// sensor figures, `docs/model.md` §13.1). The RLS's coverage is printed.
+#[test]
+fn with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias() {
+    if left_out("parked_prbs") {
+        return;
+    }
+    let mut short = vec![];
+    for (stated, force) in [(true, 3.0), (true, 10.0), (false, 3.0), (false, 10.0)] {
+        let force_s = if stated {
+            format!("{force}")
+        } else {
+            format!("loop unstated, {force}")
+        };
+        let map = sweep_of(&["parked_prbs"], Sensors::Stated, stated, force);
+        let runs = &map["parked_prbs"];
+        assert!(
+            runs.iter().any(|r| r[0].trusted > 0),
+            "{force_s} N: no trusted look of the EKF"
+        );
+        for line in short_of_90("parked_prbs", runs, 1) {
+            println!("{force_s} N: {line}");
+        }
+        short.extend(
+            short_of_90("parked_prbs", runs, 0)
+                .into_iter()
+                .map(|l| format!("{force_s} N: {l}")),
+        );
+        // And at the end, where the bias has built up: median |error|/σ at most 1.3.
+        for (j, name) in PARAMS.iter().enumerate() {
+            let mz = median(runs.iter().map(|r| r[0].z[j].abs()).collect());
+            println!("{force_s} N: EKF {name} median end |z| {mz:.2}");
+            if mz > 1.3 {
+                short.push(format!(
+                    "{force_s} N: EKF {name} median end |error|/σ {mz:.2}"
+                ));
+            }
+        }
     }
     assert!(short.is_empty(), "{}", short.join("\n"));
 }
@@ -703,8 +763,8 @@ fn no_scenario_gives_a_confident_wrong_answer() {
 /// estimation part takes the unmodelled slide force the innovations show, not the 20 N the
 /// gains allow for (`docs/model.md` §13.1). At the end of every seed's run the median
 /// |error|/σ of `M1` and `mu` lies in [0.3, 1.3] (0.67 for a calibrated normal error;
-/// measured over 20 seeds: 0.62 and 0.65, where the stated force gave 0.08 and 0.13, five
-/// to eight times too wide), and no trusted look of any seed is beyond 4σ (measured: worst |z|
+/// measured over 20 seeds: 0.49 and 0.62, where the stated force gave 0.08 and 0.13, five
+/// to eight times too wide; 0.62 and 0.65 with the matched force counted once), and no trusted look of any seed is beyond 4σ (measured: worst |z|
 /// printed). That ±2σ covers at least 90 % of the trusted looks is asserted with every
 /// scenario's in [`where_trusted_the_sigma_covers_the_truth`]. (Until the σ was calibrated
 /// this test asserted no look with any parameter beyond 2σ at all, which a calibrated σ

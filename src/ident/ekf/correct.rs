@@ -103,7 +103,7 @@ impl Ekf {
         let hpeh = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>();
         let pdh = times_row(&self.Pd, h, nz);
         let sd = nz.iter().map(|&j| h[j] * pdh[j]).sum::<f64>();
-        if !outlier {
+        if !outlier && !self.disturbed {
             // The innovation's variance under the gains applied: `h Pe₀ hᵀ + r` and `θ sd`.
             let stated = sq(self.cfg.noise.unmodelled_force_n);
             let s0 = hpeh - stated * sd + r * self.band_var;

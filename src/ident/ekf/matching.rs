@@ -20,6 +20,7 @@ pub(super) struct ForceMatch {
     count: f64,
     /// The estimate [N²]; the stated `σd²` until [`MIN_COUNT`] innovations are in.
     theta: f64,
+    stated: f64,
 }
 
 /// The memory of the estimate [s]: several times the parameters' own (0.1–0.3 s with the
@@ -38,6 +39,15 @@ pub(super) const FLOOR: f64 = 0.1;
 /// The share where the period is long against the resonance.
 pub(super) const LONG_PERIOD_FLOOR: f64 = 0.25;
 
+/// How many times the matched variance counts. A real white slide force does more than
+/// scatter the estimate: it biases the joint filter's `mu` and `M1` upwards by about twice
+/// the σ it drives (a review's probe with 3, 10 and 20 N on `parked_prbs`: `mu` +0.5…+1.2,
+/// +1.8…+3.2, +3.5…+6.1 %, median |error|/σ 1.7-2.1; the joint EKF's known bias under
+/// process noise, its gain's dependence on the parameters left out). Stated as `1 + 2²`:
+/// the scatter and a bias of twice it (`tests/numerics/production.rs`,
+/// `with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias`).
+pub(super) const BIAS_FACTOR: f64 = 5.0;
+
 /// Innovations before the estimate replaces the stated variance.
 const MIN_COUNT: f64 = 1000.0;
 
@@ -48,6 +58,7 @@ impl ForceMatch {
             den: 0.0,
             count: 0.0,
             theta: stated,
+            stated,
         }
     }
 
@@ -69,6 +80,11 @@ impl ForceMatch {
         self.num += w * sd * (e * e - s0);
         self.den += w * sd * sd;
         self.count += 1.0;
+        if !(self.num.is_finite() && self.den.is_finite()) {
+            // Never stuck on a NaN: the stated variance, and the match starts again.
+            *self = Self::new(self.stated);
+            return;
+        }
         if self.count >= MIN_COUNT && self.den > 0.0 {
             self.theta = (self.num / self.den).max(0.0);
         }

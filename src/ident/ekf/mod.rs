@@ -60,6 +60,9 @@ use nalgebra::{SMatrix, SVector};
 type Vector8 = SVector<f64, 8>;
 type Matrix8 = SMatrix<f64, 8, 8>;
 
+/// The sample intervals whose shortest is taken as the period (as the lead force's gate).
+const FIRST_INTERVALS: u32 = 8;
+
 const U: usize = 0;
 const Y: usize = 1;
 const DU: usize = 2;
@@ -113,6 +116,9 @@ pub struct Ekf {
     /// variance the innovations show (`matching.rs`).
     Pd: Matrix8,
     force_match: ForceMatch,
+    /// The shortest of the first [`FIRST_INTERVALS`] sample intervals, and how many came.
+    shortest_first_dt: f64,
+    first_intervals: u32,
     /// How fast the parameters move (the tracking lag in the stated σ).
     trend: Trend,
     /// The lag behind parameters that move, from the slide's travel or the trend.
@@ -222,6 +228,8 @@ impl Ekf {
             Pe: Matrix8::zeros(),
             Pd: Matrix8::zeros(),
             force_match: ForceMatch::new(sq(cfg.noise.unmodelled_force_n)),
+            shortest_first_dt: f64::INFINITY,
+            first_intervals: 0,
             trend: Trend::default(),
             tracking: TrackingLag::default(),
             origin: 0.0,
@@ -286,24 +294,39 @@ impl Ekf {
         }
     }
 
+    /// Whether the period is long against the resonance (`ident::lag::lead_matters`), judged
+    /// as the lead force's gate is: the initial guess's resonance and the shortest of the
+    /// first intervals (the last interval until there are enough).
+    fn long_period(&self) -> bool {
+        let period = if self.first_intervals >= FIRST_INTERVALS {
+            self.shortest_first_dt
+        } else {
+            self.dt
+        };
+        lead_matters(self.cfg.initial.resonance_rad_s(), period)
+    }
+
     /// The estimate's error variance of state `i`: `Pe` with the unmodelled slide force
     /// the innovations show instead of the stated one (`matching.rs`), at least
     /// [`matching::FLOOR`] of the stated (or [`matching::LONG_PERIOD_FLOOR`] where the
     /// period is long against the resonance). Below a second mode the innovations' variance
     /// is not what the filter predicts (its NIS about 0.1, `docs/model.md` §12.5), so the
     /// stated force stands.
+    ///
+    /// The matched variance counts [`matching::BIAS_FACTOR`] times: a real unmodelled force
+    /// also biases the joint filter's `mu` and `M1` by about twice the σ it drives.
     pub(super) fn error_var(&self, i: usize) -> f64 {
         let stated = sq(self.cfg.noise.unmodelled_force_n);
         let shift = if self.band.is_some() {
             0.0
         } else {
-            let (wn, _, _, mu) = self.params();
-            let share = if lead_matters(wn * (1.0 + mu).sqrt(), self.dt) {
+            let share = if self.long_period() {
                 matching::LONG_PERIOD_FLOOR
             } else {
                 matching::FLOOR
             };
-            self.force_match.variance().max(stated * sq(share)) - stated
+            let matched = matching::BIAS_FACTOR * self.force_match.variance();
+            matched.max(stated * sq(share)) - stated
         };
         (self.Pe[(i, i)] + shift * self.Pd[(i, i)]).max(1e-30)
     }
@@ -473,6 +496,10 @@ impl Identifier for Ekf {
         }
         self.samples += 1;
         self.t = s.t;
+        if self.first_intervals < FIRST_INTERVALS {
+            self.first_intervals += 1;
+            self.shortest_first_dt = self.shortest_first_dt.min(dt);
+        }
         self.since_gap_s = if dt > 1.5 * self.dt {
             0.0
         } else {

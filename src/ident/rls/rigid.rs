@@ -217,7 +217,7 @@ impl RigidCheck {
 /// How far below the fit's own corner the check's band lies.
 const CHECK_BAND_RATIO: f64 = 4.0;
 
-/// The largest relative residual of a rigid axis. Measured (`tests/ident_rls.rs`): 3.5 %
+/// The largest relative residual of a rigid axis. Measured (`tests/numerics/ident_rls.rs`): 3.5 %
 /// on the EMPS axis (real data), 1-6 % on simulated traverses, 8-24 % parked under a PRBS
 /// with the resonance above 27 Hz, 34-54 % with it at 17-24 Hz, near the 20 Hz corner,
 /// where the two bands' masses agree and are 6-8 % high.

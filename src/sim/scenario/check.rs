@@ -20,6 +20,7 @@ impl Scenario {
         check_positive("plant.mu", p.mu)?;
         check_positive("plant.fn_hz", p.fn_hz)?;
         check_damping_ratio("plant.xi", p.xi)?;
+        check_non_negative("plant.slide_force_noise_n", p.slide_force_noise_n)?;
         finite("plant.travel_m[0]", p.travel_m[0])?;
         finite("plant.travel_m[1]", p.travel_m[1])?;
         if p.travel_m[1] <= p.travel_m[0] {

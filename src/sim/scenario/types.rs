@@ -36,6 +36,15 @@ pub struct PlantConfig {
     /// A second structural mode above the first (absent: two masses).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub second_mode: Option<SecondMode>,
+    /// A white force on the slide [N, standard deviation], drawn per sample and held over
+    /// it, that no identifier models (drive ripple, guideway forces): the unmodelled slide
+    /// force of `docs/model.md` §7.4. None by default.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub slide_force_noise_n: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn default_travel() -> [f64; 2] {
