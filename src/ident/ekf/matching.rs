@@ -21,6 +21,9 @@ pub(super) struct ForceMatch {
     /// The estimate [N²]; the stated `σd²` until [`MIN_COUNT`] innovations are in.
     theta: f64,
     stated: f64,
+    /// The last interval and its weight of the past (one exponential per new interval).
+    last_dt: f64,
+    keep: f64,
 }
 
 /// The memory of the estimate [s]: several times the parameters' own (0.1–0.3 s with the
@@ -59,15 +62,19 @@ impl ForceMatch {
             count: 0.0,
             theta: stated,
             stated,
+            last_dt: f64::NAN,
+            keep: 1.0,
         }
     }
 
     /// A new sample `dt` [s] after the last: the past weighs `exp(-dt / MEMORY_S)`.
     pub(super) fn age(&mut self, dt: f64) {
-        let keep = (-dt / MEMORY_S).exp();
-        self.num *= keep;
-        self.den *= keep;
-        self.count *= keep;
+        if dt != self.last_dt {
+            (self.last_dt, self.keep) = (dt, (-dt / MEMORY_S).exp());
+        }
+        self.num *= self.keep;
+        self.den *= self.keep;
+        self.count *= self.keep;
     }
 
     /// One innovation `e` of variance `s0 + θ sd` (`s0`, `sd` before its correction).

@@ -50,7 +50,7 @@ use eiv::ForceMoments;
 use matching::ForceMatch;
 
 use super::band::{BandLimit, SecondModeWatch};
-use super::lag::{CubicLag, LagMatch, lead_matters};
+use super::lag::{CubicLag, LagMatch};
 use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
@@ -61,7 +61,7 @@ type Vector8 = SVector<f64, 8>;
 type Matrix8 = SMatrix<f64, 8, 8>;
 
 /// The sample intervals whose shortest is taken as the period (as the lead force's gate).
-const FIRST_INTERVALS: u32 = 8;
+pub(super) const FIRST_INTERVALS: u32 = 8;
 
 const U: usize = 0;
 const Y: usize = 1;
@@ -292,43 +292,6 @@ impl Ekf {
                 self.Pd[(j, i)] = 0.0;
             }
         }
-    }
-
-    /// Whether the period is long against the resonance (`ident::lag::lead_matters`), judged
-    /// as the lead force's gate is: the initial guess's resonance and the shortest of the
-    /// first intervals (the last interval until there are enough).
-    fn long_period(&self) -> bool {
-        let period = if self.first_intervals >= FIRST_INTERVALS {
-            self.shortest_first_dt
-        } else {
-            self.dt
-        };
-        lead_matters(self.cfg.initial.resonance_rad_s(), period)
-    }
-
-    /// The estimate's error variance of state `i`: `Pe` with the unmodelled slide force
-    /// the innovations show instead of the stated one (`matching.rs`), at least
-    /// [`matching::FLOOR`] of the stated (or [`matching::LONG_PERIOD_FLOOR`] where the
-    /// period is long against the resonance). Below a second mode the innovations' variance
-    /// is not what the filter predicts (its NIS about 0.1, `docs/model.md` §12.5), so the
-    /// stated force stands.
-    ///
-    /// The matched variance counts [`matching::BIAS_FACTOR`] times: a real unmodelled force
-    /// also biases the joint filter's `mu` and `M1` by about twice the σ it drives.
-    pub(super) fn error_var(&self, i: usize) -> f64 {
-        let stated = sq(self.cfg.noise.unmodelled_force_n);
-        let shift = if self.band.is_some() {
-            0.0
-        } else {
-            let share = if self.long_period() {
-                matching::LONG_PERIOD_FLOOR
-            } else {
-                matching::FLOOR
-            };
-            let matched = matching::BIAS_FACTOR * self.force_match.variance();
-            matched.max(stated * sq(share)) - stated
-        };
-        (self.Pe[(i, i)] + shift * self.Pd[(i, i)]).max(1e-30)
     }
 
     fn motion_reset(&mut self, s: &Sample) {
