@@ -716,3 +716,76 @@ fn the_force_s_shape_inside_the_interval_shows_in_the_innovations_at_1_khz() {
         assert!(nis[0] < nis[1] && nis[1] < nis[2], "{line}");
     }
 }
+
+/// The accelerometer's one noise drives the TCP's motion (its input) and the row that
+/// compares it with the spring (`docs/model.md` §13.1, `src/ident/ekf/acc_noise.rs`); with
+/// the correlation followed, `Pe` is the error's covariance. One parked draw, 16 noise
+/// seeds, 10 s: over the second half, the actual mean squared error of the deflection and
+/// of its rate against `Pe`'s (measured 0.86-0.99 on draws 0-2), and the RMS of `wn`'s and
+/// `xi`'s end errors against `√Pe` (measured 0.83 and 0.68 on draw 0; 0.40 and 0.37 with the
+/// two noises taken as independent, as `P` takes them).
+#[test]
+fn the_estimate_s_error_covariance_follows_the_accelerometer_s_noise() {
+    const RUNS: u64 = 16;
+    let draw = |noise_seed: u64| {
+        let mut s = builtin::draw("parked_prbs", 0).unwrap();
+        s.seed = 1000 + noise_seed;
+        s.duration_s = 10.0;
+        s
+    };
+    let ends: Vec<[f64; 6]> = (0..RUNS)
+        .map(|k| {
+            let s = draw(k);
+            let records = run(&s);
+            let mut cfg = EkfConfig::new(off_by_30_percent(&records[0]));
+            cfg.current_loop_time_constant_s =
+                Some(s.drive.current_loop_time_constant_s).filter(|&t| t > 0.0);
+            let mut ekf = Ekf::new(cfg);
+            let (mut actual, mut stated) = ([0.0; 2], [0.0; 2]);
+            for (i, r) in records.iter().enumerate() {
+                ekf.update(&r.sample);
+                if i < records.len() / 2 {
+                    continue;
+                }
+                let (t, m, pe) = (r.truth, ekf.motion_state(), ekf.error_covariance());
+                actual[0] += ((m[0] - m[1]) - (t.u - t.y)).powi(2);
+                actual[1] += ((m[2] - m[3]) - (t.du - t.dy)).powi(2);
+                stated[0] += pe[(0, 0)] + pe[(1, 1)] - 2.0 * pe[(0, 1)];
+                stated[1] += pe[(2, 2)] + pe[(3, 3)] - 2.0 * pe[(2, 3)];
+            }
+            let (e, pe, t) = (
+                ekf.estimate(),
+                ekf.error_covariance(),
+                records.last().unwrap().truth,
+            );
+            [
+                actual[0] / stated[0],
+                actual[1] / stated[1],
+                (e.params.wn() / t.wn_rad_s).ln(),
+                (e.params.xi() / t.xi).ln(),
+                pe[(4, 4)],
+                pe[(5, 5)],
+            ]
+        })
+        .collect();
+    let mean = |i: usize| ends.iter().map(|e| e[i]).sum::<f64>() / RUNS as f64;
+    for (i, what) in [(0, "deflection"), (1, "deflection rate")] {
+        let ratio = mean(i);
+        println!("{what}: actual mean squared error / Pe's {ratio:.2}");
+        assert!((0.75..=1.3).contains(&ratio), "{what}: {ratio:.2}");
+    }
+    for (i, what) in [(2, "wn"), (3, "xi")] {
+        let rms = mean(i + 2).sqrt();
+        let err = (ends.iter().map(|e| e[i] * e[i]).sum::<f64>() / RUNS as f64).sqrt();
+        let ratio = err / rms;
+        println!(
+            "{what}: RMS end error {:.3} %, √Pe {:.3} %: {ratio:.2}",
+            100.0 * err,
+            100.0 * rms
+        );
+        assert!(
+            (0.55..=1.3).contains(&ratio),
+            "{what}: RMS error / √Pe {ratio:.2}"
+        );
+    }
+}

@@ -488,7 +488,9 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
                 // 0.68 -> 2.10 %). Asserted at what holds today.
                 assert!(covered >= 0.85, "RLS {}: {covered}", names[i]);
             } else {
-                let today = [0.35, 0.55, 0.45, 0.5][i];
+                // Measured: 0.70 / 1.01 / 0.59 / 0.68 (`wn` 0.48, `xi` 0.80 with the
+                // accelerometer's noise taken as independent in `Pe`, `docs/model.md` §13.1).
+                let today = [0.6, 0.8, 0.45, 0.5][i];
                 assert!(
                     (today..=1.4).contains(&rms),
                     "EKF {}: RMS z {rms:.2}",

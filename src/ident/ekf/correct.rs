@@ -20,7 +20,7 @@ impl Ekf {
         let e = (s.u - self.origin) - self.x[U];
         let r_scale = sq(noise.scale_resolution_m) / 12.0;
         let clip = sq(self.cfg.outlier_gate_sigma);
-        let mut nis = self.correct(&h, &[U], e, r_scale, hold).min(clip);
+        let mut nis = self.correct(&h, &[U], e, r_scale, hold, false).min(clip);
         self.nis_scale += alpha * (nis - self.nis_scale);
         let scale_outlier = self.outlier;
         // Accelerometer, as a measurement of the spring acceleration.
@@ -45,7 +45,7 @@ impl Ekf {
                 (e * e / s).min(clip)
             } else {
                 let before = std::mem::take(&mut self.outlier);
-                let nis = self.correct(&h, &ACC_ROW, e, r, hold).min(clip);
+                let nis = self.correct(&h, &ACC_ROW, e, r, hold, true).min(clip);
                 self.acc_outlier = self.outlier;
                 self.outlier |= before;
                 nis
@@ -74,6 +74,7 @@ impl Ekf {
         e: f64,
         r: f64,
         held: Held,
+        acc: bool,
     ) -> f64 {
         let ph = times_row(&self.P, h, nz); // P hᵀ
         let hph = nz.iter().map(|&j| h[j] * ph[j]).sum::<f64>();
@@ -99,8 +100,19 @@ impl Ekf {
         // arithmetic): the scale's variance is tiny against `P[U, U]` after a gap, and the
         // short form would cancel catastrophically there.
         // The same with `Pe` and `Pd` and the gain applied (not their own optimal gains).
-        let peh = times_row(&self.Pe, h, nz);
-        let hpeh = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>();
+        let mut peh = times_row(&self.Pe, h, nz);
+        let mut hpeh = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>();
+        // The accelerometer's row: its noise is the one the TCP's motion was integrated
+        // from (`acc_noise.rs`); `Pe hᵀ - c` and `h Pe hᵀ - 2 h c` carry the correlation.
+        let c = self.acc_cross;
+        let hc = nz.iter().map(|&j| h[j] * c[j]).sum::<f64>();
+        let acc = acc && self.band.is_none();
+        if acc {
+            for i in 0..8 {
+                peh[i] -= c[i];
+            }
+            hpeh -= 2.0 * hc;
+        }
         let pdh = times_row(&self.Pd, h, nz);
         let sd = nz.iter().map(|&j| h[j] * pdh[j]).sum::<f64>();
         if !outlier && !self.disturbed {
@@ -119,6 +131,9 @@ impl Ekf {
             (&pdh, sd),
             &k,
         );
+        for i in 0..8 {
+            self.acc_cross[i] = c[i] - k[i] * hc + if acc { k[i] * r } else { 0.0 };
+        }
         e * e / judged
     }
 

@@ -43,6 +43,14 @@ impl Transition {
         Self { T, f, E }
     }
 
+    /// `v ← Φ v = v + E v` (only the active rows change).
+    pub(super) fn apply(&self, v: &mut [f64; 8]) {
+        let ev: [f64; 3] = std::array::from_fn(|r| (0..8).map(|k| self.E[r][k] * v[k]).sum());
+        for (r, &i) in ACTIVE.iter().enumerate() {
+            v[i] += ev[r];
+        }
+    }
+
     /// `P ← Φ P Φᵀ = P + E P + (E P)ᵀ + E P Eᵀ`. The rows of `A = E P` (3 x 8) from the one
     /// product `B = f P` (`P`'s row `k` is its column `k`): `A_U = T P_DU + T B / 2`,
     /// `A_Y = T P_DY`, `A_DU = B + (f_U T P_DU + f_Y T P_DY + f_DU B) / 2`. `A` is added to

@@ -31,6 +31,7 @@
 //! `report.rs`.
 #![allow(non_snake_case)]
 
+mod acc_noise;
 mod config;
 mod correct;
 mod covariance;
@@ -115,6 +116,11 @@ pub struct Ekf {
     /// that force its only noise): `Pe` less `σd² Pd` plus `θ̂ Pd` is reported, `θ̂` the
     /// variance the innovations show (`matching.rs`).
     Pd: Matrix8,
+    /// The covariance of the estimate's error with the noise of the last accelerometer
+    /// reading applied (`E[e n]`, `docs/model.md` §13.1): the same noise drives the TCP's
+    /// motion (the measured acceleration is its input) and the accelerometer's row, and
+    /// `Pe` carries the correlation (`acc_noise.rs`).
+    acc_cross: Vector8,
     force_match: ForceMatch,
     /// The shortest of the first [`FIRST_INTERVALS`] sample intervals, and how many came.
     shortest_first_dt: f64,
@@ -227,6 +233,7 @@ impl Ekf {
             P: Matrix8::zeros(),
             Pe: Matrix8::zeros(),
             Pd: Matrix8::zeros(),
+            acc_cross: Vector8::zeros(),
             force_match: ForceMatch::new(sq(cfg.noise.unmodelled_force_n)),
             shortest_first_dt: f64::INFINITY,
             first_intervals: 0,
@@ -284,12 +291,28 @@ impl Ekf {
     /// `Pe` takes `P`'s rows and columns `block` (after `P` was set there), a prior that
     /// no unmodelled force has driven yet (`Pd` zero there).
     fn copy_block(&mut self, block: std::ops::Range<usize>) {
-        for i in block {
+        for i in block.clone() {
             for j in 0..8 {
                 self.Pe[(i, j)] = self.P[(i, j)];
                 self.Pe[(j, i)] = self.P[(j, i)];
                 self.Pd[(i, j)] = 0.0;
                 self.Pd[(j, i)] = 0.0;
+            }
+            self.acc_cross[i] = 0.0;
+        }
+        self.prior_as_stated(block);
+    }
+
+    /// A prior in `Pe` is reported as stated: `wn`'s and `xi`'s variances count
+    /// [`acc_noise::BIAS_FACTOR`] times in the report, for the bias the accelerometer's
+    /// noise drives, which a prior (a restart's, a snapshot's) does not hold; their rows
+    /// and columns in `block` are scaled down by its root here.
+    fn prior_as_stated(&mut self, block: std::ops::Range<usize>) {
+        let f = acc_noise::BIAS_FACTOR.sqrt().recip();
+        for i in [WN, XI].into_iter().filter(|i| block.contains(i)) {
+            for j in 0..8 {
+                self.Pe[(i, j)] *= f;
+                self.Pe[(j, i)] *= f;
             }
         }
     }
@@ -392,7 +415,9 @@ impl Ekf {
             self.motion_reset(s);
         }
         self.Pe = self.P;
+        self.prior_as_stated(0..8);
         self.Pd = Matrix8::zeros();
+        self.acc_cross = Vector8::zeros();
         self.nis = 1.0;
         self.nis_scale = 1.0;
         self.nis_acc = 1.0;
@@ -407,6 +432,14 @@ impl Ekf {
             self.x[DU],
             self.x[DY],
         ]
+    }
+
+    /// The covariance of the estimate's error for an axis that does not change (`Pe`:
+    /// the filter's recursion with the gains it applied, the noises as they enter, the
+    /// stated unmodelled slide force; `docs/model.md` §13.1), in the state's units (the
+    /// parameters' logarithms). What is reported is built on it (`Estimate::std`).
+    pub fn error_covariance(&self) -> Matrix8 {
+        self.Pe
     }
 
     /// The covariance of the state (for checks: symmetric positive definite).

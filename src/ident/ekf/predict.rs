@@ -2,6 +2,7 @@
 //! through the Jacobian, the process noise (`docs/model.md` §7.2–§7.4).
 #![allow(non_snake_case)]
 
+use super::acc_noise;
 use super::covariance::Transition;
 use super::{DU, DY, Ekf, Held, M1, MU, U, Vector8, WN, XI, Y, sq};
 use crate::ident::lag::ForceShape;
@@ -105,15 +106,30 @@ impl Ekf {
         phi.propagate(&mut self.P);
         phi.propagate(&mut self.Pe);
         phi.propagate(&mut self.Pd);
-        // Process noise, each acceleration held over the sample.
+        // `Pe`: the accelerometer's noise as it enters, correlated with its row
+        // (`acc_noise.rs`).
+        // Below a second mode the band-limited noise is not white: its correlation is not
+        // followed, and `Pe` holds it as `P` does (a held random acceleration, the wider).
+        let q_tcp = sq(self.cfg.noise.acc_noise_m_s2);
+        let white = self.band.is_none();
+        if white {
+            let g = acc_noise::gains(dt, prev.ddy.is_some(), s.ddy.is_some());
+            self.propagate_acc_noise(&phi, g, q_tcp);
+        } else {
+            self.acc_cross.fill(0.0);
+        }
+        // Process noise, each acceleration held over the sample (for `P`, which sets the
+        // gains, the TCP's too).
         let noise = &self.cfg.noise;
         let q_slide = (sq(noise.force_noise_n) + sq(noise.unmodelled_force_n)) / sq(m1);
-        let q_tcp = sq(noise.acc_noise_m_s2);
         let (d4, d3, d2) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
         // `Pd`: one N² of unmodelled slide force, nothing else.
         let q_unit = 1.0 / sq(m1);
-        for (p, v, q, qd) in [(U, DU, q_slide, q_unit), (Y, DY, q_tcp, 0.0)] {
-            for (C, q) in [(&mut self.P, q), (&mut self.Pe, q), (&mut self.Pd, qd)] {
+        for (p, v, q, qe, qd) in [
+            (U, DU, q_slide, q_slide, q_unit),
+            (Y, DY, q_tcp, if white { 0.0 } else { q_tcp }, 0.0),
+        ] {
+            for (C, q) in [(&mut self.P, q), (&mut self.Pe, qe), (&mut self.Pd, qd)] {
                 C[(p, p)] += q * d4;
                 C[(p, v)] += q * d3;
                 C[(v, p)] += q * d3;

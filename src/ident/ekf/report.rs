@@ -2,7 +2,7 @@
 //! `Pe`, the tracking lag, `docs/model.md` §13.1, and the force's unknown shape inside the
 //! interval, `lead.rs`) and its status (§13.2).
 
-use super::{Ekf, FIRST_INTERVALS, XI_MAX, matching, sq};
+use super::{Ekf, FIRST_INTERVALS, WN, XI, XI_MAX, acc_noise, matching, sq};
 use crate::ident::lag::lead_matters;
 use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
@@ -42,7 +42,14 @@ impl Ekf {
             let matched = matching::BIAS_FACTOR * self.force_match.variance();
             matched.max(stated * sq(share)) - stated
         };
-        (self.Pe[(i, i)] + shift * self.Pd[(i, i)]).max(1e-30)
+        // `wn` and `xi`: their `Pe` is the accelerometer's noise, which also biases them
+        // (`acc_noise.rs`).
+        let pe = if i == WN || i == XI {
+            acc_noise::BIAS_FACTOR * self.Pe[(i, i)]
+        } else {
+            self.Pe[(i, i)]
+        };
+        (pe + shift * self.Pd[(i, i)]).max(1e-30)
     }
 
     /// The filter's memory for each parameter [s]: `P / q`, its variance over the random
