@@ -229,7 +229,7 @@ fn the_identifier_keeps_the_observer_tuned_along_the_traverse() {
 /// BENCHMARKS.md's table of the retuned sets' unmodelled slide force: on `traverse`
 /// (20 N Coulomb and 50 N s/m viscous friction, which the observer's model leaves out)
 /// 2 N reads the friction as deflection, 20 N does not; without friction in the plant 2 N
-/// is as good. `cargo test --release --test numerics ident_tracking::unmodelled -- --nocapture`.
+/// is as good. `cargo test --release --test numerics ident_tracking::the_retuned_sets_allow -- --nocapture`.
 #[test]
 fn the_retuned_sets_allow_for_the_friction_the_observer_leaves_out() {
     let traverse = builtin::by_name("traverse").unwrap();

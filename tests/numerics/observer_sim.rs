@@ -551,7 +551,7 @@ fn the_tcp_acceleration_with_the_residual_follows_a_tcp_force_step() {
 /// TCP force's deflection it sees, and figure 5's ratios at -50 / -20 / +20 % for `wn`,
 /// `M1`, `M2`. The trade it shows is asserted: a larger `σd` trusts the force model less —
 /// a worse impact ratio, a quieter acceleration, less static deflection seen, and less
-/// sensitivity to the masses. `cargo test --release --test numerics observer_sim::sigma_d --
+/// sensitivity to the masses. `cargo test --release --test numerics observer_sim::the_unmodelled_slide_force --
 /// --nocapture` prints the table.
 #[test]
 fn the_unmodelled_slide_force_trades_the_impact_against_robustness() {

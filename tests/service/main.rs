@@ -8,6 +8,7 @@
 mod common;
 
 mod cli;
+mod docs;
 mod openapi;
 mod page;
 mod python_client;
