@@ -22,7 +22,7 @@
 //! - the scale's row (its own noise): `c ← (I - k h) c`.
 
 use super::covariance::Transition;
-use super::{DY, Ekf, Y};
+use super::{DY, Ekf, WN, XI, Y};
 
 /// How many times `Pe` counts in the reported variance of `wn` and `xi` where the noise is
 /// white: the joint filter's estimates of them are biased by the accelerometer's noise
@@ -72,5 +72,19 @@ impl Ekf {
         self.acc_cross.fill(0.0);
         self.acc_cross[Y] = r * g1[0];
         self.acc_cross[DY] = r * g1[1];
+    }
+
+    /// A prior in `Pe` is reported as stated: `wn`'s and `xi`'s variances count
+    /// [`BIAS_FACTOR`] times in the report, for the bias the accelerometer's
+    /// noise drives, which a prior (a restart's, a snapshot's) does not hold; their rows
+    /// and columns in `block` are scaled down by its root here.
+    pub(super) fn prior_as_stated(&mut self, block: std::ops::Range<usize>) {
+        let f = BIAS_FACTOR.sqrt().recip();
+        for i in [WN, XI].into_iter().filter(|i| block.contains(i)) {
+            for j in 0..8 {
+                self.Pe[(i, j)] *= f;
+                self.Pe[(j, i)] *= f;
+            }
+        }
     }
 }

@@ -303,20 +303,6 @@ impl Ekf {
         self.prior_as_stated(block);
     }
 
-    /// A prior in `Pe` is reported as stated: `wn`'s and `xi`'s variances count
-    /// [`acc_noise::BIAS_FACTOR`] times in the report, for the bias the accelerometer's
-    /// noise drives, which a prior (a restart's, a snapshot's) does not hold; their rows
-    /// and columns in `block` are scaled down by its root here.
-    fn prior_as_stated(&mut self, block: std::ops::Range<usize>) {
-        let f = acc_noise::BIAS_FACTOR.sqrt().recip();
-        for i in [WN, XI].into_iter().filter(|i| block.contains(i)) {
-            for j in 0..8 {
-                self.Pe[(i, j)] *= f;
-                self.Pe[(j, i)] *= f;
-            }
-        }
-    }
-
     fn motion_reset(&mut self, s: &Sample) {
         if let Some(d) = &mut self.disturbance {
             d.f.start(s.f);
