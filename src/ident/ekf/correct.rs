@@ -104,9 +104,15 @@ impl Ekf {
         let mut hpeh = nz.iter().map(|&j| h[j] * peh[j]).sum::<f64>();
         // The accelerometer's row: its noise is the one the TCP's motion was integrated
         // from (`acc_noise.rs`); `Pe hᵀ - c` and `h Pe hᵀ - 2 h c` carry the correlation.
-        let c = self.acc_cross;
-        let hc = nz.iter().map(|&j| h[j] * c[j]).sum::<f64>();
+        // (The scale's row comes first after the prediction, where `c` is zero at `U`: it
+        // leaves `c` as it is.)
         let acc = acc && self.band.is_none();
+        let c = self.acc_cross;
+        let hc = if acc {
+            nz.iter().map(|&j| h[j] * c[j]).sum::<f64>()
+        } else {
+            0.0
+        };
         if acc {
             for i in 0..8 {
                 peh[i] -= c[i];
@@ -131,8 +137,10 @@ impl Ekf {
             (&pdh, sd),
             &k,
         );
-        for i in 0..8 {
-            self.acc_cross[i] = c[i] - k[i] * hc + if acc { k[i] * r } else { 0.0 };
+        if acc {
+            for i in 0..8 {
+                self.acc_cross[i] = c[i] - k[i] * hc + k[i] * r;
+            }
         }
         e * e / judged
     }
