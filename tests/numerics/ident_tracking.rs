@@ -412,15 +412,17 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
 }
 
 /// Issue 17, calibrated uncertainty where the parameters drift as the filters' random walk
-/// and forgetting assume (`ageing`: the stiffness falling 1 %/s from 2 s, `wn` 0.5 %/s),
-/// over `FLEXID_SEEDS` draws from a guess 30 % off, every 10 ms from 4 s to 12 s: RMS of
-/// |error|/σ per parameter, and ±2σ coverage among the looks whose status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
-/// 1.12 / 0.85 / 1.12 / 1.07, in [0.7, 1.4]; ±2σ coverage of `wn` among its `converged`
-/// looks only 87 %, printed, not yet what issue 17 asks). The EKF's: `wn` 0.48, `xi` 0.80,
-/// `M1` 0.62, `mu` 0.69 over 8 draws (`M1` 0.09, `mu` 0.15 before its estimation part took
-/// the unmodelled slide force the innovations show instead of the 20 N its gains allow
-/// for, `docs/model.md` §13.1; `wn` still some twice too wide): asserted not
-/// overconfident, ±2σ covering at least 95 %, and not wider than today's.
+/// and forgetting assume (`ageing`: the stiffness falling 1 %/s from 2 s, `wn` 0.5 %/s;
+/// `xi`, `M1`, `mu` constant), over `FLEXID_SEEDS` draws from a guess 30 % off, every 10 ms
+/// from 4 s to 12 s: RMS of |error|/σ per parameter, and ±2σ coverage among the looks whose
+/// status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
+/// 1.12 / 0.85 / 1.12 / 1.07; ±2σ coverage of `wn` among its `converged` looks only 87 %,
+/// printed, not yet what issue 17 asks). The EKF's, over 8 draws (20): `wn` 0.70 (0.70),
+/// `xi` 0.99 (0.90), `M1` 0.78 (0.71), `mu` 0.80 (0.79), each in [0.7, 1.4], and for the
+/// constant three the estimation part alone (`sqrt(σ² - tracking²)`, issue 17) 1.11 / 0.89
+/// / 0.87 (1.01 / 0.80 / 0.86) in [0.7, 1.4] too; ±2σ covering at least 95 %. Before the
+/// matched slide force was taken beyond its own standard error, `M1` and `mu` were 0.59
+/// and 0.68 (`src/ident/ekf/matching.rs`).
 #[test]
 fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
     use flexid::ident::rls::{Rls, RlsConfig};
@@ -430,6 +432,8 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
         let (mut sq_sum, mut within, mut n, mut trusted) =
             ([0.0f64; 4], [0usize; 4], 0usize, 0usize);
         let (mut within_conv, mut converged) = ([0usize; 4], 0usize);
+        // The estimation part's |error|/σ, and whether each parameter held still.
+        let (mut est_sq_sum, mut constant) = ([0.0f64; 4], [true; 4]);
         for seed in 0..seeds() {
             let rec = common::ident::recording("ageing", seed, 12.0);
             let s = &rec.scenario;
@@ -442,18 +446,28 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
             } else {
                 Box::new(Rls::new(RlsConfig::new(guess), s.sample_period_s))
             };
+            let first = rec.records[0].truth;
+            let start = [first.wn_rad_s, first.xi, first.m1_kg, first.mu];
             for (k, r) in rec.records.iter().enumerate() {
                 id.update(&r.sample);
                 if r.truth.t > 4.0 && k % 100 == 0 {
                     let (e, t) = (id.estimate(), r.truth);
                     let conv = e.status == flexid::ident::Status::Converged;
-                    let z = [
-                        (e.params.wn() - t.wn_rad_s) / e.std.wn_rad_s,
-                        (e.params.xi() - t.xi) / e.std.xi,
-                        (e.params.m1() - t.m1_kg) / e.std.m1_kg,
-                        (e.params.mu() - t.mu) / e.std.mu,
+                    let truth = [t.wn_rad_s, t.xi, t.m1_kg, t.mu];
+                    let err = [
+                        e.params.wn() - t.wn_rad_s,
+                        e.params.xi() - t.xi,
+                        e.params.m1() - t.m1_kg,
+                        e.params.mu() - t.mu,
                     ];
+                    let std = [e.std.wn_rad_s, e.std.xi, e.std.m1_kg, e.std.mu];
+                    let tracking = &e.figures.tracking_std;
+                    let lag = [tracking.wn_rad_s, tracking.xi, tracking.m1_kg, tracking.mu];
+                    let z: [f64; 4] = std::array::from_fn(|i| err[i] / std[i]);
                     for i in 0..4 {
+                        constant[i] &= (truth[i] / start[i] - 1.0).abs() < 1e-9;
+                        let estimation = (std[i] * std[i] - lag[i] * lag[i]).max(0.0).sqrt();
+                        est_sq_sum[i] += (err[i] / estimation).powi(2);
                         sq_sum[i] += z[i] * z[i];
                         within[i] += usize::from(z[i].abs() <= 2.0 && e.status.is_trusted());
                         within_conv[i] += usize::from(z[i].abs() <= 2.0 && conv);
@@ -488,14 +502,25 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
                 // 0.68 -> 2.10 %). Asserted at what holds today.
                 assert!(covered >= 0.85, "RLS {}: {covered}", names[i]);
             } else {
-                // Measured: 0.70 / 1.01 / 0.59 / 0.68 (`wn` 0.48, `xi` 0.80 with the
-                // accelerometer's noise taken as independent in `Pe`, `docs/model.md` §13.1).
-                let today = [0.6, 0.8, 0.45, 0.5][i];
+                // Measured (8 draws): 0.70 / 0.99 / 0.78 / 0.80, the estimation part of the
+                // constant three 1.11 / 0.89 / 0.87.
                 assert!(
-                    (today..=1.4).contains(&rms),
-                    "EKF {}: RMS z {rms:.2}",
+                    (0.7..=1.4).contains(&rms),
+                    "EKF {}: RMS z {rms:.3}",
                     names[i]
                 );
+                if constant[i] {
+                    let est = (est_sq_sum[i] / n as f64).sqrt();
+                    println!(
+                        "ageing EKF {}: constant; its estimation part's RMS |error|/σ {est:.2}",
+                        names[i]
+                    );
+                    assert!(
+                        (0.7..=1.4).contains(&est),
+                        "EKF {}: estimation part's RMS z {est:.3}",
+                        names[i]
+                    );
+                }
                 assert!(covered >= 0.95, "EKF {}: {covered}", names[i]);
             }
         }

@@ -764,7 +764,8 @@ fn no_scenario_gives_a_confident_wrong_answer() {
 /// gains allow for, and the accelerometer's noise as it enters, correlated with its row
 /// (`docs/model.md` §13.1). At the end of every seed's run the median |error|/σ of `wn`,
 /// `M1` and `mu` lies in [0.2, 1.3] (0.67 for a calibrated normal error; measured over 20
-/// seeds: 0.42, 0.47 and 0.60, over the default 8: 0.22, 0.30, 0.59; where the stated force
+/// seeds: 0.42, 0.77 and 0.69, over the default 8: 0.22, 0.40, 0.69; `M1`, `mu` 0.47, 0.60
+/// before the matched force counted beyond its own standard error; where the stated force
 /// gave `M1`, `mu` 0.08 and 0.13, five to eight times too wide, and the accelerometer's
 /// noise taken as independent `wn` 0.27), `xi`'s is printed (0.23 over 20 seeds: its σ
 /// counts a bias as large as the scatter), and no trusted look of any seed is beyond 4σ

@@ -11,11 +11,15 @@
 //! `sd = h Pd hᵀ` and `θ` the variance the axis really has: weighted least squares of
 //! `e² - s₀` on `sd` estimates it, and `Pe₀ + θ̂ Pd` is reported.
 
+use super::sq;
+
 /// The least-squares estimate of `θ`, exponentially weighted over [`MEMORY_S`].
 #[derive(Clone, Copy, Debug)]
 pub(super) struct ForceMatch {
     num: f64,
     den: f64,
+    /// The variance of `num` (each `e²` of variance `2 s²`), its weights squared.
+    num_var: f64,
     /// The innovations' effective count in the memory.
     count: f64,
     /// The estimate [N²]; the stated `σd²` until [`MIN_COUNT`] innovations are in.
@@ -37,8 +41,12 @@ pub(super) const MEMORY_S: f64 = 2.0;
 /// leave `M1` +0.2…+0.4 % high on every `slow_drive` draw (the current loop stated, the
 /// accelerometer's lag, bias and the scale's steps ruled out one by one), where the
 /// matched force alone gave a σ of 0.1–0.16 %: [`LONG_PERIOD_FLOOR`] there, where the
-/// force's shape inside the interval matters (`ident::lag::lead_matters`).
-pub(super) const FLOOR: f64 = 0.1;
+/// force's shape inside the interval matters (`ident::lag::lead_matters`). At 10 kHz a
+/// smaller share does the same: with the matched force taken beyond its standard error
+/// ([`ForceMatch::shown`]), `parked_prbs`'s `M1` ended at a median |error|/σ of 0.89 with
+/// no floor and 0.77 with `σd/20` (20 seeds; 0.67 is calibrated), `σd/10` left `ageing`'s
+/// `M1` RMS |error|/σ at 0.59, too wide.
+pub(super) const FLOOR: f64 = 0.05;
 /// The share where the period is long against the resonance.
 pub(super) const LONG_PERIOD_FLOOR: f64 = 0.25;
 
@@ -48,7 +56,8 @@ pub(super) const LONG_PERIOD_FLOOR: f64 = 0.25;
 /// +1.8…+3.2, +3.5…+6.1 %, median |error|/σ 1.7-2.1; the joint EKF's known bias under
 /// process noise, its gain's dependence on the parameters left out). Stated as `1 + 2²`:
 /// the scatter and a bias of twice it (`tests/numerics/production.rs`,
-/// `with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias`).
+/// `with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias`). It multiplies
+/// [`ForceMatch::shown`], not `θ̂`: the estimate's own noise is no force.
 pub(super) const BIAS_FACTOR: f64 = 5.0;
 
 /// Innovations before the estimate replaces the stated variance.
@@ -59,6 +68,7 @@ impl ForceMatch {
         Self {
             num: 0.0,
             den: 0.0,
+            num_var: 0.0,
             count: 0.0,
             theta: stated,
             stated,
@@ -74,6 +84,7 @@ impl ForceMatch {
         }
         self.num *= self.keep;
         self.den *= self.keep;
+        self.num_var *= self.keep * self.keep;
         self.count *= self.keep;
     }
 
@@ -86,6 +97,7 @@ impl ForceMatch {
         let w = 1.0 / (s * s);
         self.num += w * sd * (e * e - s0);
         self.den += w * sd * sd;
+        self.num_var += 2.0 * sq(w * sd * s);
         self.count += 1.0;
         if !(self.num.is_finite() && self.den.is_finite()) {
             // Never stuck on a NaN: the stated variance, and the match starts again.
@@ -97,9 +109,22 @@ impl ForceMatch {
         }
     }
 
-    /// `θ̂` [N²].
-    pub(super) fn variance(&self) -> f64 {
-        self.theta
+    /// The standard error of `θ̂` [N²] (0 while the stated variance stands).
+    pub(super) fn standard_error(&self) -> f64 {
+        if self.count >= MIN_COUNT && self.den > 0.0 {
+            self.num_var.sqrt() / self.den
+        } else {
+            0.0
+        }
+    }
+
+    /// What the innovations show beyond their own scatter: `θ̂` less its standard error,
+    /// at least 0 [N²]. With no slide force `θ̂` (clipped at 0) is its noise alone, 0 to
+    /// 1.7 standard errors on 16 parked draws (2-5 N² against 2-3.7), and counted
+    /// [`BIAS_FACTOR`] times it made `M1`'s and `mu`'s σ two to three times their scatter
+    /// on those draws.
+    pub(super) fn shown(&self) -> f64 {
+        (self.theta - self.standard_error()).max(0.0)
     }
 }
 
@@ -132,11 +157,64 @@ mod tests {
                     m.observe(e, s0, sd);
                 }
             }
-            let got = m.variance();
+            let got = m.theta;
             assert!(
                 (got - theta).abs() <= 0.1 * theta + 10.0,
                 "θ {theta}: estimated {got}"
             );
+        }
+    }
+
+    /// The standard error is the scatter of `θ̂` over independent runs, and what is shown
+    /// of no force is mostly nothing, of a real one most of it.
+    #[test]
+    fn the_standard_error_is_the_estimate_s_scatter() {
+        let mut seed = 7u64;
+        let mut normal = move || {
+            let mut u = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        for theta in [0.0f64, 100.0] {
+            let runs = 60;
+            let (mut est, mut se, mut shown) = (vec![], vec![], vec![]);
+            for _ in 0..runs {
+                let mut m = ForceMatch::new(400.0);
+                for _ in 0..40_000 {
+                    m.age(1e-4);
+                    // The scale's row: the force some 1e-3 of the noise (parked_prbs).
+                    let (s0, sd) = (1e-16f64, 1e-19f64);
+                    m.observe((s0 + theta * sd).sqrt() * normal(), s0, sd);
+                }
+                est.push(m.num / m.den);
+                se.push(m.standard_error());
+                shown.push(m.shown());
+            }
+            let mean = est.iter().sum::<f64>() / runs as f64;
+            let scatter =
+                (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (runs - 1) as f64).sqrt();
+            let se_mean = se.iter().sum::<f64>() / runs as f64;
+            let none = shown.iter().filter(|&&s| s == 0.0).count();
+            let shown_mean = shown.iter().sum::<f64>() / runs as f64;
+            println!(
+                "θ {theta}: θ̂ {mean:.1} scatter {scatter:.1}, standard error {se_mean:.1}; \
+                 shown 0 in {none}/{runs}, mean {shown_mean:.1}"
+            );
+            assert!(
+                (0.75..=1.33).contains(&(scatter / se_mean)),
+                "θ {theta}: scatter {scatter} against {se_mean}"
+            );
+            if theta == 0.0 {
+                // `θ̂ > se` about one run in six.
+                assert!(none >= runs * 2 / 3, "{none}");
+            } else {
+                assert!(shown_mean >= theta - 2.0 * se_mean, "{shown_mean}");
+            }
         }
     }
 }

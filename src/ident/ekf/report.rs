@@ -39,7 +39,7 @@ impl Ekf {
             } else {
                 matching::FLOOR
             };
-            let matched = matching::BIAS_FACTOR * self.force_match.variance();
+            let matched = matching::BIAS_FACTOR * self.force_match.shown();
             matched.max(stated * sq(share)) - stated
         };
         // `wn` and `xi`: their `Pe` is the accelerometer's noise, which also biases them
