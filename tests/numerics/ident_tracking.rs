@@ -415,9 +415,12 @@ fn a_candidate_that_predicts_worse_than_the_running_set_is_refused() {
 /// and forgetting assume (`ageing`: the stiffness falling 1 %/s from 2 s, `wn` 0.5 %/s;
 /// `xi`, `M1`, `mu` constant), over `FLEXID_SEEDS` draws from a guess 30 % off, every 10 ms
 /// from 4 s to 12 s: RMS of |error|/σ per parameter, and ±2σ coverage among the looks whose
-/// status claims trust. The RLS's σ is calibrated both ways (measured over 12 draws:
-/// 1.12 / 0.85 / 1.12 / 1.07; ±2σ coverage of `wn` among its `converged` looks only 87 %,
-/// printed, not yet what issue 17 asks). The EKF's, over 8 draws (20): `wn` 0.70 (0.70),
+/// status claims trust. The RLS's σ is calibrated both ways (measured over 8 draws (20):
+/// 0.99 / 0.86 / 1.13 / 0.94 (0.91 / 0.93 / 1.07 / 0.94)); ±2σ covers `wn` in 93.7 %
+/// (96.7 %) of its trusted looks and 89.3 % (94.8 %) of its `converged` ones: at least 90 %
+/// is asserted over 20 draws, as issue 17 asks, and 85 % over fewer (the default 8 hold
+/// the two hardest, where the long memory and the short run high together for a second
+/// or two). The EKF's, over 8 draws (20): `wn` 0.70 (0.70),
 /// `xi` 0.99 (0.90), `M1` 0.78 (0.71), `mu` 0.80 (0.79), each in [0.7, 1.4], and for the
 /// constant three the estimation part alone (`sqrt(σ² - tracking²)`, issue 17) 1.11 / 0.89
 /// / 0.87 (1.01 / 0.80 / 0.86) in [0.7, 1.4] too; ±2σ covering at least 95 %. Before the
@@ -494,13 +497,16 @@ fn under_ageing_the_sigmas_are_calibrated_or_stated_as_wide() {
                     "RLS {}: RMS z {rms:.2}",
                     names[i]
                 );
-                // Not the 90 % asked where `converged`: over 8 draws the long memory, reported
-                // on a parked slide, says `converged` with `wn` up to 1 % high at σ 0.3 % on
-                // some (its lag behind the drift; `wn` 87 % of the converged looks, 85 %
-                // before its σ took the memories' difference times T_long/(T_long - T_short);
-                // taking the short memory's trend for it cost the parked floors: worst `wn`
-                // 0.68 -> 2.10 %). Asserted at what holds today.
-                assert!(covered >= 0.85, "RLS {}: {covered}", names[i]);
+                // Where `converged`: 89.3 % of `wn`'s looks over the default 8 draws (87.4 %
+                // before the memories' difference was averaged, 85 % before it counted at
+                // all), 94.8 % over 20.
+                let floor = if seeds() >= 20 { 0.9 } else { 0.85 };
+                assert!(covered >= 0.9, "RLS {}: {covered}", names[i]);
+                assert!(
+                    covered_conv >= floor,
+                    "RLS {}: {covered_conv} of the converged looks",
+                    names[i]
+                );
             } else {
                 // Measured (8 draws): 0.70 / 0.99 / 0.78 / 0.80, the estimation part of the
                 // constant three 1.11 / 0.89 / 0.87.

@@ -38,7 +38,7 @@ pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LEAD_LOOP_PER_PERIOD, LagMatch, lead_matters};
-use super::trend::{TrackingLag, Trend};
+use super::trend::{TREND_STEP_S, TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
@@ -78,6 +78,9 @@ struct Long {
     trend: Trend,
     eiv: Eiv<3>,
     memory_s: f64,
+    /// The logarithm of its `wn` and `xi` over the short memory's, averaged over its
+    /// memory (a point where its trend takes one): what it lags behind the short one.
+    gap: [f64; 2],
 }
 
 impl Long {
@@ -89,6 +92,7 @@ impl Long {
             trend: Trend::default(),
             eiv: Eiv::new(memory_s),
             memory_s,
+            gap: [0.0; 2],
         }
     }
 }
@@ -607,6 +611,12 @@ impl Identifier for Rls {
             .and_then(|l| l.params(&self.last_valid, self));
         if let (Some(long), Some(p)) = (&mut self.long, long_params) {
             long.trend.follow(self.t, logs(&p));
+            let w = (TREND_STEP_S / long.memory_s).min(1.0);
+            let short = &self.last_valid;
+            let now = [(p.wn() / short.wn()).ln(), (p.xi() / short.xi()).ln()];
+            for (g, d) in long.gap.iter_mut().zip(now) {
+                *g += w * (d - *g);
+            }
         }
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0

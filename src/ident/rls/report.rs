@@ -39,17 +39,20 @@ type Stated = (ParamStd, ParamStd);
 
 /// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
 /// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
-/// The two estimates share data, so agreeing says little of the long one's error: its σ is
-/// at least `lag_ratio` times their difference, `T_long / (T_long - T_short)` (behind a
-/// drifting parameter each memory lags by its time constant times the rate, so the long
-/// one's lag is that multiple of the difference; with half the difference instead, under
-/// `ageing` the long memory said `converged` with `wn` 0.7-1 % high at σ 0.3 %, the truth
-/// within ±2σ in 85 % of its converged looks over 8 draws).
-/// The memories' difference, where it sets the σ, is all tracking allowance.
+/// The two estimates share data, so agreeing says little of the long one's error: its σ
+/// adds, in quadrature, `lag_ratio` times their difference `gap` (relative, averaged over
+/// the long memory), `T_long / (T_long - T_short)`: behind a drifting parameter each
+/// memory lags by its time constant times the rate, so the long one's lag is that multiple
+/// of the difference. That part is tracking allowance. Before (session 13-20) the σ was
+/// the larger of the long one's and the difference of the moment: the short memory's
+/// scatter made that a noise, too wide where the parameters hold still (`dropouts` RLS
+/// `wn` median end |error|/σ 0.22 over 20 seeds) and too narrow half the time under
+/// `ageing` (`wn` within ±2σ in 87 % of its converged looks over 8 draws, 89 % now).
 fn prefer_long(
     (ps, (ss, ts)): (ModalParams, Stated),
     (pl, (sl, tl)): (ModalParams, Stated),
     lag_ratio: f64,
+    gap: [f64; 2],
 ) -> (ModalParams, Stated) {
     let agrees = |vs: f64, s_s: f64, vl: f64, s_l: f64| (vl - vs).abs() <= 2.0 * s_s && s_l <= s_s;
     if !(agrees(ps.wn(), ss.wn_rad_s, pl.wn(), sl.wn_rad_s)
@@ -58,17 +61,17 @@ fn prefer_long(
         return (ps, (ss, ts));
     }
     let (dwn, dxi) = (
-        lag_ratio * (pl.wn() - ps.wn()).abs(),
-        lag_ratio * (pl.xi() - ps.xi()).abs(),
+        lag_ratio * gap[0].abs() * pl.wn(),
+        lag_ratio * gap[1].abs() * pl.xi(),
     );
     let std = ParamStd {
-        wn_rad_s: sl.wn_rad_s.max(dwn),
-        xi: sl.xi.max(dxi),
+        wn_rad_s: sl.wn_rad_s.hypot(dwn),
+        xi: sl.xi.hypot(dxi),
         ..ss
     };
     let tracking = ParamStd {
-        wn_rad_s: if dwn > sl.wn_rad_s { dwn } else { tl.wn_rad_s },
-        xi: if dxi > sl.xi { dxi } else { tl.xi },
+        wn_rad_s: tl.wn_rad_s.hypot(dwn),
+        xi: tl.xi.hypot(dxi),
         ..ts
     };
     (pl, (std, tracking))
@@ -193,7 +196,7 @@ impl Rls {
                         long.trend.rate().map(|r| (r * long.memory_s).abs()),
                     );
                     let ratio = long.memory_s / (long.memory_s - memory).max(f64::MIN_POSITIVE);
-                    prefer_long(short, (pl, sl), ratio.max(0.5))
+                    prefer_long(short, (pl, sl), ratio.max(0.5), long.gap)
                 }
                 None => short,
             };
