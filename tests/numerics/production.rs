@@ -85,6 +85,28 @@ fn z_scores(e: &Estimate, t: &Truth) -> [f64; 4] {
     ]
 }
 
+/// Errors over the estimation part of the σ, `sqrt(σ² - tracking²)` (issue 17: for a
+/// parameter that holds still, the part that is not the allowance for one that moves).
+fn estimation_z_scores(e: &Estimate, t: &Truth) -> [f64; 4] {
+    let (s, l) = (&e.std, &e.figures.tracking_std);
+    let part = |sd: f64, lag: f64| (sd * sd - lag * lag).max(0.0).sqrt();
+    let z = z_scores(e, t);
+    let full = [s.wn_rad_s, s.xi, s.m1_kg, s.mu];
+    let est = [
+        part(s.wn_rad_s, l.wn_rad_s),
+        part(s.xi, l.xi),
+        part(s.m1_kg, l.m1_kg),
+        part(s.mu, l.mu),
+    ];
+    std::array::from_fn(|i| {
+        if est[i] > 0.0 {
+            z[i] * full[i] / est[i]
+        } else {
+            f64::INFINITY
+        }
+    })
+}
+
 /// Whether an estimate's status claims it can be used (`converging`, `converged`).
 fn claims_trust(status: Status) -> bool {
     matches!(status, Status::Converging | Status::Converged)
@@ -103,6 +125,8 @@ struct Outcome {
     /// At the end: relative errors, z-scores, status, NIS.
     err: [f64; 4],
     z: [f64; 4],
+    /// The z-scores on the estimation part of the σ alone.
+    estimation_z: [f64; 4],
     status: Status,
     nis: f64,
     /// Over the tail: the worst relative error per parameter, the looks, the looks with
@@ -128,6 +152,7 @@ impl Outcome {
         Self {
             err: rel_errors(e, t),
             z: z_scores(e, t),
+            estimation_z: estimation_z_scores(e, t),
             status: e.status,
             nis: e.figures.nis,
             tail_worst: [0.0; 4],
@@ -297,7 +322,8 @@ fn run(
             .take()
             .unwrap_or_else(|| Outcome::new(&e, &last));
         let end = Outcome::new(&e, &last);
-        (out.err, out.z, out.status, out.nis) = (end.err, end.z, end.status, end.nis);
+        (out.err, out.z, out.estimation_z) = (end.err, end.z, end.estimation_z);
+        (out.status, out.nis) = (end.status, end.nis);
         (out.second_mode_hz, out.true_second_mode_hz) =
             (end.second_mode_hz, end.true_second_mode_hz);
         out.look(&e, &last);
@@ -768,7 +794,11 @@ fn no_scenario_gives_a_confident_wrong_answer() {
 /// before the matched force counted beyond its own standard error; where the stated force
 /// gave `M1`, `mu` 0.08 and 0.13, five to eight times too wide, and the accelerometer's
 /// noise taken as independent `wn` 0.27), `xi`'s is printed (0.23 over 20 seeds: its σ
-/// counts a bias as large as the scatter), and no trusted look of any seed is beyond 4σ
+/// counts a bias as large as the scatter, and its tracking allowance, the trend's noise, is
+/// up to twice its estimation part on some draws). On the estimation part alone
+/// (`sqrt(σ² - tracking²)`, issue 17: these parameters hold still) all four lie in
+/// [0.2, 1.3]: measured 0.42 / 0.36 / 0.77 / 0.70 over 20 seeds, 0.22 / 0.36 / 0.42 / 0.69
+/// over 8. No trusted look of any seed is beyond 4σ
 /// (measured: worst |z| printed). That ±2σ covers at least 90 % of the trusted looks is asserted with every
 /// scenario's in [`where_trusted_the_sigma_covers_the_truth`]. (Until the σ was calibrated
 /// this test asserted no look with any parameter beyond 2σ at all, which a calibrated σ
@@ -795,13 +825,22 @@ fn on_the_parked_axis_the_ekf_s_sigma_is_calibrated_both_ways() {
     }
     for j in 0..4 {
         let mz = median(runs.iter().map(|r| r[0].z[j].abs()).collect());
-        println!("parked_prbs EKF {}: median end |z| {mz:.2}", PARAMS[j]);
+        let me = median(runs.iter().map(|r| r[0].estimation_z[j].abs()).collect());
+        println!(
+            "parked_prbs EKF {}: median end |z| {mz:.2}, on the estimation part {me:.2}",
+            PARAMS[j]
+        );
+        assert!(
+            (0.2..=1.3).contains(&me),
+            "parked_prbs EKF {}: median end |error|/σ on the estimation part {me:.2} outside [0.2, 1.3]",
+            PARAMS[j]
+        );
         if j == 1 {
-            continue; // xi: printed, not asserted (see above)
+            continue; // xi: the whole σ printed, not asserted (see above)
         }
         assert!(
             (0.2..=1.3).contains(&mz),
-            "parked_prbs EKF {}: median end |error|/σ {mz:.2} outside [0.3, 1.3]",
+            "parked_prbs EKF {}: median end |error|/σ {mz:.2} outside [0.2, 1.3]",
             PARAMS[j]
         );
     }
