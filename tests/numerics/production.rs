@@ -17,8 +17,9 @@
 //!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
-//! every scenario but the pairs in `NOT_YET` (none today), and
-//! `no_scenario_gives_a_confident_wrong_answer` on all of them.
+//! every built-in scenario but the pairs in `NOT_YET` (four on `sweep`), and
+//! `no_scenario_gives_a_confident_wrong_answer` on the stick's seven with no exemption;
+//! `where_converged_the_sigma_covers_the_truth` holds issue 17's 90 % where `converged`.
 
 use flexid::ident::ekf::{Ekf, EkfConfig};
 use flexid::ident::rls::{Rls, RlsConfig};
@@ -32,8 +33,27 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use crate::common;
 use common::ident::seeds;
 
-/// The scenarios of the stick, in the order of the tables.
-const SCENARIOS: [&str; 7] = [
+/// Every built-in scenario, in the order of the tables: the stick of issue 13 first
+/// ([`STICK`]), then the others.
+const SCENARIOS: [&str; 13] = [
+    "parked_prbs",
+    "traverse",
+    "machining",
+    "reversals",
+    "slow_drive",
+    "dropouts",
+    "second_mode",
+    "step_impact",
+    "sweep",
+    "parked_quiet",
+    "load_change",
+    "ageing",
+    "cutting",
+];
+
+/// The scenarios of the stick (issue 13: a working machine), held to the principle with no
+/// exemption.
+const STICK: [&str; 7] = [
     "parked_prbs",
     "traverse",
     "machining",
@@ -139,6 +159,10 @@ struct Outcome {
     /// within ±2σ.
     trusted: u32,
     trusted_covered: [u32; 4],
+    /// Looks whose status is `converged`, and among them those with each parameter's truth
+    /// within ±2σ.
+    converged: u32,
+    converged_covered: [u32; 4],
     /// The largest |error|/σ per parameter among the trusted looks.
     trusted_worst_z: [f64; 4],
     statuses: Vec<Status>,
@@ -161,6 +185,8 @@ impl Outcome {
             broken: 0,
             trusted: 0,
             trusted_covered: [0; 4],
+            converged: 0,
+            converged_covered: [0; 4],
             trusted_worst_z: [0.0; 4],
             statuses: vec![],
             second_mode_hz: e.figures.second_mode_hz,
@@ -186,6 +212,12 @@ impl Outcome {
             }
             for (w, z) in self.trusted_worst_z.iter_mut().zip(z) {
                 *w = w.max(z.abs());
+            }
+            if e.status == Status::Converged {
+                self.converged += 1;
+                for (c, z) in self.converged_covered.iter_mut().zip(z) {
+                    *c += u32::from(z.abs() <= 2.0);
+                }
             }
         }
         if !self.statuses.contains(&e.status) {
@@ -595,18 +627,89 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// RLS `xi` 88 % of 233 -> 98 % of 64 trusted looks (stuck after travel, a lapse of the
 /// excitation withholds trust for the forgetting's memory, `docs/model.md` §8.4; the
 /// estimates are unchanged).
-const NOT_YET: [(&str, usize, usize, &str); 0] = [];
+///
+/// Found in session 21, when the sweep took every built-in scenario: on `sweep` (cut at the
+/// sweep's 10 s, as every run here, it has reached 22 Hz of its 5-120 Hz, all below the
+/// resonance) the accelerations of the two masses are nearly one, their split barely seen,
+/// and both identifiers take `M1` high and `mu` low (the total mass right) past their σ:
+/// EKF `M1` +18 % median, `mu` -36 %, RLS worst `M1` +36 %, `mu` -98 % at the end. A
+/// ceiling on the relative σ a trusted estimate may have (ten times its `converged`
+/// threshold) took the EKF's trusted looks from 5020 to 201, but held the estimates after a
+/// reset or a stuck slide (`M1`'s σ 19 % with the estimate 0.05 % off) untrusted and was not
+/// kept.
+const NOT_YET: [(&str, usize, usize, &str); 4] = [
+    ("sweep", 0, 2, "EKF M1: 85 % of 5020 trusted looks"),
+    ("sweep", 0, 3, "EKF mu: 72 % of 5020 trusted looks"),
+    ("sweep", 1, 2, "RLS M1: 79 % of 4622 trusted looks"),
+    ("sweep", 1, 3, "RLS mu: 77 % of 4622 trusted looks"),
+];
 
-fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
-    NOT_YET
-        .iter()
+/// The same for the looks that say `converged`: on `second_mode` the EKF said `converged`
+/// in 10 of its 5020 looks over 20 seeds, `wn` within ±2σ in 4 of them, `mu` in 2 (below a
+/// second mode its innovations' variance is not what the filter predicts, `docs/model.md`
+/// §12.5).
+const NOT_YET_CONVERGED: [(&str, usize, usize, &str); 3] = [
+    ("second_mode", 0, 0, "EKF wn: 40 % of 10 converged looks"),
+    ("second_mode", 0, 2, "EKF M1: 80 % of 10 converged looks"),
+    ("second_mode", 0, 3, "EKF mu: 20 % of 10 converged looks"),
+];
+
+fn listed(list: &[(&str, usize, usize, &str)], scenario: &str, id: usize, param: usize) -> bool {
+    list.iter()
         .any(|&(s, i, p, _)| s == scenario && i == id && p == param)
 }
 
-/// The principle in the issue's terms, per parameter (issue 13 item 2): on every scenario,
-/// for both identifiers, the truth lies within ±2σ in at least 90 % of the looks whose
-/// status claims trust — but for the pairs in [`NOT_YET`] (none today), which the test
-/// below holds too. A status that says why not (`disturbed`, `insufficient_excitation`,
+fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
+    listed(&NOT_YET, scenario, id, param)
+}
+
+/// Issue 17's calibrated uncertainty in its own terms: on every built-in scenario, where
+/// the status is `converged`, ±2σ covers the truth in at least 90 % of the looks, per
+/// identifier and parameter (the looks every 10 ms over the last quarter of each run, from
+/// a guess 30 % off). Printed for every pair with converged looks; the pairs in
+/// [`NOT_YET_CONVERGED`] are printed, not asserted.
+#[test]
+fn where_converged_the_sigma_covers_the_truth() {
+    let mut short = vec![];
+    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
+        let runs = &sweep()[scenario];
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            let converged: u32 = runs.iter().map(|r| r[i].converged).sum();
+            if converged == 0 {
+                println!("{scenario} {id}: no converged look");
+                continue;
+            }
+            let shares: Vec<f64> = (0..PARAMS.len())
+                .map(|j| {
+                    let c: u32 = runs.iter().map(|r| r[i].converged_covered[j]).sum();
+                    c as f64 / converged as f64
+                })
+                .collect();
+            println!(
+                "{scenario} {id}: ±2σ among {converged} converged looks: wn {:.1} %, xi {:.1} %, M1 {:.1} %, mu {:.1} %",
+                100.0 * shares[0],
+                100.0 * shares[1],
+                100.0 * shares[2],
+                100.0 * shares[3]
+            );
+            for (j, share) in shares.iter().enumerate() {
+                if *share < 0.90 && !listed(&NOT_YET_CONVERGED, scenario, i, j) {
+                    short.push(format!(
+                        "{scenario} {id} {}: ±2σ covers {:.1} % of {converged} converged looks",
+                        PARAMS[j],
+                        100.0 * share
+                    ));
+                }
+            }
+        }
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
+}
+
+/// The principle in the issue's terms, per parameter (issue 13 item 2): on every built-in
+/// scenario, for both identifiers, the truth lies within ±2σ in at least 90 % of the looks
+/// whose status claims trust — but for the pairs in [`NOT_YET`] (four, on `sweep`, none
+/// on the stick, which the test below holds with no exemption). A status that says why not (`disturbed`, `insufficient_excitation`,
 /// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
 /// (both `disturbed`: measured 0 trusted looks in 20 seeds).
 ///
@@ -773,11 +876,12 @@ fn with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias() {
 }
 
 /// Issue 13's principle without exemptions (on since the RLS's damping through
-/// `reversals`, the last pair in [`NOT_YET`], was made honest).
+/// `reversals`, the last pair in [`NOT_YET`] then, was made honest), on the scenarios of
+/// the stick.
 #[test]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
-    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
+    for scenario in STICK.into_iter().filter(|s| !left_out(s)) {
         for i in 0..IDENTIFIERS.len() {
             short.extend(short_of_90(scenario, &sweep()[scenario], i));
         }
