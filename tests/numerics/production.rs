@@ -644,15 +644,11 @@ const NOT_YET: [(&str, usize, usize, &str); 4] = [
     ("sweep", 1, 3, "RLS mu: 77 % of 4622 trusted looks"),
 ];
 
-/// The same for the looks that say `converged`: on `second_mode` the EKF said `converged`
-/// in 10 of its 5020 looks over 20 seeds, `wn` within ±2σ in 4 of them, `mu` in 2 (below a
-/// second mode its innovations' variance is not what the filter predicts, `docs/model.md`
-/// §12.5).
-const NOT_YET_CONVERGED: [(&str, usize, usize, &str); 3] = [
-    ("second_mode", 0, 0, "EKF wn: 40 % of 10 converged looks"),
-    ("second_mode", 0, 2, "EKF M1: 80 % of 10 converged looks"),
-    ("second_mode", 0, 3, "EKF mu: 20 % of 10 converged looks"),
-];
+/// The same for the looks that say `converged` (none today). Made honest: on
+/// `second_mode` the EKF said `converged` in 10 of its 5020 looks over 20 seeds, `wn`
+/// within ±2σ in 4 of them, `mu` in 2; beside a second mode its innovations cannot tell
+/// that its σ holds and it now says `converging` there (`src/ident/ekf/report.rs`).
+const NOT_YET_CONVERGED: [(&str, usize, usize, &str); 0] = [];
 
 fn listed(list: &[(&str, usize, usize, &str)], scenario: &str, id: usize, param: usize) -> bool {
     list.iter()

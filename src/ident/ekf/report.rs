@@ -115,6 +115,14 @@ impl Ekf {
         )
     }
 
+    /// Whether a second mode is in the band: named or found once (`SecondModeWatch`), or
+    /// filtered out below (the band limit).
+    fn beside_second_mode(&self) -> bool {
+        self.band.is_some()
+            || self.watch.named_hz().is_some()
+            || self.watch.candidate_hz().is_some()
+    }
+
     /// Whether every relative σ is within `factor` times its `converged` threshold and the
     /// innovations are consistent (with `factor` 1, the `converged` status but for the
     /// excitation and the disturbance).
@@ -147,8 +155,12 @@ impl Ekf {
             Status::Disturbed
         } else if excitation < self.cfg.excitation_threshold {
             Status::InsufficientExcitation
-        } else if self.within_converged(&rel, 1.0) {
-            // Every σ under its threshold and the innovations consistent.
+        } else if self.within_converged(&rel, 1.0) && !self.beside_second_mode() {
+            // Every σ under its threshold and the innovations consistent. Below a second
+            // mode their variance is not what the filter predicts (NIS about 0.1,
+            // `docs/model.md` §12.5), so they cannot say so: `converging` there (it said
+            // `converged` in 10 of 5020 looks over 20 `second_mode` seeds, `wn` within
+            // ±2σ in 4 of them, `mu` in 2).
             Status::Converged
         } else {
             Status::Converging
