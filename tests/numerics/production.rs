@@ -163,6 +163,10 @@ struct Outcome {
     /// within ±2σ.
     converged: u32,
     converged_covered: [u32; 4],
+    /// The sums of the squared z-scores over the trusted looks, on the whole σ and on its
+    /// estimation part.
+    trusted_sq_z: [f64; 4],
+    trusted_sq_estimation_z: [f64; 4],
     /// The largest |error|/σ per parameter among the trusted looks.
     trusted_worst_z: [f64; 4],
     statuses: Vec<Status>,
@@ -187,6 +191,8 @@ impl Outcome {
             trusted_covered: [0; 4],
             converged: 0,
             converged_covered: [0; 4],
+            trusted_sq_z: [0.0; 4],
+            trusted_sq_estimation_z: [0.0; 4],
             trusted_worst_z: [0.0; 4],
             statuses: vec![],
             second_mode_hz: e.figures.second_mode_hz,
@@ -212,6 +218,13 @@ impl Outcome {
             }
             for (w, z) in self.trusted_worst_z.iter_mut().zip(z) {
                 *w = w.max(z.abs());
+            }
+            for (q, z) in self.trusted_sq_z.iter_mut().zip(z) {
+                *q += z * z;
+            }
+            let ze = estimation_z_scores(e, t);
+            for (q, z) in self.trusted_sq_estimation_z.iter_mut().zip(ze) {
+                *q += z * z;
             }
             if e.status == Status::Converged {
                 self.converged += 1;
@@ -696,6 +709,53 @@ fn where_converged_the_sigma_covers_the_truth() {
                         100.0 * share
                     ));
                 }
+            }
+        }
+    }
+    assert!(short.is_empty(), "{}", short.join("\n"));
+}
+
+/// Issue 17's calibration, as the RMS of |error|/σ over the trusted looks of the last
+/// quarter of every run, per identifier and parameter, on the whole σ and on its
+/// estimation part (printed for every scenario with trusted looks): nowhere over 1.4 (no
+/// overconfidence) but for the pairs in [`NOT_YET`]; where the resonance drifts as the
+/// filters assume (`traverse`: it follows the slide) `wn`'s at least 0.7 too. Measured over
+/// 20 seeds: at most 1.34 (`reversals` RLS `wn`, 64 looks) but `sweep`'s `M1` / `mu` (EKF
+/// 2.92 / 4.89, RLS 5.46 / 7.53); `traverse` `wn` EKF 0.81, RLS 0.79. Not yet as issue 17
+/// asks: on `traverse` `M1` and `mu`, which hold still, are stated two to six times too
+/// wide (EKF 0.16 / 0.42, estimation part 0.44 / 0.61; RLS 0.31 / 0.37, all of it the
+/// travelled slide's floor), and `ageing`'s EKF `wn` is 0.69 over this tail (0.70 in
+/// `ident_tracking::under_ageing`, which asserts it).
+#[test]
+fn where_the_parameters_drift_the_sigma_is_calibrated() {
+    let mut short = vec![];
+    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
+        let runs = &sweep()[scenario];
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+            if trusted == 0 {
+                continue;
+            }
+            let rms = |of: fn(&Outcome) -> [f64; 4]| -> Vec<f64> {
+                (0..PARAMS.len())
+                    .map(|j| {
+                        let q: f64 = runs.iter().map(|r| of(&r[i])[j]).sum();
+                        (q / trusted as f64).sqrt()
+                    })
+                    .collect()
+            };
+            let (whole, est) = (rms(|o| o.trusted_sq_z), rms(|o| o.trusted_sq_estimation_z));
+            println!(
+                "{scenario} {id}: RMS |error|/σ over {trusted} trusted looks: wn {:.2}, xi {:.2}, M1 {:.2}, mu {:.2}; on the estimation part {:.2}, {:.2}, {:.2}, {:.2}",
+                whole[0], whole[1], whole[2], whole[3], est[0], est[1], est[2], est[3]
+            );
+            for (j, r) in whole.iter().enumerate() {
+                if *r > 1.4 && !not_yet(scenario, i, j) {
+                    short.push(format!("{scenario} {id} {}: RMS z {r:.2}", PARAMS[j]));
+                }
+            }
+            if scenario == "traverse" && whole[0] < 0.7 {
+                short.push(format!("traverse {id} wn: RMS z {:.2} under 0.7", whole[0]));
             }
         }
     }
