@@ -51,17 +51,9 @@ const SCENARIOS: [&str; 13] = [
     "cutting",
 ];
 
-/// The scenarios of the stick (issue 13: a working machine), held to the principle with no
-/// exemption.
-const STICK: [&str; 7] = [
-    "parked_prbs",
-    "traverse",
-    "machining",
-    "reversals",
-    "slow_drive",
-    "dropouts",
-    "second_mode",
-];
+/// The scenarios of the stick (issue 13: a working machine), the first of [`SCENARIOS`],
+/// held to the principle with no exemption.
+const STICK: &[&str] = SCENARIOS.split_at(7).0;
 
 const PARAMS: [&str; 4] = ["wn", "xi", "M1", "mu"];
 const IDENTIFIERS: [&str; 2] = ["EKF", "RLS"];
@@ -677,41 +669,47 @@ fn not_yet(scenario: &str, id: usize, param: usize) -> bool {
 /// identifier and parameter (the looks every 10 ms over the last quarter of each run, from
 /// a guess 30 % off). Printed for every pair with converged looks; the pairs in
 /// [`NOT_YET_CONVERGED`] are printed, not asserted.
+/// `f(scenario, identifier index, its name, the runs)` for every pair of the sweep.
+fn each_pair(mut f: impl FnMut(&'static str, usize, &str, &[[Outcome; 2]])) {
+    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
+        for (i, id) in IDENTIFIERS.iter().enumerate() {
+            f(scenario, i, id, &sweep()[scenario]);
+        }
+    }
+}
+
 #[test]
 fn where_converged_the_sigma_covers_the_truth() {
     let mut short = vec![];
-    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
-        let runs = &sweep()[scenario];
-        for (i, id) in IDENTIFIERS.iter().enumerate() {
-            let converged: u32 = runs.iter().map(|r| r[i].converged).sum();
-            if converged == 0 {
-                println!("{scenario} {id}: no converged look");
-                continue;
-            }
-            let shares: Vec<f64> = (0..PARAMS.len())
-                .map(|j| {
-                    let c: u32 = runs.iter().map(|r| r[i].converged_covered[j]).sum();
-                    c as f64 / converged as f64
-                })
-                .collect();
-            println!(
-                "{scenario} {id}: ±2σ among {converged} converged looks: wn {:.1} %, xi {:.1} %, M1 {:.1} %, mu {:.1} %",
-                100.0 * shares[0],
-                100.0 * shares[1],
-                100.0 * shares[2],
-                100.0 * shares[3]
-            );
-            for (j, share) in shares.iter().enumerate() {
-                if *share < 0.90 && !listed(&NOT_YET_CONVERGED, scenario, i, j) {
-                    short.push(format!(
-                        "{scenario} {id} {}: ±2σ covers {:.1} % of {converged} converged looks",
-                        PARAMS[j],
-                        100.0 * share
-                    ));
-                }
+    each_pair(|scenario, i, id, runs| {
+        let converged: u32 = runs.iter().map(|r| r[i].converged).sum();
+        if converged == 0 {
+            println!("{scenario} {id}: no converged look");
+            return;
+        }
+        let shares: Vec<f64> = (0..PARAMS.len())
+            .map(|j| {
+                let c: u32 = runs.iter().map(|r| r[i].converged_covered[j]).sum();
+                c as f64 / converged as f64
+            })
+            .collect();
+        println!(
+            "{scenario} {id}: ±2σ among {converged} converged looks: wn {:.1} %, xi {:.1} %, M1 {:.1} %, mu {:.1} %",
+            100.0 * shares[0],
+            100.0 * shares[1],
+            100.0 * shares[2],
+            100.0 * shares[3]
+        );
+        for (j, share) in shares.iter().enumerate() {
+            if *share < 0.90 && !listed(&NOT_YET_CONVERGED, scenario, i, j) {
+                short.push(format!(
+                    "{scenario} {id} {}: ±2σ covers {:.1} % of {converged} converged looks",
+                    PARAMS[j],
+                    100.0 * share
+                ));
             }
         }
-    }
+    });
     assert!(short.is_empty(), "{}", short.join("\n"));
 }
 
@@ -729,36 +727,33 @@ fn where_converged_the_sigma_covers_the_truth() {
 #[test]
 fn where_the_parameters_drift_the_sigma_is_calibrated() {
     let mut short = vec![];
-    for scenario in SCENARIOS.into_iter().filter(|s| !left_out(s)) {
-        let runs = &sweep()[scenario];
-        for (i, id) in IDENTIFIERS.iter().enumerate() {
-            let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
-            if trusted == 0 {
-                continue;
-            }
-            let rms = |of: fn(&Outcome) -> [f64; 4]| -> Vec<f64> {
-                (0..PARAMS.len())
-                    .map(|j| {
-                        let q: f64 = runs.iter().map(|r| of(&r[i])[j]).sum();
-                        (q / trusted as f64).sqrt()
-                    })
-                    .collect()
-            };
-            let (whole, est) = (rms(|o| o.trusted_sq_z), rms(|o| o.trusted_sq_estimation_z));
-            println!(
-                "{scenario} {id}: RMS |error|/σ over {trusted} trusted looks: wn {:.2}, xi {:.2}, M1 {:.2}, mu {:.2}; on the estimation part {:.2}, {:.2}, {:.2}, {:.2}",
-                whole[0], whole[1], whole[2], whole[3], est[0], est[1], est[2], est[3]
-            );
-            for (j, r) in whole.iter().enumerate() {
-                if *r > 1.4 && !not_yet(scenario, i, j) {
-                    short.push(format!("{scenario} {id} {}: RMS z {r:.2}", PARAMS[j]));
-                }
-            }
-            if scenario == "traverse" && whole[0] < 0.7 {
-                short.push(format!("traverse {id} wn: RMS z {:.2} under 0.7", whole[0]));
+    each_pair(|scenario, i, id, runs| {
+        let trusted: u32 = runs.iter().map(|r| r[i].trusted).sum();
+        if trusted == 0 {
+            return;
+        }
+        let rms = |of: fn(&Outcome) -> [f64; 4]| -> Vec<f64> {
+            (0..PARAMS.len())
+                .map(|j| {
+                    let q: f64 = runs.iter().map(|r| of(&r[i])[j]).sum();
+                    (q / trusted as f64).sqrt()
+                })
+                .collect()
+        };
+        let (whole, est) = (rms(|o| o.trusted_sq_z), rms(|o| o.trusted_sq_estimation_z));
+        println!(
+            "{scenario} {id}: RMS |error|/σ over {trusted} trusted looks: wn {:.2}, xi {:.2}, M1 {:.2}, mu {:.2}; on the estimation part {:.2}, {:.2}, {:.2}, {:.2}",
+            whole[0], whole[1], whole[2], whole[3], est[0], est[1], est[2], est[3]
+        );
+        for (j, r) in whole.iter().enumerate() {
+            if *r > 1.4 && !not_yet(scenario, i, j) {
+                short.push(format!("{scenario} {id} {}: RMS z {r:.2}", PARAMS[j]));
             }
         }
-    }
+        if scenario == "traverse" && whole[0] < 0.7 {
+            short.push(format!("traverse {id} wn: RMS z {:.2} under 0.7", whole[0]));
+        }
+    });
     assert!(short.is_empty(), "{}", short.join("\n"));
 }
 
@@ -937,7 +932,7 @@ fn with_a_white_slide_force_the_ekf_s_sigma_covers_its_bias() {
 #[test]
 fn no_scenario_gives_a_confident_wrong_answer() {
     let mut short = vec![];
-    for scenario in STICK.into_iter().filter(|s| !left_out(s)) {
+    for scenario in STICK.iter().copied().filter(|s| !left_out(s)) {
         for i in 0..IDENTIFIERS.len() {
             short.extend(short_of_90(scenario, &sweep()[scenario], i));
         }

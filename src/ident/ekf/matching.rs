@@ -132,12 +132,9 @@ impl ForceMatch {
 mod tests {
     use super::*;
 
-    /// Innovations drawn with a known `θ`: the estimate finds it.
-    #[test]
-    fn the_matched_variance_is_the_one_the_innovations_have() {
-        let mut seed = 99u64;
-        let mut normal = || {
-            // Box–Muller on a 64-bit LCG.
+    /// Standard normal draws from `seed`: Box–Muller on a 64-bit LCG.
+    fn normals(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
             let mut u = || {
                 seed = seed
                     .wrapping_mul(6364136223846793005)
@@ -146,7 +143,13 @@ mod tests {
             };
             let (a, b) = (u(), u());
             (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-        };
+        }
+    }
+
+    /// Innovations drawn with a known `θ`: the estimate finds it.
+    #[test]
+    fn the_matched_variance_is_the_one_the_innovations_have() {
+        let mut normal = normals(99);
         for theta in [0.0f64, 4.0, 400.0, 2500.0] {
             let mut m = ForceMatch::new(400.0);
             for _ in 0..100_000 {
@@ -169,17 +172,7 @@ mod tests {
     /// of no force is mostly nothing, of a real one most of it.
     #[test]
     fn the_standard_error_is_the_estimate_s_scatter() {
-        let mut seed = 7u64;
-        let mut normal = move || {
-            let mut u = || {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-            };
-            let (a, b) = (u(), u());
-            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-        };
+        let mut normal = normals(7);
         for theta in [0.0f64, 100.0] {
             let runs = 60;
             let (mut est, mut se, mut shown) = (vec![], vec![], vec![]);
