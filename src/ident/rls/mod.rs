@@ -27,6 +27,7 @@ mod config;
 mod eiv;
 mod filtered;
 mod least_squares;
+mod long;
 mod monitor;
 mod report;
 mod rigid;
@@ -38,12 +39,13 @@ pub use rigid::{RigidCheck, RigidConfig, RigidEstimate, RigidRls};
 
 use super::band::{BandLimit, SecondModeWatch};
 use super::lag::{CubicLag, LEAD_LOOP_PER_PERIOD, LagMatch, lead_matters};
-use super::trend::{TREND_STEP_S, TrackingLag, Trend};
+use super::trend::{TrackingLag, Trend};
 use super::{Estimate, Identifier};
 use crate::model::ModalParams;
 use crate::sample::Sample;
 use eiv::{Eiv, Noise};
 use filtered::Filtered;
+use long::Long;
 use nalgebra::{SMatrix, SVector};
 
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
@@ -69,33 +71,6 @@ type Snapshot = (
     Eiv<3>,
     Eiv<2>,
 );
-
-/// The flexible mode's regression with the longer memory, its own trend (its lag) and its
-/// own moments (the correction of its estimate, `eiv.rs`).
-#[derive(Debug, Clone, Copy)]
-struct Long {
-    mode: RlsCore<3>,
-    trend: Trend,
-    eiv: Eiv<3>,
-    memory_s: f64,
-    /// The logarithm of its `wn` and `xi` over the short memory's, averaged over its
-    /// memory (a point where its trend takes one): what it lags behind the short one.
-    gap: [f64; 2],
-}
-
-impl Long {
-    /// A long memory of `memory_s` started from the short memory's regression `mode`, with
-    /// nothing learnt of its own yet.
-    fn from_short(mode: RlsCore<3>, period: f64, memory_s: f64) -> Self {
-        Self {
-            mode: mode.with_forgetting((-period / memory_s).exp()),
-            trend: Trend::default(),
-            eiv: Eiv::new(memory_s),
-            memory_s,
-            gap: [0.0; 2],
-        }
-    }
-}
 
 /// One update of a flexible-mode regression and, where it was applied, of its moments.
 fn learn_mode(
@@ -382,16 +357,6 @@ impl Rls {
         (out, widen)
     }
 
-    /// The long memory started again from the short one, with nothing learnt before this
-    /// (after a restart of the filters, a named second mode): it is reported only once it
-    /// holds a memory's worth of new data.
-    fn reseed_long(&mut self) {
-        if let Some(long) = &mut self.long {
-            *long = Long::from_short(self.mode, self.period, long.memory_s);
-        }
-        self.clean_s = 0.0;
-    }
-
     /// The covariances of both regressions (scaled units; for checks).
     pub fn covariances(&self) -> (SMatrix<f64, 5, 5>, SMatrix<f64, 3, 3>) {
         (self.force.covariance(), self.mode.covariance())
@@ -610,13 +575,7 @@ impl Identifier for Rls {
             .filter(|l| !self.moved && l.trend.due(self.t))
             .and_then(|l| l.params(&self.last_valid, self));
         if let (Some(long), Some(p)) = (&mut self.long, long_params) {
-            long.trend.follow(self.t, logs(&p));
-            let w = (TREND_STEP_S / long.memory_s).min(1.0);
-            let short = &self.last_valid;
-            let now = [(p.wn() / short.wn()).ln(), (p.xi() / short.xi()).ln()];
-            for (g, d) in long.gap.iter_mut().zip(now) {
-                *g += w * (d - *g);
-            }
+            long.follow(self.t, &p, &self.last_valid);
         }
         let every = ((self.cfg.remember_every_s / self.period) as u64).max(1);
         if self.mode.updates() > 0

@@ -2,30 +2,12 @@
 //! floor of a travelled slide, the long memory where it holds: `docs/model.md` §8.4) and
 //! status.
 
-use super::{Eiv, Long, Rls, RlsCore, sq};
+use super::long::prefer_long;
+use super::{Eiv, Rls, RlsCore, sq};
 use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
 
-impl Long {
-    /// `short` with the `wn` and `xi` of the long memory's regression (none while its
-    /// stiffness is not positive).
-    pub(super) fn params(&self, short: &ModalParams, rls: &Rls) -> Option<ModalParams> {
-        let m = rls.corrected(self.mode.theta(), &self.eiv).0;
-        if !(m[0] > 0.0) || self.mode.updates() == 0 {
-            return None;
-        }
-        let wn = m[0].sqrt();
-        ModalParams::new(
-            wn,
-            (m[1] / (2.0 * wn)).clamp(1e-4, 0.99),
-            short.m1(),
-            short.mu(),
-        )
-        .ok()
-    }
-}
-
-fn param_std(v: [f64; 4]) -> ParamStd {
+pub(super) fn param_std(v: [f64; 4]) -> ParamStd {
     ParamStd {
         wn_rad_s: v[0],
         xi: v[1],
@@ -35,47 +17,7 @@ fn param_std(v: [f64; 4]) -> ParamStd {
 }
 
 /// The σ and its tracking part, [`Rls::stated`].
-type Stated = (ParamStd, ParamStd);
-
-/// The long memory's `wn` and `xi` where both agree with the short memory's within its ±2σ
-/// and state the smaller σ; else the short memory's. `M1` and `mu` are the short memory's.
-/// The two estimates share data, so agreeing says little of the long one's error: its σ
-/// adds, in quadrature, `lag_ratio` times their difference `gap` (relative, averaged over
-/// the long memory), `T_long / (T_long - T_short)`: behind a drifting parameter each
-/// memory lags by its time constant times the rate, so the long one's lag is that multiple
-/// of the difference. That part is tracking allowance. Before (session 13-20) the σ was
-/// the larger of the long one's and the difference of the moment: the short memory's
-/// scatter made that a noise, too wide where the parameters hold still (`dropouts` RLS
-/// `wn` median end |error|/σ 0.22 over 20 seeds) and too narrow half the time under
-/// `ageing` (`wn` within ±2σ in 87 % of its converged looks over 8 draws, 89 % now).
-fn prefer_long(
-    (ps, (ss, ts)): (ModalParams, Stated),
-    (pl, (sl, tl)): (ModalParams, Stated),
-    lag_ratio: f64,
-    gap: [f64; 2],
-) -> (ModalParams, Stated) {
-    let agrees = |vs: f64, s_s: f64, vl: f64, s_l: f64| (vl - vs).abs() <= 2.0 * s_s && s_l <= s_s;
-    if !(agrees(ps.wn(), ss.wn_rad_s, pl.wn(), sl.wn_rad_s)
-        && agrees(ps.xi(), ss.xi, pl.xi(), sl.xi))
-    {
-        return (ps, (ss, ts));
-    }
-    let (dwn, dxi) = (
-        lag_ratio * gap[0].abs() * pl.wn(),
-        lag_ratio * gap[1].abs() * pl.xi(),
-    );
-    let std = ParamStd {
-        wn_rad_s: sl.wn_rad_s.hypot(dwn),
-        xi: sl.xi.hypot(dxi),
-        ..ss
-    };
-    let tracking = ParamStd {
-        wn_rad_s: tl.wn_rad_s.hypot(dwn),
-        xi: tl.xi.hypot(dxi),
-        ..ts
-    };
-    (pl, (std, tracking))
-}
+pub(super) type Stated = (ParamStd, ParamStd);
 
 impl Rls {
     /// The σ stated for parameters `p` from regressions `force` and `mode` (`mode`'s
