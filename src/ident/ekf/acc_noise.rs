@@ -25,9 +25,10 @@ use super::covariance::Transition;
 use super::{DY, Ekf, WN, XI, Y};
 
 /// How many times `Pe` counts in the reported variance of `wn` and `xi` (below a second
-/// mode too, where `Pe` keeps the wider independent treatment): the joint filter's estimates of them are biased by the accelerometer's noise
-/// (the bias grows with its variance, the scatter with its standard deviation: 16 noise
-/// seeds on each of three parked draws, `wn` -0.09…-0.13 %, `xi` -0.34…-0.67 % against a
+/// mode too, where `Pe` keeps the wider independent treatment): the joint filter's
+/// estimates of them are biased by the accelerometer's noise (the bias grows with its
+/// variance, the scatter with its standard deviation: 16 noise seeds on each of three
+/// parked draws, `wn` -0.09…-0.13 %, `xi` -0.34…-0.67 % against a
 /// scatter of 0.09-0.15 % and 0.5-0.63 %; on an `ageing` draw `xi` 1.5-1.8 times its
 /// scatter low). `1 + 1²`: the scatter and a bias as large.
 pub(super) const BIAS_FACTOR: f64 = 2.0;

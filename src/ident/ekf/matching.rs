@@ -104,14 +104,19 @@ impl ForceMatch {
             *self = Self::new(self.stated);
             return;
         }
-        if self.count >= MIN_COUNT && self.den > 0.0 {
+        if self.estimated() {
             self.theta = (self.num / self.den).max(0.0);
         }
     }
 
+    /// Whether enough innovations are in for `θ̂` to replace the stated variance.
+    fn estimated(&self) -> bool {
+        self.count >= MIN_COUNT && self.den > 0.0
+    }
+
     /// The standard error of `θ̂` [N²] (0 while the stated variance stands).
     pub(super) fn standard_error(&self) -> f64 {
-        if self.count >= MIN_COUNT && self.den > 0.0 {
+        if self.estimated() {
             self.num_var.sqrt() / self.den
         } else {
             0.0
