@@ -17,7 +17,7 @@
 //!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
-//! every built-in scenario but the pairs in `NOT_YET` (four on `sweep`), and
+//! every built-in scenario but the pairs in `NOT_YET` (three on `sweep`), and
 //! `no_scenario_gives_a_confident_wrong_answer` on the stick's seven with no exemption;
 //! `where_converged_the_sigma_covers_the_truth` holds issue 17's 90 % where `converged`.
 
@@ -631,7 +631,9 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// more than its ±2σ, and it says `disturbed`, §12.5; the EKF's σ covers it); `reversals`
 /// RLS `xi` 88 % of 233 -> 98 % of 64 trusted looks (stuck after travel, a lapse of the
 /// excitation withholds trust for the forgetting's memory, `docs/model.md` §8.4; the
-/// estimates are unchanged).
+/// estimates are unchanged); `sweep` EKF `M1` 85 % -> 95 % of 5020 (the force's high band,
+/// its noise alone below the mode, in the sensitivity to `M1` by its signal share only,
+/// `docs/model.md` §7.8; `mu` 72 % -> 84 %, still short).
 ///
 /// Found in session 21, when the sweep took every built-in scenario: on `sweep` (cut at the
 /// sweep's 10 s, as every run here, it has reached 22 Hz of its 5-120 Hz, all below the
@@ -642,9 +644,8 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// threshold) took the EKF's trusted looks from 5020 to 201, but held the estimates after a
 /// reset or a stuck slide (`M1`'s σ 19 % with the estimate 0.05 % off) untrusted and was not
 /// kept.
-const NOT_YET: [(&str, usize, usize, &str); 4] = [
-    ("sweep", 0, 2, "EKF M1: 85 % of 5020 trusted looks"),
-    ("sweep", 0, 3, "EKF mu: 72 % of 5020 trusted looks"),
+const NOT_YET: [(&str, usize, usize, &str); 3] = [
+    ("sweep", 0, 3, "EKF mu: 84 % of 5020 trusted looks"),
     ("sweep", 1, 2, "RLS M1: 79 % of 4622 trusted looks"),
     ("sweep", 1, 3, "RLS mu: 77 % of 4622 trusted looks"),
 ];
@@ -759,7 +760,7 @@ fn where_the_parameters_drift_the_sigma_is_calibrated() {
 
 /// The principle in the issue's terms, per parameter (issue 13 item 2): on every built-in
 /// scenario, for both identifiers, the truth lies within ±2σ in at least 90 % of the looks
-/// whose status claims trust — but for the pairs in [`NOT_YET`] (four, on `sweep`, none
+/// whose status claims trust — but for the pairs in [`NOT_YET`] (three, on `sweep`, none
 /// on the stick, which the test below holds with no exemption). A status that says why not (`disturbed`, `insufficient_excitation`,
 /// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
 /// (both `disturbed`: measured 0 trusted looks in 20 seeds).

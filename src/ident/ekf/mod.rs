@@ -47,7 +47,7 @@ mod report;
 pub use config::{EkfConfig, EkfPolicy};
 use covariance::{PD_CHECK_EVERY, all_finite, positive_definite};
 use disturbance::Disturbance;
-use eiv::ForceMoments;
+use eiv::{ForceBand, ForceMoments};
 use matching::ForceMatch;
 
 use super::band::{BandLimit, SecondModeWatch};
@@ -181,6 +181,8 @@ pub struct Ekf {
     /// The force regressor's moments over the samples the masses learnt from: the
     /// correction of `M1` for the force's noise (`eiv.rs`).
     force_moments: ForceMoments,
+    /// The force's high band and its signal share, for the sensitivity to `M1` (`eiv.rs`).
+    force_band: ForceBand,
     /// The second filter on the lead force, where the current loop is not stated and the
     /// period is long (`lead.rs`).
     lead: lead::Lead,
@@ -264,6 +266,7 @@ impl Ekf {
             ratio_var: 0.0,
             since_gap_s: 0.0,
             force_moments: ForceMoments::default(),
+            force_band: ForceBand::default(),
             lead: lead::Lead::new(cfg.current_loop_time_constant_s.is_some()),
             cfg,
         };

@@ -100,7 +100,13 @@ impl Ekf {
         f[DY] = 2.0 * mu * xi * wn * dt;
         f[WN] = -mu * (2.0 * wn * wn * d + 2.0 * xi * wn * v) * dt;
         f[XI] = -mu * 2.0 * xi * wn * v * dt;
-        f[M1] = -f_mid / m1 * dt;
+        // The force's high band, where it is mostly noise the slide never moved with, in
+        // the sensitivity only by its signal share (`eiv::ForceBand`).
+        let high = self.force_band.step(f1, dt, wn);
+        let share = self
+            .force_band
+            .signal_share(sq(self.cfg.noise.force_noise_n));
+        f[M1] = -(f_mid - (1.0 - share) * high) / m1 * dt;
         f[MU] = -mu * spring * dt;
         let phi = Transition::new(dt, f);
         phi.propagate(&mut self.P);
