@@ -12,12 +12,14 @@
 //! Architecture invariant: no IO, no async, no JSON here; the service wraps it. The
 //! pipeline is where the identifiers and the observer meet: neither imports the other.
 //!
-//! Some 630 lines: the per-sample chain and what it decides on (which estimate is acted
-//! on, disagreement, gaps, restarts) share the pipeline's state and are read together;
-//! configuration, validation, health, the retuner, the ring and the reading of the sensor
-//! figures ([`sensors`]) are in their own files.
+//! Some 570 lines: the per-sample chain and what it decides on (gaps, restarts, which
+//! identifier is active) share the pipeline's state and are read together; how two
+//! estimates are told apart or fused into the one acted on (`fuse.rs`, no state of its
+//! own), configuration, validation, health, the retuner, the ring and the reading of the
+//! sensor figures ([`sensors`]) are in their own files.
 
 pub mod config;
+mod fuse;
 pub mod health;
 pub mod retune;
 pub mod ring;
@@ -25,6 +27,7 @@ pub mod sensors;
 pub mod validate;
 
 pub use config::{AxisConfig, Cadence, StatedSensors};
+pub use fuse::DISAGREEMENT_SIGMA;
 pub use health::{HealthIssue, OBSERVER_RESTART_INNOVATION_M, OBSERVER_RESTART_REPORTED_S};
 pub use retune::{Refusals, RetuneConfig, Retuner, SWAP_LOG_KEPT, SwapRecord};
 pub use ring::SeqRing;
@@ -34,7 +37,7 @@ pub use validate::{RejectReason, Rejection, Timeline};
 use crate::ident::drift::{DriftConfig, DriftTracker};
 use crate::ident::ekf::{Ekf, EkfConfig};
 use crate::ident::rls::Rls;
-use crate::ident::{Estimate, Identifier, Status};
+use crate::ident::{Estimate, Identifier};
 use crate::model::{ModalParams, PerParam};
 use crate::observer::{ObserverSet, ObserverSlot, TcpEstimate, TcpObserver};
 use crate::sample::Sample;
@@ -91,27 +94,6 @@ pub enum Event {
     },
 }
 
-/// Whether two trusted estimates disagree ([`AxisPipeline::identifiers_disagree`]).
-fn disagree(a: &Estimate, b: &Estimate) -> bool {
-    if !(a.status.is_trusted() && b.status.is_trusted()) {
-        return false;
-    }
-    let (pa, pb) = (a.params, b.params);
-    [
-        (pa.wn(), pb.wn(), a.std.wn_rad_s, b.std.wn_rad_s),
-        (pa.m1(), pb.m1(), a.std.m1_kg, b.std.m1_kg),
-        (pa.mu(), pb.mu(), a.std.mu, b.std.mu),
-    ]
-    .into_iter()
-    .any(|(x, y, sx, sy)| {
-        (x - y).abs() > DISAGREEMENT_SIGMA * sx.hypot(sy) + 0.01 * x.abs().max(y.abs())
-    })
-}
-
-fn std_array(s: &crate::ident::ParamStd) -> [f64; 4] {
-    [s.wn_rad_s, s.xi, s.m1_kg, s.mu]
-}
-
 /// A point of the decimated estimate history.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HistoryPoint {
@@ -162,9 +144,6 @@ pub struct AxisPipeline {
     /// The samples since the identifiers started, while the figures are to be read.
     since_start: Vec<Sample>,
 }
-
-/// Combined standard deviations beyond which the EKF and the RLS are said to disagree.
-pub const DISAGREEMENT_SIGMA: f64 = 4.0;
 
 /// Events kept for listeners that poll.
 pub const EVENTS_KEPT: usize = 1000;
@@ -484,54 +463,7 @@ impl AxisPipeline {
         let (Some(a), Some(b)) = (ekf, rls) else {
             return Some((active, false));
         };
-        let disagree = disagree(&a, &b);
-        if !(a.status.is_trusted() && b.status.is_trusted()) || disagree {
-            return Some((active, disagree));
-        }
-        let (pa, pb) = (
-            a.params.per_param().to_array(),
-            b.params.per_param().to_array(),
-        );
-        let (sa, sb) = (std_array(&a.std), std_array(&b.std));
-        let pick: [bool; 4] = std::array::from_fn(|i| sb[i] < sa[i]);
-        let value = |i: usize| if pick[i] { pb[i] } else { pa[i] };
-        let sd = |i: usize| if pick[i] { sb[i] } else { sa[i] };
-        let (ta, tb) = (
-            std_array(&a.figures.tracking_std),
-            std_array(&b.figures.tracking_std),
-        );
-        let td = |i: usize| if pick[i] { tb[i] } else { ta[i] };
-        let Ok(params) = ModalParams::new(value(0), value(1), value(2), value(3)) else {
-            return Some((active, false));
-        };
-        let status = if a.status == Status::Converged && b.status == Status::Converged {
-            Status::Converged
-        } else {
-            active.status
-        };
-        Some((
-            Estimate {
-                status,
-                params,
-                std: crate::ident::ParamStd {
-                    wn_rad_s: sd(0),
-                    xi: sd(1),
-                    m1_kg: sd(2),
-                    mu: sd(3),
-                },
-                figures: crate::ident::Figures {
-                    tracking_std: crate::ident::ParamStd {
-                        wn_rad_s: td(0),
-                        xi: td(1),
-                        m1_kg: td(2),
-                        mu: td(3),
-                    },
-                    ..active.figures
-                },
-                ..active
-            },
-            false,
-        ))
+        Some(fuse::fuse(active, &a, &b))
     }
 
     /// Whether any identifier says the data hold what the model does not explain.
@@ -547,7 +479,7 @@ impl AxisPipeline {
     /// off), and neither is acted on.
     pub fn identifiers_disagree(&self) -> bool {
         match (self.ekf(), self.rls()) {
-            (Some(a), Some(b)) => disagree(&a, &b),
+            (Some(a), Some(b)) => fuse::disagree(&a, &b),
             _ => false,
         }
     }

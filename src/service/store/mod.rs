@@ -9,19 +9,21 @@
 //! body). Rows written before it existed hold the `/parameters` document; they are
 //! migrated when read.
 //!
-//! About 470 lines of store and 60 of its tests; group commit and its tests in `group/`.
+//! The store and its tests here; the snapshot's record and its migration in `record.rs`,
+//! the read-only probe in `probe.rs`, group commit and its tests in `group/`.
 
 mod group;
+mod probe;
+mod record;
 
 pub use group::CommitStats;
+pub use record::{ModalRecord, Snapshot, SnapshotRecord};
 
 use super::error::StoreError;
 use super::wire::Params;
-use crate::ident::Estimate;
 use crate::model::ModalParams;
-use crate::pipeline::AxisPipeline;
+use probe::read_only_at;
 use rusqlite::{Connection, OptionalExtension, params};
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -72,196 +74,11 @@ pub struct StoredAxis {
     pub generation: u64,
 }
 
-/// Modal parameters as a snapshot keeps them (SI, the names of the wire).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ModalRecord {
-    /// Natural frequency [rad/s].
-    pub wn_rad_s: f64,
-    /// Damping ratio.
-    pub xi: f64,
-    /// Slide mass [kg].
-    pub m1_kg: f64,
-    /// Mass ratio `M2/M1`.
-    pub mu: f64,
-}
-
-impl From<&ModalParams> for ModalRecord {
-    fn from(p: &ModalParams) -> Self {
-        Self {
-            wn_rad_s: p.wn(),
-            xi: p.xi(),
-            m1_kg: p.m1(),
-            mu: p.mu(),
-        }
-    }
-}
-
-impl ModalRecord {
-    /// The parameters, if still physical.
-    pub fn params(&self) -> Option<ModalParams> {
-        ModalParams::new(self.wn_rad_s, self.xi, self.m1_kg, self.mu).ok()
-    }
-}
-
-/// What a snapshot keeps of an axis: the observer's parameters (what a restart warm-starts
-/// from) and the identifiers' last estimates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SnapshotRecord {
-    /// The record's format ([`SnapshotRecord::VERSION`]).
-    pub version: u32,
-    /// The observer's parameters.
-    pub observer: ModalRecord,
-    /// The observer's matrix version.
-    pub observer_version: u64,
-    /// The EKF's parameters, when it runs.
-    pub ekf: Option<ModalRecord>,
-    /// The RLS's parameters, when it runs.
-    pub rls: Option<ModalRecord>,
-    /// The EKF's relative standard deviations (`wn`, `xi`, `M1`, `mu`), when its status was
-    /// trusted: a resumed EKF starts from [`Self::ekf`] with them as its prior
-    /// (`docs/model.md` §13.4). Absent in records of before.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub ekf_rel_std: Option<[f64; 4]>,
-    /// The stream sequence of the last message its samples include (a worker of a
-    /// cluster): where a replay of the stream resumes. Absent in single-process mode.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stream_seq: Option<u64>,
-}
-
-/// A row of before [`SnapshotRecord`]: the `/parameters` document (only what restoring
-/// needs is read).
-#[derive(Deserialize)]
-struct LegacyRecord {
-    observer: LegacyObserver,
-    #[serde(default)]
-    ekf: Option<ModalRecord>,
-    #[serde(default)]
-    rls: Option<ModalRecord>,
-}
-
-#[derive(Deserialize)]
-struct LegacyObserver {
-    #[serde(flatten)]
-    params: ModalRecord,
-    #[serde(default)]
-    version: u64,
-}
-
-#[derive(Deserialize)]
-struct Versioned {
-    version: Option<u32>,
-}
-
-impl SnapshotRecord {
-    /// The format written now.
-    pub const VERSION: u32 = 1;
-
-    /// The record of an axis's pipeline now.
-    pub fn of(p: &AxisPipeline) -> Self {
-        let set = p.observer().set();
-        let modal = |e: Option<Estimate>| e.map(|e| ModalRecord::from(&e.params));
-        Self {
-            version: Self::VERSION,
-            observer: ModalRecord::from(&set.params),
-            observer_version: set.version,
-            ekf: modal(p.ekf()),
-            rls: modal(p.rls()),
-            ekf_rel_std: p.ekf_resumable().map(|e| {
-                let (q, s) = (&e.params, &e.std);
-                [
-                    s.wn_rad_s / q.wn(),
-                    s.xi / q.xi(),
-                    s.m1_kg / q.m1(),
-                    s.mu / q.mu(),
-                ]
-            }),
-            stream_seq: None,
-        }
-    }
-
-    /// Reads a stored row: a record of this version, or a row of before records (the
-    /// `/parameters` document), migrated.
-    pub fn read(text: &str) -> Result<Self, StoreError> {
-        match serde_json::from_str::<Versioned>(text)?.version {
-            Some(Self::VERSION) => Ok(serde_json::from_str(text)?),
-            Some(v) => Err(StoreError::UnknownVersion(v)),
-            None => {
-                let old: LegacyRecord = serde_json::from_str(text)?;
-                Ok(Self {
-                    version: Self::VERSION,
-                    observer: old.observer.params,
-                    observer_version: old.observer.version,
-                    ekf: old.ekf,
-                    rls: old.rls,
-                    ekf_rel_std: None,
-                    stream_seq: None,
-                })
-            }
-        }
-    }
-}
-
-/// A parameter snapshot.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Snapshot {
-    /// Axis id.
-    pub axis: String,
-    /// Time of the last sample [s].
-    pub t: f64,
-    /// Samples applied so far.
-    pub samples: u64,
-    /// What it keeps; `None` when the stored row could not be read (logged).
-    pub record: Option<SnapshotRecord>,
-}
-
 /// One alarm as the store keeps it (what [`Store::commit_snapshot`] writes).
 pub type AlarmRow = crate::ident::drift::Alarm;
 
 /// One swap as the store keeps it: `(t, version, params)`.
 pub type SwapRow = (f64, u64, ModalParams);
-
-/// Whether the file system of the store at `path` refuses writes as read-only (`EROFS`):
-/// asked by creating, and removing, a file of this process's own beside it, under a name
-/// new to each call ([`probe_name`]).
-fn read_only_at(path: &Path) -> bool {
-    read_only_probe(|| probe_name(path))
-}
-
-/// A name beside `path` no probe had before: `<db>.probe-<pid>-<count>-<ns>`. The pid
-/// alone is not enough: a probe left by a crash (a container's process has the same pid
-/// at every start) would make `create_new` fail with `EEXIST`, which a read-only file
-/// system answers before `EROFS`, and the store read as full for good.
-fn probe_name(path: &Path) -> std::path::PathBuf {
-    static COUNT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = COUNT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    let mut probe = path.as_os_str().to_owned();
-    probe.push(format!(".probe-{}-{n}-{ns}", std::process::id()));
-    probe.into()
-}
-
-/// [`read_only_at`] over the names `next` gives: a name already taken (`AlreadyExists`)
-/// is tried again with the next, a few times.
-fn read_only_probe(mut next: impl FnMut() -> std::path::PathBuf) -> bool {
-    for _ in 0..8 {
-        let probe = next();
-        match std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&probe)
-        {
-            Ok(_) => {
-                let _ = std::fs::remove_file(&probe);
-                return false;
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return e.kind() == std::io::ErrorKind::ReadOnlyFilesystem,
-        }
-    }
-    false
-}
 
 impl Store {
     /// Opens (creating if needed) the database at `path`, or an in-memory one, and proves
@@ -595,34 +412,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_probe_name_taken_is_tried_again_with_a_new_one() {
-        let dir = std::env::temp_dir().join(format!("flexid-store-probe-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let db = dir.join("s.db");
-        // Every call its own name, none the bare pid's.
-        let (a, b) = (probe_name(&db), probe_name(&db));
-        assert_ne!(a, b);
-        let pid = format!("s.db.probe-{}", std::process::id());
-        assert_ne!(a.file_name().unwrap().to_str().unwrap(), pid);
-        // A leftover under the first name: the second is tried, and removed.
-        let leftover = dir.join("leftover");
-        std::fs::write(&leftover, b"").unwrap();
-        let fresh = dir.join("fresh");
-        let mut names = vec![fresh.clone(), leftover.clone()];
-        let mut tried = 0;
-        assert!(!read_only_probe(|| {
-            tried += 1;
-            names.pop().unwrap()
-        }));
-        assert_eq!(tried, 2);
-        assert!(leftover.exists() && !fresh.exists());
-        // A writable directory is not read-only, a leftover of the old name beside it.
-        std::fs::write(dir.join(pid), b"").unwrap();
-        assert!(!read_only_at(&db));
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
     fn commits_are_full_unless_told_normal() {
         let dir = std::env::temp_dir().join(format!("flexid-store-sync-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -636,64 +425,5 @@ mod tests {
         assert_eq!(mode(&store), 1, "NORMAL");
         drop(store);
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn a_record_reads_back_and_a_parameters_document_is_migrated() {
-        let p = ModalParams::from_fn_hz(40.0, 0.06, 40.0, 0.8).unwrap();
-        let r = SnapshotRecord {
-            version: 1,
-            observer: ModalRecord::from(&p),
-            observer_version: 7,
-            ekf: Some(ModalRecord::from(&p)),
-            rls: None,
-            ekf_rel_std: Some([0.001, 0.02, 0.0005, 0.003]),
-            stream_seq: None,
-        };
-        let text = serde_json::to_string(&r).unwrap();
-        assert_eq!(SnapshotRecord::read(&text).unwrap(), r);
-        // A worker's record carries the stream sequence its samples reach.
-        let seq = SnapshotRecord {
-            stream_seq: Some(4711),
-            ..r.clone()
-        };
-        let text = serde_json::to_string(&seq).unwrap();
-        assert!(text.contains("\"stream_seq\":4711"), "{text}");
-        assert_eq!(SnapshotRecord::read(&text).unwrap(), seq);
-        // A record of before the EKF's σ was kept (or of an EKF not trusted) has none.
-        let untrusted = SnapshotRecord {
-            ekf_rel_std: None,
-            ..r.clone()
-        };
-        let text = serde_json::to_string(&untrusted).unwrap();
-        assert!(!text.contains("ekf_rel_std"), "{text}");
-        assert_eq!(SnapshotRecord::read(&text).unwrap(), untrusted);
-        // What a row held before records: the `/parameters` document.
-        let old = r#"{"axis":"a","samples":20000,"t":1.9999,"active":"ekf",
-            "ekf":{"status":"converged","wn_rad_s":251.3,"fn_hz":40.0,"xi":0.06,"m1_kg":40.0,"mu":0.8,"m2_kg":32.0,
-                   "std":{"wn_rad_s":0.1,"xi":0.001,"m1_kg":0.1,"mu":0.01},
-                   "figures":{"nis":1.0,"excitation":1.0,"excitation_threshold":0.1,"resets":0}},
-            "rls":null,
-            "observer":{"wn_rad_s":250.0,"fn_hz":39.79,"xi":0.05,"m1_kg":41.0,"mu":0.7,"version":3,"swaps":2},
-            "truth":null,"u_m":0.1,"health":[]}"#;
-        let m = SnapshotRecord::read(old).unwrap();
-        assert_eq!(m.version, SnapshotRecord::VERSION);
-        assert_eq!(
-            m.observer,
-            ModalRecord {
-                wn_rad_s: 250.0,
-                xi: 0.05,
-                m1_kg: 41.0,
-                mu: 0.7
-            }
-        );
-        assert_eq!(m.observer_version, 3);
-        assert_eq!(m.ekf.map(|e| e.wn_rad_s), Some(251.3));
-        assert_eq!(m.rls, None);
-        assert!(matches!(
-            SnapshotRecord::read(r#"{"version": 2}"#),
-            Err(StoreError::UnknownVersion(2))
-        ));
-        assert!(SnapshotRecord::read("{}").is_err());
     }
 }

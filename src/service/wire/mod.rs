@@ -5,21 +5,23 @@
 //!
 //! No IO and no locking here: the routes lock an axis's pipeline and hand it over.
 //!
-//! Some 550 lines: the response types of the reads (parameters, estimates, observer, drift,
-//! health, events, axis summary) and their `From` impls, kept together so that they read
-//! against one part of `api/openapi.yaml`; the requests are in `requests.rs`, the analysis
-//! answers in `analysis.rs`.
+//! Some 460 lines: the response types of the reads (parameters, estimates, observer, drift,
+//! events, axis summary) and their `From` impls, kept together so that they read against
+//! one part of `api/openapi.yaml`; the requests are in `requests.rs`, the analysis answers
+//! in `analysis.rs`, the health entries every axis answer carries in `health.rs`.
 
 mod analysis;
+mod health;
 mod requests;
 
 pub use analysis::*;
+pub use health::*;
 pub use requests::*;
 
 use crate::ident::{Estimate, Figures, ParamStd};
 use crate::model::ModalParams;
 use crate::observer::TcpEstimate;
-use crate::pipeline::{Applied, AxisPipeline, HealthIssue};
+use crate::pipeline::{Applied, AxisPipeline};
 use crate::sim::Truth;
 use serde::Serialize;
 
@@ -205,100 +207,6 @@ impl From<&Truth> for TruthWire {
             t: t.t,
         }
     }
-}
-
-/// One thing wrong with an axis's data: `issue` and its own fields, and `detail` in words.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct HealthEntry {
-    /// The issue and its figures.
-    #[serde(flatten)]
-    pub issue: Issue,
-    /// What it means, in words.
-    pub detail: String,
-}
-
-/// The kinds of [`HealthEntry`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(tag = "issue", rename_all = "snake_case")]
-pub enum Issue {
-    /// A channel repeats bit for bit.
-    Stuck {
-        /// `f` or `ddy`.
-        channel: &'static str,
-        /// Time of the first repeated reading [s].
-        since_t: f64,
-        /// Readings so far.
-        samples: u64,
-    },
-    /// Extreme input overflowed the observer, which restarted.
-    ObserverRestarted {
-        /// When [s].
-        t: f64,
-    },
-    /// The accelerometer's sign is flipped against the scale.
-    AccelerometerSignFlipped {
-        /// Correlation with the scale's acceleration below 2 Hz.
-        correlation: f64,
-    },
-    /// The accelerometer's gain is off against the scale.
-    AccelerometerGain {
-        /// The gain found.
-        gain: f64,
-    },
-    /// The accelerometer is unrelated to the scale.
-    AccelerometerUnrelated {
-        /// Correlation with the scale's acceleration below 2 Hz.
-        correlation: f64,
-    },
-    /// Something else about the accelerometer.
-    Accelerometer,
-    /// A force on the TCP: the EKF learns from the slide alone, nothing is retuned.
-    TcpForce {
-        /// Since when [s].
-        since_t: f64,
-    },
-    /// A second mode above the first.
-    SecondMode {
-        /// Its frequency [Hz].
-        hz: f64,
-    },
-}
-
-impl From<&HealthIssue> for HealthEntry {
-    fn from(h: &HealthIssue) -> Self {
-        use crate::ident::consistency::Verdict;
-        let issue = match *h {
-            HealthIssue::Stuck {
-                channel,
-                since_t,
-                samples,
-            } => Issue::Stuck {
-                channel,
-                since_t,
-                samples,
-            },
-            HealthIssue::ObserverRestarted { t } => Issue::ObserverRestarted { t },
-            HealthIssue::Accelerometer { verdict } => match verdict {
-                Verdict::SignFlipped { correlation } => {
-                    Issue::AccelerometerSignFlipped { correlation }
-                }
-                Verdict::GainOff { gain } => Issue::AccelerometerGain { gain },
-                Verdict::Unrelated { correlation } => Issue::AccelerometerUnrelated { correlation },
-                Verdict::Undecided | Verdict::Consistent { .. } => Issue::Accelerometer,
-            },
-            HealthIssue::TcpForce { since_t } => Issue::TcpForce { since_t },
-            HealthIssue::SecondMode { hz } => Issue::SecondMode { hz },
-        };
-        Self {
-            issue,
-            detail: h.to_string(),
-        }
-    }
-}
-
-/// What looks wrong with an axis's data now (empty: nothing).
-pub fn health(p: &AxisPipeline) -> Vec<HealthEntry> {
-    p.health().iter().map(HealthEntry::from).collect()
 }
 
 /// `GET /v1/axes/{id}` and each entry of `GET /v1/axes`.

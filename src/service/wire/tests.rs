@@ -1,37 +1,8 @@
 //! The wire forms of the shapes the integration tests meet rarely.
 
 use super::*;
-use crate::ident::consistency::Verdict;
 use crate::pipeline::Event;
 use serde_json::json;
-
-#[test]
-fn health_entries_are_flat_with_their_issue_first_named() {
-    let entry = |h: HealthIssue| serde_json::to_value(HealthEntry::from(&h)).unwrap();
-    let stuck = HealthIssue::Stuck {
-        channel: "ddy",
-        since_t: 1.5,
-        samples: 1200,
-    };
-    assert_eq!(
-        entry(stuck),
-        json!({"issue": "stuck", "channel": "ddy", "since_t": 1.5, "samples": 1200, "detail": stuck.to_string()})
-    );
-    let undecided = HealthIssue::Accelerometer {
-        verdict: Verdict::Undecided,
-    };
-    assert_eq!(
-        entry(undecided),
-        json!({"issue": "accelerometer", "detail": undecided.to_string()})
-    );
-    let flipped = HealthIssue::Accelerometer {
-        verdict: Verdict::SignFlipped { correlation: -0.9 },
-    };
-    assert_eq!(
-        entry(flipped),
-        json!({"issue": "accelerometer_sign_flipped", "correlation": -0.9, "detail": flipped.to_string()})
-    );
-}
 
 #[test]
 fn an_event_carries_its_kind() {
