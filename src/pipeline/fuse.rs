@@ -101,14 +101,14 @@ mod tests {
         }
     }
 
+    fn converging(p: [f64; 4], sd: [f64; 4]) -> Estimate {
+        estimate(Status::Converging, p, sd)
+    }
+
     /// The EKF knows `wn` best, the RLS the masses: each parameter from the smaller σ.
     #[test]
     fn agreeing_trusted_estimates_give_each_parameter_from_the_smaller_sigma() {
-        let ekf = estimate(
-            Status::Converging,
-            [250.0, 0.05, 40.0, 0.8],
-            [0.5, 0.01, 2.0, 0.05],
-        );
+        let ekf = converging([250.0, 0.05, 40.0, 0.8], [0.5, 0.01, 2.0, 0.05]);
         let rls = estimate(
             Status::Converged,
             [251.0, 0.06, 41.0, 0.78],
@@ -136,32 +136,16 @@ mod tests {
     /// the active estimate is returned as it is; an untrusted one is not fused with.
     #[test]
     fn disagreeing_or_untrusted_estimates_leave_the_active_one() {
-        let ekf = estimate(
-            Status::Converging,
-            [250.0, 0.05, 40.0, 0.8],
-            [0.5, 0.01, 0.5, 0.01],
-        );
+        let ekf = converging([250.0, 0.05, 40.0, 0.8], [0.5, 0.01, 0.5, 0.01]);
         // M1 41.0: 1 kg against 4 · 0.71 + 0.41 = 3.2 kg, agreeing.
-        let near = estimate(
-            Status::Converging,
-            [250.0, 0.05, 41.0, 0.8],
-            [0.5, 0.01, 0.5, 0.01],
-        );
+        let near = converging([250.0, 0.05, 41.0, 0.8], [0.5, 0.01, 0.5, 0.01]);
         assert!(!disagree(&ekf, &near));
         // M1 44.0: 4 kg, disagreeing.
-        let far = estimate(
-            Status::Converging,
-            [250.0, 0.05, 44.0, 0.8],
-            [0.5, 0.001, 0.1, 0.001],
-        );
+        let far = converging([250.0, 0.05, 44.0, 0.8], [0.5, 0.001, 0.1, 0.001]);
         assert!(disagree(&ekf, &far));
         assert_eq!(fuse(ekf, &ekf, &far), (ekf, true));
         // xi is not compared: the two model its losses differently.
-        let xi_off = estimate(
-            Status::Converging,
-            [250.0, 0.5, 40.0, 0.8],
-            [0.5, 0.001, 0.5, 0.01],
-        );
+        let xi_off = converging([250.0, 0.5, 40.0, 0.8], [0.5, 0.001, 0.5, 0.01]);
         assert!(!disagree(&ekf, &xi_off));
         // Untrusted: neither disagreeing nor fused with, however far.
         let untrusted = Estimate {
