@@ -633,7 +633,10 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// excitation withholds trust for the forgetting's memory, `docs/model.md` §8.4; the
 /// estimates are unchanged); `sweep` EKF `M1` 85 % -> 95 % of 5020 (the force's high band,
 /// its noise alone below the mode, in the sensitivity to `M1` by its signal share only,
-/// `docs/model.md` §7.8; `mu` 72 % -> 84 %, still short).
+/// `docs/model.md` §7.8; `mu` 72 % -> 84 %, still short). Better, not yet out: `sweep` RLS
+/// `M1` 79 % -> 91 %, `mu` 77 % -> 91 % over 20 seeds (4622 -> 4463 trusted looks: the
+/// accelerometer's noise taken in the masses' least excited direction, and the split it
+/// leaves unseen in their σ, §8.7), but 76 % of 1585 on the default eight.
 ///
 /// Found in session 21, when the sweep took every built-in scenario: on `sweep` (cut at the
 /// sweep's 10 s, as every run here, it has reached 22 Hz of its 5-120 Hz, all below the
@@ -646,8 +649,18 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// kept.
 const NOT_YET: [(&str, usize, usize, &str); 3] = [
     ("sweep", 0, 3, "EKF mu: 84 % of 5020 trusted looks"),
-    ("sweep", 1, 2, "RLS M1: 79 % of 4622 trusted looks"),
-    ("sweep", 1, 3, "RLS mu: 77 % of 4622 trusted looks"),
+    (
+        "sweep",
+        1,
+        2,
+        "RLS M1: 91 % of 4463 trusted looks (76 % of 1585 on seeds 0-7)",
+    ),
+    (
+        "sweep",
+        1,
+        3,
+        "RLS mu: 91 % of 4463 trusted looks (76 % of 1585 on seeds 0-7)",
+    ),
 ];
 
 /// The same for the looks that say `converged` (none today). Made honest: on
@@ -719,8 +732,9 @@ fn where_converged_the_sigma_covers_the_truth() {
 /// estimation part (printed for every scenario with trusted looks): nowhere over 1.4 (no
 /// overconfidence) but for the pairs in [`NOT_YET`]; where the resonance drifts as the
 /// filters assume (`traverse`: it follows the slide) `wn`'s at least 0.7 too. Measured over
-/// 20 seeds: at most 1.34 (`reversals` RLS `wn`, 64 looks) but `sweep`'s `M1` / `mu` (EKF
-/// 2.92 / 4.89, RLS 5.46 / 7.53); `traverse` `wn` EKF 0.81, RLS 0.79. Not yet as issue 17
+/// 20 seeds: at most 1.34 (`reversals` RLS `wn`, 64 looks) but `sweep`'s EKF `mu` (2.73;
+/// its `M1` 1.22) and RLS `M1` / `mu` (0.95 / 1.11 over 20 seeds, from 5.46 / 7.53 in
+/// session 21; `mu` 1.52 on the default eight); `traverse` `wn` EKF 0.81, RLS 0.79. Not yet as issue 17
 /// asks: on `traverse` `M1` and `mu`, which hold still, are stated two to six times too
 /// wide (EKF 0.16 / 0.42, estimation part 0.44 / 0.61; RLS 0.31 / 0.37, all of it the
 /// travelled slide's floor), and `ageing`'s EKF `wn` is 0.69 over this tail (0.70 in

@@ -30,6 +30,11 @@ pub(super) struct Eiv<const N: usize> {
     /// Without a correction (the noise beyond [`MAX_NOISE_SHARE`]), the largest share of
     /// the noise in the first two regressors' second moments: the estimate's attenuation.
     unfixed_share: f64,
+    /// Whether the noise's share is taken in every direction of the regressors (the
+    /// largest eigenvalue of `M⁻¹ Rnn`), not in each regressor alone: where two regressors
+    /// nearly coincide (the two masses' accelerations below the mode) the noise can be
+    /// most of their difference while a ten-thousandth of each.
+    joint: bool,
 }
 
 impl<const N: usize> Eiv<N> {
@@ -39,7 +44,26 @@ impl<const N: usize> Eiv<N> {
             memory_s,
             fix: None,
             unfixed_share: 0.0,
+            joint: false,
         }
+    }
+
+    /// The noise's share taken in every direction ([`Self::joint_share`]).
+    pub(super) fn joint(self) -> Self {
+        Self {
+            joint: true,
+            ..self
+        }
+    }
+
+    /// The noise's share of the moments in every direction `v`, `vᵀ Rnn v / vᵀ M v`, at
+    /// most: the trace of `M⁻¹ Rnn`, the sum of those shares over `M`'s own directions, an
+    /// upper bound of the largest (close to it where one direction has nearly all the
+    /// noise, as the masses' difference does). `None` where `M` is not positive definite
+    /// (nothing learnt in some direction).
+    fn joint_share(&self, rnn: &SMatrix<f64, N, N>) -> Option<f64> {
+        let share = nalgebra::Cholesky::new(self.moments)?.solve(rnn).trace();
+        share.is_finite().then_some(share.max(0.0))
     }
 
     /// One applied update `phi` of the regression (its `updates`-th), at period `period`.
@@ -65,6 +89,7 @@ impl<const N: usize> Eiv<N> {
             let m = self.moments;
             self.unfixed_share = match self.fix {
                 Some(_) => 0.0,
+                None if self.joint => self.joint_share(&noise.0).unwrap_or(0.0).min(1.0),
                 None => (0..N.min(2))
                     .map(|i| noise.0[(i, i)] / m[(i, i)])
                     .filter(|s| s.is_finite())
@@ -77,6 +102,9 @@ impl<const N: usize> Eiv<N> {
     fn correction(&self, (rnn, cross): &Noise<N>) -> Option<(SMatrix<f64, N, N>, SVector<f64, N>)> {
         let m = self.moments;
         if !(0..N).all(|i| rnn[(i, i)] <= MAX_NOISE_SHARE * m[(i, i)]) {
+            return None;
+        }
+        if self.joint && !(self.joint_share(rnn)? <= MAX_NOISE_SHARE) {
             return None;
         }
         let ch = nalgebra::Cholesky::new(m - rnn)?;
@@ -98,5 +126,52 @@ impl<const N: usize> Eiv<N> {
             Some((k, b)) => (k * th - b, k[(0, 0)].max(k[(1, 1)]).max(1.0)),
             None => (th, 1.0),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// Two regressors that nearly coincide, `(a, a + δ)`, the noise in the second a
+    /// twenty-thousandth of its second moment but half of their difference's: taken per
+    /// regressor the noise is negligible and the correction multiplies the difference's
+    /// coefficient by about two; taken jointly it is refused and its share reported.
+    #[test]
+    fn the_noise_of_two_nearly_coinciding_regressors_is_taken_jointly() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut normal = || rng.sample::<f64, _>(rand_distr::StandardNormal);
+        let rnn = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([0.0, 0.005]));
+        let noise: Noise<2> = (rnn, SVector::zeros());
+        let (mut each, mut joint) = (Eiv::<2>::new(1e9), Eiv::<2>::new(1e9).joint());
+        let (mut apart, mut apart_joint) = (Eiv::<2>::new(1e9), Eiv::<2>::new(1e9).joint());
+        for k in 1..=20_000u64 {
+            let a = 10.0 * normal();
+            let near = SVector::from([a, a + 0.1 * normal()]);
+            each.step(&near, k, 1e-4, &noise);
+            joint.step(&near, k, 1e-4, &noise);
+            let far = SVector::from([a, 10.0 * normal()]);
+            apart.step(&far, k, 1e-4, &noise);
+            apart_joint.step(&far, k, 1e-4, &noise);
+        }
+        // Per regressor: corrected, the gain on the second about 1 / (1 - 0.5).
+        let (_, widen) = each.apply(SVector::from([1.0, 1.0]));
+        assert!((1.7..2.3).contains(&widen), "{widen}");
+        assert_eq!(each.unfixed_share(), 0.0);
+        // Jointly: refused, the share about a half (the trace bound, within 10 %).
+        assert_eq!(
+            joint.apply(SVector::from([1.0, 1.0])),
+            (SVector::from([1.0, 1.0]), 1.0)
+        );
+        let s = joint.unfixed_share();
+        assert!((0.45..0.55).contains(&s), "{s}");
+        // Regressors apart: both ways the same small correction.
+        let (x, wx) = apart.apply(SVector::from([1.0, 1.0]));
+        let (y, wy) = apart_joint.apply(SVector::from([1.0, 1.0]));
+        assert!(
+            (x - y).norm() < 1e-12 && wx == wy && wx < 1.001,
+            "{x} {y} {wx}"
+        );
     }
 }

@@ -265,7 +265,7 @@ impl Rls {
             long,
             eiv: Eiv::new(cfg.forgetting_time_s),
             mode_noise: (rnn, cross),
-            force_eiv: Eiv::new(cfg.forgetting_time_s),
+            force_eiv: Eiv::new(cfg.forgetting_time_s).joint(),
             force_noise: (frn, SVector::zeros()),
             floor,
             mode_floor,
@@ -397,7 +397,7 @@ impl Identifier for Rls {
                 self.band = Some(BandLimit::warmed(hz, self.watch.history()));
                 // Below the mode the regressors change: new moments, a new long memory.
                 self.eiv = Eiv::new(self.cfg.forgetting_time_s);
-                self.force_eiv = Eiv::new(self.cfg.forgetting_time_s);
+                self.force_eiv = Eiv::new(self.cfg.forgetting_time_s).joint();
                 self.tracking.restart_regression();
                 self.reseed_long();
                 self.mode_band = um.map(|_| BandLimit::warmed(hz, self.watch.history()));

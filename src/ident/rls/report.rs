@@ -66,12 +66,13 @@ impl Rls {
                 if d_mu.is_finite() { d_mu } else { 0.0 },
             ]
         });
-        let std_m1 = (widen_f * sf[0])
-            .hypot((m1 - raw_f[0]) / 3.0)
-            .hypot(share * m1);
-        let std_m2 = (widen_f * sf[1])
-            .hypot((m2 - raw_f[1]) / 3.0)
-            .hypot(share * m2);
+        // The noise's share `s` of the masses' least excited direction attenuates the
+        // estimate there by `1 - s`: what it leaves out is up to `s/(1 - s)` of it, of
+        // the order of the larger mass (their difference, where the two accelerations
+        // nearly coincide below the mode; `docs/model.md` §8.7).
+        let split = share / (1.0 - share.min(0.95)) * m1.max(m2);
+        let std_m1 = (widen_f * sf[0]).hypot((m1 - raw_f[0]) / 3.0).hypot(split);
+        let std_m2 = (widen_f * sf[1]).hypot((m2 - raw_f[1]) / 3.0).hypot(split);
         let std_mu = p.mu() * (sq(std_m2 / m2) + sq(std_m1 / m1)).sqrt().hypot(shape[2]);
         let std_m1 = std_m1.hypot(shape[0]);
         // The forgetting's lag behind a moving parameter added to the statistical σ
@@ -162,9 +163,12 @@ impl Rls {
             });
         // The watch's own check does not wait for the regained excitation (§12.5).
         let relapsed = mode_watch && self.regained_s.is_some();
+        // The masses' split drowned in the accelerometer's noise (no correction made for
+        // it, §8.7): below the mode, nothing tells the two masses apart yet.
+        let split_unseen = self.band.is_none() && self.force_eiv.unfixed_share() > 0.5;
         let status = if self.disturbed || beside_mode {
             Status::Disturbed
-        } else if min_exc < threshold || relapsed {
+        } else if min_exc < threshold || relapsed || split_unseen {
             Status::InsufficientExcitation
         } else if self.mode.updates() > 0
             && (0..4).all(|i| rel[i] <= self.cfg.converged_rel_std.to_array()[i])
