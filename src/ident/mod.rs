@@ -73,6 +73,23 @@ pub struct ParamStd {
     pub mu: f64,
 }
 
+impl ParamStd {
+    /// From `[wn, xi, M1, mu]`.
+    pub const fn from_array(v: [f64; 4]) -> Self {
+        Self {
+            wn_rad_s: v[0],
+            xi: v[1],
+            m1_kg: v[2],
+            mu: v[3],
+        }
+    }
+
+    /// As `[wn, xi, M1, mu]`.
+    pub const fn to_array(self) -> [f64; 4] {
+        [self.wn_rad_s, self.xi, self.m1_kg, self.mu]
+    }
+}
+
 /// The figures behind a status.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Figures {

@@ -27,19 +27,6 @@ pub(super) fn disagree(a: &Estimate, b: &Estimate) -> bool {
     })
 }
 
-fn std_array(s: &ParamStd) -> [f64; 4] {
-    [s.wn_rad_s, s.xi, s.m1_kg, s.mu]
-}
-
-fn param_std(v: impl Fn(usize) -> f64) -> ParamStd {
-    ParamStd {
-        wn_rad_s: v(0),
-        xi: v(1),
-        m1_kg: v(2),
-        mu: v(3),
-    }
-}
-
 /// What is acted on, from the active estimate and both identifiers' (`a` the EKF's, `b`
 /// the RLS's), and whether they disagree. Both trusted and agreeing: each parameter from
 /// the one that states the smaller σ for it, with that σ and tracking σ (both see the same
@@ -54,10 +41,10 @@ pub(super) fn fuse(active: Estimate, a: &Estimate, b: &Estimate) -> (Estimate, b
         a.params.per_param().to_array(),
         b.params.per_param().to_array(),
     );
-    let (sa, sb) = (std_array(&a.std), std_array(&b.std));
+    let (sa, sb) = (a.std.to_array(), b.std.to_array());
     let (ta, tb) = (
-        std_array(&a.figures.tracking_std),
-        std_array(&b.figures.tracking_std),
+        a.figures.tracking_std.to_array(),
+        b.figures.tracking_std.to_array(),
     );
     let pick: [bool; 4] = std::array::from_fn(|i| sb[i] < sa[i]);
     let of = |x: &[f64; 4], y: &[f64; 4], i: usize| if pick[i] { y[i] } else { x[i] };
@@ -73,9 +60,9 @@ pub(super) fn fuse(active: Estimate, a: &Estimate, b: &Estimate) -> (Estimate, b
     let fused = Estimate {
         status,
         params,
-        std: param_std(|i| of(&sa, &sb, i)),
+        std: ParamStd::from_array(std::array::from_fn(|i| of(&sa, &sb, i))),
         figures: Figures {
-            tracking_std: param_std(|i| of(&ta, &tb, i)),
+            tracking_std: ParamStd::from_array(std::array::from_fn(|i| of(&ta, &tb, i))),
             ..active.figures
         },
         ..active
@@ -93,9 +80,9 @@ mod tests {
             samples: 10_000,
             status,
             params: ModalParams::new(p[0], p[1], p[2], p[3]).unwrap(),
-            std: param_std(|i| sd[i]),
+            std: ParamStd::from_array(sd),
             figures: Figures {
-                tracking_std: param_std(|i| 0.1 * sd[i]),
+                tracking_std: ParamStd::from_array(sd.map(|s| 0.1 * s)),
                 ..Figures::default()
             },
         }
@@ -118,9 +105,9 @@ mod tests {
         assert!(!disagree);
         let got = f.params.per_param().to_array();
         assert_eq!(got, [250.0, 0.06, 41.0, 0.78]);
-        assert_eq!(std_array(&f.std), [0.5, 0.005, 0.5, 0.02]);
+        assert_eq!(f.std.to_array(), [0.5, 0.005, 0.5, 0.02]);
         assert_eq!(
-            std_array(&f.figures.tracking_std),
+            f.figures.tracking_std.to_array(),
             [0.05, 0.0005, 0.05, 0.002]
         );
         // One of the two only converging: the active status.

@@ -161,7 +161,7 @@ impl Retuner {
     pub fn wants_swap(&self, e: &Estimate) -> bool {
         let now = e.params.per_param().to_array();
         let then = self.published.per_param().to_array();
-        let std = [e.std.wn_rad_s, e.std.xi, e.std.m1_kg, e.std.mu];
+        let std = e.std.to_array();
         let tolerance = self.cfg.tolerance.to_array();
         (0..4).any(|i| {
             let d = (now[i] - then[i]).abs();

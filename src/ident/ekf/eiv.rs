@@ -89,9 +89,7 @@ pub(super) struct ForceBand {
     ic2: f64,
     high: f64,
     high_var: f64,
-    /// The white noise's variance gain into the high part, for the last step's filter.
-    noise_gain: f64,
-    /// Half the cut's angle per interval the coefficients `coef` are for.
+    /// Half the cut's angle per interval the coefficients `coef` are for (0: no high band).
     angle: f64,
     coef: [f64; 3],
 }
@@ -110,7 +108,6 @@ impl ForceBand {
         if half_angle >= 1.4 {
             // The split lies near or above the Nyquist frequency: no high band.
             self.high = 0.0;
-            self.noise_gain = 0.0;
             self.angle = 0.0;
             return 0.0;
         }
@@ -125,9 +122,6 @@ impl ForceBand {
             let g = half_angle.tan();
             let a1 = 1.0 / (1.0 + g * (g + SQRT_2));
             self.coef = [a1, g * a1, g * g * a1];
-            // A Butterworth pair is power-complementary; the low-pass's noise bandwidth is
-            // `π/(2√2)` times its cut, out of the `π/dt` white noise spreads over.
-            self.noise_gain = (1.0 - half_angle / SQRT_2).max(0.0);
         }
         let [a1, a2, a3] = self.coef;
         let v3 = f - self.ic2;
@@ -142,13 +136,24 @@ impl ForceBand {
         0.5 * (prev + self.high)
     }
 
+    /// The white noise's variance gain into the high part, for the last step's filter: a
+    /// Butterworth pair is power-complementary, and the low-pass's noise bandwidth is
+    /// `π/(2√2)` times its cut, out of the `π/dt` white noise spreads over.
+    fn noise_gain(&self) -> f64 {
+        if self.angle > 0.0 {
+            (1.0 - self.angle / SQRT_2).max(0.0)
+        } else {
+            0.0
+        }
+    }
+
     /// The share of the high part that is not the force's noise (variance `noise_var` per
     /// sample), in [0, 1].
     pub(super) fn signal_share(&self, noise_var: f64) -> f64 {
         if self.n < 2 || !(self.high_var > 0.0) || !(noise_var > 0.0) {
             return 1.0;
         }
-        (1.0 - noise_var * self.noise_gain / self.high_var).clamp(0.0, 1.0)
+        (1.0 - noise_var * self.noise_gain() / self.high_var).clamp(0.0, 1.0)
     }
 }
 
@@ -196,7 +201,7 @@ mod tests {
             }
             (
                 b.signal_share(sd * sd),
-                b.high_var / (sd * sd * b.noise_gain),
+                b.high_var / (sd * sd * b.noise_gain()),
             )
         };
         // 3 N of white noise: its variance in the band as the gain says, within 10 %.

@@ -85,11 +85,16 @@ impl<const N: usize> Eiv<N> {
             return;
         }
         if updates.is_multiple_of(REFRESH_UPDATES) {
-            self.fix = self.correction(noise);
+            let joint = if self.joint {
+                self.joint_share(&noise.0)
+            } else {
+                None
+            };
+            self.fix = self.correction(noise, joint);
             let m = self.moments;
             self.unfixed_share = match self.fix {
                 Some(_) => 0.0,
-                None if self.joint => self.joint_share(&noise.0).unwrap_or(0.0).min(1.0),
+                None if self.joint => joint.unwrap_or(0.0).min(1.0),
                 None => (0..N.min(2))
                     .map(|i| noise.0[(i, i)] / m[(i, i)])
                     .filter(|s| s.is_finite())
@@ -99,12 +104,19 @@ impl<const N: usize> Eiv<N> {
         }
     }
 
-    fn correction(&self, (rnn, cross): &Noise<N>) -> Option<(SMatrix<f64, N, N>, SVector<f64, N>)> {
+    /// The correction, where every noise share is at most [`MAX_NOISE_SHARE`]: each
+    /// regressor's, and the joint one where it is taken (`joint`, none where `M` is not
+    /// positive definite: then no correction either).
+    fn correction(
+        &self,
+        (rnn, cross): &Noise<N>,
+        joint: Option<f64>,
+    ) -> Option<(SMatrix<f64, N, N>, SVector<f64, N>)> {
         let m = self.moments;
         if !(0..N).all(|i| rnn[(i, i)] <= MAX_NOISE_SHARE * m[(i, i)]) {
             return None;
         }
-        if self.joint && !(self.joint_share(rnn)? <= MAX_NOISE_SHARE) {
+        if self.joint && !joint.is_some_and(|s| s <= MAX_NOISE_SHARE) {
             return None;
         }
         let ch = nalgebra::Cholesky::new(m - rnn)?;
@@ -113,7 +125,8 @@ impl<const N: usize> Eiv<N> {
     }
 
     /// Where no correction is made for noise beyond [`MAX_NOISE_SHARE`], the estimate's
-    /// attenuation by it (the largest noise share of the first two regressors); else 0.
+    /// attenuation by it (the joint share where it is taken, else the largest noise share
+    /// of the first two regressors); else 0.
     pub(super) fn unfixed_share(&self) -> f64 {
         self.unfixed_share
     }

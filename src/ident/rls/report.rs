@@ -7,15 +7,6 @@ use super::{Eiv, Rls, RlsCore, sq};
 use crate::ident::{Estimate, Figures, ParamStd, Status};
 use crate::model::ModalParams;
 
-pub(super) fn param_std(v: [f64; 4]) -> ParamStd {
-    ParamStd {
-        wn_rad_s: v[0],
-        xi: v[1],
-        m1_kg: v[2],
-        mu: v[3],
-    }
-}
-
 /// The σ and its tracking part, [`Rls::stated`].
 pub(super) type Stated = (ParamStd, ParamStd);
 
@@ -47,11 +38,7 @@ impl Rls {
         // or, where the noise is too much of the regressors for one, with the attenuation it
         // leaves (a scale step near the slide's motion: `M1` 2.4 % low at 76σ).
         let (raw_f, widen_f) = (force.theta(), self.force_corrected(force.theta()).1);
-        let share = if self.band.is_some() {
-            0.0
-        } else {
-            self.force_eiv.unfixed_share()
-        };
+        let share = self.split_noise_share();
         // Where the current loop is not stated, half of what the lead force makes of the
         // masses against the linear one: the force's shape inside the interval is known to
         // lie between them and the reading held before it (`docs/model.md` §8.1).
@@ -96,7 +83,18 @@ impl Rls {
                 values[i] * lag[i]
             }
         });
-        (param_std(std), param_std(tracking))
+        (ParamStd::from_array(std), ParamStd::from_array(tracking))
+    }
+
+    /// The accelerometer's noise share of the masses' least excited direction where no
+    /// correction was made for it (`eiv.rs`, §8.7); 0 below a named second mode, whose
+    /// band limit reshapes the regressors.
+    fn split_noise_share(&self) -> f64 {
+        if self.band.is_some() {
+            0.0
+        } else {
+            self.force_eiv.unfixed_share()
+        }
     }
 
     /// The short memory's lag allowance: the larger of the tracking lag (on a travelling
@@ -165,7 +163,7 @@ impl Rls {
         let relapsed = mode_watch && self.regained_s.is_some();
         // The masses' split drowned in the accelerometer's noise (no correction made for
         // it, §8.7): below the mode, nothing tells the two masses apart yet.
-        let split_unseen = self.band.is_none() && self.force_eiv.unfixed_share() > 0.5;
+        let split_unseen = self.split_noise_share() > 0.5;
         let status = if self.disturbed || beside_mode {
             Status::Disturbed
         } else if min_exc < threshold || relapsed || split_unseen {
