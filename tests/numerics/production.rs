@@ -17,7 +17,7 @@
 //!
 //! The principle (issue 13: never a confident wrong answer), per look, is [`trustworthy`];
 //! per parameter over the seeds, `where_trusted_the_sigma_covers_the_truth` holds it on
-//! every built-in scenario but the pairs in `NOT_YET` (three on `sweep`), and
+//! every built-in scenario but the pairs in `NOT_YET` (one, on `sweep`), and
 //! `no_scenario_gives_a_confident_wrong_answer` on the stick's seven with no exemption;
 //! `where_converged_the_sigma_covers_the_truth` holds issue 17's 90 % where `converged`.
 
@@ -633,10 +633,13 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// excitation withholds trust for the forgetting's memory, `docs/model.md` §8.4; the
 /// estimates are unchanged); `sweep` EKF `M1` 85 % -> 95 % of 5020 (the force's high band,
 /// its noise alone below the mode, in the sensitivity to `M1` by its signal share only,
-/// `docs/model.md` §7.8; `mu` 72 % -> 84 %, still short). Better, not yet out: `sweep` RLS
-/// `M1` 79 % -> 91 %, `mu` 77 % -> 91 % over 20 seeds (4622 -> 4463 trusted looks: the
+/// `docs/model.md` §7.8; `mu` 72 % -> 84 %, still short); `sweep` RLS `M1` 79 % -> 91 %
+/// -> 97 %, `mu` 77 % -> 91 % -> 97 % of 4622 -> 4463 -> 4612 trusted looks (first the
 /// accelerometer's noise taken in the masses' least excited direction, and the split it
-/// leaves unseen in their σ, §8.7), but 76 % of 1585 on the default eight.
+/// leaves unseen in their σ, §8.7; then the sweep's first seconds, a 5 Hz oscillation of
+/// some 20 mm/s, no longer read as travel, after which the force balance had waited at
+/// every zero crossing of the velocity for the rest of the run; 97 % of 1734 on the
+/// default eight).
 ///
 /// Found in session 21, when the sweep took every built-in scenario: on `sweep` (cut at the
 /// sweep's 10 s, as every run here, it has reached 22 Hz of its 5-120 Hz, all below the
@@ -647,21 +650,8 @@ fn short_of_90(scenario: &str, runs: &[[Outcome; 2]], id: usize) -> Vec<String> 
 /// threshold) took the EKF's trusted looks from 5020 to 201, but held the estimates after a
 /// reset or a stuck slide (`M1`'s σ 19 % with the estimate 0.05 % off) untrusted and was not
 /// kept.
-const NOT_YET: [(&str, usize, usize, &str); 3] = [
-    ("sweep", 0, 3, "EKF mu: 84 % of 5020 trusted looks"),
-    (
-        "sweep",
-        1,
-        2,
-        "RLS M1: 91 % of 4463 trusted looks (76 % of 1585 on seeds 0-7)",
-    ),
-    (
-        "sweep",
-        1,
-        3,
-        "RLS mu: 91 % of 4463 trusted looks (76 % of 1585 on seeds 0-7)",
-    ),
-];
+const NOT_YET: [(&str, usize, usize, &str); 1] =
+    [("sweep", 0, 3, "EKF mu: 84 % of 5020 trusted looks")];
 
 /// The same for the looks that say `converged` (none today). Made honest: on
 /// `second_mode` the EKF said `converged` in 10 of its 5020 looks over 20 seeds, `wn`
@@ -774,7 +764,7 @@ fn where_the_parameters_drift_the_sigma_is_calibrated() {
 
 /// The principle in the issue's terms, per parameter (issue 13 item 2): on every built-in
 /// scenario, for both identifiers, the truth lies within ±2σ in at least 90 % of the looks
-/// whose status claims trust — but for the pairs in [`NOT_YET`] (three, on `sweep`, none
+/// whose status claims trust — but for the pairs in [`NOT_YET`] (one, on `sweep`, none
 /// on the stick, which the test below holds with no exemption). A status that says why not (`disturbed`, `insufficient_excitation`,
 /// `diverged`) is honest whatever the value; on `machining` neither claims trust at all
 /// (both `disturbed`: measured 0 trusted looks in 20 seeds).

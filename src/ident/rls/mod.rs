@@ -152,7 +152,10 @@ pub struct Rls {
     /// The slide's velocity low-passed over `TRAVEL_WINDOW_S` [m/s]: travel, not the
     /// excitation's micro-motion.
     travel_m_s: f64,
-    /// The slide has travelled faster than `reversal_gate_m_s`.
+    /// The slide's velocity through a critically damped low-pass at [`TRAVEL_HZ`] (two
+    /// first-order stages) [m/s]: what decides that the slide has travelled.
+    travelled_m_s: [f64; 2],
+    /// The slide has travelled faster than `reversal_gate_m_s` (by `travelled_m_s`).
     moved: bool,
     /// The slide was slow after travel at the last learnt sample (the force balance's
     /// gate).
@@ -167,8 +170,15 @@ pub struct Rls {
     clean_s: f64,
 }
 
-/// Averaging window of the slide's travel speed [s] (the EKF's 2 Hz low-pass, about).
+/// Averaging window of the slide's travel speed [s], which tells a stop after travel
+/// (`stuck`) within tens of milliseconds.
 const TRAVEL_WINDOW_S: f64 = 0.03;
+/// The corner of the low-pass that decides whether the slide has travelled at all [Hz]:
+/// the EKF's (`EkfConfig::disturbance_bandwidth_hz`'s default). The 0.03 s window passes
+/// a 5 Hz oscillation at 0.73: a parked axis under a sweep's first seconds (100 N at 5 Hz,
+/// some 20 mm/s) read as travel, and the force balance then waited at every zero crossing
+/// of its velocity for the rest of the run (`docs/model.md` §8.7).
+const TRAVEL_HZ: f64 = 2.0;
 
 fn logs(p: &ModalParams) -> [f64; 4] {
     [p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln()]
@@ -283,6 +293,7 @@ impl Rls {
             trend: Trend::default(),
             tracking: TrackingLag::default(),
             travel_m_s: 0.0,
+            travelled_m_s: [0.0; 2],
             moved: false,
             stuck: false,
             regained_s: None,
@@ -326,6 +337,7 @@ impl Rls {
         self.restarts += 1;
         // Whatever looked like travel may have been the extreme reading.
         self.travel_m_s = 0.0;
+        self.travelled_m_s = [0.0; 2];
         self.moved = false;
         self.stuck = false;
         self.regained_s = None;
@@ -500,7 +512,11 @@ impl Identifier for Rls {
         let v = self.filtered.u.d(1);
         let gate = self.cfg.reversal_gate_m_s;
         self.travel_m_s += (self.period / TRAVEL_WINDOW_S).min(1.0) * (v - self.travel_m_s);
-        self.moved |= self.travel_m_s.abs() > gate;
+        let beta = -(-2.0 * std::f64::consts::PI * TRAVEL_HZ * self.period).exp_m1();
+        let [a, b] = &mut self.travelled_m_s;
+        *a += beta * (v - *a);
+        *b += beta * (*a - *b);
+        self.moved |= b.abs() > gate;
         let stuck = self.moved && (self.travel_m_s.abs() <= gate || v.abs() <= gate);
         self.stuck = stuck;
         let fl = &self.filtered;
