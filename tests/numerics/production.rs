@@ -723,8 +723,9 @@ fn where_converged_the_sigma_covers_the_truth() {
 /// overconfidence) but for the pairs in [`NOT_YET`]; where the resonance drifts as the
 /// filters assume (`traverse`: it follows the slide) `wn`'s at least 0.7 too. Measured over
 /// 20 seeds: at most 1.34 (`reversals` RLS `wn`, 64 looks) but `sweep`'s EKF `mu` (2.73;
-/// its `M1` 1.22) and RLS `M1` / `mu` (0.95 / 1.11 over 20 seeds, from 5.46 / 7.53 in
-/// session 21; `mu` 1.52 on the default eight); `traverse` `wn` EKF 0.81, RLS 0.79. Not yet as issue 17
+/// its `M1` 1.22); `sweep`'s RLS `M1` / `mu` 0.84 / 0.88 (5.46 / 7.53 in session 21, 0.95 /
+/// 1.11 in session 22; 0.83 / 0.87 on the default eight); `traverse` `wn` EKF 0.81, RLS
+/// 0.79. Not yet as issue 17
 /// asks: on `traverse` `M1` and `mu`, which hold still, are stated two to six times too
 /// wide (EKF 0.16 / 0.42, estimation part 0.44 / 0.61; RLS 0.31 / 0.37, all of it the
 /// travelled slide's floor), and `ageing`'s EKF `wn` is 0.69 over this tail (0.70 in
