@@ -1,7 +1,7 @@
 //! Issue 16: `flexid serve --nats` on a real three-node NATS JetStream cluster (three
 //! `nats-server` processes on loopback, routes between them, a temporary directory each),
-//! the real binary as worker: exactly once, a restart with the same name, and leases with
-//! failover between two workers.
+//! the real binary as worker: exactly once, a restart with the same name, two workers
+//! racing for the same axes, and leases with failover between two workers.
 //!
 //! Without `nats-server` on PATH the test says so and passes, unless `FLEXID_NATS_TEST`
 //! is set (CI sets it): then a missing server fails it.
@@ -662,6 +662,149 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     let (code, _) = w1.terminate(Duration::from_secs(15));
     assert_eq!(code, Some(0), "{}", w1.log_text());
     drop((w1, w2, single, nats));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Two workers started together race for every axis (issue 16): created on both at once,
+/// an axis exists once (one 201, one 409); both see it and reach for its free lease at
+/// once, and one wins. At no poll (every 50 ms) do the two hold more leases than there are
+/// axes, no lease is acquired twice or taken over, and every message is applied exactly
+/// once, by its axis's owner alone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_workers_started_together_race_for_each_axis_and_one_wins() {
+    let _one = ONE_CLUSTER.lock().await;
+    if !nats_server_available() {
+        return;
+    }
+    let dir = temp_db("nats").parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+    let (w1, w2) = std::thread::scope(|s| {
+        let one = s.spawn(|| worker(&dir.join("w1.db"), &nats.urls[..1], "w1"));
+        let two = s.spawn(|| worker(&dir.join("w2.db"), &nats.urls[2..], "w2"));
+        (one.join().unwrap(), two.join().unwrap())
+    });
+    let http = reqwest::Client::new();
+    const AXES: [&str; 4] = ["r0", "r1", "r2", "r3"];
+
+    // Every poll of both workers' leases, from before the first axis to the end.
+    let polling = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let poller = {
+        let (http, polling) = (http.clone(), polling.clone());
+        let bases = [w1.base.clone(), w2.base.clone()];
+        tokio::spawn(async move {
+            let mut most = 0.0f64;
+            let mut polls = 0u32;
+            while polling.load(std::sync::atomic::Ordering::Relaxed) {
+                let mut owned = 0.0;
+                for (base, name) in bases.iter().zip(["w1", "w2"]) {
+                    let text = metrics_text(&http, base).await;
+                    let key = format!("flexid_cluster_owned_axes{{worker=\"{name}\"}}");
+                    owned += metric(&text, &key);
+                }
+                most = most.max(owned);
+                polls += 1;
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            (most, polls)
+        })
+    };
+
+    for id in AXES {
+        let axis = json!({"id": id, "sample_period_s": 1e-4});
+        let create = |base: String| {
+            let req = http.post(format!("{base}/v1/axes")).json(&axis);
+            async move { req.send().await.unwrap().status().as_u16() }
+        };
+        let (a, b) = tokio::join!(create(w1.base.clone()), create(w2.base.clone()));
+        let mut codes = [a, b];
+        codes.sort_unstable();
+        assert_eq!(codes, [201, 409], "{id}: created once, on one of the two");
+    }
+
+    let (samples, _) = recording(3.0);
+    let batches: Vec<&[Sample]> = samples.chunks(1000).collect();
+    for batch in &batches {
+        for id in AXES {
+            let subject = format!("flexid.samples.{id}");
+            js.publish(subject, binary(batch).into())
+                .await
+                .unwrap()
+                .await
+                .unwrap();
+        }
+    }
+    let total = samples.len() as u64;
+    for id in AXES {
+        let url = format!("{}/v1/axes/{id}/parameters", w1.base);
+        let doc = until(&http, &url, Duration::from_secs(60), |v| {
+            v["samples"].as_u64() == Some(total)
+        })
+        .await;
+        assert_eq!(
+            doc["samples"].as_u64(),
+            Some(total),
+            "{id}: {doc}\n{}\n{}",
+            w1.log_text(),
+            w2.log_text()
+        );
+    }
+    // And not once more: nothing is delivered again.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    polling.store(false, std::sync::atomic::Ordering::Relaxed);
+    let (most, polls) = poller.await.unwrap();
+    assert!(polls >= 20, "{polls} polls");
+    assert!(
+        most <= AXES.len() as f64,
+        "the two held {most} leases at once for {} axes",
+        AXES.len()
+    );
+
+    // Each axis applied by exactly one worker, whole.
+    for id in AXES {
+        let own = [
+            local_samples(&http, &w1.base, id).await,
+            local_samples(&http, &w2.base, id).await,
+        ];
+        assert!(
+            own == [total, 0] || own == [0, total],
+            "{id}: samples applied by w1, w2: {own:?}"
+        );
+        println!("{id}: won by {}", if own[0] > 0 { "w1" } else { "w2" });
+    }
+    let [t1, t2] = [
+        metrics_text(&http, &w1.base).await,
+        metrics_text(&http, &w2.base).await,
+    ];
+    let both = |name: &str| {
+        metric(&t1, &format!("{name}{{worker=\"w1\"}}"))
+            + metric(&t2, &format!("{name}{{worker=\"w2\"}}"))
+    };
+    let messages = (AXES.len() * batches.len()) as f64;
+    assert_eq!(
+        both("flexid_cluster_owned_axes"),
+        AXES.len() as f64,
+        "{t1}\n{t2}"
+    );
+    assert_eq!(
+        both("flexid_cluster_leases_acquired_total"),
+        AXES.len() as f64,
+        "each lease acquired once: {t1}\n{t2}"
+    );
+    assert_eq!(both("flexid_cluster_takeovers_total"), 0.0, "{t1}\n{t2}");
+    assert_eq!(both("flexid_cluster_leases_lost_total"), 0.0, "{t1}\n{t2}");
+    assert_eq!(
+        both("flexid_cluster_messages_applied_total"),
+        messages,
+        "{t1}\n{t2}"
+    );
+    assert_eq!(
+        both("flexid_cluster_messages_duplicate_total"),
+        0.0,
+        "{t1}\n{t2}"
+    );
+    drop((w1, w2, nats));
     std::fs::remove_dir_all(&dir).ok();
 }
 
