@@ -333,6 +333,16 @@ fn metric(text: &str, name_and_labels: &str) -> f64 {
         .unwrap_or(0.0)
 }
 
+/// How many messages the stream holds on `subject`.
+async fn subject_messages(stream: &jetstream::stream::Stream, subject: &str) -> usize {
+    let mut subjects = stream.info_with_subjects(subject).await.unwrap();
+    let mut n = 0;
+    while let Some(s) = subjects.next().await {
+        n += s.unwrap().1;
+    }
+    n
+}
+
 /// The keys of a JSON object, recursively (`a.b.c`), values aside: a document's shape.
 fn shape(v: &Value, prefix: &str, out: &mut Vec<String>) {
     if let Value::Object(m) = v {
@@ -528,6 +538,18 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     assert_eq!(over_nats["samples"].as_u64(), Some(total));
     let over_http = get_json(&http, format!("{}/v1/axes/x1/parameters", single.base)).await;
     assert_eq!(over_http["samples"].as_u64(), Some(total));
+    // What the cluster's snapshots cover is purged from the stream: of x1's subject it
+    // holds less than a snapshot's worth (10 000 samples, five messages), and every other
+    // message published there is counted as purged.
+    let published = n_batches + 2;
+    let left = subject_messages(&stream, "flexid.samples.x1").await;
+    let text = metrics_text(&http, &w1.base).await;
+    let purged = metric(&text, "flexid_cluster_messages_purged_total{worker=\"w1\"}");
+    assert!(
+        left <= 5,
+        "{left} of x1's {published} messages still in the stream"
+    );
+    assert_eq!(purged as usize + left, published, "{text}");
     // The one ingestion path: the same samples in the same order give the same estimate,
     // bit for bit.
     assert_eq!(over_nats, over_http, "NATS and HTTP differ");
@@ -657,6 +679,8 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     )
     .await;
     assert_eq!(gone["error"], "not_found", "{gone}");
+    // With it its samples.
+    assert_eq!(subject_messages(&stream, "flexid.samples.x1").await, 0);
     // SIGTERM: the worker stops taking messages and exits cleanly.
     let mut w1 = w1;
     let (code, _) = w1.terminate(Duration::from_secs(15));

@@ -367,6 +367,11 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
             f.snapshots_shared,
         ),
         (
+            "flexid_cluster_messages_purged_total",
+            "Messages taken out of the samples stream: covered by an axis's snapshot in the cluster, or of an axis deleted.",
+            f.messages_purged,
+        ),
+        (
             "flexid_cluster_snapshots_unreadable_total",
             "Cluster snapshots that could not be read at a takeover: the axis replayed its subject from its creation instead.",
             f.snapshots_unreadable,

@@ -94,6 +94,8 @@ pub async fn delete(st: &Arc<AppState>, cluster: &Cluster, id: String) -> Result
             tracing::warn!(axis = %id, bucket = name, error = %e, "could not take the axis out of the bucket");
         }
     }
+    // And its samples: an axis created again with this id reads from its creation on.
+    super::ingest::purge(cluster, &id, None).await;
     let s = st.clone();
     match tokio::task::spawn_blocking(move || axis::delete(&s, &id))
         .await

@@ -17,7 +17,8 @@
 //! worker's store — the cluster's snapshot it was restored from is written there first
 //! ([`axis::restore_to`]) — and the subject is read again from there. A cluster snapshot
 //! that cannot be read is logged and counted, and the axis replays its subject from its
-//! creation instead (the stream keeps every message).
+//! creation instead, as far as the stream still holds it: once a snapshot is in the
+//! cluster the messages it covers are purged ([`purge`]).
 
 use super::lease::Held;
 use super::wire::{AxisEntry, ClusterSnapshot};
@@ -395,6 +396,8 @@ async fn share_snapshot(
                 .metrics
                 .snapshots_shared
                 .fetch_add(1, Ordering::Relaxed);
+            // What the snapshot covers no replay needs.
+            purge(cluster, id, Some(stream_seq + 1)).await;
             true
         }
         Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
@@ -407,6 +410,36 @@ async fn share_snapshot(
             tracing::warn!(axis = %id, error = %e, "snapshot not written into the cluster");
             true
         }
+    }
+}
+
+/// Takes the axis's messages out of the stream: those before the sequence `below`
+/// (`None`: all of them). A takeover replays from the cluster's snapshot, so once a
+/// snapshot covers them (or the axis is deleted) no replay needs them, and the stream holds
+/// per axis what came after its last snapshot instead of every sample ever published (at
+/// 10 kHz the packed `t,u,f,ddy` of one axis are 27.6 GB a day, on each replica). A
+/// failure only leaves them to the next snapshot's purge.
+pub(super) async fn purge(cluster: &Cluster, id: &str, below: Option<u64>) {
+    let stream = match cluster.js.get_stream_no_info(STREAM).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!(axis = %id, error = %e, "cannot purge the axis's subject");
+            return;
+        }
+    };
+    let request = stream.purge().filter(format!("{SAMPLES_PREFIX}{id}"));
+    let purged = match below {
+        Some(seq) => request.sequence(seq).await,
+        None => request.await,
+    };
+    match purged {
+        Ok(r) => {
+            cluster
+                .metrics
+                .messages_purged
+                .fetch_add(r.purged, Ordering::Relaxed);
+        }
+        Err(e) => tracing::warn!(axis = %id, error = %e, "could not purge the axis's subject"),
     }
 }
 

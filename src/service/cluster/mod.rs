@@ -33,8 +33,12 @@
 //!   `flexid/samples/<axis>` to the subject): nothing here knows MQTT.
 //! - Credentials (a token, a user and password) and TLS files: [`NatsAuth`].
 //!
+//! - Retention: the stream keeps per axis what came after its last snapshot in the
+//!   cluster; what a snapshot covers, and all of a deleted axis, is purged
+//!   ([`ingest::purge`]).
+//!
 //! Not yet: forwarding the event stream and the WebSocket, rebalancing (a worker with more
-//! axes keeps them), `.creds` files, the stream's retention (it keeps every message).
+//! axes keeps them), `.creds` files.
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
 //! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
@@ -130,8 +134,12 @@ pub struct ClusterMetrics {
     pub leases_lost: AtomicU64,
     /// Snapshots written into the cluster.
     pub snapshots_shared: AtomicU64,
+    /// Messages taken out of the stream: covered by a snapshot in the cluster, or of an
+    /// axis deleted.
+    pub messages_purged: AtomicU64,
     /// Cluster snapshots this worker could not read as it took an axis over: the axis
-    /// was restored as created and its whole subject replayed instead.
+    /// was restored as created and its subject replayed instead, from the oldest message
+    /// the stream still holds.
     pub snapshots_unreadable: AtomicU64,
 }
 
@@ -352,6 +360,7 @@ impl Cluster {
             takeovers: get(&m.takeovers),
             leases_lost: get(&m.leases_lost),
             snapshots_shared: get(&m.snapshots_shared),
+            messages_purged: get(&m.messages_purged),
             snapshots_unreadable: get(&m.snapshots_unreadable),
             axes,
             owned,
@@ -387,6 +396,8 @@ pub struct Figures {
     pub leases_lost: u64,
     /// Snapshots written into the cluster.
     pub snapshots_shared: u64,
+    /// Messages purged from the stream.
+    pub messages_purged: u64,
     /// Cluster snapshots that could not be read (the axis replayed from its creation).
     pub snapshots_unreadable: u64,
     /// The axes this worker has, with the stream sequence each reached.
