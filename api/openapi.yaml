@@ -29,7 +29,9 @@ info:
     with `X-Flexid-Answered-By: <owner>`; when no owner is known or none answers within
     2 s, the worker answers from its own copy with `X-Flexid-Stale` saying why.
     `parameters` is answered from the owner's last published document (see there); the
-    event stream and the WebSocket answer from the asked worker's own copy.
+    event stream relays the owner's (its events with the owner's ids, polled every
+    200 ms, and its parameters once a second; it ends when the asked worker takes the
+    axis over); the WebSocket is ingestion and answers 409 `use_the_stream` on a worker.
 
     Durability: an answer's `snapshot_samples` is committed (synchronously) in the store.
     When the store cannot write (507 `store_full`: disk full, file-size limit; 503

@@ -428,6 +428,14 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     assert_eq!(owned, 1.0, "{}", w1.log_text());
     let w2 = worker(&dir.join("w2.db"), &nats.urls[2..], "w2");
     let mut params = client.subscribe("flexid.params.x1").await.unwrap();
+    // The event stream asked of the worker that does not own the axis: relayed from the
+    // owner's.
+    let mut relayed = http
+        .get(format!("{}/v1/axes/x1/events", w2.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(relayed.status().as_u16(), 200);
 
     let (samples, truth) = recording(6.0);
     // Samples posted over HTTP to a worker would skip the stream (and the lease): refused,
@@ -538,6 +546,51 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     assert_eq!(over_nats["samples"].as_u64(), Some(total));
     let over_http = get_json(&http, format!("{}/v1/axes/x1/parameters", single.base)).await;
     assert_eq!(over_http["samples"].as_u64(), Some(total));
+    // The relayed events: the owner's swaps, with the owner's ids and data, and its
+    // parameters at every sample.
+    let mut text = String::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+    while !(text.contains("event: swap") && text.contains(&format!("\"samples\":{total}"))) {
+        match tokio::time::timeout_at(deadline, relayed.chunk()).await {
+            Ok(Ok(Some(chunk))) => text += &String::from_utf8_lossy(&chunk),
+            _ => panic!("relayed events in time: {text}\n{}", w2.log_text()),
+        }
+    }
+    drop(relayed);
+    let mut own = http
+        .get(format!("{}/v1/axes/x1/events", w1.base))
+        .header("last-event-id", "0")
+        .send()
+        .await
+        .unwrap();
+    let swaps = |t: &str| -> Vec<String> {
+        t.split("\n\n")
+            .filter(|e| e.contains("event: swap"))
+            .map(|e| {
+                e.lines()
+                    .filter(|l| !l.starts_with(':'))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            })
+            .collect()
+    };
+    let relayed_swaps = swaps(&text);
+    let mut owner_text = String::new();
+    while swaps(&owner_text).len() < relayed_swaps.len() {
+        match tokio::time::timeout_at(deadline, own.chunk()).await {
+            Ok(Ok(Some(chunk))) => owner_text += &String::from_utf8_lossy(&chunk),
+            _ => panic!("the owner's events in time: {owner_text}"),
+        }
+    }
+    drop(own);
+    let owner_swaps = swaps(&owner_text);
+    for s in &relayed_swaps {
+        assert!(s.contains("\nid: "), "{s}");
+        assert!(
+            owner_swaps.contains(s),
+            "relayed {s}\nnot the owner's: {owner_text}"
+        );
+    }
     // What the cluster's snapshots cover is purged from the stream: of x1's subject it
     // holds less than a snapshot's worth (10 000 samples, five messages), and every other
     // message published there is counted as purged.

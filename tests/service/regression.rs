@@ -250,15 +250,6 @@ async fn framework_errors_had_no_json_body() {
             431,
             "headers_too_large",
         ),
-        // Last: the server closes this connection after its early answer.
-        (
-            client
-                .post(format!("{base}/v1/axes"))
-                .header("content-type", "application/json")
-                .body(vec![b' '; 3 << 20]),
-            413,
-            "body_too_large",
-        ),
     ];
     for (request, status, code) in cases {
         let r = request.send().await.unwrap();
@@ -269,6 +260,30 @@ async fn framework_errors_had_no_json_body() {
         assert_eq!(doc["error"], code, "{doc}");
         assert!(doc["detail"].as_str().is_some_and(|d| !d.is_empty()));
     }
+    // 413 on create: the server answers before the body is in and closes the connection.
+    // Sent on a connection of its own whose writer may fail: through reqwest the answer
+    // was now and then lost to the reset of the body still being written (one run of the
+    // suite in five or so).
+    let mut request = format!(
+        "POST /v1/axes HTTP/1.1\r\nHost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\n\r\n",
+        3 << 20
+    )
+    .into_bytes();
+    request.extend(vec![b' '; 3 << 20]);
+    let (status, head, body) = raw_answer(server.addr, request).await;
+    assert_eq!(status, 413, "{head}");
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("content-type: application/json"),
+        "{head}"
+    );
+    let json = body
+        .find('{')
+        .zip(body.rfind('}'))
+        .map_or("", |(a, b)| &body[a..=b]);
+    let doc: Value = serde_json::from_str(json).unwrap_or_else(|e| panic!("{e}: {body}"));
+    assert_eq!(doc["error"], "body_too_large", "{doc}");
+    assert!(doc["detail"].as_str().is_some_and(|d| !d.is_empty()));
     server.stop().await;
 }
 

@@ -37,8 +37,11 @@
 //!   cluster; what a snapshot covers, and all of a deleted axis, is purged
 //!   ([`ingest::purge`]).
 //!
-//! Not yet: forwarding the event stream and the WebSocket, rebalancing (a worker with more
-//! axes keeps them), `.creds` files.
+//! - The event stream of an axis another worker owns is relayed from the owner's
+//!   ([`events`]).
+//!
+//! Not yet: forwarding the WebSocket, rebalancing (a worker with more axes keeps them),
+//! `.creds` files.
 //!
 //! Architecture invariant: only this module knows NATS; what crosses the wire is in
 //! [`wire`]. The axis's pipeline is locked only inside blocking tasks, as everywhere in
@@ -46,6 +49,7 @@
 
 pub mod axes;
 pub mod config;
+pub mod events;
 pub mod ingest;
 pub mod lease;
 pub mod params;

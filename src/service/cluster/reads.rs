@@ -6,7 +6,8 @@
 //! at most [`OWNER_FRESH`] old). With no owner known, or none answering within
 //! [`FORWARD_TIMEOUT`] (dead, partitioned, or no longer the owner), the worker answers from
 //! its own copy and says so in `X-Flexid-Stale`. `…/parameters` is answered from the
-//! followed document itself; the event stream and the WebSocket are not forwarded.
+//! followed document itself; the event stream is relayed ([`super::events`], from pages
+//! this module answers); the WebSocket is not forwarded.
 //!
 //! The asking worker checks the token (the middleware runs behind authentication); the
 //! owner answers what arrives on its subject without one: access to the NATS cluster is
@@ -67,7 +68,7 @@ pub fn owns(cluster: &Cluster, id: &str) -> bool {
 }
 
 /// The worker that owns axis `id` as far as this one has heard, when not itself.
-fn owner_of(cluster: &Cluster, id: &str) -> Option<String> {
+pub(super) fn owner_of(cluster: &Cluster, id: &str) -> Option<String> {
     let followed = cluster.followed.lock().ok()?;
     let f = followed.get(id)?;
     (f.at.elapsed() < OWNER_FRESH && f.worker != cluster.config.worker).then(|| f.worker.clone())
@@ -110,8 +111,13 @@ pub async fn forward(
     response
 }
 
-/// The owner's answer to `target`, as a response naming it.
-async fn ask(cluster: &Cluster, owner: &str, target: &str) -> Result<Response, String> {
+/// The owner's reply to `target`: its status, content type and body; an error when it
+/// does not answer in time or no longer owns the axis.
+async fn reply(
+    cluster: &Cluster,
+    owner: &str,
+    target: &str,
+) -> Result<(StatusCode, String, Bytes), String> {
     let request = cluster.client.request(
         format!("{READS_PREFIX}{owner}"),
         Bytes::copy_from_slice(target.as_bytes()),
@@ -132,6 +138,20 @@ async fn ask(cluster: &Cluster, owner: &str, target: &str) -> Result<Response, S
     let content_type = get("Content-Type")
         .unwrap_or("application/json")
         .to_string();
+    Ok((status, content_type, reply.payload))
+}
+
+/// The body of the owner's successful answer to `target` (the events relay's pages).
+pub(super) async fn request(cluster: &Cluster, owner: &str, target: &str) -> Result<Bytes, String> {
+    match reply(cluster, owner, target).await? {
+        (StatusCode::OK, _, body) => Ok(body),
+        (status, _, _) => Err(format!("answered {status}")),
+    }
+}
+
+/// The owner's answer to `target`, as a response naming it.
+async fn ask(cluster: &Cluster, owner: &str, target: &str) -> Result<Response, String> {
+    let (status, content_type, payload) = reply(cluster, owner, target).await?;
     Ok((
         status,
         [
@@ -141,7 +161,7 @@ async fn ask(cluster: &Cluster, owner: &str, target: &str) -> Result<Response, S
                 owner.to_string(),
             ),
         ],
-        reply.payload,
+        payload,
     )
         .into_response())
 }
@@ -200,6 +220,7 @@ async fn answer(st: &Arc<AppState>, cluster: &Cluster, target: &str) -> (u16, St
         Err(e) => {
             ApiError::bad_request(format!("forwarded target '{target}': {e}")).into_response()
         }
+        Ok(uri) if super::events::page_axis(uri.path()).is_some() => events_page(st, cluster, &uri),
         Ok(uri) => match forwarded(uri.path()) {
             None => {
                 ApiError::not_found(format!("no forwarded read {}", uri.path())).into_response()
@@ -247,6 +268,28 @@ async fn answer(st: &Arc<AppState>, cluster: &Cluster, target: &str) -> (u16, St
             Bytes::new(),
         ),
     }
+}
+
+/// The owner's answer to a relay's `/v1/axes/{id}/events?since=N` ([`super::events`]).
+fn events_page(st: &Arc<AppState>, cluster: &Cluster, uri: &axum::http::Uri) -> Response {
+    use crate::service::error::ApiError;
+    let id = super::events::page_axis(uri.path()).unwrap_or_default();
+    if !owns(cluster, id) {
+        return StatusCode::MISDIRECTED_REQUEST.into_response();
+    }
+    let Some(axis) = st.axis(id) else {
+        return ApiError::no_axis(id).into_response();
+    };
+    let query = Query::<HashMap<String, String>>::try_from_uri(uri).map(|q| q.0);
+    let since = match query.as_ref().map(|q| q.get("since")) {
+        Ok(None) => None,
+        Ok(Some(n)) => match n.parse::<u64>() {
+            Ok(n) => Some(n),
+            Err(e) => return ApiError::bad_request(format!("since: {e}")).into_response(),
+        },
+        Err(e) => return ApiError::bad_request(format!("query: {e}")).into_response(),
+    };
+    axum::Json(super::events::page(&axis, since)).into_response()
 }
 
 #[cfg(test)]

@@ -50,3 +50,27 @@ pub struct ClusterSnapshot {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub record: Option<crate::service::store::SnapshotRecord>,
 }
+
+/// A page of an axis's events, as its owner answers a worker relaying them
+/// ([`super::events`]): each with its SSE name, its id (the event's sequence + 1, as the
+/// owner's own event stream numbers it) and its JSON.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EventsPage {
+    /// The events, oldest first.
+    pub events: Vec<EventEntry>,
+    /// The sequence to ask from next.
+    pub next: u64,
+}
+
+/// One event of an [`EventsPage`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EventEntry {
+    /// Its SSE id.
+    pub id: u64,
+    /// Its SSE name (`swap`, `alarm`, `gap`).
+    pub event: String,
+    /// Its data (the `Event` schema, JSON).
+    pub data: String,
+}

@@ -27,13 +27,28 @@ pub async fn get_events(
     ApiError,
 > {
     let axis = axis_or_404(&st, &id)?;
-    // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: n` asks for the
-    // events numbered n and later, and `0` for everything kept (the first event is id 1).
-    let from = headers
+    let resume = headers
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok())
-        .unwrap_or_else(|| axis.published_events());
+        .and_then(|v| v.parse::<u64>().ok());
+    // An axis another worker owns: its events relayed from the owner's.
+    if let Some(cluster) = st.cluster.get()
+        && !crate::service::cluster::reads::owns(cluster, &id)
+    {
+        let relay = crate::service::cluster::events::relay(
+            cluster.clone(),
+            id,
+            resume,
+            st.closing.subscribe(),
+        );
+        return Ok(
+            axum::response::sse::Sse::new(futures_util::future::Either::Left(relay))
+                .keep_alive(KeepAlive::default()),
+        );
+    }
+    // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: n` asks for the
+    // events numbered n and later, and `0` for everything kept (the first event is id 1).
+    let from = resume.unwrap_or_else(|| axis.published_events());
     let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
     let stream = futures_util::stream::unfold(
         state,
@@ -85,5 +100,8 @@ pub async fn get_events(
             }
         },
     );
-    Ok(axum::response::sse::Sse::new(stream).keep_alive(KeepAlive::default()))
+    Ok(
+        axum::response::sse::Sse::new(futures_util::future::Either::Right(stream))
+            .keep_alive(KeepAlive::default()),
+    )
 }
