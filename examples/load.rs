@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! flexid serve --db /tmp/load.db &
-//! cargo run --release --example load -- --axes 50 --seconds 20
+//! cargo run --release --features examples --example load -- --axes 50 --seconds 20
 //! ```
 //!
 //! Prints, for the whole run: the batch latency percentiles, the samples per second the

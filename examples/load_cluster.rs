@@ -4,7 +4,7 @@
 //! process; the workers' `/metrics` say what they applied.
 //!
 //! ```text
-//! cargo run --release --example load_cluster -- --nats nats://127.0.0.1:4220 \
+//! cargo run --release --features examples --example load_cluster -- --nats nats://127.0.0.1:4220 \
 //!     --workers http://127.0.0.1:8081,http://127.0.0.1:8082 --axes 50 --seconds 20
 //! ```
 //!

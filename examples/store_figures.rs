@@ -15,8 +15,8 @@
 //!    file measures both.
 //!
 //! ```text
-//! cargo run --release --example store_figures -- --dir /var/tmp --commits 500 --axis-s 600
-//! cargo run --release --example store_figures -- --dir /var/tmp --commits 2000 --concurrent 1,8,32
+//! cargo run --release --features examples --example store_figures -- --dir /var/tmp --commits 500 --axis-s 600
+//! cargo run --release --features examples --example store_figures -- --dir /var/tmp --commits 2000 --concurrent 1,8,32
 //! ```
 
 use flexid::service::axis::{self, Delivery, SnapshotPolicy};

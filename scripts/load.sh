@@ -18,7 +18,7 @@ if [ "${1:-}" = "--cluster" ]; then
   axes=${2:-40}
   shift 2 || shift $# || true
   counts=${*:-1 2 3}
-  cargo build --release --quiet --bin flexid --example load_cluster
+  cargo build --release --quiet --features examples --bin flexid --example load_cluster
   dir=$(mktemp -d)
   wpids=(); npids=()
   # The CPU seconds (user + system) the processes have used.
@@ -72,7 +72,7 @@ fi
 seconds=${1:-20}
 shift || true
 counts=${*:-50 100 150 200}
-cargo build --release --quiet --bin flexid --example load
+cargo build --release --quiet --features examples --bin flexid --example load
 dir=$(mktemp -d)
 port=18091
 trap 'kill $pid 2>/dev/null || true; rm -rf "$dir"' EXIT
