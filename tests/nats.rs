@@ -563,8 +563,11 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         .send()
         .await
         .unwrap();
+    // The complete events of a stream's text (a last one not yet ended left out).
     let swaps = |t: &str| -> Vec<String> {
-        t.split("\n\n")
+        let whole = t.rfind("\n\n").map_or("", |end| &t[..end]);
+        whole
+            .split("\n\n")
             .filter(|e| e.contains("event: swap"))
             .map(|e| {
                 e.lines()
@@ -583,14 +586,23 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
         }
     }
     drop(own);
+    // The relayed swaps are a run of the owner's, in order, none left out.
     let owner_swaps = swaps(&owner_text);
-    for s in &relayed_swaps {
-        assert!(s.contains("\nid: "), "{s}");
-        assert!(
-            owner_swaps.contains(s),
-            "relayed {s}\nnot the owner's: {owner_text}"
-        );
-    }
+    assert!(relayed_swaps.iter().all(|s| s.contains("\nid: ")), "{text}");
+    let at = owner_swaps
+        .iter()
+        .position(|s| *s == relayed_swaps[0])
+        .unwrap_or_else(|| {
+            panic!(
+                "relayed {}\nnot the owner's: {owner_text}",
+                relayed_swaps[0]
+            )
+        });
+    assert_eq!(
+        owner_swaps.get(at..at + relayed_swaps.len()),
+        Some(&relayed_swaps[..]),
+        "relayed:\n{text}\nthe owner's:\n{owner_text}"
+    );
     // What the cluster's snapshots cover is purged from the stream: of x1's subject it
     // holds less than a snapshot's worth (10 000 samples, five messages), and every other
     // message published there is counted as purged.

@@ -373,7 +373,7 @@ pub fn render_cluster(f: &super::cluster::Figures) -> String {
         ),
         (
             "flexid_cluster_snapshots_unreadable_total",
-            "Cluster snapshots that could not be read at a takeover: the axis replayed its subject from its creation instead.",
+            "Cluster snapshots that could not be read at a takeover: the axis replayed its subject from its creation instead, as far as the stream still holds it (what earlier snapshots covered is purged).",
             f.snapshots_unreadable,
         ),
     ];

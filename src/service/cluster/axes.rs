@@ -77,6 +77,9 @@ pub async fn delete(st: &Arc<AppState>, cluster: &Cluster, id: String) -> Result
     if !in_bucket && st.axis(&id).is_none() {
         return Err(ApiError::no_axis(&id));
     }
+    // The stream's end before the axis leaves the bucket: what its samples' purge below may
+    // take (an axis created again meanwhile on another worker keeps what came after).
+    let end = last_sequence(cluster).await.ok();
     if in_bucket {
         cluster
             .axes
@@ -95,7 +98,9 @@ pub async fn delete(st: &Arc<AppState>, cluster: &Cluster, id: String) -> Result
         }
     }
     // And its samples: an axis created again with this id reads from its creation on.
-    super::ingest::purge(cluster, &id, None).await;
+    if let Some(end) = end {
+        super::ingest::purge(cluster, &id, end + 1).await;
+    }
     let s = st.clone();
     match tokio::task::spawn_blocking(move || axis::delete(&s, &id))
         .await

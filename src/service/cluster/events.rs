@@ -7,7 +7,10 @@
 //! worker answers than before (a takeover: its events are numbered by its own pipeline),
 //! the relay goes on from the new owner's latest event. A relay that starts before this
 //! worker has heard of any owner (it has just started; owners publish once a second)
-//! begins with every event the owner keeps, so that nothing of its first second is lost. Once this worker owns the axis
+//! begins with every event the owner keeps, so that nothing of its first second is lost.
+//! Event ids are the owner's: a pipeline restored at a takeover numbers its events anew,
+//! so across a change of owner neither the relay nor a client's `Last-Event-ID` is exact
+//! (what the new owner emitted before the relay heard of it is not relayed). Once this worker owns the axis
 //! itself the stream ends, and a client that connects again (as an `EventSource` does)
 //! reads this worker's own.
 
@@ -33,6 +36,14 @@ pub(super) fn page_axis(path: &str) -> Option<&str> {
 /// where to ask from next). While a batch is being applied the page is empty and `next`
 /// stays, as for the owner's own event stream.
 pub(super) fn page(axis: &Axis, since: Option<u64>) -> EventsPage {
+    page_of(axis, since, MAX_PAGE)
+}
+
+/// At most this many events a page (some 300 bytes each: well within a NATS payload);
+/// the rest come with the next.
+const MAX_PAGE: usize = 256;
+
+fn page_of(axis: &Axis, since: Option<u64>, most: usize) -> EventsPage {
     let Some(from) = since else {
         return EventsPage {
             events: vec![],
@@ -45,10 +56,14 @@ pub(super) fn page(axis: &Axis, since: Option<u64>) -> EventsPage {
             next: from,
         };
     }
-    let (events, next) = match axis.pipeline.try_lock() {
+    let (mut events, mut next) = match axis.pipeline.try_lock() {
         Ok(p) => p.events_since(from),
         Err(_) => (vec![], from),
     };
+    if events.len() > most {
+        events.truncate(most);
+        next = events[most - 1].0 + 1;
+    }
     let events = events
         .iter()
         .filter_map(|(seq, e)| {
@@ -127,7 +142,6 @@ pub fn relay(
                 // event the owner keeps: what happened meanwhile is not lost.
                 _ => r
                     .resume
-                    .take()
                     .or((r.from.is_none() && !r.owner_known).then_some(0)),
             };
             let target = match since {
@@ -149,6 +163,9 @@ pub fn relay(
                         .data(e.data),
                 );
             }
+            // The client's `Last-Event-ID` served once a page has come (not at a request
+            // that failed).
+            r.resume = None;
             r.from = Some((owner, page.next));
         }
     })

@@ -48,6 +48,8 @@ const ACK_WAIT: Duration = Duration::from_secs(60);
 /// half a minute).
 const PULL_EXPIRES: Duration = Duration::from_secs(5);
 const PULL_HEARTBEAT: Duration = Duration::from_secs(1);
+/// How long a purge of what a snapshot covers may take before the axis goes on without it.
+const PURGE_TIMEOUT: Duration = Duration::from_secs(1);
 /// How often an idle axis task looks at its lease.
 const LEASE_CHECK: Duration = Duration::from_millis(100);
 
@@ -276,9 +278,10 @@ async fn restore(
             match read {
                 Ok(s) => (e.revision, Some(s)),
                 Err(x) => {
-                    // Waiting would hold the axis for ever: its whole subject, from the
-                    // axis's creation, gives the same state (the stream keeps every
-                    // message).
+                    // Waiting would hold the axis for ever: its subject from the axis's
+                    // creation instead, as far as the stream still holds it (what earlier
+                    // snapshots covered is purged: the samples before the oldest message
+                    // kept are lost to this axis, and its `samples` count shows it).
                     cluster
                         .metrics
                         .snapshots_unreadable
@@ -397,7 +400,7 @@ async fn share_snapshot(
                 .snapshots_shared
                 .fetch_add(1, Ordering::Relaxed);
             // What the snapshot covers no replay needs.
-            purge(cluster, id, Some(stream_seq + 1)).await;
+            purge(cluster, id, stream_seq + 1).await;
             true
         }
         Err(e) if e.kind() == UpdateErrorKind::WrongLastRevision => {
@@ -413,13 +416,12 @@ async fn share_snapshot(
     }
 }
 
-/// Takes the axis's messages out of the stream: those before the sequence `below`
-/// (`None`: all of them). A takeover replays from the cluster's snapshot, so once a
+/// Takes the axis's messages before the stream sequence `below` out of the stream. A takeover replays from the cluster's snapshot, so once a
 /// snapshot covers them (or the axis is deleted) no replay needs them, and the stream holds
 /// per axis what came after its last snapshot instead of every sample ever published (at
 /// 10 kHz the packed `t,u,f,ddy` of one axis are 27.6 GB a day, on each replica). A
 /// failure only leaves them to the next snapshot's purge.
-pub(super) async fn purge(cluster: &Cluster, id: &str, below: Option<u64>) {
+pub(super) async fn purge(cluster: &Cluster, id: &str, below: u64) {
     let stream = match cluster.js.get_stream_no_info(STREAM).await {
         Ok(s) => s,
         Err(e) => {
@@ -428,18 +430,20 @@ pub(super) async fn purge(cluster: &Cluster, id: &str, below: Option<u64>) {
         }
     };
     let request = stream.purge().filter(format!("{SAMPLES_PREFIX}{id}"));
-    let purged = match below {
-        Some(seq) => request.sequence(seq).await,
-        None => request.await,
-    };
+    // Bounded: a NATS node lost must not hold the axis's ingestion for JetStream's own
+    // request timeout at every snapshot.
+    let purged = tokio::time::timeout(PURGE_TIMEOUT, request.sequence(below).into_future()).await;
     match purged {
-        Ok(r) => {
+        Err(_) => {
+            tracing::warn!(axis = %id, "the purge of the axis's subject did not answer in time")
+        }
+        Ok(Ok(r)) => {
             cluster
                 .metrics
                 .messages_purged
                 .fetch_add(r.purged, Ordering::Relaxed);
         }
-        Err(e) => tracing::warn!(axis = %id, error = %e, "could not purge the axis's subject"),
+        Ok(Err(e)) => tracing::warn!(axis = %id, error = %e, "could not purge the axis's subject"),
     }
 }
 

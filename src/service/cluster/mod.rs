@@ -402,7 +402,8 @@ pub struct Figures {
     pub snapshots_shared: u64,
     /// Messages purged from the stream.
     pub messages_purged: u64,
-    /// Cluster snapshots that could not be read (the axis replayed from its creation).
+    /// Cluster snapshots that could not be read (the axis replayed from the oldest message
+    /// the stream still holds).
     pub snapshots_unreadable: u64,
     /// The axes this worker has, with the stream sequence each reached.
     pub axes: Vec<(String, u64)>,

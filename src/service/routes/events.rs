@@ -49,20 +49,34 @@ pub async fn get_events(
     // Wire ids are the sequence numbers plus one, so that `Last-Event-ID: n` asks for the
     // events numbered n and later, and `0` for everything kept (the first event is id 1).
     let from = resume.unwrap_or_else(|| axis.published_events());
-    let state = (axis, from, 0u32, Vec::<Sse>::new(), st.closing.subscribe());
+    // A worker's stream of an axis it owns ends when it no longer does (the client, connecting
+    // again, gets the relay).
+    let cluster = st.cluster.get().cloned();
+    let state = (
+        axis,
+        from,
+        0u32,
+        Vec::<Sse>::new(),
+        st.closing.subscribe(),
+        cluster,
+    );
     let stream = futures_util::stream::unfold(
         state,
-        |(axis, mut next, mut ticks, mut queue, mut closing)| async move {
+        |(axis, mut next, mut ticks, mut queue, mut closing, cluster)| async move {
             loop {
                 if let Some(e) = queue.pop() {
-                    return Some((Ok(e), (axis, next, ticks, queue, closing)));
+                    return Some((Ok(e), (axis, next, ticks, queue, closing, cluster)));
                 }
                 // Ends when the service shuts down, so that graceful shutdown can finish.
                 tokio::select! {
                     _ = tokio::time::sleep(POLL) => {}
                     _ = closing.changed() => return None,
                 }
-                if *closing.borrow() {
+                if *closing.borrow()
+                    || cluster
+                        .as_ref()
+                        .is_some_and(|c| !crate::service::cluster::reads::owns(c, &axis.id))
+                {
                     return None;
                 }
                 ticks += 1;
