@@ -163,6 +163,36 @@ impl NatsCluster {
     }
 }
 
+/// What a test of the three-node cluster starts with: the one cluster at a time held, a
+/// temporary directory, the cluster started and answering, a client and JetStream on it.
+struct Started {
+    _one: tokio::sync::MutexGuard<'static, ()>,
+    dir: PathBuf,
+    nats: NatsCluster,
+    client: async_nats::Client,
+    js: jetstream::Context,
+}
+
+/// [`Started`] in a directory named after `name`; `None` (the test skips) without
+/// `nats-server`.
+async fn started(name: &str) -> Option<Started> {
+    let one = ONE_CLUSTER.lock().await;
+    if !nats_server_available() {
+        return None;
+    }
+    let dir = temp_db(name).parent().unwrap().to_path_buf();
+    let nats = NatsCluster::start(&dir);
+    let client = nats.ready().await;
+    let js = jetstream::new(client.clone());
+    Some(Started {
+        _one: one,
+        dir,
+        nats,
+        client,
+        js,
+    })
+}
+
 /// `seconds` of the built-in `parked_prbs` (10 kHz).
 fn recording(seconds: f64) -> (Vec<Sample>, flexid::sim::Truth) {
     let s = flexid::sim::Scenario {
@@ -292,6 +322,16 @@ async fn until(
     }
 }
 
+/// `GET …/parameters` of `axis` on `base`, polled until it says `samples` (within 60 s):
+/// the last answer.
+async fn until_samples(http: &reqwest::Client, base: &str, axis: &str, samples: u64) -> Value {
+    let url = format!("{base}/v1/axes/{axis}/parameters");
+    until(http, &url, Duration::from_secs(60), |v| {
+        v["samples"].as_u64() == Some(samples)
+    })
+    .await
+}
+
 /// Polls `base`'s `/metrics` until `done` holds for `name_and_labels`, within 20 s; its
 /// last value.
 async fn until_metric(
@@ -369,14 +409,16 @@ fn shape_of(v: &Value) -> Vec<String> {
 /// bucket but not its lease, so applies none of it; a delete there removes it everywhere.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
-    let _one = ONE_CLUSTER.lock().await;
-    if !nats_server_available() {
+    let Some(Started {
+        _one,
+        dir,
+        nats,
+        client,
+        js,
+    }) = started("nats").await
+    else {
         return;
-    }
-    let dir = temp_db("nats").parent().unwrap().to_path_buf();
-    let nats = NatsCluster::start(&dir);
-    let client = nats.ready().await;
-    let js = jetstream::new(client.clone());
+    };
 
     // Worker one on node 0, worker two on node 2; a single process beside them.
     let w1 = worker(&dir.join("w1.db"), &nats.urls[..1], "w1");
@@ -509,11 +551,7 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
     let total = samples.len() as u64;
 
     // Every sample once, on the worker that holds the axis's lease.
-    let url = format!("{}/v1/axes/x1/parameters", w1.base);
-    let doc = until(&http, &url, Duration::from_secs(60), |v| {
-        v["samples"].as_u64() == Some(total)
-    })
-    .await;
+    let doc = until_samples(&http, &w1.base, "x1", total).await;
     assert_eq!(
         doc["samples"].as_u64(),
         Some(total),
@@ -761,14 +799,16 @@ async fn a_worker_applies_the_cluster_s_samples_exactly_once() {
 /// once, by its axis's owner alone.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_workers_started_together_race_for_each_axis_and_one_wins() {
-    let _one = ONE_CLUSTER.lock().await;
-    if !nats_server_available() {
+    let Some(Started {
+        _one,
+        dir,
+        nats,
+        js,
+        ..
+    }) = started("nats").await
+    else {
         return;
-    }
-    let dir = temp_db("nats").parent().unwrap().to_path_buf();
-    let nats = NatsCluster::start(&dir);
-    let client = nats.ready().await;
-    let js = jetstream::new(client.clone());
+    };
     let (w1, w2) = std::thread::scope(|s| {
         let one = s.spawn(|| worker(&dir.join("w1.db"), &nats.urls[..1], "w1"));
         let two = s.spawn(|| worker(&dir.join("w2.db"), &nats.urls[2..], "w2"));
@@ -826,11 +866,7 @@ async fn two_workers_started_together_race_for_each_axis_and_one_wins() {
     }
     let total = samples.len() as u64;
     for id in AXES {
-        let url = format!("{}/v1/axes/{id}/parameters", w1.base);
-        let doc = until(&http, &url, Duration::from_secs(60), |v| {
-            v["samples"].as_u64() == Some(total)
-        })
-        .await;
+        let doc = until_samples(&http, &w1.base, id, total).await;
         assert_eq!(
             doc["samples"].as_u64(),
             Some(total),
@@ -902,14 +938,16 @@ async fn two_workers_started_together_race_for_each_axis_and_one_wins() {
 /// messages from the snapshot's sequence: every sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_killed_mid_stream_comes_back_with_every_sample_once() {
-    let _one = ONE_CLUSTER.lock().await;
-    if !nats_server_available() {
+    let Some(Started {
+        _one,
+        dir,
+        nats,
+        js,
+        ..
+    }) = started("nats-kill").await
+    else {
         return;
-    }
-    let dir = temp_db("nats-kill").parent().unwrap().to_path_buf();
-    let nats = NatsCluster::start(&dir);
-    let client = nats.ready().await;
-    let js = jetstream::new(client.clone());
+    };
     let db = dir.join("w.db");
     let mut w = worker(&db, &nats.urls, "w");
     let http = reqwest::Client::new();
@@ -1025,14 +1063,16 @@ async fn lease_holder(leases: &jetstream::kv::Store, axis: &str) -> Option<Strin
 /// twice, with the EKF as accurate as on the axes not moved (issue 16's test).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
-    let _one = ONE_CLUSTER.lock().await;
-    if !nats_server_available() {
+    let Some(Started {
+        _one,
+        dir,
+        mut nats,
+        js,
+        ..
+    }) = started("nats-failover").await
+    else {
         return;
-    }
-    let dir = temp_db("nats-failover").parent().unwrap().to_path_buf();
-    let mut nats = NatsCluster::start(&dir);
-    let client = nats.ready().await;
-    let js = jetstream::new(client.clone());
+    };
     let http = reqwest::Client::new();
     let mut workers = vec![
         worker(&dir.join("a.db"), &nats.urls[..1], "a"),
@@ -1515,14 +1555,16 @@ async fn a_dead_worker_s_axes_are_taken_over_with_every_sample_once() {
 /// with every sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_paused_owner_stops_applying_once_another_worker_holds_the_axis() {
-    let _one = ONE_CLUSTER.lock().await;
-    if !nats_server_available() {
+    let Some(Started {
+        _one,
+        dir,
+        nats,
+        js,
+        ..
+    }) = started("nats-pause").await
+    else {
         return;
-    }
-    let dir = temp_db("nats-pause").parent().unwrap().to_path_buf();
-    let nats = NatsCluster::start(&dir);
-    let client = nats.ready().await;
-    let js = jetstream::new(client.clone());
+    };
     let http = reqwest::Client::new();
     let a = worker(&dir.join("a.db"), &nats.urls[..1], "a");
     let r = http
