@@ -31,6 +31,7 @@ mod long;
 mod monitor;
 mod report;
 mod rigid;
+mod travel;
 
 pub use config::RlsConfig;
 
@@ -47,6 +48,7 @@ use eiv::{Eiv, Noise};
 use filtered::Filtered;
 use long::Long;
 use nalgebra::{SMatrix, SVector};
+use travel::Travel;
 
 /// A residual ratio beyond this is an extreme reading, not a force: the filters restart.
 const EXTREME_RATIO: f64 = 1e8;
@@ -149,17 +151,8 @@ pub struct Rls {
     trend: Trend,
     /// That lag on a travelling slide, from the map's slope and the velocity.
     tracking: TrackingLag,
-    /// The slide's velocity low-passed over `TRAVEL_WINDOW_S` [m/s]: travel, not the
-    /// excitation's micro-motion.
-    travel_m_s: f64,
-    /// The slide's velocity through a critically damped low-pass at [`TRAVEL_HZ`] (two
-    /// first-order stages) [m/s]: what decides that the slide has travelled.
-    travelled_m_s: [f64; 2],
-    /// The slide has travelled faster than `reversal_gate_m_s` (by `travelled_m_s`).
-    moved: bool,
-    /// The slide was slow after travel at the last learnt sample (the force balance's
-    /// gate).
-    stuck: bool,
+    /// Whether the slide has travelled, and is slow after it (the force balance's gate).
+    travel: Travel,
     /// After a lapse of the excitation while the slide was stuck: how long every gate has
     /// been open since [s]; trust returns once that is the forgetting's memory (`None`: no
     /// lapse pending).
@@ -169,16 +162,6 @@ pub struct Rls {
     /// long memory is reported only once this is its memory.
     clean_s: f64,
 }
-
-/// Averaging window of the slide's travel speed [s], which tells a stop after travel
-/// (`stuck`) within tens of milliseconds.
-const TRAVEL_WINDOW_S: f64 = 0.03;
-/// The corner of the low-pass that decides whether the slide has travelled at all [Hz]:
-/// the EKF's (`EkfConfig::disturbance_bandwidth_hz`'s default). The 0.03 s window passes
-/// a 5 Hz oscillation at 0.73: a parked axis under a sweep's first seconds (100 N at 5 Hz,
-/// some 20 mm/s) read as travel, and the force balance then waited at every zero crossing
-/// of its velocity for the rest of the run (`docs/model.md` §8.7).
-const TRAVEL_HZ: f64 = 2.0;
 
 fn logs(p: &ModalParams) -> [f64; 4] {
     [p.wn().ln(), p.xi().ln(), p.m1().ln(), p.mu().ln()]
@@ -292,10 +275,7 @@ impl Rls {
             last_valid: p,
             trend: Trend::default(),
             tracking: TrackingLag::default(),
-            travel_m_s: 0.0,
-            travelled_m_s: [0.0; 2],
-            moved: false,
-            stuck: false,
+            travel: Travel::new(period_s),
             regained_s: None,
             clean_s: 0.0,
             cfg,
@@ -336,10 +316,7 @@ impl Rls {
         self.started_at = self.samples;
         self.restarts += 1;
         // Whatever looked like travel may have been the extreme reading.
-        self.travel_m_s = 0.0;
-        self.travelled_m_s = [0.0; 2];
-        self.moved = false;
-        self.stuck = false;
+        self.travel.reset();
         self.regained_s = None;
         self.reseed_long();
     }
@@ -472,7 +449,7 @@ impl Identifier for Rls {
                     self.regained_s = None;
                 }
             }
-        } else if self.stuck {
+        } else if self.travel.stuck {
             self.regained_s = Some(0.0);
         }
         // Wait for the filters to settle (four time constants) before learning.
@@ -510,15 +487,7 @@ impl Identifier for Rls {
         // Once the slide has travelled, the force balance waits while it is slow by its
         // travel speed (a stop) or by its own (a reversal's zero crossing).
         let v = self.filtered.u.d(1);
-        let gate = self.cfg.reversal_gate_m_s;
-        self.travel_m_s += (self.period / TRAVEL_WINDOW_S).min(1.0) * (v - self.travel_m_s);
-        let beta = -(-2.0 * std::f64::consts::PI * TRAVEL_HZ * self.period).exp_m1();
-        let [a, b] = &mut self.travelled_m_s;
-        *a += beta * (v - *a);
-        *b += beta * (*a - *b);
-        self.moved |= b.abs() > gate;
-        let stuck = self.moved && (self.travel_m_s.abs() <= gate || v.abs() <= gate);
-        self.stuck = stuck;
+        let stuck = self.travel.step(v, self.period, self.cfg.reversal_gate_m_s);
         let fl = &self.filtered;
         if exc[0] >= threshold && exc[1] >= threshold && !stuck {
             let friction = if self.cfg.friction { 1.0 } else { 0.0 };
@@ -551,7 +520,7 @@ impl Identifier for Rls {
             let (period, noise) = (self.period, &self.mode_noise);
             learn_mode(&mut self.mode, &mut self.eiv, &phi, a2, period, noise);
             // Reported only on a slide that has not travelled: not stepped once it has.
-            if let Some(long) = self.long.as_mut().filter(|_| !self.moved) {
+            if let Some(long) = self.long.as_mut().filter(|_| !self.travel.moved) {
                 learn_mode(&mut long.mode, &mut long.eiv, &phi, a2, period, noise);
             }
         }
@@ -588,7 +557,7 @@ impl Identifier for Rls {
         // The long memory's parameters only where its trend takes a point (every 0.1 s).
         let long_params = self
             .long
-            .filter(|l| !self.moved && l.trend.due(self.t))
+            .filter(|l| !self.travel.moved && l.trend.due(self.t))
             .and_then(|l| l.params(&self.last_valid, self));
         if let (Some(long), Some(p)) = (&mut self.long, long_params) {
             long.follow(self.t, &p, &self.last_valid);

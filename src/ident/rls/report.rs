@@ -68,7 +68,7 @@ impl Rls {
         let (std_wn, std_xi) = (with_lag(wn, std_wn, 0), with_lag(p.xi(), std_xi, 1));
         let (std_m1, std_mu) = (with_lag(m1, std_m1, 2), with_lag(p.mu(), std_mu, 3));
         // The floor is for what a travelling axis adds; parked, the statistics hold.
-        let floor = if self.moved {
+        let floor = if self.travel.moved {
             self.cfg.min_rel_std.to_array()
         } else {
             [0.0; 4]
@@ -126,7 +126,7 @@ impl Rls {
         // every gate has been open for its memory.
         let long = self
             .long
-            .filter(|l| !self.moved && self.clean_s >= l.memory_s);
+            .filter(|l| !self.travel.moved && self.clean_s >= l.memory_s);
         let (p, (std, tracking_std)) =
             match long.and_then(|l| Some((l, l.params(&self.last_valid, self)?))) {
                 Some((long, pl)) => {

@@ -99,7 +99,7 @@ pub async fn delete(st: &Arc<AppState>, cluster: &Cluster, id: String) -> Result
     }
     // And its samples: an axis created again with this id reads from its creation on.
     if let Some(end) = end {
-        super::ingest::purge(cluster, &id, end + 1).await;
+        super::snapshot::purge(cluster, &id, end + 1).await;
     }
     let s = st.clone();
     match tokio::task::spawn_blocking(move || axis::delete(&s, &id))

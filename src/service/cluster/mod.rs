@@ -35,7 +35,7 @@
 //!
 //! - Retention: the stream keeps per axis what came after its last snapshot in the
 //!   cluster; what a snapshot covers, and all of a deleted axis, is purged
-//!   ([`ingest::purge`]).
+//!   ([`snapshot::purge`]).
 //!
 //! - The event stream of an axis another worker owns is relayed from the owner's
 //!   ([`events`]).
@@ -55,6 +55,7 @@ pub mod lease;
 pub mod params;
 pub mod reads;
 mod setup;
+pub mod snapshot;
 pub mod wire;
 
 use super::AppState;
