@@ -356,6 +356,17 @@ impl Axis {
         self.published.events_end.load(Ordering::Relaxed)
     }
 
+    /// The pipeline's events from sequence `from` on, and the sequence to read from next,
+    /// without waiting: only when the ingest side has published new ones and the
+    /// pipeline's lock is free now (while a batch is applied: none, and `from` stays).
+    pub fn events_from(&self, from: u64) -> (Vec<(u64, crate::pipeline::Event)>, u64) {
+        let fresh = self.published_events() != from;
+        match fresh.then(|| self.pipeline.try_lock()) {
+            Some(Ok(p)) => p.events_since(from),
+            _ => (vec![], from),
+        }
+    }
+
     /// 410 `axis_deleted` when the axis was deleted.
     pub fn check_live(&self) -> Result<(), ApiError> {
         if self.deleted.load(Ordering::Acquire) {

@@ -21,6 +21,9 @@ use crate::service::wire::EventWire;
 use axum::response::sse::Event as Sse;
 use std::sync::Arc;
 
+/// At most this many events a page (some 300 bytes each: well within a NATS payload);
+/// the rest come with the next.
+const MAX_PAGE: usize = 256;
 /// How often the owner is asked.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(200);
 /// Polls between two `parameters` events.
@@ -36,33 +39,16 @@ pub(super) fn page_axis(path: &str) -> Option<&str> {
 /// where to ask from next). While a batch is being applied the page is empty and `next`
 /// stays, as for the owner's own event stream.
 pub(super) fn page(axis: &Axis, since: Option<u64>) -> EventsPage {
-    page_of(axis, since, MAX_PAGE)
-}
-
-/// At most this many events a page (some 300 bytes each: well within a NATS payload);
-/// the rest come with the next.
-const MAX_PAGE: usize = 256;
-
-fn page_of(axis: &Axis, since: Option<u64>, most: usize) -> EventsPage {
     let Some(from) = since else {
         return EventsPage {
             events: vec![],
             next: axis.published_events(),
         };
     };
-    if axis.published_events() == from {
-        return EventsPage {
-            events: vec![],
-            next: from,
-        };
-    }
-    let (mut events, mut next) = match axis.pipeline.try_lock() {
-        Ok(p) => p.events_since(from),
-        Err(_) => (vec![], from),
-    };
-    if events.len() > most {
-        events.truncate(most);
-        next = events[most - 1].0 + 1;
+    let (mut events, mut next) = axis.events_from(from);
+    if events.len() > MAX_PAGE {
+        events.truncate(MAX_PAGE);
+        next = events[MAX_PAGE - 1].0 + 1;
     }
     let events = events
         .iter()

@@ -90,15 +90,9 @@ pub async fn get_events(
                 {
                     queue.push(Sse::default().event("parameters").data(data));
                 }
-                // The other events from the pipeline, when the ingest side published new
-                // ones and only if its lock is free now (a quick read, no waiting on the
-                // runtime's thread): while a batch is applied the tick is skipped and its
-                // events come at a later one (`next` stays).
-                let fresh = axis.published_events() != next;
-                let (events, end) = match fresh.then(|| axis.pipeline.try_lock()) {
-                    Some(Ok(p)) => p.events_since(next),
-                    _ => (vec![], next),
-                };
+                // The other events from the pipeline, without waiting on the runtime's
+                // thread: while a batch is applied they come at a later tick.
+                let (events, end) = axis.events_from(next);
                 next = end;
                 for (seq, e) in events.iter().rev() {
                     let e = EventWire::from(e);
